@@ -1,0 +1,1 @@
+"""Subcommands of `offboard`; each module has register(subparsers)."""

@@ -1,0 +1,74 @@
+"""NMPC around any OcpSolver: warm start from the shifted previous plan, and a safe
+fallback when a solve fails (the shifted previous plan once, then hold)."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from offboard.controllers.ocp import NU, NX, OcpParams, OcpSolver, OcpSpec
+
+
+class Fallback(enum.Enum):
+    NONE = "none"          # the fresh solution is used
+    SHIFTED = "shifted"    # solve failed: next input of the previous plan
+    HOLD = "hold"          # failed again (or no plan yet): zero command
+
+
+@dataclass(frozen=True)
+class NmpcOutput:
+    mu: np.ndarray          # first input to apply (4,)
+    plan_x: np.ndarray      # predicted states (N+1, 8)
+    ok: bool
+    fallback: Fallback
+    status: str
+    iterations: int
+    solve_ms: float
+
+
+class Nmpc:
+    def __init__(self, spec: OcpSpec, solver: OcpSolver):
+        self.spec = spec
+        self.solver = solver
+        self.N = spec.horizon_steps
+        self._mu_max = np.asarray(spec.mu_max, float)
+        self.reset()
+
+    def reset(self) -> None:
+        self._plan_x: np.ndarray | None = None
+        self._plan_mu: np.ndarray | None = None
+        self._failures_in_row = 0
+
+    def _guess(self, x0: np.ndarray):
+        if self._plan_x is None:
+            return np.tile(x0, (self.N + 1, 1)), np.zeros((self.N, NU))
+        gx = np.vstack([self._plan_x[1:], self._plan_x[-1:]])
+        gu = np.vstack([self._plan_mu[1:], self._plan_mu[-1:]])
+        gx[0] = x0
+        return gx, gu
+
+    def step(self, params: OcpParams) -> NmpcOutput:
+        guess_x, guess_mu = self._guess(params.x0)
+        if not np.all(np.isfinite(params.x0)) or not all(
+                np.all(np.isfinite(a)) for a in (params.eta_ref, params.mu_ff, params.d, params.mu_prev)):
+            return self._fail("non-finite input", 0, 0.0)
+        sol = self.solver.solve(params, guess_x, guess_mu)
+        if not sol.ok or not np.all(np.isfinite(sol.mu)):
+            return self._fail(sol.status or "solver failed", sol.iterations, sol.solve_s * 1e3)
+        self._failures_in_row = 0
+        self._plan_x, self._plan_mu = sol.x, sol.mu
+        mu = np.clip(sol.mu[0], -self._mu_max, self._mu_max)
+        return NmpcOutput(mu, sol.x, True, Fallback.NONE, sol.status, sol.iterations, sol.solve_s * 1e3)
+
+    def _fail(self, status: str, iterations: int, solve_ms: float) -> NmpcOutput:
+        self._failures_in_row += 1
+        if self._failures_in_row == 1 and self._plan_mu is not None:
+            mu = np.clip(self._plan_mu[1], -self._mu_max, self._mu_max)
+            self._plan_x = np.vstack([self._plan_x[1:], self._plan_x[-1:]])
+            self._plan_mu = np.vstack([self._plan_mu[1:], self._plan_mu[-1:]])
+            return NmpcOutput(mu, self._plan_x, False, Fallback.SHIFTED, status, iterations, solve_ms)
+        self._plan_x = self._plan_mu = None
+        return NmpcOutput(np.zeros(NU), np.full((self.N + 1, NX), np.nan), False, Fallback.HOLD,
+                          status, iterations, solve_ms)

@@ -1,0 +1,146 @@
+"""The five controllers as one composition: NMPC + (optional) observer + (optional)
+adaptive law. They differ only in the disturbance the prediction holds and whether
+the adaptive correction is added:
+
+    nominal       d = 0 in the prediction,            mu = mu_c
+    adaptive      d = 0,                              mu = mu_c + mu_hat_u      (eq. 14-15)
+    mod           d = d_hat (held over the horizon),  mu = mu_c                 (eq. 36)
+    adaptive_mod  d = d_hat,                          mu = mu_c + mu_hat_u      (eq. 38)
+    oracle        d = d_true(t) over the horizon,     mu = mu_c                 (yardstick)
+
+In eq. (38) the observer's estimate is subtracted explicitly; here it enters the
+prediction (as in MOD-NMPC), so the NMPC subtracts it while respecting the bounds.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from offboard.config import ControllerConfig
+from offboard.controllers.nmpc import Fallback, Nmpc
+from offboard.controllers.ocp import OcpParams, OcpSpec
+from offboard.controllers.solvers import make_solver
+from offboard.estimators import AdaptiveLaw, MomentumObserver
+from offboard.frames import wrap_pi
+from offboard.model.forms import coriolis_C, inertia_M, kinematics_J, kinematics_J_dpsi
+from quadsim.reference import Reference
+from quadsim.spec import VehicleSpec
+
+
+class ControllerKind(enum.Enum):
+    NOMINAL = "nominal"
+    ADAPTIVE = "adaptive"
+    MOD = "mod"
+    ADAPTIVE_MOD = "adaptive_mod"
+    ORACLE = "oracle"
+
+    @property
+    def uses_observer(self) -> bool:
+        return self in (ControllerKind.MOD, ControllerKind.ADAPTIVE_MOD)
+
+    @property
+    def uses_adaptive(self) -> bool:
+        return self in (ControllerKind.ADAPTIVE, ControllerKind.ADAPTIVE_MOD)
+
+
+FLIGHT_CONTROLLERS = ("nominal", "adaptive", "mod", "adaptive_mod")
+ALL_CONTROLLERS = FLIGHT_CONTROLLERS + ("oracle",)
+
+
+@dataclass(frozen=True)
+class ControlStep:
+    """What one control period decided and why (all model frames)."""
+
+    mu: np.ndarray             # command to send (clamped, finite)
+    mu_nmpc: np.ndarray        # NMPC part mu_c
+    mu_adaptive: np.ndarray    # adaptive part mu_hat_u (zeros if unused)
+    d_hat_observer: np.ndarray
+    d_hat_adaptive: np.ndarray
+    xi_hat: np.ndarray
+    eta_ref: np.ndarray        # eta_d(t)
+    ok: bool
+    fallback: Fallback
+    status: str
+    iterations: int
+    solve_ms: float            # solver only
+    compute_ms: float          # estimators + feed-forward + solve
+
+
+class ControlStack:
+    def __init__(self, kind: ControllerKind, vehicle: VehicleSpec, config: ControllerConfig,
+                 reference: Reference, oracle_disturbance: Callable | None = None, solver=None):
+        self.kind = kind
+        self.config = config
+        self.reference = reference
+        self.dt = config.dt
+        self.N = config.horizon_steps
+        offset_ab = vehicle.offset_m[:2]
+        self._xi = np.asarray(vehicle.xi, float)
+        self._offset_ab = offset_ab
+        self._M = inertia_M(self._xi, offset_ab)
+        spec = OcpSpec(xi=vehicle.xi, offset_ab=offset_ab, horizon_steps=self.N, dt=self.dt,
+                       Q=config.Q, R=config.R, R_rate=config.R_rate,
+                       mu_max=config.mu_max, nu_max=config.nu_max)
+        self.nmpc = Nmpc(spec, solver if solver is not None else make_solver(config.solver, spec))
+        self.observer = MomentumObserver(vehicle.xi, offset_ab, config.K_o, self.dt) if kind.uses_observer else None
+        self.adaptive = AdaptiveLaw(vehicle.xi, offset_ab, config.adaptive, self.dt) if kind.uses_adaptive else None
+        if kind is ControllerKind.ORACLE and oracle_disturbance is None:
+            raise ValueError("the oracle controller needs the true disturbance")
+        self._oracle = oracle_disturbance
+        self._mu_max = np.asarray(config.mu_max, float)
+        self._offsets = np.arange(self.N + 1) * self.dt
+        self.reset()
+
+    def reset(self) -> None:
+        self.nmpc.reset()
+        if self.observer:
+            self.observer.reset()
+        if self.adaptive:
+            self.adaptive.reset()
+        self._mu_last = np.zeros(4)
+
+    def notify_sent(self, mu: np.ndarray) -> None:
+        """Tell the stack what was actually sent (e.g. zero while telemetry was stale)."""
+        self._mu_last = np.asarray(mu, float).copy()
+
+    def step(self, t: float, eta: np.ndarray, nu: np.ndarray) -> ControlStep:
+        start = time.perf_counter()
+        eta = np.asarray(eta, float)
+        nu = np.asarray(nu, float)
+        d_obs = self.observer.step(nu, self._mu_last) if self.observer else np.zeros(4)
+        ref = self.reference.sample(t + self._offsets)
+        if self.adaptive:
+            ad = self.adaptive.step(eta, nu, ref.eta[0], ref.eta_dot[0], ref.eta_ddot[0])
+            mu_adapt, d_adapt, xi_hat = ad.mu_hat_u, ad.d_hat, ad.xi_hat
+        else:
+            mu_adapt, d_adapt, xi_hat = np.zeros(4), np.zeros(4), np.zeros(0)
+        if self._oracle is not None and self.kind is ControllerKind.ORACLE:
+            d_pred = np.atleast_2d(self._oracle(t + self._offsets[:-1]))
+        else:
+            d_pred = np.tile(d_obs, (self.N, 1))
+        eta_ref = ref.eta.copy()
+        eta_ref[:, 3] = eta[3] + np.unwrap(wrap_pi(ref.eta[:, 3] - eta[3]))
+        mu_ff = (self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1]) - d_pred
+                 if self.config.cost == "feedforward" else np.zeros((self.N, 4)))
+        out = self.nmpc.step(OcpParams(np.concatenate([eta, nu]), eta_ref, mu_ff, d_pred, self._mu_last))
+        mu = out.mu + mu_adapt if out.fallback is Fallback.NONE else out.mu
+        mu = np.clip(np.nan_to_num(mu, nan=0.0, posinf=0.0, neginf=0.0), -self._mu_max, self._mu_max)
+        self._mu_last = mu.copy()
+        compute_ms = (time.perf_counter() - start) * 1e3
+        return ControlStep(mu, out.mu, mu_adapt, d_obs, d_adapt, xi_hat, ref.eta[0], out.ok, out.fallback,
+                           out.status, out.iterations, out.solve_ms, compute_ms)
+
+    def feedforward(self, psi_d: np.ndarray, eta_d_dot: np.ndarray, eta_d_ddot: np.ndarray) -> np.ndarray:
+        """mu_ff = M nu_d_dot + C(nu_d) nu_d: the command that makes the model follow eta_d."""
+        out = np.empty((len(psi_d), 4))
+        for k, psi in enumerate(psi_d):
+            J = kinematics_J(psi, self._offset_ab)
+            nu_d = np.linalg.solve(J, eta_d_dot[k])
+            nu_d_dot = np.linalg.solve(J, eta_d_ddot[k] - kinematics_J_dpsi(psi, self._offset_ab) @ nu_d * eta_d_dot[k, 3])
+            out[k] = self._M @ nu_d_dot + coriolis_C(self._xi, nu_d, self._offset_ab) @ nu_d
+        return out

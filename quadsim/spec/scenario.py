@@ -1,0 +1,188 @@
+"""The scenario file: reference, disturbance, duration, initial state and an optional
+[plant] override of xi (the truth may differ from what the controller believes)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from quadsim.disturbance import AXES, Disturbance
+from quadsim.reference import Reference, TangentYaw
+from quadsim.signals import MinJerkPath, Piecewise, Sine, SineSum, SignOf
+from quadsim.spec.reader import Section, SpecError, load_toml
+from quadsim.spec.vehicle import N_XI
+
+REFERENCE_KINDS = ("sinusoid", "hover", "lemniscate", "waypoints")
+DISTURBANCE_KINDS = ("constant", "sine", "piecewise", "sign")
+
+
+@dataclass(frozen=True)
+class PlantOverride:
+    """How the simulated truth departs from the vehicle file: xi replaced or scaled."""
+
+    xi: tuple[float, ...] | None = None
+    xi_scale: tuple[float, ...] | None = None
+
+    def apply(self, xi: tuple[float, ...]) -> tuple[float, ...]:
+        if self.xi is not None:
+            return self.xi
+        if self.xi_scale is not None:
+            return tuple(a * s for a, s in zip(xi, self.xi_scale))
+        return xi
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    name: str
+    description: str
+    duration_s: float
+    eta0: tuple[float, float, float, float]
+    nu0: tuple[float, float, float, float]
+    reference: Reference
+    disturbance: Disturbance
+    plant: PlantOverride
+    source: str
+
+
+def _sines(sec: Section, key: str) -> tuple[Sine, ...]:
+    return tuple(Sine(t.number("amplitude"), t.number("freq_rad_s"), t.number("phase_rad", 0.0))
+                 for t in _finished(sec.sections(key)))
+
+
+def _finished(sections: list[Section]):
+    for s in sections:
+        yield s
+        s.finish()
+
+
+def _sine_sum(sec: Section) -> SineSum:
+    out = SineSum(sec.number("offset", 0.0), _sines(sec, "terms"))
+    sec.finish()
+    return out
+
+
+def _parse_reference(sec: Section) -> Reference:
+    kind = sec.string("kind", choices=REFERENCE_KINDS)
+    if kind == "sinusoid":
+        axes = [_sine_sum(sec.section(a)) for a in ("x", "y", "z")]
+        yaw = _parse_yaw(sec.section("yaw", optional=True))
+        ref = Reference(*axes, yaw)
+    elif kind == "hover":
+        x, y, z = sec.vector("position_m", 3)
+        ref = Reference(SineSum(x), SineSum(y), SineSum(z), SineSum(sec.number("yaw_rad", 0.0)))
+    elif kind == "lemniscate":
+        cx, cy, cz = sec.vector("center_m", 3)
+        half = sec.number("half_width_m", positive=True)
+        w = 2 * math.pi / sec.number("period_s", positive=True)
+        ref = Reference(SineSum(cx, (Sine(half, w),)), SineSum(cy, (Sine(half / 2, 2 * w),)),
+                        SineSum(cz), _parse_yaw(sec.section("yaw", optional=True)))
+    else:
+        times = sec.vector("times_s")
+        if len(times) < 2 or any(b <= a for a, b in zip(times, times[1:])):
+            raise sec.error("times_s", "needs at least 2 strictly increasing times")
+        points = sec.raw("points")
+        if (not isinstance(points, list) or len(points) != len(times)
+                or not all(isinstance(p, list) and len(p) == 4 for p in points)):
+            raise sec.error("points", f"expected {len(times)} points of [x, y, z, yaw_rad]")
+        try:
+            arr = np.array(points, dtype=float)
+        except (TypeError, ValueError):
+            raise sec.error("points", "every point must hold 4 numbers") from None
+        if not np.all(np.isfinite(arr)):
+            raise sec.error("points", "must be finite")
+        arr[:, 3] = np.unwrap(arr[:, 3])
+        ref = Reference(*(MinJerkPath(times, tuple(arr[:, i])) for i in range(4)))
+    sec.finish()
+    return ref
+
+
+def _parse_yaw(sec: Section | None):
+    if sec is None:
+        return TangentYaw()
+    kind = sec.string("kind", "tangent", choices=("tangent", "constant", "sinusoid"))
+    if kind == "tangent":
+        yaw = TangentYaw(sec.number("offset_rad", 0.0))
+    elif kind == "constant":
+        yaw = SineSum(sec.number("value_rad"))
+    else:
+        yaw = SineSum(sec.number("offset", 0.0), _sines(sec, "terms"))
+    sec.finish()
+    return yaw
+
+
+def _parse_term(sec: Section):
+    kind = sec.string("kind", choices=DISTURBANCE_KINDS)
+    if kind == "constant":
+        term = SineSum(sec.number("value"))
+    elif kind == "sine":
+        term = Sine(sec.number("amplitude"), sec.number("freq_rad_s"), sec.number("phase_rad", 0.0))
+    elif kind == "piecewise":
+        breaks = sec.vector("breaks_s")
+        values = sec.vector("values")
+        if any(b <= a for a, b in zip(breaks, breaks[1:])):
+            raise sec.error("breaks_s", "must be strictly increasing")
+        if len(values) != len(breaks) + 1:
+            raise sec.error("values", f"expected len(breaks_s) + 1 = {len(breaks) + 1} values, got {len(values)}")
+        term = Piecewise(breaks, values)
+    else:
+        term = SignOf(sec.number("amplitude"), SineSum(sec.number("offset", 0.0), _sines(sec, "of")))
+    sec.finish()
+    return term
+
+
+def _parse_disturbance(sec: Section | None) -> Disturbance:
+    if sec is None:
+        return Disturbance()
+    terms = tuple(tuple(_parse_term(t) for t in sec.sections(axis)) for axis in AXES)
+    sec.finish()
+    return Disturbance(terms)
+
+
+def _parse_plant(sec: Section | None) -> PlantOverride:
+    if sec is None:
+        return PlantOverride()
+    given = [k for k in ("xi", "xi_scale", "xi_scale_seed") if sec.has(k)]
+    if len(given) > 1:
+        raise sec.error(given[1], f"give only one of xi, xi_scale, xi_scale_seed (got {', '.join(given)})")
+    override = PlantOverride()
+    if sec.has("xi"):
+        override = PlantOverride(xi=sec.vector("xi", N_XI))
+    elif sec.has("xi_scale"):
+        override = PlantOverride(xi_scale=sec.vector("xi_scale", N_XI, positive=True))
+    elif sec.has("xi_scale_seed"):
+        seed = sec.integer("xi_scale_seed", min=0)
+        lo, hi = sec.vector("xi_scale_range", 2, (0.7, 1.3), positive=True)
+        if hi < lo:
+            raise sec.error("xi_scale_range", "must be [low, high] with low <= high")
+        scale = np.random.default_rng(seed).uniform(lo, hi, N_XI)
+        override = PlantOverride(xi_scale=tuple(float(s) for s in scale))
+    sec.finish()
+    return override
+
+
+def load_scenario(path: str | Path) -> ScenarioSpec:
+    root = Section(path, load_toml(path))
+    initial = root.section("initial", optional=True)
+    eta0, nu0 = (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0)
+    if initial is not None:
+        eta0 = initial.vector("eta", 4, eta0)
+        nu0 = initial.vector("nu", 4, nu0)
+        initial.finish()
+    spec = ScenarioSpec(
+        name=root.string("name", Path(path).stem),
+        description=root.string("description", ""),
+        duration_s=root.number("duration_s", positive=True),
+        eta0=eta0, nu0=nu0,
+        reference=_parse_reference(root.section("reference")),
+        disturbance=_parse_disturbance(root.section("disturbance", optional=True)),
+        plant=_parse_plant(root.section("plant", optional=True)),
+        source=str(path),
+    )
+    root.finish()
+    return spec
+
+
+__all__ = ["ScenarioSpec", "PlantOverride", "load_scenario", "SpecError"]
