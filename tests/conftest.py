@@ -1,0 +1,104 @@
+"""Shared fixtures: free PX4-style instance numbers and managed child processes."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+CONFIG = REPO / "config"
+os.environ.setdefault("MAVLINK20", "1")
+
+# PX4 SITL port bases: instance I uses 14540+I (companion), 14580+I (vehicle offboard
+# link), 18570+I (vehicle GCS link).
+PORT_BASES = (14540, 14580, 18570)
+
+
+def _udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+_handed_out: set[int] = set()
+
+
+@pytest.fixture
+def free_instance():
+    """A PX4 instance number whose three UDP ports are free (distinct per call and per process)."""
+    start = 100 + (os.getpid() % 200) * 5
+
+    def pick() -> int:
+        for inst in range(start, start + 1000):
+            if inst in _handed_out:
+                continue
+            if all(_udp_free(base + inst) for base in PORT_BASES):
+                _handed_out.add(inst)
+                return inst
+        raise RuntimeError("no free instance")
+    return pick
+
+
+class Proc:
+    """A child process with captured output, killed at teardown."""
+
+    def __init__(self, args: list[str], cwd: Path, env: dict, log: Path):
+        self.args = args
+        self.log_path = log
+        self._log = log.open("wb")
+        self.popen = subprocess.Popen(args, cwd=cwd, env=env, stdout=self._log, stderr=subprocess.STDOUT)
+
+    def output(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def wait(self, timeout: float) -> int:
+        return self.popen.wait(timeout=timeout)
+
+    def stop(self, sig=None) -> None:
+        if self.popen.poll() is None:
+            self.popen.terminate() if sig is None else self.popen.send_signal(sig)
+            try:
+                self.popen.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+        self._log.close()
+
+
+@pytest.fixture
+def spawn(tmp_path):
+    """spawn("sitl_plant.cli", "--instance", "3") -> Proc running `python -m <module> args`."""
+    procs: list[Proc] = []
+    counter = iter(range(1000))
+
+    def _spawn(module: str, *args: str, env: dict | None = None) -> Proc:
+        full_env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+        full_env.update(env or {})
+        log = tmp_path / f"{module.replace('.', '_')}-{next(counter)}.log"
+        proc = Proc([sys.executable, "-m", module, *args], REPO, full_env, log)
+        procs.append(proc)
+        return proc
+
+    yield _spawn
+    for p in procs:
+        p.stop()
+
+
+def wait_for(predicate, timeout: float, interval: float = 0.05):
+    """Poll predicate() until truthy or timeout; returns its last value."""
+    deadline = time.monotonic() + timeout
+    value = predicate()
+    while not value and time.monotonic() < deadline:
+        time.sleep(interval)
+        value = predicate()
+    return value
