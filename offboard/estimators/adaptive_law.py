@@ -30,14 +30,15 @@ N_ADAPTIVE = 12   # [inertia (4), damping (4), bias (4)]
 @dataclass(frozen=True)
 class AdaptiveGains:
     Lambda: tuple[float, ...] = (0.2,) * 4
-    K_sigma: tuple[float, ...] = (2.0,) * 4
+    K_sigma: tuple[float, ...] = (1.0,) * 4
     gamma_inertia: tuple[float, ...] = (0.0,) * 4   # Gamma^-1 per group (adaptation rates)
     gamma_damping: tuple[float, ...] = (0.0,) * 4
-    gamma_bias: tuple[float, ...] = (1.0,) * 4
+    gamma_bias: tuple[float, ...] = (5.0,) * 4
     bound_inertia: float = 1.0      # |xi_hat| bounds of the projection, per group
     bound_damping: float = 2.0
     bound_bias: float = 10.0
     leakage: float = 0.0            # sigma-modification rate (1/s)
+    engage_error: tuple[float, ...] = (1.5, 1.5, 1.5, 3.2)   # |eta~| beyond which the law stands aside (m, rad)
 
     @property
     def rates(self) -> np.ndarray:
@@ -63,6 +64,7 @@ class AdaptiveLaw:
         self.gains = gains
         self.dt = float(dt)
         self._Lambda = np.asarray(gains.Lambda, float)
+        self._engage = np.asarray(gains.engage_error, float)
         self._K_sigma = np.asarray(gains.K_sigma, float)
         self._rates = gains.rates
         self._bounds = gains.bounds
@@ -86,16 +88,26 @@ class AdaptiveLaw:
         nu_r_dot = np.linalg.solve(J, w_dot - dJ @ nu_r * nu[3])
         return nu_r, nu_r_dot
 
+    def engagement(self, eta, eta_d) -> np.ndarray:
+        """Per-axis weight in [0, 1]: 1 near the reference, 0 beyond engage_error.
+
+        Far from the reference the NMPC is not the inverse dynamics the derivation assumes
+        (it closes the gap faster than Lambda asks), so the law would fight it and wind up."""
+        err = np.abs(np.asarray(eta_d, float) - eta)
+        err[3] = abs(wrap_pi(err[3]))
+        return np.clip((self._engage - err) / (0.5 * self._engage), 0.0, 1.0)
+
     def step(self, eta, nu, eta_d, eta_d_dot, eta_d_ddot) -> AdaptiveOutput:
         eta = np.asarray(eta, float)
         nu = np.asarray(nu, float)
         nu_r, nu_r_dot = self.reference_velocity(eta, nu, eta_d, eta_d_dot, eta_d_ddot)
         sigma = nu_r - nu
+        gate = self.engagement(eta, eta_d)
         Y = self.regressor(nu_r_dot, nu_r)
-        accel = Y @ self.xi_hat + self._K_sigma * sigma
+        accel = Y @ self.xi_hat + gate * self._K_sigma * sigma
         mu_hat_u = self.M @ accel
         d_hat = -self.M @ (Y @ self.xi_hat)
         if np.all(np.isfinite(sigma)):
-            xi_dot = self._rates * (Y.T @ sigma) - self.gains.leakage * self.xi_hat
+            xi_dot = self._rates * (Y.T @ (gate * sigma)) - self.gains.leakage * self.xi_hat
             self.xi_hat = np.clip(self.xi_hat + self.dt * xi_dot, -self._bounds, self._bounds)
         return AdaptiveOutput(mu_hat_u, sigma, self.xi_hat.copy(), d_hat)
