@@ -9,8 +9,9 @@ The compensation and the update are
     mu_hat_u = M (Y_u xi_hat + K_sigma sigma)        (eqs. 16/25, with K_r = M K_sigma)
     xi_hat_dot = Gamma^-1 Y_u^T sigma                 (eq. 26)
 
-for which V = 1/2 sigma' sigma + 1/2 xi~' Gamma xi~ gives
-V_dot = -sigma' (M^-1 C + K_sigma) sigma <= 0 when K_sigma dominates sym(M^-1 C).
+for which V = 1/2 sigma' P sigma + 1/2 xi~' Gamma P_xi xi~ (P diagonal) gives
+V_dot = -sigma' P (M^-1 C + K_sigma) sigma <= 0 when that matrix's symmetric part is
+positive definite for some diagonal P (docs/derivation.md, section 3).
 Discretised by forward Euler at the control period, with optional leakage and a box
 projection so noise or unmodeled lag cannot make the parameters drift.
 """

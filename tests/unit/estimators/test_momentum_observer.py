@@ -1,0 +1,62 @@
+"""Momentum observer: first-order response with time constant 1/K_o to the applied disturbance."""
+
+import numpy as np
+import pytest
+
+from offboard.estimators import MomentumObserver
+from offboard.model import DisturbedPlant
+from quadsim.spec.vehicle import M100_XI
+
+DT = 1 / 30
+
+
+def _fly(observer, plant, mu_fn, d_fn, seconds):
+    x = np.zeros(8)
+    mu_prev = np.zeros(4)
+    est, ts = [], []
+    for k in range(int(seconds / DT)):
+        t = k * DT
+        est.append(observer.step(x[4:], mu_prev))
+        ts.append(t)
+        mu = mu_fn(t, x)
+        x = plant.step(x, mu, t, DT, d_fn)
+        mu_prev = mu
+    return np.array(ts), np.array(est)
+
+
+@pytest.mark.parametrize("K_o", [3.0, 6.0, 12.0])
+def test_step_response_is_first_order_with_time_constant_1_over_Ko(K_o):
+    plant = DisturbedPlant(M100_XI)
+    obs = MomentumObserver(M100_XI, (0, 0), [K_o] * 4, DT)
+    step = np.array([1.0, -0.6, 0.8, 0.4])
+    t_step = 1.0
+    ts, est = _fly(obs, plant, lambda t, x: np.array([0.3, 0.0, 0.1, 0.05]),
+                   lambda t: step * (np.asarray(t) >= t_step)[..., None] if np.ndim(t) else step * (t >= t_step), 4.0)
+    # Time to reach 63.2 % of the step, per axis, interpolated between samples.
+    for axis in range(4):
+        frac = est[:, axis] / step[axis]
+        after = ts > t_step
+        i = np.argmax(after & (frac >= 1 - np.exp(-1)))
+        t63 = ts[i - 1] + (1 - np.exp(-1) - frac[i - 1]) / (frac[i] - frac[i - 1]) * DT
+        # exact discretisation: at t_step + n dt the estimate is 1 - exp(-K_o n dt) of the step;
+        # linear interpolation between samples costs ~1 %; the issue allows 10 %
+        tau = t63 - t_step
+        assert tau == pytest.approx(1 / K_o, rel=0.10), (axis, tau)
+        np.testing.assert_allclose(est[-1, axis], step[axis], rtol=1e-3)
+
+
+def test_observer_is_exact_for_constant_disturbance_while_moving_and_yawing():
+    plant = DisturbedPlant(M100_XI)
+    obs = MomentumObserver(M100_XI, (0, 0), [6.0] * 4, DT)
+    d = np.array([0.5, -1.0, 0.7, 0.3])
+    _, est = _fly(obs, plant, lambda t, x: np.array([1.0, 0.5 * np.sin(t), 0.2, 0.8 * np.cos(0.5 * t)]),
+                  lambda t: d, 6.0)
+    # trapezoidal C nu over a period: small error while yawing (omega couples the axes)
+    np.testing.assert_allclose(est[-1], d, atol=5e-3)
+
+
+def test_non_finite_measurement_is_ignored():
+    obs = MomentumObserver(M100_XI, (0, 0), [6.0] * 4, DT)
+    obs.step(np.zeros(4), np.zeros(4))
+    obs.step(np.array([np.nan, 0, 0, 0]), np.zeros(4))
+    assert np.all(np.isfinite(obs.d_hat))
