@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from offboard.estimators.adaptive_law import AdaptiveGains
+from quadsim.autopilot import ResponseSpec
 from quadsim.spec import Section, SpecError, VehicleSpec, load_toml, parse_vehicle
 
 COSTS = ("feedforward", "paper")
@@ -25,7 +26,13 @@ class ControllerConfig:
     nu_max: tuple[float, ...] = (5.0, 5.0, 5.0, 3.0)
     solver: str = "ipopt"
     K_o: tuple[float, ...] = (6.0,) * 4
+    # the observer's bandwidth is capped at observer_delay_margin / dead time per axis
+    observer_delay_margin: float = 0.5
     adaptive: AdaptiveGains = field(default_factory=AdaptiveGains)
+    # what the controller believes of the autopilot's response; None: the vehicle file's
+    prediction: ResponseSpec | None = None
+    # |d mu / dt| per axis; None: derived from the autopilot's acceleration limit (inf if none)
+    mu_rate_max: tuple[float, ...] | None = None
 
     @property
     def dt(self) -> float:
@@ -55,11 +62,18 @@ def parse_controller(sec: Section) -> ControllerConfig:
         nu_max=_vec4(sec, "nu_max", d.nu_max, positive=True),
         solver=sec.string("solver", d.solver),
         K_o=d.K_o, adaptive=d.adaptive,
+        mu_rate_max=sec.vector("mu_rate_max", 4, positive=True) if sec.has("mu_rate_max") else None,
     )
     obs = sec.section("observer", optional=True)
     if obs is not None:
-        cfg = replace(cfg, K_o=_vec4(obs, "K_o", d.K_o, positive=True))
+        cfg = replace(cfg, K_o=_vec4(obs, "K_o", d.K_o, positive=True),
+                      observer_delay_margin=obs.number("delay_margin", d.observer_delay_margin, positive=True))
         obs.finish()
+    pred = sec.section("prediction", optional=True)
+    if pred is not None:
+        cfg = replace(cfg, prediction=ResponseSpec(dead_time_s=_vec4(pred, "dead_time_s", (0.0,) * 4, min=0, max=5),
+                                                   lag_s=_vec4(pred, "lag_s", (0.0,) * 4, min=0, max=10)))
+        pred.finish()
     ad = sec.section("adaptive", optional=True)
     if ad is not None:
         g = AdaptiveGains()
@@ -85,7 +99,6 @@ def load_config(path: str | Path | None = None) -> OffboardConfig:
     vehicle = parse_vehicle(root)
     ctrl_sec = root.section("controller", optional=True)
     controller = parse_controller(ctrl_sec) if ctrl_sec is not None else ControllerConfig()
-    root.ignore("home", "sensor_noise")
     root.finish()
     return OffboardConfig(vehicle, controller, str(path))
 

@@ -41,6 +41,10 @@ class Nmpc:
         self._plan_mu: np.ndarray | None = None
         self._failures_in_row = 0
 
+    def planned_inputs(self) -> np.ndarray | None:
+        """The last plan's inputs (N, 4); index 0 was sent last period."""
+        return None if self._plan_mu is None else self._plan_mu.copy()
+
     def _guess(self, x0: np.ndarray):
         if self._plan_x is None:
             return np.tile(x0, (self.N + 1, 1)), np.zeros((self.N, NU))

@@ -22,6 +22,7 @@ from typing import Callable
 import numpy as np
 
 from offboard.config import ControllerConfig
+from offboard.controllers.delay import DelayCompensator, command_rate_limit
 from offboard.controllers.nmpc import Fallback, Nmpc
 from offboard.controllers.ocp import OcpParams, OcpSpec
 from offboard.controllers.solvers import make_solver
@@ -87,12 +88,18 @@ class ControlStack:
                        Q=config.Q, R=config.R, R_rate=config.R_rate,
                        mu_max=config.mu_max, nu_max=config.nu_max)
         self.nmpc = Nmpc(spec, solver if solver is not None else make_solver(config.solver, spec))
-        self.observer = MomentumObserver(vehicle.xi, offset_ab, config.K_o, self.dt) if kind.uses_observer else None
+        belief = config.prediction if config.prediction is not None else vehicle.response
+        self.delay = DelayCompensator(vehicle.xi, offset_ab, belief, self.dt)
+        K_o = np.asarray(config.K_o, float)
+        dead = np.asarray(belief.dead_time_s) + np.asarray(belief.lag_s)
+        K_o = np.where(dead > 0, np.minimum(K_o, config.observer_delay_margin / np.maximum(dead, 1e-9)), K_o)
+        self.observer = MomentumObserver(vehicle.xi, offset_ab, K_o, self.dt) if kind.uses_observer else None
         self.adaptive = AdaptiveLaw(vehicle.xi, offset_ab, config.adaptive, self.dt) if kind.uses_adaptive else None
         if kind is ControllerKind.ORACLE and oracle_disturbance is None:
             raise ValueError("the oracle controller needs the true disturbance")
         self._oracle = oracle_disturbance
         self._mu_max = np.asarray(config.mu_max, float)
+        self._mu_rate = command_rate_limit(vehicle.xi, vehicle.response, config.mu_rate_max)
         self._offsets = np.arange(self.N + 1) * self.dt
         self.reset()
 
@@ -102,7 +109,9 @@ class ControlStack:
             self.observer.reset()
         if self.adaptive:
             self.adaptive.reset()
+        self.delay.reset()
         self._mu_last = np.zeros(4)
+        self._started = False
 
     def notify_sent(self, mu: np.ndarray) -> None:
         """Tell the stack what was actually sent (e.g. zero while telemetry was stale)."""
@@ -112,24 +121,37 @@ class ControlStack:
         start = time.perf_counter()
         eta = np.asarray(eta, float)
         nu = np.asarray(nu, float)
-        d_obs = self.observer.step(nu, self._mu_last) if self.observer else np.zeros(4)
-        ref = self.reference.sample(t + self._offsets)
+        if self._started:
+            self.delay.record_sent(t - self.dt, self._mu_last)
+        self._started = True
+        mu_acted = self.delay.applied(t) if self.delay.active else self._mu_last
+        d_obs = self.observer.step(nu, mu_acted) if self.observer else np.zeros(4)
+        # plan from where the vehicle will be when this command starts to act
+        t0 = t + self.delay.horizon_shift_s
+        x0 = np.concatenate([eta, nu])
+        if self.delay.active:
+            planned = self.nmpc.planned_inputs()
+            x0 = self.delay.predict(x0, t, d_obs, planned)
+        ref = self.reference.sample(t0 + self._offsets)
         if self.adaptive:
             ad = self.adaptive.step(eta, nu, ref.eta[0], ref.eta_dot[0], ref.eta_ddot[0])
             mu_adapt, d_adapt, xi_hat = ad.mu_hat_u, ad.d_hat, ad.xi_hat
         else:
             mu_adapt, d_adapt, xi_hat = np.zeros(4), np.zeros(4), np.zeros(0)
         if self._oracle is not None and self.kind is ControllerKind.ORACLE:
-            d_pred = np.atleast_2d(self._oracle(t + self._offsets[:-1]))
+            d_pred = np.atleast_2d(self._oracle(t0 + self._offsets[:-1]))
         else:
             d_pred = np.tile(d_obs, (self.N, 1))
         eta_ref = ref.eta.copy()
-        eta_ref[:, 3] = eta[3] + np.unwrap(wrap_pi(ref.eta[:, 3] - eta[3]))
+        eta_ref[:, 3] = x0[3] + np.unwrap(wrap_pi(ref.eta[:, 3] - x0[3]))
         mu_ff = (self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1]) - d_pred
                  if self.config.cost == "feedforward" else np.zeros((self.N, 4)))
-        out = self.nmpc.step(OcpParams(np.concatenate([eta, nu]), eta_ref, mu_ff, d_pred, self._mu_last))
+        out = self.nmpc.step(OcpParams(x0, eta_ref, mu_ff, d_pred, self._mu_last))
         mu = out.mu + mu_adapt if out.fallback is Fallback.NONE else out.mu
-        mu = np.clip(np.nan_to_num(mu, nan=0.0, posinf=0.0, neginf=0.0), -self._mu_max, self._mu_max)
+        mu = np.nan_to_num(mu, nan=0.0, posinf=0.0, neginf=0.0)
+        step_max = self._mu_rate * self.dt      # what the autopilot can follow
+        mu = np.clip(mu, self._mu_last - step_max, self._mu_last + step_max)
+        mu = np.clip(mu, -self._mu_max, self._mu_max)
         self._mu_last = mu.copy()
         compute_ms = (time.perf_counter() - start) * 1e3
         return ControlStep(mu, out.mu, mu_adapt, d_obs, d_adapt, xi_hat, ref.eta[0], out.ok, out.fallback,

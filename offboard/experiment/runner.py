@@ -25,7 +25,8 @@ def run_closed_loop(kind: ControllerKind, config: OffboardConfig, scenario: Scen
     ctrl = config.controller
     dt = ctrl.dt
     plant_xi = scenario.plant.apply(config.vehicle.xi)
-    plant = DisturbedPlant(plant_xi, config.vehicle.offset_m[:2])
+    response = scenario.plant.response if scenario.plant.response is not None else config.vehicle.response
+    plant = DisturbedPlant(plant_xi, config.vehicle.offset_m[:2], response)
     disturbance = scenario.disturbance.value
     stack = ControlStack(kind, config.vehicle, ctrl, scenario.reference,
                          oracle_disturbance=disturbance, solver=solver)

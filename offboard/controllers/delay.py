@@ -1,0 +1,85 @@
+"""Dead-time awareness for a real autopilot (issue 9): what the vehicle will do before
+our next command can act.
+
+A command sent now acts on axis i only after the autopilot's dead time tau_i (plus its
+lag, folded into the dead time as first-order-plus-dead-time). The commands already sent
+but not yet acting are known: `predict()` rolls the measured state forward over
+max(tau) with them (a Smith predictor), and the NMPC plans from that predicted state.
+`applied()` gives the observer the command that actually acted over the last period.
+"""
+
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+
+from offboard.model.plant import DisturbedPlant
+from quadsim.autopilot import ResponseSpec, VelocityLoop
+
+
+class DelayCompensator:
+    def __init__(self, xi, offset_ab, belief: ResponseSpec, dt: float):
+        self.dt = dt
+        self.belief = belief
+        effective = np.asarray(belief.dead_time_s) + np.asarray(belief.lag_s)
+        self.delay_steps = np.rint(effective / dt).astype(int)          # per axis
+        self.max_steps = int(self.delay_steps.max())
+        self._model = DisturbedPlant(xi, offset_ab)                      # the NMPC's own model
+        self._loop_spec = ResponseSpec(belief.dead_time_s, belief.lag_s)  # no limits: what we know
+        self.reset()
+
+    @property
+    def active(self) -> bool:
+        return self.max_steps > 0 or any(self.belief.lag_s)
+
+    @property
+    def horizon_shift_s(self) -> float:
+        return self.max_steps * self.dt
+
+    def reset(self) -> None:
+        self._sent: collections.deque = collections.deque(maxlen=max(self.max_steps, 1) + 1)
+        self._loop = VelocityLoop(self._loop_spec)
+
+    def record_sent(self, t: float, mu: np.ndarray) -> None:
+        mu = np.asarray(mu, float).copy()
+        self._sent.append(mu)
+        self._loop.push(t, mu)
+
+    def applied(self, t_now: float) -> np.ndarray:
+        """Mean command acting over [t_now - dt, t_now] per axis, after dead time and lag."""
+        samples = 4
+        h = self.dt / samples
+        acc = np.zeros(4)
+        for j in range(samples):
+            acc += self._loop.effective(t_now - self.dt + (j + 0.5) * h, h)
+        return acc / samples
+
+    def acting_input(self, j: int, planned: np.ndarray | None) -> np.ndarray:
+        """Command acting during step j ahead (0 = now), per axis: already sent, or planned."""
+        out = np.zeros(4)
+        for axis, n in enumerate(self.delay_steps):
+            back = n - j                       # how many steps ago it was sent
+            if back >= 1:
+                out[axis] = self._sent[-back][axis] if back <= len(self._sent) else 0.0
+            elif planned is not None:
+                out[axis] = planned[min(1 - back, len(planned) - 1), axis]
+            elif self._sent:
+                out[axis] = self._sent[-1][axis]
+        return out
+
+    def predict(self, x: np.ndarray, t: float, d_pred: np.ndarray, planned: np.ndarray | None) -> np.ndarray:
+        """State at t + max_steps*dt under the commands already sent (RK4, the NMPC's model)."""
+        for j in range(self.max_steps):
+            x = self._model.step(x, self.acting_input(j, planned), t + j * self.dt, self.dt,
+                                 lambda _t: d_pred, substeps=1)
+        return x
+
+
+def command_rate_limit(vehicle_xi, response: ResponseSpec, explicit) -> np.ndarray:
+    """|d mu/dt| bound per axis: explicit if given, else what the autopilot's acceleration
+    limit can follow (velocity ~ mu / C_ii at steady state, so mu_rate = a_max * C_ii)."""
+    if explicit is not None:
+        return np.asarray(explicit, float)
+    c_diag = np.abs(np.asarray([vehicle_xi[9], vehicle_xi[13], vehicle_xi[15], vehicle_xi[18]], float))
+    return np.asarray(response.accel_max, float) * c_diag
