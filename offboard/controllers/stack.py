@@ -134,7 +134,8 @@ class ControlStack:
             x0 = self.delay.predict(x0, t, d_obs, planned)
         ref = self.reference.sample(t0 + self._offsets)
         if self.adaptive:
-            ad = self.adaptive.step(eta, nu, ref.eta[0], ref.eta_dot[0], ref.eta_ddot[0])
+            # on the predicted state: its sigma feedback then acts when it is due, not tau late
+            ad = self.adaptive.step(x0[:4], x0[4:], ref.eta[0], ref.eta_dot[0], ref.eta_ddot[0])
             mu_adapt, d_adapt, xi_hat = ad.mu_hat_u, ad.d_hat, ad.xi_hat
         else:
             mu_adapt, d_adapt, xi_hat = np.zeros(4), np.zeros(4), np.zeros(0)

@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
+from quadsim.autopilot import ResponseSpec
 from quadsim.disturbance import AXES, Disturbance
 from quadsim.reference import Reference, TangentYaw
 from quadsim.signals import MinJerkPath, Piecewise, Sine, SineSum, SignOf
 from quadsim.spec.reader import Section, SpecError, load_toml
-from quadsim.spec.vehicle import N_XI
+from quadsim.spec.vehicle import N_XI, parse_response
 
 REFERENCE_KINDS = ("sinusoid", "hover", "lemniscate", "waypoints")
 DISTURBANCE_KINDS = ("constant", "sine", "piecewise", "sign")
@@ -25,6 +26,7 @@ class PlantOverride:
 
     xi: tuple[float, ...] | None = None
     xi_scale: tuple[float, ...] | None = None
+    response: ResponseSpec | None = None      # [plant.autopilot_response] replaces the vehicle's
 
     def apply(self, xi: tuple[float, ...]) -> tuple[float, ...]:
         if self.xi is not None:
@@ -144,21 +146,23 @@ def _parse_disturbance(sec: Section | None) -> Disturbance:
 def _parse_plant(sec: Section | None) -> PlantOverride:
     if sec is None:
         return PlantOverride()
+    resp_sec = sec.section("autopilot_response", optional=True)
+    response = parse_response(resp_sec) if resp_sec is not None else None
     given = [k for k in ("xi", "xi_scale", "xi_scale_seed") if sec.has(k)]
     if len(given) > 1:
         raise sec.error(given[1], f"give only one of xi, xi_scale, xi_scale_seed (got {', '.join(given)})")
-    override = PlantOverride()
+    override = PlantOverride(response=response)
     if sec.has("xi"):
-        override = PlantOverride(xi=sec.vector("xi", N_XI))
+        override = PlantOverride(xi=sec.vector("xi", N_XI), response=response)
     elif sec.has("xi_scale"):
-        override = PlantOverride(xi_scale=sec.vector("xi_scale", N_XI, positive=True))
+        override = PlantOverride(xi_scale=sec.vector("xi_scale", N_XI, positive=True), response=response)
     elif sec.has("xi_scale_seed"):
         seed = sec.integer("xi_scale_seed", min=0)
         lo, hi = sec.vector("xi_scale_range", 2, (0.7, 1.3), positive=True)
         if hi < lo:
             raise sec.error("xi_scale_range", "must be [low, high] with low <= high")
         scale = np.random.default_rng(seed).uniform(lo, hi, N_XI)
-        override = PlantOverride(xi_scale=tuple(float(s) for s in scale))
+        override = PlantOverride(xi_scale=tuple(float(s) for s in scale), response=response)
     sec.finish()
     return override
 

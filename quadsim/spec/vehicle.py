@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from quadsim.autopilot import ResponseSpec
 from quadsim.spec.reader import Section, load_toml
 
 N_XI = 19
@@ -44,6 +45,7 @@ class VehicleSpec:
     offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)   # (a, b, c) of eq. (1)
     home: Home = field(default_factory=Home)
     sensor_noise: SensorNoise = field(default_factory=SensorNoise)
+    response: ResponseSpec = field(default_factory=ResponseSpec)   # [autopilot_response]
     source: str = "<defaults>"
 
     def with_xi(self, xi) -> "VehicleSpec":
@@ -75,7 +77,23 @@ def parse_vehicle(root: Section) -> VehicleSpec:
             noise.number("position_m", 0.0, min=0), noise.number("velocity_m_s", 0.0, min=0),
             noise.number("yaw_rad", 0.0, min=0), noise.number("yaw_rate_rad_s", 0.0, min=0)))
         noise.finish()
+    resp = root.section("autopilot_response", optional=True)
+    if resp is not None:
+        spec = replace(spec, response=parse_response(resp))
     return spec
+
+
+def parse_response(sec: Section) -> ResponseSpec:
+    """[autopilot_response]: dead_time_s, lag_s, accel_max, jerk_max (4 each; limits may be omitted)."""
+    inf4 = (float("inf"),) * 4
+    out = ResponseSpec(
+        dead_time_s=sec.vector("dead_time_s", 4, (0.0,) * 4, min=0, max=5),
+        lag_s=sec.vector("lag_s", 4, (0.0,) * 4, min=0, max=10),
+        accel_max=sec.vector("accel_max", 4, positive=True) if sec.has("accel_max") else inf4,
+        jerk_max=sec.vector("jerk_max", 4, positive=True) if sec.has("jerk_max") else inf4,
+    )
+    sec.finish()
+    return out
 
 
 def load_vehicle(path: str | Path) -> VehicleSpec:
