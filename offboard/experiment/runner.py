@@ -18,6 +18,7 @@ from quadsim.spec import ScenarioSpec
 class RunSettings:
     duration_s: float | None = None   # None: the scenario's duration
     plant_substeps: int = 10          # RK4 sub-steps per control period (300 Hz at 30 Hz)
+    seed: int = 0                     # for the vehicle's [sensor_noise]
 
 
 def run_closed_loop(kind: ControllerKind, config: OffboardConfig, scenario: ScenarioSpec,
@@ -34,11 +35,15 @@ def run_closed_loop(kind: ControllerKind, config: OffboardConfig, scenario: Scen
     steps = int(round(duration / dt))
     trace = Trace(kind.value, dt)
     x = np.concatenate([scenario.eta0, scenario.nu0]).astype(float)
+    noise = config.vehicle.sensor_noise
+    sigma = np.array([noise.position_m] * 3 + [noise.yaw_rad] + [noise.velocity_m_s] * 3 + [noise.yaw_rate_rad_s])
+    rng = np.random.default_rng(settings.seed)
     for k in range(steps):
         t = k * dt
+        measured = x + sigma * rng.standard_normal(8) if noise.enabled else x
         start = time.perf_counter()
-        out = stack.step(t, x[:4], x[4:])
+        out = stack.step(t, measured[:4], measured[4:])
         step_ms = (time.perf_counter() - start) * 1e3
-        trace.append(t, x[:4], x[4:], out, disturbance(t), step_ms)
+        trace.append(t, x[:4], x[4:], out, disturbance(t), step_ms)   # the truth
         x = plant.step(x, out.mu, t, dt, disturbance, settings.plant_substeps)
     return trace

@@ -19,6 +19,8 @@ MU = ("mu_x", "mu_y", "mu_z", "mu_yaw")
 COLUMNS = {
     "eta": AXES, "nu": VEL, "eta_ref": AXES, "mu": MU, "mu_nmpc": MU, "mu_adaptive": MU,
     "d_true": MU, "d_hat_observer": MU, "d_hat_adaptive": MU,
+    # adaptive parameters [inertia x y z yaw, damping x y z yaw, bias x y z yaw]; NaN when unused
+    "xi_hat": tuple(f"{g}_{a}" for g in ("inertia", "damping", "bias") for a in ("x", "y", "z", "yaw")),
 }
 SCALARS = ("t", "solve_ms", "step_ms", "iterations", "ok", "fallback")
 
@@ -38,6 +40,8 @@ class Trace:
         r["eta_ref"].append(np.asarray(step.eta_ref, float).copy())
         for key in ("mu", "mu_nmpc", "mu_adaptive", "d_hat_observer", "d_hat_adaptive"):
             r[key].append(np.asarray(getattr(step, key), float).copy())
+        xi_hat = np.asarray(getattr(step, "xi_hat", ()), float)
+        r["xi_hat"].append(xi_hat.copy() if xi_hat.size == 12 else np.full(12, np.nan))
         r["d_true"].append(np.full(4, np.nan) if d_true is None else np.asarray(d_true, float).copy())
         r["solve_ms"].append(float(step.solve_ms))
         r["step_ms"].append(float(step_ms))
