@@ -27,7 +27,7 @@ class ControllerConfig:
     solver: str = "ipopt"
     K_o: tuple[float, ...] = (6.0,) * 4
     # the observer's bandwidth is capped at observer_delay_margin / dead time per axis
-    observer_delay_margin: float = 0.5
+    observer_delay_margin: float = 1.0
     adaptive: AdaptiveGains = field(default_factory=AdaptiveGains)
     # what the controller believes of the autopilot's response; None: the vehicle file's
     prediction: ResponseSpec | None = None

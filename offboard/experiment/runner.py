@@ -35,7 +35,7 @@ def run_closed_loop(kind: ControllerKind, config: OffboardConfig, scenario: Scen
     steps = int(round(duration / dt))
     trace = Trace(kind.value, dt)
     x = np.concatenate([scenario.eta0, scenario.nu0]).astype(float)
-    noise = config.vehicle.sensor_noise
+    noise = scenario.plant.sensor_noise if scenario.plant.sensor_noise is not None else config.vehicle.sensor_noise
     sigma = np.array([noise.position_m] * 3 + [noise.yaw_rad] + [noise.velocity_m_s] * 3 + [noise.yaw_rate_rad_s])
     rng = np.random.default_rng(settings.seed)
     for k in range(steps):

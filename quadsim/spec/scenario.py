@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +14,7 @@ from quadsim.disturbance import AXES, Disturbance
 from quadsim.reference import Reference, TangentYaw
 from quadsim.signals import MinJerkPath, Piecewise, Sine, SineSum, SignOf
 from quadsim.spec.reader import Section, SpecError, load_toml
-from quadsim.spec.vehicle import N_XI, parse_response
+from quadsim.spec.vehicle import N_XI, SensorNoise, parse_noise, parse_response
 
 REFERENCE_KINDS = ("sinusoid", "hover", "lemniscate", "waypoints")
 DISTURBANCE_KINDS = ("constant", "sine", "piecewise", "sign")
@@ -27,6 +27,7 @@ class PlantOverride:
     xi: tuple[float, ...] | None = None
     xi_scale: tuple[float, ...] | None = None
     response: ResponseSpec | None = None      # [plant.autopilot_response] replaces the vehicle's
+    sensor_noise: SensorNoise | None = None   # [plant.sensor_noise] replaces the vehicle's
 
     def apply(self, xi: tuple[float, ...]) -> tuple[float, ...]:
         if self.xi is not None:
@@ -148,6 +149,8 @@ def _parse_plant(sec: Section | None) -> PlantOverride:
         return PlantOverride()
     resp_sec = sec.section("autopilot_response", optional=True)
     response = parse_response(resp_sec) if resp_sec is not None else None
+    noise_sec = sec.section("sensor_noise", optional=True)
+    noise = parse_noise(noise_sec) if noise_sec is not None else None
     given = [k for k in ("xi", "xi_scale", "xi_scale_seed") if sec.has(k)]
     if len(given) > 1:
         raise sec.error(given[1], f"give only one of xi, xi_scale, xi_scale_seed (got {', '.join(given)})")
@@ -164,7 +167,7 @@ def _parse_plant(sec: Section | None) -> PlantOverride:
         scale = np.random.default_rng(seed).uniform(lo, hi, N_XI)
         override = PlantOverride(xi_scale=tuple(float(s) for s in scale), response=response)
     sec.finish()
-    return override
+    return replace(override, sensor_noise=noise)
 
 
 def load_scenario(path: str | Path) -> ScenarioSpec:

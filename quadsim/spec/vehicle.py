@@ -73,14 +73,19 @@ def parse_vehicle(root: Section) -> VehicleSpec:
         home.finish()
     noise = root.section("sensor_noise", optional=True)
     if noise is not None:
-        spec = replace(spec, sensor_noise=SensorNoise(
-            noise.number("position_m", 0.0, min=0), noise.number("velocity_m_s", 0.0, min=0),
-            noise.number("yaw_rad", 0.0, min=0), noise.number("yaw_rate_rad_s", 0.0, min=0)))
-        noise.finish()
+        spec = replace(spec, sensor_noise=parse_noise(noise))
     resp = root.section("autopilot_response", optional=True)
     if resp is not None:
         spec = replace(spec, response=parse_response(resp))
     return spec
+
+
+def parse_noise(sec: Section) -> SensorNoise:
+    """[sensor_noise]: standard deviations of what the vehicle reports."""
+    out = SensorNoise(sec.number("position_m", 0.0, min=0), sec.number("velocity_m_s", 0.0, min=0),
+                      sec.number("yaw_rad", 0.0, min=0), sec.number("yaw_rate_rad_s", 0.0, min=0))
+    sec.finish()
+    return out
 
 
 def parse_response(sec: Section) -> ResponseSpec:
