@@ -1,0 +1,134 @@
+"""`sitl-plant`: run the simulated vehicle (also `python -m sitl_plant.cli`)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+from quadsim.spec import SpecError, load_scenario, load_vehicle
+from sitl_plant.endpoint import TcpServerLink, UdpLink
+from sitl_plant.loop import LoopConfig, SimLoop, WallClock
+from sitl_plant.modes import Options, Persona, Vehicle
+from sitl_plant.physics import Params, Plant
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT_CONFIG = REPO / "config" / "m100.toml"
+DEFAULT_SCENARIO = REPO / "config" / "scenarios" / "paper.toml"
+
+
+def _hostport(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit() or not (0 < int(port) < 65536):
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return host or "127.0.0.1", int(port)
+
+
+def _positive(text: str) -> float:
+    v = float(text)
+    if not v > 0:
+        raise argparse.ArgumentTypeError("must be > 0")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="sitl-plant", description=(
+        "PX4-like (or ArduPilot-like) simulated quadrotor over MAVLink 2 / UDP: the paper's "
+        "eq. (40) model with the scenario's disturbance."))
+    ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle file ([vehicle], [home], [sensor_noise])")
+    ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO,
+                    help="scenario file: disturbance, spawn x/y/yaw (on the ground), [plant] xi override")
+    ap.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    ap.add_argument("--instance", type=int, default=0, help="PX4 instance I: ports 14580+I -> 14540+I, 18570+I")
+    ap.add_argument("--speedup", type=_positive, default=1.0, help="simulation time runs S x wall time")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    ap.add_argument("--bind", default="0.0.0.0", help="address the UDP/TCP sockets bind to")
+    ap.add_argument("--gcs-target", type=_hostport, default=("127.0.0.1", 14550), help="GCS link target HOST:PORT")
+    ap.add_argument("--offboard-target", type=_hostport, default=None,
+                    help="offboard link target before a peer speaks (default 127.0.0.1:14540+I)")
+    ap.add_argument("--tcp-port", type=int, default=None,
+                    help="ArduPilot persona: TCP server port (default 5760+10*I; 0 disables)")
+    ap.add_argument("--offboard-timeout", type=_positive, default=1.0, help="offboard loss after S s (COM_OF_LOSS_T)")
+    ap.add_argument("--failsafe", choices=("hold", "land"), default="hold", help="action on offboard loss")
+    ap.add_argument("--guided-timeout", type=_positive, default=3.0, help="ArduPilot GUID_TIMEOUT (s)")
+    ap.add_argument("--disturbance-clock", choices=("airborne", "boot"), default="airborne",
+                    help="d(t) uses t since first airborne after arming (default) or since boot")
+    ap.add_argument("--no-disturbance", action="store_true", help="ignore the scenario's disturbance")
+    ap.add_argument("--physics-hz", type=float, default=300.0, help="fixed integration rate (>= 200)")
+    ap.add_argument("--truth-log", type=Path, default=None, help="CSV of the true state, mu and d (flushed per row)")
+    ap.add_argument("--duration", type=_positive, default=None, help="stop after this much simulation time (s)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.physics_hz < 200:
+        print("sitl-plant: --physics-hz must be >= 200", file=sys.stderr)
+        return 2
+    try:
+        vehicle_spec = load_vehicle(args.config)
+        scenario = load_scenario(args.scenario)
+    except (SpecError, OSError) as exc:
+        print(f"sitl-plant: {exc}", file=sys.stderr)
+        return 2
+    xi = scenario.plant.apply(vehicle_spec.xi)
+    a, b, _ = vehicle_spec.offset_m
+    params = Params(tuple(xi), a, b)
+    x0, y0, _, psi0 = scenario.eta0
+    eta0 = (x0, y0, 0.0, psi0)    # spawn on the ground below the scenario's start
+    plant = Plant(params, eta0, h=1.0 / args.physics_hz)
+    home = vehicle_spec.home
+    persona = Persona(args.autopilot)
+    options = Options(persona=persona, offboard_timeout_s=args.offboard_timeout, failsafe=args.failsafe,
+                      guided_timeout_s=args.guided_timeout, home_alt_m=home.alt_m)
+    vehicle = Vehicle(options, params.steady_gain, eta0)
+    dist = scenario.disturbance
+    disturbance = (lambda t: (0.0, 0.0, 0.0, 0.0)) if (args.no_disturbance or dist.is_zero) else dist.value
+    noise = vehicle_spec.sensor_noise
+    i = args.instance
+    onboard = [UdpLink("onboard", (args.bind, 14580 + i), args.offboard_target or ("127.0.0.1", 14540 + i))]
+    gcs = [UdpLink("gcs", (args.bind, 18570 + i), args.gcs_target)]
+    tcp_port = args.tcp_port if args.tcp_port is not None else 5760 + 10 * i
+    if persona is Persona.ARDUPILOT and tcp_port:
+        onboard.append(TcpServerLink("tcp", (args.bind, tcp_port)))
+    params_table = ({"COM_OF_LOSS_T": args.offboard_timeout, "COM_OBL_RC_ACT": 0.0 if args.failsafe == "hold" else 2.0,
+                     "MIS_TAKEOFF_ALT": options.takeoff_alt_m, "MPC_LAND_SPEED": options.land_speed_m_s}
+                    if persona is Persona.PX4 else
+                    {"GUID_TIMEOUT": args.guided_timeout, "SYSID_THISMAV": 1.0})
+    config = LoopConfig(disturbance_clock=args.disturbance_clock, home=(home.lat_deg, home.lon_deg, home.alt_m),
+                        noise=(noise.position_m, noise.velocity_m_s, noise.yaw_rad, noise.yaw_rate_rad_s),
+                        seed=args.seed, params=params_table)
+    truth = None
+    try:
+        for link in onboard + gcs:
+            link.open()
+        if args.truth_log is not None:
+            truth = args.truth_log.open("w", newline="", buffering=1)
+    except OSError as exc:
+        print(f"sitl-plant: cannot open socket/file: {exc}", file=sys.stderr)
+        for link in onboard + gcs:
+            link.close()
+        return 2
+    loop = SimLoop(plant, vehicle, disturbance, onboard, gcs, WallClock(args.speedup), config, truth)
+
+    def _stop(signum, frame):
+        loop.stop()
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    ports = ", ".join(f"{link.name} {link.bind_addr[1]}" for link in onboard + gcs)
+    print(f"sitl-plant: {persona.value} persona, instance {i}, speedup {args.speedup:g}, "
+          f"xi from {vehicle_spec.source} + scenario {scenario.name}; listening on {ports}", flush=True)
+    try:
+        loop.run(until_s=args.duration)
+    finally:
+        loop.print_summary()
+        for link in onboard + gcs:
+            link.close()
+        if truth is not None:
+            truth.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

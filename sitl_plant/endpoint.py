@@ -1,0 +1,219 @@
+"""MAVLink 2 sockets of the plant: UDP links (PX4 SITL style) and a TCP server (ArduPilot SITL).
+
+Wire facts (../shared/MAVLINK_PROFILE.md):
+- offboard/API link: bind UDP 14580+I, send to 127.0.0.1:14540+I until a peer speaks,
+  then to whoever spoke last; GCS link: bind 18570+I, send to 14550 (configurable).
+- ArduPilot persona: TCP server on 5760+10*I (SERIAL0 of ArduPilot SITL); every
+  connected client gets the stream.
+Each peer address gets its own pymavlink parser (robust parsing: garbage and bad CRC come
+back as BAD_DATA), so interleaved datagrams from two peers never corrupt each other.
+Encoding uses one pymavlink MAVLink object per link (own sequence numbers).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+from dataclasses import dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+MAX_PEERS = 16           # parsers kept per link (a fuzzer must not grow memory without bound)
+MAX_DATAGRAM = 65535
+
+
+class _Collect:
+    """File-like sink so pymavlink's MAVLink.send() hands us the packed bytes."""
+
+    def __init__(self):
+        self.data = b""
+
+    def write(self, buf: bytes) -> None:
+        self.data = bytes(buf)
+
+
+def make_parser(sysid: int = 1, compid: int = 1) -> mavlink.MAVLink:
+    mav = mavlink.MAVLink(_Collect(), srcSystem=sysid, srcComponent=compid)
+    mav.robust_parsing = True
+    return mav
+
+
+@dataclass
+class Received:
+    link: "Link"
+    addr: object          # (host, port) for UDP, the socket for TCP
+    msg: object           # a pymavlink message (may be BAD_DATA / UNKNOWN_n)
+
+
+class Link:
+    """One MAVLink channel: encoding with its own sequence numbers, a parser per peer."""
+
+    def __init__(self, name: str, sysid: int, compid: int):
+        self.name = name
+        self._enc = make_parser(sysid, compid)
+        self._parsers: dict[object, mavlink.MAVLink] = {}
+        self.sent = 0
+        self.send_errors = 0
+
+    def encode(self, msg) -> bytes:
+        self._enc.send(msg)
+        return self._enc.file.data
+
+    def _parse(self, addr, data: bytes) -> list:
+        mav = self._parsers.get(addr)
+        if mav is None:
+            if len(self._parsers) >= MAX_PEERS:
+                self._parsers.pop(next(iter(self._parsers)))
+            mav = self._parsers[addr] = make_parser()
+        try:
+            return mav.parse_buffer(data) or []
+        except Exception as exc:   # pymavlink raises on some malformed input even when robust
+            mav.buf, mav.buf_index = bytearray(), 0
+            return [mavlink.MAVLink_bad_data(bytearray(data[:32]), f"parser error: {exc}")]
+
+    def fileno_list(self) -> list[socket.socket]:
+        raise NotImplementedError
+
+    def receive(self, ready) -> list[Received]:
+        raise NotImplementedError
+
+    def send(self, msg, addr=None) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class UdpLink(Link):
+    """Bound UDP socket; sends to the default target until a peer speaks, then to that peer."""
+
+    def __init__(self, name: str, bind: tuple[str, int], target: tuple[str, int], sysid: int = 1, compid: int = 1):
+        super().__init__(name, sysid, compid)
+        self.bind_addr = bind
+        self.target = target
+        self.peer: tuple[str, int] | None = None
+        self.sock: socket.socket | None = None
+
+    def open(self) -> "UdpLink":
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        sock.bind(self.bind_addr)
+        sock.setblocking(False)
+        self.sock = sock
+        return self
+
+    def fileno_list(self):
+        return [self.sock] if self.sock is not None else []
+
+    def receive(self, ready) -> list[Received]:
+        out: list[Received] = []
+        if self.sock is None or self.sock not in ready:
+            return out
+        for _ in range(256):      # drain, bounded per wake
+            try:
+                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:       # e.g. ICMP port unreachable surfaced as ECONNREFUSED
+                continue
+            self.peer = addr
+            out.extend(Received(self, addr, m) for m in self._parse(addr, data))
+        return out
+
+    def send(self, msg, addr=None) -> None:
+        if self.sock is None:
+            return
+        buf = self.encode(msg)
+        try:
+            self.sock.sendto(buf, addr or self.peer or self.target)
+            self.sent += 1
+        except OSError:
+            self.send_errors += 1
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
+
+
+class TcpServerLink(Link):
+    """TCP server (ArduPilot SITL SERIAL0 style): every connected client is a peer."""
+
+    MAX_CLIENTS = 8
+
+    def __init__(self, name: str, bind: tuple[str, int], sysid: int = 1, compid: int = 1):
+        super().__init__(name, sysid, compid)
+        self.bind_addr = bind
+        self.server: socket.socket | None = None
+        self.clients: list[socket.socket] = []
+
+    def open(self) -> "TcpServerLink":
+        srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        srv.bind(self.bind_addr)
+        srv.listen(4)
+        srv.setblocking(False)
+        self.server = srv
+        return self
+
+    def fileno_list(self):
+        return ([self.server] if self.server is not None else []) + list(self.clients)
+
+    def receive(self, ready) -> list[Received]:
+        out: list[Received] = []
+        if self.server is not None and self.server in ready:
+            try:
+                conn, _ = self.server.accept()
+                conn.setblocking(False)
+                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                if len(self.clients) >= self.MAX_CLIENTS:
+                    conn.close()
+                else:
+                    self.clients.append(conn)
+            except OSError:
+                pass
+        for conn in list(self.clients):
+            if conn not in ready:
+                continue
+            try:
+                data = conn.recv(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError:
+                data = b""
+            if not data:
+                self._drop(conn)
+                continue
+            out.extend(Received(self, conn, m) for m in self._parse(conn, data))
+        return out
+
+    def _drop(self, conn) -> None:
+        self.clients.remove(conn)
+        self._parsers.pop(conn, None)
+        try:
+            conn.close()
+        except OSError:
+            pass
+
+    def send(self, msg, addr=None) -> None:
+        if not self.clients:
+            self.encode(msg)
+            return
+        buf = self.encode(msg)
+        targets = [addr] if addr in self.clients else list(self.clients)
+        for conn in targets:
+            try:
+                conn.send(buf)    # non-blocking: a slow client loses data rather than stalling the plant
+                self.sent += 1
+            except (BlockingIOError, InterruptedError):
+                self.send_errors += 1
+            except OSError:
+                self._drop(conn)
+
+    def close(self) -> None:
+        for conn in list(self.clients):
+            self._drop(conn)
+        if self.server is not None:
+            self.server.close()
+            self.server = None

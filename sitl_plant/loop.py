@@ -1,0 +1,523 @@
+"""The simulation loop: physics at a fixed step, the vehicle logic, and the MAVLink I/O.
+
+One thread, woken by `select` when a datagram arrives or the next stream is due.
+On every wake the physics is advanced in fixed steps h (default 1/300 s of simulation
+time) up to the clock's now, with the vehicle logic producing mu before each step and
+its timers (offboard loss, landing, GUID_TIMEOUT) run after each step; then the received
+messages are handled and the due streams sent. The clock is injected: `WallClock(S)`
+runs simulation time at S x wall time (every timer and rate is in simulation time, so
+--speedup scales all of them consistently); a fake clock makes the loop testable.
+
+Disturbance clock: d(t) of the scenario is evaluated at t = seconds since the vehicle
+first became airborne after arming ("airborne", the default, so a flight meets the
+scenario's disturbance profile from its start however long it idled on the ground),
+or at t = seconds since boot ("boot"). It never acts on the ground.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import random
+import select
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+from sitl_plant import frames
+from sitl_plant.endpoint import Link, Received, mavlink
+from sitl_plant.modes import (ACCEPTED, DENIED, UNSUPPORTED, CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_LAND,
+                              CMD_NAV_RTL, CMD_NAV_TAKEOFF, FLAG_CUSTOM, SEV_WARNING, Persona, Vehicle)
+from sitl_plant.physics import Plant, Vec4, ZERO4
+from sitl_plant.streams import RateScheduler
+
+M = mavlink
+SYSID, COMPID = 1, 1
+FAULT_KINDS = ("garbage", "bad_crc", "unknown_msg", "wrong_target", "bad_frame", "bad_type_mask",
+               "nan_setpoint", "absurd_setpoint", "bad_command_param")
+VEHICLE_COMMANDS = (CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_TAKEOFF, CMD_NAV_LAND, CMD_NAV_RTL)
+TRUTH_ID = -1              # pseudo message id of the ground-truth bundle (GCS link)
+MIN_WAKE_S = 0.02          # wake at least every 20 ms of sim time (timers, even with streams off)
+
+# PX4's onboard-link rates (MAVLINK_PROFILE.md; ATTITUDE at 50 Hz as the issue asks).
+ONBOARD_RATES_HZ = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0, M.MAVLINK_MSG_ID_ODOMETRY: 30.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 50.0, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, M.MAVLINK_MSG_ID_ALTITUDE: 10.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 5.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+}
+GCS_RATES_HZ = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0, M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0, M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5, TRUTH_ID: 10.0,
+}
+# SYS_STATUS sensor bits: gyro, accel, mag, abs pressure, GPS, angular rate ctl, attitude,
+# yaw position, z/alt control, xy position control, motor outputs, AHRS, prearm check.
+SENSORS = (1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 2097152
+           | M.MAV_SYS_STATUS_PREARM_CHECK)
+PX4_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255          # 1.14.0 official
+ARDUPILOT_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255     # 4.5.7 official
+CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
+
+
+class Clock(Protocol):
+    def now(self) -> float: ...
+    def wait(self, socks: list, timeout_sim_s: float) -> list: ...
+
+
+class WallClock:
+    """Simulation time = speedup x wall time since construction."""
+
+    def __init__(self, speedup: float = 1.0):
+        if not (speedup > 0 and math.isfinite(speedup)):
+            raise ValueError("speedup must be > 0")
+        self.speedup = speedup
+        self._t0 = time.monotonic()
+
+    def now(self) -> float:
+        return (time.monotonic() - self._t0) * self.speedup
+
+    def wait(self, socks: list, timeout_sim_s: float) -> list:
+        timeout = max(0.0, timeout_sim_s / self.speedup)
+        if not socks:
+            time.sleep(timeout)
+            return []
+        try:
+            ready, _, _ = select.select(socks, [], [], timeout)
+        except InterruptedError:
+            return []
+        return ready
+
+
+@dataclass
+class LoopConfig:
+    disturbance_clock: str = "airborne"      # airborne | boot
+    home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)   # lat, lon, alt AMSL
+    noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # pos m, vel m/s, yaw rad, yaw rate rad/s
+    seed: int = 0
+    truth_rate_hz: float = 30.0
+    params: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class Measured:
+    """One noisy sample of what the vehicle reports (NED / FRD), shared by all messages."""
+
+    t: float
+    ned: tuple[float, float, float]
+    vel_ned: tuple[float, float, float]
+    vel_frd: tuple[float, float, float]
+    yaw_ned: float
+    yaw_rate_ned: float
+
+
+class SimLoop:
+    def __init__(self, plant: Plant, vehicle: Vehicle, disturbance: Callable[[float], Vec4],
+                 onboard_links: list[Link], gcs_links: list[Link], clock: Clock,
+                 config: LoopConfig | None = None, truth_log=None):
+        self.plant = plant
+        self.vehicle = vehicle
+        self.disturbance = disturbance
+        self.onboard_links = onboard_links
+        self.gcs_links = gcs_links
+        self.clock = clock
+        self.cfg = config or LoopConfig()
+        self.px4 = vehicle.px4
+        self.rng = random.Random(self.cfg.seed)
+        self.t_phys = 0.0
+        self.mu: Vec4 = ZERO4
+        self.airborne_t0: float | None = None
+        self.faults = {k: 0 for k in FAULT_KINDS}
+        self.ignored: dict[str, int] = {}
+        self.received = 0
+        self._announced: set[str] = set()
+        self.schedulers: dict[int, RateScheduler] = {}
+        for link in onboard_links:
+            self.schedulers[id(link)] = RateScheduler(ONBOARD_RATES_HZ)
+        for link in gcs_links:
+            self.schedulers[id(link)] = RateScheduler(GCS_RATES_HZ)
+        self._meas: Measured | None = None
+        self._stop = False
+        self._truth_writer = csv.writer(truth_log) if truth_log is not None else None
+        self._truth_file = truth_log
+        self._truth_next = 0.0
+        self._dcache: tuple[float, Vec4] = (math.nan, ZERO4)
+        if self._truth_writer is not None:
+            self._truth_writer.writerow(["t_s", "t_dist_s", "x_m", "y_m", "z_m", "psi_rad", "u_l_m_s", "u_m_m_s",
+                                         "u_n_m_s", "omega_rad_s", "mu_x", "mu_y", "mu_z", "mu_yaw",
+                                         "d_x", "d_y", "d_z", "d_yaw", "armed", "mode"])
+        self.params = dict(self.cfg.params)
+
+    @property
+    def links(self) -> list[Link]:
+        return self.onboard_links + self.gcs_links
+
+    def stop(self) -> None:
+        self._stop = True
+
+    # ------------------------------------------------------------------ physics
+    def _dist(self, t: float) -> Vec4:
+        if t == self._dcache[0]:
+            return self._dcache[1]
+        d = tuple(float(v) for v in self.disturbance(t))
+        self._dcache = (t, d)   # type: ignore[assignment]
+        return d   # type: ignore[return-value]
+
+    def disturbance_time(self) -> float | None:
+        """t at which d(.) is evaluated now, or None while it must not act (on the ground)."""
+        if self.plant.on_ground:
+            return None
+        if self.cfg.disturbance_clock == "boot":
+            return self.t_phys
+        return None if self.airborne_t0 is None else self.t_phys - self.airborne_t0
+
+    def advance(self, now: float) -> None:
+        h = self.plant.h
+        veh = self.vehicle
+        while self.t_phys + h <= now:
+            mu, motors = veh.mu(self.plant.eta, h)
+            self.mu = mu
+            if veh.armed and self.airborne_t0 is None and not self.plant.on_ground:
+                self.airborne_t0 = self.t_phys
+            self.plant.step(mu, self.disturbance_time(), self._dist, motors_on=motors)
+            self.t_phys += h
+            if veh.armed and self.airborne_t0 is None and not self.plant.on_ground:
+                self.airborne_t0 = self.t_phys
+            if not veh.armed and self.plant.on_ground:
+                self.airborne_t0 = None
+            veh.update(self.t_phys, self.plant.eta, self.plant.on_ground)
+
+    # ------------------------------------------------------------------ main loop
+    def run(self, until_s: float | None = None) -> None:
+        while not self._stop:
+            self.step_once()
+            if until_s is not None and self.clock.now() >= until_s:
+                break
+            nxt = min([s.next_due() for s in self.schedulers.values()] + [self.clock.now() + MIN_WAKE_S])
+            socks = [s for link in self.links for s in link.fileno_list()]
+            ready = self.clock.wait(socks, nxt - self.clock.now())
+            self._ready = ready
+
+    _ready: list = []
+
+    def step_once(self) -> None:
+        now = self.clock.now()
+        self.advance(now)
+        for link in self.links:
+            for rec in link.receive(self._ready):
+                self.received += 1
+                try:
+                    self.handle(rec, now)
+                except Exception as exc:   # a message must never take the plant down
+                    self._fault("garbage", f"handler error {type(exc).__name__}")
+        self._ready = []
+        self._announce()
+        for link in self.links:
+            sched = self.schedulers[id(link)]
+            for msg_id in sched.due(now):
+                self.send_stream(link, msg_id, now)
+        if self._truth_writer is not None and now >= self._truth_next:
+            self._write_truth(now)
+            self._truth_next = now + 1.0 / self.cfg.truth_rate_hz
+
+    def _announce(self) -> None:
+        veh = self.vehicle
+        if veh.changed:
+            veh.changed = False
+            for link in self.links:
+                link.send(self.heartbeat())
+        while veh.events:
+            sev, text = veh.events.pop(0)
+            self.statustext(sev, text)
+
+    def statustext(self, severity: int, text: str) -> None:
+        for link in self.links:
+            link.send(M.MAVLink_statustext_message(severity, text.encode()[:50]))
+
+    # ------------------------------------------------------------------ input
+    def _fault(self, kind: str, detail: str = "") -> None:
+        self.faults[kind] = self.faults.get(kind, 0) + 1
+        if kind not in self._announced:
+            self._announced.add(kind)
+            self.statustext(SEV_WARNING, f"Dropped {kind}" + (f": {detail}" if detail else ""))
+
+    def _ignore(self, kind: str) -> None:
+        self.ignored[kind] = self.ignored.get(kind, 0) + 1
+
+    @staticmethod
+    def _for_us(sysid: int, compid: int | None) -> bool:
+        return sysid in (0, SYSID) and (compid is None or compid in (0, COMPID))
+
+    def handle(self, rec: Received, now: float) -> None:
+        msg = rec.msg
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self._fault("bad_crc" if "CRC" in str(getattr(msg, "reason", "")) else "garbage")
+            return
+        if kind.startswith("UNKNOWN_"):
+            self._fault("unknown_msg", kind)
+            return
+        handler = getattr(self, "_on_" + kind, None)
+        if handler is None:
+            self._ignore("unhandled")
+            return
+        handler(rec, msg, now)
+
+    def _on_HEARTBEAT(self, rec, msg, now) -> None:
+        pass
+
+    def _on_COMMAND_LONG(self, rec, msg, now) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            self._fault("wrong_target", "COMMAND_LONG")
+            return
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(rec, msg, msg.command, p, now)
+
+    def _on_COMMAND_INT(self, rec, msg, now) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            self._fault("wrong_target", "COMMAND_INT")
+            return
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._command(rec, msg, msg.command, p, now)
+
+    def _ack(self, rec, msg, command: int, result: int) -> None:
+        rec.link.send(M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
+                                                    msg.get_srcComponent()), rec.addr)
+
+    def _command(self, rec, msg, cmd: int, p: tuple, now: float) -> None:
+        follow_up = None
+        if cmd in VEHICLE_COMMANDS:
+            result = self.vehicle.command(cmd, p, now)
+        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(rec.link, p, now)
+        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            msg_id = int(p[0]) if _finite(p[0]) else -1
+            follow_up = self.build(msg_id, now) if msg_id >= 0 else None
+            result = ACCEPTED if follow_up is not None else DENIED
+        elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            follow_up, result = self.autopilot_version(), ACCEPTED
+        elif cmd == M.MAV_CMD_GET_HOME_POSITION:
+            follow_up, result = self.home_position(now), ACCEPTED
+        else:
+            result = UNSUPPORTED
+        self._ack(rec, msg, cmd, result)
+        if follow_up is not None:
+            rec.link.send(follow_up, rec.addr)
+        self._announce()
+
+    def _set_interval(self, link: Link, p: tuple, now: float) -> int:
+        if not (_finite(p[0]) and _finite(p[1])):
+            self._fault("bad_command_param", "SET_MESSAGE_INTERVAL")
+            return DENIED
+        msg_id = int(p[0])
+        sched = self.schedulers[id(link)]
+        if msg_id not in ONBOARD_RATES_HZ and msg_id != M.MAVLINK_MSG_ID_TIMESYNC:
+            return DENIED
+        if msg_id == M.MAVLINK_MSG_ID_TIMESYNC:
+            return ACCEPTED   # TIMESYNC is answered, not streamed
+        interval = p[1]
+        if 0 < interval < 1000:   # faster than 1 kHz: refuse rather than flood
+            return DENIED
+        if msg_id not in sched.default_hz:
+            sched.default_hz[msg_id] = ONBOARD_RATES_HZ[msg_id]
+        sched.set_interval_us(msg_id, interval, now)
+        return ACCEPTED
+
+    def _on_SET_MODE(self, rec, msg, now) -> None:
+        if msg.target_system not in (0, SYSID):
+            self._fault("wrong_target", "SET_MODE")
+            return
+        if not (msg.base_mode & FLAG_CUSTOM):
+            result = DENIED
+        elif self.px4:
+            cm = msg.custom_mode
+            result = self.vehicle.set_mode_numbers((cm >> 16) & 0xFF, (cm >> 24) & 0xFF, now)
+        else:
+            result = self.vehicle.set_mode_numbers(msg.custom_mode, 0, now)
+        self._ack(rec, msg, M.MAVLINK_MSG_ID_SET_MODE, result)
+        self._announce()
+
+    def _on_SET_POSITION_TARGET_LOCAL_NED(self, rec, msg, now) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            self._fault("wrong_target", "SET_POSITION_TARGET")
+            return
+        outcome = self.vehicle.setpoint_message(
+            msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
+            msg.yaw, msg.yaw_rate, now)
+        if outcome is None:
+            return
+        if outcome in self.faults:
+            self._fault(outcome, f"frame {msg.coordinate_frame} mask {msg.type_mask}")
+        else:
+            self._ignore(outcome)
+
+    def _on_PING(self, rec, msg, now) -> None:
+        if msg.target_system == 0 and msg.target_component == 0:
+            rec.link.send(M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                                 msg.get_srcComponent()), rec.addr)
+
+    def _on_TIMESYNC(self, rec, msg, now) -> None:
+        if msg.tc1 == 0:
+            rec.link.send(M.MAVLink_timesync_message(int(now * 1e9), msg.ts1), rec.addr)
+
+    def _on_PARAM_REQUEST_LIST(self, rec, msg, now) -> None:
+        if msg.target_system not in (0, SYSID):
+            return
+        names = sorted(self.params)
+        for i, name in enumerate(names):
+            rec.link.send(self._param_value(name, i, len(names)), rec.addr)
+
+    def _on_PARAM_REQUEST_READ(self, rec, msg, now) -> None:
+        if msg.target_system not in (0, SYSID):
+            return
+        names = sorted(self.params)
+        name = msg.param_id if msg.param_index < 0 else (names[msg.param_index] if msg.param_index < len(names) else None)
+        if name in self.params:
+            rec.link.send(self._param_value(name, names.index(name), len(names)), rec.addr)
+
+    def _on_PARAM_SET(self, rec, msg, now) -> None:
+        if msg.target_system not in (0, SYSID) or msg.param_id not in self.params:
+            return
+        if _finite(msg.param_value):
+            self.params[msg.param_id] = float(msg.param_value)
+        names = sorted(self.params)
+        rec.link.send(self._param_value(msg.param_id, names.index(msg.param_id), len(names)), rec.addr)
+
+    def _param_value(self, name: str, index: int, count: int):
+        return M.MAVLink_param_value_message(name.encode(), self.params[name], M.MAV_PARAM_TYPE_REAL32, count, index)
+
+    def _on_MISSION_REQUEST_LIST(self, rec, msg, now) -> None:
+        if msg.target_system in (0, SYSID):
+            rec.link.send(M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                          msg.mission_type), rec.addr)
+
+    # ------------------------------------------------------------------ output
+    def measured(self, now: float) -> Measured:
+        if self._meas is not None and self._meas.t == now:
+            return self._meas
+        x, y, z, psi = self.plant.eta
+        u_l, u_m, u_n, w = self.plant.nu
+        np_, nv, ny, nr = self.cfg.noise
+        g = self.rng.gauss
+        n, e, d = frames.enu_to_ned(x, y, z)
+        if np_:
+            n, e, d = n + g(0, np_), e + g(0, np_), d + g(0, np_)
+        vx, vy, vz, yaw_rate = frames.flu_to_frd(u_l, u_m, u_n, w)
+        if nv:
+            vx, vy, vz = vx + g(0, nv), vy + g(0, nv), vz + g(0, nv)
+        yaw = frames.yaw_enu_to_ned(psi + (g(0, ny) if ny else 0.0))
+        if nr:
+            yaw_rate += g(0, nr)
+        vn, ve = frames.body_ned_to_local_ned(vx, vy, yaw)
+        self._meas = Measured(now, (n, e, d), (vn, ve, vz), (vx, vy, vz), yaw, yaw_rate)
+        return self._meas
+
+    def heartbeat(self):
+        veh = self.vehicle
+        autopilot = M.MAV_AUTOPILOT_PX4 if self.px4 else M.MAV_AUTOPILOT_ARDUPILOTMEGA
+        return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, autopilot, veh.base_mode, veh.custom_mode,
+                                           veh.system_status, 3)
+
+    def autopilot_version(self):
+        version = PX4_VERSION if self.px4 else ARDUPILOT_VERSION
+        return M.MAVLink_autopilot_version_message(CAPABILITIES, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                                   0, 0, 0x5157 + SYSID, [0] * 18)
+
+    def home_position(self, now: float):
+        lat, lon, alt = self.cfg.home
+        return M.MAVLink_home_position_message(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 0.0, 0.0, 0.0,
+                                               [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(now * 1e6))
+
+    def build(self, msg_id: int, now: float):
+        """The message with this id as it stands now, or None if the plant does not produce it."""
+        ms = int(now * 1000) & 0xFFFFFFFF
+        us = int(now * 1e6)
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return self.heartbeat()
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return self.autopilot_version()
+        if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
+            return self.home_position(now)
+        if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
+            return M.MAVLink_sys_status_message(SENSORS, SENSORS, SENSORS, 100, 16200, -1, 100, 0, 0, 0, 0, 0, 0)
+        if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_MC, self.vehicle.landed_state)
+        if msg_id == M.MAVLINK_MSG_ID_BATTERY_STATUS:
+            return M.MAVLink_battery_status_message(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767,
+                                                    [16200] + [65535] * 9, -1, -1, -1, 100)
+        m = self.measured(now)
+        n, e, d = m.ned
+        if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return M.MAVLink_local_position_ned_message(ms, n, e, d, *m.vel_ned)
+        if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
+            return M.MAVLink_attitude_message(ms, 0.0, 0.0, m.yaw_ned, 0.0, 0.0, m.yaw_rate_ned)
+        if msg_id == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            return M.MAVLink_attitude_quaternion_message(ms, *frames.quaternion_ned_from_yaw(m.yaw_ned),
+                                                         0.0, 0.0, m.yaw_rate_ned)
+        if msg_id == M.MAVLINK_MSG_ID_ODOMETRY:
+            nan21 = [math.nan] + [0.0] * 20
+            return M.MAVLink_odometry_message(us, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, n, e, d,
+                                              list(frames.quaternion_ned_from_yaw(m.yaw_ned)), *m.vel_frd,
+                                              0.0, 0.0, m.yaw_rate_ned, nan21, nan21, 0,
+                                              M.MAV_ESTIMATOR_TYPE_GPS, 100)
+        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            lat0, lon0, alt0 = self.cfg.home
+            lat, lon = frames.local_to_global(n, e, lat0, lon0)
+            hdg = int(round(math.degrees(m.yaw_ned) * 100)) % 36000
+            vn, ve, vd = (max(-32767, min(32767, int(round(v * 100)))) for v in m.vel_ned)
+            return M.MAVLink_global_position_int_message(ms, int(lat * 1e7), int(lon * 1e7),
+                                                         int(round((alt0 - d) * 1000)), int(round(-d * 1000)),
+                                                         vn, ve, vd, hdg)
+        if msg_id == M.MAVLINK_MSG_ID_ALTITUDE:
+            alt0 = self.cfg.home[2]
+            return M.MAVLink_altitude_message(us, alt0 - d, alt0 - d, -d, -d, math.nan, -d)
+        return None
+
+    def send_stream(self, link: Link, msg_id: int, now: float) -> None:
+        if msg_id == TRUTH_ID:
+            for msg in self.truth_messages(now):
+                link.send(msg)
+            return
+        msg = self.build(msg_id, now)
+        if msg is not None:
+            link.send(msg)
+
+    def truth_messages(self, now: float) -> list:
+        """The applied disturbance and the true state, for tools only (GCS link)."""
+        us = int(now * 1e6)
+        ms = int(now * 1000) & 0xFFFFFFFF
+        d = self.plant.last_d
+        x, y, z, psi = self.plant.eta
+        u_l, u_m, u_n, w = self.plant.nu
+        return [M.MAVLink_debug_vect_message(b"DIST_XYZ", us, d[0], d[1], d[2]),
+                M.MAVLink_named_value_float_message(ms, b"dist_yaw", d[3]),
+                M.MAVLink_debug_vect_message(b"TRUE_POS", us, x, y, z),
+                M.MAVLink_named_value_float_message(ms, b"true_yaw", psi),
+                M.MAVLink_debug_vect_message(b"TRUE_VEL", us, u_l, u_m, u_n),
+                M.MAVLink_named_value_float_message(ms, b"true_omega", w)]
+
+    def _write_truth(self, now: float) -> None:
+        t_dist = self.disturbance_time()
+        self._truth_writer.writerow([f"{now:.4f}", "" if t_dist is None else f"{t_dist:.4f}",
+                                     *(f"{v:.6f}" for v in self.plant.state), *(f"{v:.6f}" for v in self.mu),
+                                     *(f"{v:.6f}" for v in self.plant.last_d), int(self.vehicle.armed),
+                                     self.vehicle.mode_name()])
+        self._truth_file.flush()
+
+    # ------------------------------------------------------------------ exit
+    def summary(self) -> dict:
+        return {"sim_time_s": round(self.t_phys, 3), "received": self.received, "faults": dict(self.faults),
+                "ignored": dict(self.ignored), "sent": {link.name: link.sent for link in self.links},
+                "state_finite": self.plant.is_finite()}
+
+    def print_summary(self, stream=sys.stderr) -> None:
+        print("sitl-plant counters: " + json.dumps(self.summary()), file=stream, flush=True)
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and math.isfinite(v)

@@ -1,0 +1,497 @@
+"""The vehicle's state machine: arming, flight modes, setpoints, failsafes (no I/O).
+
+Two personas share one machine: PX4 (default) and ArduPilot Copter. What each mode
+*does* is a behaviour that turns the state into the model input mu (velocity
+references, the same input the paper identifies) once per physics step:
+
+    idle      motors off (disarmed); in the air the vehicle drops at FALL_SPEED_M_S
+    hold      PI position loop on a held pose (POSCTL / AUTO.LOITER / LOITER / failsafe)
+    takeoff   hold x, y, yaw; climb at <= climb_speed to the takeoff altitude
+    land      hold x, y, yaw; descend at land_speed; disarm LAND_DISARM_S after touchdown
+    setpoint  the offboard (PX4) or GUIDED (ArduPilot) setpoint: a velocity IS mu
+              (mu = [vx, -vy, -vz, -yaw_rate] for BODY_NED, so the M100 moves 1.68x
+              the command forward in steady state, as identified), a position goes
+              through the position loop.
+
+Times are simulation seconds handed in by the caller (`now`), so the machine is
+testable without a clock.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+from sitl_plant import frames
+from sitl_plant.physics import Vec4
+
+# MAV_RESULT
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+# MAV_CMD
+CMD_NAV_LAND, CMD_NAV_TAKEOFF, CMD_NAV_RTL = 21, 22, 20
+CMD_DO_SET_MODE, CMD_ARM_DISARM = 176, 400
+FORCE_MAGIC = 21196
+# MAV_STATE
+STATE_STANDBY, STATE_ACTIVE, STATE_CRITICAL = 3, 4, 5
+# MAV_LANDED_STATE
+LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
+# MAV_MODE_FLAG
+FLAG_CUSTOM, FLAG_AUTO, FLAG_GUIDED, FLAG_STABILIZE, FLAG_MANUAL, FLAG_ARMED = 1, 4, 8, 16, 64, 128
+# MAV_FRAME
+FRAME_LOCAL_NED, FRAME_LOCAL_OFFSET_NED, FRAME_BODY_NED, FRAME_BODY_OFFSET_NED = 1, 7, 8, 9
+# POSITION_TARGET_TYPEMASK ignore bits
+IGNORE_POS, IGNORE_VEL, IGNORE_ACC, IGNORE_YAW, IGNORE_YAW_RATE = 0x7, 0x38, 0x1C0, 1024, 2048
+# MAV_SEVERITY
+SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
+
+LAND_DISARM_S = 2.0        # PX4 COM_DISARM_LAND
+FALL_SPEED_M_S = 3.0       # motors off in the air: drop (the kinematic model has no gravity)
+MAX_ABS_VEL_M_S = 20.0     # setpoint sanity bounds: beyond these a value is "absurd"
+MAX_ABS_YAW_RATE = 10.0
+MAX_ABS_POS_M = 10000.0
+
+
+class Persona(enum.Enum):
+    PX4 = "px4"
+    ARDUPILOT = "ardupilot"
+
+
+class Mode(enum.Enum):
+    POSCTL = "POSCTL"
+    OFFBOARD = "OFFBOARD"
+    LOITER = "AUTO.LOITER"
+    TAKEOFF = "AUTO.TAKEOFF"
+    LAND = "AUTO.LAND"
+    RTL = "AUTO.RTL"
+    STABILIZE = "STABILIZE"      # ArduPilot
+    GUIDED = "GUIDED"
+    AP_LOITER = "LOITER"
+    AP_RTL = "RTL"
+    AP_LAND = "LAND"
+
+
+PX4_MODES = {Mode.POSCTL: (3, 0), Mode.OFFBOARD: (6, 0), Mode.TAKEOFF: (4, 2), Mode.LOITER: (4, 3),
+             Mode.RTL: (4, 5), Mode.LAND: (4, 6)}
+PX4_MANUAL_MAINS = {1: "MANUAL", 2: "ALTCTL", 5: "ACRO", 7: "STABILIZED", 8: "RATTITUDE"}
+ARDUPILOT_MODES = {Mode.STABILIZE: 0, Mode.GUIDED: 4, Mode.AP_LOITER: 5, Mode.AP_RTL: 6, Mode.AP_LAND: 9}
+
+
+def px4_custom_mode(main: int, sub: int) -> int:
+    """PX4 custom_mode packing: main << 16 | sub << 24."""
+    return (main << 16) | (sub << 24)
+
+
+def _finite(*values: float) -> bool:
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+
+
+@dataclass(frozen=True)
+class Options:
+    persona: Persona = Persona.PX4
+    offboard_timeout_s: float = 1.0      # PX4 COM_OF_LOSS_T
+    failsafe: str = "hold"               # PX4 COM_OBL_RC_ACT: hold | land
+    guided_timeout_s: float = 3.0        # ArduPilot GUID_TIMEOUT
+    takeoff_alt_m: float = 2.5           # PX4 MIS_TAKEOFF_ALT
+    climb_speed_m_s: float = 1.5         # PX4 MPC_TKO_SPEED
+    land_speed_m_s: float = 0.7          # PX4 MPC_LAND_SPEED
+    home_alt_m: float = 488.0            # NAV_TAKEOFF p7 is AMSL on PX4
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """A validated SET_POSITION_TARGET_LOCAL_NED, kept in MAVLink's frames."""
+
+    kind: str                      # "velocity" | "position" | "stop"
+    frame: int
+    xyz_ned: tuple[float, float, float]        # velocity (m/s) or position (m)
+    yaw_mode: str                  # "rate" | "angle" | "hold"
+    yaw_ned: float                 # rad/s for rate, rad for angle
+    received_s: float
+
+
+@dataclass
+class PositionLoop:
+    """PI position loop + P yaw loop -> mu. Gains place the closed loop near zeta 0.5."""
+
+    gain: Vec4                     # diag of C: mu = gain * desired steady velocity
+    kp_xy: float = 1.0
+    kp_z: float = 1.5
+    kp_yaw: float = 1.5
+    ki: float = 0.2
+    max_xy_m_s: float = 3.0
+    max_up_m_s: float = 1.5
+    max_down_m_s: float = 1.0
+    max_yaw_rate: float = 1.0
+    integ: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    def reset(self) -> None:
+        self.integ = [0.0, 0.0, 0.0]
+
+    def mu(self, eta: Vec4, target: Vec4, h: float, vz_override: float | None = None,
+           max_up: float | None = None) -> Vec4:
+        x, y, z, psi = eta
+        ex, ey, ez = target[0] - x, target[1] - y, target[2] - z
+        lim = 2.0
+        self.integ = [max(-lim, min(lim, self.integ[0] + self.ki * ex * h)),
+                      max(-lim, min(lim, self.integ[1] + self.ki * ey * h)),
+                      max(-lim, min(lim, self.integ[2] + self.ki * ez * h))]
+        ve = self.kp_xy * ex + self.integ[0]
+        vn = self.kp_xy * ey + self.integ[1]
+        speed = math.hypot(ve, vn)
+        if speed > self.max_xy_m_s:
+            ve, vn = ve * self.max_xy_m_s / speed, vn * self.max_xy_m_s / speed
+        up = self.max_up_m_s if max_up is None else max_up
+        vz = vz_override if vz_override is not None else max(-self.max_down_m_s, min(up, self.kp_z * ez + self.integ[2]))
+        w = max(-self.max_yaw_rate, min(self.max_yaw_rate, self.kp_yaw * frames.wrap_pi(target[3] - psi)))
+        u_l, u_m = frames.enu_to_body_flu(ve, vn, psi)
+        g = self.gain
+        return g[0] * u_l, g[1] * u_m, g[2] * vz, g[3] * w
+
+
+class Vehicle:
+    """Arming, modes, setpoints and failsafes of one simulated autopilot."""
+
+    def __init__(self, options: Options, gain: Vec4, eta0: Vec4 = (0.0, 0.0, 0.0, 0.0)):
+        self.opt = options
+        self.px4 = options.persona is Persona.PX4
+        self.loop = PositionLoop(gain)
+        self.gain = gain
+        self.armed = False
+        self.mode = Mode.LOITER if self.px4 else Mode.STABILIZE
+        self.failsafe = False
+        self.setpoint: Setpoint | None = None
+        self.hold_target: Vec4 = eta0
+        self.takeoff_alt_m = 0.0
+        self.guided_sub = "hold"       # ArduPilot GUIDED: hold | takeoff | setpoint
+        self.airborne_since_arm = False
+        self.ground_since: float | None = None
+        self.events: list[tuple[int, str]] = []   # (severity, STATUSTEXT) to announce
+        self.changed = False           # mode/arming changed: announce a HEARTBEAT now
+        self._eta: Vec4 = eta0
+        self._on_ground = True
+        self._rtl_landing = False
+
+    # ---------------------------------------------------------------- what the wire sees
+    @property
+    def custom_mode(self) -> int:
+        if self.px4:
+            return px4_custom_mode(*PX4_MODES[self.mode])
+        return ARDUPILOT_MODES[self.mode]
+
+    @property
+    def base_mode(self) -> int:
+        flags = FLAG_CUSTOM | FLAG_STABILIZE
+        if self.mode in (Mode.POSCTL, Mode.STABILIZE, Mode.AP_LOITER):
+            flags |= FLAG_MANUAL
+        if self.mode not in (Mode.STABILIZE,):
+            flags |= FLAG_GUIDED
+        if self.mode in (Mode.OFFBOARD, Mode.LOITER, Mode.TAKEOFF, Mode.LAND, Mode.RTL,
+                         Mode.GUIDED, Mode.AP_RTL, Mode.AP_LAND):
+            flags |= FLAG_AUTO
+        if self.armed:
+            flags |= FLAG_ARMED
+        return flags
+
+    @property
+    def system_status(self) -> int:
+        if self.failsafe:
+            return STATE_CRITICAL
+        return STATE_ACTIVE if (self.armed or not self._on_ground) else STATE_STANDBY
+
+    @property
+    def landed_state(self) -> int:
+        if self._on_ground:
+            takeoff = self.armed and (self.mode is Mode.TAKEOFF or self.guided_sub == "takeoff")
+            return LANDED_TAKEOFF if takeoff else LANDED_ON_GROUND
+        if self.mode in (Mode.LAND, Mode.AP_LAND) or (self.mode in (Mode.RTL, Mode.AP_RTL) and self._rtl_landing):
+            return LANDED_LANDING
+        if self.mode is Mode.TAKEOFF or (self.mode is Mode.GUIDED and self.guided_sub == "takeoff"):
+            return LANDED_TAKEOFF
+        return LANDED_IN_AIR
+
+    def mode_name(self) -> str:
+        return self.mode.value
+
+    # ---------------------------------------------------------------- helpers
+    def _say(self, severity: int, text: str) -> None:
+        self.events.append((severity, text[:50]))
+
+    def _set_mode(self, mode: Mode) -> None:
+        if mode is not self.mode:
+            self.changed = True
+        self.mode = mode
+        self.loop.reset()
+        x, y, z, psi = self._eta
+        self.hold_target = (x, y, z, psi)
+        self.guided_sub = "hold"
+        if mode in (Mode.RTL, Mode.AP_RTL):
+            self._rtl_landing = False
+            self.hold_target = (0.0, 0.0, max(z, 10.0) if not self._on_ground else 0.0, psi)
+
+    def _fresh_setpoint(self, now: float, timeout: float) -> bool:
+        return self.setpoint is not None and now - self.setpoint.received_s <= timeout
+
+    # ---------------------------------------------------------------- commands
+    def command(self, cmd: int, p: tuple[float, ...], now: float) -> int:
+        """A COMMAND_LONG/INT that changes the vehicle; returns MAV_RESULT. Params may be NaN."""
+        if cmd == CMD_ARM_DISARM:
+            return self._arm_disarm(p, now)
+        if cmd == CMD_DO_SET_MODE:
+            if not _finite(p[0]) or not (int(p[0]) & FLAG_CUSTOM) or not _finite(p[1]):
+                return DENIED
+            sub = int(p[2]) if _finite(p[2]) else 0
+            return self.set_mode_numbers(int(p[1]), sub, now)
+        if cmd == CMD_NAV_TAKEOFF:
+            return self._takeoff(p[6], now)
+        if cmd == CMD_NAV_LAND:
+            self._set_mode(Mode.LAND if self.px4 else Mode.AP_LAND)
+            self.failsafe = False
+            return ACCEPTED
+        if cmd == CMD_NAV_RTL:
+            self._set_mode(Mode.RTL if self.px4 else Mode.AP_RTL)
+            return ACCEPTED
+        return UNSUPPORTED
+
+    def _arm_disarm(self, p: tuple[float, ...], now: float) -> int:
+        if not _finite(p[0]):
+            return DENIED
+        force = _finite(p[1]) and int(p[1]) == FORCE_MAGIC
+        if p[0] >= 0.5:
+            if self.armed:
+                return ACCEPTED
+            if not self._on_ground and not force:
+                self._say(SEV_CRITICAL, "Arming denied: not landed")
+                return DENIED
+            if self.px4 and self.mode is Mode.OFFBOARD and not self._fresh_setpoint(now, self.opt.offboard_timeout_s):
+                self._say(SEV_CRITICAL, "Arming denied: no offboard signal")
+                return DENIED
+            self.armed = True
+            self.changed = True
+            self.airborne_since_arm = False
+            self.ground_since = None
+            self.hold_target = self._eta
+            self.loop.reset()
+            self._say(SEV_INFO, "Armed")
+            return ACCEPTED
+        if not self.armed:
+            return ACCEPTED
+        if not self._on_ground and not force:
+            self._say(SEV_CRITICAL, "Disarming denied: not landed")
+            return DENIED
+        self._disarm("Disarmed" + (" (forced)" if force else ""))
+        return ACCEPTED
+
+    def _disarm(self, text: str) -> None:
+        self.armed = False
+        self.changed = True
+        self.failsafe = False
+        self.guided_sub = "hold"
+        self._say(SEV_INFO, text)
+        if self.mode in (Mode.TAKEOFF, Mode.LAND, Mode.RTL):
+            self._set_mode(Mode.LOITER)
+        if self.mode in (Mode.AP_LAND, Mode.AP_RTL):
+            self._set_mode(Mode.STABILIZE if not self.px4 else Mode.LOITER)
+
+    def set_mode_numbers(self, main: int, sub: int, now: float) -> int:
+        """DO_SET_MODE p2/p3 (PX4: main/sub mode; ArduPilot: p2 = custom mode number)."""
+        if self.px4:
+            if main in PX4_MANUAL_MAINS:
+                self._say(SEV_CRITICAL, f"{PX4_MANUAL_MAINS[main]} needs RC: denied")
+                return TEMPORARILY_REJECTED
+            wanted = {(3, None): Mode.POSCTL, (6, None): Mode.OFFBOARD, (4, 2): Mode.TAKEOFF,
+                      (4, 3): Mode.LOITER, (4, 5): Mode.RTL, (4, 6): Mode.LAND}
+            mode = wanted.get((main, None)) or wanted.get((main, sub))
+        else:
+            mode = {v: k for k, v in ARDUPILOT_MODES.items()}.get(main)
+        if mode is None:
+            return UNSUPPORTED
+        return self.set_mode(mode, now)
+
+    def set_mode(self, mode: Mode, now: float) -> int:
+        if mode is Mode.OFFBOARD and not self._fresh_setpoint(now, self.opt.offboard_timeout_s):
+            self._say(SEV_CRITICAL, "Offboard denied: no setpoint stream")
+            return TEMPORARILY_REJECTED
+        if mode is Mode.TAKEOFF:
+            self.takeoff_alt_m = self.opt.takeoff_alt_m
+        if mode is Mode.GUIDED and self.mode is Mode.GUIDED:
+            return ACCEPTED
+        self._set_mode(mode)
+        self.failsafe = False
+        return ACCEPTED
+
+    def _takeoff(self, p7: float, now: float) -> int:
+        if not self.armed:
+            self._say(SEV_CRITICAL, "Takeoff denied: disarmed")
+            return TEMPORARILY_REJECTED
+        alt = self.opt.takeoff_alt_m
+        if _finite(p7):
+            if self.px4:   # PX4: AMSL; a value below home is taken as relative (documented)
+                alt = p7 - self.opt.home_alt_m if p7 >= self.opt.home_alt_m else p7
+            else:          # ArduPilot: relative to home
+                alt = p7
+        if not (0.0 < alt <= 1000.0):
+            return DENIED
+        if self.px4:
+            self._set_mode(Mode.TAKEOFF)
+            self.failsafe = False
+            self.takeoff_alt_m = alt
+            return ACCEPTED
+        if self.mode is not Mode.GUIDED or not self._on_ground:
+            return TEMPORARILY_REJECTED if self.mode is not Mode.GUIDED else DENIED
+        self.guided_sub = "takeoff"
+        self.takeoff_alt_m = alt
+        x, y, _, psi = self._eta
+        self.hold_target = (x, y, alt, psi)
+        self.loop.reset()
+        return ACCEPTED
+
+    # ---------------------------------------------------------------- setpoints
+    def setpoint_message(self, frame: int, type_mask: int, pos: tuple[float, float, float],
+                         vel: tuple[float, float, float], yaw: float, yaw_rate: float,
+                         now: float) -> str | None:
+        """SET_POSITION_TARGET_LOCAL_NED; returns None if taken, else the fault/ignore kind."""
+        if self.px4:
+            if frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
+                return "bad_frame"
+        else:
+            if frame not in (FRAME_LOCAL_NED, FRAME_LOCAL_OFFSET_NED, FRAME_BODY_NED, FRAME_BODY_OFFSET_NED):
+                if self.mode is Mode.GUIDED and self.guided_sub == "setpoint":
+                    self.setpoint = Setpoint("stop", FRAME_LOCAL_NED, (0.0, 0.0, 0.0), "hold", 0.0, now)
+                    self._hold_here()
+                return "bad_frame"
+        use_vel = not (type_mask & IGNORE_VEL)
+        use_pos = not (type_mask & IGNORE_POS)
+        if use_pos:
+            kind, xyz, limit = "position", pos, MAX_ABS_POS_M
+        elif use_vel:
+            kind, xyz, limit = "velocity", vel, MAX_ABS_VEL_M_S
+        else:
+            return "bad_type_mask"
+        if not (type_mask & IGNORE_YAW):
+            yaw_mode, yaw_value, yaw_limit = "angle", yaw, 4 * math.pi
+        elif not (type_mask & IGNORE_YAW_RATE):
+            yaw_mode, yaw_value, yaw_limit = "rate", yaw_rate, MAX_ABS_YAW_RATE
+        else:
+            yaw_mode, yaw_value, yaw_limit = "hold", 0.0, 1.0
+        if not _finite(*xyz, yaw_value):
+            return "nan_setpoint"
+        if max(abs(v) for v in xyz) > limit or abs(yaw_value) > yaw_limit:
+            return "absurd_setpoint"
+        if not self.px4:
+            if self.mode is not Mode.GUIDED:
+                return "ignored_not_guided"
+            if self._on_ground or not self.armed:
+                return "ignored_landed"
+            if frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED) and kind == "position":
+                x, y, z, psi_enu = self._eta
+                dn, de = frames.body_ned_to_local_ned(xyz[0], xyz[1], frames.yaw_enu_to_ned(psi_enu))
+                n0, e0, d0 = frames.enu_to_ned(x, y, z)
+                xyz, frame = (n0 + dn, e0 + de, d0 + xyz[2]), FRAME_LOCAL_NED
+            elif frame == FRAME_LOCAL_OFFSET_NED:
+                frame = FRAME_LOCAL_NED if kind == "velocity" else frame
+            elif frame == FRAME_BODY_OFFSET_NED:
+                frame = FRAME_BODY_NED
+        if kind == "position" and frame == FRAME_BODY_NED:
+            return "bad_type_mask"     # PX4: body-frame positions are not supported
+        if yaw_mode == "hold":
+            yaw_value = frames.yaw_enu_to_ned(self._eta[3])
+            yaw_mode = "angle"
+        new = Setpoint(kind, frame, tuple(float(v) for v in xyz), yaw_mode, float(yaw_value), now)
+        if kind == "position" and (self.setpoint is None or self.setpoint.kind != "position"):
+            self.loop.reset()
+        self.setpoint = new
+        if not self.px4:
+            self.guided_sub = "setpoint"
+        return None
+
+    def _hold_here(self) -> None:
+        self.hold_target = self._eta
+        self.loop.reset()
+
+    # ---------------------------------------------------------------- time
+    def update(self, now: float, eta: Vec4, on_ground: bool) -> None:
+        """Timeouts and landing logic; call after every physics advance."""
+        self._eta = eta
+        self._on_ground = on_ground
+        if self.armed and not on_ground:
+            self.airborne_since_arm = True
+        if self.px4 and self.mode is Mode.OFFBOARD and not self._fresh_setpoint(now, self.opt.offboard_timeout_s):
+            land = self.opt.failsafe == "land"
+            self._set_mode(Mode.LAND if land else Mode.LOITER)
+            self.failsafe = self.armed
+            self._say(SEV_CRITICAL, "Failsafe: offboard lost, " + ("landing" if land else "holding position"))
+        if (not self.px4 and self.mode is Mode.GUIDED and self.guided_sub == "setpoint"
+                and self.setpoint is not None and self.setpoint.kind == "velocity"
+                and now - self.setpoint.received_s > self.opt.guided_timeout_s):
+            self._say(SEV_WARNING, "GUIDED: setpoint timeout, stopping")
+            self.setpoint = None
+            self.guided_sub = "hold"
+            self._hold_here()
+        if self.mode is Mode.TAKEOFF and self.armed and eta[2] >= self.takeoff_alt_m - 0.1:
+            self._say(SEV_INFO, "Takeoff complete, holding")
+            self._set_mode(Mode.LOITER)
+        if self.mode is Mode.GUIDED and self.guided_sub == "takeoff" and eta[2] >= self.takeoff_alt_m - 0.1:
+            self.guided_sub = "hold"
+            self.hold_target = (self.hold_target[0], self.hold_target[1], self.takeoff_alt_m, self.hold_target[3])
+        if self.mode in (Mode.RTL, Mode.AP_RTL) and not self._rtl_landing:
+            if math.hypot(eta[0], eta[1]) < 0.3:
+                self._rtl_landing = True
+        if self.armed and on_ground and self.airborne_since_arm:
+            if self.ground_since is None:
+                self.ground_since = now
+                self._say(SEV_INFO, "Landing detected")
+            elif now - self.ground_since >= LAND_DISARM_S:
+                self._disarm("Disarmed by landing")
+        elif not on_ground:
+            self.ground_since = None
+
+    # ---------------------------------------------------------------- mu
+    def mu(self, eta: Vec4, h: float) -> tuple[Vec4, bool]:
+        """The model input for the next physics step and whether the motors run."""
+        self._eta = eta
+        g = self.gain
+        if not self.armed:
+            return (0.0, 0.0, -FALL_SPEED_M_S * g[2], 0.0), False
+        mode = self.mode
+        x, y, z, psi = eta
+        if mode is Mode.OFFBOARD and self.setpoint is not None:
+            return self._setpoint_mu(self.setpoint, eta, h), True
+        if mode is Mode.GUIDED and self.guided_sub == "setpoint" and self.setpoint is not None:
+            if self.setpoint.kind == "stop":
+                return self.loop.mu(eta, self.hold_target, h), True
+            return self._setpoint_mu(self.setpoint, eta, h), True
+        if mode is Mode.TAKEOFF:
+            t = self.hold_target
+            return self.loop.mu(eta, (t[0], t[1], self.takeoff_alt_m, t[3]), h,
+                                max_up=self.opt.climb_speed_m_s), True
+        if mode is Mode.GUIDED and self.guided_sub == "takeoff":
+            return self.loop.mu(eta, self.hold_target, h, max_up=self.opt.climb_speed_m_s), True
+        if mode in (Mode.LAND, Mode.AP_LAND) or (mode in (Mode.RTL, Mode.AP_RTL) and self._rtl_landing):
+            t = self.hold_target if mode in (Mode.LAND, Mode.AP_LAND) else (0.0, 0.0, 0.0, self.hold_target[3])
+            return self.loop.mu(eta, t, h, vz_override=-self.opt.land_speed_m_s), True
+        if self._on_ground:
+            return (0.0, 0.0, 0.0, 0.0), True   # idling on the ground: nothing climbs
+        return self.loop.mu(eta, self.hold_target, h), True
+
+    def _setpoint_mu(self, sp: Setpoint, eta: Vec4, h: float) -> Vec4:
+        x, y, z, psi = eta
+        if sp.kind == "position":
+            e, n, u = frames.ned_to_enu(*sp.xyz_ned)
+            yaw_t = frames.yaw_ned_to_enu(sp.yaw_ned) if sp.yaw_mode == "angle" else psi
+            mu = self.loop.mu(eta, (e, n, u, yaw_t), h)
+            if sp.yaw_mode == "rate":
+                mu = (mu[0], mu[1], mu[2], -sp.yaw_ned)
+            return mu
+        vx, vy, vz = sp.xyz_ned
+        if sp.frame == FRAME_BODY_NED:
+            u_l, u_m = vx, -vy                        # FRD x/y -> FLU, yaw-only body frame
+        else:
+            v_e, v_n, _ = frames.ned_to_enu(vx, vy, vz)
+            u_l, u_m = frames.enu_to_body_flu(v_e, v_n, psi)
+        if sp.yaw_mode == "rate":
+            w = -sp.yaw_ned
+        else:
+            err = frames.wrap_pi(frames.yaw_ned_to_enu(sp.yaw_ned) - psi)
+            w = self.gain[3] * max(-self.loop.max_yaw_rate * 2, min(self.loop.max_yaw_rate * 2, self.loop.kp_yaw * err))
+        return u_l, u_m, -vz, w

@@ -1,0 +1,152 @@
+"""The disturbed plant of eq. (40), written as four scalar equations (no I/O, no numpy).
+
+    nu_dot  = M(xi)^-1 (mu + d - C(xi, nu) nu)        eq. (40), d = S tau_u
+    eta_dot = J(psi) nu                                eq. (2)
+
+eta = [x, y, z, psi] ENU, nu = [u_l, u_m, u_n, omega] body FLU, mu the velocity reference
+(the autopilot command), d the disturbance added to it. xi is 0-indexed: xi[0] = xi1.
+M has the structure of eq. (4), so M^-1 is solved in closed form: rows 1-3 give
+nu_dot_1..3 from nu_dot_4, and row 4 after substitution gives nu_dot_4.
+
+Ground contact (not in the paper): z >= 0. On the ground the vehicle does not slide or
+yaw and the disturbance does not act; a climb command (u_n > 0) lifts it off.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+State = tuple[float, float, float, float, float, float, float, float]   # eta (4), nu (4)
+Vec4 = tuple[float, float, float, float]
+ZERO4: Vec4 = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Params:
+    """xi1..xi19 (Table 1) and the point-of-interest offset (a, b) of eq. (1)."""
+
+    xi: tuple[float, ...]
+    a: float = 0.0
+    b: float = 0.0
+
+    def __post_init__(self):
+        if len(self.xi) != 19:
+            raise ValueError(f"xi needs 19 entries, got {len(self.xi)}")
+        if self._det4() == 0.0 or min(self.xi[0], self.xi[2], self.xi[4]) <= 0.0:
+            raise ValueError("M(xi) is singular")
+
+    def _det4(self) -> float:
+        x, a, b = self.xi, self.a, self.b
+        m44 = x[7] * (a * a + b * b) + x[8]
+        return m44 - b * x[5] * x[1] / x[0] - a * x[6] * x[3] / x[2]
+
+    @property
+    def steady_gain(self) -> Vec4:
+        """Diagonal of C without omega coupling: steady nu = mu / gain (1/xi10 = 1.68 forward)."""
+        return self.xi[9], self.xi[13], self.xi[15], self.xi[18]
+
+
+def derivative(p: Params, s: State, mu: Vec4, d: Vec4) -> State:
+    """x_dot = [J(psi) nu; M^-1 (mu + d - C(nu) nu)] for x = [eta; nu]."""
+    xi, a, b = p.xi, p.a, p.b
+    _, _, _, psi, u_l, u_m, u_n, w = s
+    # r = mu + d - C(xi, nu) nu, C of eq. (4)
+    r1 = mu[0] + d[0] - (xi[9] * u_l + w * xi[10] * u_m + a * w * xi[11] * w)
+    r2 = mu[1] + d[1] - (w * xi[12] * u_l + xi[13] * u_m + b * w * xi[14] * w)
+    r3 = mu[2] + d[2] - xi[15] * u_n
+    r4 = mu[3] + d[3] - (a * w * xi[16] * u_l + b * w * xi[17] * u_m + xi[18] * w)
+    # M nu_dot = r, M = [[xi1,0,0,xi2],[0,xi3,0,xi4],[0,0,xi5,0],[b xi6, a xi7, 0, xi8(a^2+b^2)+xi9]]
+    m44 = xi[7] * (a * a + b * b) + xi[8]
+    w_dot = ((r4 - b * xi[5] * r1 / xi[0] - a * xi[6] * r2 / xi[2])
+             / (m44 - b * xi[5] * xi[1] / xi[0] - a * xi[6] * xi[3] / xi[2]))
+    ul_dot = (r1 - xi[1] * w_dot) / xi[0]
+    um_dot = (r2 - xi[3] * w_dot) / xi[2]
+    un_dot = r3 / xi[4]
+    # J(psi) of eq. (2)
+    c, sn = math.cos(psi), math.sin(psi)
+    rho1 = a * sn + b * c
+    rho2 = a * c - b * sn
+    return (c * u_l - sn * u_m - rho1 * w,
+            sn * u_l + c * u_m + rho2 * w,
+            u_n,
+            w,
+            ul_dot, um_dot, un_dot, w_dot)
+
+
+def _axpy(s: State, h: float, k: State) -> State:
+    return tuple(si + h * ki for si, ki in zip(s, k))   # type: ignore[return-value]
+
+
+def rk4_step(p: Params, s: State, mu: Vec4, t: float, h: float,
+             disturbance: Callable[[float], Vec4]) -> State:
+    """One RK4 step of length h with mu held; d evaluated at t, t + h/2, t + h."""
+    d0, dm, d1 = disturbance(t), disturbance(t + h / 2), disturbance(t + h)
+    k1 = derivative(p, s, mu, d0)
+    k2 = derivative(p, _axpy(s, h / 2, k1), mu, dm)
+    k3 = derivative(p, _axpy(s, h / 2, k2), mu, dm)
+    k4 = derivative(p, _axpy(s, h, k3), mu, d1)
+    return tuple(si + h / 6 * (a + 2 * b + 2 * c + e)   # type: ignore[return-value]
+                 for si, a, b, c, e in zip(s, k1, k2, k3, k4))
+
+
+def no_disturbance(_t: float) -> Vec4:
+    return ZERO4
+
+
+class Plant:
+    """eq. (40) with ground contact, integrated at a fixed step independent of the control rate.
+
+    `step(mu, disturbance_t, disturbance)` advances by h; `disturbance_t` is the time at
+    which d(.) is evaluated (the loop's disturbance clock) or None while it must not act.
+    """
+
+    GROUND_EPS_M = 1e-6
+
+    def __init__(self, params: Params, eta0: Vec4 = ZERO4, nu0: Vec4 = ZERO4, h: float = 1.0 / 300.0):
+        if not (0.0 < h <= 1.0 / 200.0):
+            raise ValueError(f"integration step {h} s must be in (0, 1/200] s (>= 200 Hz)")
+        self.params = params
+        self.h = h
+        self.state: State = (*eta0, *nu0)   # type: ignore[assignment]
+        if self.state[2] < 0.0:
+            self.state = (self.state[0], self.state[1], 0.0, *self.state[3:])   # type: ignore[assignment]
+        self.last_d: Vec4 = ZERO4
+
+    @property
+    def eta(self) -> Vec4:
+        return self.state[:4]   # type: ignore[return-value]
+
+    @property
+    def nu(self) -> Vec4:
+        return self.state[4:]   # type: ignore[return-value]
+
+    @property
+    def on_ground(self) -> bool:
+        return self.state[2] <= self.GROUND_EPS_M and self.state[6] <= 0.0
+
+    def step(self, mu: Vec4, disturbance_t: float | None,
+             disturbance: Callable[[float], Vec4] = no_disturbance, motors_on: bool = True) -> None:
+        s = self.state
+        if not motors_on and s[2] <= self.GROUND_EPS_M:
+            self.state = (s[0], s[1], 0.0, s[3], 0.0, 0.0, 0.0, 0.0)
+            self.last_d = ZERO4
+            return
+        if self.on_ground and mu[2] <= 0.0:
+            # resting on the ground: a command that does not climb moves nothing
+            self.state = (s[0], s[1], 0.0, s[3], 0.0, 0.0, 0.0, 0.0)
+            self.last_d = ZERO4
+            return
+        if disturbance_t is None:
+            dist, t = no_disturbance, 0.0
+        else:
+            dist, t = disturbance, disturbance_t
+        new = rk4_step(self.params, s, mu, t, self.h, dist)
+        self.last_d = dist(t + self.h)
+        if new[2] < 0.0:   # touchdown: stop at the ground
+            new = (new[0], new[1], 0.0, new[3], 0.0, 0.0, 0.0, 0.0)
+        self.state = new
+
+    def is_finite(self) -> bool:
+        return all(math.isfinite(v) for v in self.state)
