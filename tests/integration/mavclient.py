@@ -1,0 +1,107 @@
+"""A small pymavlink peer for the sitl-plant integration tests (one background thread).
+
+The thread receives everything (timestamped with time.monotonic()) and, while
+`setpoint` is set, streams it as SET_POSITION_TARGET_LOCAL_NED at `rate_hz`."""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+NAN = math.nan
+MASK_VEL_YAWRATE = 1479
+MASK_VEL_ONLY = 3527
+FRAME_LOCAL_NED, FRAME_BODY_NED = 1, 8
+
+
+def px4_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+class Client:
+    def __init__(self, url: str, sysid: int = 1, compid: int = 191):
+        self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid)
+        self.sysid, self.compid = sysid, compid
+        self.msgs: list[tuple[float, object]] = []
+        self.lock = threading.Lock()
+        self.setpoint: tuple | None = None      # (frame, mask, vx, vy, vz, yaw, yaw_rate)
+        self.rate_hz = 20.0
+        self.last_setpoint_sent = 0.0
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        next_sp = time.monotonic()
+        while not self._stop:
+            msg = self.conn.recv_match(blocking=True, timeout=0.01)
+            now = time.monotonic()
+            if msg is not None:
+                with self.lock:
+                    self.msgs.append((now, msg))
+            sp = self.setpoint
+            if sp is not None and now >= next_sp:
+                self.send_setpoint(*sp)
+                self.last_setpoint_sent = time.monotonic()
+                next_sp = now + 1.0 / self.rate_hz
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(timeout=2)
+        self.conn.close()
+
+    # ------------------------------------------------------------------ sending
+    def send_setpoint(self, frame, mask, vx, vy, vz, yaw=0.0, yaw_rate=0.0, target=(1, 1)) -> None:
+        self.conn.mav.set_position_target_local_ned_send(0, target[0], target[1], frame, mask, 0, 0, 0,
+                                                         vx, vy, vz, 0, 0, 0, yaw, yaw_rate)
+
+    def command(self, cmd: int, *params: float, target=(1, 1), timeout: float = 2.0):
+        """COMMAND_LONG with unused params NaN (as MAVSDK sends); returns the matching ACK or None."""
+        p = list(params) + [NAN] * (7 - len(params))
+        t0 = time.monotonic()
+        self.conn.mav.command_long_send(target[0], target[1], cmd, 0, *p)
+        return self.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, timeout, since=t0)
+
+    # ------------------------------------------------------------------ receiving
+    def since(self, t0: float, kind: str | None = None) -> list[tuple[float, object]]:
+        with self.lock:
+            return [(t, m) for t, m in self.msgs if t >= t0 and (kind is None or m.get_type() == kind)]
+
+    def wait(self, pred, timeout: float, since: float | None = None):
+        t0 = time.monotonic() if since is None else since
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for _, m in self.since(t0):
+                if pred(m):
+                    return m
+            time.sleep(0.01)
+        return None
+
+    def latest(self, kind: str):
+        with self.lock:
+            for _, m in reversed(self.msgs):
+                if m.get_type() == kind:
+                    return m
+        return None
+
+    def wait_heartbeat(self, timeout: float = 10.0):
+        return self.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, timeout, since=0.0)
+
+
+def free_port(kind=None) -> int:
+    """A currently free loopback port (UDP by default, TCP with kind='tcp')."""
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_plant(spawn, inst: int, *extra: str, gcs_port: int | None = None):
+    """sitl-plant on PX4 instance `inst`, its GCS link aimed at a free (or given) port."""
+    return spawn("sitl_plant.cli", "--instance", str(inst), "--bind", "127.0.0.1",
+                 "--gcs-target", f"127.0.0.1:{gcs_port or free_port()}", *extra)
