@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     persona = Persona(args.autopilot)
     options = Options(persona=persona, offboard_timeout_s=args.offboard_timeout, failsafe=args.failsafe,
                       guided_timeout_s=args.guided_timeout, home_alt_m=home.alt_m)
-    vehicle = Vehicle(options, params.steady_gain, eta0)
+    vehicle = Vehicle(options, params.steady_gain, eta0, params.xi)
     dist = scenario.disturbance
     disturbance = (lambda t: (0.0, 0.0, 0.0, 0.0)) if (args.no_disturbance or dist.is_zero) else dist.value
     noise = vehicle_spec.sensor_noise

@@ -190,7 +190,7 @@ class SimLoop:
                 self.airborne_t0 = self.t_phys
             if not veh.armed and self.plant.on_ground:
                 self.airborne_t0 = None
-            veh.update(self.t_phys, self.plant.eta, self.plant.on_ground)
+            veh.update(self.t_phys, self.plant.eta, self.plant.on_ground, self.plant.nu)
 
     # ------------------------------------------------------------------ main loop
     def run(self, until_s: float | None = None) -> None:

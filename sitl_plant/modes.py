@@ -152,8 +152,11 @@ class PositionLoop:
 class Vehicle:
     """Arming, modes, setpoints and failsafes of one simulated autopilot."""
 
-    def __init__(self, options: Options, gain: Vec4, eta0: Vec4 = (0.0, 0.0, 0.0, 0.0)):
+    def __init__(self, options: Options, gain: Vec4, eta0: Vec4 = (0.0, 0.0, 0.0, 0.0),
+                 xi: tuple[float, ...] | None = None):
         self.opt = options
+        self.xi = xi               # for braking distances (M_ii / C_ii); None: hold where the mode changed
+        self._nu: Vec4 = (0.0, 0.0, 0.0, 0.0)
         self.px4 = options.persona is Persona.PX4
         self.loop = PositionLoop(gain)
         self.gain = gain
@@ -217,13 +220,24 @@ class Vehicle:
     def _say(self, severity: int, text: str) -> None:
         self.events.append((severity, text[:50]))
 
+    def _stopping_point(self) -> Vec4:
+        """Where the vehicle comes to rest if its command went to zero now: p + v M_ii/C_ii per axis.
+
+        Holding there (rather than where the mode changed) brakes without swinging back."""
+        x, y, z, psi = self._eta
+        u_l, u_m, u_n, w = self._nu
+        xi = self.xi
+        if xi is None or self._on_ground:
+            return x, y, z, psi
+        de, dn = frames.body_flu_to_enu(u_l * xi[0] / xi[9], u_m * xi[2] / xi[13], psi)
+        return x + de, y + dn, z + u_n * xi[4] / xi[15], psi + w * xi[8] / xi[18]
+
     def _set_mode(self, mode: Mode) -> None:
         if mode is not self.mode:
             self.changed = True
         self.mode = mode
         self.loop.reset()
-        x, y, z, psi = self._eta
-        self.hold_target = (x, y, z, psi)
+        self.hold_target = self._stopping_point()
         self.guided_sub = "hold"
         if mode in (Mode.RTL, Mode.AP_RTL):
             self._rtl_landing = False
@@ -406,13 +420,14 @@ class Vehicle:
         return None
 
     def _hold_here(self) -> None:
-        self.hold_target = self._eta
+        self.hold_target = self._stopping_point()
         self.loop.reset()
 
     # ---------------------------------------------------------------- time
-    def update(self, now: float, eta: Vec4, on_ground: bool) -> None:
-        """Timeouts and landing logic; call after every physics advance."""
+    def update(self, now: float, eta: Vec4, on_ground: bool, nu: Vec4 = (0.0, 0.0, 0.0, 0.0)) -> None:
+        """Timeouts and landing logic; call after every physics step."""
         self._eta = eta
+        self._nu = nu
         self._on_ground = on_ground
         if self.armed and not on_ground:
             self.airborne_since_arm = True
