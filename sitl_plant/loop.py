@@ -36,7 +36,7 @@ from sitl_plant.streams import RateScheduler
 M = mavlink
 SYSID, COMPID = 1, 1
 FAULT_KINDS = ("garbage", "bad_crc", "unknown_msg", "wrong_target", "bad_frame", "bad_type_mask",
-               "nan_setpoint", "absurd_setpoint", "bad_command_param")
+               "nan_setpoint", "absurd_setpoint", "bad_command_param", "handler_error")
 VEHICLE_COMMANDS = (CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_TAKEOFF, CMD_NAV_LAND, CMD_NAV_RTL)
 TRUTH_ID = -1              # pseudo message id of the ground-truth bundle (GCS link)
 MIN_WAKE_S = 0.02          # wake at least every 20 ms of sim time (timers, even with streams off)
@@ -214,7 +214,7 @@ class SimLoop:
                 try:
                     self.handle(rec, now)
                 except Exception as exc:   # a message must never take the plant down
-                    self._fault("garbage", f"handler error {type(exc).__name__}")
+                    self._fault("handler_error", f"{rec.msg.get_type()} {type(exc).__name__}")
         self._ready = []
         self._announce()
         for link in self.links:
