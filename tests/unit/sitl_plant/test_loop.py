@@ -1,0 +1,147 @@
+"""SimLoop with a fake clock and in-memory links: no sockets, no sleeping."""
+
+import csv
+import io
+import math
+
+import pytest
+
+from quadsim.spec import load_scenario, load_vehicle
+from sitl_plant.endpoint import Link, Received, mavlink
+from sitl_plant.loop import LoopConfig, SimLoop, WallClock
+from sitl_plant.modes import Options, Vehicle
+from sitl_plant.physics import Params, Plant
+from tests.conftest import CONFIG
+
+NAN = math.nan
+XI = load_vehicle(CONFIG / "m100.toml").xi
+DIST = load_scenario(CONFIG / "scenarios" / "paper.toml").disturbance
+
+
+class FakeClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def now(self):
+        return self.t
+
+    def wait(self, socks, timeout):
+        self.t += max(timeout, 1e-4)
+        return []
+
+
+class FakeLink(Link):
+    def __init__(self, name="fake"):
+        super().__init__(name, 1, 1)
+        self.inbox: list = []
+        self.out: list = []
+        self.peer = ("127.0.0.1", 1)
+
+    def fileno_list(self):
+        return []
+
+    def receive(self, ready):
+        items, self.inbox = self.inbox, []
+        return [Received(self, self.peer, m) for m in items]
+
+    def send(self, msg, addr=None):
+        self.encode(msg)           # exercise the real encoder (catches bad field values)
+        self.out.append(msg)
+
+    def push(self, msg, sysid=9, compid=191):
+        mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        buf = msg.pack(mav)
+        self.inbox.extend(self._parse("peer", buf))
+
+    def close(self):
+        pass
+
+
+def _loop(clock="airborne", truth=None):
+    plant = Plant(Params(XI))
+    veh = Vehicle(Options(), Params(XI).steady_gain, xi=XI)
+    link, gcs = FakeLink("onboard"), FakeLink("gcs")
+    dist = lambda t: tuple(float(v) for v in DIST.value(t))
+    loop = SimLoop(plant, veh, dist, [link], [gcs], FakeClock(), LoopConfig(disturbance_clock=clock), truth)
+    return loop, link, gcs
+
+
+def _cmd(link, cmd, *p):
+    link.push(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *(list(p) + [NAN] * (7 - len(p)))))
+
+
+def _climb(loop, link, until):
+    link.push(mavlink.MAVLink_set_position_target_local_ned_message(0, 1, 1, 8, 1479, 0, 0, 0, 0, 0, -1, 0, 0, 0, 0, 0))
+    _cmd(link, 400, 1)
+    _cmd(link, 176, 1, 6, 0)
+    t = loop.clock.now()
+    while loop.clock.now() < until:
+        if loop.clock.now() - t > 0.1:
+            t = loop.clock.now()
+            link.push(mavlink.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, 8, 1479, 0, 0, 0, 0, 0, -1, 0, 0, 0, 0, 0))
+        loop.run(until_s=loop.clock.now() + 0.02)
+
+
+def test_acks_addressed_to_sender_and_immediate_heartbeat():
+    loop, link, _ = _loop()
+    loop.run(until_s=0.5)
+    _cmd(link, 400, 1)
+    n_hb = sum(m.get_type() == "HEARTBEAT" for m in link.out)
+    loop.step_once()
+    acks = [m for m in link.out if m.get_type() == "COMMAND_ACK"]
+    assert acks[-1].command == 400 and acks[-1].result == 0
+    assert (acks[-1].target_system, acks[-1].target_component) == (9, 191)
+    hbs = [m for m in link.out if m.get_type() == "HEARTBEAT"]
+    assert len(hbs) == n_hb + 1 and hbs[-1].base_mode & 128   # armed shows at once, not at the next 1 Hz tick
+
+
+def test_disturbance_clock_starts_when_airborne():
+    for clock in ("airborne", "boot"):
+        loop, link, _ = _loop(clock)
+        loop.run(until_s=5.0)                 # 5 s idle on the ground: no disturbance
+        assert loop.plant.last_d == (0.0, 0.0, 0.0, 0.0) and loop.disturbance_time() is None
+        _climb(loop, link, 7.0)
+        t_dist = loop.disturbance_time()
+        assert t_dist is not None
+        if clock == "airborne":
+            assert t_dist == pytest.approx(loop.t_phys - loop.airborne_t0) and t_dist < 2.1
+        else:
+            assert t_dist == pytest.approx(loop.t_phys)
+        assert loop.plant.last_d == pytest.approx(tuple(DIST.value(t_dist)), abs=1e-9)
+
+
+def test_truth_log_and_gcs_truth_messages():
+    buf = io.StringIO()
+    loop, link, gcs = _loop(truth=buf)
+    _climb(loop, link, 2.0)
+    rows = list(csv.DictReader(io.StringIO(buf.getvalue())))
+    assert 55 <= len(rows) <= 62                       # 30 Hz for 2 s
+    assert float(rows[-1]["z_m"]) > 0.5 and rows[-1]["mode"] == "OFFBOARD"
+    names = {m.name for m in gcs.out if m.get_type() in ("DEBUG_VECT", "NAMED_VALUE_FLOAT")}
+    assert {"DIST_XYZ", "dist_yaw", "TRUE_POS", "true_yaw"} <= names
+    assert not [m for m in link.out if m.get_type() in ("DEBUG_VECT", "NAMED_VALUE_FLOAT")]   # not to the companion
+
+
+def test_request_message_and_set_interval():
+    loop, link, _ = _loop()
+    _cmd(link, 512, 148)             # AUTOPILOT_VERSION
+    _cmd(link, 512, 242)             # HOME_POSITION
+    _cmd(link, 512, 99999)           # not produced
+    _cmd(link, 511, 32, 200000)      # LOCAL_POSITION_NED 5 Hz
+    _cmd(link, 511, NAN, NAN)
+    loop.step_once()
+    acks = [(m.command, m.result) for m in link.out if m.get_type() == "COMMAND_ACK"]
+    assert acks == [(512, 0), (512, 0), (512, 2), (511, 0), (511, 2)]
+    types = [m.get_type() for m in link.out]
+    assert "AUTOPILOT_VERSION" in types and "HOME_POSITION" in types
+    assert loop.schedulers[id(link)].rate_hz(32) == pytest.approx(5.0)
+
+
+def test_wall_clock_speedup_scales_time():
+    c = WallClock(speedup=10.0)
+    import time
+    time.sleep(0.05)
+    assert 0.45 < c.now() < 1.5
+    with pytest.raises(ValueError):
+        WallClock(0)

@@ -1,0 +1,150 @@
+import math
+
+import pytest
+
+from quadsim.spec import load_vehicle
+from sitl_plant import modes
+from sitl_plant.modes import Mode, Options, Persona, Vehicle
+from sitl_plant.physics import Params
+from tests.conftest import CONFIG
+
+NAN = math.nan
+XI = load_vehicle(CONFIG / "m100.toml").xi
+GAIN = Params(XI).steady_gain
+AIR = (0.0, 0.0, 5.0, 0.0)
+
+
+def _p(*v):
+    return tuple(v) + (NAN,) * (7 - len(v))
+
+
+def _vehicle(persona=Persona.PX4, **kw):
+    return Vehicle(Options(persona=persona, **kw), GAIN, xi=XI)
+
+
+def _sp(v, now, frame=8, mask=1479, vel=(1.0, 0.0, 0.0), yaw=0.0, yaw_rate=0.0):
+    return v.setpoint_message(frame, mask, (0.0, 0.0, 0.0), vel, yaw, yaw_rate, now)
+
+
+def test_px4_custom_mode_packing():
+    assert modes.px4_custom_mode(6, 0) == 0x00060000 and modes.px4_custom_mode(4, 3) == 0x03040000
+
+
+def test_offboard_needs_one_fresh_setpoint():
+    v = _vehicle()
+    assert v.command(modes.CMD_DO_SET_MODE, _p(1, 6, 0), 0.0) == modes.TEMPORARILY_REJECTED
+    assert _sp(v, 1.0) is None
+    assert v.command(modes.CMD_DO_SET_MODE, _p(129, 6, NAN), 1.01) == modes.ACCEPTED   # p1 flags, p3 NaN
+    assert v.custom_mode == 0x00060000 and v.base_mode & modes.FLAG_CUSTOM
+    v2 = _vehicle()
+    _sp(v2, 0.0)
+    assert v2.command(modes.CMD_DO_SET_MODE, _p(1, 6, 0), 1.5) == modes.TEMPORARILY_REJECTED   # stale
+    assert v2.command(modes.CMD_DO_SET_MODE, _p(0, 6, 0), 0.1) == modes.DENIED   # custom bit not set
+
+
+def test_offboard_loss_failsafe_hold_then_land_option():
+    for failsafe, expect in (("hold", Mode.LOITER), ("land", Mode.LAND)):
+        v = _vehicle(failsafe=failsafe, offboard_timeout_s=1.0)
+        v.update(0.0, AIR, on_ground=False)
+        _sp(v, 0.0)
+        v.command(modes.CMD_ARM_DISARM, _p(1, 21196), 0.0)   # forced: armed in the air
+        assert v.command(modes.CMD_DO_SET_MODE, _p(1, 6), 0.0) == modes.ACCEPTED
+        v.update(1.0, AIR, False)
+        assert v.mode is Mode.OFFBOARD
+        v.update(1.004, AIR, False)
+        assert v.mode is expect and v.failsafe and v.system_status == modes.STATE_CRITICAL
+        assert any("Failsafe" in text for _, text in v.events) and v.changed
+
+
+def test_nan_params_never_crash_and_takeoff_default_altitude():
+    v = _vehicle()
+    assert v.command(modes.CMD_ARM_DISARM, _p(NAN), 0.0) == modes.DENIED
+    assert v.command(modes.CMD_DO_SET_MODE, _p(NAN, NAN), 0.0) == modes.DENIED
+    assert v.command(modes.CMD_NAV_TAKEOFF, _p(), 0.0) == modes.TEMPORARILY_REJECTED   # disarmed
+    assert v.command(modes.CMD_ARM_DISARM, _p(1), 0.0) == modes.ACCEPTED
+    assert v.command(modes.CMD_NAV_TAKEOFF, _p(), 0.0) == modes.ACCEPTED
+    assert v.mode is Mode.TAKEOFF and v.takeoff_alt_m == 2.5
+    assert v.command(modes.CMD_NAV_TAKEOFF, _p(NAN, NAN, NAN, NAN, NAN, NAN, 488.0 + 4.0), 0.0) == modes.ACCEPTED
+    assert v.takeoff_alt_m == pytest.approx(4.0)     # PX4: p7 is AMSL
+    assert v.command(9999, _p(), 0.0) == modes.UNSUPPORTED
+
+
+def test_arm_disarm_rules():
+    v = _vehicle()
+    v.update(0.0, AIR, on_ground=False)
+    assert v.command(modes.CMD_ARM_DISARM, _p(1), 0.0) == modes.DENIED             # not landed
+    assert v.command(modes.CMD_ARM_DISARM, _p(1, 21196), 0.0) == modes.ACCEPTED    # forced
+    assert v.command(modes.CMD_ARM_DISARM, _p(0), 0.0) == modes.DENIED             # in the air
+    assert v.command(modes.CMD_ARM_DISARM, _p(0, 21196), 0.0) == modes.ACCEPTED    # kill
+    assert not v.armed
+
+
+@pytest.mark.parametrize("frame,ok", [(1, True), (8, True), (7, False), (9, False), (12, False)])
+def test_px4_frames(frame, ok):
+    assert (_sp(_vehicle(), 0.0, frame=frame) is None) == ok
+
+
+@pytest.mark.parametrize("vel,yaw_rate,kind", [((NAN, 0, 0), 0.0, "nan_setpoint"), ((0, math.inf, 0), 0.0, "nan_setpoint"),
+                                               ((100.0, 0, 0), 0.0, "absurd_setpoint"), ((1, 0, 0), 50.0, "absurd_setpoint")])
+def test_bad_values_rejected_not_stored(vel, yaw_rate, kind):
+    v = _vehicle()
+    assert _sp(v, 0.0, vel=vel, yaw_rate=yaw_rate) == kind and v.setpoint is None
+
+
+def test_body_ned_velocity_is_mu_and_local_ned_is_rotated():
+    v = _vehicle()
+    _sp(v, 0.0, vel=(1.0, 0.5, -0.3), yaw_rate=0.2)
+    v.command(modes.CMD_ARM_DISARM, _p(1), 0.0)
+    v.command(modes.CMD_DO_SET_MODE, _p(1, 6), 0.0)
+    v.update(0.0, AIR, False)
+    mu, motors = v.mu((0.0, 0.0, 5.0, 1.0), 1 / 300)
+    assert motors and mu == pytest.approx((1.0, -0.5, 0.3, -0.2))    # [vx, -vy, -vz, -yaw_rate]
+    # LOCAL_NED: north 1 m/s with the vehicle facing east (psi_enu 0) is body-left
+    _sp(v, 0.0, frame=1, vel=(1.0, 0.0, 0.0))
+    mu, _ = v.mu((0.0, 0.0, 5.0, 0.0), 1 / 300)
+    assert mu == pytest.approx((0.0, 1.0, 0.0, 0.0), abs=1e-12)
+    assert _sp(v, 0.0, mask=0b110111111111) == "bad_type_mask"     # no position, no velocity
+
+
+def test_ardupilot_guided_rules_and_guid_timeout():
+    v = _vehicle(Persona.ARDUPILOT)
+    assert v.custom_mode == 0                                     # STABILIZE
+    assert _sp(v, 0.0, mask=3527) == "ignored_not_guided"
+    assert v.command(modes.CMD_DO_SET_MODE, _p(1, 4), 0.0) == modes.ACCEPTED and v.custom_mode == 4
+    assert v.command(modes.CMD_NAV_TAKEOFF, _p(0, 0, 0, 0, 0, 0, 3.0), 0.0) == modes.TEMPORARILY_REJECTED
+    v.command(modes.CMD_ARM_DISARM, _p(1), 0.0)
+    assert _sp(v, 0.0, mask=3527) == "ignored_landed"
+    assert v.command(modes.CMD_NAV_TAKEOFF, _p(0, 0, 0, 0, 0, 0, 3.0), 0.0) == modes.ACCEPTED
+    assert v.landed_state == modes.LANDED_TAKEOFF
+    v.update(1.0, (0.0, 0.0, 3.0, 0.0), False)
+    assert v.guided_sub == "hold"
+    assert _sp(v, 1.0, frame=9, mask=3527) is None                # BODY_OFFSET_NED accepted
+    assert _sp(v, 1.0, frame=3, mask=3527) == "bad_frame" and v.setpoint.kind == "stop"   # others stop it
+    _sp(v, 2.0, mask=3527)
+    v.update(4.9, (0.0, 0.0, 3.0, 0.0), False)
+    assert v.guided_sub == "setpoint"
+    v.update(5.01, (0.0, 0.0, 3.0, 0.0), False)                    # > GUID_TIMEOUT (3 s)
+    assert v.guided_sub == "hold" and v.setpoint is None
+
+
+def test_land_disarms_after_touchdown():
+    v = _vehicle()
+    v.command(modes.CMD_ARM_DISARM, _p(1), 0.0)
+    v.update(0.0, AIR, False)
+    assert v.command(modes.CMD_NAV_LAND, _p(), 0.0) == modes.ACCEPTED
+    assert v.landed_state == modes.LANDED_LANDING
+    mu, _ = v.mu(AIR, 1 / 300)
+    assert mu[2] == pytest.approx(-0.7 * GAIN[2])                # bounded descent rate
+    v.update(10.0, (0.0, 0.0, 0.0, 0.0), True)
+    v.update(11.9, (0.0, 0.0, 0.0, 0.0), True)
+    assert v.armed
+    v.update(12.0, (0.0, 0.0, 0.0, 0.0), True)
+    assert not v.armed and v.landed_state == modes.LANDED_ON_GROUND
+
+
+def test_heartbeat_flags_are_bits():
+    v = _vehicle()
+    assert v.base_mode & modes.FLAG_CUSTOM and not v.base_mode & modes.FLAG_ARMED
+    assert v.system_status == modes.STATE_STANDBY
+    v.command(modes.CMD_ARM_DISARM, _p(1), 0.0)
+    assert v.base_mode & modes.FLAG_ARMED and v.system_status == modes.STATE_ACTIVE
