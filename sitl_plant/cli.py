@@ -7,6 +7,8 @@ import signal
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from quadsim.spec import SpecError, load_scenario, load_vehicle
 from sitl_plant.endpoint import TcpServerLink, UdpLink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
@@ -110,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         for link in onboard + gcs:
             link.close()
         return 2
-    loop = SimLoop(plant, vehicle, disturbance, onboard, gcs, WallClock(args.speedup), config, truth)
+    batch = None if (args.no_disturbance or dist.is_zero) else (lambda ts: dist.value(np.asarray(ts)))
+    loop = SimLoop(plant, vehicle, disturbance, onboard, gcs, WallClock(args.speedup), config, truth, batch)
 
     def _stop(signum, frame):
         loop.stop()

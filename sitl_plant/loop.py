@@ -119,7 +119,8 @@ class Measured:
 class SimLoop:
     def __init__(self, plant: Plant, vehicle: Vehicle, disturbance: Callable[[float], Vec4],
                  onboard_links: list[Link], gcs_links: list[Link], clock: Clock,
-                 config: LoopConfig | None = None, truth_log=None):
+                 config: LoopConfig | None = None, truth_log=None,
+                 disturbance_batch: Callable[[list], object] | None = None):
         self.plant = plant
         self.vehicle = vehicle
         self.disturbance = disturbance
@@ -146,7 +147,8 @@ class SimLoop:
         self._truth_writer = csv.writer(truth_log) if truth_log is not None else None
         self._truth_file = truth_log
         self._truth_next = 0.0
-        self._dcache: tuple[float, Vec4] = (math.nan, ZERO4)
+        self._dcache: dict[float, Vec4] = {}
+        self.disturbance_batch = disturbance_batch
         if self._truth_writer is not None:
             self._truth_writer.writerow(["t_s", "t_dist_s", "x_m", "y_m", "z_m", "psi_rad", "u_l_m_s", "u_m_m_s",
                                          "u_n_m_s", "omega_rad_s", "mu_x", "mu_y", "mu_z", "mu_yaw",
@@ -162,11 +164,35 @@ class SimLoop:
 
     # ------------------------------------------------------------------ physics
     def _dist(self, t: float) -> Vec4:
-        if t == self._dcache[0]:
-            return self._dcache[1]
-        d = tuple(float(v) for v in self.disturbance(t))
-        self._dcache = (t, d)   # type: ignore[assignment]
+        d = self._dcache.get(t)
+        if d is None:
+            d = self._dcache[t] = tuple(float(v) for v in self.disturbance(t))   # type: ignore[assignment]
         return d   # type: ignore[return-value]
+
+    def _prefetch_disturbance(self, n_steps: int) -> None:
+        """Evaluate d(.) once, vectorised, at every time the next n RK4 steps will ask for.
+
+        The times are computed with the same float operations as advance()/rk4_step, so the
+        lookups hit exactly; a step whose time was not foreseen evaluates d(t) itself."""
+        self._dcache = {}
+        if self.disturbance_batch is None or n_steps <= 0:
+            return
+        if self.cfg.disturbance_clock == "boot":
+            t0 = 0.0
+        elif self.airborne_t0 is not None:
+            t0 = self.airborne_t0
+        else:
+            return
+        h = self.plant.h
+        times = []
+        tp = self.t_phys
+        for _ in range(n_steps):
+            t = tp - t0
+            times.extend((t, t + h / 2, t + h))
+            tp += h
+        values = self.disturbance_batch(times)
+        rows = values.tolist() if hasattr(values, "tolist") else values
+        self._dcache = {t: tuple(row) for t, row in zip(times, rows)}
 
     def disturbance_time(self) -> float | None:
         """t at which d(.) is evaluated now, or None while it must not act (on the ground)."""
@@ -179,6 +205,8 @@ class SimLoop:
     def advance(self, now: float) -> None:
         h = self.plant.h
         veh = self.vehicle
+        if self.t_phys + h <= now:
+            self._prefetch_disturbance(int((now - self.t_phys) / h) + 1)
         while self.t_phys + h <= now:
             mu, motors = veh.mu(self.plant.eta, h)
             self.mu = mu

@@ -62,7 +62,8 @@ def _loop(clock="airborne", truth=None):
     veh = Vehicle(Options(), Params(XI).steady_gain, xi=XI)
     link, gcs = FakeLink("onboard"), FakeLink("gcs")
     dist = lambda t: tuple(float(v) for v in DIST.value(t))
-    loop = SimLoop(plant, veh, dist, [link], [gcs], FakeClock(), LoopConfig(disturbance_clock=clock), truth)
+    loop = SimLoop(plant, veh, dist, [link], [gcs], FakeClock(), LoopConfig(disturbance_clock=clock), truth,
+                   disturbance_batch=DIST.value)
     return loop, link, gcs
 
 
@@ -145,3 +146,12 @@ def test_wall_clock_speedup_scales_time():
     assert 0.45 < c.now() < 1.5
     with pytest.raises(ValueError):
         WallClock(0)
+
+
+def test_vectorised_disturbance_prefetch_changes_nothing():
+    a, link_a, _ = _loop()
+    b, link_b, _ = _loop()
+    b.disturbance_batch = None                 # scalar evaluation at every RK4 stage
+    _climb(a, link_a, 4.0)
+    _climb(b, link_b, 4.0)
+    assert a.plant.state == b.plant.state      # bit-identical: the prefetch hits the same times
