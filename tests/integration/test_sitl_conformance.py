@@ -140,3 +140,14 @@ def test_stream_rates_within_15_percent(px4):
     time.sleep(3.0)
     n = len(client.since(t1, "LOCAL_POSITION_NED"))
     assert abs(n / 3.0 - 10.0) <= 1.5, n
+
+
+def test_timesync_and_ping_replies(px4):
+    proc, client, _ = px4
+    t0 = time.monotonic()
+    client.conn.mav.timesync_send(0, 123456789)
+    reply = client.wait(lambda m: m.get_type() == "TIMESYNC" and m.ts1 == 123456789, 2, since=t0)
+    assert reply is not None and reply.tc1 > 0          # the plant's clock in ns
+    client.conn.mav.ping_send(42, 5, 0, 0)
+    ping = client.wait(lambda m: m.get_type() == "PING" and m.seq == 5, 2, since=t0)
+    assert (ping.target_system, ping.target_component, ping.time_usec) == (1, 191, 42)

@@ -155,3 +155,21 @@ def test_vectorised_disturbance_prefetch_changes_nothing():
     _climb(a, link_a, 4.0)
     _climb(b, link_b, 4.0)
     assert a.plant.state == b.plant.state      # bit-identical: the prefetch hits the same times
+
+
+def test_sensor_noise_seeded_and_global_position_from_home():
+    def sample(seed, noise):
+        plant = Plant(Params(XI), (3.0, 4.0, 0.0, 0.0))
+        veh = Vehicle(Options(), Params(XI).steady_gain, xi=XI)
+        cfg = LoopConfig(noise=noise, seed=seed, home=(47.0, 8.0, 500.0))
+        loop = SimLoop(plant, veh, lambda t: (0.0,) * 4, [], [], FakeClock(), cfg)
+        return [loop.build(32, t / 10) for t in range(5)], loop.build(33, 1.0)
+    clean, gpi = sample(1, (0.0, 0.0, 0.0, 0.0))
+    assert all((m.x, m.y, m.z) == (4.0, 3.0, 0.0) for m in clean)      # NED north = y, east = x
+    assert gpi.lat > 47.0 * 1e7 and gpi.lon > 8.0 * 1e7 and gpi.alt == 500000 and gpi.hdg == 9000
+    noisy_a, _ = sample(1, (0.1, 0.05, 0.01, 0.01))
+    noisy_b, _ = sample(1, (0.1, 0.05, 0.01, 0.01))
+    noisy_c, _ = sample(2, (0.1, 0.05, 0.01, 0.01))
+    xs = [m.x for m in noisy_a]
+    assert xs == [m.x for m in noisy_b] and xs != [m.x for m in noisy_c]   # reproducible per seed
+    assert 0 < max(abs(x - 4.0) for x in xs) < 0.5
