@@ -208,7 +208,7 @@ class SimLoop:
         if self.t_phys + h <= now:
             self._prefetch_disturbance(int((now - self.t_phys) / h) + 1)
         while self.t_phys + h <= now:
-            mu, motors = veh.mu(self.plant.eta, h)
+            mu, motors = veh.mu(self.plant.eta, h, self.plant.nu)
             self.mu = mu
             if veh.armed and self.airborne_t0 is None and not self.plant.on_ground:
                 self.airborne_t0 = self.t_phys

@@ -112,13 +112,19 @@ class Setpoint:
 
 @dataclass
 class PositionLoop:
-    """PI position loop + P yaw loop -> mu. Gains place the closed loop near zeta 0.5."""
+    """Position -> velocity (P, + I near the target) -> mu with velocity feedback.
+
+    mu_i = C_ii v_des_i + k_v (v_des_i - nu_i): the first term is the identified steady-state
+    command for v_des, the second adds damping. Along x this gives
+    M s^2 + (C + k_v) s + (C + k_v) k_p, about zeta 0.8 for the M100 (PAPER.md, Table 1)."""
 
     gain: Vec4                     # diag of C: mu = gain * desired steady velocity
     kp_xy: float = 1.0
     kp_z: float = 1.5
     kp_yaw: float = 1.5
-    ki: float = 0.2
+    ki: float = 0.3
+    ki_zone_m: float = 1.0         # integrate only this close to the target (no wind-up on long moves)
+    kv: Vec4 = (1.0, 1.0, 1.0, 0.5)
     max_xy_m_s: float = 3.0
     max_up_m_s: float = 1.5
     max_down_m_s: float = 1.0
@@ -128,25 +134,27 @@ class PositionLoop:
     def reset(self) -> None:
         self.integ = [0.0, 0.0, 0.0]
 
-    def mu(self, eta: Vec4, target: Vec4, h: float, vz_override: float | None = None,
+    def mu(self, eta: Vec4, nu: Vec4, target: Vec4, h: float, vz_override: float | None = None,
            max_up: float | None = None) -> Vec4:
         x, y, z, psi = eta
-        ex, ey, ez = target[0] - x, target[1] - y, target[2] - z
+        err = (target[0] - x, target[1] - y, target[2] - z)
         lim = 2.0
-        self.integ = [max(-lim, min(lim, self.integ[0] + self.ki * ex * h)),
-                      max(-lim, min(lim, self.integ[1] + self.ki * ey * h)),
-                      max(-lim, min(lim, self.integ[2] + self.ki * ez * h))]
-        ve = self.kp_xy * ex + self.integ[0]
-        vn = self.kp_xy * ey + self.integ[1]
+        for i, e in enumerate(err):
+            if abs(e) < self.ki_zone_m:
+                self.integ[i] = max(-lim, min(lim, self.integ[i] + self.ki * e * h))
+        ve = self.kp_xy * err[0] + self.integ[0]
+        vn = self.kp_xy * err[1] + self.integ[1]
         speed = math.hypot(ve, vn)
         if speed > self.max_xy_m_s:
             ve, vn = ve * self.max_xy_m_s / speed, vn * self.max_xy_m_s / speed
         up = self.max_up_m_s if max_up is None else max_up
-        vz = vz_override if vz_override is not None else max(-self.max_down_m_s, min(up, self.kp_z * ez + self.integ[2]))
+        vz = (vz_override if vz_override is not None
+              else max(-self.max_down_m_s, min(up, self.kp_z * err[2] + self.integ[2])))
         w = max(-self.max_yaw_rate, min(self.max_yaw_rate, self.kp_yaw * frames.wrap_pi(target[3] - psi)))
         u_l, u_m = frames.enu_to_body_flu(ve, vn, psi)
-        g = self.gain
-        return g[0] * u_l, g[1] * u_m, g[2] * vz, g[3] * w
+        g, kv = self.gain, self.kv
+        return (g[0] * u_l + kv[0] * (u_l - nu[0]), g[1] * u_m + kv[1] * (u_m - nu[1]),
+                g[2] * vz + kv[2] * (vz - nu[2]), g[3] * w + kv[3] * (w - nu[3]))
 
 
 class Vehicle:
@@ -297,15 +305,14 @@ class Vehicle:
         return ACCEPTED
 
     def _disarm(self, text: str) -> None:
+        """Motors off. The mode stays (a landed vehicle still shows LAND), except TAKEOFF."""
         self.armed = False
         self.changed = True
         self.failsafe = False
         self.guided_sub = "hold"
         self._say(SEV_INFO, text)
-        if self.mode in (Mode.TAKEOFF, Mode.LAND, Mode.RTL):
+        if self.mode is Mode.TAKEOFF:
             self._set_mode(Mode.LOITER)
-        if self.mode in (Mode.AP_LAND, Mode.AP_RTL):
-            self._set_mode(Mode.STABILIZE if not self.px4 else Mode.LOITER)
 
     def set_mode_numbers(self, main: int, sub: int, now: float) -> int:
         """DO_SET_MODE p2/p3 (PX4: main/sub mode; ArduPilot: p2 = custom mode number)."""
@@ -445,7 +452,9 @@ class Vehicle:
             self._hold_here()
         if self.mode is Mode.TAKEOFF and self.armed and eta[2] >= self.takeoff_alt_m - 0.1:
             self._say(SEV_INFO, "Takeoff complete, holding")
+            x, y, _, psi = self.hold_target
             self._set_mode(Mode.LOITER)
+            self.hold_target = (x, y, self.takeoff_alt_m, psi)   # hold the takeoff altitude itself
         if self.mode is Mode.GUIDED and self.guided_sub == "takeoff" and eta[2] >= self.takeoff_alt_m - 0.1:
             self.guided_sub = "hold"
             self.hold_target = (self.hold_target[0], self.hold_target[1], self.takeoff_alt_m, self.hold_target[3])
@@ -462,9 +471,11 @@ class Vehicle:
             self.ground_since = None
 
     # ---------------------------------------------------------------- mu
-    def mu(self, eta: Vec4, h: float) -> tuple[Vec4, bool]:
+    def mu(self, eta: Vec4, h: float, nu: Vec4 | None = None) -> tuple[Vec4, bool]:
         """The model input for the next physics step and whether the motors run."""
         self._eta = eta
+        if nu is not None:
+            self._nu = nu
         g = self.gain
         if not self.armed:
             return (0.0, 0.0, -FALL_SPEED_M_S * g[2], 0.0), False
@@ -474,27 +485,27 @@ class Vehicle:
             return self._setpoint_mu(self.setpoint, eta, h), True
         if mode is Mode.GUIDED and self.guided_sub == "setpoint" and self.setpoint is not None:
             if self.setpoint.kind == "stop":
-                return self.loop.mu(eta, self.hold_target, h), True
+                return self.loop.mu(eta, self._nu, self.hold_target, h), True
             return self._setpoint_mu(self.setpoint, eta, h), True
         if mode is Mode.TAKEOFF:
             t = self.hold_target
-            return self.loop.mu(eta, (t[0], t[1], self.takeoff_alt_m, t[3]), h,
+            return self.loop.mu(eta, self._nu, (t[0], t[1], self.takeoff_alt_m, t[3]), h,
                                 max_up=self.opt.climb_speed_m_s), True
         if mode is Mode.GUIDED and self.guided_sub == "takeoff":
-            return self.loop.mu(eta, self.hold_target, h, max_up=self.opt.climb_speed_m_s), True
+            return self.loop.mu(eta, self._nu, self.hold_target, h, max_up=self.opt.climb_speed_m_s), True
         if mode in (Mode.LAND, Mode.AP_LAND) or (mode in (Mode.RTL, Mode.AP_RTL) and self._rtl_landing):
             t = self.hold_target if mode in (Mode.LAND, Mode.AP_LAND) else (0.0, 0.0, 0.0, self.hold_target[3])
-            return self.loop.mu(eta, t, h, vz_override=-self.opt.land_speed_m_s), True
+            return self.loop.mu(eta, self._nu, t, h, vz_override=-self.opt.land_speed_m_s), True
         if self._on_ground:
             return (0.0, 0.0, 0.0, 0.0), True   # idling on the ground: nothing climbs
-        return self.loop.mu(eta, self.hold_target, h), True
+        return self.loop.mu(eta, self._nu, self.hold_target, h), True
 
     def _setpoint_mu(self, sp: Setpoint, eta: Vec4, h: float) -> Vec4:
         x, y, z, psi = eta
         if sp.kind == "position":
             e, n, u = frames.ned_to_enu(*sp.xyz_ned)
             yaw_t = frames.yaw_ned_to_enu(sp.yaw_ned) if sp.yaw_mode == "angle" else psi
-            mu = self.loop.mu(eta, (e, n, u, yaw_t), h)
+            mu = self.loop.mu(eta, self._nu, (e, n, u, yaw_t), h)
             if sp.yaw_mode == "rate":
                 mu = (mu[0], mu[1], mu[2], -sp.yaw_ned)
             return mu

@@ -89,3 +89,34 @@ def test_mavproxy_sees_mode_changes_and_arming(spawn, free_instance, tmp_path):
     finally:
         mp.close()
         observer.close()
+
+
+def test_mavproxy_flies_the_ardupilot_persona_over_tcp(spawn, free_instance, tmp_path):
+    inst = free_instance()
+    tcp = free_port("tcp")
+    observer = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=255, compid=191)
+    start_plant(spawn, inst, "--autopilot", "ardupilot", "--tcp-port", str(tcp), "--no-disturbance",
+                "--speedup", "2")
+    time.sleep(1.0)
+    mp = MavProxy(f"tcp:127.0.0.1:{tcp}", tmp_path)
+    try:
+        assert mp.expect("Mode STABILIZE", 20), mp.text()
+        mp.send("mode GUIDED")                           # ArduPilot: MAVProxy's own mode names work
+        assert mp.expect("Mode GUIDED", 10), mp.text()
+        mp.send("arm throttle")
+        assert mp.expect("ARMED", 10), mp.text()
+        mp.send("takeoff 3")
+        assert mp.expect("NAV_TAKEOFF: ACCEPTED", 10), mp.text()
+        assert wait_for(lambda: -observer.latest("LOCAL_POSITION_NED").z > 2.9, 10)
+        p0 = observer.latest("LOCAL_POSITION_NED")
+        mp.send("velocity 1 0 0")                        # one SET_POSITION_TARGET_LOCAL_NED, BODY_NED forward
+        # the vehicle faces east (spawn yaw 0 ENU = 90 deg NED): body-forward is east
+        assert wait_for(lambda: observer.latest("LOCAL_POSITION_NED").y > p0.y + 1.0, 5)
+        assert abs(observer.latest("LOCAL_POSITION_NED").x - p0.x) < 0.1
+        assert mp.expect("setpoint timeout", 10), mp.text()   # GUID_TIMEOUT: a single target is not a stream
+        mp.send("mode LAND")
+        assert mp.expect("DISARMED", 30), mp.text()
+        assert observer.latest("HEARTBEAT").custom_mode == 9 and not observer.latest("HEARTBEAT").base_mode & 128
+    finally:
+        mp.close()
+        observer.close()

@@ -133,8 +133,6 @@ def test_land_disarms_after_touchdown():
     v.update(0.0, AIR, False)
     assert v.command(modes.CMD_NAV_LAND, _p(), 0.0) == modes.ACCEPTED
     assert v.landed_state == modes.LANDED_LANDING
-    mu, _ = v.mu(AIR, 1 / 300)
-    assert mu[2] == pytest.approx(-0.7 * GAIN[2])                # bounded descent rate
     v.update(10.0, (0.0, 0.0, 0.0, 0.0), True)
     v.update(11.9, (0.0, 0.0, 0.0, 0.0), True)
     assert v.armed
@@ -148,3 +146,57 @@ def test_heartbeat_flags_are_bits():
     assert v.system_status == modes.STATE_STANDBY
     v.command(modes.CMD_ARM_DISARM, _p(1), 0.0)
     assert v.base_mode & modes.FLAG_ARMED and v.system_status == modes.STATE_ACTIVE
+
+
+def _sim(v, plant, seconds, t0=0.0):
+    t = t0
+    peak = plant.eta[2]
+    for _ in range(int(round(seconds / plant.h))):
+        mu, motors = v.mu(plant.eta, plant.h, plant.nu)
+        plant.step(mu, None, motors_on=motors)
+        t += plant.h
+        v.update(t, plant.eta, plant.on_ground, plant.nu)
+        peak = max(peak, plant.eta[2])
+    return t, peak
+
+
+def test_takeoff_bounded_climb_small_overshoot_and_land_rate():
+    from sitl_plant.physics import Plant
+    v = _vehicle()
+    plant = Plant(Params(XI))
+    v.command(modes.CMD_ARM_DISARM, _p(1), 0.0)
+    v.command(modes.CMD_NAV_TAKEOFF, _p(), 0.0)
+    t, _ = _sim(v, plant, 1.0)
+    assert 0 < plant.nu[2] <= 1.5 * 1.02                        # MPC_TKO_SPEED bound
+    t, peak = _sim(v, plant, 9.0, t)
+    assert v.mode is Mode.LOITER                                 # takeoff done -> hold
+    assert plant.eta[2] == pytest.approx(2.5, abs=0.05) and peak < 2.5 * 1.05
+    v.command(modes.CMD_NAV_LAND, _p(), t)
+    t, _ = _sim(v, plant, 2.0, t)
+    assert plant.nu[2] == pytest.approx(-0.7, abs=0.02)          # MPC_LAND_SPEED
+    t, _ = _sim(v, plant, 6.0, t)
+    assert plant.on_ground and not v.armed                       # touched down, disarmed after 2 s
+
+
+def test_hold_brakes_without_swinging_back():
+    from sitl_plant.physics import Plant
+    v = _vehicle(offboard_timeout_s=0.5)
+    plant = Plant(Params(XI), (0.0, 0.0, 5.0, 0.0))
+    v.update(0.0, plant.eta, False)
+    v.command(modes.CMD_ARM_DISARM, _p(1, 21196), 0.0)
+    _sp(v, 0.0, vel=(1.0, 0.0, 0.0))
+    v.command(modes.CMD_DO_SET_MODE, _p(1, 6), 0.0)
+    t = 0.0
+    for _ in range(16):                                          # 4 s streaming at 4 Hz: ~1.68 m/s east
+        _sp(v, t, vel=(1.0, 0.0, 0.0))
+        t, _ = _sim(v, plant, 0.25, t)
+    assert v.mode is Mode.OFFBOARD and plant.nu[0] > 1.5
+    t, _ = _sim(v, plant, 0.51, t)                               # the stream stops: offboard lost
+    assert v.mode is Mode.LOITER and v.failsafe
+    x_lost = plant.eta[0]
+    xs = []
+    for _ in range(10):
+        t, _ = _sim(v, plant, 1.0, t)
+        xs.append(plant.eta[0])
+    assert max(xs) - xs[-1] < 0.25 and abs(plant.nu[0]) < 0.05   # little swing back, at rest
+    assert 1.0 < xs[-1] - x_lost < 3.0                            # braked over ~ the stopping distance
