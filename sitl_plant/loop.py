@@ -39,6 +39,7 @@ FAULT_KINDS = ("garbage", "bad_crc", "unknown_msg", "wrong_target", "bad_frame",
                "nan_setpoint", "absurd_setpoint", "bad_command_param", "handler_error")
 VEHICLE_COMMANDS = (CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_TAKEOFF, CMD_NAV_LAND, CMD_NAV_RTL)
 TRUTH_ID = -1              # pseudo message id of the ground-truth bundle (GCS link)
+RESPONSE_PUSH_HZ = 30.0    # re-send rate of a state-dependent command into the response model
 MIN_WAKE_S = 0.02          # wake at least every 20 ms of sim time (timers, even with streams off)
 
 # PX4's onboard-link rates (MAVLINK_PROFILE.md; ATTITUDE at 50 Hz as the issue asks).
@@ -212,13 +213,36 @@ class SimLoop:
             self.mu = mu
             if veh.armed and self.airborne_t0 is None and not self.plant.on_ground:
                 self.airborne_t0 = self.t_phys
-            self.plant.step(mu, self.disturbance_time(), self._dist, motors_on=motors)
+            if self.plant.response is not None and veh.from_companion and motors:
+                self._command_through_response(mu, veh.setpoint)
+                self.plant.step(mu, self.disturbance_time(), self._dist, motors_on=motors, t=self.t_phys)
+            else:
+                self._shaping = False
+                self.plant.step(mu, self.disturbance_time(), self._dist, motors_on=motors)
             self.t_phys += h
             if veh.armed and self.airborne_t0 is None and not self.plant.on_ground:
                 self.airborne_t0 = self.t_phys
             if not veh.armed and self.plant.on_ground:
                 self.airborne_t0 = None
             veh.update(self.t_phys, self.plant.eta, self.plant.on_ground, self.plant.nu)
+
+    def _command_through_response(self, mu: Vec4, setpoint) -> None:
+        """Send a companion's command into the autopilot response model.
+
+        A new setpoint is pushed at once; a command that drifts with the state (LOCAL_NED
+        rotated by the current yaw, a yaw or position target) is re-sent at most at
+        RESPONSE_PUSH_HZ, like a companion's stream, which keeps the dead-time history short."""
+        if not self._shaping:
+            self._shaping = True
+            self.plant.reset_response(self.plant.mu_effective)
+            self._pushed = (None, None, -math.inf)
+        last_sp, last_mu, last_t = self._pushed
+        if setpoint is not last_sp or (mu != last_mu and self.t_phys - last_t >= 1.0 / RESPONSE_PUSH_HZ):
+            self.plant.command(self.t_phys, mu)
+            self._pushed = (setpoint, mu, self.t_phys)
+
+    _shaping = False
+    _pushed: tuple = (None, None, -math.inf)
 
     # ------------------------------------------------------------------ main loop
     def run(self, until_s: float | None = None) -> None:

@@ -182,6 +182,7 @@ class Vehicle:
         self._eta: Vec4 = eta0
         self._on_ground = True
         self._rtl_landing = False
+        self.from_companion = False    # the last mu() followed a companion's setpoint
 
     # ---------------------------------------------------------------- what the wire sees
     @property
@@ -472,7 +473,10 @@ class Vehicle:
 
     # ---------------------------------------------------------------- mu
     def mu(self, eta: Vec4, h: float, nu: Vec4 | None = None) -> tuple[Vec4, bool]:
-        """The model input for the next physics step and whether the motors run."""
+        """The model input for the next physics step and whether the motors run.
+
+        `from_companion` tells whether it follows a companion's setpoint (which then passes
+        through the autopilot response model) or the vehicle's own position loop."""
         self._eta = eta
         if nu is not None:
             self._nu = nu
@@ -481,11 +485,14 @@ class Vehicle:
             return (0.0, 0.0, -FALL_SPEED_M_S * g[2], 0.0), False
         mode = self.mode
         x, y, z, psi = eta
+        self.from_companion = False
         if mode is Mode.OFFBOARD and self.setpoint is not None:
+            self.from_companion = True
             return self._setpoint_mu(self.setpoint, eta, h), True
         if mode is Mode.GUIDED and self.guided_sub == "setpoint" and self.setpoint is not None:
             if self.setpoint.kind == "stop":
                 return self.loop.mu(eta, self._nu, self.hold_target, h), True
+            self.from_companion = True
             return self._setpoint_mu(self.setpoint, eta, h), True
         if mode is Mode.TAKEOFF:
             t = self.hold_target

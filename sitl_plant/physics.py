@@ -10,6 +10,12 @@ nu_dot_1..3 from nu_dot_4, and row 4 after substitution gives nu_dot_4.
 
 Ground contact (not in the paper): z >= 0. On the ground the vehicle does not slide or
 yaw and the disturbance does not act; a climb command (u_n > 0) lifts it off.
+
+Autopilot response (optional, quadsim.autopilot, the vehicle file's [autopilot_response]):
+a companion's command reaches eq. (40) through per-axis dead time, lag and
+acceleration/jerk limits. Then a step is semi-implicit Euler (the limits make the
+right-hand side non-smooth), exactly as offboard's in-process plant does it, so both
+plants fly the same vehicle.
 """
 
 from __future__ import annotations
@@ -104,7 +110,8 @@ class Plant:
 
     GROUND_EPS_M = 1e-6
 
-    def __init__(self, params: Params, eta0: Vec4 = ZERO4, nu0: Vec4 = ZERO4, h: float = 1.0 / 300.0):
+    def __init__(self, params: Params, eta0: Vec4 = ZERO4, nu0: Vec4 = ZERO4, h: float = 1.0 / 300.0,
+                 response=None):
         if not (0.0 < h <= 1.0 / 200.0):
             raise ValueError(f"integration step {h} s must be in (0, 1/200] s (>= 200 Hz)")
         self.params = params
@@ -113,6 +120,8 @@ class Plant:
         if self.state[2] < 0.0:
             self.state = (self.state[0], self.state[1], 0.0, *self.state[3:])   # type: ignore[assignment]
         self.last_d: Vec4 = ZERO4
+        self.response = response      # a quadsim.autopilot.VelocityLoop, or None
+        self.mu_effective: Vec4 = ZERO4
 
     @property
     def eta(self) -> Vec4:
@@ -127,8 +136,18 @@ class Plant:
         return self.state[2] <= self.GROUND_EPS_M and self.state[6] <= 0.0
 
     def step(self, mu: Vec4, disturbance_t: float | None,
-             disturbance: Callable[[float], Vec4] = no_disturbance, motors_on: bool = True) -> None:
+             disturbance: Callable[[float], Vec4] = no_disturbance, motors_on: bool = True,
+             t: float | None = None) -> None:
+        """Advance by h from simulation time t with mu held.
+
+        With a response model, mu is the command *sent* (push it with `command(t, mu)`
+        when it changes) and the effective, delayed and shaped command drives eq. (40);
+        without one (or with t None) mu drives eq. (40) directly."""
         s = self.state
+        shaped = self.response is not None and t is not None
+        if shaped:
+            mu = tuple(self.response.effective(t, self.h))   # type: ignore[assignment]
+        self.mu_effective = mu
         if not motors_on and s[2] <= self.GROUND_EPS_M:
             self.state = (s[0], s[1], 0.0, s[3], 0.0, 0.0, 0.0, 0.0)
             self.last_d = ZERO4
@@ -139,14 +158,42 @@ class Plant:
             self.last_d = ZERO4
             return
         if disturbance_t is None:
-            dist, t = no_disturbance, 0.0
+            dist, td = no_disturbance, 0.0
         else:
-            dist, t = disturbance, disturbance_t
-        new = rk4_step(self.params, s, mu, t, self.h, dist)
-        self.last_d = dist(t + self.h)
+            dist, td = disturbance, disturbance_t
+        if shaped:
+            new = self._semi_implicit(s, mu, dist(td + self.h / 2))
+            self.last_d = dist(td + self.h / 2)
+        else:
+            new = rk4_step(self.params, s, mu, td, self.h, dist)
+            self.last_d = dist(td + self.h)
         if new[2] < 0.0:   # touchdown: stop at the ground
             new = (new[0], new[1], 0.0, new[3], 0.0, 0.0, 0.0, 0.0)
         self.state = new
+
+    def command(self, t: float, mu: Vec4) -> None:
+        """A new command sent at t (only meaningful with a response model)."""
+        if self.response is not None:
+            self.response.push(t, mu)
+
+    def reset_response(self, mu0: Vec4) -> None:
+        """Start the response model from mu0 (e.g. when a companion takes over)."""
+        if self.response is not None:
+            self.response.reset(mu0)
+
+    def _semi_implicit(self, s: State, mu: Vec4, d: Vec4) -> State:
+        h = self.h
+        accel = derivative(self.params, s, mu, d)[4:]
+        if self.response.spec.shapes_acceleration:
+            accel = tuple(self.response.shape(accel, h))
+        u_l, u_m, u_n, w = (s[4] + h * accel[0], s[5] + h * accel[1], s[6] + h * accel[2], s[7] + h * accel[3])
+        a, b = self.params.a, self.params.b
+        psi = s[3]
+        c, sn = math.cos(psi), math.sin(psi)
+        rho1 = a * sn + b * c
+        rho2 = a * c - b * sn
+        return (s[0] + h * (c * u_l - sn * u_m - rho1 * w), s[1] + h * (sn * u_l + c * u_m + rho2 * w),
+                s[2] + h * u_n, s[3] + h * w, u_l, u_m, u_n, w)
 
     def is_finite(self) -> bool:
         return all(math.isfinite(v) for v in self.state)

@@ -151,3 +151,26 @@ def test_timesync_and_ping_replies(px4):
     client.conn.mav.ping_send(42, 5, 0, 0)
     ping = client.wait(lambda m: m.get_type() == "PING" and m.seq == 5, 2, since=t0)
     assert (ping.target_system, ping.target_component, ping.time_usec) == (1, 191, 42)
+
+
+@pytest.mark.parametrize("px4", [("--config", "config/vehicles/arducopter-like.toml")], indirect=True)
+def test_autopilot_response_dead_time_over_the_wire(px4):
+    """[autopilot_response] of the vehicle file: 0.5 s dead time, 2.5 m/s^2 accel limit, gain 1/xi10."""
+    proc, client, _ = px4
+    _climb(client, 3.0)
+    client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 0.0, 0.0, 0.0, 0.0, 0.0)
+    time.sleep(2.0)
+    t0 = time.monotonic()
+    client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 1.0, 0.0, 0.0, 0.0, 0.0)
+
+    def forward_speed(m):   # spawn yaw 0 ENU = facing east: forward is NED y
+        return m.vy
+
+    moving = client.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and forward_speed(m) > 0.05, 3, since=t0)
+    t_move = next(t for t, m in client.since(t0, "LOCAL_POSITION_NED") if m is moving) - t0
+    time.sleep(4.0)
+    speed = forward_speed(client.latest("LOCAL_POSITION_NED"))
+    print(f"response model: first motion {t_move:.3f} s after the command (dead time 0.5 s), steady {speed:.3f} m/s")
+    assert 0.45 < t_move < 0.8, t_move
+    assert speed == pytest.approx(1 / 0.935, rel=0.03)
+    assert "autopilot response model on" in proc.output()

@@ -53,3 +53,37 @@ def test_derivative_matches_at_random_states():
         mu, d = rng.uniform(-4, 4, 4), rng.uniform(-2, 2, 4)
         ours = derivative(Params(tuple(xi), *ab), tuple(x), tuple(mu), tuple(d))
         np.testing.assert_allclose(ours, ref.derivative(x, mu, d), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("vehicle", ["m100.toml", "vehicles/arducopter-like.toml"])
+def test_same_trajectory_through_the_autopilot_response_model(vehicle):
+    """With [autopilot_response] (dead time, lag, accel/jerk limits) both plants still agree."""
+    from quadsim.autopilot import ResponseSpec, VelocityLoop
+    from sitl_plant.physics import Plant
+    spec = load_vehicle(CONFIG / "vehicles" / "arducopter-like.toml")
+    response = spec.response if vehicle != "m100.toml" else ResponseSpec((0.3, 0.3, 0.2, 0.1), (0.1, 0.1, 0.05, 0.0),
+                                                                         (2.5, 2.5, 2.5, 3.0), (5.0, 5.0, 5.0, 10.0))
+    assert response.active
+    xi = load_vehicle(CONFIG / vehicle).xi
+    dist = load_scenario(CONFIG / "scenarios" / "paper.toml").disturbance
+    ref = DisturbedPlant(np.array(xi), (0.0, 0.0), response)
+    ours = Plant(Params(tuple(xi)), (0.5, -1.0, 50.0, 2.9), (0.3, -0.2, 0.1, 0.4), response=VelocityLoop(response))
+    x_ref = np.array(ours.state)
+    h = CONTROL_DT / SUBSTEPS
+    rng = np.random.default_rng(11)
+
+    def d_tuple(t):
+        return tuple(float(v) for v in dist.value(t))
+
+    worst = 0.0
+    for k in range(300):
+        mu = tuple(float(v) for v in rng.uniform([-4, -4, -3, -2], [4, 4, 3, 2]))
+        t0 = k * CONTROL_DT
+        x_ref = ref.step(x_ref, np.array(mu), t0, CONTROL_DT, dist.value, substeps=SUBSTEPS)
+        ours.command(t0, mu)
+        for i in range(SUBSTEPS):
+            t = t0 + i * h
+            ours.step(mu, t, d_tuple, t=t)
+        worst = max(worst, float(np.max(np.abs(np.array(ours.state) - x_ref))))
+    assert worst < 1e-6, worst
+    assert np.max(np.abs(x_ref[4:])) > 0.5
