@@ -71,8 +71,10 @@ def test_command_ack_addressed_to_the_sender(px4):
         other.close()
 
 
-@pytest.mark.parametrize("px4", [("--offboard-timeout", "0.5")], indirect=True)
-def test_offboard_loss_failsafe_within_200_ms(px4):
+@pytest.mark.parametrize("px4,timeout_s", [((), 1.0), (("--offboard-timeout", "0.5"), 0.5),
+                                           (("--speedup", "4"), 0.25)],      # 1 s of sim time at 4x
+                         indirect=["px4"], ids=["default-1s", "0.5s", "speedup-4"])
+def test_offboard_loss_failsafe_within_200_ms(px4, timeout_s):
     proc, client, _ = px4
     _climb(client, 1.5)
     assert client.latest("HEARTBEAT").custom_mode == OFFBOARD
@@ -83,8 +85,8 @@ def test_offboard_loss_failsafe_within_200_ms(px4):
     assert hb is not None
     t_hb = next(t for t, m in client.since(t_last, "HEARTBEAT") if m is hb)
     delay = t_hb - t_last
-    print(f"offboard loss: timeout 0.5 s, failsafe HEARTBEAT after {delay:.3f} s")
-    assert abs(delay - 0.5) < 0.2, delay
+    print(f"offboard loss: timeout {timeout_s} s, failsafe HEARTBEAT after {delay:.3f} s")
+    assert abs(delay - timeout_s) < min(0.2, timeout_s / 4), delay
     assert hb.custom_mode == LOITER and hb.system_status == STATE_CRITICAL and hb.base_mode & 128
     assert client.wait(lambda m: m.get_type() == "STATUSTEXT" and "Failsafe" in m.text, 1, since=t_last)
     time.sleep(2.0)   # position hold: the climb stops
