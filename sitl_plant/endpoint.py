@@ -141,12 +141,14 @@ class TcpServerLink(Link):
     """TCP server (ArduPilot SITL SERIAL0 style): every connected client is a peer."""
 
     MAX_CLIENTS = 8
+    MAX_PENDING = 1 << 20     # bytes queued for one client before it is dropped
 
     def __init__(self, name: str, bind: tuple[str, int], sysid: int = 1, compid: int = 1):
         super().__init__(name, sysid, compid)
         self.bind_addr = bind
         self.server: socket.socket | None = None
         self.clients: list[socket.socket] = []
+        self._pending: dict[socket.socket, bytearray] = {}
 
     def open(self) -> "TcpServerLink":
         srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -189,27 +191,40 @@ class TcpServerLink(Link):
         return out
 
     def _drop(self, conn) -> None:
-        self.clients.remove(conn)
+        if conn in self.clients:
+            self.clients.remove(conn)
         self._parsers.pop(conn, None)
+        self._pending.pop(conn, None)
         try:
             conn.close()
         except OSError:
             pass
 
     def send(self, msg, addr=None) -> None:
-        if not self.clients:
-            self.encode(msg)
-            return
         buf = self.encode(msg)
         targets = [addr] if addr in self.clients else list(self.clients)
         for conn in targets:
-            try:
-                conn.send(buf)    # non-blocking: a slow client loses data rather than stalling the plant
-                self.sent += 1
-            except (BlockingIOError, InterruptedError):
-                self.send_errors += 1
-            except OSError:
-                self._drop(conn)
+            self._pending.setdefault(conn, bytearray()).extend(buf)
+            self._flush(conn)
+
+    def _flush(self, conn) -> None:
+        """Write what the client's socket takes now; keep the rest (a byte stream must stay whole)."""
+        data = self._pending.get(conn)
+        if not data:
+            return
+        if len(data) > self.MAX_PENDING:          # a client that stopped reading: let it go
+            self._drop(conn)
+            return
+        try:
+            n = conn.send(data)
+        except (BlockingIOError, InterruptedError):
+            n = 0
+        except OSError:
+            self._drop(conn)
+            return
+        del data[:n]
+        if n:
+            self.sent += 1
 
     def close(self) -> None:
         for conn in list(self.clients):
