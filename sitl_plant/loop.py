@@ -481,8 +481,11 @@ class SimLoop:
                                                    0, 0, 0x5157 + SYSID, [0] * 18)
 
     def home_position(self, now: float):
-        lat, lon, alt = self.cfg.home
-        return M.MAVLink_home_position_message(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 0.0, 0.0, 0.0,
+        """Home is the spawn point; [home] lat/lon/alt is the local origin (PX4's EKF origin)."""
+        lat0, lon0, alt = self.cfg.home
+        n, e, _ = frames.enu_to_ned(*self.vehicle.home_xy, 0.0)
+        lat, lon = frames.local_to_global(n, e, lat0, lon0)
+        return M.MAVLink_home_position_message(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), n, e, 0.0,
                                                [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(now * 1e6))
 
     def build(self, msg_id: int, now: float):

@@ -173,6 +173,7 @@ class Vehicle:
         self.failsafe = False
         self.setpoint: Setpoint | None = None
         self.hold_target: Vec4 = eta0
+        self.home_xy = (eta0[0], eta0[1])   # home = where the vehicle was spawned (ENU, m)
         self.takeoff_alt_m = 0.0
         self.guided_sub = "hold"       # ArduPilot GUIDED: hold | takeoff | setpoint
         self.airborne_since_arm = False
@@ -248,9 +249,10 @@ class Vehicle:
         self.loop.reset()
         self.hold_target = self._stopping_point()
         self.guided_sub = "hold"
-        if mode in (Mode.RTL, Mode.AP_RTL):
-            self._rtl_landing = False
-            self.hold_target = (0.0, 0.0, max(z, 10.0) if not self._on_ground else 0.0, psi)
+        if mode in (Mode.RTL, Mode.AP_RTL):   # to home (the spawn point) at >= 10 m, then land
+            _, _, z, psi = self._eta
+            self._rtl_landing = self._on_ground
+            self.hold_target = (*self.home_xy, max(z, 10.0) if not self._on_ground else 0.0, psi)
 
     def _fresh_setpoint(self, now: float, timeout: float) -> bool:
         return self.setpoint is not None and now - self.setpoint.received_s <= timeout
@@ -460,7 +462,7 @@ class Vehicle:
             self.guided_sub = "hold"
             self.hold_target = (self.hold_target[0], self.hold_target[1], self.takeoff_alt_m, self.hold_target[3])
         if self.mode in (Mode.RTL, Mode.AP_RTL) and not self._rtl_landing:
-            if math.hypot(eta[0], eta[1]) < 0.3:
+            if math.hypot(eta[0] - self.home_xy[0], eta[1] - self.home_xy[1]) < 0.3:
                 self._rtl_landing = True
         if self.armed and on_ground and self.airborne_since_arm:
             if self.ground_since is None:
@@ -501,7 +503,7 @@ class Vehicle:
         if mode is Mode.GUIDED and self.guided_sub == "takeoff":
             return self.loop.mu(eta, self._nu, self.hold_target, h, max_up=self.opt.climb_speed_m_s), True
         if mode in (Mode.LAND, Mode.AP_LAND) or (mode in (Mode.RTL, Mode.AP_RTL) and self._rtl_landing):
-            t = self.hold_target if mode in (Mode.LAND, Mode.AP_LAND) else (0.0, 0.0, 0.0, self.hold_target[3])
+            t = self.hold_target if mode in (Mode.LAND, Mode.AP_LAND) else (*self.home_xy, 0.0, self.hold_target[3])
             return self.loop.mu(eta, self._nu, t, h, vz_override=-self.opt.land_speed_m_s), True
         if self._on_ground:
             return (0.0, 0.0, 0.0, 0.0), True   # idling on the ground: nothing climbs

@@ -200,3 +200,16 @@ def test_hold_brakes_without_swinging_back():
         xs.append(plant.eta[0])
     assert max(xs) - xs[-1] < 0.25 and abs(plant.nu[0]) < 0.05   # little swing back, at rest
     assert 1.0 < xs[-1] - x_lost < 3.0                            # braked over ~ the stopping distance
+
+
+@pytest.mark.parametrize("persona", [Persona.PX4, Persona.ARDUPILOT])
+def test_rtl_returns_to_the_spawn_point_and_lands(persona):
+    from sitl_plant.physics import Plant
+    v = Vehicle(Options(persona=persona), GAIN, (2.0, -3.0, 0.0, 0.0), xi=XI)
+    plant = Plant(Params(XI), (8.0, 4.0, 6.0, 0.5))
+    v.update(0.0, plant.eta, False)
+    v.command(modes.CMD_ARM_DISARM, _p(1, 21196), 0.0)
+    assert v.command(modes.CMD_NAV_RTL, _p(), 0.0) == modes.ACCEPTED
+    _sim(v, plant, 40.0)
+    assert plant.on_ground and not v.armed
+    assert math.hypot(plant.eta[0] - 2.0, plant.eta[1] + 3.0) < 0.3
