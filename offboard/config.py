@@ -39,6 +39,11 @@ class OffboardConfig:
     source: str
 
 
+def _solver_names() -> tuple[str, ...]:
+    from offboard.controllers.solvers import SOLVERS   # late: controllers import this module
+    return SOLVERS
+
+
 def _vec4(sec: Section, key: str, default, **kw) -> tuple[float, ...]:
     return sec.vector(key, 4, default, **kw)
 
@@ -53,7 +58,7 @@ def parse_controller(sec: Section) -> ControllerConfig:
         R_rate=_vec4(sec, "R_rate", d.R_rate, min=0),
         mu_max=_vec4(sec, "mu_max", d.mu_max, positive=True),
         nu_max=_vec4(sec, "nu_max", d.nu_max, positive=True),
-        solver=sec.string("solver", d.solver),
+        solver=sec.string("solver", d.solver, choices=_solver_names()),
         K_o=d.K_o, adaptive=d.adaptive,
     )
     obs = sec.section("observer", optional=True)

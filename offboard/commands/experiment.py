@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from offboard.config import DEFAULT_CONFIG, load_config
+from offboard.commands.solver_option import add_solver_argument, apply_solver
 from offboard.controllers import ALL_CONTROLLERS, ControllerKind
 from offboard.experiment.report import format_table, write_report
 from offboard.experiment.runner import RunSettings, run_closed_loop
@@ -35,12 +36,13 @@ def register(sub) -> None:
     p.add_argument("--out", type=Path, default=Path("results/experiment"), help="report directory")
     p.add_argument("--duration", type=float, default=None, help="override the scenario duration (s)")
     p.add_argument("--cost", choices=("feedforward", "paper"), default=None, help="override the NMPC cost")
+    add_solver_argument(p)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
-    config = load_config(args.config)
+    config = apply_solver(load_config(args.config), args)
     if args.cost:
         from dataclasses import replace
         config = replace(config, controller=replace(config.controller, cost=args.cost))

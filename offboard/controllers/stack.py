@@ -83,6 +83,9 @@ class ControlStack:
         self._xi = np.asarray(vehicle.xi, float)
         self._offset_ab = offset_ab
         self._M = inertia_M(self._xi, offset_ab)
+        # C(nu) = C0 + omega C1 (eq. 4 is affine in omega): lets feedforward() run vectorised
+        self._C0 = coriolis_C(self._xi, np.zeros(4), offset_ab)
+        self._C1 = coriolis_C(self._xi, np.array([0.0, 0.0, 0.0, 1.0]), offset_ab) - self._C0
         spec = OcpSpec(xi=vehicle.xi, offset_ab=offset_ab, horizon_steps=self.N, dt=self.dt,
                        Q=config.Q, R=config.R, R_rate=config.R_rate,
                        mu_max=config.mu_max, nu_max=config.nu_max)
@@ -136,7 +139,34 @@ class ControlStack:
                            out.status, out.iterations, out.solve_ms, compute_ms)
 
     def feedforward(self, psi_d: np.ndarray, eta_d_dot: np.ndarray, eta_d_ddot: np.ndarray) -> np.ndarray:
-        """mu_ff = M nu_d_dot + C(nu_d) nu_d: the command that makes the model follow eta_d."""
+        """mu_ff = M nu_d_dot + C(nu_d) nu_d: the command that makes the model follow eta_d.
+
+        Vectorised over the horizon: J(psi)^-1 in closed form (rotation block transposed,
+        offset column moved across), exact for any offset (a, b); C is affine in omega.
+        """
+        psi_d = np.asarray(psi_d, float)
+        a, b = self._offset_ab
+        c, s = np.cos(psi_d), np.sin(psi_d)
+        rho1, rho2 = a * s + b * c, a * c - b * s        # eq. (3)
+
+        def j_inv(v: np.ndarray) -> np.ndarray:
+            # J = [[R(psi), o], [0, I]] with o = [-rho1, rho2, 0]: x_xy = R' (v_xy - o_xy v_psi)
+            px = v[:, 0] + rho1 * v[:, 3]
+            py = v[:, 1] - rho2 * v[:, 3]
+            return np.column_stack([c * px + s * py, -s * px + c * py, v[:, 2], v[:, 3]])
+
+        nu_d = j_inv(np.asarray(eta_d_dot, float))
+        w = nu_d[:, 3]
+        # dJ/dpsi @ nu_d, times psi_dot = omega_d
+        dJ_nu = np.column_stack([-s * nu_d[:, 0] - c * nu_d[:, 1] - rho2 * w,
+                                 c * nu_d[:, 0] - s * nu_d[:, 1] - rho1 * w,
+                                 np.zeros_like(w), np.zeros_like(w)])
+        nu_d_dot = j_inv(np.asarray(eta_d_ddot, float) - dJ_nu * np.asarray(eta_d_dot, float)[:, 3:4])
+        coriolis = nu_d @ self._C0.T + w[:, None] * (nu_d @ self._C1.T)
+        return nu_d_dot @ self._M.T + coriolis
+
+    def feedforward_reference(self, psi_d, eta_d_dot, eta_d_ddot) -> np.ndarray:
+        """`feedforward` one node at a time with numpy solves: the independent check for tests."""
         out = np.empty((len(psi_d), 4))
         for k, psi in enumerate(psi_d):
             J = kinematics_J(psi, self._offset_ab)

@@ -20,24 +20,45 @@ class RunSettings:
     plant_substeps: int = 10          # RK4 sub-steps per control period (300 Hz at 30 Hz)
 
 
+class ClosedLoop:
+    """One controller stack flying the plant, one control period per `step()`.
+
+    `run_closed_loop` runs one to the end; `offboard bench` advances several in lockstep
+    so that a load spike on the shared machine hits every solver alike."""
+
+    def __init__(self, kind: ControllerKind, config: OffboardConfig, scenario: ScenarioSpec,
+                 settings: RunSettings = RunSettings(), solver=None):
+        ctrl = config.controller
+        self.dt = ctrl.dt
+        self._settings = settings
+        self._plant = DisturbedPlant(scenario.plant.apply(config.vehicle.xi), config.vehicle.offset_m[:2])
+        self._disturbance = scenario.disturbance.value
+        self.stack = ControlStack(kind, config.vehicle, ctrl, scenario.reference,
+                                  oracle_disturbance=self._disturbance, solver=solver)
+        duration = settings.duration_s if settings.duration_s is not None else scenario.duration_s
+        self.steps = int(round(duration / self.dt))
+        self.trace = Trace(kind.value, self.dt)
+        self._x = np.concatenate([scenario.eta0, scenario.nu0]).astype(float)
+        self._k = 0
+
+    @property
+    def done(self) -> bool:
+        return self._k >= self.steps
+
+    def step(self) -> None:
+        t = self._k * self.dt
+        x = self._x
+        start = time.perf_counter()
+        out = self.stack.step(t, x[:4], x[4:])
+        step_ms = (time.perf_counter() - start) * 1e3
+        self.trace.append(t, x[:4], x[4:], out, self._disturbance(t), step_ms)
+        self._x = self._plant.step(x, out.mu, t, self.dt, self._disturbance, self._settings.plant_substeps)
+        self._k += 1
+
+
 def run_closed_loop(kind: ControllerKind, config: OffboardConfig, scenario: ScenarioSpec,
                     settings: RunSettings = RunSettings(), solver=None) -> Trace:
-    ctrl = config.controller
-    dt = ctrl.dt
-    plant_xi = scenario.plant.apply(config.vehicle.xi)
-    plant = DisturbedPlant(plant_xi, config.vehicle.offset_m[:2])
-    disturbance = scenario.disturbance.value
-    stack = ControlStack(kind, config.vehicle, ctrl, scenario.reference,
-                         oracle_disturbance=disturbance, solver=solver)
-    duration = settings.duration_s if settings.duration_s is not None else scenario.duration_s
-    steps = int(round(duration / dt))
-    trace = Trace(kind.value, dt)
-    x = np.concatenate([scenario.eta0, scenario.nu0]).astype(float)
-    for k in range(steps):
-        t = k * dt
-        start = time.perf_counter()
-        out = stack.step(t, x[:4], x[4:])
-        step_ms = (time.perf_counter() - start) * 1e3
-        trace.append(t, x[:4], x[4:], out, disturbance(t), step_ms)
-        x = plant.step(x, out.mu, t, dt, disturbance, settings.plant_substeps)
-    return trace
+    loop = ClosedLoop(kind, config, scenario, settings, solver)
+    while not loop.done:
+        loop.step()
+    return loop.trace

@@ -1,0 +1,185 @@
+"""`offboard bench`: the paper's closed loop flown by every solver in one process, side by side.
+
+The loops advance in lockstep (one control period of each solver in turn), so a load
+spike on a shared machine lands on all of them alike; compare medians and ratios.
+IPOPT in the paper's configuration is always the baseline row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from offboard.config import DEFAULT_CONFIG, OffboardConfig, load_config
+from offboard.controllers import ALL_CONTROLLERS, ControllerKind, ControlStack
+from offboard.controllers.nmpc import Fallback
+from offboard.controllers.solvers import SOLVERS
+from offboard.experiment.metrics import percentiles, summarize
+from offboard.experiment.runner import ClosedLoop, RunSettings
+from quadsim.spec import SpecError, load_scenario
+
+DEFAULT_SCENARIO = DEFAULT_CONFIG.parent / "scenarios" / "paper.toml"
+BASELINE = "ipopt"
+
+
+def parse_solvers(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    bad = [n for n in names if n not in SOLVERS]
+    if bad or not names:
+        raise SpecError(f"--solvers: unknown solver {bad[0] if bad else text!r}; choose from {', '.join(SOLVERS)}")
+    # the baseline first, always present, no duplicates
+    return [BASELINE] + [n for n in dict.fromkeys(names) if n != BASELINE]
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="benchmark the NMPC solvers side by side on the paper's closed loop",
+                       description=__doc__)
+    p.add_argument("--solvers", default=",".join(SOLVERS), help="comma list (%(default)s); ipopt is always added")
+    p.add_argument("--steps", type=int, default=None, help="control periods per solver (default: the whole scenario)")
+    p.add_argument("--controller", default="adaptive_mod", choices=ALL_CONTROLLERS, help="controller (%(default)s)")
+    p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: paper)")
+    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle/controller TOML")
+    p.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
+    p.add_argument("--fleet", type=int, default=None, metavar="N",
+                   help="instead: N sitl-plant + offboard run pairs over UDP (needs both commands)")
+    p.set_defaults(func=main)
+
+
+def machine_info() -> dict:
+    model = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import casadi
+    return {"cpu_model": model, "cpus": os.cpu_count(), "python": platform.python_version(),
+            "casadi": casadi.__version__, "load_avg_1m_at_start": round(os.getloadavg()[0], 2)}
+
+
+def _with_solver(config: OffboardConfig, name: str) -> OffboardConfig:
+    return replace(config, controller=replace(config.controller, solver=name))
+
+
+def run_bench(config: OffboardConfig, scenario, solvers: list[str], controller: str,
+              steps: int | None = None) -> dict:
+    kind = ControllerKind(controller)
+    duration = None if steps is None else steps * config.controller.dt
+    loops, build = {}, {}
+    for name in solvers:
+        started = time.perf_counter()
+        loops[name] = ClosedLoop(kind, _with_solver(config, name), scenario, RunSettings(duration))
+        info = dict(getattr(loops[name].stack.nmpc.solver, "build_info", {}))
+        info["startup_s"] = round(time.perf_counter() - started, 3)
+        build[name] = info
+    started = time.perf_counter()
+    while not all(loop.done for loop in loops.values()):
+        for loop in loops.values():
+            if not loop.done:
+                loop.step()
+    wall_s = time.perf_counter() - started
+    rows = {name: _row(loop, config, build[name]) for name, loop in loops.items()}
+    base = rows[BASELINE]
+    for row in rows.values():
+        row["pos_rmse_ratio"] = row["pos_rmse_m"] / base["pos_rmse_m"]
+        for what in ("solve_ms", "step_ms"):
+            row[f"speedup_{what}"] = {q: base[what][q] / row[what][q] for q in ("median", "p99")}
+    return {"controller": controller, "scenario": scenario.name, "steps": loops[BASELINE].steps,
+            "baseline": BASELINE, "wall_s": round(wall_s, 2), "machine": machine_info(),
+            "cost": config.controller.cost, "solvers": rows,
+            "forced_failure": {name: probe_fallback(config, scenario, name) for name in solvers}}
+
+
+def _row(loop: ClosedLoop, config: OffboardConfig, build: dict) -> dict:
+    trace = loop.trace
+    summary = summarize(trace, config.controller.mu_max)
+    fallbacks = [str(f) for f in trace.rows["fallback"]]
+    return {
+        "solve_ms": percentiles(trace.array("solve_ms")),
+        "step_ms": percentiles(trace.array("step_ms")),
+        "iterations_median": float(np.median(trace.array("iterations"))),
+        "iterations_max": int(np.max(trace.array("iterations"))),
+        "failures": summary["solver_failures"],
+        "fallbacks": {f.value: fallbacks.count(f.value) for f in Fallback if f is not Fallback.NONE},
+        "pos_rmse_m": summary["pos_rmse_m"],
+        "pos_rmse_after_10s_m": summary["pos_rmse_after_10s_m"],
+        "bounded_qp_solves": getattr(loop.stack.nmpc.solver, "qp_solves", None),
+        "build": build,
+    }
+
+
+def probe_fallback(config: OffboardConfig, scenario, solver: str) -> dict:
+    """Force failures and report what the stack did (it must not raise).
+
+    A NaN state twice in a row (expect SHIFTED then HOLD), then an infeasible problem:
+    a body velocity far above nu_max that no bounded command can bring back in one period.
+    """
+    cfg = _with_solver(config, solver)
+    stack = ControlStack(ControllerKind.NOMINAL, cfg.vehicle, cfg.controller, scenario.reference)
+    eta0, nu0 = np.asarray(scenario.eta0, float), np.asarray(scenario.nu0, float)
+    dt = cfg.controller.dt
+    seq = [stack.step(0.0, eta0, nu0)]
+    nan_eta = eta0.copy()
+    nan_eta[0] = np.nan
+    seq += [stack.step(dt, nan_eta, nu0), stack.step(2 * dt, nan_eta, nu0)]
+    stack.reset()
+    seq.append(stack.step(0.0, eta0, nu0))
+    fast = np.asarray(cfg.controller.nu_max, float) * 20.0
+    seq += [stack.step(dt, eta0, fast), stack.step(2 * dt, eta0, fast)]
+    return {"nan_state": [s.fallback.value for s in seq[1:3]],
+            "infeasible": [s.fallback.value for s in seq[4:6]],
+            "infeasible_status": seq[4].status,
+            "commands_finite": bool(all(np.all(np.isfinite(s.mu)) for s in seq))}
+
+
+def format_table(results: dict) -> str:
+    head = (f"{'solver':<9} {'solve ms med/p95/p99/max':>27} {'step ms med/p95/p99/max':>27} "
+            f"{'iter':>5} {'fail':>4} {'rmse m':>7} {'ratio':>6} {'x med':>6} {'x p99':>6}")
+    lines = [head, "-" * len(head)]
+    for name, r in results["solvers"].items():
+        def q(d):
+            return f"{d['median']:.3f}/{d['p95']:.3f}/{d['p99']:.3f}/{d['max']:.2f}"
+        lines.append(f"{name:<9} {q(r['solve_ms']):>27} {q(r['step_ms']):>27} {r['iterations_median']:>5.0f} "
+                     f"{r['failures']:>4d} {r['pos_rmse_m']:>7.4f} {r['pos_rmse_ratio']:>6.4f} "
+                     f"{r['speedup_step_ms']['median']:>6.1f} {r['speedup_step_ms']['p99']:>6.1f}")
+    return "\n".join(lines)
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.fleet is not None:
+        from offboard.commands.bench_fleet import run_fleet_command
+        return run_fleet_command(args)
+    if args.steps is not None and args.steps < 1:
+        raise SpecError("--steps must be >= 1")
+    config = load_config(args.config)
+    scenario = load_scenario(args.scenario)
+    solvers = parse_solvers(args.solvers)
+    print(f"bench: {args.controller} on {scenario.name}, solvers {', '.join(solvers)} (lockstep)", flush=True)
+    results = run_bench(config, scenario, solvers, args.controller, args.steps)
+    m = results["machine"]
+    print(f"{results['steps']} steps each, {m['cpus']} CPUs ({m['cpu_model']}), wall {results['wall_s']} s\n")
+    print(format_table(results))
+    print("\nx med / x p99: IPOPT's whole-step time over this solver's (median, p99); "
+          "ratio: pos_rmse over IPOPT's")
+    for name, r in results["solvers"].items():
+        b = r["build"]
+        if b.get("jit"):
+            print(f"{name}: build {b.get('startup_s')} s (compile {b.get('compile_s')} s, "
+                  f"{'cached' if b.get('cached') else 'compiled now'}: {b.get('library')})")
+    for name, f in results["forced_failure"].items():
+        print(f"forced failure {name}: NaN state -> {'/'.join(f['nan_state'])}, "
+              f"infeasible -> {'/'.join(f['infeasible'])} ({f['infeasible_status']})")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2))
+        print(f"\njson: {args.json}")
+    return 0
