@@ -37,20 +37,22 @@ def cache_root() -> Path:
     return (Path(base) if base else Path.home() / ".cache") / "offboard-nmpc"
 
 
-def compiled(fn: ca.Function, cache_dir: str | Path | None = None) -> tuple[ca.Function, dict]:
-    """Return (the compiled Function, build info: key, library path, cached, generate_s, compile_s)."""
+def compiled(fns: list[ca.Function], name: str,
+             cache_dir: str | Path | None = None) -> tuple[list[ca.Function], dict]:
+    """Compile `fns` into one library `name`.so; return (the loaded Functions, build info:
+    key, library path, cached, generate_s, compile_s)."""
     started = time.perf_counter()
     root = Path(cache_dir) if cache_dir is not None else cache_root()
     with tempfile.TemporaryDirectory(prefix="offboard-cg-") as tmp:
-        c_file = Path(tmp) / f"{fn.name()}.c"
-        # generate() writes into the working directory: give it the temporary one
+        c_file = Path(tmp) / f"{name}.c"
         cg = ca.CodeGenerator(c_file.name, {"with_header": False})
-        cg.add(fn)
+        for fn in fns:
+            cg.add(fn)
         source = cg.dump()
         generate_s = time.perf_counter() - started
         key = hashlib.sha256(("|".join(CFLAGS) + ca.__version__ + source).encode()).hexdigest()[:20]
         target_dir = root / key
-        library = target_dir / f"{fn.name()}.so"
+        library = target_dir / f"{name}.so"
         info = {"key": key, "library": str(library), "generate_s": round(generate_s, 3),
                 "cached": True, "compile_s": 0.0}
         if not library.exists():
@@ -63,7 +65,7 @@ def compiled(fn: ca.Function, cache_dir: str | Path | None = None) -> tuple[ca.F
                         info["compile_s"] = round(_compile(source, c_file, library), 3)
                 finally:
                     fcntl.flock(lock, fcntl.LOCK_UN)
-    return ca.external(fn.name(), str(library)), info
+    return [ca.external(fn.name(), str(library)) for fn in fns], info
 
 
 def _compile(source: str, c_file: Path, library: Path) -> float:

@@ -8,9 +8,9 @@ Why Gauss-Newton: the cost is a sum of squares 1/2 |r(w)|^2, so J_r' J_r is a po
 semi-definite Hessian that needs no second derivatives.
 
 The QP: bounds rarely bind on the paper's flight, so its step without bounds (one sparse
-LDL' of the KKT matrix) is computed first, in the same call as the linearisation; when it
-violates a bound, hpipm (a Riccati-based interior point for stage-structured QPs) solves
-the bounded QP. Both give the same QP solution whenever the first is feasible.
+LDL' of the KKT matrix, compiled) comes first; only when that step violates a bound does
+hpipm (a Riccati interior point for stage-structured QPs) solve the bounded QP. Both give
+the same QP solution whenever the first is feasible.
 
 Decision variables are stage-ordered as hpipm wants, [u_0, z_1, u_1, z_2, ..., u_{N-1}, z_N];
 x_0 is the measured state (a parameter, so stage 0 has no state). With a rate penalty
@@ -36,26 +36,29 @@ from offboard.controllers.ocp import NU, NX, OcpParams, OcpSolution, OcpSpec
 # quasi-definite, so a sparse LDL' without pivoting always exists; it moves the solution
 # by O(delta) relative, far below every tolerance here.
 KKT_DELTA = 1e-9
+# hpipm replaces infinite bounds (here: on eta) by this; its default 1e8 stalls the interior
+# point on this problem (50+ iterations), 1e4 m/rad is never reached by a step.
+HPIPM_INF = 1e4
 
 
 class RtiSolver:
-    """Gauss-Newton RTI: an equality-constrained step by sparse LDL', hpipm when bounds bind.
+    """Gauss-Newton RTI: each step's QP by sparse LDL' when no bound binds, else by hpipm.
 
-    Each SQP step first solves the QP without its bounds (one sparse LDL' of the KKT
-    matrix, in the same compiled call as the linearisation). If that step satisfies every
-    bound, it is the QP's solution (the QP is convex); otherwise the bounded QP is solved by
-    hpipm. Either way the returned plan meets the bounds on mu and nu.
+    Each SQP step solves the QP first without its bounds (one sparse LDL' of the KKT
+    matrix). If that step meets every bound it is the QP's solution (the QP is convex);
+    otherwise hpipm solves the bounded QP. Either way the plan meets the bounds.
 
     max_sqp_iter: SQP steps per solve (1 is the real-time iteration; more iterate to a
     local solution of the same NLP, which tests use to compare with IPOPT).
     step_tol: stop early when the largest step component falls below it.
-    jit: compile the linearisation and the LDL' step to C (cached; see `build_info`).
+    jit: compile the linearisation and the KKT solve to C (cached; see `build_info`).
     """
 
     name = "rti"
 
     def __init__(self, spec: OcpSpec, max_sqp_iter: int = 1, step_tol: float = 1e-8,
-                 qp_iter_max: int = 50, jit: bool = False, cache_dir=None):
+                 qp_iter_max: int = 100, jit: bool = False,
+                 cache_dir=None):
         if max_sqp_iter < 1:
             raise ValueError("max_sqp_iter must be >= 1")
         self.spec = spec
@@ -71,44 +74,38 @@ class RtiSolver:
 
         started = time.perf_counter()
         lin = self._linearisation(spec)
-        step = self._eq_step(lin)
+        kkt = self._kkt_solve(lin)
         self.build_info = {"jit": jit, "cached": None, "compile_s": 0.0, "library": None}
         if jit:
             from offboard.controllers.solvers.codegen import compiled
-            step, info = compiled(step, cache_dir=cache_dir)
+            (lin_c, kkt), info = compiled([lin, kkt], "rti_nmpc", cache_dir=cache_dir)
             self.build_info.update(info)
-        self._step_fn = step   # keep the Function alive while its buffer is used
+        else:
+            lin_c = lin
+        self._fns = (lin_c, kkt)   # keep the Functions alive while their buffers are used
         H_sp, A_sp = lin.sparsity_out(0), lin.sparsity_out(2)
         opts = {"N": N, "nx": [0] + [nz] * N, "nu": [NU] * N + [0], "ng": [0] * (N + 1),
-                "print_time": False, "error_on_fail": False,
-                "hpipm": {"mode": "balance", "iter_max": qp_iter_max}}
+                "print_time": False, "error_on_fail": False, "inf": HPIPM_INF,
+                "hpipm": {"mode": "speed_abs", "iter_max": qp_iter_max}}
         self._qp = ca.conic("rti_qp", "hpipm", {"h": H_sp, "a": A_sp}, opts)
         self.build_info["build_s"] = round(time.perf_counter() - started, 3)
 
-        # zero-copy evaluation: both Functions read and write these arrays in place
+        # zero-copy evaluation: the Functions read and write these arrays in place
         m = A_sp.size1()
-        self._w = np.zeros(n)
-        self._p = np.zeros(step.nnz_in(1))
-        self._dw = np.zeros(n)
+        self._w, self._p = np.zeros(n), np.zeros(lin.nnz_in(1))
         self._H, self._g = np.zeros(H_sp.nnz()), np.zeros(n)
         self._A, self._c = np.zeros(A_sp.nnz()), np.zeros(m)
-        self._step_buf, self._step_eval = step.buffer()
-        for i, a in enumerate((self._w, self._p)):
-            self._step_buf.set_arg(i, memoryview(a))
-        for i, a in enumerate((self._dw, self._H, self._g, self._A, self._c)):
-            self._step_buf.set_res(i, memoryview(a))
+        self._dw = np.zeros(n)
+        self._lin_buf, self._lin_eval = self._bind(lin_c, (self._w, self._p),
+                                                   (self._H, self._g, self._A, self._c))
+        self._kkt_buf, self._kkt_eval = self._bind(kkt, (self._H, self._g, self._A, self._c), (self._dw,))
         self._qp_lb, self._qp_ub, self._qp_b = np.zeros(n), np.zeros(n), np.zeros(m)
         self._qp_x = np.zeros(n)
         # hpipm's buffer needs every input and output bound (null pointers crash it)
-        qp_in = (self._H, self._g, self._A, self._qp_b, self._qp_b, self._qp_lb, self._qp_ub,
-                 np.zeros(n), np.zeros(n), np.zeros(m), np.zeros(0), np.zeros(0))
-        qp_out = [self._qp_x] + [np.zeros(self._qp.nnz_out(i)) for i in range(1, self._qp.n_out())]
-        self._qp_keep = (qp_in, qp_out)
-        self._qp_buf, self._qp_eval = self._qp.buffer()
-        for i, a in enumerate(qp_in):
-            self._qp_buf.set_arg(i, memoryview(a))
-        for i, a in enumerate(qp_out):
-            self._qp_buf.set_res(i, memoryview(a))
+        self._qp_buf, self._qp_eval = self._bind(
+            self._qp, (self._H, self._g, self._A, self._qp_b, self._qp_b, self._qp_lb, self._qp_ub,
+                       np.zeros(n), np.zeros(n), np.zeros(m), np.zeros(0), np.zeros(0)),
+            [self._qp_x] + [np.zeros(self._qp.nnz_out(i)) for i in range(1, self._qp.n_out())])
 
         lbx_s, ubx_s, lbu, ubu = spec.bounds()
         lb, ub = np.empty(n), np.empty(n)
@@ -118,7 +115,20 @@ class RtiSolver:
             if self._rate:
                 lb[self._z_idx[k, NX:]], ub[self._z_idx[k, NX:]] = -np.inf, np.inf
         self._lb, self._ub = lb, ub
-        self.qp_solves = 0   # how often bounds were active and hpipm ran
+        self._mu_max = np.asarray(spec.mu_max, float)
+        self._nu_max = np.asarray(spec.nu_max, float)
+        self.qp_stats = {"hpipm": 0, "hpipm_iter": 0}   # QPs where a bound bound, and their iterations
+
+    @staticmethod
+    def _bind(fn: ca.Function, args, results):
+        """A buffer for `fn` reading `args` and writing `results` (numpy arrays, in place)."""
+        buf, evaluate = fn.buffer()
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(results):
+            buf.set_res(i, memoryview(a))
+        buf._keep = (args, results)   # the buffer holds raw pointers into these
+        return buf, evaluate
 
     def _linearisation(self, spec: OcpSpec) -> ca.Function:
         """(w, p) -> (H = J_r' J_r, g = J_r' r, A = dc/dw, c): the Gauss-Newton QP data."""
@@ -152,66 +162,71 @@ class RtiSolver:
                            [ca.mtimes(J.T, J), ca.mtimes(J.T, r), ca.jacobian(c, w), c],
                            ["w", "p"], ["H", "g", "A", "c"])
 
-    def _eq_step(self, lin: ca.Function) -> ca.Function:
-        """(w, p) -> (dw of the QP without bounds, H, g, A, c)."""
-        w = ca.MX.sym("w", lin.sparsity_in(0))
-        p = ca.MX.sym("p", lin.sparsity_in(1))
-        H, g, A, c = lin(w, p)
+    def _kkt_solve(self, lin: ca.Function) -> ca.Function:
+        """(H, g, A, c) -> dw: the QP step without its bounds, by a sparse LDL' of the KKT matrix."""
+        H = ca.MX.sym("H", lin.sparsity_out(0))
+        g = ca.MX.sym("g", lin.sparsity_out(1))
+        A = ca.MX.sym("A", lin.sparsity_out(2))
+        c = ca.MX.sym("c", lin.sparsity_out(3))
         n, m = H.size1(), A.size1()
         K = ca.blockcat([[H + KKT_DELTA * ca.DM.eye(n), A.T], [A, -KKT_DELTA * ca.DM.eye(m)]])
         sol = ca.solve(K, ca.vertcat(-g, -c), "ldl")
-        return ca.Function("rti_step", [w, p], [sol[:n], H, g, A, c], ["w", "p"], ["dw", "H", "g", "A", "c"])
+        return ca.Function("rti_kkt", [H, g, A, c], [sol[:n]], ["H", "g", "A", "c"], ["dw"])
+
+    def _qp_step(self, w: np.ndarray) -> tuple[bool, str]:
+        """Solve the linearised QP at w into self._dw; (ok, status)."""
+        dw = self._dw
+        self._kkt_eval()
+        lo, hi = self._qp_lb, self._qp_ub
+        np.subtract(self._lb, w, out=lo)
+        np.subtract(self._ub, w, out=hi)
+        if np.all(dw >= lo) and np.all(dw <= hi):
+            return True, ""
+        # a bound binds: the bounded QP, by hpipm
+        self.qp_stats["hpipm"] += 1
+        np.negative(self._c, out=self._qp_b)
+        self._qp_eval()
+        stats = self._qp_buf.stats()
+        self.qp_stats["hpipm_iter"] += int(stats.get("iter_count", 0))
+        if not (stats.get("success", False) and np.all(np.isfinite(self._qp_x))):
+            return False, f"hpipm status {stats.get('return_status', '?')}"
+        np.clip(self._qp_x, lo, hi, out=dw)   # interior point: inside the bounds to its tolerance
+        return True, ""
 
     def _pack(self, guess_x: np.ndarray, guess_mu: np.ndarray, mu_prev: np.ndarray) -> None:
-        w = self._w
-        w[self._u_idx] = guess_mu
-        w[self._z_idx[:, :NX]] = guess_x[1:]
+        W = self._w.reshape(self._N, NU + self._nz)   # a view: one row per stage [u_k, z_k+1]
+        W[:, :NU] = guess_mu
+        W[:, NU:NU + NX] = guess_x[1:]
         if self._rate:
-            w[self._z_idx[:, NX:]] = np.vstack([mu_prev, guess_mu[:-1]])
+            W[0, NU + NX:] = mu_prev
+            W[1:, NU + NX:] = guess_mu[:-1]
 
     def solve(self, params: OcpParams, guess_x: np.ndarray, guess_mu: np.ndarray) -> OcpSolution:
         start = time.perf_counter()
         p = self._p
-        N = self._N
         o = 0
         for part in (params.x0, params.eta_ref, params.mu_ff, params.d, params.mu_prev):
-            size = part.size
-            p[o:o + size] = part.ravel()
-            o += size
-        self._pack(np.asarray(guess_x, float), np.asarray(guess_mu, float), params.mu_prev)
-        w, dw, lb, ub = self._w, self._dw, self._lb, self._ub
-        ok, status, sqp, qp_iters = True, "", 0, 0
+            p[o:o + part.size] = part.ravel()
+            o += part.size
+        self._pack(guess_x, guess_mu, params.mu_prev)
+        w, dw = self._w, self._dw
+        ok, status, sqp = True, "", 0
         for sqp in range(1, self.max_sqp_iter + 1):
-            self._step_eval()
-            w_new = w + dw
-            if not np.all(np.isfinite(w_new)):
+            self._lin_eval()
+            ok, status = self._qp_step(w)
+            if ok and not np.all(np.isfinite(dw)):
                 ok, status = False, "non-finite step"
+            if not ok:
                 break
-            if np.any(w_new < lb) or np.any(w_new > ub):
-                # a bound binds: the bounded QP, by hpipm
-                np.subtract(lb, w, out=self._qp_lb)
-                np.subtract(ub, w, out=self._qp_ub)
-                np.negative(self._c, out=self._qp_b)
-                self._qp_eval()
-                self.qp_solves += 1
-                stats = self._qp_buf.stats()
-                qp_iters += int(stats.get("iter_count", 0))
-                step = self._qp_x
-                ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(step)))
-                if not ok:
-                    status = f"hpipm status {stats.get('return_status', '?')}"
-                    break
-                w_new = w + step
-                largest = np.max(np.abs(step))
-            else:
-                largest = np.max(np.abs(dw))
-            w[:] = w_new
-            if largest < self.step_tol:
+            w += dw
+            if np.max(np.abs(dw)) < self.step_tol:
                 break
-        x = np.vstack([params.x0, w[self._z_idx[:, :NX]]])
+        W = w.reshape(self._N, NU + self._nz)
+        x = np.empty((self._N + 1, NX))
+        x[0] = params.x0
+        x[1:] = W[:, NU:NU + NX]
         # hpipm's interior point meets the bounds to its tolerance; make them exact
-        mu = np.clip(w[self._u_idx], self._lb[self._u_idx], self._ub[self._u_idx])
+        mu = np.clip(W[:, :NU], -self._mu_max, self._mu_max)
         if ok:
             status = "Solve_Succeeded" + (f" ({sqp} SQP steps)" if sqp > 1 else "")
-        elapsed = time.perf_counter() - start
-        return OcpSolution(mu, x, ok, status, sqp, elapsed)
+        return OcpSolution(mu, x, ok, status, sqp, time.perf_counter() - start)

@@ -1,0 +1,41 @@
+"""`offboard bench` for a few steps: structure and finite figures (never timing)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from offboard.cli import main
+from offboard.commands.bench import parse_solvers
+from quadsim.spec import SpecError
+
+
+def test_ipopt_is_always_the_first_row():
+    assert parse_solvers("rti") == ["ipopt", "rti"]
+    assert parse_solvers("rti,ipopt,rti") == ["ipopt", "rti"]
+    with pytest.raises(SpecError):
+        parse_solvers("nope")
+
+
+def test_bench_runs_a_few_steps_and_writes_json(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--steps", "4", "--solvers", "rti", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "ipopt" in printed and "rti" in printed
+    res = json.loads(out.read_text())
+    assert res["baseline"] == "ipopt" and res["steps"] == 4
+    assert list(res["solvers"]) == ["ipopt", "rti"]
+    for row in res["solvers"].values():
+        for key in ("solve_ms", "step_ms"):
+            assert set(row[key]) == {"median", "p95", "p99", "max"}
+            assert all(math.isfinite(v) and v > 0 for v in row[key].values())
+        assert math.isfinite(row["pos_rmse_m"]) and math.isfinite(row["pos_rmse_ratio"])
+        assert all(math.isfinite(v) for v in row["speedup_step_ms"].values())
+        assert row["failures"] == 0 and row["iterations_median"] >= 1
+    assert res["solvers"]["ipopt"]["pos_rmse_ratio"] == 1.0
+    for probe in res["forced_failure"].values():
+        assert probe["nan_state"] == ["shifted", "hold"]
+        assert probe["infeasible"] == ["shifted", "hold"]
+        assert probe["commands_finite"]
