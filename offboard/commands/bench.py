@@ -112,7 +112,7 @@ def _row(loop: ClosedLoop, config: OffboardConfig, build: dict) -> dict:
         "fallbacks": {f.value: fallbacks.count(f.value) for f in Fallback if f is not Fallback.NONE},
         "pos_rmse_m": summary["pos_rmse_m"],
         "pos_rmse_after_10s_m": summary["pos_rmse_after_10s_m"],
-        "qp_stats": dict(getattr(loop.stack.nmpc.solver, "qp_stats", {})),
+        "active_set": dict(getattr(loop.stack.nmpc.solver, "qp_stats", {})),
         "build": build,
     }
 

@@ -77,7 +77,8 @@ def test_rate_penalty_uses_the_augmented_state_and_matches_ipopt():
 def test_rti_respects_tight_bounds_on_mu_and_nu(seed):
     mu_max, nu_max = np.array([0.5, 0.5, 0.5, 0.3]), np.array([1.0, 1.0, 1.0, 0.5])
     spec = paper_spec(mu_max=tuple(mu_max), nu_max=tuple(nu_max))
-    params = random_problem(spec, seed)
+    # no held disturbance: with |d| up to 0.5 against |mu| <= 0.3 the problem would be infeasible
+    params = dataclasses.replace(random_problem(spec, seed), d=np.zeros((spec.horizon_steps, 4)))
     params.x0[4:] = np.clip(params.x0[4:], -0.9 * nu_max, 0.9 * nu_max)
     solver = RtiSolver(spec)
     guess = cold_guess(spec, params)
@@ -87,7 +88,7 @@ def test_rti_respects_tight_bounds_on_mu_and_nu(seed):
         assert np.all(np.abs(sol.mu) <= mu_max + 1e-12)
         assert np.all(np.abs(sol.x[1:, 4:]) <= nu_max + 1e-6)   # hpipm's interior point tolerance
         guess = (sol.x, sol.mu)
-    assert solver.qp_stats["hpipm"] > 0   # the bounded path really ran
+    assert solver.qp_stats["active_set"] > 0   # the bounded path really ran
 
 
 @pytest.mark.parametrize("name", ["ipopt", "rti"])
