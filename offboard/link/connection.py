@@ -1,0 +1,142 @@
+"""A MAVLink byte link through pymavlink's mavutil: open, drain without blocking, send.
+
+URL forms (pymavlink's):
+    udpin:HOST:PORT    listen on HOST:PORT and reply to every peer heard (PX4 SITL's
+                       offboard link: `udpin:0.0.0.0:14540`); nothing can be sent before
+                       the vehicle has sent a datagram.
+    udpout:HOST:PORT   send to HOST:PORT from an ephemeral port (the peer replies there).
+    tcp:HOST:PORT      connect to a TCP server (ArduPilot SITL: `tcp:127.0.0.1:5760`).
+    serial:DEVICE[:BAUD] or a bare device path (`/dev/ttyACM0`), default 57600 baud.
+
+The companion identifies itself as source_system (default 1) / component 191
+(MAV_COMP_ID_ONBOARD_COMPUTER) and sends its own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER)
+once per heartbeat period from `tick()`. The constructor does no I/O.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from offboard.link.codec import MAV_COMP_ID_ONBOARD_COMPUTER, build_heartbeat  # noqa: E402
+
+DEFAULT_BAUD = 57600
+URL_PREFIXES = ("udpin:", "udpout:", "tcp:", "serial:")
+
+
+class LinkError(RuntimeError):
+    """The link cannot be opened or has failed."""
+
+
+@dataclass(frozen=True)
+class LinkStats:
+    received: int
+    garbage: int          # BAD_DATA frames (noise, bad CRC, bad signature)
+    sent: int
+    send_errors: int
+
+
+def parse_url(url: str) -> tuple[str, int | None]:
+    """-> (pymavlink device string, baud or None); raises ValueError for an unknown form."""
+    if url.startswith(("udpin:", "udpout:", "tcp:")):
+        host_port = url.split(":", 1)[1]
+        host, _, port = host_port.rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ValueError(f"{url!r}: expected {url.split(':')[0]}:HOST:PORT")
+        return url, None
+    if url.startswith("serial:") or url.startswith("/") or url.upper().startswith("COM"):
+        dev = url[len("serial:"):] if url.startswith("serial:") else url
+        head, _, tail = dev.rpartition(":")
+        if head and tail.isdigit():
+            return head, int(tail)
+        if not dev:
+            raise ValueError(f"{url!r}: expected serial:DEVICE[:BAUD]")
+        return dev, DEFAULT_BAUD
+    raise ValueError(f"{url!r}: unknown link URL; use udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT "
+                     "or serial:DEVICE[:BAUD]")
+
+
+class MavlinkConnection:
+    def __init__(self, url: str, source_system: int = 1, source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER,
+                 heartbeat_period_s: float = 1.0, max_drain: int = 5000):
+        self.url = url
+        self.device, self.baud = parse_url(url)
+        self.source_system = source_system
+        self.source_component = source_component
+        self.heartbeat_period_s = heartbeat_period_s
+        self.max_drain = max_drain
+        self._conn = None
+        self._next_heartbeat_s = None
+        self._received = self._garbage = self._sent = self._send_errors = 0
+
+    # -- lifetime --
+    def open(self) -> "MavlinkConnection":
+        if self._conn is not None:
+            return self
+        kwargs = dict(source_system=self.source_system, source_component=self.source_component,
+                      autoreconnect=False, retries=0)
+        if self.baud is not None:
+            kwargs["baud"] = self.baud
+        try:
+            self._conn = mavutil.mavlink_connection(self.device, **kwargs)
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"cannot open {self.url}: {exc}") from exc
+        return self
+
+    def close(self) -> None:
+        if self._conn is not None:
+            try:
+                self._conn.close()
+            finally:
+                self._conn = None
+
+    def __enter__(self) -> "MavlinkConnection":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- traffic --
+    def poll(self) -> list:
+        """Every message waiting now (never blocks); BAD_DATA is counted, not returned."""
+        conn = self._require()
+        out = []
+        for _ in range(self.max_drain):
+            try:
+                msg = conn.recv_msg()
+            except OSError as exc:
+                raise LinkError(f"{self.url}: receive failed: {exc}") from exc
+            if msg is None:
+                break
+            if msg.get_type() == "BAD_DATA":
+                self._garbage += 1
+                continue
+            self._received += 1
+            out.append(msg)
+        return out
+
+    def send(self, msg) -> None:
+        conn = self._require()
+        try:
+            conn.mav.send(msg)
+            self._sent += 1
+        except OSError:
+            self._send_errors += 1   # a datagram lost on send is like one lost on the wire
+
+    def tick(self, now_s: float) -> None:
+        """Send the companion's HEARTBEAT when due (1 Hz on the loop clock)."""
+        if self._next_heartbeat_s is None or now_s >= self._next_heartbeat_s:
+            self.send(build_heartbeat())
+            self._next_heartbeat_s = now_s + self.heartbeat_period_s
+
+    @property
+    def stats(self) -> LinkStats:
+        return LinkStats(self._received, self._garbage, self._sent, self._send_errors)
+
+    def _require(self):
+        if self._conn is None:
+            raise LinkError(f"{self.url}: link not open")
+        return self._conn
