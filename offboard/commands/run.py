@@ -1,0 +1,183 @@
+"""`offboard run`: fly a scenario on a vehicle over MAVLink (SITL plant, PX4 or ArduPilot).
+
+Two terminals:  `sitl-plant`  then  `offboard run --controller adaptive_mod --report results/flight`.
+Exit status: 0 flown and handed back, 2 bad input file/argument, 3 no vehicle or vehicle
+heartbeat lost, 4 pilot/failsafe took over, 5 the vehicle refused a step, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from offboard.clock import MonotonicClock
+from offboard.config import DEFAULT_CONFIG, load_config
+from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
+from offboard.link.connection import LinkError, MavlinkConnection
+from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
+from offboard.loop import FlightLoop, LoopSettings, StopReason
+from offboard.telemetry.sink import NullSink
+from quadsim.spec import SpecError, load_scenario
+
+DEFAULT_SCENARIO = DEFAULT_CONFIG.parent / "scenarios" / "paper.toml"
+COMPANION_PORT_BASE = 14540   # PX4 SITL: the vehicle of instance I sends its offboard link to 14540+I
+EXIT_NO_VEHICLE = 3
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="fly a scenario on a vehicle over MAVLink", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--connect", metavar="URL", default=None,
+                   help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or serial:DEV[:BAUD] "
+                        "(default udpin:0.0.0.0:14540+INSTANCE)")
+    p.add_argument("--instance", type=int, default=0, metavar="I", help="PX4 SITL instance number (default 0)")
+    p.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), default="auto",
+                   help="expected autopilot; auto takes it from the heartbeat")
+    p.add_argument("--controller", choices=FLIGHT_CONTROLLERS, default="adaptive_mod")
+    p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: paper)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="scenario seconds to fly")
+    p.add_argument("--takeoff-alt", type=float, default=None, metavar="M",
+                   help="climb to this height above home first (default: the start's height)")
+    p.add_argument("--report", type=Path, default=None, metavar="DIR", help="write results.json, CSV, PNGs")
+    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle/controller TOML")
+    p.add_argument("--land", action="store_true", help="land at the end instead of holding")
+    p.add_argument("--vehicle-id", default="1", help="telemetry vehicle id (default 1)")
+    p.add_argument("--speedup", type=float, default=1.0, metavar="S",
+                   help="match `sitl-plant --speedup S`: periods and timeouts run S times faster")
+    p.add_argument("--stale-after", type=float, default=0.3, metavar="S",
+                   help="telemetry older than this -> zero velocity (default 0.3 s)")
+    p.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="S",
+                   help="vehicle heartbeat silent this long -> stop (default 3 s)")
+    p.add_argument("--connect-timeout", type=float, default=15.0, metavar="S",
+                   help="wait this long (wall seconds) for the vehicle's first heartbeat (default 15 s)")
+    p.add_argument("--sysid", type=int, default=1, help="companion MAVLink system id (default 1)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures of the report")
+    p.set_defaults(func=main)
+
+
+def _check(args) -> None:
+    def positive(name, value):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise SpecError(f"--{name}: must be a positive number, got {value}")
+    positive("duration", args.duration)
+    positive("speedup", args.speedup)
+    positive("stale-after", args.stale_after)
+    positive("heartbeat-timeout", args.heartbeat_timeout)
+    positive("connect-timeout", args.connect_timeout)
+    if args.takeoff_alt is not None and not (math.isfinite(args.takeoff_alt) and 0.5 <= args.takeoff_alt <= 100):
+        raise SpecError(f"--takeoff-alt: must be within 0.5-100 m, got {args.takeoff_alt}")
+    if not 0 <= args.instance < 1000:
+        raise SpecError(f"--instance: must be 0-999, got {args.instance}")
+
+
+def main(args: argparse.Namespace) -> int:
+    _check(args)
+    config = load_config(args.config)
+    scenario = load_scenario(args.scenario)
+    url = args.connect or f"udpin:0.0.0.0:{COMPANION_PORT_BASE + args.instance}"
+    kind = ControllerKind(args.controller)
+    duration = args.duration if args.duration is not None else scenario.duration_s
+    takeoff_alt = args.takeoff_alt if args.takeoff_alt is not None else max(scenario.eta0[2], 1.0)
+    clock = MonotonicClock(args.speedup)
+
+    def log(text: str) -> None:
+        print(f"[{clock.now():8.2f}] {text}", flush=True)
+
+    stack = ControlStack(kind, config.vehicle, config.controller, scenario.reference)
+    stack.step(0.0, np.asarray(scenario.eta0, float), np.zeros(4))   # warm the solver before the clock matters
+    stack.reset()
+    settings = LoopSettings(
+        rate_hz=config.controller.rate_hz, duration_s=duration, start_eta=tuple(scenario.eta0),
+        takeoff_alt_m=takeoff_alt, stale_after_s=args.stale_after, heartbeat_timeout_s=args.heartbeat_timeout,
+        land=args.land, vehicle_id=str(args.vehicle_id))
+    expected = None if args.autopilot == "auto" else Autopilot(args.autopilot)
+    connection = MavlinkConnection(url, source_system=args.sysid)
+    session = VehicleSession(connection, clock, autopilot=expected, log=log)
+    sink = NullSink()
+    log(f"offboard run: {kind.value} on {scenario.name} for {duration:g} s, link {url}"
+        + (f", speedup {args.speedup:g}" if args.speedup != 1 else ""))
+    try:
+        session.open()
+    except LinkError as exc:
+        print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_NO_VEHICLE
+    try:
+        try:
+            session.wait_for_vehicle(args.connect_timeout * args.speedup)
+        except VehicleNotFound as exc:
+            print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
+            return EXIT_NO_VEHICLE
+        loop = FlightLoop(clock, session, stack, sink, settings, config.controller.mu_max, log=log)
+        previous = _install_signals(loop, log)
+        started = time.monotonic()
+        try:
+            result = loop.run()
+        finally:
+            _restore_signals(previous)
+    finally:
+        session.close()
+        sink.close()
+    wall_s = time.monotonic() - started
+    _summary(result, connection, log)
+    if args.report is not None:
+        _write_report(args, result, config, scenario, url, session, wall_s, log)
+    if result.exit_code:
+        print(f"offboard: {result.reason.name.lower().replace('_', ' ')}: {result.message}", file=sys.stderr,
+              flush=True)
+    return result.exit_code
+
+
+def _install_signals(loop: FlightLoop, log):
+    count = {"n": 0}
+
+    def handler(signum, frame):
+        count["n"] += 1
+        if count["n"] > 1:
+            raise KeyboardInterrupt   # second signal: give up on the orderly stop
+        log(f"{signal.Signals(signum).name}: stopping (zero velocity, hold); again to abort")
+        loop.request_stop()
+
+    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_signals(previous) -> None:
+    for sig, h in previous.items():
+        signal.signal(sig, h)
+
+
+def _summary(result, connection, log) -> None:
+    t = result.timing
+    stats = connection.stats
+    log(f"stopped: {result.reason.name.lower()} - {result.message}")
+    log(f"track steps {t['track_steps']}, loop median {t['loop_ms']['median']:.2f} ms p99 {t['loop_ms']['p99']:.2f} ms, "
+        f"deadline misses {t['deadline_misses']}, telemetry age p99 {t['telemetry_age_ms']['p99']:.1f} ms, "
+        f"stale steps {t['stale_steps']}; link: {stats.received} received, {stats.garbage} garbage, "
+        f"{stats.sent} sent")
+    if len(result.trace):
+        from offboard.experiment.metrics import summarize
+        m = summarize(result.trace, (np.inf,) * 4)
+        log(f"position RMSE {m['pos_rmse_m']:.3f} m, after 10 s {m['pos_rmse_after_10s_m']:.3f} m")
+
+
+def _write_report(args, result, config, scenario, url, session, wall_s, log) -> None:
+    from offboard.experiment.report import write_report
+    name = result.trace.controller
+    extra = dict(result.timing)
+    extra["stop_reason"] = result.reason.name.lower()
+    extra["stop_message"] = result.message
+    meta = {"command": "offboard run", "scenario": str(args.scenario), "config": str(args.config),
+            "cost": config.controller.cost, "solver": config.controller.solver, "link": url,
+            "autopilot": session.autopilot.value if session.autopilot else None,
+            "speedup": args.speedup, "wall_s": round(wall_s, 2),
+            "d_true": "unknown to the controller (NaN)", "events": result.events[-200:]}
+    figures = not args.no_figures and len(result.trace) > 1
+    write_report(args.report, {name: result.trace}, config.controller.mu_max, meta, extra={name: extra},
+                 figures=figures)
+    log(f"report: {args.report}/results.json")
