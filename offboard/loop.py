@@ -10,8 +10,9 @@ socket without waiting, the sink drops rather than waits). The phases:
     ArduPilot:  ENGAGE (GUIDED) -> ARM -> TAKEOFF (NAV_TAKEOFF) -> CLIMB -> TRACK -> HOLD
 
 CLIMB flies to the takeoff altitude, then to the scenario's start eta0 with a bounded
-PI velocity law (the integral is there because the SITL plant applies its disturbance
-from lift-off; a pure P law would hover metres off the start). Scenario time t = 0 when
+P velocity law plus the momentum observer's disturbance estimate (controllers/approach.py:
+the SITL plant applies its disturbance from lift-off, and a pure P law would hover metres
+off the start). Scenario time t = 0 when
 the start is reached. HOLD asks for AUTO.LOITER / LOITER (AUTO.LAND / LAND with land=True)
 and streams zero velocity until the heartbeat shows it.
 
@@ -27,7 +28,9 @@ Safety, checked every period before anything is sent:
 - request_stop() (SIGINT/SIGTERM): zero velocity, hold, StopReason.INTERRUPTED.
 
 Times are on the injected clock (simulated seconds under --speedup); loop_ms and the other
-*_ms work times are wall-clock CPU milliseconds; telemetry_age_ms is on the loop clock.
+*_ms work times are wall-clock milliseconds. telemetry_age_ms is, for each setpoint sent, the
+time from the arrival of the older of the position/attitude messages it was computed from
+to the moment it left (loop clock): silence on the link plus the period's own work.
 """
 
 from __future__ import annotations
@@ -39,11 +42,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from offboard.controllers.approach import ApproachLaw
 from offboard.controllers.stack import ControlStack
 from offboard.experiment.metrics import percentiles
 from offboard.experiment.trace import Trace
-from offboard.frames import (setpoint_body_ned_from_mu, setpoint_local_ned_from_mu,
-                             vel_world_enu_to_body_flu_m_s, wrap_pi)
+from offboard.frames import setpoint_body_ned_from_mu, setpoint_local_ned_from_mu, wrap_pi
 from offboard.link import codec
 from offboard.link.session import Autopilot, RequestState, VehicleSession
 from offboard.telemetry.sink import StepSample
@@ -84,11 +87,6 @@ class LoopSettings:
     heartbeat_timeout_s: float = 3.0
     stream_before_engage_s: float = 1.2            # PX4 wants > 1 s of setpoints before OFFBOARD
     arm_confirm_s: float = 3.0                     # heartbeat must show armed this long after the ACK
-    climb_kp_1_s: float = 0.8
-    climb_ki_1_s2: float = 0.25
-    climb_integral_max_m_s: float = 3.0
-    climb_speed_m_s: float = 1.5
-    climb_yaw_rate_rad_s: float = 0.6
     start_tolerance_m: float = 0.25
     start_tolerance_rad: float = 0.15
     start_speed_m_s: float = 0.3
@@ -135,13 +133,14 @@ class FlightResult:
 
 class FlightLoop:
     def __init__(self, clock, session: VehicleSession, stack: ControlStack, sink, settings: LoopSettings,
-                 mu_max, log=None, perf=time.perf_counter):
+                 mu_max, approach: ApproachLaw, log=None, perf=time.perf_counter):
         self.clock = clock
         self.session = session
         self.stack = stack
         self.sink = sink
         self.s = settings
         self.mu_max = np.asarray(mu_max, float)
+        self.approach = approach
         self._log_fn = log or (lambda text: None)
         self.perf = perf
         self.controller = stack.kind.value
@@ -159,13 +158,13 @@ class FlightLoop:
         self._last_mu = np.zeros(4)
         self._stale_since = None
         self._nonfinite_warned = False
-        self._climb_integral = np.zeros(3)
         self._climb_origin = None
         self._last_step = None
         self._takeoff_alt_reached = False
         self._at_start_since = None
         self._hold_failed = False
         self._seq = 0
+        self._sent_age_s = math.inf
         # per TRACK step
         self._loop_ms: list[float] = []
         self._age_ms: list[float] = []
@@ -196,6 +195,7 @@ class FlightLoop:
         deadline = self.clock.now()
         while self.phase is not Phase.DONE:
             w0 = self.perf()
+            self._sent_age_s = math.inf
             in_track = self.phase is Phase.TRACK
             age_s, send_ms, compute_ms, stale = self._cycle(w0)
             work_ms = (self.perf() - w0) * 1e3
@@ -210,8 +210,8 @@ class FlightLoop:
                 self._stale_steps += stale
                 self._loop_ms.append(work_ms)
                 self._send_ms.append(send_ms)
-                if math.isfinite(age_s):
-                    self._age_ms.append(age_s * 1e3)
+                if math.isfinite(self._sent_age_s):
+                    self._age_ms.append(self._sent_age_s * 1e3)
                 if compute_ms is not None:
                     self._compute_ms.append(compute_ms)
             if missed:
@@ -346,21 +346,15 @@ class FlightLoop:
             target = start
         else:   # straight up first, holding position and heading
             target = np.array([self._climb_origin[0], self._climb_origin[1], s.takeoff_alt_m, self._climb_origin[3]])
-        err = target[:3] - eta[:3]
-        err_yaw = wrap_pi(target[3] - eta[3])
         airborne = eta[2] > 0.3
-        if airborne:
-            self._climb_integral = np.clip(self._climb_integral + err * s.period_s * s.climb_ki_1_s2,
-                                           -s.climb_integral_max_m_s, s.climb_integral_max_m_s)
-        v_world = s.climb_kp_1_s * err + self._climb_integral
+        mu = self.approach.step(eta, nu, target, self._last_mu, estimate=airborne)
         if not airborne:
-            v_world[:2] = 0.0   # no sideways motion on the ground
-        norm = np.linalg.norm(v_world)
-        if norm > s.climb_speed_m_s:
-            v_world *= s.climb_speed_m_s / norm
-        yaw_rate = float(np.clip(s.climb_kp_1_s * err_yaw, -s.climb_yaw_rate_rad_s, s.climb_yaw_rate_rad_s))
-        mu = np.append(vel_world_enu_to_body_flu_m_s(v_world, eta[3]), yaw_rate if airborne else 0.0)
+            mu[[0, 1, 3]] = 0.0   # straight up off the ground
         ms = self._send(mu, state)
+        if now >= self._next_progress_s:
+            self._next_progress_s = now + 2.0
+            self._log(f"climb: at {np.round(eta, 2).tolist()} nu {np.round(nu, 2).tolist()}, "
+                      f"target {np.round(target, 2).tolist()}, command {np.round(mu, 2).tolist()}")
         near = (self._takeoff_alt_reached and np.linalg.norm(start[:3] - eta[:3]) <= s.start_tolerance_m
                 and abs(wrap_pi(start[3] - eta[3])) <= s.start_tolerance_rad
                 and np.linalg.norm(nu[:3]) <= s.start_speed_m_s)
@@ -377,7 +371,7 @@ class FlightLoop:
                           "starting the scenario anyway")
                 self._begin_tracking(now)
             else:
-                self._stop(StopReason.REFUSED, f"could not reach the start {list(start)} within "
+                self._stop(StopReason.REFUSED, f"could not reach the start {start.tolist()} within "
                            f"{s.start_timeout_s:g} s ({dist:.2f} m off)", hold=True)
         return ms, None
 
@@ -437,7 +431,8 @@ class FlightLoop:
         self._request = None
         if phase is Phase.CLIMB:
             self._climb_origin = None
-            self._climb_integral = np.zeros(3)
+            self._next_progress_s = self.clock.now() + 1.0
+            self.approach.reset()
             self._at_start_since = None
         self._event(f"phase {phase.value}")
 
@@ -520,6 +515,7 @@ class FlightLoop:
                 psi = 0.0
             sp = setpoint_local_ned_from_mu(mu, psi)
         self.session.send_setpoint(sp)
+        self._sent_age_s = self.clock.now() - state.t_s if state is not None else math.inf
         self._last_mu = mu
         return (self.perf() - t0) * 1e3
 

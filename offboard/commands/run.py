@@ -20,6 +20,7 @@ import numpy as np
 from offboard.clock import MonotonicClock
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
+from offboard.controllers.approach import ApproachLaw
 from offboard.link.connection import LinkError, MavlinkConnection
 from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
 from offboard.loop import FlightLoop, LoopSettings, StopReason
@@ -114,7 +115,9 @@ def main(args: argparse.Namespace) -> int:
         except VehicleNotFound as exc:
             print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
             return EXIT_NO_VEHICLE
-        loop = FlightLoop(clock, session, stack, sink, settings, config.controller.mu_max, log=log)
+        ctrl = config.controller
+        approach = ApproachLaw(config.vehicle.xi, config.vehicle.offset_m[:2], ctrl.K_o, ctrl.dt, ctrl.mu_max)
+        loop = FlightLoop(clock, session, stack, sink, settings, ctrl.mu_max, approach, log=log)
         previous = _install_signals(loop, log)
         started = time.monotonic()
         try:

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from offboard.clock import FakeClock
+from offboard.config import load_config
+from offboard.controllers.approach import ApproachLaw
 from offboard.controllers.nmpc import Fallback
 from offboard.controllers.stack import ControllerKind, ControlStep
 from offboard.link.session import VehicleSession
@@ -16,6 +18,7 @@ from tests.conftest import CONFIG
 from tests.fakes import APM_LAND, APM_LOITER, PX4_LAND, PX4_LOITER, PX4_POSCTL, FakeLink, FakeVehicle
 
 MU_MAX = (4.0, 4.0, 5.0, 3.0)
+CFG = load_config()
 HOVER = load_scenario(CONFIG / "scenarios" / "hover.toml")
 
 
@@ -82,7 +85,8 @@ def fly(flavour="px4", stack=None, duration=3.0, script=None, sink=None, **setti
     session = VehicleSession(FakeLink(vehicle), clock, log=log.append).open()
     session.wait_for_vehicle(3.0)
     s = LoopSettings(duration_s=duration, start_eta=(0.0, 0.0, 2.0, 0.0), takeoff_alt_m=2.0, **settings)
-    loop = FlightLoop(clock, session, stack or FakeStack(), sink or NullSink(), s, MU_MAX, log=log.append)
+    approach = ApproachLaw(CFG.vehicle.xi, (0.0, 0.0), CFG.controller.K_o, s.period_s, MU_MAX)
+    loop = FlightLoop(clock, session, stack or FakeStack(), sink or NullSink(), s, MU_MAX, approach, log=log.append)
     if script:
         script(clock, vehicle, loop)
     result = loop.run()

@@ -1,0 +1,53 @@
+"""Getting to the scenario's start: a bounded P velocity law made disturbance-proof.
+
+The desired body velocity is a P law on the pose error, bounded in speed and yaw rate;
+the command that gives that velocity on the model is its steady state C(nu_d) nu_d, minus
+the momentum observer's estimate d_hat (section VI), so a constant push (the SITL plant
+applies the scenario's disturbance from lift-off) leaves no offset. A plain P law
+would hover metres from the start under the paper's disturbance (|d| up to ~2 m/s).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from offboard.estimators import MomentumObserver
+from offboard.frames import vel_world_enu_to_body_flu_m_s, wrap_pi
+from offboard.model.forms import coriolis_C
+
+
+class ApproachLaw:
+    def __init__(self, xi, offset_ab, K_o, dt: float, mu_max, kp_1_s: float = 0.8,
+                 speed_max_m_s: float = 1.0, yaw_rate_max_rad_s: float = 0.8):
+        self.xi = np.asarray(xi, float)
+        self.offset_ab = tuple(offset_ab)
+        self.observer = MomentumObserver(xi, offset_ab, K_o, dt)
+        self.mu_max = np.asarray(mu_max, float)
+        self.kp = kp_1_s
+        self.speed_max = speed_max_m_s
+        self.yaw_rate_max = yaw_rate_max_rad_s
+
+    def reset(self) -> None:
+        self.observer.reset()
+
+    def desired_nu(self, eta, target) -> np.ndarray:
+        """Bounded P law: world position error -> body FLU velocity, heading error -> yaw rate."""
+        eta = np.asarray(eta, float)
+        v_world = self.kp * (np.asarray(target[:3], float) - eta[:3])
+        speed = np.linalg.norm(v_world)
+        if speed > self.speed_max:
+            v_world *= self.speed_max / speed
+        yaw_rate = np.clip(self.kp * wrap_pi(target[3] - eta[3]), -self.yaw_rate_max, self.yaw_rate_max)
+        return np.append(vel_world_enu_to_body_flu_m_s(v_world, eta[3]), yaw_rate)
+
+    def step(self, eta, nu, target, mu_applied, estimate: bool = True) -> np.ndarray:
+        """-> command mu (FLU, clamped). `mu_applied`: what was sent last period.
+        estimate=False (on the ground) resets the observer: ground contact is not a disturbance."""
+        if estimate:
+            d_hat = self.observer.step(nu, mu_applied)
+        else:
+            self.observer.reset()
+            d_hat = np.zeros(4)
+        nu_d = self.desired_nu(eta, target)
+        mu = coriolis_C(self.xi, nu_d, self.offset_ab) @ nu_d - d_hat
+        return np.clip(np.nan_to_num(mu), -self.mu_max, self.mu_max)
