@@ -12,7 +12,7 @@ import sys
 
 from quadsim.spec import SpecError
 
-SUBCOMMANDS = ("experiment", "run")
+SUBCOMMANDS = ("experiment", "run", "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:
