@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 import time
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from offboard.clock import MonotonicClock
+from offboard.commands.solver_option import add_solver_argument, apply_solver
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
 from offboard.controllers.approach import ApproachLaw
@@ -60,6 +62,10 @@ def register(sub) -> None:
                    help="wait this long (wall seconds) for the vehicle's first heartbeat (default 15 s)")
     p.add_argument("--sysid", type=int, default=1, help="companion MAVLink system id (default 1)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures of the report")
+    p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
+                   help="run the loop under SCHED_FIFO at PRIO (default 10), as a companion computer "
+                        "would; needs CAP_SYS_NICE, otherwise a warning and normal scheduling")
+    add_solver_argument(p)
     p.set_defaults(func=main)
 
 
@@ -80,7 +86,7 @@ def _check(args) -> None:
 
 def main(args: argparse.Namespace) -> int:
     _check(args)
-    config = load_config(args.config)
+    config = apply_solver(load_config(args.config), args)
     scenario = load_scenario(args.scenario)
     url = args.connect or f"udpin:0.0.0.0:{COMPANION_PORT_BASE + args.instance}"
     kind = ControllerKind(args.controller)
@@ -118,6 +124,8 @@ def main(args: argparse.Namespace) -> int:
         ctrl = config.controller
         approach = ApproachLaw(config.vehicle.xi, config.vehicle.offset_m[:2], ctrl.K_o, ctrl.dt, ctrl.mu_max)
         loop = FlightLoop(clock, session, stack, sink, settings, ctrl.mu_max, approach, log=log)
+        if args.realtime is not None:
+            _realtime(args.realtime, log)
         previous = _install_signals(loop, log)
         started = time.monotonic()
         try:
@@ -135,6 +143,16 @@ def main(args: argparse.Namespace) -> int:
         print(f"offboard: {result.reason.name.lower().replace('_', ' ')}: {result.message}", file=sys.stderr,
               flush=True)
     return result.exit_code
+
+
+def _realtime(priority: int, log) -> None:
+    """SCHED_FIFO for this process: the loop sleeps most of each period, so it cannot starve the
+    machine, but it is no longer preempted by batch work (what made the p99 on a loaded host)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        log(f"real-time scheduling: SCHED_FIFO priority {priority}")
+    except (AttributeError, OSError, ValueError) as exc:
+        log(f"warning: --realtime ignored ({exc}); running with normal scheduling")
 
 
 def _install_signals(loop: FlightLoop, log):
