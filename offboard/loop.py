@@ -494,6 +494,11 @@ class FlightLoop:
         elif fresh and self._stale_since is not None:
             self._log(f"telemetry fresh again after {now - self._stale_since:.2f} s: resuming")
             self._stale_since = None
+            # the observers difference momentum between periods: a gap is not one period
+            self.approach.observer.restart()
+            observer = getattr(self.stack, "observer", None)
+            if observer is not None:
+                observer.restart()
 
     # -- output --
     def _send(self, mu, state) -> float:

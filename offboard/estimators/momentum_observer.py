@@ -36,6 +36,12 @@ class MomentumObserver:
         self._p_prev: np.ndarray | None = None
         self._cnu_prev: np.ndarray | None = None
 
+    def restart(self) -> None:
+        """After a gap in the measurements: keep d_hat, forget the last momentum sample (the
+        next step would otherwise difference momentum across the whole gap as one period)."""
+        self._p_prev = None
+        self._cnu_prev = None
+
     def step(self, nu: np.ndarray, mu_applied: np.ndarray) -> np.ndarray:
         """Fold in the velocity measured now and the command that acted since the last call."""
         nu = np.asarray(nu, float)

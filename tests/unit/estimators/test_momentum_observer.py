@@ -60,3 +60,14 @@ def test_non_finite_measurement_is_ignored():
     obs.step(np.zeros(4), np.zeros(4))
     obs.step(np.array([np.nan, 0, 0, 0]), np.zeros(4))
     assert np.all(np.isfinite(obs.d_hat))
+
+
+def test_restart_keeps_the_estimate_and_skips_the_gap():
+    obs = MomentumObserver(M100_XI, (0.0, 0.0), (6.0,) * 4, 1 / 30)
+    for _ in range(60):
+        d = obs.step(np.zeros(4), -np.array([1.0, 0.0, 0.0, 0.0]))   # at rest under command -1: d = +1
+    assert d[0] > 0.8
+    obs.restart()
+    # a large velocity jump across the gap must not be read as a disturbance
+    after = obs.step(np.array([3.0, 0.0, 0.0, 0.0]), np.zeros(4))
+    np.testing.assert_allclose(after, d)
