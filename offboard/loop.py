@@ -463,7 +463,9 @@ class FlightLoop:
         self._reason = StopReason.LINK_LOST
         self._message = (f"vehicle heartbeat lost: nothing from {self.session.target_system}/"
                          f"{self.session.target_component} on {self.session.url} for {hb_age:.1f} s "
-                         f"(limit {self.s.heartbeat_timeout_s:g} s); stopped commanding")
+                         f"(limit {self.s.heartbeat_timeout_s:g} s)"
+                         + ("; the vehicle closed the connection" if getattr(self.session.connection, "peer_closed", False)
+                            else "") + "; stopped commanding")
         self._log("error: " + self._message)
         self._enter(Phase.DONE)
 

@@ -1,7 +1,7 @@
 """`offboard run`: fly a scenario on a vehicle over MAVLink (SITL plant, PX4 or ArduPilot).
 
 Two terminals:  `sitl-plant`  then  `offboard run --controller adaptive_mod --report results/flight`.
-Exit status: 0 flown and handed back, 2 bad input file/argument, 3 no vehicle or vehicle
+Exit status: 0 flown and handed back, 2 bad input file or argument (URL included), 3 no vehicle or vehicle
 heartbeat lost, 4 pilot/failsafe took over, 5 the vehicle refused a step, 130 interrupted.
 """
 
@@ -23,7 +23,7 @@ from offboard.commands.solver_option import add_solver_argument, apply_solver
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
 from offboard.controllers.approach import ApproachLaw
-from offboard.link.connection import LinkError, MavlinkConnection
+from offboard.link.connection import LinkError, MavlinkConnection, parse_url
 from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
 from offboard.loop import FlightLoop, LoopSettings, StopReason
 from offboard.telemetry.sink import NullSink
@@ -82,6 +82,11 @@ def _check(args) -> None:
         raise SpecError(f"--takeoff-alt: must be within 0.5-100 m, got {args.takeoff_alt}")
     if not 0 <= args.instance < 1000:
         raise SpecError(f"--instance: must be 0-999, got {args.instance}")
+    if args.connect is not None:
+        try:
+            parse_url(args.connect)
+        except ValueError as exc:
+            raise SpecError(f"--connect: {exc}") from None
 
 
 def main(args: argparse.Namespace) -> int:

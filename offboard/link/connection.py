@@ -69,6 +69,7 @@ class MavlinkConnection:
         self.heartbeat_period_s = heartbeat_period_s
         self.max_drain = max_drain
         self._conn = None
+        self.peer_closed = False          # a stream link (TCP) was closed by the vehicle
         self._next_heartbeat_s = None
         self._received = self._garbage = self._sent = self._send_errors = 0
 
@@ -84,7 +85,14 @@ class MavlinkConnection:
             self._conn = mavutil.mavlink_connection(self.device, **kwargs)
         except (OSError, ValueError) as exc:
             raise LinkError(f"cannot open {self.url}: {exc}") from exc
+        if hasattr(self._conn, "handle_eof"):
+            # mavtcp prints on every read after the peer closed; record it once instead
+            self._conn.handle_eof = self._on_peer_closed
+            self._conn.handle_disconnect = self._on_peer_closed
         return self
+
+    def _on_peer_closed(self) -> None:
+        self.peer_closed = True
 
     def close(self) -> None:
         if self._conn is not None:
@@ -101,14 +109,17 @@ class MavlinkConnection:
 
     # -- traffic --
     def poll(self) -> list:
-        """Every message waiting now (never blocks); BAD_DATA is counted, not returned."""
+        """Every message waiting now (never blocks); BAD_DATA is counted, not returned.
+        A dead peer shows as silence (and `peer_closed` on TCP), never as an exception."""
         conn = self._require()
         out = []
         for _ in range(self.max_drain):
             try:
                 msg = conn.recv_msg()
-            except OSError as exc:
-                raise LinkError(f"{self.url}: receive failed: {exc}") from exc
+            except OSError:
+                # connection reset: the heartbeat timeout will report the loss
+                self.peer_closed = True
+                break
             if msg is None:
                 break
             if msg.get_type() == "BAD_DATA":

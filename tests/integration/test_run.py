@@ -121,11 +121,19 @@ def _wait_line(proc, pattern, timeout):
     return time.monotonic() if found else None
 
 
-def test_plant_killed_mid_flight(spawn, free_instance, tmp_path):
+@pytest.mark.parametrize("persona", ["px4-udp", "ardupilot-tcp"])
+def test_plant_killed_mid_flight(spawn, free_instance, tmp_path, persona):
     inst = free_instance()
-    plant = start_plant(spawn, inst)
-    run = start_run(spawn, inst, "--controller", "nominal", "--duration", "60", "--report", str(tmp_path / "r"),
-                    "--no-figures")
+    if persona == "px4-udp":
+        plant = start_plant(spawn, inst)
+        link = ()
+    else:
+        tcp = free_port(socket.SOCK_STREAM)
+        plant = start_plant(spawn, inst, "--autopilot", "ardupilot", "--tcp-port", str(tcp))
+        assert wait_for(lambda: "listening" in plant.output(), 20)
+        link = ("--connect", f"tcp:127.0.0.1:{tcp}")
+    run = start_run(spawn, inst, *link, "--controller", "nominal", "--duration", "60",
+                    "--report", str(tmp_path / "r"), "--no-figures")
     assert _wait_line(run, "at the start", 60), run.output()
     time.sleep(1.0)
     plant.popen.kill()
@@ -139,6 +147,9 @@ def test_plant_killed_mid_flight(spawn, free_instance, tmp_path):
     out = run.output()
     assert rc == 3, out
     assert "heartbeat lost" in out and "stopped commanding" in out
+    assert "EOF on TCP socket" not in out
+    if persona == "ardupilot-tcp":
+        assert "the vehicle closed the connection" in out
     assert (ended - killed) * SPEEDUP < 3.0 + 1.5
     name, r, _ = results(tmp_path / "r")     # the report is still written
     assert r["stop_reason"] == "link_lost" and r["steps"] > 0

@@ -1,0 +1,33 @@
+"""`offboard run` argument handling (no network: the errors come before any socket)."""
+
+import pytest
+
+from offboard.cli import SUBCOMMANDS, build_parser, main
+
+
+def test_run_is_a_subcommand_with_the_issue_options():
+    assert "run" in SUBCOMMANDS
+    args = build_parser().parse_args(["run"])
+    assert args.connect is None and args.instance == 0 and args.autopilot == "auto"
+    assert args.controller == "adaptive_mod" and args.speedup == 1.0 and not args.land
+    args = build_parser().parse_args(["run", "--connect", "tcp:127.0.0.1:5760", "--autopilot", "ardupilot",
+                                      "--controller", "mod", "--duration", "5", "--takeoff-alt", "3",
+                                      "--land", "--vehicle-id", "uav7", "--instance", "2", "--speedup", "4"])
+    assert (args.connect, args.takeoff_alt, args.vehicle_id, args.speedup) == ("tcp:127.0.0.1:5760", 3.0, "uav7", 4.0)
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--takeoff-alt", "0"], "--takeoff-alt"),
+    (["--duration", "-1"], "--duration"),
+    (["--speedup", "nan"], "--speedup"),
+    (["--scenario", "/nonexistent.toml"], "nonexistent"),
+])
+def test_bad_arguments_exit_2_naming_the_option(argv, needle, capsys):
+    assert main(["run", *argv]) == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_bad_url_exits_2(capsys):
+    assert main(["run", "--connect", "bogus", "--duration", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "--connect" in err and "bogus" in err and "udpin:HOST:PORT" in err
