@@ -15,7 +15,9 @@ class StepSample:
     """One control period, in the model frames (ENU inertial, FLU body), SI units.
 
     Topics under <prefix>/<vehicle_id>/: state, reference, command, estimate/observer,
-    estimate/adaptive, timing, status — see docs/telemetry.md."""
+    estimate/adaptive, timing, status — see docs/telemetry.md. The fields after `extra`
+    are optional (defaults mean "not known"), so a loop that fills only the first ones
+    still produces valid telemetry."""
 
     vehicle_id: str
     seq: int
@@ -34,9 +36,31 @@ class StepSample:
     controller: str
     status: str                       # solver status / fallback / link state
     extra: dict = field(default_factory=dict)
+    mu_nmpc: tuple[float, ...] = ()       # NMPC part mu_c (empty: unknown)
+    mu_adaptive: tuple[float, ...] = ()   # adaptive part mu_hat_u (empty: unknown / unused)
+    iterations: int = -1                  # solver iterations (-1: unknown)
+    ok: bool = True                       # solver succeeded this period
+    fallback: str = "none"                # offboard.controllers.nmpc.Fallback value
+    link: str = ""                        # link / vehicle state as the loop sees it, e.g. "offboard"
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def from_control_step(cls, vehicle_id: str, seq: int, t_s: float, eta, nu, step, *, loop_ms: float,
+                          telemetry_age_ms: float, controller: str, link: str = "",
+                          extra: dict | None = None) -> "StepSample":
+        """Build a sample from a ControlStep (duck-typed, so this module imports no controller)."""
+        def vec(v) -> tuple[float, ...]:
+            return tuple(float(x) for x in v)
+        fallback = getattr(step.fallback, "value", str(step.fallback))
+        return cls(vehicle_id=vehicle_id, seq=int(seq), t_s=float(t_s), eta=vec(eta), nu=vec(nu),
+                   eta_ref=vec(step.eta_ref), mu=vec(step.mu), d_hat_observer=vec(step.d_hat_observer),
+                   d_hat_adaptive=vec(step.d_hat_adaptive), xi_hat=vec(step.xi_hat),
+                   solve_ms=float(step.solve_ms), compute_ms=float(step.compute_ms), loop_ms=float(loop_ms),
+                   telemetry_age_ms=float(telemetry_age_ms), controller=controller, status=str(step.status),
+                   extra=dict(extra or {}), mu_nmpc=vec(step.mu_nmpc), mu_adaptive=vec(step.mu_adaptive),
+                   iterations=int(step.iterations), ok=bool(step.ok), fallback=fallback, link=link)
 
 
 class TelemetrySink(Protocol):

@@ -1,0 +1,195 @@
+"""MCAP recordings of telemetry (what `offboard record` writes, Foxglove opens, `offboard plot` reads).
+
+One MCAP channel per zenoh key (topic = the key, e.g. `offboard/v1/state`), message
+encoding `json`, schema encoding `jsonschema` (the schemas in offboard.telemetry.schema).
+log_time is the recorder's receive time, publish_time the sender's stamp_s. Liveliness
+changes are recorded on the `.../alive` key as {"alive": bool}.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from offboard.experiment.trace import COLUMNS, Trace
+from offboard.telemetry import schema
+from offboard.telemetry.listener import Event
+
+ALIVE_SCHEMA = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "liveliness", "type": "object",
+                "properties": {"alive": {"type": "boolean"}, "rx_s": {"type": "number"}}, "required": ["alive"]}
+
+
+def _ns(seconds: float) -> int:
+    return max(0, int(round(seconds * 1e9)))
+
+
+class McapRecorder:
+    """Writes Events to an MCAP file; call close() (or use `with`) to finish it readable."""
+
+    def __init__(self, path: str | Path, prefix: str = schema.DEFAULT_PREFIX, chunk_size: int = 256 * 1024):
+        self.path = Path(path)
+        self.prefix = prefix
+        self._chunk_size = chunk_size
+        self._fh = None
+        self._writer = None
+        self._schemas: dict[tuple[str, str], int] = {}
+        self._channels: dict[str, int] = {}
+        self._seq: dict[int, int] = defaultdict(int)
+        self.messages = 0
+
+    def open(self) -> "McapRecorder":
+        from mcap.writer import Writer
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = self.path.open("wb")
+        self._writer = Writer(self._fh, chunk_size=self._chunk_size)
+        self._writer.start(profile="", library="offboard record")
+        return self
+
+    def _schema_id(self, kind: str, topic: str) -> int:
+        k = (kind, topic)
+        if k not in self._schemas:
+            if kind == "alive":
+                body, name = ALIVE_SCHEMA, "offboard.alive"
+            else:
+                try:
+                    body = schema.json_schema(kind, topic)
+                    name = body["title"]
+                except schema.SchemaError:
+                    return 0
+            self._schemas[k] = self._writer.register_schema(name=name, encoding="jsonschema",
+                                                            data=json.dumps(body).encode())
+        return self._schemas[k]
+
+    def write(self, ev: Event) -> None:
+        if ev.kind == "alive":
+            sid, data = self._schema_id("alive", schema.ALIVE), schema.dumps({"alive": ev.alive, "rx_s": ev.rx_s})
+            publish_s = ev.rx_s
+        else:
+            kind = "controller" if ev.prefix == self.prefix else "truth"
+            sid = self._schema_id(kind, ev.topic)
+            data = ev.raw or schema.dumps(ev.payload)
+            publish_s = ev.payload.get("stamp_s") or ev.rx_s
+        ch = self._channels.get(ev.key)
+        if ch is None:
+            ch = self._channels[ev.key] = self._writer.register_channel(
+                topic=ev.key, message_encoding="json", schema_id=sid,
+                metadata={"vehicle_id": ev.vehicle_id, "source": ev.prefix})
+        self._seq[ch] += 1
+        self._writer.add_message(channel_id=ch, log_time=_ns(ev.rx_s), data=data,
+                                 publish_time=_ns(float(publish_s)), sequence=self._seq[ch])
+        self.messages += 1
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.finish()
+            self._writer = None
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def __enter__(self) -> "McapRecorder":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def read_messages(path: str | Path):
+    """Yield (topic, payload dict, log_time_s) from an MCAP recording, in log-time order."""
+    from mcap.reader import make_reader
+
+    with Path(path).open("rb") as fh:
+        reader = make_reader(fh)
+        for _schema, channel, message in reader.iter_messages():
+            try:
+                payload = schema.loads(message.data)
+            except schema.SchemaError:
+                continue
+            yield channel.topic, payload, message.log_time / 1e9
+
+
+class _Step:
+    """The attributes Trace.append reads from a ControlStep, rebuilt from telemetry."""
+
+    def __init__(self, topics: dict):
+        cmd, stat, tm = topics["command"], topics["status"], topics["timing"]
+        vec = lambda v: np.array([math.nan if x is None else x for x in v], float)  # noqa: E731
+        self.eta_ref = vec(topics["reference"]["eta_ref"])
+        self.mu = vec(cmd["mu"])
+        self.mu_nmpc = vec(cmd["mu_nmpc"]) if cmd["mu_nmpc"] else self.mu.copy()
+        self.mu_adaptive = vec(cmd["mu_adaptive"]) if cmd["mu_adaptive"] else np.zeros(4)
+        self.d_hat_observer = vec(topics["estimate/observer"]["d_hat"])
+        self.d_hat_adaptive = vec(topics["estimate/adaptive"]["d_hat"])
+        self.solve_ms = math.nan if tm["solve_ms"] is None else tm["solve_ms"]
+        self.iterations = tm["iterations"]
+        self.ok = stat["ok"]
+        self.fallback = stat["fallback"]
+        self.compute_ms = tm["compute_ms"]
+
+
+def traces_from_recording(path: str | Path, prefix: str = schema.DEFAULT_PREFIX,
+                          truth_prefix: str = schema.TRUTH_PREFIX) -> dict[str, Trace]:
+    """One Trace per (vehicle, controller) in the recording, named '<vehicle> <controller>'.
+
+    d_true is the plant's applied disturbance last published before each step (wall stamps)."""
+    steps: dict[tuple[str, int], dict] = defaultdict(dict)
+    truth: dict[str, list[tuple[float, list]]] = defaultdict(list)
+    for topic, payload, _log_s in read_messages(path):
+        parsed = schema.parse_key(topic, (prefix, truth_prefix))
+        if parsed is None:
+            continue
+        if parsed.prefix == truth_prefix:
+            if parsed.topic == "disturbance":
+                truth[parsed.vehicle_id].append((payload.get("stamp_s", 0.0), payload.get("d")))
+        elif parsed.topic in schema.CONTROLLER_TOPICS and "seq" in payload:
+            steps[(parsed.vehicle_id, int(payload["seq"]))][parsed.topic] = payload
+    traces: dict[str, Trace] = {}
+    for vid in sorted({v for v, _ in steps}):
+        seqs = sorted(s for v, s in steps if v == vid)
+        complete = [steps[(vid, s)] for s in seqs if len(steps[(vid, s)]) == len(schema.CONTROLLER_TOPICS)]
+        if not complete:
+            continue
+        truth_s = sorted(truth.get(vid, []), key=lambda x: x[0])
+        stamps = np.array([s for s, _ in truth_s])
+        ts = np.array([c["state"]["t_s"] for c in complete], float)
+        dt = float(np.median(np.diff(ts))) if len(ts) > 1 else 1 / 30
+        for c in complete:
+            name = f"{vid} {c['status']['controller']}"
+            tr = traces.setdefault(name, Trace(name, dt))
+            d_true = None
+            if len(stamps):
+                i = int(np.searchsorted(stamps, c["state"]["stamp_s"], side="right")) - 1
+                if i >= 0 and truth_s[i][1] is not None:
+                    d_true = [math.nan if x is None else x for x in truth_s[i][1]]
+            eta = [math.nan if x is None else x for x in c["state"]["eta"]]
+            nu = [math.nan if x is None else x for x in c["state"]["nu"]]
+            step_ms = c["timing"]["loop_ms"] if c["timing"]["loop_ms"] is not None else math.nan
+            tr.append(c["state"]["t_s"], eta, nu, _Step(c), d_true, step_ms)
+    return traces
+
+
+def trace_from_csv(path: str | Path) -> Trace:
+    """Read back a CSV written by Trace.write_csv (a report directory's per-controller file)."""
+    import csv
+
+    path = Path(path)
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    t = np.array([float(r["t"]) for r in rows])
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1 / 30
+    tr = Trace(path.stem, dt)
+    for r in rows:
+        for k, comps in COLUMNS.items():
+            tr.rows[k].append(np.array([float(r[f"{k}_{c}"]) for c in comps]))
+        tr.rows["t"].append(float(r["t"]))
+        tr.rows["solve_ms"].append(float(r["solve_ms"]))
+        tr.rows["step_ms"].append(float(r["step_ms"]))
+        tr.rows["iterations"].append(int(r["iterations"]))
+        tr.rows["ok"].append(bool(int(r["ok"])))
+        tr.rows["fallback"].append(r["fallback"])
+    return tr
