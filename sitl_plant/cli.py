@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 from pathlib import Path
@@ -12,6 +13,7 @@ from sitl_plant.endpoint import TcpServerLink, UdpLink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
 from sitl_plant.modes import Options, Persona, Vehicle
 from sitl_plant.physics import Params, Plant
+from sitl_plant import telemetry as truth_telemetry
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = REPO / "config" / "m100.toml"
@@ -58,6 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--physics-hz", type=float, default=300.0, help="fixed integration rate (>= 200)")
     ap.add_argument("--truth-log", type=Path, default=None, help="CSV of the true state, mu and d (flushed per row)")
     ap.add_argument("--duration", type=_positive, default=None, help="stop after this much simulation time (s)")
+    truth_telemetry.add_args(ap)
     return ap
 
 
@@ -110,7 +113,14 @@ def main(argv: list[str] | None = None) -> int:
         for link in onboard + gcs:
             link.close()
         return 2
-    loop = SimLoop(plant, vehicle, disturbance, onboard, gcs, WallClock(args.speedup), config, truth)
+    truth_pub = None
+    if truth_telemetry.wanted(args):
+        vid = args.vehicle_id or truth_telemetry.default_vehicle_id(i)
+        if not truth_telemetry.valid_vehicle_id(vid):
+            print(f"sitl-plant: --vehicle-id {vid!r}: use letters, digits, '_', '-' or '.'", file=sys.stderr)
+            return 2
+        truth_pub = truth_telemetry.TruthPublisher(vid, args.zenoh_connect, args.zenoh_listen, args.zenoh_config).open()
+    loop = SimLoop(plant, vehicle, disturbance, onboard, gcs, WallClock(args.speedup), config, truth, truth_pub)
 
     def _stop(signum, frame):
         loop.stop()
@@ -123,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
         loop.run(until_s=args.duration)
     finally:
         loop.print_summary()
+        if truth_pub is not None:
+            truth_pub.close()
+            print("sitl-plant truth telemetry: " + json.dumps(truth_pub.summary()), file=sys.stderr, flush=True)
         for link in onboard + gcs:
             link.close()
         if truth is not None:

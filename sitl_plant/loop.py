@@ -119,7 +119,7 @@ class Measured:
 class SimLoop:
     def __init__(self, plant: Plant, vehicle: Vehicle, disturbance: Callable[[float], Vec4],
                  onboard_links: list[Link], gcs_links: list[Link], clock: Clock,
-                 config: LoopConfig | None = None, truth_log=None):
+                 config: LoopConfig | None = None, truth_log=None, truth_sink=None):
         self.plant = plant
         self.vehicle = vehicle
         self.disturbance = disturbance
@@ -152,6 +152,8 @@ class SimLoop:
                                          "u_n_m_s", "omega_rad_s", "mu_x", "mu_y", "mu_z", "mu_yaw",
                                          "d_x", "d_y", "d_z", "d_yaw", "armed", "mode"])
         self.params = dict(self.cfg.params)
+        self._truth_sink = truth_sink          # sitl_plant.telemetry.TruthPublisher or None
+        self._sink_next = 0.0
 
     @property
     def links(self) -> list[Link]:
@@ -224,6 +226,10 @@ class SimLoop:
         if self._truth_writer is not None and now >= self._truth_next:
             self._write_truth(now)
             self._truth_next = now + 1.0 / self.cfg.truth_rate_hz
+        if self._truth_sink is not None and now >= self._sink_next:
+            self._truth_sink.publish(now, self.plant.eta, self.plant.nu, self.plant.last_d, self.disturbance_time(),
+                                     self.vehicle.mode_name(), self.vehicle.armed)
+            self._sink_next = now + 1.0 / self.cfg.truth_rate_hz
 
     def _announce(self) -> None:
         veh = self.vehicle

@@ -213,7 +213,8 @@ _BODIES: dict[str, dict] = {
 _TRUTH_BODIES: dict[str, dict] = {
     "state": {"eta": _array(4, "true " + _ETA), "nu": _array(4, "true " + _NU), "mode": {"type": "string"},
               "armed": {"type": "boolean"}},
-    "disturbance": {"d": _array(4, "applied disturbance d (eq. 40) " + _MU)},
+    "disturbance": {"d": _array(4, "applied disturbance d (eq. 40) " + _MU),
+                    "t_dist_s": {"type": ["number", "null"], "description": "time d(t) is evaluated at; null on the ground"}},
 }
 
 
