@@ -23,7 +23,7 @@ def test_defaults_and_prefix_agree():
     for i in (0, 7, 123):
         assert plant_tel.default_vehicle_id(i) == schema.default_vehicle_id(i)
     for vid in ("v1", "uav-2.a", "bad/id", "x*"):
-        assert plant_tel.valid_vehicle_id(vid) == (schema.check_vehicle_id.__name__ and _ok(vid))
+        assert plant_tel.valid_vehicle_id(vid) == _ok(vid)
 
 
 def _ok(vid):
