@@ -545,6 +545,12 @@ class FlightLoop:
             controller=self.controller,
             status=self.phase.value if self._stale_since is None else f"{self.phase.value}:stale",
             extra={"mode": self.session.mode, "armed": self.session.armed},
+            mu_nmpc=tuple(step.mu_nmpc) if step is not None else (),
+            mu_adaptive=tuple(step.mu_adaptive) if step is not None else (),
+            iterations=int(step.iterations) if step is not None else -1,
+            ok=bool(step.ok) if step is not None else True,
+            fallback=step.fallback.value if step is not None else "none",
+            link=f"{self.session.mode}{' armed' if self.session.armed else ''}",
         )
         self._seq += 1
         self.sink.publish(sample)

@@ -23,7 +23,10 @@ from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStac
 from offboard.link.connection import LinkError, MavlinkConnection
 from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
 from offboard.loop import FlightLoop, LoopSettings, StopReason
+from offboard.telemetry import schema as telemetry_schema
+from offboard.telemetry.session import ZenohOptions, add_zenoh_args, describe
 from offboard.telemetry.sink import NullSink
+from offboard.telemetry.zenoh_sink import ZenohSink
 from quadsim.spec import SpecError, load_scenario
 
 DEFAULT_SCENARIO = DEFAULT_CONFIG.parent / "scenarios" / "paper.toml"
@@ -48,7 +51,14 @@ def register(sub) -> None:
     p.add_argument("--report", type=Path, default=None, metavar="DIR", help="write results.json, CSV, PNGs")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle/controller TOML")
     p.add_argument("--land", action="store_true", help="land at the end instead of holding")
-    p.add_argument("--vehicle-id", default="1", help="telemetry vehicle id (default 1)")
+    p.add_argument("--vehicle-id", default=None,
+                   help="telemetry key chunk for this vehicle (default v<INSTANCE>, as sitl-plant)")
+    p.add_argument("--telemetry", choices=("zenoh", "off"), default="zenoh",
+                   help="publish every control step over Zenoh (default) or not")
+    p.add_argument("--telemetry-prefix", default=telemetry_schema.DEFAULT_PREFIX,
+                   help="telemetry key prefix (default %(default)s)")
+    p.add_argument("--telemetry-queue", type=int, default=64, metavar="N",
+                   help="steps buffered for the publisher thread; the oldest is dropped when full")
     p.add_argument("--speedup", type=float, default=1.0, metavar="S",
                    help="match `sitl-plant --speedup S`: periods and timeouts run S times faster")
     p.add_argument("--stale-after", type=float, default=0.3, metavar="S",
@@ -59,6 +69,7 @@ def register(sub) -> None:
                    help="wait this long (wall seconds) for the vehicle's first heartbeat (default 15 s)")
     p.add_argument("--sysid", type=int, default=1, help="companion MAVLink system id (default 1)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures of the report")
+    add_zenoh_args(p)
     p.set_defaults(func=main)
 
 
@@ -75,6 +86,15 @@ def _check(args) -> None:
         raise SpecError(f"--takeoff-alt: must be within 0.5-100 m, got {args.takeoff_alt}")
     if not 0 <= args.instance < 1000:
         raise SpecError(f"--instance: must be 0-999, got {args.instance}")
+    if args.vehicle_id is None:
+        args.vehicle_id = telemetry_schema.default_vehicle_id(args.instance)
+    try:
+        telemetry_schema.check_vehicle_id(args.vehicle_id)
+        telemetry_schema.check_prefix(args.telemetry_prefix)
+    except telemetry_schema.SchemaError as exc:
+        raise SpecError(f"--vehicle-id/--telemetry-prefix: {exc}") from None
+    if args.telemetry_queue < 1:
+        raise SpecError(f"--telemetry-queue: must be >= 1, got {args.telemetry_queue}")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -100,7 +120,7 @@ def main(args: argparse.Namespace) -> int:
     expected = None if args.autopilot == "auto" else Autopilot(args.autopilot)
     connection = MavlinkConnection(url, source_system=args.sysid)
     session = VehicleSession(connection, clock, autopilot=expected, log=log)
-    sink = NullSink()
+    sink = _make_sink(args, config, scenario, url, duration, log)
     log(f"offboard run: {kind.value} on {scenario.name} for {duration:g} s, link {url}"
         + (f", speedup {args.speedup:g}" if args.speedup != 1 else ""))
     try:
@@ -124,6 +144,8 @@ def main(args: argparse.Namespace) -> int:
     finally:
         session.close()
         sink.close()
+        if isinstance(sink, ZenohSink):
+            log(f"telemetry: {sink.summary()}")
     wall_s = time.monotonic() - started
     _summary(result, connection, log)
     if args.report is not None:
@@ -132,6 +154,23 @@ def main(args: argparse.Namespace) -> int:
         print(f"offboard: {result.reason.name.lower().replace('_', ' ')}: {result.message}", file=sys.stderr,
               flush=True)
     return result.exit_code
+
+
+def _make_sink(args, config, scenario, url, duration, log):
+    """The telemetry sink; never fails the flight (ZenohSink warns once and counts instead)."""
+    if args.telemetry == "off":
+        return NullSink()
+    c = config.controller
+    running = {"vehicle_id": args.vehicle_id, "controller": args.controller, "scenario": str(args.scenario),
+               "scenario_name": scenario.name, "config": str(args.config), "link": url, "instance": args.instance,
+               "duration_s": duration, "speedup": args.speedup, "rate_hz": c.rate_hz, "horizon_steps": c.horizon_steps,
+               "cost": c.cost, "solver": c.solver, "mu_max": list(c.mu_max), "xi": list(config.vehicle.xi)}
+    opts = ZenohOptions.from_args(args)
+    sink = ZenohSink(args.vehicle_id, opts, prefix=args.telemetry_prefix, queue_size=args.telemetry_queue,
+                     running_config=running).open()
+    if sink.unavailable is None:
+        log(f"telemetry: zenoh {args.telemetry_prefix}/{args.vehicle_id}/** ({describe(opts)})")
+    return sink
 
 
 def _install_signals(loop: FlightLoop, log):
