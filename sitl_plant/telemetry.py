@@ -13,7 +13,8 @@ other; tests/unit/telemetry/test_truth_schema.py checks they agree).
 The loop calls publish(); a daemon thread does the zenoh work from a bounded queue that
 drops the oldest sample when full, so the physics never waits on the network.
 Session defaults match `offboard`: peer, loopback, multicast scouting off; with no endpoint
-the first process listens on tcp/127.0.0.1:7447 and later ones connect to it.
+the first process listens on tcp/127.0.0.1:7447 ($OFFBOARD_ZENOH_RENDEZVOUS_PORT) and later
+ones connect to it.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import collections
 import json
 import math
+import os
 import re
 import socket
 import sys
@@ -29,7 +31,6 @@ import time
 from pathlib import Path
 
 PREFIX = "sitl"
-LOCAL_RENDEZVOUS = "tcp/127.0.0.1:7447"
 SCHEMA_VERSION = 1
 _CHUNK = re.compile(r"^[A-Za-z0-9_\-.]+$")
 
@@ -85,10 +86,9 @@ def _open_session(connect, listen, config_file):
         conf.insert_json5("scouting/multicast/enabled", "false")
     connect, listen = list(connect or ()), list(listen or ())
     if not connect and not listen and not config_file:
-        if _port_free(7447):
-            listen = [LOCAL_RENDEZVOUS]
-        else:
-            listen, connect = ["tcp/127.0.0.1:0"], [LOCAL_RENDEZVOUS]
+        port = int(os.environ.get("OFFBOARD_ZENOH_RENDEZVOUS_PORT") or 7447)
+        rv = f"tcp/127.0.0.1:{port}"
+        listen, connect = ([rv], []) if _port_free(port) else (["tcp/127.0.0.1:0"], [rv])
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps(listen))
     elif not config_file:

@@ -2,7 +2,7 @@
 
 Defaults (no flags): peer mode on loopback, multicast scouting off, explicit endpoints.
 With no endpoint given, the first process on the machine listens on the local rendezvous
-`tcp/127.0.0.1:7447`; later ones listen on an ephemeral loopback port and connect to it.
+`tcp/127.0.0.1:7447` (port from $OFFBOARD_ZENOH_RENDEZVOUS_PORT if set); later ones listen on an ephemeral loopback port and connect to it.
 Zenoh's gossip then tells every peer the others' locators, so they mesh directly and keep
 talking when the first process exits (peers re-dial their connect endpoints).
 
@@ -17,12 +17,14 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import socket
 from dataclasses import dataclass, field
 from pathlib import Path
 
 LOCAL_RENDEZVOUS_PORT = 7447
 LOCAL_RENDEZVOUS = f"tcp/127.0.0.1:{LOCAL_RENDEZVOUS_PORT}"
+RENDEZVOUS_ENV = "OFFBOARD_ZENOH_RENDEZVOUS_PORT"   # moves the local rendezvous (tests, a second fleet)
 EPHEMERAL_LOOPBACK = "tcp/127.0.0.1:0"
 MODES = ("peer", "client", "router")
 
@@ -74,6 +76,15 @@ def check_endpoint(ep: str) -> str:
     return ep
 
 
+def rendezvous_port() -> int:
+    text = os.environ.get(RENDEZVOUS_ENV, "")
+    if not text:
+        return LOCAL_RENDEZVOUS_PORT
+    if not text.isdigit() or not 0 < int(text) < 65536:
+        raise ZenohSetupError(f"{RENDEZVOUS_ENV}={text!r}: expected a TCP port number")
+    return int(text)
+
+
 def _port_free(port: int) -> bool:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         try:
@@ -103,8 +114,10 @@ def build_config(opts: ZenohOptions, *, rendezvous_owner: bool | None = None):
             conf.insert_json5("mode", json.dumps(opts.mode))
         listen, connect = list(opts.listen), list(opts.connect)
         if opts.automatic:
-            owner = _port_free(LOCAL_RENDEZVOUS_PORT) if rendezvous_owner is None else rendezvous_owner
-            listen, connect = ([LOCAL_RENDEZVOUS], []) if owner else ([EPHEMERAL_LOOPBACK], [LOCAL_RENDEZVOUS])
+            port = rendezvous_port()
+            rv = f"tcp/127.0.0.1:{port}"
+            owner = _port_free(port) if rendezvous_owner is None else rendezvous_owner
+            listen, connect = ([rv], []) if owner else ([EPHEMERAL_LOOPBACK], [rv])
         if listen:
             conf.insert_json5("listen/endpoints", json.dumps(listen))
         elif opts.config_file is None:
@@ -139,7 +152,7 @@ def open_session(opts: ZenohOptions):
 
 def describe(opts: ZenohOptions) -> str:
     if opts.automatic:
-        return f"peer, local rendezvous {LOCAL_RENDEZVOUS}"
+        return f"peer, local rendezvous tcp/127.0.0.1:{rendezvous_port()}"
     parts = [opts.mode]
     if opts.listen:
         parts.append("listen " + ",".join(opts.listen))
