@@ -84,6 +84,7 @@ def _open_session(connect, listen, config_file):
     if not config_file:
         conf.insert_json5("mode", '"peer"')
         conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/retry", '{"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}')
     connect, listen = list(connect or ()), list(listen or ())
     if not connect and not listen and not config_file:
         port = int(os.environ.get("OFFBOARD_ZENOH_RENDEZVOUS_PORT") or 7447)

@@ -27,6 +27,7 @@ LOCAL_RENDEZVOUS = f"tcp/127.0.0.1:{LOCAL_RENDEZVOUS_PORT}"
 RENDEZVOUS_ENV = "OFFBOARD_ZENOH_RENDEZVOUS_PORT"   # moves the local rendezvous (tests, a second fleet)
 EPHEMERAL_LOOPBACK = "tcp/127.0.0.1:0"
 MODES = ("peer", "client", "router")
+CONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
 
 log = logging.getLogger(__name__)
 
@@ -110,6 +111,8 @@ def build_config(opts: ZenohOptions, *, rendezvous_owner: bool | None = None):
         else:
             conf = zenoh.Config()
             conf.insert_json5("scouting/multicast/enabled", "false")
+            # re-dial a missing peer/router within a second (zenoh's default backs off to 4 s)
+            conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
         if opts.config_file is None or opts.mode != "peer":
             conf.insert_json5("mode", json.dumps(opts.mode))
         listen, connect = list(opts.listen), list(opts.connect)

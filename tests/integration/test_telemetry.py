@@ -102,7 +102,7 @@ def test_one_watcher_sees_three_vehicles_without_key_clash(spawn, free_instance)
     controllers = procs[1::2]
     assert wait_for(lambda: all("telemetry: zenoh" in c.output() for c in controllers), 90), \
         [c.output()[-500:] for c in controllers]
-    watch = spawn("offboard.cli", "watch", "--json", "--count", "180", "--timeout", "60", *watch_hub)
+    watch = spawn("offboard.cli", "watch", "--json", "--count", "270", "--timeout", "60", *watch_hub)
     assert watch.wait(timeout=70) == 0, watch.output()[-2000:]
     recs = records(watch)
     ids = [schema.default_vehicle_id(i) for i in insts]
@@ -114,7 +114,9 @@ def test_one_watcher_sees_three_vehicles_without_key_clash(spawn, free_instance)
         assert len(set(seqs)) == len(seqs)                     # no other vehicle's steps under this key
         assert all(r["state"]["vehicle_id"] == vid and r["status"]["vehicle_id"] == vid for r in mine)
         with_truth = [r for r in mine if r["truth"]]
-        assert with_truth and all(r["truth"]["state"]["vehicle_id"] == vid for r in with_truth)
+        assert with_truth, f"no ground truth from plant {vid}"  # plants re-dial the watcher within 1 s
+        assert all(r["truth"]["state"]["vehicle_id"] == vid and r["truth"]["disturbance"]["vehicle_id"] == vid
+                   for r in with_truth)
     for p in procs:
         p.stop()
 

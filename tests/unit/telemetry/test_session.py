@@ -23,6 +23,7 @@ def test_defaults_are_peer_loopback_without_multicast(monkeypatch):
     joiner = build_config(ZenohOptions(), rendezvous_owner=False)
     assert conf_json(joiner, "listen/endpoints") == ["tcp/127.0.0.1:0"]
     assert conf_json(joiner, "connect/endpoints") == [f"tcp/127.0.0.1:{port}"]
+    assert conf_json(joiner, "connect/retry")["period_max_ms"] <= 1000     # a late peer is found within 1 s
 
 
 def test_explicit_endpoints_and_client_mode():
