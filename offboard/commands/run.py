@@ -134,6 +134,7 @@ def main(args: argparse.Namespace) -> int:
         session.open()
     except LinkError as exc:
         print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
+        sink.close()
         return EXIT_NO_VEHICLE
     try:
         try:
@@ -158,6 +159,8 @@ def main(args: argparse.Namespace) -> int:
         if isinstance(sink, ZenohSink):
             log(f"telemetry: {sink.summary()}")
     wall_s = time.monotonic() - started
+    if isinstance(sink, ZenohSink):
+        result.timing["telemetry"] = sink.counters()     # -> results.json with --report
     _summary(result, connection, log)
     if args.report is not None:
         _write_report(args, result, config, scenario, url, session, wall_s, log)
