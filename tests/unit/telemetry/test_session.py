@@ -6,7 +6,7 @@ import pytest
 from offboard.telemetry import session as zs
 from offboard.telemetry.session import ZenohOptions, ZenohSetupError, build_config, check_endpoint, open_session
 from tests.conftest import wait_for
-from tests.zenoh_ports import endpoint, free_tcp_port
+from tests.zenoh_ports import free_tcp_port
 
 
 def conf_json(conf, key):

@@ -160,8 +160,6 @@ def test_query_callback_replies_on_the_concrete_key_and_errs_on_bad_input():
 
 def test_real_session_topics_encoding_liveliness_and_query():
     """Over a real zenoh session on a free loopback port: what a subscriber sees."""
-    import zenoh
-
     port = free_tcp_port()
     sink = ZenohSink("v5", ZenohOptions(listen=(endpoint(port),)), running_config={"k": 1}).open()
     client = open_session(ZenohOptions(connect=(endpoint(port),)))
