@@ -21,6 +21,8 @@ def register(sub) -> None:
     p.add_argument("file", type=Path, help="recording .mcap or report directory")
     p.add_argument("--out", type=Path, default=None, help="figure directory (default: next to FILE)")
     p.add_argument("--prefix", default=schema.DEFAULT_PREFIX, help="controller key prefix (%(default)s)")
+    p.add_argument("--all-phases", action="store_true",
+                   help="recording: keep take-off, climb and hold steps too (default: the tracked scenario)")
     p.set_defaults(func=main)
 
 
@@ -35,7 +37,7 @@ def main(args: argparse.Namespace) -> int:
         out = args.out or src
     elif src.is_file():
         try:
-            traces = traces_from_recording(src, args.prefix)
+            traces = traces_from_recording(src, args.prefix, phases=None if args.all_phases else ("track",))
         except Exception as exc:   # mcap raises its own errors for truncated / foreign files
             print(f"offboard plot: {src}: not a readable MCAP recording ({exc})", file=sys.stderr)
             return 2

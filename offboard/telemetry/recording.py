@@ -132,11 +132,19 @@ class _Step:
         self.compute_ms = tm["compute_ms"]
 
 
+def _phase(step: dict) -> str:
+    return str(step["status"].get("status", "")).split(":", 1)[0]
+
+
 def traces_from_recording(path: str | Path, prefix: str = schema.DEFAULT_PREFIX,
-                          truth_prefix: str = schema.TRUTH_PREFIX) -> dict[str, Trace]:
+                          truth_prefix: str = schema.TRUTH_PREFIX,
+                          phases: tuple[str, ...] | None = ("track",)) -> dict[str, Trace]:
     """One Trace per (vehicle, controller) in the recording, named '<vehicle> <controller>'.
 
-    d_true is the plant's applied disturbance last published before each step (wall stamps)."""
+    Only steps whose status is one of `phases` are kept (`offboard run` reports its loop
+    phase there: the scenario is flown in "track"); a vehicle with no such step keeps all,
+    and phases=None keeps all. d_true is the plant's applied disturbance last published
+    before each step (wall stamps)."""
     steps: dict[tuple[str, int], dict] = defaultdict(dict)
     truth: dict[str, list[tuple[float, list]]] = defaultdict(list)
     for topic, payload, _log_s in read_messages(path):
@@ -152,6 +160,8 @@ def traces_from_recording(path: str | Path, prefix: str = schema.DEFAULT_PREFIX,
     for vid in sorted({v for v, _ in steps}):
         seqs = sorted(s for v, s in steps if v == vid)
         complete = [steps[(vid, s)] for s in seqs if len(steps[(vid, s)]) == len(schema.CONTROLLER_TOPICS)]
+        if phases is not None and any(_phase(c) in phases for c in complete):
+            complete = [c for c in complete if _phase(c) in phases]
         if not complete:
             continue
         truth_s = sorted(truth.get(vid, []), key=lambda x: x[0])

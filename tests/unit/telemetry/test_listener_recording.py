@@ -60,12 +60,24 @@ def test_mcap_round_trip_and_trace_rebuild(tmp_path):
                 rec.write(ev)
     msgs = list(read_messages(path))
     assert len(msgs) == 1 + 30 * (2 + 7)
-    traces = traces_from_recording(path)
+    assert len(traces_from_recording(path)["v1 mod"]) == 30          # no "track" step: all kept
+    traces = traces_from_recording(path, phases=None)
     tr = traces["v1 mod"]
     assert len(tr) == 30 and math.isclose(tr.dt, 1 / 30, rel_tol=1e-9)
     # d_true is the truth published just before each step
     np.testing.assert_allclose(tr.array("d_true")[:, 0], 0.1 * np.arange(30), atol=1e-12)
     np.testing.assert_allclose(tr.array("eta")[0], sample().eta, atol=0)
+
+
+def test_only_tracked_steps_are_kept_when_the_loop_reports_phases(tmp_path):
+    path = tmp_path / "p.mcap"
+    with McapRecorder(path) as rec:
+        for k in range(20):
+            status = "climb" if k < 5 else ("track" if k < 15 else "hold")
+            for ev in controller_events(sample(vehicle_id="v1", seq=k, t_s=k / 30, status=status), 1.0 + k, 1.0 + k):
+                rec.write(ev)
+    assert len(traces_from_recording(path)["v1 adaptive_mod"]) == 10
+    assert len(traces_from_recording(path, phases=None)["v1 adaptive_mod"]) == 20
 
 
 def test_report_csv_reads_back(tmp_path):
