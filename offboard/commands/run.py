@@ -1,0 +1,251 @@
+"""`offboard run`: fly a scenario on a vehicle over MAVLink (SITL plant, PX4 or ArduPilot).
+
+Two terminals:  `sitl-plant`  then  `offboard run --controller adaptive_mod --report results/flight`.
+Exit status: 0 flown and handed back, 2 bad input file or argument (URL included), 3 no vehicle or vehicle
+heartbeat lost, 4 pilot/failsafe took over, 5 the vehicle refused a step, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from offboard.clock import MonotonicClock
+from offboard.commands.solver_option import add_solver_argument, apply_solver
+from offboard.config import DEFAULT_CONFIG, load_config
+from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
+from offboard.controllers.approach import ApproachLaw
+from offboard.link.connection import LinkError, MavlinkConnection, parse_url
+from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
+from offboard.loop import FlightLoop, LoopSettings, StopReason
+from offboard.telemetry import schema as telemetry_schema
+from offboard.telemetry.session import ZenohOptions, add_zenoh_args, describe
+from offboard.telemetry.sink import NullSink
+from offboard.telemetry.zenoh_sink import ZenohSink
+from quadsim.spec import SpecError, load_scenario
+
+DEFAULT_SCENARIO = DEFAULT_CONFIG.parent / "scenarios" / "paper.toml"
+COMPANION_PORT_BASE = 14540   # PX4 SITL: the vehicle of instance I sends its offboard link to 14540+I
+EXIT_NO_VEHICLE = 3
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="fly a scenario on a vehicle over MAVLink", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--connect", metavar="URL", default=None,
+                   help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or serial:DEV[:BAUD] "
+                        "(default udpin:0.0.0.0:14540+INSTANCE)")
+    p.add_argument("--instance", type=int, default=0, metavar="I", help="PX4 SITL instance number (default 0)")
+    p.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), default="auto",
+                   help="expected autopilot; auto takes it from the heartbeat")
+    p.add_argument("--controller", choices=FLIGHT_CONTROLLERS, default="adaptive_mod")
+    p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: paper)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="scenario seconds to fly")
+    p.add_argument("--takeoff-alt", type=float, default=None, metavar="M",
+                   help="climb to this height above home first (default: the start's height)")
+    p.add_argument("--report", type=Path, default=None, metavar="DIR", help="write results.json, CSV, PNGs")
+    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle/controller TOML")
+    p.add_argument("--land", action="store_true", help="land at the end instead of holding")
+    p.add_argument("--vehicle-id", default=None,
+                   help="telemetry key chunk for this vehicle (default v<INSTANCE>, as sitl-plant)")
+    p.add_argument("--telemetry", choices=("zenoh", "off"), default="zenoh",
+                   help="publish every control step over Zenoh (default) or not")
+    p.add_argument("--telemetry-prefix", default=telemetry_schema.DEFAULT_PREFIX,
+                   help="telemetry key prefix (default %(default)s)")
+    p.add_argument("--telemetry-queue", type=int, default=64, metavar="N",
+                   help="steps buffered for the publisher thread; the oldest is dropped when full")
+    p.add_argument("--speedup", type=float, default=1.0, metavar="S",
+                   help="match `sitl-plant --speedup S`: periods and timeouts run S times faster")
+    p.add_argument("--stale-after", type=float, default=0.3, metavar="S",
+                   help="telemetry older than this -> zero velocity (default 0.3 s)")
+    p.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="S",
+                   help="vehicle heartbeat silent this long -> stop (default 3 s)")
+    p.add_argument("--connect-timeout", type=float, default=15.0, metavar="S",
+                   help="wait this long (wall seconds) for the vehicle's first heartbeat (default 15 s)")
+    p.add_argument("--sysid", type=int, default=1, help="companion MAVLink system id (default 1)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures of the report")
+    p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
+                   help="run the loop under SCHED_FIFO at PRIO (default 10), as a companion computer "
+                        "would; needs CAP_SYS_NICE, otherwise a warning and normal scheduling")
+    add_solver_argument(p)
+    add_zenoh_args(p)
+    p.set_defaults(func=main)
+
+
+def _check(args) -> None:
+    def positive(name, value):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise SpecError(f"--{name}: must be a positive number, got {value}")
+    positive("duration", args.duration)
+    positive("speedup", args.speedup)
+    positive("stale-after", args.stale_after)
+    positive("heartbeat-timeout", args.heartbeat_timeout)
+    positive("connect-timeout", args.connect_timeout)
+    if args.takeoff_alt is not None and not (math.isfinite(args.takeoff_alt) and 0.5 <= args.takeoff_alt <= 100):
+        raise SpecError(f"--takeoff-alt: must be within 0.5-100 m, got {args.takeoff_alt}")
+    if not 0 <= args.instance < 1000:
+        raise SpecError(f"--instance: must be 0-999, got {args.instance}")
+    if args.connect is not None:
+        try:
+            parse_url(args.connect)
+        except ValueError as exc:
+            raise SpecError(f"--connect: {exc}") from None
+    if args.vehicle_id is None:
+        args.vehicle_id = telemetry_schema.default_vehicle_id(args.instance)
+    try:
+        telemetry_schema.check_vehicle_id(args.vehicle_id)
+        telemetry_schema.check_prefix(args.telemetry_prefix)
+    except telemetry_schema.SchemaError as exc:
+        raise SpecError(f"--vehicle-id/--telemetry-prefix: {exc}") from None
+    if args.telemetry_queue < 1:
+        raise SpecError(f"--telemetry-queue: must be >= 1, got {args.telemetry_queue}")
+
+
+def main(args: argparse.Namespace) -> int:
+    _check(args)
+    config = apply_solver(load_config(args.config), args)
+    scenario = load_scenario(args.scenario)
+    url = args.connect or f"udpin:0.0.0.0:{COMPANION_PORT_BASE + args.instance}"
+    kind = ControllerKind(args.controller)
+    duration = args.duration if args.duration is not None else scenario.duration_s
+    takeoff_alt = args.takeoff_alt if args.takeoff_alt is not None else max(scenario.eta0[2], 1.0)
+    clock = MonotonicClock(args.speedup)
+
+    def log(text: str) -> None:
+        print(f"[{clock.now():8.2f}] {text}", flush=True)
+
+    stack = ControlStack(kind, config.vehicle, config.controller, scenario.reference)
+    stack.step(0.0, np.asarray(scenario.eta0, float), np.zeros(4))   # warm the solver before the clock matters
+    stack.reset()
+    settings = LoopSettings(
+        rate_hz=config.controller.rate_hz, duration_s=duration, start_eta=tuple(scenario.eta0),
+        takeoff_alt_m=takeoff_alt, stale_after_s=args.stale_after, heartbeat_timeout_s=args.heartbeat_timeout,
+        land=args.land, vehicle_id=str(args.vehicle_id))
+    expected = None if args.autopilot == "auto" else Autopilot(args.autopilot)
+    connection = MavlinkConnection(url, source_system=args.sysid)
+    session = VehicleSession(connection, clock, autopilot=expected, log=log)
+    sink = _make_sink(args, config, scenario, url, duration, log)
+    log(f"offboard run: {kind.value} on {scenario.name} for {duration:g} s, link {url}"
+        + (f", speedup {args.speedup:g}" if args.speedup != 1 else ""))
+    try:
+        session.open()
+    except LinkError as exc:
+        print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
+        sink.close()
+        return EXIT_NO_VEHICLE
+    try:
+        try:
+            session.wait_for_vehicle(args.connect_timeout * args.speedup)
+        except VehicleNotFound as exc:
+            print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
+            return EXIT_NO_VEHICLE
+        ctrl = config.controller
+        approach = ApproachLaw(config.vehicle.xi, config.vehicle.offset_m[:2], ctrl.K_o, ctrl.dt, ctrl.mu_max)
+        loop = FlightLoop(clock, session, stack, sink, settings, ctrl.mu_max, approach, log=log)
+        if args.realtime is not None:
+            _realtime(args.realtime, log)
+        previous = _install_signals(loop, log)
+        started = time.monotonic()
+        try:
+            result = loop.run()
+        finally:
+            _restore_signals(previous)
+    finally:
+        session.close()
+        sink.close()
+        if isinstance(sink, ZenohSink):
+            log(f"telemetry: {sink.summary()}")
+    wall_s = time.monotonic() - started
+    if isinstance(sink, ZenohSink):
+        result.timing["telemetry"] = sink.counters()     # -> results.json with --report
+    _summary(result, connection, log)
+    if args.report is not None:
+        _write_report(args, result, config, scenario, url, session, wall_s, log)
+    if result.exit_code:
+        print(f"offboard: {result.reason.name.lower().replace('_', ' ')}: {result.message}", file=sys.stderr,
+              flush=True)
+    return result.exit_code
+
+
+def _make_sink(args, config, scenario, url, duration, log):
+    """The telemetry sink; never fails the flight (ZenohSink warns once and counts instead)."""
+    if args.telemetry == "off":
+        return NullSink()
+    c = config.controller
+    running = {"vehicle_id": args.vehicle_id, "controller": args.controller, "scenario": str(args.scenario),
+               "scenario_name": scenario.name, "config": str(args.config), "link": url, "instance": args.instance,
+               "duration_s": duration, "speedup": args.speedup, "rate_hz": c.rate_hz, "horizon_steps": c.horizon_steps,
+               "cost": c.cost, "solver": c.solver, "mu_max": list(c.mu_max), "xi": list(config.vehicle.xi)}
+    opts = ZenohOptions.from_args(args)
+    sink = ZenohSink(args.vehicle_id, opts, prefix=args.telemetry_prefix, queue_size=args.telemetry_queue,
+                     running_config=running).open()
+    if sink.unavailable is None:
+        log(f"telemetry: zenoh {args.telemetry_prefix}/{args.vehicle_id}/** ({describe(opts)})")
+    return sink
+
+
+def _realtime(priority: int, log) -> None:
+    """SCHED_FIFO for this process: the loop sleeps most of each period, so it cannot starve the
+    machine, but it is no longer preempted by batch work (what made the p99 on a loaded host)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        log(f"real-time scheduling: SCHED_FIFO priority {priority}")
+    except (AttributeError, OSError, ValueError) as exc:
+        log(f"warning: --realtime ignored ({exc}); running with normal scheduling")
+
+
+def _install_signals(loop: FlightLoop, log):
+    count = {"n": 0}
+
+    def handler(signum, frame):
+        count["n"] += 1
+        if count["n"] > 1:
+            raise KeyboardInterrupt   # second signal: give up on the orderly stop
+        log(f"{signal.Signals(signum).name}: stopping (zero velocity, hold); again to abort")
+        loop.request_stop()
+
+    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_signals(previous) -> None:
+    for sig, h in previous.items():
+        signal.signal(sig, h)
+
+
+def _summary(result, connection, log) -> None:
+    t = result.timing
+    stats = connection.stats
+    log(f"stopped: {result.reason.name.lower()} - {result.message}")
+    log(f"track steps {t['track_steps']}, loop median {t['loop_ms']['median']:.2f} ms p99 {t['loop_ms']['p99']:.2f} ms, "
+        f"deadline misses {t['deadline_misses']}, telemetry age p99 {t['telemetry_age_ms']['p99']:.1f} ms, "
+        f"stale steps {t['stale_steps']}; link: {stats.received} received, {stats.garbage} garbage, "
+        f"{stats.sent} sent")
+    if len(result.trace):
+        from offboard.experiment.metrics import summarize
+        m = summarize(result.trace, (np.inf,) * 4)
+        log(f"position RMSE {m['pos_rmse_m']:.3f} m, after 10 s {m['pos_rmse_after_10s_m']:.3f} m")
+
+
+def _write_report(args, result, config, scenario, url, session, wall_s, log) -> None:
+    from offboard.experiment.report import write_report
+    name = result.trace.controller
+    extra = dict(result.timing)
+    extra["stop_reason"] = result.reason.name.lower()
+    extra["stop_message"] = result.message
+    meta = {"command": "offboard run", "scenario": str(args.scenario), "config": str(args.config),
+            "cost": config.controller.cost, "solver": config.controller.solver, "link": url,
+            "autopilot": session.autopilot.value if session.autopilot else None,
+            "speedup": args.speedup, "wall_s": round(wall_s, 2),
+            "d_true": "unknown to the controller (NaN)", "events": result.events[-200:]}
+    figures = not args.no_figures and len(result.trace) > 1
+    write_report(args.report, {name: result.trace}, config.controller.mu_max, meta, extra={name: extra},
+                 figures=figures)
+    log(f"report: {args.report}/results.json")
