@@ -18,6 +18,7 @@ from quadsim.spec import ScenarioSpec
 class RunSettings:
     duration_s: float | None = None   # None: the scenario's duration
     plant_substeps: int = 10          # RK4 sub-steps per control period (300 Hz at 30 Hz)
+    seed: int = 0                     # for the vehicle's [sensor_noise]
 
 
 class ClosedLoop:
@@ -31,7 +32,8 @@ class ClosedLoop:
         ctrl = config.controller
         self.dt = ctrl.dt
         self._settings = settings
-        self._plant = DisturbedPlant(scenario.plant.apply(config.vehicle.xi), config.vehicle.offset_m[:2])
+        response = scenario.plant.response if scenario.plant.response is not None else config.vehicle.response
+        self._plant = DisturbedPlant(scenario.plant.apply(config.vehicle.xi), config.vehicle.offset_m[:2], response)
         self._disturbance = scenario.disturbance.value
         self.stack = ControlStack(kind, config.vehicle, ctrl, scenario.reference,
                                   oracle_disturbance=self._disturbance, solver=solver)
@@ -40,6 +42,11 @@ class ClosedLoop:
         self.trace = Trace(kind.value, self.dt)
         self._x = np.concatenate([scenario.eta0, scenario.nu0]).astype(float)
         self._k = 0
+        noise = config.vehicle.sensor_noise
+        self._noisy = noise.enabled
+        self._sigma = np.array([noise.position_m] * 3 + [noise.yaw_rad] + [noise.velocity_m_s] * 3
+                               + [noise.yaw_rate_rad_s])
+        self._rng = np.random.default_rng(settings.seed)
 
     @property
     def done(self) -> bool:
@@ -48,10 +55,11 @@ class ClosedLoop:
     def step(self) -> None:
         t = self._k * self.dt
         x = self._x
+        measured = x + self._sigma * self._rng.standard_normal(8) if self._noisy else x
         start = time.perf_counter()
-        out = self.stack.step(t, x[:4], x[4:])
+        out = self.stack.step(t, measured[:4], measured[4:])
         step_ms = (time.perf_counter() - start) * 1e3
-        self.trace.append(t, x[:4], x[4:], out, self._disturbance(t), step_ms)
+        self.trace.append(t, x[:4], x[4:], out, self._disturbance(t), step_ms)   # the truth
         self._x = self._plant.step(x, out.mu, t, self.dt, self._disturbance, self._settings.plant_substeps)
         self._k += 1
 
