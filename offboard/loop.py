@@ -463,7 +463,9 @@ class FlightLoop:
         self._reason = StopReason.LINK_LOST
         self._message = (f"vehicle heartbeat lost: nothing from {self.session.target_system}/"
                          f"{self.session.target_component} on {self.session.url} for {hb_age:.1f} s "
-                         f"(limit {self.s.heartbeat_timeout_s:g} s); stopped commanding")
+                         f"(limit {self.s.heartbeat_timeout_s:g} s)"
+                         + ("; the vehicle closed the connection" if getattr(self.session.connection, "peer_closed", False)
+                            else "") + "; stopped commanding")
         self._log("error: " + self._message)
         self._enter(Phase.DONE)
 
@@ -494,6 +496,11 @@ class FlightLoop:
         elif fresh and self._stale_since is not None:
             self._log(f"telemetry fresh again after {now - self._stale_since:.2f} s: resuming")
             self._stale_since = None
+            # the observers difference momentum between periods: a gap is not one period
+            self.approach.observer.restart()
+            observer = getattr(self.stack, "observer", None)
+            if observer is not None:
+                observer.restart()
 
     # -- output --
     def _send(self, mu, state) -> float:
