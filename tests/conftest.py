@@ -15,6 +15,18 @@ REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / "config"
 os.environ.setdefault("MAVLINK20", "1")
 
+
+def _free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# Processes started without zenoh endpoints (e.g. `offboard run` with telemetry on by default)
+# meet on a local rendezvous port: give this test session its own instead of the fixed 7447,
+# so concurrent test runs neither clash nor hear each other. Children inherit os.environ.
+os.environ.setdefault("OFFBOARD_ZENOH_RENDEZVOUS_PORT", str(_free_tcp_port()))
+
 # PX4 SITL port bases: instance I uses 14540+I (companion), 14580+I (vehicle offboard
 # link), 18570+I (vehicle GCS link).
 PORT_BASES = (14540, 14580, 18570)
