@@ -3,6 +3,7 @@ and disturbances. All accept a float or a numpy array of times (s)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,3 +98,42 @@ class SignOf:
         if order:
             return np.zeros(t.shape)
         return self.amplitude * np.sign(self.inner.derivative(t))
+
+
+def _smoothstep(s, order: int):
+    """Quintic smoothstep 10 s^3 - 15 s^4 + 6 s^5 on s in [0, 1] (0 below, 1 above) and its
+    derivatives in s; flat to second order at both ends."""
+    inside = (s > 0.0) & (s < 1.0)
+    c = np.clip(s, 0.0, 1.0)
+    polys = (
+        10 * c**3 - 15 * c**4 + 6 * c**5,
+        30 * c**2 - 60 * c**3 + 30 * c**4,
+        60 * c - 180 * c**2 + 120 * c**3,
+        60 - 360 * c + 360 * c**2,
+    )
+    return polys[0] if order == 0 else np.where(inside, polys[order], 0.0)
+
+
+@dataclass(frozen=True)
+class Tapered:
+    """offset + window(t) * (inner(t) - inner.offset): the oscillation fades in over
+    [0, ramp_s] and out over [end_s - ramp_s, end_s] (quintic smoothstep), so the signal
+    starts and ends at `offset` at rest. Derivatives up to order 3 by Leibniz' rule."""
+
+    inner: SineSum
+    ramp_s: float
+    end_s: float
+
+    def _window(self, t, order: int):
+        # w(t) = up(t / ramp) * up((end - t) / ramp); d/dt of the second factor flips sign
+        r = self.ramp_s
+        up = [_smoothstep(t / r, k) / r**k for k in range(order + 1)]
+        down = [(-1) ** k * _smoothstep((self.end_s - t) / r, k) / r**k for k in range(order + 1)]
+        return sum(math.comb(order, k) * up[k] * down[order - k] for k in range(order + 1))
+
+    def derivative(self, t, order: int = 0):
+        t = np.asarray(t, float)
+        osc = SineSum(0.0, self.inner.terms)
+        out = sum(math.comb(order, k) * self._window(t, k) * osc.derivative(t, order - k)
+                  for k in range(order + 1))
+        return out + (self.inner.offset if order == 0 else 0.0)

@@ -11,11 +11,11 @@ import numpy as np
 
 from quadsim.disturbance import AXES, Disturbance
 from quadsim.reference import Reference, TangentYaw
-from quadsim.signals import MinJerkPath, Piecewise, Sine, SineSum, SignOf
+from quadsim.signals import MinJerkPath, Piecewise, Sine, SineSum, SignOf, Tapered
 from quadsim.spec.reader import Section, SpecError, load_toml
 from quadsim.spec.vehicle import N_XI
 
-REFERENCE_KINDS = ("sinusoid", "hover", "lemniscate", "waypoints")
+REFERENCE_KINDS = ("sinusoid", "hover", "lemniscate", "waypoints", "multisine")
 DISTURBANCE_KINDS = ("constant", "sine", "piecewise", "sign")
 
 
@@ -64,9 +64,11 @@ def _sine_sum(sec: Section) -> SineSum:
     return out
 
 
-def _parse_reference(sec: Section) -> Reference:
+def _parse_reference(sec: Section, duration_s: float) -> Reference:
     kind = sec.string("kind", choices=REFERENCE_KINDS)
-    if kind == "sinusoid":
+    if kind == "multisine":
+        ref = _parse_multisine(sec, duration_s)
+    elif kind == "sinusoid":
         axes = [_sine_sum(sec.section(a)) for a in ("x", "y", "z")]
         yaw = _parse_yaw(sec.section("yaw", optional=True))
         ref = Reference(*axes, yaw)
@@ -97,6 +99,58 @@ def _parse_reference(sec: Section) -> Reference:
         ref = Reference(*(MinJerkPath(times, tuple(arr[:, i])) for i in range(4)))
     sec.finish()
     return ref
+
+
+def _multisine_axis(offset: float, freqs: tuple[float, ...], max_rate: float, max_excursion: float,
+                    ramp_s: float, end_s: float) -> Tapered:
+    """Equal-velocity sines A_i = c / w_i with Schroeder phases (low crest factor), faded in and
+    out, with c as large as the limits allow: the peak rate and excursion over the whole flight,
+    found on a grid fine enough (w_max dt <= 0.05) that a peak is under-read by < 0.2 %, are
+    99 % of max_rate and max_excursion."""
+    n = len(freqs)
+    if n == 0:
+        return Tapered(SineSum(offset), ramp_s, end_s)
+    unit = Tapered(SineSum(0.0, tuple(Sine(1.0 / w, w, -math.pi * k * (k - 1) / n)
+                                      for k, w in enumerate(freqs, start=1))), ramp_s, end_s)
+    t = np.linspace(0.0, end_s, int(end_s * max(freqs) / 0.05) + 2)
+    peak_rate = float(np.max(np.abs(unit.derivative(t, 1))))
+    peak_excursion = float(np.max(np.abs(unit.derivative(t, 0))))
+    c = 0.99 * min(max_rate / peak_rate, max_excursion / peak_excursion)
+    terms = tuple(Sine(s.amplitude * c, s.freq_rad_s, s.phase_rad) for s in unit.inner.terms)
+    return Tapered(SineSum(offset, terms), ramp_s, end_s)
+
+
+def _parse_multisine(sec: Section, duration_s: float) -> Reference:
+    """Excitation around hover for `offboard identify`: per-axis sums of sines at distinct
+    frequencies, amplitudes derived from the speed and excursion limits, faded in and out."""
+    center = sec.vector("center_m", 3)
+    yaw0 = sec.number("yaw_rad", 0.0)
+    ramp = sec.number("ramp_s", 3.0, positive=True)
+    if 2 * ramp > duration_s:
+        raise sec.error("ramp_s", f"fade in + fade out (2 x {ramp:g} s) must fit in duration_s = {duration_s:g} s")
+    speed = sec.vector("max_speed_m_s", 3, positive=True)
+    excursion = sec.vector("max_excursion_m", 3, positive=True)
+    yaw_rate = sec.number("max_yaw_rate_rad_s", positive=True)
+    yaw_excursion = sec.number("max_yaw_excursion_rad", positive=True, max=math.pi)
+    fsec = sec.section("freqs_rad_s")
+    names = ("x", "y", "z", "yaw")
+    freqs = {a: fsec.vector(a, None, (), positive=True) for a in names}
+    fsec.finish()
+    resolution = 2 * math.pi / duration_s
+    seen: list[tuple[float, str]] = []
+    for a in names:
+        for w in freqs[a]:
+            for w2, a2 in seen:
+                if abs(w - w2) < resolution:
+                    raise fsec.error(a, f"{w:g} rad/s is within the resolution 2 pi / duration_s = "
+                                        f"{resolution:.3g} rad/s of {w2:g} rad/s on {a2}: every frequency "
+                                        "must be distinct, or the fit cannot tell the axes (or terms) apart")
+            seen.append((w, a))
+    limits = {"x": (speed[0], excursion[0]), "y": (speed[1], excursion[1]), "z": (speed[2], excursion[2]),
+              "yaw": (yaw_rate, yaw_excursion)}
+    offsets = {"x": center[0], "y": center[1], "z": center[2], "yaw": yaw0}
+    axes = [_multisine_axis(offsets[a], freqs[a], *limits[a], ramp, duration_s) for a in names]
+    return Reference(*axes)
 
 
 def _parse_yaw(sec: Section | None):
@@ -171,12 +225,13 @@ def load_scenario(path: str | Path) -> ScenarioSpec:
         eta0 = initial.vector("eta", 4, eta0)
         nu0 = initial.vector("nu", 4, nu0)
         initial.finish()
+    duration_s = root.number("duration_s", positive=True)
     spec = ScenarioSpec(
         name=root.string("name", Path(path).stem),
         description=root.string("description", ""),
-        duration_s=root.number("duration_s", positive=True),
+        duration_s=duration_s,
         eta0=eta0, nu0=nu0,
-        reference=_parse_reference(root.section("reference")),
+        reference=_parse_reference(root.section("reference"), duration_s),
         disturbance=_parse_disturbance(root.section("disturbance", optional=True)),
         plant=_parse_plant(root.section("plant", optional=True)),
         source=str(path),

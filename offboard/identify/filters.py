@@ -1,0 +1,157 @@
+"""Zero-phase filtering for equation-error identification (pure numpy).
+
+The same low-pass F is applied to both sides of M nu_dot + C nu = mu, so its pass-band
+shape cannot bias the fit: only noise rejection depends on the cut-off. F is a compact
+kernel g(s) = 8 / (3 T) cos^4(pi s / T) on |s| <= T/2 (unit area, g, g' and g'' vanish at
+the ends), applied as a sum over samples:
+
+    F[x](t_k)     = dt sum_j g(j dt)  x(t_k - j dt)
+    F[x_dot](t_k) = dt sum_j g'(j dt) x(t_k - j dt)      (integration by parts: no
+                                                           finite difference of x)
+    F[u](t_k)     = sum_l w_l mu_(k-l),  w_l = Gc(l dt - tau) - Gc((l - 1) dt - tau)
+
+the last one exact for the zero-order-held command u (mu_k from t_k + tau to t_(k+1) + tau),
+Gc being the integral of g: this is where a dead time tau enters, at any fraction of dt.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+
+def _kernel(s, T):
+    x = np.clip(np.asarray(s, float) * math.pi / T, -math.pi / 2, math.pi / 2)
+    return 8.0 / (3.0 * T) * np.cos(x) ** 4
+
+
+def _kernel_dot(s, T):
+    x = np.clip(np.asarray(s, float) * math.pi / T, -math.pi / 2, math.pi / 2)
+    return -8.0 / (3.0 * T) * 4.0 * np.cos(x) ** 3 * np.sin(x) * math.pi / T
+
+
+def _kernel_integral(s, T):
+    """Gc(s) = integral of g from -T/2 to s (0 below the support, 1 above)."""
+    x = np.clip(np.asarray(s, float) * math.pi / T, -math.pi / 2, math.pi / 2)
+    return 0.5 + 8.0 / (3.0 * math.pi) * (3.0 * x / 8.0 + np.sin(2 * x) / 4.0 + np.sin(4 * x) / 32.0)
+
+
+@lru_cache(maxsize=None)
+def _half_power_product() -> float:
+    """f_3dB * T for the cos^4 kernel (its frequency response is a function of f T only)."""
+    s = np.linspace(-0.5, 0.5, 4001)
+    g = _kernel(s, 1.0)
+    ds = s[1] - s[0]
+
+    def gain(f):
+        return float(np.sum(g * np.cos(2 * math.pi * f * s)) * ds)
+
+    lo, hi = 0.01, 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if gain(mid) > 1 / math.sqrt(2) else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+@dataclass(frozen=True)
+class ZeroPhaseFilter:
+    """F at sample period dt_s with half-power frequency cutoff_hz (length T = c / cutoff)."""
+
+    dt_s: float
+    cutoff_hz: float
+
+    @property
+    def length_s(self) -> float:
+        return _half_power_product() / self.cutoff_hz
+
+    @property
+    def half_taps(self) -> int:
+        return int(math.ceil(0.5 * self.length_s / self.dt_s))
+
+    def _lags(self) -> np.ndarray:
+        m = self.half_taps
+        return np.arange(-m, m + 1) * self.dt_s
+
+    def smoothing_taps(self) -> np.ndarray:
+        return self.dt_s * _kernel(self._lags(), self.length_s)
+
+    def derivative_taps(self) -> np.ndarray:
+        return self.dt_s * _kernel_dot(self._lags(), self.length_s)
+
+    def input_taps(self, delay_s: float) -> tuple[np.ndarray, int]:
+        """Weights w_l for lags l = l0 .. l0 + len - 1 of a zero-order-held input delayed by delay_s."""
+        T, dt = self.length_s, self.dt_s
+        l0 = int(math.floor((-T / 2 + delay_s) / dt))
+        l1 = int(math.ceil((T / 2 + delay_s) / dt)) + 1
+        lags = np.arange(l0, l1 + 1)
+        w = _kernel_integral(lags * dt - delay_s, T) - _kernel_integral((lags - 1) * dt - delay_s, T)
+        return w, l0
+
+    def valid(self, n: int, max_delay_s: float = 0.0) -> slice:
+        """The samples whose kernel (and, for inputs, delayed kernel) lies inside the record."""
+        m = self.half_taps
+        extra = int(math.ceil(max_delay_s / self.dt_s)) + 1
+        return slice(m + extra, n - m - 1)
+
+    # -- applying it: x has shape (n,) or (n, k); the output keeps the input's length, with
+    #    NaN where the kernel reaches past the record (use `valid` to cut) ------------------
+    def _apply_lagged(self, x: np.ndarray, taps: np.ndarray, l0: int) -> np.ndarray:
+        x = np.asarray(x, float)
+        out = np.full(x.shape, np.nan)
+        n = x.shape[0]
+        for i, w in enumerate(taps):
+            lag = l0 + i   # y_k += w x_(k - lag)
+            lo, hi = max(0, lag), min(n, n + lag)
+            if hi <= lo:
+                continue
+            if i == 0:
+                out[:] = 0.0
+            out[lo:hi] += w * x[lo - lag:hi - lag]
+        first, last = max(0, l0 + len(taps) - 1), min(n, n + l0)
+        out[:first] = np.nan
+        out[last:] = np.nan
+        return out
+
+    def smooth(self, x: np.ndarray) -> np.ndarray:
+        return self._apply_lagged(x, self.smoothing_taps(), -self.half_taps)
+
+    def derivative(self, x: np.ndarray) -> np.ndarray:
+        return self._apply_lagged(x, self.derivative_taps(), -self.half_taps)
+
+    def held_input(self, mu: np.ndarray, delay_s: float = 0.0) -> np.ndarray:
+        taps, l0 = self.input_taps(delay_s)
+        return self._apply_lagged(mu, taps, l0)
+
+    def noise_gain(self, derivative: bool = False) -> float:
+        """std of F[n] (or F[n_dot]) for unit white noise n on the samples."""
+        taps = self.derivative_taps() if derivative else self.smoothing_taps()
+        return float(np.sqrt(np.sum(taps**2)))
+
+
+def first_order_lag(u: np.ndarray, dt_s: float, tau_s: float) -> np.ndarray:
+    """y' = (u - y) / tau for u linear between samples (exact first-order hold), y_0 = u_0.
+
+    Applied to an already filtered (smooth) input, so the interpolation error is tiny; LTI
+    filters commute, so lag(F[u]) = F[lag(u)]."""
+    u = np.asarray(u, float)
+    if tau_s <= 0:
+        return u.copy()
+    a = math.exp(-dt_s / tau_s)
+    b = 1.0 - tau_s * (1.0 - a) / dt_s
+    y = np.empty_like(u)
+    y[0] = u[0]
+    for k in range(len(u) - 1):
+        y[k + 1] = a * y[k] + (1 - a) * u[k] + b * (u[k + 1] - u[k])
+    return y
+
+
+def white_noise_std(x: np.ndarray) -> np.ndarray:
+    """Noise std per column from second differences (robust: MAD), for white noise on a
+    signal sampled much faster than it moves: var(x_(k+1) - 2 x_k + x_(k-1)) = 6 sigma^2."""
+    x = np.asarray(x, float)
+    d2 = x[2:] - 2 * x[1:-1] + x[:-2]
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    return 1.4826 * mad / math.sqrt(6.0)
