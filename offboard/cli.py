@@ -12,7 +12,7 @@ import sys
 
 from quadsim.spec import SpecError
 
-SUBCOMMANDS = ("experiment",)
+SUBCOMMANDS = ("experiment", "identify")
 
 
 def build_parser() -> argparse.ArgumentParser:

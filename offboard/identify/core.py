@@ -7,7 +7,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from offboard.identify.filters import ZeroPhaseFilter, first_order_lag, white_noise_std
-from offboard.identify.log import FlightLog
+from offboard.identify.log import FlightLog, LogError
 from offboard.identify.regression import (Fit, FitOptions, Signals, fit_quality, fit_xi, measured_acceleration,
                                           predicted_acceleration)
 
@@ -23,8 +23,8 @@ class IdentifyOptions:
 
 @dataclass(frozen=True)
 class Timing:
-    """Per axis: input dead time (s) and first-order lag time constant (s) that fit best, and
-    the acceleration R^2 at (delay, 0 lag) and at (delay, lag)."""
+    """Per axis: the input dead time (s) and first-order lag time constant (s) that together
+    predict the accelerations best, R^2 of the fit's model (dead time only) and with both."""
 
     delay_s: tuple[float, ...]
     lag_s: tuple[float, ...]
@@ -36,6 +36,7 @@ class Timing:
 @dataclass(frozen=True)
 class Identification:
     fit: Fit
+    fit_delay_s: tuple[float, ...]   # dead time per axis used for xi (no lag: the controller's model has none)
     timing: Timing
     quality: dict          # fit_quality on the fit log (filtered accelerations)
     signals: Signals
@@ -54,55 +55,80 @@ def _noise_std(log: FlightLog) -> np.ndarray:
     return np.sqrt(np.sum([w * v**2 for w, (_, v) in zip(weights, parts)], axis=0) / weights.sum())
 
 
-def filtered_signals(log: FlightLog, filt: ZeroPhaseFilter, delays_s, lags_s=(0.0,) * 4,
-                     max_delay_s: float = 0.0, skip_s: float = 0.0, noise_std=None) -> Signals:
-    """Signals on every segment's valid samples (the kernel and the delayed kernel inside the
-    segment, and `skip_s` more for a lag's start-up), concatenated."""
+@dataclass(frozen=True)
+class _Prepared:
+    """The regressor side, computed once; the input side depends on the delay and lag tried."""
+
+    columns: dict
+    noise: dict
+    t: np.ndarray
+    cuts: tuple          # per segment: (segment, valid slice, skip)
+
+
+def _prepare(log: FlightLog, filt: ZeroPhaseFilter, max_delay_s: float, skip_s: float, noise_std) -> _Prepared:
     keys = ("d1", "d2", "d3", "d4", "v1", "v2", "v3", "v4", "wv1", "wv2", "ww")
     cols = {k: [] for k in keys}
-    ys, ts = [], []
+    ts, cuts = [], []
     skip = int(np.ceil(skip_s / filt.dt_s))
     for seg in log.segments:
-        n = len(seg.t)
-        valid = filt.valid(n, max_delay_s)
+        valid = filt.valid(len(seg.t), max_delay_s)
         if valid.stop - valid.start <= skip + 4:
             continue
-        cut = slice(skip, None)
         nu = seg.nu
         raw = {"wv1": nu[:, 3] * nu[:, 0], "wv2": nu[:, 3] * nu[:, 1], "ww": nu[:, 3] ** 2}
         for i in range(4):
-            cols[f"d{i + 1}"].append(filt.derivative(nu[:, i])[valid][cut])
-            cols[f"v{i + 1}"].append(filt.smooth(nu[:, i])[valid][cut])
+            cols[f"d{i + 1}"].append(filt.derivative(nu[:, i])[valid][skip:])
+            cols[f"v{i + 1}"].append(filt.smooth(nu[:, i])[valid][skip:])
         for k, v in raw.items():
-            cols[k].append(filt.smooth(v)[valid][cut])
-        y = np.empty((valid.stop - valid.start, 4))
-        for i in range(4):
-            u = filt.held_input(seg.mu[:, i], delays_s[i])[valid]
-            y[:, i] = first_order_lag(u, filt.dt_s, lags_s[i])
-        ys.append(y[cut])
-        ts.append(seg.t[valid][cut])
+            cols[k].append(filt.smooth(v)[valid][skip:])
+        ts.append(seg.t[valid][skip:])
+        cuts.append((seg, valid, skip))
     if not ts:
-        raise ValueError("no segment is long enough for the filter")
-    columns = {k: np.concatenate(v) for k, v in cols.items()}
-    sigma = np.zeros(4) if noise_std is None else np.asarray(noise_std, float)
+        raise LogError(f"{log.source}: no stretch of the log is longer than the filter "
+                       f"({filt.length_s:.2f} s) plus the delay search ({max_delay_s:g} s)")
+    sigma = np.asarray(noise_std, float)
     g_s, g_d = filt.noise_gain(), filt.noise_gain(derivative=True)
-    nu_all = np.concatenate([s.nu for s in log.segments])
-    ms = np.mean(nu_all**2, axis=0)
+    ms = np.mean(np.concatenate([s.nu for s in log.segments]) ** 2, axis=0)
     noise = {f"d{i + 1}": float(sigma[i] * g_d) for i in range(4)}
     noise.update({f"v{i + 1}": float(sigma[i] * g_s) for i in range(4)})
     noise["wv1"] = float(g_s * np.sqrt(sigma[3] ** 2 * ms[0] + sigma[0] ** 2 * ms[3]))
     noise["wv2"] = float(g_s * np.sqrt(sigma[3] ** 2 * ms[1] + sigma[1] ** 2 * ms[3]))
     noise["ww"] = float(g_s * 2 * sigma[3] * np.sqrt(ms[3]))
-    return Signals(np.concatenate(ys), columns, noise, np.concatenate(ts))
+    return _Prepared({k: np.concatenate(v) for k, v in cols.items()}, noise, np.concatenate(ts), tuple(cuts))
+
+
+def _with_input(prep: _Prepared, filt: ZeroPhaseFilter, delays_s, lags_s=(0.0,) * 4) -> Signals:
+    ys = []
+    for seg, valid, skip in prep.cuts:
+        y = np.empty((valid.stop - valid.start, 4))
+        for i in range(4):
+            y[:, i] = first_order_lag(filt.held_input(seg.mu[:, i], delays_s[i])[valid], filt.dt_s, lags_s[i])
+        ys.append(y[skip:])
+    return Signals(np.concatenate(ys), prep.columns, prep.noise, prep.t)
+
+
+def filtered_signals(log: FlightLog, filt: ZeroPhaseFilter, delays_s, lags_s=(0.0,) * 4,
+                     max_delay_s: float = 0.0, skip_s: float = 0.0, noise_std=None) -> Signals:
+    """Signals on every segment's valid samples (the kernel and the delayed kernel inside the
+    segment, and `skip_s` more for a lag's start-up), concatenated."""
+    noise_std = np.zeros(4) if noise_std is None else noise_std
+    return _with_input(_prepare(log, filt, max_delay_s, skip_s, noise_std), filt, delays_s, lags_s)
 
 
 def _score(sig: Signals, prior, offset_ab, options: FitOptions) -> np.ndarray:
     """Per axis R^2 of the filtered acceleration the fitted model predicts. (The command
     equation's own R^2 is no criterion once the Gram is noise-compensated: it is then not
     the quantity the estimate minimises, and it favours spurious delays.)"""
+    return _score_fit(sig, prior, offset_ab, options)[0]
+
+
+def _score_fit(sig: Signals, prior, offset_ab, options: FitOptions):
+    """(R^2 per axis, the fitted model's own time constant per axis M_ii / C_ii)."""
     fit = fit_xi(sig, prior, offset_ab, options)
     q = fit_quality(measured_acceleration(sig), predicted_acceleration(sig, fit.xi, offset_ab))
-    return np.array(q["r2"])
+    xi = fit.xi
+    tau = np.array([xi[0] / xi[9], xi[2] / xi[13], xi[4] / xi[15], xi[8] / xi[18]])
+    return np.array(q["r2"]), tau
 
 
 def _peak(grid: np.ndarray, score: np.ndarray) -> float:
@@ -118,40 +144,67 @@ def _peak(grid: np.ndarray, score: np.ndarray) -> float:
 
 def identify(log: FlightLog, prior, offset_ab=(0.0, 0.0), options: IdentifyOptions = IdentifyOptions()
              ) -> Identification:
+    """xi at the dead time that predicts the accelerations best (the model the controller
+    uses has no lag); then, for the report, the (dead time, lag) pair that fits best."""
     filt = ZeroPhaseFilter(log.dt_s, options.cutoff_hz)
     noise = _noise_std(log)
     span = max(options.max_delay_s, options.delay_s or 0.0)
-    skip = 3 * options.max_lag_s
+    prep = _prepare(log, filt, span, 5 * options.max_lag_s, noise)
 
-    def signals(delays, lags=(0.0,) * 4):
-        return filtered_signals(log, filt, delays, lags, span, skip, noise)
+    def score(delays, lags=(0.0,) * 4):
+        return _score_fit(_with_input(prep, filt, delays, lags), prior, offset_ab, options.fit)
 
     estimated = options.delay_s is None
     if estimated:
         grid = np.arange(0.0, options.max_delay_s + 1e-9, filt.dt_s / 4)
-        scores = np.array([_score(signals((d,) * 4), prior, offset_ab, options.fit) for d in grid])
+        scores = np.array([score((d,) * 4)[0] for d in grid])
         delays = tuple(_peak(grid, scores[:, i]) if np.isfinite(scores[:, i]).any() else 0.0 for i in range(4))
         delays = tuple(float(np.clip(d, 0.0, options.max_delay_s)) for d in delays)
     else:
         delays = (float(options.delay_s),) * 4
-    sig = signals(delays)
+    sig = _with_input(prep, filt, delays)
     fit = fit_xi(sig, prior, offset_ab, options.fit)
-    r2_base = _score(sig, prior, offset_ab, options.fit)
-    lag_grid = np.arange(0.0, options.max_lag_s + 1e-9, 0.01)
-    lag_scores = np.array([_score(signals(delays, (g,) * 4), prior, offset_ab, options.fit) for g in lag_grid])
-    lags, r2_lag = [], []
-    for i in range(4):
-        if np.isfinite(lag_scores[:, i]).any():
-            lags.append(_peak(lag_grid, lag_scores[:, i]))
-            r2_lag.append(float(np.nanmax(lag_scores[:, i])))
-        else:
-            lags.append(0.0)
-            r2_lag.append(float("nan"))
-    timing = Timing(delays, tuple(float(np.clip(v, 0, options.max_lag_s)) for v in lags),
-                    tuple(float(v) for v in r2_base), tuple(r2_lag), estimated)
+    r2_base = score(delays)[0]
+    timing = _timing(score, delays, r2_base, estimated, filt.dt_s, options)
     measured = measured_acceleration(sig)
     predicted = predicted_acceleration(sig, fit.xi, offset_ab)
-    return Identification(fit, timing, fit_quality(measured, predicted), sig, predicted, measured, noise, log, filt)
+    return Identification(fit, delays, timing, fit_quality(measured, predicted), sig, predicted, measured, noise, log, filt)
+
+
+def _timing(score, delays, r2_base, estimated, dt, options: IdentifyOptions) -> Timing:
+    """Joint (dead time, lag) per axis: a coarse grid, then local refinements (a lag looks
+    like a dead time of about its time constant, so the two are searched together).
+
+    From mu -> nu alone a lag T and the vehicle's own time constant tau = M_ii / C_ii are
+    interchangeable ((T s + 1)(tau s + 1) is symmetric), so only T <= tau is accepted: the
+    autopilot's lag is taken to be the faster of the two."""
+    if not estimated or options.max_lag_s <= 0:
+        return Timing(tuple(delays), (0.0,) * 4, tuple(map(float, r2_base)), tuple(map(float, r2_base)), estimated)
+    d_step, l_step = dt, options.max_lag_s / 6
+    best_d = np.asarray(delays, float).copy()
+    best_l = np.zeros(4)
+    best = np.asarray(r2_base, float).copy()
+
+    def sweep(d_grids, l_grids):
+        for a in range(d_grids.shape[1]):
+            for b in range(l_grids.shape[1]):
+                r2, tau = score(tuple(d_grids[:, a]), tuple(l_grids[:, b]))
+                for i in range(4):
+                    ok = np.isfinite(r2[i]) and l_grids[i, b] <= tau[i]
+                    if ok and r2[i] > best[i]:
+                        best[i], best_d[i], best_l[i] = r2[i], d_grids[i, a], l_grids[i, b]
+
+    d0 = np.arange(0.0, options.max_delay_s + 1e-9, d_step)
+    l0 = np.arange(0.0, options.max_lag_s + 1e-9, l_step)
+    sweep(np.tile(d0, (4, 1)), np.tile(l0, (4, 1)))
+    steps = np.array([-1.0, 0.0, 1.0])
+    for _ in range(4):
+        d_step, l_step = d_step / 2, l_step / 2
+        d_grid = np.clip(best_d[:, None] + d_step * steps, 0.0, options.max_delay_s)
+        l_grid = np.clip(best_l[:, None] + l_step * steps, 0.0, options.max_lag_s)
+        sweep(d_grid, l_grid)
+    return Timing(tuple(float(v) for v in best_d), tuple(float(v) for v in best_l),
+                  tuple(float(v) for v in r2_base), tuple(float(v) for v in best), estimated)
 
 
 @dataclass(frozen=True)
@@ -166,8 +219,7 @@ class Validation:
 def validate(log: FlightLog, ident: Identification, options: IdentifyOptions = IdentifyOptions()) -> Validation:
     """The identified model on another log, with the fit log's dead times and filter cut-off."""
     filt = replace(ident.filter, dt_s=log.dt_s)
-    sig = filtered_signals(log, filt, ident.timing.delay_s, (0.0,) * 4, max(ident.timing.delay_s), 0.0,
-                           _noise_std(log))
+    sig = filtered_signals(log, filt, ident.fit_delay_s, (0.0,) * 4, max(ident.fit_delay_s), 0.0, _noise_std(log))
     measured = measured_acceleration(sig)
     predicted = predicted_acceleration(sig, ident.fit.xi, ident.fit.offset_ab)
     return Validation(fit_quality(measured, predicted), measured, predicted, sig.t, log.source)

@@ -132,20 +132,24 @@ class ZeroPhaseFilter:
 
 
 def first_order_lag(u: np.ndarray, dt_s: float, tau_s: float) -> np.ndarray:
-    """y' = (u - y) / tau for u linear between samples (exact first-order hold), y_0 = u_0.
+    """y' = (u - y) / tau for u linear between samples (exact first-order hold), y = 0 before
+    the record (drop the first few tau). LTI filters commute, so lag(F[u]) = F[lag(u)]; applied
+    to an already filtered, smooth input the interpolation error is tiny.
 
-    Applied to an already filtered (smooth) input, so the interpolation error is tiny; LTI
-    filters commute, so lag(F[u]) = F[lag(u)]."""
+    Recursion y_(k+1) = a y_k + (1 - a) u_k + b (u_(k+1) - u_k), a = exp(-dt/tau),
+    b = 1 - tau (1 - a) / dt, run as a convolution with its impulse response cut at 12 tau."""
     u = np.asarray(u, float)
     if tau_s <= 0:
         return u.copy()
     a = math.exp(-dt_s / tau_s)
     b = 1.0 - tau_s * (1.0 - a) / dt_s
-    y = np.empty_like(u)
-    y[0] = u[0]
-    for k in range(len(u) - 1):
-        y[k + 1] = a * y[k] + (1 - a) * u[k] + b * (u[k + 1] - u[k])
-    return y
+    n_taps = max(2, int(math.ceil(12 * tau_s / dt_s)) + 1)
+    # impulse response: h_0 = b, h_k = a^(k-1) ((1 - a) - b) + a h_(k-1) ... in closed form:
+    k = np.arange(1, n_taps)
+    h = np.empty(n_taps)
+    h[0] = b
+    h[1:] = a ** (k - 1) * (1 - a - b + a * b)
+    return np.convolve(u, h)[:len(u)]
 
 
 def white_noise_std(x: np.ndarray) -> np.ndarray:

@@ -1,0 +1,81 @@
+"""`offboard identify LOG`: the 19 parameters xi of your vehicle from a recorded flight.
+
+Fly config/scenarios/identify.toml (`offboard run --scenario config/scenarios/identify.toml
+--controller nominal --report DIR`), then `offboard identify DIR/nominal.csv --out my.toml`.
+Writes my.toml (the --config file with xi replaced), my.fit.json and my.fit.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from offboard.config import DEFAULT_CONFIG, load_config
+from offboard.identify import FitOptions, IdentifyOptions, identify, load_flight_log, validate
+from offboard.identify.report import format_table, write_outputs
+from quadsim.spec import SpecError
+
+
+def _pair(text: str, name: str) -> tuple[float, float]:
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 2 or not all(math.isfinite(v) for v in values):
+        raise SpecError(f"--{name}: expected two numbers 'A,B', got {text!r}")
+    return values
+
+
+def register(sub) -> None:
+    p = sub.add_parser("identify", help="identify xi (eq. 4-6) from a flight log", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("log", type=Path, help="flight CSV (`offboard run --report` / `offboard experiment --out`)")
+    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
+                   help="vehicle file: prior xi, offsets; copied to --out with xi replaced (%(default)s)")
+    p.add_argument("--out", type=Path, default=Path("identified.toml"), help="config to write (%(default)s)")
+    p.add_argument("--validate", type=Path, default=None, metavar="LOG2", help="a second log to check the model on")
+    p.add_argument("--offsets", default=None, metavar="A,B",
+                   help="point-of-interest offset (a, b) in m; default: the config's offset_m")
+    p.add_argument("--window", default=None, metavar="T0,T1", help="use only t0 <= t <= t1 (s) of LOG")
+    p.add_argument("--cutoff", type=float, default=IdentifyOptions.cutoff_hz, metavar="HZ",
+                   help="filter half-power frequency (default %(default)s Hz): above the excitation")
+    p.add_argument("--delay", type=float, default=None, metavar="S",
+                   help="input dead time to assume (s); default: estimated per axis")
+    p.add_argument("--ridge", type=float, default=FitOptions.ridge,
+                   help="pull toward the prior, relative to one excited column (default %(default)g)")
+    p.add_argument("--no-figure", action="store_true", help="skip the PNG")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    if not (math.isfinite(args.cutoff) and args.cutoff > 0):
+        raise SpecError(f"--cutoff: must be a positive frequency, got {args.cutoff}")
+    if args.delay is not None and not (math.isfinite(args.delay) and 0 <= args.delay <= 1):
+        raise SpecError(f"--delay: must be within 0-1 s, got {args.delay}")
+    if not (math.isfinite(args.ridge) and args.ridge >= 0):
+        raise SpecError(f"--ridge: must be >= 0, got {args.ridge}")
+    config = load_config(args.config)
+    offset_ab = _pair(args.offsets, "offsets") if args.offsets else tuple(config.vehicle.offset_m[:2])
+    window = _pair(args.window, "window") if args.window else None
+    log = load_flight_log(args.log, window)
+    if args.cutoff >= 0.5 / log.dt_s:
+        raise SpecError(f"--cutoff: {args.cutoff:g} Hz is above the log's Nyquist frequency {0.5 / log.dt_s:g} Hz")
+    options = IdentifyOptions(cutoff_hz=args.cutoff, delay_s=args.delay, fit=FitOptions(ridge=args.ridge))
+    ident = identify(log, config.vehicle.xi, offset_ab, options)
+    validation = validate(load_flight_log(args.validate), ident, options) if args.validate else None
+    meta = {"command": "offboard identify", "config_in": str(args.config), "ridge": args.ridge}
+    report = write_outputs(args.out, Path(args.config).read_text(), ident, validation, meta,
+                           figure=not args.no_figure)
+    written = load_config(args.out)   # what we hand over must load
+    if any(abs(a - b) > 1e-5 * max(1.0, abs(b)) for a, b in zip(written.vehicle.xi, ident.fit.xi)):
+        raise SpecError(f"{args.out}: written xi does not read back; the input config's layout is unusual")
+    print(f"log {log.source}: {log.samples} samples at {1 / log.dt_s:.1f} Hz, {log.duration_s:.1f} s; "
+          f"fit on {ident.signals.n} filtered samples, condition number {report['condition_number']:.3g}")
+    for note in log.notes:
+        print(f"note: {note}")
+    print(format_table(report))
+    print(f"\nconfig: {args.out}\nreport: {report['outputs']['report']}"
+          + (f" (+ {report['outputs']['figure']})" if "figure" in report["outputs"] else ""))
+    return 0

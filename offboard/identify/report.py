@@ -1,0 +1,173 @@
+"""What `offboard identify` writes: the vehicle config with xi replaced, the fit report
+(JSON + PNG next to it) and the printed table."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from offboard.identify.core import Identification, Validation
+from offboard.identify.regression import ACCEL_UNITS, AXIS_NAMES, COLUMNS, N_XI
+
+ASSUMPTIONS = ("input: the command actually sent (mu_mu_* columns), zero-order held from its time stamp "
+               "(plus the dead time); output: the measured body velocity nu (nu_* columns)",
+               "no disturbance during the flight (d = 0 in eq. 40): wind or a payload push is read as model error",
+               "accelerations are never differenced: both sides are filtered with the same zero-phase kernel "
+               "and the velocity's derivative is taken through the kernel's derivative",
+               "measurement noise is taken as white; its variance (from second differences) is removed from "
+               "the normal equations (bias-compensated least squares)")
+
+
+def _finite(v):
+    v = float(v)
+    return v if np.isfinite(v) else None
+
+
+def fit_report(ident: Identification, validation: Validation | None, meta: dict) -> dict:
+    fit = ident.fit
+    params = []
+    for col in COLUMNS:
+        j = col.index
+        rel = abs(fit.std_err[j]) / max(abs(fit.xi[j]), 1e-12) if np.isfinite(fit.std_err[j]) else None
+        params.append({"name": f"xi{j + 1}", "meaning": col.meaning, "axis": AXIS_NAMES[col.row],
+                       "prior": float(fit.prior[j]), "identified": float(fit.xi[j]),
+                       "std_err": _finite(fit.std_err[j]), "rel_std_err": _finite(rel) if rel is not None else None,
+                       "identifiable": bool(fit.identifiable[j]), "kept_prior_because": fit.reasons.get(j)})
+    axes = []
+    for a, ax in enumerate(fit.axes):
+        axes.append({"axis": AXIS_NAMES[a], "fitted": [f"xi{j + 1}" for j in ax.fitted],
+                     "condition": _finite(ax.condition), "n_eff": round(ax.n_eff, 1),
+                     "accel_r2": _finite(ident.quality["r2"][a]), "accel_nrmse": _finite(ident.quality["nrmse"][a]),
+                     "accel_rmse": _finite(ident.quality["rmse"][a]), "accel_units": ACCEL_UNITS[a],
+                     "command_r2": _finite(ax.r2_command),
+                     "validation_accel_r2": _finite(validation.quality["r2"][a]) if validation else None,
+                     "validation_accel_nrmse": _finite(validation.quality["nrmse"][a]) if validation else None,
+                     "fit_dead_time_s": ident.fit_delay_s[a],
+                     "dead_time_s": ident.timing.delay_s[a], "lag_s": ident.timing.lag_s[a],
+                     "accel_r2_dead_time_only": _finite(ident.timing.r2_no_lag[a]),
+                     "accel_r2_dead_time_and_lag": _finite(ident.timing.r2_with_lag[a]),
+                     "noise_std_nu": float(ident.noise_std[a])})
+    unident = [f"xi{j + 1}" for j in range(N_XI) if not fit.identifiable[j]]
+    log = ident.log
+    return {
+        "xi": [float(v) for v in fit.xi],
+        "parameters": params,
+        "axes": axes,
+        "condition_number": _finite(fit.condition),
+        "not_identifiable": unident,
+        "warnings": list(fit.warnings),
+        "timing": {"estimated": ident.timing.estimated,
+                   "note": "xi are fitted with the dead time only (the controller's model has no lag); the "
+                           "lag is the first-order time constant that, with its own dead time, fits best "
+                           "(taken as the faster of the lag and the vehicle's own time constant)"},
+        "filter": {"kind": "cos^4 kernel, zero phase", "cutoff_hz": ident.filter.cutoff_hz,
+                   "length_s": ident.filter.length_s},
+        "log": {"source": log.source, "dt_s": log.dt_s, "samples": log.samples, "duration_s": log.duration_s,
+                "segments": len(log.segments), "fit_samples": ident.signals.n, "notes": list(log.notes)},
+        "validation": None if validation is None else {"source": validation.source, **validation.quality},
+        "assumptions": list(ASSUMPTIONS),
+        "offset_ab_m": list(fit.offset_ab),
+        **meta,
+    }
+
+
+def format_table(report: dict) -> str:
+    lines = [f"{'param':<6} {'prior':>9} {'identified':>11} {'std err':>9} {'rel':>6}  note",
+             "-" * 72]
+    for p in report["parameters"]:
+        se = f"{p['std_err']:.4f}" if p["std_err"] is not None else "-"
+        rel = f"{100 * p['rel_std_err']:.1f}%" if p["rel_std_err"] is not None else "-"
+        note = "" if p["identifiable"] else "kept prior: " + p["kept_prior_because"]
+        lines.append(f"{p['name']:<6} {p['prior']:>9.4f} {p['identified']:>11.4f} {se:>9} {rel:>6}  {note}")
+    lines.append("")
+    head = f"{'axis':<15} {'R2 fit':>7} {'NRMSE':>6} {'R2 val':>7} {'cond':>7} {'dead[ms]':>8} {'lag[ms]':>8}"
+    lines += [head, "-" * len(head)]
+    for a in report["axes"]:
+        val = f"{a['validation_accel_r2']:.4f}" if a["validation_accel_r2"] is not None else "-"
+        r2 = f"{a['accel_r2']:.4f}" if a["accel_r2"] is not None else "-"
+        nr = f"{a['accel_nrmse']:.3f}" if a["accel_nrmse"] is not None else "-"
+        cond = f"{a['condition']:.1f}" if a["condition"] is not None else "-"
+        lines.append(f"{a['axis']:<15} {r2:>7} {nr:>6} {val:>7} {cond:>7} {1e3 * a['dead_time_s']:>8.1f} "
+                     f"{1e3 * a['lag_s']:>8.1f}")
+    if report["not_identifiable"]:
+        lines.append("")
+        lines.append("not identifiable from this log (prior kept): " + ", ".join(report["not_identifiable"]))
+    for w in report["warnings"]:
+        lines.append(f"warning: {w}")
+    return "\n".join(lines)
+
+
+_XI_LINE = re.compile(r"^(\s*xi\s*=\s*)\[", re.M)
+
+
+def replace_xi(text: str, xi, comment: str) -> str:
+    """The vehicle file's text with [vehicle] xi = [...] replaced (comments and layout elsewhere kept)."""
+    sec = re.search(r"^\s*\[vehicle\]\s*$", text, re.M)
+    if sec is None:
+        raise ValueError("no [vehicle] table")
+    nxt = re.search(r"^\s*\[", text[sec.end():], re.M)
+    end = sec.end() + (nxt.start() if nxt else len(text) - sec.end())
+    body = text[sec.end():end]
+    m = _XI_LINE.search(body)
+    if m is None:
+        raise ValueError("no xi in [vehicle]")
+    close = body.index("]", m.end())
+    values = [f"{v:.6g}" for v in xi]
+    array = "[" + ", ".join(values[:10]) + ",\n      " + ", ".join(values[10:]) + "]"
+    new_body = body[:m.start()] + f"# {comment}\n" + m.group(1) + array + body[close + 1:]
+    return text[:sec.end()] + new_body + text[end:]
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_outputs(out_path: Path, config_text: str, ident: Identification, validation: Validation | None,
+                  meta: dict, figure: bool = True) -> dict:
+    """out_path (config TOML), out_path.with_suffix('.fit.json') and '.fit.png'."""
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    report = fit_report(ident, validation, meta)
+    comment = (f"identified by `offboard identify` from {ident.log.source} "
+               f"(not identifiable, kept: {', '.join(report['not_identifiable']) or 'none'})")
+    _atomic_write(out_path, replace_xi(config_text, ident.fit.xi, comment))
+    json_path = out_path.with_suffix(".fit.json")
+    report["outputs"] = {"config": str(out_path), "report": str(json_path)}
+    if figure:
+        png = out_path.with_suffix(".fit.png")
+        plot_accelerations(png, ident, validation)
+        report["outputs"]["figure"] = str(png)
+    _atomic_write(json_path, json.dumps(report, indent=2) + "\n")
+    return report
+
+
+def plot_accelerations(path: Path, ident: Identification, validation: Validation | None) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = 2 if validation is not None else 1
+    fig, axes = plt.subplots(4, cols, figsize=(7 * cols, 9), sharex="col", squeeze=False)
+    panels = [("fit", ident.signals.t, ident.measured, ident.predicted, ident.quality)]
+    if validation is not None:
+        panels.append(("validation", validation.t, validation.measured, validation.predicted, validation.quality))
+    for c, (name, t, meas, pred, q) in enumerate(panels):
+        for i in range(4):
+            ax = axes[i, c]
+            ax.plot(t, meas[:, i], lw=0.9, label="measured (filtered)")
+            ax.plot(t, pred[:, i], lw=0.9, ls="--", label="model from the command")
+            ax.set_ylabel(f"{AXIS_NAMES[i].split()[0]} [{ACCEL_UNITS[i]}]")
+            ax.set_title(f"{name}: R2 {q['r2'][i]:.3f}, NRMSE {q['nrmse'][i]:.3f}", fontsize=9)
+        axes[0, c].legend(fontsize=8, loc="upper right")
+        axes[3, c].set_xlabel("t [s]")
+    fig.suptitle("accelerations: measured vs predicted by the identified xi", fontsize=10)
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, path)
