@@ -63,7 +63,8 @@ def fit_report(ident: Identification, validation: Validation | None, meta: dict)
         "timing": {"estimated": ident.timing.estimated,
                    "note": "xi are fitted with the dead time only (the controller's model has no lag); the "
                            "lag is the first-order time constant that, with its own dead time, fits best "
-                           "(taken as the faster of the lag and the vehicle's own time constant)"},
+                           "(taken as the faster of the lag and the vehicle's own time constant); a lag looks much like "
+                           "a dead time, so their sum is better determined than the split"},
         "filter": {"kind": "cos^4 kernel, zero phase", "cutoff_hz": ident.filter.cutoff_hz,
                    "length_s": ident.filter.length_s},
         "log": {"source": log.source, "dt_s": log.dt_s, "samples": log.samples, "duration_s": log.duration_s,
