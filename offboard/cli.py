@@ -12,7 +12,7 @@ import sys
 
 from quadsim.spec import SpecError
 
-SUBCOMMANDS = ("experiment", "identify")
+SUBCOMMANDS = ("experiment", "run", "bench", "identify")
 
 
 def build_parser() -> argparse.ArgumentParser:
