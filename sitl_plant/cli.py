@@ -7,6 +7,8 @@ import signal
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from quadsim.spec import SpecError, load_scenario, load_vehicle
 from sitl_plant.endpoint import TcpServerLink, UdpLink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
@@ -82,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     persona = Persona(args.autopilot)
     options = Options(persona=persona, offboard_timeout_s=args.offboard_timeout, failsafe=args.failsafe,
                       guided_timeout_s=args.guided_timeout, home_alt_m=home.alt_m)
-    vehicle = Vehicle(options, params.steady_gain, eta0)
+    vehicle = Vehicle(options, params.steady_gain, eta0, params.xi)
     dist = scenario.disturbance
     disturbance = (lambda t: (0.0, 0.0, 0.0, 0.0)) if (args.no_disturbance or dist.is_zero) else dist.value
     noise = vehicle_spec.sensor_noise
@@ -110,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         for link in onboard + gcs:
             link.close()
         return 2
-    loop = SimLoop(plant, vehicle, disturbance, onboard, gcs, WallClock(args.speedup), config, truth)
+    batch = None if (args.no_disturbance or dist.is_zero) else (lambda ts: dist.value(np.asarray(ts)))
+    loop = SimLoop(plant, vehicle, disturbance, onboard, gcs, WallClock(args.speedup), config, truth, batch)
 
     def _stop(signum, frame):
         loop.stop()
