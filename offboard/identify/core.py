@@ -102,7 +102,8 @@ def _with_input(prep: _Prepared, filt: ZeroPhaseFilter, delays_s, lags_s=(0.0,) 
     for seg, valid, skip in prep.cuts:
         y = np.empty((valid.stop - valid.start, 4))
         for i in range(4):
-            y[:, i] = first_order_lag(filt.held_input(seg.mu[:, i], delays_s[i])[valid], filt.dt_s, lags_s[i])
+            u = filt.held_input_at(seg.t[valid], seg.mu_edges_s, seg.mu_values[:, i], delays_s[i])
+            y[:, i] = first_order_lag(u, filt.dt_s, lags_s[i])
         ys.append(y[skip:])
     return Signals(np.concatenate(ys), prep.columns, prep.noise, prep.t)
 

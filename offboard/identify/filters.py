@@ -125,6 +125,30 @@ class ZeroPhaseFilter:
         taps, l0 = self.input_taps(delay_s)
         return self._apply_lagged(mu, taps, l0)
 
+    def held_input_at(self, t_eval: np.ndarray, edges_s: np.ndarray, values: np.ndarray,
+                      delay_s: float = 0.0) -> np.ndarray:
+        """F[u](t_eval) for u = values[j] from edges_s[j] + delay_s to the next edge: the exact
+        form for irregular command times (a loaded companion's), by summation of the steps,
+        F[u](t) = v_(j0-1) + sum_(j in window) (v_j - v_(j-1)) Gc(t - e_j - delay)."""
+        T = self.length_s
+        e = np.asarray(edges_s, float) + delay_s
+        v = np.asarray(values, float)
+        t_eval = np.asarray(t_eval, float)
+        lo = np.searchsorted(e, t_eval - T / 2, side="left")
+        hi = np.searchsorted(e, t_eval + T / 2, side="right")
+        width = int(np.max(hi - lo)) if len(t_eval) else 0
+        dv = np.diff(v, axis=0, prepend=np.zeros((1,) + v.shape[1:]))
+        base = np.where((lo > 0)[:, None] if v.ndim > 1 else lo > 0,
+                        v[np.maximum(lo - 1, 0)], 0.0)
+        out = base.astype(float)
+        for i in range(width):
+            j = lo + i
+            inside = j < hi
+            jj = np.minimum(j, len(e) - 1)
+            g = np.where(inside, _kernel_integral(t_eval - e[jj], T), 0.0)
+            out = out + (g[:, None] if v.ndim > 1 else g) * dv[jj]
+        return out
+
     def noise_gain(self, derivative: bool = False) -> float:
         """std of F[n] (or F[n_dot]) for unit white noise n on the samples."""
         taps = self.derivative_taps() if derivative else self.smoothing_taps()

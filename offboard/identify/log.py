@@ -12,6 +12,7 @@ Errors are LogError (a SpecError: the CLI prints it and exits 2), naming file an
 from __future__ import annotations
 
 import csv
+import json
 import math
 import re
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ ETA_COLUMNS = tuple(f"eta_{a}" for a in AXES)
 NU_COLUMNS = tuple(f"nu_{v}" for v in VEL)
 MU_COLUMNS = tuple(f"mu_{m}" for m in MU)
 REQUIRED = ("t", *ETA_COLUMNS, *NU_COLUMNS, *MU_COLUMNS)
+OPTIONAL = ("step_ms",)   # compute time before the command went out (offboard run)
 UNITS = {"t": "s", **dict(zip(ETA_COLUMNS, ("m", "m", "m", "rad"))),
          **dict(zip(NU_COLUMNS, ("m/s", "m/s", "m/s", "rad/s"))),
          **dict(zip(MU_COLUMNS, ("m/s", "m/s", "m/s", "rad/s")))}
@@ -61,10 +63,14 @@ class FlightLog:
 
 @dataclass(frozen=True)
 class Segment:
-    t: np.ndarray     # (n,) s
-    eta: np.ndarray   # (n, 4) ENU
-    nu: np.ndarray    # (n, 4) body FLU, measured
-    mu: np.ndarray    # (n, 4) command sent at t[k], held until t[k + 1]
+    """Uniform samples t, eta, nu; the command as sent: mu_values[j] acting from mu_edges_s[j]
+    (the log's own, possibly irregular, times) to the next edge."""
+
+    t: np.ndarray           # (n,) s, uniform
+    eta: np.ndarray         # (n, 4) ENU
+    nu: np.ndarray          # (n, 4) body FLU, measured
+    mu_edges_s: np.ndarray  # (m,) s, increasing
+    mu_values: np.ndarray   # (m, 4)
 
 
 def _units_line(path: Path, line: str) -> None:
@@ -119,8 +125,8 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
         raise LogError(f"{path}: empty file (no header)")
     header = [h.strip() for h in rows[0]]
     _check_header(path, header)
-    index = {name: header.index(name) for name in REQUIRED}
-    data = {name: np.empty(len(rows) - 1) for name in REQUIRED}
+    index = {name: header.index(name) for name in REQUIRED + tuple(c for c in OPTIONAL if c in header)}
+    data = {name: np.empty(len(rows) - 1) for name in index}
     for r, row in enumerate(rows[1:], start=2):
         for name, i in index.items():
             try:
@@ -155,10 +161,14 @@ def _plausible_units(path, t, eta, nu) -> None:
                        "the trace format has rad/s")
 
 
-def flight_log(source: str, t, eta, nu, mu, min_samples: int = 60) -> FlightLog:
-    """Validate arrays and cut them into uniformly sampled segments (pure; no file access)."""
+def flight_log(source: str, t, eta, nu, mu, min_samples: int = 60, sent_s=None,
+               notes: tuple[str, ...] = ()) -> FlightLog:
+    """Validate arrays and cut them into uniformly sampled segments (pure; no file access).
+
+    sent_s: when each command went out (default t: the in-process experiment applies it at t)."""
     t = np.asarray(t, float)
     eta, nu, mu = (np.asarray(a, float).reshape(len(t), 4) for a in (eta, nu, mu))
+    sent = t.copy() if sent_s is None else np.maximum.accumulate(np.asarray(sent_s, float))
     if len(t) < min_samples:
         raise LogError(f"{source}: only {len(t)} samples; identification needs at least {min_samples}")
     steps = np.diff(t)
@@ -171,7 +181,7 @@ def flight_log(source: str, t, eta, nu, mu, min_samples: int = 60) -> FlightLog:
     if not (1e-4 <= dt <= 1.0):
         raise LogError(f"{source}: median time step {dt:g}: t must be in seconds at 1 Hz - 10 kHz")
     _plausible_units(source, t, eta, nu)
-    notes = []
+    notes = list(notes)
     cuts = np.flatnonzero(steps > GAP_FACTOR * dt) + 1
     # the mean step within segments: t printed to 0.1 ms makes single steps (and their median) off by ~0.1 %
     dt = float(np.mean(steps[steps <= GAP_FACTOR * dt]))
@@ -183,12 +193,12 @@ def flight_log(source: str, t, eta, nu, mu, min_samples: int = 60) -> FlightLog:
         seg_t = t[lo:hi]
         if len(seg_t) < 2:
             continue
-        seg = Segment(seg_t, eta[lo:hi], nu[lo:hi], mu[lo:hi])
+        seg = Segment(seg_t, eta[lo:hi], nu[lo:hi], sent[lo:hi], mu[lo:hi])
         jitter = np.max(np.abs(np.diff(seg_t) - dt)) / dt
         if jitter > JITTER_LIMIT:
             seg = _resample(seg, dt)
-            notes.append(f"segment at t = {seg_t[0]:.2f} s: step jitter {jitter * 100:.0f} % of dt, resampled "
-                         "onto a uniform grid (eta, nu linear; mu held)")
+            notes.append(f"segment at t = {seg_t[0]:.2f} s: step jitter {jitter * 100:.0f} % of dt, eta and nu "
+                         "resampled onto a uniform grid (linear); the command keeps its own times")
         segments.append(seg)
     return FlightLog(str(source), dt, tuple(segments), tuple(notes))
 
@@ -199,14 +209,14 @@ def _resample(seg: Segment, dt: float) -> Segment:
     eta = lin(seg.eta)
     psi = np.unwrap(seg.eta[:, 3])
     eta[:, 3] = np.angle(np.exp(1j * np.interp(t, seg.t, psi)))
-    held = np.clip(np.searchsorted(seg.t, t, side="right") - 1, 0, len(seg.t) - 1)
-    return Segment(t, eta, lin(seg.nu), seg.mu[held])
+    return Segment(t, eta, lin(seg.nu), seg.mu_edges_s, seg.mu_values)
 
 
 def load_flight_log(path: str | Path, window_s: tuple[float, float] | None = None) -> FlightLog:
     """Read and validate a Trace CSV; `window_s` keeps t0 <= t <= t1 only."""
     data = read_csv(path)
     _nan_rows(path, data)
+    sent, notes = _send_times(Path(path), data)
     t = data["t"]
     eta = np.stack([data[c] for c in ETA_COLUMNS], axis=1)
     nu = np.stack([data[c] for c in NU_COLUMNS], axis=1)
@@ -216,5 +226,23 @@ def load_flight_log(path: str | Path, window_s: tuple[float, float] | None = Non
         if not keep.any():
             raise LogError(f"{path}: no samples in the window {window_s[0]:g}-{window_s[1]:g} s "
                            f"(log spans {t[0]:g}-{t[-1]:g} s)")
-        t, eta, nu, mu = t[keep], eta[keep], nu[keep], mu[keep]
-    return flight_log(str(path), t, eta, nu, mu)
+        t, eta, nu, mu, sent = t[keep], eta[keep], nu[keep], mu[keep], sent[keep]
+    return flight_log(str(path), t, eta, nu, mu, sent_s=sent, notes=notes)
+
+
+def _send_times(path: Path, data: dict) -> tuple[np.ndarray, tuple[str, ...]]:
+    """`offboard run` logs the tick time t and sends the command step_ms (wall) later; its
+    results.json next to the CSV gives the speedup. Other logs: the command acts at t."""
+    meta_path = path.parent / "results.json"
+    if "step_ms" not in data or not meta_path.is_file():
+        return data["t"].copy(), ()
+    try:
+        meta = json.loads(meta_path.read_text()).get("_meta", {})
+    except (OSError, ValueError):
+        return data["t"].copy(), ()
+    if meta.get("command") != "offboard run":
+        return data["t"].copy(), ()
+    speedup = float(meta.get("speedup") or 1.0)
+    step = np.nan_to_num(data["step_ms"], nan=0.0)
+    return data["t"] + step * speedup / 1e3, (f"offboard run log: each command taken as sent step_ms x "
+                                              f"speedup {speedup:g} after its tick (results.json)",)

@@ -86,7 +86,7 @@ def test_cli_writes_a_loadable_config_report_and_figure(tmp_path, capsys):
     header = ["t", "eta_x", "eta_y", "eta_z", "eta_psi", "nu_ul", "nu_um", "nu_un", "nu_w",
               "mu_mu_x", "mu_mu_y", "mu_mu_z", "mu_mu_yaw"]
     seg = log.segments[0]
-    rows = np.column_stack([seg.t, seg.eta, seg.nu, seg.mu])
+    rows = np.column_stack([seg.t, seg.eta, seg.nu, seg.mu_values])
     np.savetxt(csv, rows, delimiter=",", header=",".join(header), comments="", fmt="%.9g")
     out = tmp_path / "mine.toml"
     rc = cli_main(["identify", str(csv), "--out", str(out), "--validate", str(csv), "--delay", "0"])
