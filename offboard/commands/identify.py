@@ -66,10 +66,17 @@ def main(args: argparse.Namespace) -> int:
     ident = identify(log, config.vehicle.xi, offset_ab, options)
     validation = validate(load_flight_log(args.validate), ident, options) if args.validate else None
     meta = {"command": "offboard identify", "config_in": str(args.config), "ridge": args.ridge}
-    report = write_outputs(args.out, Path(args.config).read_text(), ident, validation, meta,
-                           figure=not args.no_figure)
+    offset_m = None
+    if args.offsets and tuple(offset_ab) != tuple(config.vehicle.offset_m[:2]):
+        offset_m = (*offset_ab, config.vehicle.offset_m[2])
+    try:
+        report = write_outputs(args.out, Path(args.config).read_text(), ident, validation, meta,
+                               figure=not args.no_figure, offset_m=offset_m)
+    except ValueError as exc:
+        raise SpecError(f"{args.config}: cannot write xi into it: {exc}") from None
     written = load_config(args.out)   # what we hand over must load
-    if any(abs(a - b) > 1e-5 * max(1.0, abs(b)) for a, b in zip(written.vehicle.xi, ident.fit.xi)):
+    if any(abs(a - b) > 1e-5 * max(1.0, abs(b)) for a, b in zip(written.vehicle.xi, ident.fit.xi)) or \
+            tuple(written.vehicle.offset_m[:2]) != tuple(offset_ab):
         raise SpecError(f"{args.out}: written xi does not read back; the input config's layout is unusual")
     print(f"log {log.source}: {log.samples} samples at {1 / log.dt_s:.1f} Hz, {log.duration_s:.1f} s; "
           f"fit on {ident.signals.n} filtered samples, condition number {report['condition_number']:.3g}")

@@ -153,12 +153,18 @@ def _nan_rows(path, data: dict[str, np.ndarray]) -> None:
 
 
 def _plausible_units(path, t, eta, nu) -> None:
-    if np.nanmax(np.abs(eta[:, 3])) > math.pi + 0.05:
-        raise LogError(f"{path}: eta_psi reaches {np.nanmax(np.abs(eta[:, 3])):.1f}, beyond pi: yaw looks like "
-                       "degrees (or unwrapped); the trace format has yaw in rad wrapped to (-pi, pi]")
+    """Yaw in degrees shows as a yaw that moves ~57x faster than the logged yaw rate (eta_psi
+    may be unwrapped: the in-process experiment does not wrap it); a yaw rate in deg/s as
+    values no multirotor reaches in rad/s."""
     if np.nanmax(np.abs(nu[:, 3])) > 20.0:
         raise LogError(f"{path}: nu_w reaches {np.nanmax(np.abs(nu[:, 3])):.0f}: yaw rate looks like deg/s; "
                        "the trace format has rad/s")
+    dpsi = np.abs(np.diff(eta[:, 3]))
+    rate = np.abs(nu[:-1, 3]) * np.diff(t)
+    turning = rate > 0.05 * np.diff(t)
+    if turning.sum() > 10 and np.median(dpsi[turning]) > 10 * np.median(rate[turning]):
+        raise LogError(f"{path}: eta_psi changes {np.median(dpsi[turning]) / np.median(rate[turning]):.0f}x faster "
+                       "than nu_w says: yaw looks like degrees; the trace format has yaw in rad")
 
 
 def flight_log(source: str, t, eta, nu, mu, min_samples: int = 60, sent_s=None,

@@ -102,25 +102,36 @@ def format_table(report: dict) -> str:
     return "\n".join(lines)
 
 
-_XI_LINE = re.compile(r"^(\s*xi\s*=\s*)\[", re.M)
-
-
-def replace_xi(text: str, xi, comment: str) -> str:
-    """The vehicle file's text with [vehicle] xi = [...] replaced (comments and layout elsewhere kept)."""
+def _vehicle_table(text: str) -> tuple[int, int]:
     sec = re.search(r"^\s*\[vehicle\]\s*$", text, re.M)
     if sec is None:
         raise ValueError("no [vehicle] table")
     nxt = re.search(r"^\s*\[", text[sec.end():], re.M)
-    end = sec.end() + (nxt.start() if nxt else len(text) - sec.end())
-    body = text[sec.end():end]
-    m = _XI_LINE.search(body)
+    return sec.end(), sec.end() + (nxt.start() if nxt else len(text) - sec.end())
+
+
+def replace_array(text: str, key: str, values, comment: str | None = None, per_line: int = 10) -> str:
+    """The vehicle file's text with [vehicle] key = [...] replaced (comments and layout elsewhere kept)."""
+    start, end = _vehicle_table(text)
+    body = text[start:end]
+    m = re.compile(rf"^(\s*{re.escape(key)}\s*=\s*)\[", re.M).search(body)
     if m is None:
-        raise ValueError("no xi in [vehicle]")
+        if key == "xi":
+            raise ValueError("no xi in [vehicle]")
+        items = ", ".join(f"{v:.6g}" for v in values)
+        body = body.rstrip("\n") + f"\n{key} = [{items}]\n\n"
+        return text[:start] + body + text[end:]
     close = body.index("]", m.end())
-    values = [f"{v:.6g}" for v in xi]
-    array = "[" + ", ".join(values[:10]) + ",\n      " + ", ".join(values[10:]) + "]"
-    new_body = body[:m.start()] + f"# {comment}\n" + m.group(1) + array + body[close + 1:]
-    return text[:sec.end()] + new_body + text[end:]
+    items = [f"{v:.6g}" for v in values]
+    lines = [", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)]
+    array = "[" + ",\n      ".join(lines) + "]"
+    note = f"# {comment}\n" if comment else ""
+    new_body = body[:m.start()] + note + m.group(1) + array + body[close + 1:]
+    return text[:start] + new_body + text[end:]
+
+
+def replace_xi(text: str, xi, comment: str) -> str:
+    return replace_array(text, "xi", xi, comment)
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -130,13 +141,17 @@ def _atomic_write(path: Path, text: str) -> None:
 
 
 def write_outputs(out_path: Path, config_text: str, ident: Identification, validation: Validation | None,
-                  meta: dict, figure: bool = True) -> dict:
-    """out_path (config TOML), out_path.with_suffix('.fit.json') and '.fit.png'."""
+                  meta: dict, figure: bool = True, offset_m=None) -> dict:
+    """out_path (config TOML), out_path.with_suffix('.fit.json') and '.fit.png'; offset_m, when
+    given, replaces [vehicle] offset_m too (xi identified for other offsets belong with them)."""
     out_path.parent.mkdir(parents=True, exist_ok=True)
     report = fit_report(ident, validation, meta)
     comment = (f"identified by `offboard identify` from {ident.log.source} "
                f"(not identifiable, kept: {', '.join(report['not_identifiable']) or 'none'})")
-    _atomic_write(out_path, replace_xi(config_text, ident.fit.xi, comment))
+    text = replace_xi(config_text, ident.fit.xi, comment)
+    if offset_m is not None:
+        text = replace_array(text, "offset_m", offset_m)
+    _atomic_write(out_path, text)
     json_path = out_path.with_suffix(".fit.json")
     report["outputs"] = {"config": str(out_path), "report": str(json_path)}
     if figure:

@@ -9,6 +9,7 @@ import pytest
 from offboard.cli import main as cli_main
 from offboard.config import load_config
 from offboard.identify import IdentifyOptions, identify
+from offboard.identify.report import fit_report, format_table
 from quadsim.spec.vehicle import M100_XI
 from tests.conftest import CONFIG
 from tests.unit.identify.synth import synthetic_log
@@ -64,6 +65,11 @@ def test_unexcited_yaw_names_its_parameters():
     for j in (0, 2, 4, 9, 13, 15):       # the other axes still come out
         assert r.fit.identifiable[j]
         assert r.fit.xi[j] == pytest.approx(TRUTH[j], rel=5e-3)
+    table = format_table(fit_report(r, None, {}))
+    assert ("not identifiable from this log (prior kept): xi2, xi4, xi6, xi7, xi8, xi9, xi11, xi12, xi13, xi15, "
+            "xi17, xi18, xi19") in table
+    xi19 = next(line for line in table.splitlines() if line.startswith("xi19 "))
+    assert "kept prior: not excited in this log: yaw rate RMS 0 rad/s (needs >= 0.05)" in xi19
 
 
 def test_offsets_make_more_parameters_identifiable_but_never_xi8():
@@ -101,3 +107,24 @@ def test_cli_writes_a_loadable_config_report_and_figure(tmp_path, capsys):
     assert report["not_identifiable"] == ["xi6", "xi7", "xi8", "xi12", "xi15", "xi17", "xi18"]
     assert all(a["validation_accel_r2"] > 0.99 for a in report["axes"])
     assert out.with_suffix(".fit.png").stat().st_size > 10_000
+
+
+def test_cli_offsets_are_written_with_the_xi_they_belong_to(tmp_path, capsys):
+    ab = (0.3, -0.2)
+    log = synthetic_log(TRUTH, offset_ab=ab, duration_s=20.0)
+    csv = tmp_path / "flight.csv"
+    header = "t,eta_x,eta_y,eta_z,eta_psi,nu_ul,nu_um,nu_un,nu_w,mu_mu_x,mu_mu_y,mu_mu_z,mu_mu_yaw"
+    seg = log.segments[0]
+    np.savetxt(csv, np.column_stack([seg.t, seg.eta, seg.nu, seg.mu_values]), delimiter=",", header=header,
+               comments="", fmt="%.9g")
+    # a config without offset_m: it is added
+    cfg_in = tmp_path / "in.toml"
+    cfg_in.write_text((CONFIG / "m100.toml").read_text().replace(
+        "offset_m = [0.0, 0.0, 0.0]   # (a, b, c): point of interest from the centre of mass; the paper uses 0\n", ""))
+    out = tmp_path / "mine.toml"
+    assert cli_main(["identify", str(csv), "--config", str(cfg_in), "--out", str(out), "--offsets", "0.3,-0.2",
+                     "--delay", "0", "--no-figure"]) == 0
+    cfg = load_config(out)
+    assert cfg.vehicle.offset_m == (0.3, -0.2, 0.0)
+    assert "not identifiable from this log (prior kept): xi8" in capsys.readouterr().out
+    assert cli_main(["identify", str(csv), "--out", str(out), "--offsets", "0.3"]) == 2

@@ -81,7 +81,7 @@ def test_yaw_in_degrees_is_caught(good_csv):
         cells[i] = f"{float(cells[i]) * 57.3 + 30:.3f}"
         out.append(",".join(cells))
     good_csv.write_text("\n".join(out) + "\n")
-    with pytest.raises(LogError, match="yaw looks like degrees"):
+    with pytest.raises(LogError, match="faster than nu_w says: yaw looks like degrees"):
         load_flight_log(good_csv)
 
 

@@ -15,7 +15,7 @@ from offboard.config import load_config
 from offboard.controllers import ControllerKind
 from offboard.experiment.metrics import summarize
 from offboard.experiment.runner import RunSettings, run_closed_loop
-from offboard.identify import IdentifyOptions, flight_log, identify
+from offboard.identify import IdentifyOptions, flight_log, identify, validate
 from quadsim.spec import load_scenario
 from quadsim.spec.scenario import PlantOverride
 from tests.conftest import CONFIG
@@ -87,10 +87,17 @@ def test_identified_config_tracks_as_well_as_the_truth(setup):
     r = identify(_log(trace, NOISE), config.vehicle.xi)
     paper = load_scenario(CONFIG / "scenarios" / "paper.toml")
     paper = replace(paper, plant=PlantOverride(xi=tuple(float(v) for v in truth)))
-    rmse = {}
+    rmse, traces = {}, {}
     for name, xi in (("true", truth), ("identified", r.fit.xi)):
         cfg = replace(config, vehicle=config.vehicle.with_xi(xi))
-        tr = run_closed_loop(ControllerKind.ADAPTIVE_MOD, cfg, paper, RunSettings(TRACK_SECONDS))
-        rmse[name] = summarize(tr, cfg.controller.mu_max)["pos_rmse_after_10s_m"]
+        traces[name] = run_closed_loop(ControllerKind.ADAPTIVE_MOD, cfg, paper, RunSettings(TRACK_SECONDS))
+        rmse[name] = summarize(traces[name], cfg.controller.mu_max)["pos_rmse_after_10s_m"]
     print(f"paper scenario {TRACK_SECONDS:g} s, adaptive_mod, pos_rmse_after_10s_m: {rmse}")
     assert rmse["identified"] <= 1.10 * rmse["true"]
+    # validation on a different flight (the paper's path, slow and wide): the plant received
+    # mu + d (eq. 40), so that is its input here
+    tr = traces["identified"]
+    val = validate(flight_log("paper", tr.array("t"), tr.array("eta"), tr.array("nu"),
+                              tr.array("mu") + tr.array("d_true")), r)
+    print(f"validation on the paper flight: R2 {np.round(val.quality['r2'], 4)}")
+    assert min(val.quality["r2"]) > 0.95
