@@ -47,10 +47,11 @@ _handed_out: set[int] = set()
 @pytest.fixture
 def free_instance():
     """A PX4 instance number whose three UDP ports are free (distinct per call and per process)."""
-    start = 100 + (os.getpid() % 200) * 5
+    start = (os.getpid() % 180) * 5   # spread concurrent sessions; instances stay within 10..989
 
     def pick() -> int:
-        for inst in range(start, start + 1000):
+        for off in range(980):
+            inst = 10 + (start + off) % 980
             if inst in _handed_out:
                 continue
             if all(_udp_free(base + inst) for base in PORT_BASES):
