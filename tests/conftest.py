@@ -41,7 +41,7 @@ def _udp_free(port: int) -> bool:
     return True
 
 
-_handed_out: set[int] = set()
+_handed_out: set[int] = set()   # ports already given to a test in this session
 
 
 @pytest.fixture
@@ -52,10 +52,11 @@ def free_instance():
     def pick() -> int:
         for off in range(980):
             inst = 10 + (start + off) % 980
-            if inst in _handed_out:
+            ports = {base + inst for base in PORT_BASES}
+            if ports & _handed_out:      # 14540+I of one instance is 14580+(I-40) of another
                 continue
-            if all(_udp_free(base + inst) for base in PORT_BASES):
-                _handed_out.add(inst)
+            if all(_udp_free(p) for p in ports):
+                _handed_out.update(ports)
                 return inst
         raise RuntimeError("no free instance")
     return pick
