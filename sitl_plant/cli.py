@@ -8,6 +8,8 @@ import signal
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from quadsim.spec import SpecError, load_scenario, load_vehicle
 from sitl_plant.endpoint import TcpServerLink, UdpLink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
@@ -120,7 +122,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"sitl-plant: --vehicle-id {vid!r}: use letters, digits, '_', '-' or '.'", file=sys.stderr)
             return 2
         truth_pub = truth_telemetry.TruthPublisher(vid, args.zenoh_connect, args.zenoh_listen, args.zenoh_config).open()
-    loop = SimLoop(plant, vehicle, disturbance, onboard, gcs, WallClock(args.speedup), config, truth, truth_pub)
+    batch = None if (args.no_disturbance or dist.is_zero) else (lambda ts: dist.value(np.asarray(ts)))
+    loop = SimLoop(plant, vehicle, disturbance, onboard, gcs, WallClock(args.speedup), config, truth, batch,
+                   truth_sink=truth_pub)
 
     def _stop(signum, frame):
         loop.stop()

@@ -71,8 +71,10 @@ def test_command_ack_addressed_to_the_sender(px4):
         other.close()
 
 
-@pytest.mark.parametrize("px4", [("--offboard-timeout", "0.5")], indirect=True)
-def test_offboard_loss_failsafe_within_200_ms(px4):
+@pytest.mark.parametrize("px4,timeout_s", [((), 1.0), (("--offboard-timeout", "0.5"), 0.5),
+                                           (("--speedup", "4"), 0.25)],      # 1 s of sim time at 4x
+                         indirect=["px4"], ids=["default-1s", "0.5s", "speedup-4"])
+def test_offboard_loss_failsafe_within_200_ms(px4, timeout_s):
     proc, client, _ = px4
     _climb(client, 1.5)
     assert client.latest("HEARTBEAT").custom_mode == OFFBOARD
@@ -83,8 +85,8 @@ def test_offboard_loss_failsafe_within_200_ms(px4):
     assert hb is not None
     t_hb = next(t for t, m in client.since(t_last, "HEARTBEAT") if m is hb)
     delay = t_hb - t_last
-    print(f"offboard loss: timeout 0.5 s, failsafe HEARTBEAT after {delay:.3f} s")
-    assert abs(delay - 0.5) < 0.2, delay
+    print(f"offboard loss: timeout {timeout_s} s, failsafe HEARTBEAT after {delay:.3f} s")
+    assert abs(delay - timeout_s) < min(0.2, timeout_s / 4), delay
     assert hb.custom_mode == LOITER and hb.system_status == STATE_CRITICAL and hb.base_mode & 128
     assert client.wait(lambda m: m.get_type() == "STATUSTEXT" and "Failsafe" in m.text, 1, since=t_last)
     time.sleep(2.0)   # position hold: the climb stops
@@ -140,3 +142,37 @@ def test_stream_rates_within_15_percent(px4):
     time.sleep(3.0)
     n = len(client.since(t1, "LOCAL_POSITION_NED"))
     assert abs(n / 3.0 - 10.0) <= 1.5, n
+
+
+def test_timesync_and_ping_replies(px4):
+    proc, client, _ = px4
+    t0 = time.monotonic()
+    client.conn.mav.timesync_send(0, 123456789)
+    reply = client.wait(lambda m: m.get_type() == "TIMESYNC" and m.ts1 == 123456789, 2, since=t0)
+    assert reply is not None and reply.tc1 > 0          # the plant's clock in ns
+    client.conn.mav.ping_send(42, 5, 0, 0)
+    ping = client.wait(lambda m: m.get_type() == "PING" and m.seq == 5, 2, since=t0)
+    assert (ping.target_system, ping.target_component, ping.time_usec) == (1, 191, 42)
+
+
+@pytest.mark.parametrize("px4", [("--config", "config/vehicles/arducopter-like.toml")], indirect=True)
+def test_autopilot_response_dead_time_over_the_wire(px4):
+    """[autopilot_response] of the vehicle file: 0.5 s dead time, 2.5 m/s^2 accel limit, gain 1/xi10."""
+    proc, client, _ = px4
+    _climb(client, 3.0)
+    client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 0.0, 0.0, 0.0, 0.0, 0.0)
+    time.sleep(2.0)
+    t0 = time.monotonic()
+    client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 1.0, 0.0, 0.0, 0.0, 0.0)
+
+    def forward_speed(m):   # spawn yaw 0 ENU = facing east: forward is NED y
+        return m.vy
+
+    moving = client.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and forward_speed(m) > 0.05, 3, since=t0)
+    t_move = next(t for t, m in client.since(t0, "LOCAL_POSITION_NED") if m is moving) - t0
+    time.sleep(4.0)
+    speed = forward_speed(client.latest("LOCAL_POSITION_NED"))
+    print(f"response model: first motion {t_move:.3f} s after the command (dead time 0.5 s), steady {speed:.3f} m/s")
+    assert 0.45 < t_move < 0.8, t_move
+    assert speed == pytest.approx(1 / 0.935, rel=0.03)
+    assert "autopilot response model on" in proc.output()
