@@ -206,3 +206,40 @@ def test_no_vehicle_clear_message(spawn, free_instance):
     out = run.output()
     assert rc == 3
     assert f"no vehicle HEARTBEAT on udpin:0.0.0.0:{14540 + inst} within" in out and "heard: nothing" in out
+
+
+def test_restarted_plant_is_not_flown_blindly(spawn, free_instance):
+    """The plant dies and a new one comes up on the same ports before the heartbeat timeout: it is a
+    vehicle on the ground in another mode, so the controller stops (never re-arms or re-engages)."""
+    inst = free_instance()
+    gcs_port = free_port()
+    plant = spawn("sitl_plant.cli", "--instance", str(inst), "--gcs-target", f"127.0.0.1:{gcs_port}")
+    run = spawn("offboard.cli", "run", "--instance", str(inst), "--solver", "rti", "--realtime",
+                "--controller", "nominal", "--duration", "60", "--telemetry", "off")
+    assert _wait_line(run, "at the start", 60), run.output()
+    plant.popen.kill()
+    plant.popen.wait()
+    again = spawn("sitl_plant.cli", "--instance", str(inst), "--gcs-target", f"127.0.0.1:{gcs_port}")
+    rc = run.wait(timeout=15)
+    out = run.output()
+    print("restarted plant: controller exit", rc)
+    assert rc in (3, 4), out
+    if rc == 4:    # the new vehicle was heard in time: its mode is not OFFBOARD
+        assert "left OFFBOARD" in out or "disarmed" in out
+    assert out.count("] armed") == 1 and out.count("vehicle in OFFBOARD") == 1
+    # ask the new vehicle itself: still disarmed, not in OFFBOARD
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{18570 + inst}", source_system=255, source_component=190)
+    try:
+        gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        hb = None
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and hb is None:
+            m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+            if m is not None and m.get_srcComponent() == 1:
+                hb = m
+        assert hb is not None, again.output()
+        assert not hb.base_mode & 128 and (hb.custom_mode >> 16) & 0xFF != 6
+    finally:
+        gcs.close()
