@@ -65,19 +65,26 @@ def _fmt_vec(v, n=4, fmt="{:+.2f}") -> str:
     return " ".join("nan" if x is None else fmt.format(x) for x in v[:n])
 
 
+def _dist(a, b) -> float | None:
+    if not a or len(a) != len(b) or any(x is None for x in a):
+        return None
+    return math.dist(a, b)
+
+
 def build_table(views: dict[str, VehicleView], now: float, link_text: str):
     from rich.table import Table
 
     t = Table(title=f"offboard watch — {link_text}", expand=False)
     for col in ("vehicle", "alive", "ctrl", "rate Hz", "t [s]", "|e_p| m", "e_psi rad", "solve ms p50/max",
-                "d_hat obs", "d_hat adapt", "d true", "pos err vs truth m", "status", "link", "drops"):
+                "d_hat obs", "d_hat adapt", "d true", "|d_hat-d| obs/adapt", "pos err vs truth m", "status", "link",
+                "drops"):
         t.add_column(col, no_wrap=True)
     for vid in sorted(views):
         v = views[vid]
         r = v.last
         alive = ("[green]yes[/]" if v.alive else "[red]no[/]") + (" +truth" if v.truth_alive else "")
         if r is None:
-            t.add_row(vid, alive, *["-"] * 13)
+            t.add_row(vid, alive, *["-"] * 14)
             continue
         e_p, e_psi = tracking_errors(r)
         solve = sorted(v.solve_ms)
@@ -90,11 +97,15 @@ def build_table(views: dict[str, VehicleView], now: float, link_text: str):
             pos_err = f"{math.dist(truth_eta[:3], [x or 0.0 for x in eta[:3]]):.3f}"
         else:
             pos_err = "-"
+        d_err = "-"
+        if d_true and all(x is not None for x in d_true):
+            errs = [_dist(r[k]["d_hat"], d_true) for k in ("estimate/observer", "estimate/adaptive")]
+            d_err = "/".join("-" if e is None else f"{e:.3f}" for e in errs)
         pub = r["status"].get("publisher", {})
         drops = pub.get("dropped_queue_full", 0) + pub.get("publish_failed", 0)
         t.add_row(vid, alive, r["status"].get("controller", "?"), f"{v.rate_hz(now):.1f}", f"{r['t_s'] or 0:.1f}",
                   f"{e_p:.3f}", f"{e_psi:+.3f}", solve_txt, _fmt_vec(r["estimate/observer"]["d_hat"]),
-                  _fmt_vec(r["estimate/adaptive"]["d_hat"]), _fmt_vec(d_true), pos_err,
+                  _fmt_vec(r["estimate/adaptive"]["d_hat"]), _fmt_vec(d_true), d_err, pos_err,
                   f"{r['status'].get('status', '')}/{r['status'].get('fallback', '')}",
                   r["status"].get("link", "") or "-", str(drops))
     return t

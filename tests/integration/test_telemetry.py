@@ -158,7 +158,10 @@ def test_record_then_plot_rebuilds_traces(spawn, tmp_path):
     rec.stop(signal.SIGINT)
     assert rec.popen.returncode == 0, rec.output()
     with out.open("rb") as fh:
-        summary = make_reader(fh).get_summary()
+        reader = make_reader(fh, validate_crcs=True)
+        summary = reader.get_summary()
+        n = sum(1 for _ in reader.iter_messages())            # every chunk readable, CRCs valid
+    assert n == summary.statistics.message_count > 0
     topics = {ch.topic for ch in summary.channels.values()}
     assert {f"offboard/rec1/{t}" for t in schema.CONTROLLER_TOPICS} <= topics
     assert all(summary.schemas[ch.schema_id].encoding == "jsonschema" for ch in summary.channels.values()

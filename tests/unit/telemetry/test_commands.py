@@ -42,4 +42,5 @@ def test_watch_table_shows_every_vehicle_with_truth_and_drops():
     console.print(build_table(views, time.time(), "test"))
     text = console.export_text()
     assert "v1" in text and "v2" in text and "+0.50" in text     # truth column for v1 only
+    assert "0.493/0.510" in text      # |d_hat - d|: observer (.01,.02,.03,.04), adaptive (0,0,.1,0) vs d (.5,0,0,0)
     assert views["v1"].steps == 3 and views["v1"].rate_hz(time.time()) > 0
