@@ -99,20 +99,17 @@ class ZeroPhaseFilter:
     # -- applying it: x has shape (n,) or (n, k); the output keeps the input's length, with
     #    NaN where the kernel reaches past the record (use `valid` to cut) ------------------
     def _apply_lagged(self, x: np.ndarray, taps: np.ndarray, l0: int) -> np.ndarray:
+        """y_k = sum_i taps[i] x_(k - l0 - i); NaN where a tap falls outside the record."""
         x = np.asarray(x, float)
-        out = np.full(x.shape, np.nan)
+        out = np.zeros(x.shape)
         n = x.shape[0]
         for i, w in enumerate(taps):
-            lag = l0 + i   # y_k += w x_(k - lag)
+            lag = l0 + i
             lo, hi = max(0, lag), min(n, n + lag)
-            if hi <= lo:
-                continue
-            if i == 0:
-                out[:] = 0.0
-            out[lo:hi] += w * x[lo - lag:hi - lag]
-        first, last = max(0, l0 + len(taps) - 1), min(n, n + l0)
-        out[:first] = np.nan
-        out[last:] = np.nan
+            if hi > lo:
+                out[lo:hi] += w * x[lo - lag:hi - lag]
+        out[:min(n, max(0, l0 + len(taps) - 1))] = np.nan
+        out[max(0, min(n, n + l0)):] = np.nan
         return out
 
     def smooth(self, x: np.ndarray) -> np.ndarray:
