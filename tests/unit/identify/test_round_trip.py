@@ -33,6 +33,8 @@ def setup(tmp_path_factory):
     scen.write_text((CONFIG / "scenarios" / "identify.toml").read_text()
                     + f"\n[plant]\nxi_scale_seed = {SEED}\n")
     config = load_config(CONFIG / "m100.toml")
+    # the real-time-iteration backend: the same closed loop as IPOPT at a fraction of the cost
+    config = replace(config, controller=replace(config.controller, solver="rti"))
     scenario = load_scenario(scen)
     truth = np.array(scenario.plant.apply(config.vehicle.xi))
     trace = run_closed_loop(ControllerKind.NOMINAL, config, scenario, RunSettings(ID_SECONDS))
