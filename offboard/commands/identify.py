@@ -31,7 +31,10 @@ def _pair(text: str, name: str) -> tuple[float, float]:
 def register(sub) -> None:
     p = sub.add_parser("identify", help="identify xi (eq. 4-6) from a flight log", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("log", type=Path, help="flight CSV (`offboard run --report` / `offboard experiment --out`)")
+    p.add_argument("log", type=Path, help="flight CSV (`offboard run --report` / `offboard experiment --out`) "
+                                          "or an `offboard record` .mcap")
+    p.add_argument("--trace", default=None, metavar="NAME",
+                   help="MCAP with several flights: which one ('<vehicle> <controller>')")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
                    help="vehicle file: prior xi, offsets; copied to --out with xi replaced (%(default)s)")
     p.add_argument("--out", type=Path, default=Path("identified.toml"), help="config to write (%(default)s)")
@@ -59,12 +62,12 @@ def main(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     offset_ab = _pair(args.offsets, "offsets") if args.offsets else tuple(config.vehicle.offset_m[:2])
     window = _pair(args.window, "window") if args.window else None
-    log = load_flight_log(args.log, window)
+    log = load_flight_log(args.log, window, args.trace)
     if args.cutoff >= 0.5 / log.dt_s:
         raise SpecError(f"--cutoff: {args.cutoff:g} Hz is above the log's Nyquist frequency {0.5 / log.dt_s:g} Hz")
     options = IdentifyOptions(cutoff_hz=args.cutoff, delay_s=args.delay, fit=FitOptions(ridge=args.ridge))
     ident = identify(log, config.vehicle.xi, offset_ab, options)
-    validation = validate(load_flight_log(args.validate), ident, options) if args.validate else None
+    validation = validate(load_flight_log(args.validate, trace=args.trace), ident, options) if args.validate else None
     meta = {"command": "offboard identify", "config_in": str(args.config), "ridge": args.ridge}
     offset_m = None
     if args.offsets and tuple(offset_ab) != tuple(config.vehicle.offset_m[:2]):

@@ -1,6 +1,8 @@
 """Reading a recorded flight for identification: the Trace CSV of `offboard experiment` /
 `offboard run --report` (offboard/experiment/trace.py), validated before any math.
 
+An `offboard record` MCAP file (telemetry) is read through offboard.telemetry.recording.
+
 What identification takes from a log: t [s], eta [m, m, m, rad] ENU, nu measured
 [m/s, m/s, m/s, rad/s] body FLU, and mu, the command actually sent [m/s, m/s, m/s, rad/s]
 (mu_mu_* columns). The disturbance columns are ignored: an identification flight is
@@ -218,11 +220,47 @@ def _resample(seg: Segment, dt: float) -> Segment:
     return Segment(t, eta, lin(seg.nu), seg.mu_edges_s, seg.mu_values)
 
 
-def load_flight_log(path: str | Path, window_s: tuple[float, float] | None = None) -> FlightLog:
-    """Read and validate a Trace CSV; `window_s` keeps t0 <= t <= t1 only."""
-    data = read_csv(path)
-    _nan_rows(path, data)
-    sent, notes = _send_times(Path(path), data)
+def read_mcap(path: str | Path, trace: str | None = None) -> tuple[dict[str, np.ndarray], tuple[str, ...]]:
+    """The tracked steps of one (vehicle, controller) of an `offboard record` MCAP file, as the
+    REQUIRED columns. Several in the file: `trace` names one ('<vehicle> <controller>')."""
+    path = Path(path)
+    if not path.is_file():
+        raise LogError(f"{path}: file not found")
+    try:
+        from offboard.telemetry.recording import traces_from_recording
+        traces = traces_from_recording(path)
+    except ImportError as exc:
+        raise LogError(f"{path}: reading MCAP recordings needs the telemetry extras ({exc})") from None
+    except Exception as exc:   # a truncated or foreign file: say so, not a traceback
+        raise LogError(f"{path}: not a readable MCAP recording: {exc}") from None
+    if not traces:
+        raise LogError(f"{path}: no complete controller steps in this recording")
+    if trace is None and len(traces) > 1:
+        raise LogError(f"{path}: {len(traces)} flights recorded ({', '.join(sorted(traces))}); pick one with --trace")
+    name = trace if trace is not None else next(iter(traces))
+    if name not in traces:
+        raise LogError(f"{path}: no flight {name!r} (recorded: {', '.join(sorted(traces))})")
+    tr = traces[name]
+    data = {"t": tr.array("t")}
+    for cols, key in ((ETA_COLUMNS, "eta"), (NU_COLUMNS, "nu"), (MU_COLUMNS, "mu")):
+        arr = tr.array(key)
+        for i, c in enumerate(cols):
+            data[c] = arr[:, i]
+    return data, (f"MCAP recording, flight {name!r}: each command taken as acting from its step's time",)
+
+
+def load_flight_log(path: str | Path, window_s: tuple[float, float] | None = None,
+                    trace: str | None = None) -> FlightLog:
+    """Read and validate a Trace CSV (or an `offboard record` .mcap); `window_s` keeps
+    t0 <= t <= t1 only."""
+    if Path(path).suffix.lower() == ".mcap":
+        data, mcap_notes = read_mcap(path, trace)
+        _nan_rows(path, data)
+        sent, notes = data["t"].copy(), mcap_notes
+    else:
+        data = read_csv(path)
+        _nan_rows(path, data)
+        sent, notes = _send_times(Path(path), data)
     t = data["t"]
     eta = np.stack([data[c] for c in ETA_COLUMNS], axis=1)
     nu = np.stack([data[c] for c in NU_COLUMNS], axis=1)

@@ -128,3 +128,26 @@ def test_cli_offsets_are_written_with_the_xi_they_belong_to(tmp_path, capsys):
     assert cfg.vehicle.offset_m == (0.3, -0.2, 0.0)
     assert "not identifiable from this log (prior kept): xi8" in capsys.readouterr().out
     assert cli_main(["identify", str(csv), "--out", str(out), "--offsets", "0.3"]) == 2
+
+
+def test_an_offboard_record_mcap_is_read_like_the_csv(tmp_path):
+    from offboard.telemetry import schema
+    from offboard.telemetry.listener import Event
+    from offboard.telemetry.recording import McapRecorder
+    from tests.unit.telemetry.test_schema import sample
+
+    log = synthetic_log(TRUTH, duration_s=20.0)
+    seg = log.segments[0]
+    path = tmp_path / "r.mcap"
+    with McapRecorder(path) as rec:
+        for k in range(len(seg.t)):
+            s = sample(vehicle_id="v1", seq=k, t_s=float(seg.t[k]), controller="nominal",
+                       eta=tuple(seg.eta[k]), nu=tuple(seg.nu[k]), mu=tuple(seg.mu_values[k]))
+            for topic, payload in schema.encode_step(s, 100.0 + seg.t[k]).items():
+                rec.write(Event("data", schema.key("offboard", "v1", topic), "offboard", "v1", topic, payload,
+                                100.0 + seg.t[k], raw=schema.dumps(payload)))
+    out = tmp_path / "mine.toml"
+    assert cli_main(["identify", str(path), "--out", str(out), "--delay", "0", "--no-figure"]) == 0
+    ok = [j for j in range(19) if j not in ZERO_OFFSET_UNIDENTIFIABLE]
+    np.testing.assert_allclose(np.array(load_config(out).vehicle.xi)[ok], TRUTH[ok], rtol=1e-2)
+    assert cli_main(["identify", str(path), "--out", str(out), "--trace", "v2 mod"]) == 2
