@@ -120,8 +120,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def _stop(signum, frame):
         loop.stop()
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     ports = ", ".join(f"{link.name} {link.bind_addr[1]}" for link in onboard + gcs)
     print(f"sitl-plant: {persona.value} persona, instance {i}, speedup {args.speedup:g}, "
           f"xi from {vehicle_spec.source} + scenario {scenario.name}"
@@ -129,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         loop.run(until_s=args.duration)
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         loop.print_summary()
         for link in onboard + gcs:
             link.close()

@@ -570,8 +570,8 @@ class SimLoop:
                 "ignored": dict(self.ignored), "sent": {link.name: link.sent for link in self.links},
                 "state_finite": self.plant.is_finite()}
 
-    def print_summary(self, stream=sys.stderr) -> None:
-        print("sitl-plant counters: " + json.dumps(self.summary()), file=stream, flush=True)
+    def print_summary(self, stream=None) -> None:
+        print("sitl-plant counters: " + json.dumps(self.summary()), file=stream or sys.stderr, flush=True)
 
 
 def _finite(v) -> bool:
