@@ -29,7 +29,7 @@ from typing import Callable, Protocol
 from sitl_plant import frames
 from sitl_plant.endpoint import Link, Received, mavlink
 from sitl_plant.modes import (ACCEPTED, DENIED, UNSUPPORTED, CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_LAND,
-                              CMD_NAV_RTL, CMD_NAV_TAKEOFF, FLAG_CUSTOM, SEV_WARNING, Persona, Vehicle)
+                              CMD_NAV_RTL, CMD_NAV_TAKEOFF, FLAG_CUSTOM, SEV_WARNING, Vehicle)
 from sitl_plant.physics import Plant, Vec4, ZERO4
 from sitl_plant.streams import RateScheduler
 
@@ -49,6 +49,7 @@ ONBOARD_RATES_HZ = {
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, M.MAVLINK_MSG_ID_ALTITUDE: 10.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 5.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
     M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
 }
 GCS_RATES_HZ = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0, M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
@@ -528,10 +529,32 @@ class SimLoop:
             return M.MAVLink_global_position_int_message(ms, int(lat * 1e7), int(lon * 1e7),
                                                          int(round((alt0 - d) * 1000)), int(round(-d * 1000)),
                                                          vn, ve, vd, hdg)
+        if msg_id == M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED:
+            return self._position_target(ms)
         if msg_id == M.MAVLINK_MSG_ID_ALTITUDE:
             alt0 = self.cfg.home[2]
             return M.MAVLink_altitude_message(us, alt0 - d, alt0 - d, -d, -d, math.nan, -d)
         return None
+
+    def _position_target(self, ms: int):
+        """The setpoint being followed, in LOCAL_NED (only while a companion's setpoint is in use)."""
+        sp = self.vehicle.setpoint
+        if sp is None or not self.vehicle.from_companion:
+            return None
+        yaw_ned = frames.yaw_enu_to_ned(self.plant.eta[3])
+        pos = vel = (0.0, 0.0, 0.0)
+        mask = 0x1C0          # accelerations ignored
+        if sp.kind == "position":
+            pos, mask = sp.xyz_ned, mask | 0x38
+        else:
+            vx, vy, vz = sp.xyz_ned
+            if sp.frame == 8:
+                vx, vy = frames.body_ned_to_local_ned(vx, vy, yaw_ned)
+            vel, mask = (vx, vy, vz), mask | 0x7
+        yaw, yaw_rate = (sp.yaw_ned, 0.0) if sp.yaw_mode == "angle" else (0.0, sp.yaw_ned)
+        mask |= 2048 if sp.yaw_mode == "angle" else 1024    # ignore the yaw field not in use
+        return M.MAVLink_position_target_local_ned_message(ms, M.MAV_FRAME_LOCAL_NED, mask, *pos, *vel,
+                                                           0.0, 0.0, 0.0, yaw, yaw_rate)
 
     def send_stream(self, link: Link, msg_id: int, now: float) -> None:
         if msg_id == TRUTH_ID:

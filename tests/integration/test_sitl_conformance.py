@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from tests.integration.mavclient import (FRAME_BODY_NED, FRAME_LOCAL_NED, MASK_VEL_YAWRATE, Client, free_port,
+from tests.integration.mavclient import (FRAME_BODY_NED, MASK_VEL_YAWRATE, Client,
                                          px4_mode, start_plant)
 
 pytestmark = pytest.mark.integration

@@ -39,3 +39,12 @@ def test_runs_for_a_duration_and_prints_counters(capsys):
                      "--speedup", "10", "--duration", "2"]) == 0
     err = capsys.readouterr().err
     assert '"state_finite": true' in err and '"sim_time_s": 2.0' in err
+
+
+def test_sitl_plant_never_imports_offboard():
+    import subprocess
+    import sys
+    code = ("import sys, sitl_plant.cli, sitl_plant.loop; "
+            "bad = [m for m in sys.modules if m == 'offboard' or m.startswith('offboard.')]; "
+            "sys.exit(1 if bad else 0)")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0   # the contract is the wire

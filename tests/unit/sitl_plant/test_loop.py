@@ -173,3 +173,11 @@ def test_sensor_noise_seeded_and_global_position_from_home():
     xs = [m.x for m in noisy_a]
     assert xs == [m.x for m in noisy_b] and xs != [m.x for m in noisy_c]   # reproducible per seed
     assert 0 < max(abs(x - 4.0) for x in xs) < 0.5
+
+
+def test_position_target_reports_the_followed_setpoint_in_local_ned():
+    loop, link, _ = _loop()
+    assert loop.build(85, 0.0) is None                  # nothing followed yet
+    _climb(loop, link, 1.0)
+    pt = loop.build(85, loop.clock.now())
+    assert pt.coordinate_frame == 1 and pt.type_mask == 1479 and pt.vz == pytest.approx(-1.0)
