@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from quadsim.autopilot import VelocityLoop
 from quadsim.spec import SpecError, load_scenario, load_vehicle
 from sitl_plant.endpoint import TcpServerLink, UdpLink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
 from sitl_plant.modes import Options, Persona, Vehicle
 from sitl_plant.physics import Params, Plant
+from sitl_plant import telemetry as truth_telemetry
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = REPO / "config" / "m100.toml"
@@ -61,6 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--physics-hz", type=float, default=300.0, help="fixed integration rate (>= 200)")
     ap.add_argument("--truth-log", type=Path, default=None, help="CSV of the true state, mu and d (flushed per row)")
     ap.add_argument("--duration", type=_positive, default=None, help="stop after this much simulation time (s)")
+    truth_telemetry.add_args(ap)
     return ap
 
 
@@ -80,9 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     params = Params(tuple(xi), a, b)
     x0, y0, _, psi0 = scenario.eta0
     eta0 = (x0, y0, 0.0, psi0)    # spawn on the ground below the scenario's start
-    response = scenario.plant.response if scenario.plant.response is not None else vehicle_spec.response
-    loop_model = VelocityLoop(response) if response.active else None
-    plant = Plant(params, eta0, h=1.0 / args.physics_hz, response=loop_model)
+    plant = Plant(params, eta0, h=1.0 / args.physics_hz)
     home = vehicle_spec.home
     persona = Persona(args.autopilot)
     options = Options(persona=persona, offboard_timeout_s=args.offboard_timeout, failsafe=args.failsafe,
@@ -115,22 +115,32 @@ def main(argv: list[str] | None = None) -> int:
         for link in onboard + gcs:
             link.close()
         return 2
+    truth_pub = None
+    if truth_telemetry.wanted(args):
+        vid = args.vehicle_id or truth_telemetry.default_vehicle_id(i)
+        if not truth_telemetry.valid_vehicle_id(vid):
+            print(f"sitl-plant: --vehicle-id {vid!r}: use letters, digits, '_', '-' or '.'", file=sys.stderr)
+            return 2
+        truth_pub = truth_telemetry.TruthPublisher(vid, args.zenoh_connect, args.zenoh_listen, args.zenoh_config).open()
     batch = None if (args.no_disturbance or dist.is_zero) else (lambda ts: dist.value(np.asarray(ts)))
-    loop = SimLoop(plant, vehicle, disturbance, onboard, gcs, WallClock(args.speedup), config, truth, batch)
+    loop = SimLoop(plant, vehicle, disturbance, onboard, gcs, WallClock(args.speedup), config, truth, batch,
+                   truth_sink=truth_pub)
 
     def _stop(signum, frame):
         loop.stop()
     previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     ports = ", ".join(f"{link.name} {link.bind_addr[1]}" for link in onboard + gcs)
     print(f"sitl-plant: {persona.value} persona, instance {i}, speedup {args.speedup:g}, "
-          f"xi from {vehicle_spec.source} + scenario {scenario.name}"
-          f"{'; autopilot response model on' if loop_model else ''}; listening on {ports}", flush=True)
+          f"xi from {vehicle_spec.source} + scenario {scenario.name}; listening on {ports}", flush=True)
     try:
         loop.run(until_s=args.duration)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         loop.print_summary()
+        if truth_pub is not None:
+            truth_pub.close()
+            print("sitl-plant truth telemetry: " + json.dumps(truth_pub.summary()), file=sys.stderr, flush=True)
         for link in onboard + gcs:
             link.close()
         if truth is not None:
