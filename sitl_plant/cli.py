@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from quadsim.autopilot import VelocityLoop
 from quadsim.spec import SpecError, load_scenario, load_vehicle
 from sitl_plant.endpoint import TcpServerLink, UdpLink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
@@ -82,7 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     params = Params(tuple(xi), a, b)
     x0, y0, _, psi0 = scenario.eta0
     eta0 = (x0, y0, 0.0, psi0)    # spawn on the ground below the scenario's start
-    plant = Plant(params, eta0, h=1.0 / args.physics_hz)
+    response = scenario.plant.response if scenario.plant.response is not None else vehicle_spec.response
+    loop_model = VelocityLoop(response) if response.active else None
+    plant = Plant(params, eta0, h=1.0 / args.physics_hz, response=loop_model)
     home = vehicle_spec.home
     persona = Persona(args.autopilot)
     options = Options(persona=persona, offboard_timeout_s=args.offboard_timeout, failsafe=args.failsafe,
@@ -131,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     ports = ", ".join(f"{link.name} {link.bind_addr[1]}" for link in onboard + gcs)
     print(f"sitl-plant: {persona.value} persona, instance {i}, speedup {args.speedup:g}, "
-          f"xi from {vehicle_spec.source} + scenario {scenario.name}; listening on {ports}", flush=True)
+          f"xi from {vehicle_spec.source} + scenario {scenario.name}"
+          f"{'; autopilot response model on' if loop_model else ''}; listening on {ports}", flush=True)
     try:
         loop.run(until_s=args.duration)
     finally:

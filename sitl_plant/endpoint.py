@@ -2,7 +2,7 @@
 
 Wire facts (../shared/MAVLINK_PROFILE.md):
 - offboard/API link: bind UDP 14580+I, send to 127.0.0.1:14540+I until a peer speaks,
-  then to whoever spoke last; GCS link: bind 18570+I, send to 14550 (configurable).
+  then to whoever spoke last (garbage does not count as speaking); GCS link: bind 18570+I, send to 14550 (configurable).
 - ArduPilot persona: TCP server on 5760+10*I (SERIAL0 of ArduPilot SITL); every
   connected client gets the stream.
 Each peer address gets its own pymavlink parser (robust parsing: garbage and bad CRC come
@@ -117,8 +117,10 @@ class UdpLink(Link):
                 break
             except OSError:       # e.g. ICMP port unreachable surfaced as ECONNREFUSED
                 continue
-            self.peer = addr
-            out.extend(Received(self, addr, m) for m in self._parse(addr, data))
+            msgs = self._parse(addr, data)
+            if any(m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN_") for m in msgs):
+                self.peer = addr      # only a peer that speaks MAVLink takes the stream over
+            out.extend(Received(self, addr, m) for m in msgs)
         return out
 
     def send(self, msg, addr=None) -> None:

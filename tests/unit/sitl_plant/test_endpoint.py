@@ -30,6 +30,13 @@ def test_udp_default_target_then_whoever_spoke():
         got = link.receive([link.sock])
         assert got and got[0].msg.get_type() == "BAD_DATA"
         link.send(_hb())
+        assert _recv_udp(first)[0].get_type() == "HEARTBEAT"          # garbage does not take the stream
+        mav = make_parser(9, 191)
+        mav.send(_hb())
+        other.sendto(mav.file.data, link.sock.getsockname())
+        select.select([link.sock], [], [], 1.0)
+        assert link.receive([link.sock])[0].msg.get_type() == "HEARTBEAT"
+        link.send(_hb())
         assert _recv_udp(other)[0].get_type() == "HEARTBEAT"          # now the peer that spoke
     finally:
         link.close()
