@@ -23,7 +23,7 @@ class ControllerConfig:
     R_rate: tuple[float, ...] = (0.0,) * 4
     mu_max: tuple[float, ...] = (4.0, 4.0, 5.0, 3.0)
     nu_max: tuple[float, ...] = (5.0, 5.0, 5.0, 3.0)
-    solver: str = "ipopt"
+    solver: str = "rti-jit"   # offboard.controllers.solvers.DEFAULT_SOLVER; "ipopt" is the paper's
     K_o: tuple[float, ...] = (6.0,) * 4
     adaptive: AdaptiveGains = field(default_factory=AdaptiveGains)
 

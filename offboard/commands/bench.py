@@ -47,6 +47,10 @@ def register(sub) -> None:
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: paper)")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle/controller TOML")
     p.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
+    p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
+                   help="pace the lockstep at the control rate (30 Hz: every solver's period, then "
+                        "sleep) under SCHED_FIFO at PRIO (default 10), as a companion computer runs "
+                        "its loop; shields the timing from other processes on a shared machine")
     p.add_argument("--fleet", type=int, default=None, metavar="N",
                    help="instead: N sitl-plant + offboard run pairs over UDP (needs both commands)")
     p.set_defaults(func=main)
@@ -71,7 +75,7 @@ def _with_solver(config: OffboardConfig, name: str) -> OffboardConfig:
 
 
 def run_bench(config: OffboardConfig, scenario, solvers: list[str], controller: str,
-              steps: int | None = None) -> dict:
+              steps: int | None = None, paced: bool = False) -> dict:
     kind = ControllerKind(controller)
     duration = None if steps is None else steps * config.controller.dt
     loops, build = {}, {}
@@ -82,10 +86,17 @@ def run_bench(config: OffboardConfig, scenario, solvers: list[str], controller: 
         info["startup_s"] = round(time.perf_counter() - started, 3)
         build[name] = info
     started = time.perf_counter()
+    period = config.controller.dt
+    k = 0
     while not all(loop.done for loop in loops.values()):
         for loop in loops.values():
             if not loop.done:
                 loop.step()
+        k += 1
+        if paced:   # sleep to the next period boundary, as the real loop does
+            delay = started + k * period - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
     wall_s = time.perf_counter() - started
     rows = {name: _row(loop, config, build[name]) for name, loop in loops.items()}
     base = rows[BASELINE]
@@ -95,7 +106,7 @@ def run_bench(config: OffboardConfig, scenario, solvers: list[str], controller: 
             row[f"speedup_{what}"] = {q: base[what][q] / row[what][q] for q in ("median", "p99")}
     return {"controller": controller, "scenario": scenario.name, "steps": loops[BASELINE].steps,
             "baseline": BASELINE, "wall_s": round(wall_s, 2), "machine": machine_info(),
-            "cost": config.controller.cost, "solvers": rows,
+            "cost": config.controller.cost, "paced_realtime": paced, "solvers": rows,
             "forced_failure": {name: probe_fallback(config, scenario, name) for name in solvers}}
 
 
@@ -163,10 +174,17 @@ def main(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     scenario = load_scenario(args.scenario)
     solvers = parse_solvers(args.solvers)
+    if args.realtime is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))
+        except (AttributeError, PermissionError, OSError) as exc:
+            raise SpecError(f"--realtime: cannot use SCHED_FIFO here ({exc})") from exc
     print(f"bench: {args.controller} on {scenario.name}, solvers {', '.join(solvers)} (lockstep)", flush=True)
-    results = run_bench(config, scenario, solvers, args.controller, args.steps)
+    results = run_bench(config, scenario, solvers, args.controller, args.steps, paced=args.realtime is not None)
+    results["sched"] = "SCHED_FIFO %d" % args.realtime if args.realtime is not None else "SCHED_OTHER"
     m = results["machine"]
-    print(f"{results['steps']} steps each, {m['cpus']} CPUs ({m['cpu_model']}), wall {results['wall_s']} s\n")
+    print(f"{results['steps']} steps each, {m['cpus']} CPUs ({m['cpu_model']}), {results['sched']}, "
+          f"load {m['load_avg_1m_at_start']}, wall {results['wall_s']} s\n")
     print(format_table(results))
     print("\nx med / x p99: IPOPT's whole-step time over this solver's (median, p99); "
           "ratio: pos_rmse over IPOPT's")

@@ -1,15 +1,19 @@
 """Solver backends behind `OcpSolver`; `make_solver(name, spec)` picks one.
 
-    ipopt   the paper's configuration: IPOPT on the multiple-shooting NLP, to convergence
-    rti     real-time iteration: one Gauss-Newton SQP step per period, one hpipm QP
-    rti-jit the same with the linearisation compiled to C (cached per problem hash)
+    ipopt    the paper's configuration: IPOPT on the multiple-shooting NLP, to convergence
+    rti      real-time iteration: Gauss-Newton SQP (usually one step per period), sparse LDL'
+    rti-jit  the same, its linearisation and KKT solve compiled to C once and cached per
+             problem hash (the default: fastest; the first start compiles for ~20-40 s)
 """
 
 from __future__ import annotations
 
+import warnings
+
 from offboard.controllers.ocp import OcpSpec
 
 SOLVERS = ("ipopt", "rti", "rti-jit")
+DEFAULT_SOLVER = "rti-jit"
 
 
 def make_solver(name: str, spec: OcpSpec):
@@ -17,8 +21,15 @@ def make_solver(name: str, spec: OcpSpec):
         from offboard.controllers.solvers.ipopt import IpoptSolver
         return IpoptSolver(spec)
     if name in ("rti", "rti-jit"):
+        from offboard.controllers.solvers.codegen import CodegenError
         from offboard.controllers.solvers.rti import RtiSolver
-        solver = RtiSolver(spec, jit=name == "rti-jit")
+        try:
+            solver = RtiSolver(spec, jit=name == "rti-jit")
+        except CodegenError as exc:   # no compiler: the same solver, interpreted, and say so
+            warnings.warn(f"rti-jit unavailable ({exc}); using rti", RuntimeWarning, stacklevel=2)
+            solver = RtiSolver(spec)
+            solver.build_info["jit_error"] = str(exc)
+            return solver
         solver.name = name
         return solver
     raise ValueError(f"unknown solver {name!r}; choose one of {', '.join(SOLVERS)}")

@@ -1,4 +1,4 @@
-"""Real-time iteration: one Gauss-Newton SQP step per period on the paper's OCP.
+"""Real-time iteration: Gauss-Newton SQP steps per period on the paper's OCP (usually one).
 
 The same multiple-shooting problem as `IpoptSolver` (same cost, same RK4 step, same
 yaw wrap, same bounds), linearised at the warm start (the shifted previous plan) and
@@ -52,9 +52,13 @@ GAP_TOL = 1e-3
 class RtiSolver:
     """Gauss-Newton RTI: each step's QP by sparse LDL', with a primal-dual active set when bounds bind.
 
-    max_sqp_iter: SQP steps per solve (1 is the real-time iteration; more iterate to a
-    local solution of the same NLP, which tests use to compare with IPOPT).
-    step_tol: stop early when the largest step component falls below it.
+    max_sqp_iter: SQP steps per solve at most. One is Diehl's real-time iteration; on the
+    paper's flight it tracks 1.3% (adaptive) to 2.6% (nominal) worse than IPOPT, because
+    after a fast change one Gauss-Newton step from the shifted plan is not yet converged.
+    Up to 3, stopping once the plan's inputs move by less than step_tol, stays within 0.3%
+    for all four controllers at about 1.1 steps per period on average (README, Benchmarks).
+    step_tol: stop iterating when the largest change of a planned input falls below it
+    (rad/s or m/s of command).
     max_active_set_iter: KKT solves allowed to settle the active set; beyond, the solve
     fails (ok=False) and the NMPC falls back.
     jit: compile the linearisation and the KKT solve to C (cached; see `build_info`).
@@ -62,7 +66,7 @@ class RtiSolver:
 
     name = "rti"
 
-    def __init__(self, spec: OcpSpec, max_sqp_iter: int = 1, step_tol: float = 1e-8,
+    def __init__(self, spec: OcpSpec, max_sqp_iter: int = 3, step_tol: float = 0.1,
                  max_active_set_iter: int = 25, jit: bool = False,
                  cache_dir=None):
         if max_sqp_iter < 1:
@@ -266,7 +270,7 @@ class RtiSolver:
             if not ok:
                 break
             w += dw
-            if np.max(np.abs(dw)) < self.step_tol:
+            if np.max(np.abs(dw.reshape(self._N, NU + self._nz)[:, :NU])) < self.step_tol:
                 break
         W = w.reshape(self._N, NU + self._nz)
         x = np.empty((self._N + 1, NX))

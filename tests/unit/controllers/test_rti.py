@@ -48,7 +48,7 @@ def test_iterated_rti_solves_the_same_ocp_as_ipopt(seed):
     spec = paper_spec()
     params = random_problem(spec, seed)
     ref = IpoptSolver(spec).solve(params, *cold_guess(spec, params))
-    got = RtiSolver(spec, max_sqp_iter=40).solve(params, *cold_guess(spec, params))
+    got = RtiSolver(spec, max_sqp_iter=40, step_tol=1e-10).solve(params, *cold_guess(spec, params))
     assert ref.ok and got.ok
     # IPOPT stops at tol 1e-6 and the KKT solve is regularised at 1e-9: inputs agree to ~1e-5
     np.testing.assert_allclose(got.mu[0], ref.mu[0], atol=1e-4)
@@ -68,7 +68,7 @@ def test_rate_penalty_uses_the_augmented_state_and_matches_ipopt():
     spec = paper_spec(R_rate=(0.5, 0.5, 0.5, 0.5))
     params = random_problem(spec, 3)
     ref = IpoptSolver(spec).solve(params, *cold_guess(spec, params))
-    got = RtiSolver(spec, max_sqp_iter=40).solve(params, *cold_guess(spec, params))
+    got = RtiSolver(spec, max_sqp_iter=40, step_tol=1e-10).solve(params, *cold_guess(spec, params))
     assert ref.ok and got.ok
     np.testing.assert_allclose(got.mu[0], ref.mu[0], atol=1e-4)
 
@@ -80,7 +80,7 @@ def test_rti_respects_tight_bounds_on_mu_and_nu(seed):
     # no held disturbance: with |d| up to 0.5 against |mu| <= 0.3 the problem would be infeasible
     params = dataclasses.replace(random_problem(spec, seed), d=np.zeros((spec.horizon_steps, 4)))
     params.x0[4:] = np.clip(params.x0[4:], -0.9 * nu_max, 0.9 * nu_max)
-    solver = RtiSolver(spec)
+    solver = RtiSolver(spec, max_sqp_iter=1)
     guess = cold_guess(spec, params)
     for _ in range(5):   # a few periods, warm-started like the NMPC does
         sol = solver.solve(params, *guess)
