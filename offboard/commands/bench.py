@@ -52,7 +52,13 @@ def register(sub) -> None:
                         "sleep) under SCHED_FIFO at PRIO (default 10), as a companion computer runs "
                         "its loop; shields the timing from other processes on a shared machine")
     p.add_argument("--fleet", type=int, default=None, metavar="N",
-                   help="instead: N sitl-plant + offboard run pairs over UDP (needs both commands)")
+                   help="instead: N sitl-plant + offboard run pairs over UDP at 30 Hz (offboard/commands/bench_fleet.py)")
+    p.add_argument("--fleet-duration", type=float, default=30.0, metavar="S",
+                   help="--fleet: scenario seconds each pair flies (%(default)s)")
+    p.add_argument("--fleet-solver", choices=SOLVERS, default=None,
+                   help="--fleet: solver of every offboard run (default: the config's)")
+    p.add_argument("--fleet-dir", type=Path, default=None, metavar="DIR",
+                   help="--fleet: logs and reports here (default: a new temporary directory)")
     p.set_defaults(func=main)
 
 

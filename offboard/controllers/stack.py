@@ -168,25 +168,23 @@ class ControlStack:
         offset column moved across), exact for any offset (a, b); C is affine in omega.
         """
         psi_d = np.asarray(psi_d, float)
+        v = np.asarray(eta_d_dot, float)
+        acc = np.asarray(eta_d_ddot, float)
         a, b = self._offset_ab
         c, s = np.cos(psi_d), np.sin(psi_d)
         rho1, rho2 = a * s + b * c, a * c - b * s        # eq. (3)
-
-        def j_inv(v: np.ndarray) -> np.ndarray:
-            # J = [[R(psi), o], [0, I]] with o = [-rho1, rho2, 0]: x_xy = R' (v_xy - o_xy v_psi)
-            px = v[:, 0] + rho1 * v[:, 3]
-            py = v[:, 1] - rho2 * v[:, 3]
-            return np.column_stack([c * px + s * py, -s * px + c * py, v[:, 2], v[:, 3]])
-
-        nu_d = j_inv(np.asarray(eta_d_dot, float))
-        w = nu_d[:, 3]
-        # dJ/dpsi @ nu_d, times psi_dot = omega_d
-        dJ_nu = np.column_stack([-s * nu_d[:, 0] - c * nu_d[:, 1] - rho2 * w,
-                                 c * nu_d[:, 0] - s * nu_d[:, 1] - rho1 * w,
-                                 np.zeros_like(w), np.zeros_like(w)])
-        nu_d_dot = j_inv(np.asarray(eta_d_ddot, float) - dJ_nu * np.asarray(eta_d_dot, float)[:, 3:4])
-        coriolis = nu_d @ self._C0.T + w[:, None] * (nu_d @ self._C1.T)
-        return nu_d_dot @ self._M.T + coriolis
+        w, w_dot = v[:, 3], acc[:, 3]                      # J's last row: omega = psi_dot
+        # J = [[R(psi), o], [0, I]], o = [-rho1, rho2, 0]: nu_xy = R' (eta_dot_xy - o_xy omega)
+        nu = np.empty_like(v)
+        px, py = v[:, 0] + rho1 * w, v[:, 1] - rho2 * w
+        nu[:, 0], nu[:, 1], nu[:, 2], nu[:, 3] = c * px + s * py, c * py - s * px, v[:, 2], w
+        # nu_dot = J^-1 (eta_ddot - dJ/dpsi nu psi_dot)
+        qx = acc[:, 0] + (s * nu[:, 0] + c * nu[:, 1] + rho2 * w) * w
+        qy = acc[:, 1] - (c * nu[:, 0] - s * nu[:, 1] - rho1 * w) * w
+        nu_dot = np.empty_like(v)
+        px, py = qx + rho1 * w_dot, qy - rho2 * w_dot
+        nu_dot[:, 0], nu_dot[:, 1], nu_dot[:, 2], nu_dot[:, 3] = c * px + s * py, c * py - s * px, acc[:, 2], w_dot
+        return nu_dot @ self._M.T + nu @ self._C0.T + w[:, None] * (nu @ self._C1.T)
 
     def feedforward_reference(self, psi_d, eta_d_dot, eta_d_ddot) -> np.ndarray:
         """`feedforward` one node at a time with numpy solves: the independent check for tests."""

@@ -1,0 +1,205 @@
+"""`offboard bench --fleet N`: N `sitl-plant` + `offboard run` pairs on this machine, real UDP.
+
+Each pair gets its own PX4 instance number (ports 14540+I, 14580+I, 18570+I, checked free),
+flies the paper scenario at 30 Hz for --fleet-duration seconds and writes its own
+`--report` results.json; the figures per pair (deadline misses, loop p99, telemetry age
+p99) come from there. CPU time is each process's utime + stime from /proc; peak memory is
+its VmHWM (peak resident set), sampled until it exits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+PORT_BASES = (14540, 14580, 18570)
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def _udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_instances(count: int, start: int = 400) -> list[int]:
+    found = []
+    for inst in range(start, 1000):
+        if all(_udp_free(base + inst) for base in PORT_BASES):
+            found.append(inst)
+            if len(found) == count:
+                return found
+    raise RuntimeError(f"only {len(found)} free PX4 instances for a fleet of {count}")
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class Proc:
+    kind: str              # "sitl-plant" or "offboard run"
+    instance: int
+    popen: subprocess.Popen
+    log: Path
+    cpu_s: float = 0.0
+    peak_rss_mb: float = 0.0
+    samples: list = field(default_factory=list)
+
+    def sample(self) -> None:
+        pid = self.popen.pid
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+            fields = stat[stat.rindex(")") + 2:].split()
+            self.cpu_s = (int(fields[11]) + int(fields[12])) / CLK_TCK   # utime, stime
+            for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                if line.startswith("VmHWM:"):
+                    self.peak_rss_mb = max(self.peak_rss_mb, int(line.split()[1]) / 1024.0)
+        except (OSError, ValueError, IndexError):
+            pass   # exited between samples: keep the last values
+
+
+def _exe(name: str) -> list[str]:
+    here = Path(sys.executable).parent / name
+    if here.exists():
+        return [str(here)]
+    found = shutil.which(name)
+    if found is None:
+        raise FileNotFoundError(f"{name} not found (install the package: pip install -e .)")
+    return [found]
+
+
+def run_fleet(count: int, duration_s: float, controller: str, solver: str | None, realtime: int | None,
+              workdir: Path, scenario: Path | None = None, config: Path | None = None) -> dict:
+    instances = free_instances(count)
+    procs: list[Proc] = []
+    env = dict(os.environ, MAVLINK20="1")
+    common = (["--config", str(config)] if config else []) + (["--scenario", str(scenario)] if scenario else [])
+    started = time.perf_counter()
+    try:
+        for inst in instances:
+            log = workdir / f"plant-{inst}.log"
+            cmd = _exe("sitl-plant") + ["--instance", str(inst), "--bind", "127.0.0.1",
+                                        "--gcs-target", f"127.0.0.1:{_free_port()}", "--tcp-port", "0", *common]
+            procs.append(Proc("sitl-plant", inst, subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT,
+                                                                 env=env, start_new_session=True), log))
+        for inst in instances:
+            log = workdir / f"run-{inst}.log"
+            cmd = _exe("offboard") + ["run", "--instance", str(inst), "--duration", str(duration_s),
+                                      "--controller", controller, "--telemetry", "off", "--no-figures",
+                                      "--report", str(workdir / f"report-{inst}"), *common]
+            if solver:
+                cmd += ["--solver", solver]
+            if realtime is not None:
+                cmd += ["--realtime", str(realtime)]
+            procs.append(Proc("offboard run", inst, subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT,
+                                                                   env=env, start_new_session=True), log))
+        runs = [p for p in procs if p.kind == "offboard run"]
+        deadline = time.monotonic() + duration_s + 180.0   # take-off, approach and a cold compile
+        while any(p.popen.poll() is None for p in runs) and time.monotonic() < deadline:
+            for p in procs:
+                if p.popen.poll() is None:
+                    p.sample()
+            time.sleep(0.5)
+    finally:
+        for p in procs:
+            if p.popen.poll() is None:
+                p.sample()
+                p.popen.send_signal(signal.SIGINT)
+        for p in procs:
+            try:
+                p.popen.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.popen.kill()
+                p.popen.wait()
+    wall_s = time.perf_counter() - started
+    pairs = []
+    for inst in instances:
+        run = next(p for p in procs if p.kind == "offboard run" and p.instance == inst)
+        pairs.append(_pair_row(inst, workdir / f"report-{inst}" / "results.json", run))
+    kinds = {}
+    for kind in ("offboard run", "sitl-plant"):
+        group = [p for p in procs if p.kind == kind]
+        kinds[kind] = {"count": len(group), "cpu_s": round(sum(p.cpu_s for p in group), 2),
+                       "peak_rss_mb_max": round(max(p.peak_rss_mb for p in group), 1),
+                       "peak_rss_mb_each": [round(p.peak_rss_mb, 1) for p in group]}
+    total_cpu = sum(k["cpu_s"] for k in kinds.values())
+    return {"pairs": pairs, "processes": kinds, "wall_s": round(wall_s, 1), "duration_s": duration_s,
+            "total_cpu_s": round(total_cpu, 2), "cpu_cores_busy": round(total_cpu / wall_s, 3),
+            "count": count, "controller": controller, "solver": solver or "config default",
+            "realtime": realtime, "cpus": os.cpu_count()}
+
+
+def _pair_row(inst: int, results_json: Path, run: Proc) -> dict:
+    row = {"instance": inst, "exit_code": run.popen.returncode, "log": str(run.log)}
+    try:
+        results = json.loads(results_json.read_text())
+    except (OSError, ValueError) as exc:
+        row["error"] = f"no report ({exc})"
+        return row
+    name = next(k for k in results if not k.startswith("_"))
+    r = results[name]
+    steps = r.get("track_steps") or r.get("steps") or 0
+    misses = r.get("deadline_misses")
+    row.update({"track_steps": steps, "deadline_misses": misses,
+                "deadline_miss_pct": (100.0 * misses / steps) if steps and misses is not None else None,
+                "loop_p99_ms": (r.get("loop_ms") or {}).get("p99"),
+                "telemetry_age_p99_ms": (r.get("telemetry_age_ms") or {}).get("p99"),
+                "solve_median_ms": (r.get("solve_ms") or {}).get("median"),
+                "pos_rmse_m": r.get("pos_rmse_m"), "stop_reason": r.get("stop_reason")})
+    return row
+
+
+def format_fleet(res: dict) -> str:
+    lines = [f"{'inst':>5} {'steps':>6} {'misses':>7} {'miss %':>7} {'loop p99 ms':>12} {'tel age p99 ms':>15} "
+             f"{'solve med':>9} {'rmse m':>7}  stop"]
+    for r in res["pairs"]:
+        if "error" in r:
+            lines.append(f"{r['instance']:>5}  {r['error']} (exit {r['exit_code']}, log {r['log']})")
+            continue
+
+        def f(v, fmt):
+            return format(v, fmt) if isinstance(v, (int, float)) else "-"
+        lines.append(f"{r['instance']:>5} {f(r['track_steps'], '>6d')} {f(r['deadline_misses'], '>7d')} "
+                     f"{f(r['deadline_miss_pct'], '>7.2f')} {f(r['loop_p99_ms'], '>12.2f')} "
+                     f"{f(r['telemetry_age_p99_ms'], '>15.1f')} {f(r['solve_median_ms'], '>9.3f')} "
+                     f"{f(r['pos_rmse_m'], '>7.3f')}  {r.get('stop_reason')}")
+    for kind, k in res["processes"].items():
+        lines.append(f"{kind}: {k['count']} processes, CPU {k['cpu_s']:.1f} s, peak RSS max {k['peak_rss_mb_max']:.1f} MB")
+    lines.append(f"total CPU {res['total_cpu_s']:.1f} s over {res['wall_s']:.1f} s wall = "
+                 f"{res['cpu_cores_busy']:.2f} of {res['cpus']} cores")
+    return "\n".join(lines)
+
+
+def run_fleet_command(args: argparse.Namespace) -> int:
+    from quadsim.spec import SpecError
+    if args.fleet < 1:
+        raise SpecError("--fleet: must be >= 1")
+    workdir = Path(args.fleet_dir) if args.fleet_dir else Path(tempfile.mkdtemp(prefix="offboard-fleet-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    solver = getattr(args, "fleet_solver", None)
+    print(f"fleet: {args.fleet} x (sitl-plant + offboard run), {args.fleet_duration:.0f} s each, "
+          f"controller {args.controller}, solver {solver or 'config default'}, logs in {workdir}", flush=True)
+    res = run_fleet(args.fleet, args.fleet_duration, args.controller, solver, args.realtime, workdir,
+                    scenario=args.scenario, config=args.config)
+    print(format_fleet(res))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(res, indent=2))
+        print(f"json: {args.json}")
+    return 0 if all("error" not in r for r in res["pairs"]) else 1
