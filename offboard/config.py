@@ -24,7 +24,7 @@ class ControllerConfig:
     R_rate: tuple[float, ...] = (0.0,) * 4
     mu_max: tuple[float, ...] = (4.0, 4.0, 5.0, 3.0)
     nu_max: tuple[float, ...] = (5.0, 5.0, 5.0, 3.0)
-    solver: str = "ipopt"
+    solver: str = "rti-jit"   # offboard.controllers.solvers.DEFAULT_SOLVER; "ipopt" is the paper's
     K_o: tuple[float, ...] = (6.0,) * 4
     # the observer's bandwidth is capped at observer_delay_margin / dead time per axis
     observer_delay_margin: float = 1.0
