@@ -23,6 +23,7 @@ from offboard.commands.solver_option import add_solver_argument, apply_solver
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
 from offboard.controllers.approach import ApproachLaw
+from offboard.controllers.delay import belief_of
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
 from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
 from offboard.loop import FlightLoop, LoopSettings, StopReason
@@ -148,7 +149,8 @@ def main(args: argparse.Namespace) -> int:
             print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
             return EXIT_NO_VEHICLE
         ctrl = config.controller
-        approach = ApproachLaw(config.vehicle.xi, config.vehicle.offset_m[:2], ctrl.K_o, ctrl.dt, ctrl.mu_max)
+        approach = ApproachLaw(config.vehicle.xi, config.vehicle.offset_m[:2], ctrl.K_o, ctrl.dt, ctrl.mu_max,
+                               belief=belief_of(config.vehicle, ctrl), delay_margin=ctrl.observer_delay_margin)
         loop = FlightLoop(clock, session, stack, sink, settings, ctrl.mu_max, approach, log=log)
         if args.realtime is not None:
             _realtime(args.realtime, log)

@@ -11,17 +11,29 @@ from __future__ import annotations
 
 import numpy as np
 
+from offboard.controllers.delay import DelayCompensator, observer_gain
 from offboard.estimators import MomentumObserver
 from offboard.frames import vel_world_enu_to_body_flu_m_s, wrap_pi
 from offboard.model.forms import coriolis_C
+from quadsim.autopilot import ResponseSpec
 
 
 class ApproachLaw:
     def __init__(self, xi, offset_ab, K_o, dt: float, mu_max, kp_1_s: float = 0.8,
-                 speed_max_m_s: float = 1.0, yaw_rate_max_rad_s: float = 0.8):
+                 speed_max_m_s: float = 1.0, yaw_rate_max_rad_s: float = 0.8,
+                 belief: ResponseSpec | None = None, delay_margin: float = 1.0):
         self.xi = np.asarray(xi, float)
         self.offset_ab = tuple(offset_ab)
-        self.observer = MomentumObserver(xi, offset_ab, K_o, dt)
+        belief = belief if belief is not None else ResponseSpec()
+        # behind an autopilot with dead time: the observer balances the command that acted,
+        # its bandwidth and the P gain stay below what the dead time allows
+        self.delay = DelayCompensator(xi, offset_ab, belief, dt)
+        self.dt = dt
+        self._t = 0.0
+        if self.delay.active:   # no prediction here, unlike the NMPC: keep both loops slower
+            kp_1_s = min(kp_1_s, 0.25 * delay_margin / max(self.delay.horizon_shift_s, dt))
+            delay_margin *= 0.5
+        self.observer = MomentumObserver(xi, offset_ab, observer_gain(K_o, belief, delay_margin), dt)
         self.mu_max = np.asarray(mu_max, float)
         self.kp = kp_1_s
         self.speed_max = speed_max_m_s
@@ -29,6 +41,8 @@ class ApproachLaw:
 
     def reset(self) -> None:
         self.observer.reset()
+        self.delay.reset()
+        self._t = 0.0
 
     def desired_nu(self, eta, target) -> np.ndarray:
         """Bounded P law: world position error -> body FLU velocity, heading error -> yaw rate."""
@@ -43,6 +57,10 @@ class ApproachLaw:
     def step(self, eta, nu, target, mu_applied, estimate: bool = True) -> np.ndarray:
         """-> command mu (FLU, clamped). `mu_applied`: what was sent last period.
         estimate=False (on the ground) resets the observer: ground contact is not a disturbance."""
+        if self.delay.active:
+            self.delay.record_sent(self._t - self.dt, mu_applied)
+            mu_applied = self.delay.applied(self._t)
+        self._t += self.dt
         if estimate:
             d_hat = self.observer.step(nu, mu_applied)
         else:

@@ -76,6 +76,19 @@ class DelayCompensator:
         return x
 
 
+def observer_gain(K_o, belief: ResponseSpec, delay_margin: float) -> np.ndarray:
+    """K_o capped per axis at delay_margin / (dead time + lag): a first-order loop around a
+    dead time keeps its phase margin only for a crossover below about 1/tau."""
+    K_o = np.asarray(K_o, float)
+    dead = np.asarray(belief.dead_time_s) + np.asarray(belief.lag_s)
+    return np.where(dead > 0, np.minimum(K_o, delay_margin / np.maximum(dead, 1e-9)), K_o)
+
+
+def belief_of(vehicle, config) -> ResponseSpec:
+    """What the controller believes of the autopilot: [controller.prediction], else the vehicle's."""
+    return config.prediction if config.prediction is not None else vehicle.response
+
+
 def command_rate_limit(vehicle_xi, response: ResponseSpec, explicit) -> np.ndarray:
     """|d mu/dt| bound per axis: explicit if given, else what the autopilot's acceleration
     limit can follow (velocity ~ mu / C_ii at steady state, so mu_rate = a_max * C_ii)."""

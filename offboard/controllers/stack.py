@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 
 from offboard.config import ControllerConfig
-from offboard.controllers.delay import DelayCompensator, command_rate_limit
+from offboard.controllers.delay import DelayCompensator, belief_of, command_rate_limit, observer_gain
 from offboard.controllers.nmpc import Fallback, Nmpc
 from offboard.controllers.ocp import OcpParams, OcpSpec
 from offboard.controllers.solvers import make_solver
@@ -91,11 +91,9 @@ class ControlStack:
                        Q=config.Q, R=config.R, R_rate=config.R_rate,
                        mu_max=config.mu_max, nu_max=config.nu_max)
         self.nmpc = Nmpc(spec, solver if solver is not None else make_solver(config.solver, spec))
-        belief = config.prediction if config.prediction is not None else vehicle.response
+        belief = belief_of(vehicle, config)
         self.delay = DelayCompensator(vehicle.xi, offset_ab, belief, self.dt)
-        K_o = np.asarray(config.K_o, float)
-        dead = np.asarray(belief.dead_time_s) + np.asarray(belief.lag_s)
-        K_o = np.where(dead > 0, np.minimum(K_o, config.observer_delay_margin / np.maximum(dead, 1e-9)), K_o)
+        K_o = observer_gain(config.K_o, belief, config.observer_delay_margin)
         self.observer = MomentumObserver(vehicle.xi, offset_ab, K_o, self.dt) if kind.uses_observer else None
         self.adaptive = AdaptiveLaw(vehicle.xi, offset_ab, config.adaptive, self.dt) if kind.uses_adaptive else None
         if kind is ControllerKind.ORACLE and oracle_disturbance is None:
