@@ -30,12 +30,12 @@ def test_port_in_use_exit_2(capsys):
         busy.close()
 
 
-def test_runs_for_a_duration_and_prints_counters(capsys):
+def test_runs_for_a_duration_and_prints_counters(capsys, free_instance):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         gcs = s.getsockname()[1]
-    # a high instance number keeps clear of the usual ports; speedup makes 2 s of sim short
-    assert cli.main(["--instance", "2900", "--bind", "127.0.0.1", "--gcs-target", f"127.0.0.1:{gcs}",
+    # speedup makes 2 s of sim short
+    assert cli.main(["--instance", str(free_instance()), "--bind", "127.0.0.1", "--gcs-target", f"127.0.0.1:{gcs}",
                      "--speedup", "10", "--duration", "2"]) == 0
     err = capsys.readouterr().err
     assert '"state_finite": true' in err and '"sim_time_s": 2.0' in err
