@@ -38,6 +38,7 @@ def test_same_trajectory_over_10_s(offset_ab, scale_seed):
             x_ours = rk4_step(ours, x_ours, tuple(mu), t0 + i * h, h, d_tuple)
         worst = max(worst, float(np.max(np.abs(np.array(x_ours) - x_ref))))
     # Same equations, same steps: only floating-point round-off may differ (1e-6 is the bound).
+    print(f"max |sitl - offboard| over 10 s: {worst:.2e}")
     assert worst < 1e-6, worst
     assert np.max(np.abs(x_ref[4:])) > 0.5   # the trajectory actually moved
 
@@ -85,5 +86,6 @@ def test_same_trajectory_through_the_autopilot_response_model(vehicle):
             t = t0 + i * h
             ours.step(mu, t, d_tuple, t=t)
         worst = max(worst, float(np.max(np.abs(np.array(ours.state) - x_ref))))
+    print(f"max |sitl - offboard| over 10 s: {worst:.2e}")
     assert worst < 1e-6, worst
     assert np.max(np.abs(x_ref[4:])) > 0.5
