@@ -13,6 +13,7 @@ from offboard.experiment.trace import Trace
 from offboard.frames import wrap_pi
 
 SETTLE_S = 10.0
+LIMIT_CYCLE_MIN_HZ = 0.2
 FINAL_WINDOW_S = 5.0
 
 
@@ -43,16 +44,20 @@ def chatter(mu: np.ndarray, mu_max, dt: float) -> dict:
         if sig.size < 16 or np.allclose(sig, 0):
             freqs.append(None)
             continue
-        spec = np.abs(np.fft.rfft(sig * np.hanning(sig.size)))
+        window = np.hanning(sig.size)
+        spec = np.abs(np.fft.rfft(sig * window))
         f = np.fft.rfftfreq(sig.size, dt)
-        band = f > 0.1   # below 0.1 Hz is the reference itself (Table 2 is 0.02-0.04 Hz)
+        # below 0.2 Hz is the mission itself: the Table 2 reference (0.02-0.04 Hz) and the
+        # disturbance pattern (eq. 41 steps every 5 s); measured limit cycles sit at 0.3-0.45 Hz
+        band = f > LIMIT_CYCLE_MIN_HZ
         if not band.any():
             freqs.append(None)
             continue
         peak = np.argmax(spec[band])
-        # a limit cycle: a narrow peak that dominates the band's energy
+        amplitude = 2 * spec[band][peak] / window.sum()
+        # a limit cycle: a narrow peak that dominates the band and swings a good part of the range
         ratio = spec[band][peak] / (np.sqrt(np.mean(spec[band] ** 2)) + 1e-12)
-        freqs.append(float(f[band][peak]) if ratio > 6.0 and rms_dmu[axis] > 0.05 else None)
+        freqs.append(float(f[band][peak]) if ratio > 6.0 and amplitude > 0.1 * mu_max[axis] else None)
     return {"at_bound_fraction": [float(v) for v in at_bound],
             "rms_step_change": [float(v) for v in rms_dmu],
             "limit_cycle_hz": freqs}
