@@ -51,6 +51,9 @@ def register(sub) -> None:
                    help="pace the lockstep at the control rate (30 Hz: every solver's period, then "
                         "sleep) under SCHED_FIFO at PRIO (default 10), as a companion computer runs "
                         "its loop; shields the timing from other processes on a shared machine")
+    p.add_argument("--sequential", action="store_true",
+                   help="fly each solver's whole flight in turn instead of period by period (in lockstep "
+                        "IPOPT evicts the caches between two RTI periods; lockstep suits a noisy machine)")
     p.add_argument("--fleet", type=int, default=None, metavar="N",
                    help="instead: N sitl-plant + offboard run pairs over UDP at 30 Hz (offboard/commands/bench_fleet.py)")
     p.add_argument("--fleet-duration", type=float, default=30.0, metavar="S",
@@ -81,7 +84,7 @@ def _with_solver(config: OffboardConfig, name: str) -> OffboardConfig:
 
 
 def run_bench(config: OffboardConfig, scenario, solvers: list[str], controller: str,
-              steps: int | None = None, paced: bool = False) -> dict:
+              steps: int | None = None, paced: bool = False, sequential: bool = False) -> dict:
     kind = ControllerKind(controller)
     duration = None if steps is None else steps * config.controller.dt
     loops, build = {}, {}
@@ -93,16 +96,19 @@ def run_bench(config: OffboardConfig, scenario, solvers: list[str], controller: 
         build[name] = info
     started = time.perf_counter()
     period = config.controller.dt
-    k = 0
-    while not all(loop.done for loop in loops.values()):
-        for loop in loops.values():
-            if not loop.done:
-                loop.step()
-        k += 1
-        if paced:   # sleep to the next period boundary, as the real loop does
-            delay = started + k * period - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
+    # lockstep: every solver's period k, then k+1; sequential: one whole flight after another
+    groups = [list(loops.values())] if not sequential else [[loop] for loop in loops.values()]
+    for group in groups:
+        t0, k = time.perf_counter(), 0
+        while not all(loop.done for loop in group):
+            for loop in group:
+                if not loop.done:
+                    loop.step()
+            k += 1
+            if paced:   # sleep to the next period boundary, as the real loop does
+                delay = t0 + k * period - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
     wall_s = time.perf_counter() - started
     rows = {name: _row(loop, config, build[name]) for name, loop in loops.items()}
     base = rows[BASELINE]
@@ -112,7 +118,8 @@ def run_bench(config: OffboardConfig, scenario, solvers: list[str], controller: 
             row[f"speedup_{what}"] = {q: base[what][q] / row[what][q] for q in ("median", "p99")}
     return {"controller": controller, "scenario": scenario.name, "steps": loops[BASELINE].steps,
             "baseline": BASELINE, "wall_s": round(wall_s, 2), "machine": machine_info(),
-            "cost": config.controller.cost, "paced_realtime": paced, "solvers": rows,
+            "cost": config.controller.cost, "paced_realtime": paced,
+            "order": "sequential" if sequential else "lockstep", "solvers": rows,
             "forced_failure": {name: probe_fallback(config, scenario, name) for name in solvers}}
 
 
@@ -185,8 +192,10 @@ def main(args: argparse.Namespace) -> int:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))
         except (AttributeError, PermissionError, OSError) as exc:
             raise SpecError(f"--realtime: cannot use SCHED_FIFO here ({exc})") from exc
-    print(f"bench: {args.controller} on {scenario.name}, solvers {', '.join(solvers)} (lockstep)", flush=True)
-    results = run_bench(config, scenario, solvers, args.controller, args.steps, paced=args.realtime is not None)
+    print(f"bench: {args.controller} on {scenario.name}, solvers {', '.join(solvers)} "
+          f"({'sequential' if args.sequential else 'lockstep'})", flush=True)
+    results = run_bench(config, scenario, solvers, args.controller, args.steps, paced=args.realtime is not None,
+                        sequential=args.sequential)
     results["sched"] = "SCHED_FIFO %d" % args.realtime if args.realtime is not None else "SCHED_OTHER"
     m = results["machine"]
     print(f"{results['steps']} steps each, {m['cpus']} CPUs ({m['cpu_model']}), {results['sched']}, "
