@@ -39,3 +39,11 @@ def test_bench_runs_a_few_steps_and_writes_json(tmp_path, capsys):
         assert probe["nan_state"] == ["shifted", "hold"]
         assert probe["infeasible"] == ["shifted", "hold"]
         assert probe["commands_finite"]
+
+
+def test_config_rejects_an_unknown_solver(tmp_path):
+    from offboard.config import DEFAULT_CONFIG, load_config
+    bad = tmp_path / "bad.toml"
+    bad.write_text(DEFAULT_CONFIG.read_text().replace('solver = "rti-jit"', 'solver = "nope"'))
+    with pytest.raises(SpecError, match="solver"):
+        load_config(bad)

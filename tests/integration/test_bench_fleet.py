@@ -1,0 +1,28 @@
+"""`offboard bench --fleet 1`: one sitl-plant + offboard run pair over loopback UDP, briefly."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from offboard.cli import main
+
+
+@pytest.mark.integration
+def test_fleet_of_one_reports_timing_and_memory(tmp_path, capsys):
+    out = tmp_path / "fleet.json"
+    code = main(["bench", "--fleet", "1", "--fleet-duration", "3", "--fleet-dir", str(tmp_path / "fleet"),
+                 "--fleet-solver", "rti", "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert code == 0, res
+    (pair,) = res["pairs"]
+    assert pair["stop_reason"] == "completed"
+    assert pair["track_steps"] >= 80   # 3 s at 30 Hz, give or take the start
+    assert 0 <= pair["deadline_misses"] <= pair["track_steps"]
+    assert math.isfinite(pair["loop_p99_ms"]) and math.isfinite(pair["telemetry_age_p99_ms"])
+    for kind in ("offboard run", "sitl-plant"):
+        proc = res["processes"][kind]
+        assert proc["count"] == 1 and proc["cpu_s"] > 0 and proc["peak_rss_mb_max"] > 10
+    assert "peak RSS" in capsys.readouterr().out
