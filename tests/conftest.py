@@ -41,20 +41,22 @@ def _udp_free(port: int) -> bool:
     return True
 
 
-_handed_out: set[int] = set()
+_handed_out: set[int] = set()   # ports already given to a test in this session
 
 
 @pytest.fixture
 def free_instance():
     """A PX4 instance number whose three UDP ports are free (distinct per call and per process)."""
-    start = 100 + (os.getpid() % 200) * 5
+    start = (os.getpid() % 180) * 5   # spread concurrent sessions; instances stay within 10..989
 
     def pick() -> int:
-        for inst in range(start, start + 1000):
-            if inst in _handed_out:
+        for off in range(980):
+            inst = 10 + (start + off) % 980
+            ports = {base + inst for base in PORT_BASES}
+            if ports & _handed_out:      # 14540+I of one instance is 14580+(I-40) of another
                 continue
-            if all(_udp_free(base + inst) for base in PORT_BASES):
-                _handed_out.add(inst)
+            if all(_udp_free(p) for p in ports):
+                _handed_out.update(ports)
                 return inst
         raise RuntimeError("no free instance")
     return pick
