@@ -27,7 +27,7 @@ class ControllerConfig:
     solver: str = "rti-jit"   # offboard.controllers.solvers.DEFAULT_SOLVER; "ipopt" is the paper's
     K_o: tuple[float, ...] = (6.0,) * 4
     # the observer's bandwidth is capped at observer_delay_margin / dead time per axis
-    observer_delay_margin: float = 1.0
+    observer_delay_margin: float = 0.35
     adaptive: AdaptiveGains = field(default_factory=AdaptiveGains)
     # what the controller believes of the autopilot's response; None: the vehicle file's
     prediction: ResponseSpec | None = None

@@ -15,6 +15,12 @@ class AxisSignal(Protocol):
     def derivative(self, t, order: int = 0): ...
 
 
+def _derivatives(signal, t, count: int) -> list:
+    if hasattr(signal, "derivatives"):
+        return signal.derivatives(t, count)
+    return [signal.derivative(t, k) for k in range(count)]
+
+
 @dataclass(frozen=True)
 class TangentYaw:
     """psi_d = atan2(y_d', x_d'), as the paper's Table 2; `offset_rad` turns the nose."""
@@ -40,11 +46,10 @@ class Reference:
 
     def sample(self, t) -> RefSample:
         t_arr = np.atleast_1d(np.asarray(t, float))
-        pos = [[axis.derivative(t_arr, k) for k in range(3)] for axis in (self.x, self.y, self.z)]
-        if isinstance(self.yaw, TangentYaw):
-            yaw = self._tangent_yaw(t_arr)
-        else:
-            yaw = [self.yaw.derivative(t_arr, k) for k in range(3)]
+        tangent = isinstance(self.yaw, TangentYaw)
+        pos = [_derivatives(axis, t_arr, 4 if tangent and i < 2 else 3)
+               for i, axis in enumerate((self.x, self.y, self.z))]
+        yaw = self._tangent_yaw(pos[0], pos[1]) if tangent else _derivatives(self.yaw, t_arr, 3)
         eta, eta_dot, eta_ddot = (np.stack([pos[0][k], pos[1][k], pos[2][k], yaw[k]], axis=-1)
                                   for k in range(3))
         eta[:, 3] = np.arctan2(np.sin(eta[:, 3]), np.cos(eta[:, 3]))
@@ -52,9 +57,9 @@ class Reference:
             return RefSample(eta[0], eta_dot[0], eta_ddot[0])
         return RefSample(eta, eta_dot, eta_ddot)
 
-    def _tangent_yaw(self, t):
-        dx, ddx, dddx = (self.x.derivative(t, k) for k in (1, 2, 3))
-        dy, ddy, dddy = (self.y.derivative(t, k) for k in (1, 2, 3))
+    def _tangent_yaw(self, x_derivs, y_derivs):
+        _, dx, ddx, dddx = x_derivs
+        _, dy, ddy, dddy = y_derivs
         speed2 = dx * dx + dy * dy
         moving = speed2 > _MIN_SPEED_M_S**2
         safe2 = np.where(moving, speed2, 1.0)

@@ -37,6 +37,19 @@ class SineSum:
             out = out + term.derivative(t, order)
         return out
 
+    def derivatives(self, t, count: int) -> list:
+        """Orders 0..count-1 at once: one sin and one cos per term (the reference's hot path)."""
+        t = np.asarray(t, float)
+        out = [np.full(t.shape, self.offset)] + [np.zeros(t.shape) for _ in range(count - 1)]
+        for term in self.terms:
+            w = term.freq_rad_s
+            phase = w * t + term.phase_rad
+            s, c = term.amplitude * np.sin(phase), term.amplitude * np.cos(phase)
+            cycle = (s, c, -s, -c)            # d^n/dt^n sin = sin(. + n pi/2)
+            for k in range(count):
+                out[k] = out[k] + w**k * cycle[k % 4]
+        return out
+
 
 @dataclass(frozen=True)
 class MinJerkPath:

@@ -32,11 +32,14 @@ class _CasadiOps:
 
 
 def _ops(*args):
-    def symbolic(value):
+    """numpy unless an argument is (or holds) a CasADi symbol; the numeric case is checked first,
+    as it is the one on the control loop's hot path."""
+    for value in args:
         if isinstance(value, _CASADI_TYPES):
-            return True
-        return isinstance(value, (list, tuple)) and any(isinstance(v, _CASADI_TYPES) for v in value)
-    return _CasadiOps if any(symbolic(a) for a in args) else _NumpyOps
+            return _CasadiOps
+        if isinstance(value, (list, tuple)) and any(isinstance(v, _CASADI_TYPES) for v in value):
+            return _CasadiOps
+    return _NumpyOps
 
 
 def kinematics_J(psi, offset_ab=(0.0, 0.0)):

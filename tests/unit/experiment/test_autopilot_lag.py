@@ -15,7 +15,7 @@ from quadsim.autopilot import ResponseSpec
 from quadsim.spec import load_scenario
 
 REPO = Path(__file__).resolve().parents[3]
-DURATION_S = 30.0
+DURATION_S = 60.0   # the whole paper scenario (rti-jit: a few seconds per flight)
 
 
 def _fly(name, config, scenario):
