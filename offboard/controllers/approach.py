@@ -30,9 +30,8 @@ class ApproachLaw:
         self.delay = DelayCompensator(xi, offset_ab, belief, dt)
         self.dt = dt
         self._t = 0.0
-        if self.delay.active:   # no prediction here, unlike the NMPC: keep both loops slower
-            kp_1_s = min(kp_1_s, 0.25 * delay_margin / max(self.delay.horizon_shift_s, dt))
-            delay_margin *= 0.5
+        if self.delay.active:   # no prediction here, unlike the NMPC: a slower P loop
+            kp_1_s = min(kp_1_s, 0.25 / max(self.delay.horizon_shift_s, dt))
         self.observer = MomentumObserver(xi, offset_ab, observer_gain(K_o, belief, delay_margin), dt)
         self.mu_max = np.asarray(mu_max, float)
         self.kp = kp_1_s
