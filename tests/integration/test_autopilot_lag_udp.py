@@ -15,20 +15,22 @@ VEHICLE = CONFIG / "vehicles" / "arducopter-like.toml"
 DURATION_S = 30.0
 
 
-def _fly(spawn, free_instance, tmp_path, controller):
+def _start_pair(spawn, free_instance, tmp_path, controller):
     inst = free_instance()
     plant = start_plant(spawn, inst, "--config", str(VEHICLE))
-    report = tmp_path / controller
     run = start_run(spawn, inst, "--config", str(VEHICLE), "--controller", controller,
-                    "--scenario", str(PAPER), "--duration", str(DURATION_S), "--report", str(report))
-    rc = run.wait(timeout=150)
-    assert rc == 0, run.output()[-3000:] + plant.output()[-2000:]
-    plant.stop()
-    return results(report)[1]
+                    "--scenario", str(PAPER), "--duration", str(DURATION_S), "--report", str(tmp_path / controller))
+    return plant, run
 
 
 def test_arducopter_like_plant_over_udp(spawn, free_instance, tmp_path):
-    flown = {c: _fly(spawn, free_instance, tmp_path, c) for c in ("nominal", "adaptive_mod")}
+    # both pairs fly at once (distinct instances): half the wall time
+    pairs = {c: _start_pair(spawn, free_instance, tmp_path, c) for c in ("nominal", "adaptive_mod")}
+    flown = {}
+    for controller, (plant, run) in pairs.items():
+        rc = run.wait(timeout=150)
+        assert rc == 0, run.output()[-3000:] + plant.output()[-2000:]
+        flown[controller] = results(tmp_path / controller)[1]
     am = flown["adaptive_mod"]
     assert max(am["chatter"]["at_bound_fraction"]) <= 0.05, am["chatter"]
     assert all(f is None for f in am["chatter"]["limit_cycle_hz"]), am["chatter"]
