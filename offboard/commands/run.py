@@ -23,7 +23,6 @@ from offboard.commands.solver_option import add_solver_argument, apply_solver
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
 from offboard.controllers.approach import ApproachLaw
-from offboard.controllers.delay import belief_of
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
 from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
 from offboard.loop import FlightLoop, LoopSettings, StopReason
@@ -150,7 +149,10 @@ def main(args: argparse.Namespace) -> int:
             return EXIT_NO_VEHICLE
         ctrl = config.controller
         approach = ApproachLaw(config.vehicle.xi, config.vehicle.offset_m[:2], ctrl.K_o, ctrl.dt, ctrl.mu_max,
-                               belief=belief_of(config.vehicle, ctrl), delay_margin=ctrl.observer_delay_margin)
+                               # the vehicle file's autopilot, not [controller.prediction]: that knob
+                               # tunes the NMPC's prediction (e.g. a link's round trip), while this
+                               # simple law is only slowed for a vehicle that is itself slow to answer
+                               belief=config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
         loop = FlightLoop(clock, session, stack, sink, settings, ctrl.mu_max, approach, log=log)
         if args.realtime is not None:
             _realtime(args.realtime, log)
