@@ -12,7 +12,7 @@ import sys
 
 from quadsim.spec import SpecError
 
-SUBCOMMANDS = ("experiment", "run", "bench", "watch", "record", "plot", "router")
+SUBCOMMANDS = ("experiment", "run", "bench", "watch", "record", "plot", "router", "impair")
 
 
 def build_parser() -> argparse.ArgumentParser:
