@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from quadsim.autopilot import VelocityLoop
+from quadsim.signing import allow_unsigned, load_signing_key
 from quadsim.spec import SpecError, load_scenario, load_vehicle
 from sitl_plant.endpoint import TcpServerLink, UdpLink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
@@ -62,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-disturbance", action="store_true", help="ignore the scenario's disturbance")
     ap.add_argument("--physics-hz", type=float, default=300.0, help="fixed integration rate (>= 200)")
     ap.add_argument("--truth-log", type=Path, default=None, help="CSV of the true state, mu and d (flushed per row)")
+    ap.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                    help="MAVLink 2 signing: 64 hex chars or 32 raw bytes; unsigned commands and setpoints "
+                         "are then refused (HEARTBEAT and RADIO_STATUS excepted) and counted")
     ap.add_argument("--duration", type=_positive, default=None, help="stop after this much simulation time (s)")
     truth_telemetry.add_args(ap)
     return ap
@@ -75,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         vehicle_spec = load_vehicle(args.config)
         scenario = load_scenario(args.scenario)
+        signing_key = load_signing_key(args.signing_key) if args.signing_key is not None else None
     except (SpecError, OSError) as exc:
         print(f"sitl-plant: {exc}", file=sys.stderr)
         return 2
@@ -107,6 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     config = LoopConfig(disturbance_clock=args.disturbance_clock, home=(home.lat_deg, home.lon_deg, home.alt_m),
                         noise=(noise.position_m, noise.velocity_m_s, noise.yaw_rad, noise.yaw_rate_rad_s),
                         seed=args.seed, params=params_table)
+    if signing_key is not None:
+        for link_id, link in enumerate(onboard + gcs):
+            link.set_signing(signing_key, link_id, allow_unsigned)
     truth = None
     try:
         for link in onboard + gcs:
@@ -136,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     ports = ", ".join(f"{link.name} {link.bind_addr[1]}" for link in onboard + gcs)
     print(f"sitl-plant: {persona.value} persona, instance {i}, speedup {args.speedup:g}, "
           f"xi from {vehicle_spec.source} + scenario {scenario.name}"
-          f"{'; autopilot response model on' if loop_model else ''}; listening on {ports}", flush=True)
+          f"{'; autopilot response model on' if loop_model else ''}"
+          f"{'; MAVLink 2 signing on' if signing_key is not None else ''}; listening on {ports}", flush=True)
     try:
         loop.run(until_s=args.duration)
     finally:

@@ -39,6 +39,20 @@ def make_parser(sysid: int = 1, compid: int = 1) -> mavlink.MAVLink:
     return mav
 
 
+SIGNING_EPOCH_S = 1420070400   # MAVLink 2 signing timestamps count 10 us units since 2015-01-01
+
+
+def enable_signing(mav: mavlink.MAVLink, key: bytes, link_id: int, allow_unsigned) -> None:
+    """Sign what `mav` encodes and check what it parses; refused frames come back as BAD_DATA
+    "Invalid signature" (counted by the loop)."""
+    import time
+    mav.signing.secret_key = key
+    mav.signing.sign_outgoing = True
+    mav.signing.allow_unsigned_callback = allow_unsigned
+    mav.signing.link_id = link_id
+    mav.signing.timestamp = int(max(time.time() - SIGNING_EPOCH_S, 0) * 100_000)
+
+
 @dataclass
 class Received:
     link: "Link"
@@ -55,6 +69,22 @@ class Link:
         self._parsers: dict[object, mavlink.MAVLink] = {}
         self.sent = 0
         self.send_errors = 0
+        self._signing = None      # (key, link_id, allow_unsigned) once set_signing() was called
+
+    def set_signing(self, key: bytes, link_id: int, allow_unsigned) -> None:
+        """MAVLink 2 signing on this link: outgoing frames signed, incoming ones checked."""
+        self._signing = (key, link_id, allow_unsigned)
+        enable_signing(self._enc, key, link_id, allow_unsigned)
+        for mav in self._parsers.values():
+            enable_signing(mav, key, link_id, allow_unsigned)
+
+    def signing_counters(self) -> dict | None:
+        if self._signing is None:
+            return None
+        # parsers of the current peers only (an evicted peer's counts go with it)
+        keys = ("goodsig_count", "badsig_count", "unsigned_count", "reject_count")
+        return {k: sum(getattr(m.signing, k) for m in self._parsers.values())
+                for k in keys}
 
     def encode(self, msg) -> bytes:
         self._enc.send(msg)
@@ -66,6 +96,8 @@ class Link:
             if len(self._parsers) >= MAX_PEERS:
                 self._parsers.pop(next(iter(self._parsers)))
             mav = self._parsers[addr] = make_parser()
+            if self._signing is not None:
+                enable_signing(mav, *self._signing)
         try:
             return mav.parse_buffer(data) or []
         except Exception as exc:   # pymavlink raises on some malformed input even when robust
@@ -117,8 +149,10 @@ class UdpLink(Link):
                 break
             except OSError:       # e.g. ICMP port unreachable surfaced as ECONNREFUSED
                 continue
-            self.peer = addr
-            out.extend(Received(self, addr, m) for m in self._parse(addr, data))
+            msgs = self._parse(addr, data)
+            if self._signing is None or any(m.get_signed() for m in msgs if m.get_type() != "BAD_DATA"):
+                self.peer = addr      # with signing, only a signed frame may redirect our stream
+            out.extend(Received(self, addr, m) for m in msgs)
         return out
 
     def send(self, msg, addr=None) -> None:

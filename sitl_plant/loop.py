@@ -36,7 +36,7 @@ from sitl_plant.streams import RateScheduler
 M = mavlink
 SYSID, COMPID = 1, 1
 FAULT_KINDS = ("garbage", "bad_crc", "unknown_msg", "wrong_target", "bad_frame", "bad_type_mask",
-               "nan_setpoint", "absurd_setpoint", "bad_command_param", "handler_error")
+               "nan_setpoint", "absurd_setpoint", "bad_command_param", "handler_error", "bad_signature")
 VEHICLE_COMMANDS = (CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_TAKEOFF, CMD_NAV_LAND, CMD_NAV_RTL)
 TRUTH_ID = -1              # pseudo message id of the ground-truth bundle (GCS link)
 RESPONSE_PUSH_HZ = 30.0    # re-send rate of a state-dependent command into the response model
@@ -315,7 +315,8 @@ class SimLoop:
         msg = rec.msg
         kind = msg.get_type()
         if kind == "BAD_DATA":
-            self._fault("bad_crc" if "CRC" in str(getattr(msg, "reason", "")) else "garbage")
+            reason = str(getattr(msg, "reason", ""))
+            self._fault("bad_signature" if "signature" in reason else "bad_crc" if "CRC" in reason else "garbage")
             return
         if kind.startswith("UNKNOWN_"):
             self._fault("unknown_msg", kind)
@@ -571,7 +572,9 @@ class SimLoop:
     def summary(self) -> dict:
         return {"sim_time_s": round(self.t_phys, 3), "received": self.received, "faults": dict(self.faults),
                 "ignored": dict(self.ignored), "sent": {link.name: link.sent for link in self.links},
-                "state_finite": self.plant.is_finite()}
+                "state_finite": self.plant.is_finite(),
+                **({"signing": {link.name: link.signing_counters() for link in self.links}}
+                   if any(link.signing_counters() for link in self.links) else {})}
 
     def print_summary(self, stream=sys.stderr) -> None:
         print("sitl-plant counters: " + json.dumps(self.summary()), file=stream, flush=True)

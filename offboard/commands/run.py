@@ -30,6 +30,7 @@ from offboard.telemetry import schema as telemetry_schema
 from offboard.telemetry.session import ZenohOptions, add_zenoh_args, describe
 from offboard.telemetry.sink import NullSink
 from offboard.telemetry.zenoh_sink import ZenohSink
+from quadsim.signing import load_signing_key
 from quadsim.spec import SpecError, load_scenario
 
 DEFAULT_SCENARIO = DEFAULT_CONFIG.parent / "scenarios" / "paper.toml"
@@ -71,6 +72,8 @@ def register(sub) -> None:
     p.add_argument("--connect-timeout", type=float, default=15.0, metavar="S",
                    help="wait this long (wall seconds) for the vehicle's first heartbeat (default 15 s)")
     p.add_argument("--sysid", type=int, default=1, help="companion MAVLink system id (default 1)")
+    p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing key (64 hex chars or 32 raw bytes), as given to the vehicle")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures of the report")
     p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
                    help="run the loop under SCHED_FIFO at PRIO (default 10), as a companion computer "
@@ -130,7 +133,8 @@ def main(args: argparse.Namespace) -> int:
         takeoff_alt_m=takeoff_alt, stale_after_s=args.stale_after, heartbeat_timeout_s=args.heartbeat_timeout,
         land=args.land, vehicle_id=str(args.vehicle_id))
     expected = None if args.autopilot == "auto" else Autopilot(args.autopilot)
-    connection = MavlinkConnection(url, source_system=args.sysid)
+    signing_key = load_signing_key(args.signing_key) if args.signing_key is not None else None
+    connection = MavlinkConnection(url, source_system=args.sysid, signing_key=signing_key)
     session = VehicleSession(connection, clock, autopilot=expected, log=log)
     sink = _make_sink(args, config, scenario, url, duration, log)
     log(f"offboard run: {kind.value} on {scenario.name} for {duration:g} s, link {url}"

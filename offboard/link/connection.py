@@ -22,6 +22,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from offboard.link.codec import MAV_COMP_ID_ONBOARD_COMPUTER, build_heartbeat  # noqa: E402
+from quadsim.signing import allow_unsigned  # noqa: E402
 
 DEFAULT_BAUD = 57600
 URL_PREFIXES = ("udpin:", "udpout:", "tcp:", "serial:")
@@ -61,13 +62,14 @@ def parse_url(url: str) -> tuple[str, int | None]:
 
 class MavlinkConnection:
     def __init__(self, url: str, source_system: int = 1, source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER,
-                 heartbeat_period_s: float = 1.0, max_drain: int = 5000):
+                 heartbeat_period_s: float = 1.0, max_drain: int = 5000, signing_key: bytes | None = None):
         self.url = url
         self.device, self.baud = parse_url(url)
         self.source_system = source_system
         self.source_component = source_component
         self.heartbeat_period_s = heartbeat_period_s
         self.max_drain = max_drain
+        self.signing_key = signing_key    # MAVLink 2: sign what we send, refuse unsigned (HEARTBEAT excepted)
         self._conn = None
         self.peer_closed = False          # a stream link (TCP) was closed by the vehicle
         self._next_heartbeat_s = None
@@ -85,6 +87,8 @@ class MavlinkConnection:
             self._conn = mavutil.mavlink_connection(self.device, **kwargs)
         except (OSError, ValueError) as exc:
             raise LinkError(f"cannot open {self.url}: {exc}") from exc
+        if self.signing_key is not None:
+            self._conn.setup_signing(self.signing_key, sign_outgoing=True, allow_unsigned_callback=allow_unsigned)
         if hasattr(self._conn, "handle_eof"):
             # mavtcp prints on every read after the peer closed; record it once instead
             self._conn.handle_eof = self._on_peer_closed
