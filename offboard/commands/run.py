@@ -23,6 +23,7 @@ from offboard.commands.solver_option import add_solver_argument, apply_solver
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
 from offboard.controllers.approach import ApproachLaw
+from offboard.faults import install_from_env
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
 from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
 from offboard.loop import FlightLoop, LoopSettings, StopReason
@@ -128,6 +129,10 @@ def main(args: argparse.Namespace) -> int:
     stack = ControlStack(kind, config.vehicle, config.controller, scenario.reference)
     stack.step(0.0, np.asarray(scenario.eta0, float), np.zeros(4))   # warm the solver before the clock matters
     stack.reset()
+    try:
+        injected = install_from_env(stack, log)     # test-only (offboard/faults.py); None in normal use
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
     settings = LoopSettings(
         rate_hz=config.controller.rate_hz, duration_s=duration, start_eta=tuple(scenario.eta0),
         takeoff_alt_m=takeoff_alt, stale_after_s=args.stale_after, heartbeat_timeout_s=args.heartbeat_timeout,
@@ -170,6 +175,8 @@ def main(args: argparse.Namespace) -> int:
     wall_s = time.monotonic() - started
     if isinstance(sink, ZenohSink):
         result.timing["telemetry"] = sink.counters()     # -> results.json with --report
+    if injected is not None:
+        result.timing["injected_solver_failures"] = injected.failed
     _summary(result, connection, log)
     if args.report is not None:
         _write_report(args, result, config, scenario, url, session, wall_s, log)

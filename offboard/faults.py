@@ -1,0 +1,59 @@
+"""Test-only fault injection for `offboard run`, switched on by environment variables.
+
+    OFFBOARD_TEST_SOLVER_FAIL=START:COUNT   solver calls START .. START+COUNT-1 (0 = the first
+                                            tracking step) return a failed solution, as a
+                                            diverged or timed-out solver would
+
+Nothing here runs unless the variable is set; `offboard run` logs a warning when it is, so a
+flight with injected faults can never pass for a normal one.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import replace
+
+SOLVER_FAIL_ENV = "OFFBOARD_TEST_SOLVER_FAIL"
+
+
+class FailingSolver:
+    """Wraps an OcpSolver; calls in [start, start + count) report failure (ok False, NaN plan)."""
+
+    def __init__(self, inner, start: int, count: int):
+        if start < 0 or count < 0:
+            raise ValueError(f"{SOLVER_FAIL_ENV}: START and COUNT must be >= 0")
+        self.inner = inner
+        self.name = getattr(inner, "name", type(inner).__name__) + "+injected-failures"
+        self.start, self.count = start, count
+        self.calls = self.failed = 0
+
+    def solve(self, params, guess_x, guess_mu):
+        sol = self.inner.solve(params, guess_x, guess_mu)
+        k = self.calls
+        self.calls += 1
+        if self.start <= k < self.start + self.count:
+            self.failed += 1
+            return replace(sol, ok=False, status="injected failure (test)", mu=sol.mu * float("nan"))
+        return sol
+
+    def __getattr__(self, name):          # anything else (stats, names) from the real solver
+        return getattr(self.inner, name)
+
+
+def parse_solver_fail(text: str) -> tuple[int, int]:
+    start, sep, count = text.partition(":")
+    if not sep or not start.strip().isdigit() or not count.strip().isdigit():
+        raise ValueError(f"{SOLVER_FAIL_ENV}={text!r}: expected START:COUNT (solver calls)")
+    return int(start), int(count)
+
+
+def install_from_env(stack, log, environ=os.environ) -> FailingSolver | None:
+    """Wrap `stack.nmpc.solver` when OFFBOARD_TEST_SOLVER_FAIL is set; returns the wrapper."""
+    text = environ.get(SOLVER_FAIL_ENV)
+    if not text:
+        return None
+    start, count = parse_solver_fail(text)
+    wrapper = FailingSolver(stack.nmpc.solver, start, count)
+    stack.nmpc.solver = wrapper
+    log(f"warning: TEST FAULT INJECTION: solver calls {start}..{start + count - 1} will fail ({SOLVER_FAIL_ENV})")
+    return wrapper
