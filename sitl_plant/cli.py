@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from quadsim.signing import allow_unsigned, load_signing_key
 from quadsim.autopilot import VelocityLoop
+from quadsim.signing import allow_unsigned, load_signing_key
 from quadsim.spec import SpecError, load_scenario, load_vehicle
 from sitl_plant.endpoint import TcpServerLink, UdpLink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
