@@ -38,8 +38,8 @@ def _field(ftype: str, length: int, name: str):
         one = FLOATS if ftype == "float" else st.floats()
     else:
         lo, hi = INT_RANGES[ftype]
-        one = st.one_of(st.integers(lo, hi), st.sampled_from([v for v in SPECIAL[name] if lo <= v <= hi])) \
-            if name in SPECIAL else st.integers(lo, hi)
+        special = [v for v in SPECIAL.get(name, ()) if lo <= v <= hi]
+        one = st.one_of(st.integers(lo, hi), st.sampled_from(special)) if special else st.integers(lo, hi)
     return st.lists(one, min_size=length, max_size=length) if length else one
 
 

@@ -5,7 +5,8 @@ duplicates, reorders and pollutes datagrams on purpose (offboard/link/impair.py)
     offboard impair --listen 127.0.0.1:24000 --forward 127.0.0.1:14583 --loss 0.05 --delay 50
     offboard run --connect udpout:127.0.0.1:24000            # the controller speaks first
 
-Counts what it did per direction and prints a summary on SIGINT/SIGTERM (or after --duration);
+`--start-paused` relays untouched until SIGUSR1 (each SIGUSR1 toggles), so a test can impair
+only the tracking phase. Counts what it did per direction and prints a summary on SIGINT/SIGTERM (or after --duration);
 with --stats FILE it also writes the counters as JSON (atomically).
 """
 
@@ -38,6 +39,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, metavar="N")
     p.add_argument("--queue", type=int, default=4096, metavar="N", help="datagrams in flight per direction")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S wall seconds")
+    p.add_argument("--start-paused", action="store_true",
+                   help="relay untouched until the first SIGUSR1; each SIGUSR1 toggles the impairment")
     p.add_argument("--stats", type=Path, default=None, metavar="FILE", help="write the counters as JSON at exit")
     p.set_defaults(func=main)
 
@@ -58,6 +61,12 @@ def main(args: argparse.Namespace) -> int:
         return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: relay.request_stop())
+    relay.active = not args.start_paused
+
+    def toggle(*_):
+        relay.active = not relay.active
+        print(f"impair: {'on' if relay.active else 'paused'}", flush=True)
+    signal.signal(signal.SIGUSR1, toggle)
     host, port = relay.listen_address
     print(f"impair: {host}:{port} <-> {forward[0]}:{forward[1]} ({imp.describe()}, seed {args.seed})", flush=True)
     try:

@@ -15,7 +15,8 @@ scheduled `delay_ms` + uniform(-`jitter_ms`, +`jitter_ms`) later (never earlier 
 with probability `reorder` held back a further `reorder_hold_ms` so that later datagrams
 overtake it; with probability `dup` sent twice; with probability `garbage` preceded by a
 random datagram (1-64 random bytes, a fair share starting with MAVLink's 0xFD/0xFE magic).
-Each direction has a bounded queue (`max_queue` datagrams in flight); a datagram that
+While `active` is False datagrams pass untouched (and are still counted as received and
+forwarded). Each direction has a bounded queue (`max_queue` datagrams in flight); a datagram that
 finds it full is dropped and counted as `overflow`. The constructor does no I/O.
 """
 
@@ -109,6 +110,7 @@ class ImpairRelay:
         self._upstream_sock: socket.socket | None = None
         self._seq = 0
         self._stop = threading.Event()
+        self.active = True              # False: relay transparently (toggled by `offboard impair` on SIGUSR1)
 
     # -- lifetime --
     def open(self) -> "ImpairRelay":
@@ -196,6 +198,9 @@ class ImpairRelay:
     def schedule(self, direction: _Direction, data: bytes, now_s: float) -> None:
         """Apply the impairment to one datagram (public for tests with a fake clock)."""
         imp, rng, c = self.impairment, direction.rng, direction.counters
+        if not self.active:
+            self._push(direction, now_s, data, original=True)
+            return
         if imp.loss and rng.random() < imp.loss:
             c.lost += 1
             return

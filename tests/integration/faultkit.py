@@ -27,14 +27,14 @@ def start_plant(spawn, inst, tmp_path, *extra, gcs_port=None, name="truth"):
     return proc, truth
 
 
-def start_relay(spawn, inst, tmp_path, loss=0.0, delay_sim_ms=0.0, seed=1, *extra):
+def start_relay(spawn, inst, tmp_path, loss=0.0, delay_sim_ms=0.0, seed=1, *extra, paused=False):
     """`offboard impair` in front of the plant's offboard link. Delays are given in simulated
     milliseconds and divided by SPEEDUP, so the controller meets the delay the figure names."""
     port = free_port()
     stats = tmp_path / f"impair-{port}.json"
     proc = spawn("offboard.cli", "impair", "--listen", f"127.0.0.1:{port}", "--forward", f"127.0.0.1:{14580 + inst}",
                  "--loss", str(loss), "--delay", str(delay_sim_ms / SPEEDUP), "--seed", str(seed),
-                 "--stats", str(stats), *extra)
+                 "--stats", str(stats), *(("--start-paused",) if paused else ()), *extra)
     assert wait_for(lambda: "impair:" in proc.output(), 20), proc.output()
     return proc, port, stats
 

@@ -184,3 +184,14 @@ def test_cli_prints_summary_on_sigterm(tmp_path):
     data = json.loads(stats.read_text())
     assert data["controller->plant"]["received"] == 100
     assert data["controller->plant"]["lost"] + data["controller->plant"]["forwarded"] == 100
+
+
+def test_paused_relay_passes_everything():
+    relay = ImpairRelay(("127.0.0.1", 0), ("127.0.0.1", 9), Impairment(loss=1.0, delay_ms=500))
+    relay.active = False
+    for _ in range(20):
+        relay.schedule(relay._up, b"x", now_s=0.0)
+    assert relay.up.lost == 0 and len(relay._up.queue) == 20 and relay._up.queue[0].due_s == 0.0
+    relay.active = True
+    relay.schedule(relay._up, b"x", now_s=0.0)
+    assert relay.up.lost == 1
