@@ -228,3 +228,32 @@ def test_solver_forced_to_fail(spawn, free_instance, tmp_path):
     plant.stop()
     ok, why = safe_end(read_truth(truth))
     assert ok, why
+
+
+def test_sigterm_mid_flight_leaves_complete_report_and_recording(spawn, free_instance, tmp_path):
+    """SIGTERM to the controller (through a 5 % lossy link) and to the recorder: both finish their files."""
+    from mcap.reader import make_reader
+    inst = free_instance()
+    ep = f"tcp/127.0.0.1:{free_port('tcp')}"
+    mcap = tmp_path / "flight.mcap"
+    rec = spawn("offboard.cli", "record", "--out", str(mcap), "--zenoh-listen", ep)
+    assert wait_for(lambda: "recording to" in rec.output(), 20), rec.output()
+    plant, truth = start_plant(spawn, inst, tmp_path)
+    relay, port, stats = start_relay(spawn, inst, tmp_path, loss=0.05)
+    run = start_run(spawn, f"udpout:127.0.0.1:{port}", tmp_path / "r", "--zenoh-connect", ep, duration=60)
+    assert wait_for(lambda: "at the start" in run.output(), 60), run.output()
+    time.sleep(3.0)
+    run.popen.send_signal(signal.SIGTERM)
+    rc = run.wait(timeout=30)
+    assert rc == 130, run.output()[-2000:]
+    r, t, err = check_report(tmp_path / "r")
+    assert r["stop_reason"] == "interrupted" and r["steps"] > 60
+    rec.popen.send_signal(signal.SIGTERM)
+    assert rec.wait(timeout=20) == 0, rec.output()
+    with mcap.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary.statistics.message_count > 60
+    time.sleep(3.0)
+    plant.stop()
+    ok, why = safe_end(read_truth(truth))
+    assert ok, why
