@@ -163,6 +163,7 @@ def main() -> int:
         "pos_rmse_m": r.get("pos_rmse_m"), "pos_rmse_after_10s_m": r.get("pos_rmse_after_10s_m"),
         "telemetry": r.get("telemetry"), "mcap_messages": mcap_messages, "watch_lines": watch_lines,
         "impair": {k: impair[k] for k in ("controller->plant", "plant->controller")},
+        "rss_kib_samples": flight[::15],          # every 30 s
     }
     (out / "soak.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))

@@ -60,6 +60,9 @@ def test_flight_through_impaired_link(spawn, free_instance, tmp_path, loss, dela
                           + f"\n[controller.prediction]\ndead_time_s = [{2 * delay_ms / 1e3}, {2 * delay_ms / 1e3}, "
                             f"{2 * delay_ms / 1e3}, {2 * delay_ms / 1e3}]\n")
         extra = ("--config", str(config))
+    if loss >= 0.2:
+        # 3 heartbeats lost in a row (0.8 % per second at 20 % loss) would trip the default 3 s timeout
+        extra += ("--heartbeat-timeout", "5")
     run = start_run(spawn, f"udpout:127.0.0.1:{port}", tmp_path / "r", "--telemetry", "off", *extra,
                     duration=duration)
     if phase == "tracking":
