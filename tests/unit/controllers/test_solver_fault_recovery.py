@@ -41,12 +41,13 @@ def test_rti_recovers_after_short_failure(count):
     assert err[-30:].max() < 0.5                        # back on the reference by the end
 
 
-@pytest.mark.xfail(strict=True, reason="finding: after >= 20 failed calls (0.66 s of hold) RTI's hpipm QP hits "
-                                       "iter_max from the cold guess and never succeeds again; IPOPT recovers")
-def test_rti_recovers_after_one_second_of_failures():
-    trace, _ = fly("rti", 150, 30)
+@pytest.mark.parametrize("count", [30, 90])
+def test_rti_recovers_after_long_failure(count):
+    """1 s and 3 s of failures (zero-velocity hold meanwhile). Before main's 97b849b/8905ee4 RTI's hpipm
+    QP hit iter_max from the cold guess after >= 20 failures and never succeeded again."""
+    trace, _ = fly("rti", 150, count)
     ok = np.asarray(trace.rows["ok"], bool)
-    assert ok[180 + 30:].all()
+    assert (~ok).sum() == count and ok[150 + count:].all()
 
 
 def test_env_hook_parses_and_wraps():
