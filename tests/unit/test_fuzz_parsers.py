@@ -132,8 +132,10 @@ def test_companion_decodes_anything(items):
         clock.advance(0.01)
         session.update()
     state = session.vehicle_state()
-    if state is not None:
-        assert isinstance(state.finite(), bool)
+    if state is not None and state.finite:
+        # a state the loop would use is finite throughout; a non-finite one is flagged (and the loop
+        # treats it as stale: zero velocity)
+        assert np.all(np.isfinite(state.eta)) and np.all(np.isfinite(state.nu))
     session.mode                                           # any custom_mode has a printable name
     session.heartbeat_age_s(clock.now())
 
