@@ -171,6 +171,8 @@ def test_plant_killed_and_restarted_mid_flight(spawn, free_instance, tmp_path):
     assert "telemetry stale" in out or "heartbeat lost" in out or "OFFBOARD" in out
     r, t, err = check_report(tmp_path / "r", "mod")
     assert r["stop_reason"] in ("link_lost", "pilot_takeover", "refused") and r["steps"] > 30
+    # the restarted plant needs a moment on a loaded host: judge it on a second of its own log
+    assert wait_for(lambda: truth2.exists() and len(truth2.read_text().splitlines()) > 30, 20), plant2.output()
     plant2.stop()
     rows = read_truth(truth2)
     # the restarted vehicle was never armed by the controller's leftovers: it stays on the ground
