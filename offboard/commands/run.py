@@ -23,6 +23,7 @@ from offboard.commands.solver_option import add_solver_argument, apply_solver
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
 from offboard.controllers.approach import ApproachLaw
+from offboard.faults import install_from_env
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
 from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
 from offboard.loop import FlightLoop, LoopSettings, StopReason
@@ -30,6 +31,7 @@ from offboard.telemetry import schema as telemetry_schema
 from offboard.telemetry.session import ZenohOptions, add_zenoh_args, describe
 from offboard.telemetry.sink import NullSink
 from offboard.telemetry.zenoh_sink import ZenohSink
+from quadsim.signing import load_signing_key
 from quadsim.spec import SpecError, load_scenario
 
 DEFAULT_SCENARIO = DEFAULT_CONFIG.parent / "scenarios" / "paper.toml"
@@ -71,6 +73,8 @@ def register(sub) -> None:
     p.add_argument("--connect-timeout", type=float, default=15.0, metavar="S",
                    help="wait this long (wall seconds) for the vehicle's first heartbeat (default 15 s)")
     p.add_argument("--sysid", type=int, default=1, help="companion MAVLink system id (default 1)")
+    p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing key (64 hex chars or 32 raw bytes), as given to the vehicle")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures of the report")
     p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
                    help="run the loop under SCHED_FIFO at PRIO (default 10), as a companion computer "
@@ -125,12 +129,17 @@ def main(args: argparse.Namespace) -> int:
     stack = ControlStack(kind, config.vehicle, config.controller, scenario.reference)
     stack.step(0.0, np.asarray(scenario.eta0, float), np.zeros(4))   # warm the solver before the clock matters
     stack.reset()
+    try:
+        injected = install_from_env(stack, log)     # test-only (offboard/faults.py); None in normal use
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
     settings = LoopSettings(
         rate_hz=config.controller.rate_hz, duration_s=duration, start_eta=tuple(scenario.eta0),
         takeoff_alt_m=takeoff_alt, stale_after_s=args.stale_after, heartbeat_timeout_s=args.heartbeat_timeout,
         land=args.land, vehicle_id=str(args.vehicle_id))
     expected = None if args.autopilot == "auto" else Autopilot(args.autopilot)
-    connection = MavlinkConnection(url, source_system=args.sysid)
+    signing_key = load_signing_key(args.signing_key) if args.signing_key is not None else None
+    connection = MavlinkConnection(url, source_system=args.sysid, signing_key=signing_key)
     session = VehicleSession(connection, clock, autopilot=expected, log=log)
     sink = _make_sink(args, config, scenario, url, duration, log)
     log(f"offboard run: {kind.value} on {scenario.name} for {duration:g} s, link {url}"
@@ -170,6 +179,8 @@ def main(args: argparse.Namespace) -> int:
     wall_s = time.monotonic() - started
     if isinstance(sink, ZenohSink):
         result.timing["telemetry"] = sink.counters()     # -> results.json with --report
+    if injected is not None:
+        result.timing["injected_solver_failures"] = injected.failed
     _summary(result, connection, log)
     if args.report is not None:
         _write_report(args, result, config, scenario, url, session, wall_s, log)
