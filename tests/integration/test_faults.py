@@ -43,14 +43,8 @@ def in_process_rmse_after_10s(duration_s: float) -> float:
 # "flight": impaired from the first datagram (takeoff and approach included); "tracking": the relay
 # starts paused and is switched on (SIGUSR1) when the scenario starts. At 150 ms the approach law
 # (not delay-aware) oscillates and never reaches the start: see benchmarks/fault_grid.py.
-APPROACH_REGRESSION = pytest.mark.xfail(
-    strict=True, reason="since main's 8905ee4 (approach law behind a dead time) a declared "
-                        "[controller.prediction] dead_time_s = 0.3 keeps the approach from reaching the start, "
-                        "even on a clean link; passed before (0.370 m, x1.97)")
-
-
 @pytest.mark.parametrize("loss,delay_ms,phase", [(0.05, 50.0, "flight"),
-                                                 pytest.param(0.20, 150.0, "tracking", marks=APPROACH_REGRESSION)],
+                                                 (0.20, 150.0, "tracking")],
                          ids=["5pct-50ms", "20pct-150ms-tracking"])
 def test_flight_through_impaired_link(spawn, free_instance, tmp_path, loss, delay_ms, phase):
     inst = free_instance()
