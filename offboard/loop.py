@@ -96,6 +96,7 @@ class LoopSettings:
     land: bool = False
     stream_rate_hz: float = 50.0                   # requested LOCAL_POSITION_NED / ATTITUDE rate
     vehicle_id: str = "1"
+    trace_spool: str | None = None                  # stream the flight's rows to this CSV (long flights)
 
     @property
     def period_s(self) -> float:
@@ -144,7 +145,7 @@ class FlightLoop:
         self._log_fn = log or (lambda text: None)
         self.perf = perf
         self.controller = stack.kind.value
-        self.trace = Trace(self.controller, settings.period_s)
+        self.trace = Trace(self.controller, settings.period_s, spool=settings.trace_spool)
         self.events: list[str] = []
         self.phase = Phase.STREAM
         self._phase_t0 = 0.0

@@ -136,7 +136,9 @@ def main(args: argparse.Namespace) -> int:
     settings = LoopSettings(
         rate_hz=config.controller.rate_hz, duration_s=duration, start_eta=tuple(scenario.eta0),
         takeoff_alt_m=takeoff_alt, stale_after_s=args.stale_after, heartbeat_timeout_s=args.heartbeat_timeout,
-        land=args.land, vehicle_id=str(args.vehicle_id))
+        land=args.land, vehicle_id=str(args.vehicle_id),
+        # with a report, the rows go to disk as they come: O(1) memory however long the flight
+        trace_spool=(str(Path(args.report) / f"{kind.value}.csv.part") if args.report is not None else None))
     expected = None if args.autopilot == "auto" else Autopilot(args.autopilot)
     signing_key = load_signing_key(args.signing_key) if args.signing_key is not None else None
     connection = MavlinkConnection(url, source_system=args.sysid, signing_key=signing_key)

@@ -6,7 +6,6 @@ so metrics, CSV and figures are computed by the same code."""
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,48 +24,113 @@ COLUMNS = {
 SCALARS = ("t", "solve_ms", "step_ms", "iterations", "ok", "fallback")
 
 
-@dataclass
+HEADER = ["t"] + [f"{k}_{c}" for k, comps in COLUMNS.items() for c in comps] + list(SCALARS[1:])
+
+
+def _empty_rows() -> dict[str, list]:
+    return {k: [] for k in (*SCALARS, *COLUMNS)}
+
+
 class Trace:
-    controller: str
-    dt: float
-    rows: dict[str, list] = field(default_factory=lambda: {k: [] for k in (*SCALARS, *COLUMNS)})
+    """Rows in memory, or, with `spool=PATH`, streamed to a CSV as they come (flushed every
+    second of flight) so a long flight holds O(1) memory and a crash leaves the rows on disk;
+    the rows are read back once, when a report asks for them."""
+
+    FLUSH_EVERY = 30   # rows
+
+    def __init__(self, controller: str, dt: float, spool: str | Path | None = None):
+        self.controller = controller
+        self.dt = dt
+        self._rows = _empty_rows()
+        self._spool = Path(spool) if spool is not None else None
+        self._fh = None
+        self._writer = None
+        self._count = 0
+        self._loaded = False
+
+    @property
+    def rows(self) -> dict[str, list]:
+        if self._spool is not None and not self._loaded:
+            self.close()
+            self._rows = read_rows(self._spool) if self._spool.exists() else _empty_rows()
+            self._loaded = True
+        return self._rows
 
     def append(self, t, eta, nu, step, d_true, step_ms) -> None:
         """Append one control period; `step` is a ControlStep (or anything with its fields)."""
-        r = self.rows
-        r["t"].append(float(t))
-        r["eta"].append(np.asarray(eta, float).copy())
-        r["nu"].append(np.asarray(nu, float).copy())
-        r["eta_ref"].append(np.asarray(step.eta_ref, float).copy())
-        for key in ("mu", "mu_nmpc", "mu_adaptive", "d_hat_observer", "d_hat_adaptive"):
-            r[key].append(np.asarray(getattr(step, key), float).copy())
         xi_hat = np.asarray(getattr(step, "xi_hat", ()), float)
-        r["xi_hat"].append(xi_hat.copy() if xi_hat.size == 12 else np.full(12, np.nan))
-        r["d_true"].append(np.full(4, np.nan) if d_true is None else np.asarray(d_true, float).copy())
-        r["solve_ms"].append(float(step.solve_ms))
-        r["step_ms"].append(float(step_ms))
-        r["iterations"].append(int(step.iterations))
-        r["ok"].append(bool(step.ok))
-        r["fallback"].append(step.fallback.value if hasattr(step.fallback, "value") else str(step.fallback))
+        row = {
+            "t": float(t), "eta": np.asarray(eta, float).copy(), "nu": np.asarray(nu, float).copy(),
+            "eta_ref": np.asarray(step.eta_ref, float).copy(),
+            **{key: np.asarray(getattr(step, key), float).copy()
+               for key in ("mu", "mu_nmpc", "mu_adaptive", "d_hat_observer", "d_hat_adaptive")},
+            "xi_hat": xi_hat.copy() if xi_hat.size == 12 else np.full(12, np.nan),
+            "d_true": np.full(4, np.nan) if d_true is None else np.asarray(d_true, float).copy(),
+            "solve_ms": float(step.solve_ms), "step_ms": float(step_ms), "iterations": int(step.iterations),
+            "ok": bool(step.ok),
+            "fallback": step.fallback.value if hasattr(step.fallback, "value") else str(step.fallback),
+        }
+        self._count += 1
+        if self._spool is None or self._loaded:
+            for key, value in row.items():
+                self._rows[key].append(value)
+            return
+        if self._fh is None:
+            self._spool.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = self._spool.open("w", newline="")
+            self._writer = csv.writer(self._fh)
+            self._writer.writerow(HEADER)
+        self._writer.writerow(_format(row))
+        if self._count % self.FLUSH_EVERY == 0:
+            self._fh.flush()
+
+    def close(self) -> None:
+        """Flush and close the spool file (rows stay readable)."""
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = self._writer = None
 
     def __len__(self) -> int:
-        return len(self.rows["t"])
+        return self._count if self._spool is not None and not self._loaded else len(self._rows["t"])
 
     def array(self, key: str) -> np.ndarray:
         return np.asarray(self.rows[key], dtype=float if key != "fallback" else object)
 
     def write_csv(self, path: str | Path) -> None:
         path = Path(path)
-        header = ["t"] + [f"{k}_{c}" for k, comps in COLUMNS.items() for c in comps] + list(SCALARS[1:])
+        rows = self.rows
         tmp = path.with_suffix(path.suffix + ".tmp")
         with tmp.open("w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(header)
-            for i in range(len(self)):
-                row = [f"{self.rows['t'][i]:.4f}"]
-                for k in COLUMNS:
-                    row += [f"{v:.6g}" for v in self.rows[k][i]]
-                row += [f"{self.rows['solve_ms'][i]:.4f}", f"{self.rows['step_ms'][i]:.4f}",
-                        self.rows["iterations"][i], int(self.rows["ok"][i]), self.rows["fallback"][i]]
-                w.writerow(row)
+            w.writerow(HEADER)
+            for i in range(len(rows["t"])):
+                w.writerow(_format({k: rows[k][i] for k in rows}))
         tmp.replace(path)
+        if self._spool is not None and self._spool != path:
+            self._spool.unlink(missing_ok=True)
+
+
+def _format(row: dict) -> list:
+    out = [f"{row['t']:.4f}"]
+    for k in COLUMNS:
+        out += [f"{v:.6g}" for v in row[k]]
+    return out + [f"{row['solve_ms']:.4f}", f"{row['step_ms']:.4f}", row["iterations"], int(row["ok"]),
+                  row["fallback"]]
+
+
+def read_rows(path: str | Path) -> dict[str, list]:
+    """The rows of a trace CSV (as written by write_csv or a spool)."""
+    rows = _empty_rows()
+    with Path(path).open(newline="") as fh:
+        for r in csv.DictReader(fh):
+            if r.get("fallback") is None:      # a row cut short by a crash: stop there
+                break
+            rows["t"].append(float(r["t"]))
+            for k, comps in COLUMNS.items():
+                rows[k].append(np.array([float(r[f"{k}_{c}"]) for c in comps]))
+            rows["solve_ms"].append(float(r["solve_ms"]))
+            rows["step_ms"].append(float(r["step_ms"]))
+            rows["iterations"].append(int(r["iterations"]))
+            rows["ok"].append(bool(int(r["ok"])))
+            rows["fallback"].append(r["fallback"])
+    return rows

@@ -22,3 +22,29 @@ def test_limit_cycle_between_bounds_is_detected_at_its_frequency():
 def test_percentiles_ignore_non_finite():
     p = percentiles([1.0, 2.0, np.nan, 3.0])
     assert p["median"] == 2.0 and p["max"] == 3.0
+
+
+def test_spooled_trace_keeps_no_rows_in_memory_and_reads_back_the_same(tmp_path):
+    from types import SimpleNamespace
+
+    from offboard.experiment.trace import Trace
+
+    def step(k):
+        v = np.full(4, 0.1 * k)
+        return SimpleNamespace(eta_ref=v, mu=v, mu_nmpc=v, mu_adaptive=v, d_hat_observer=v, d_hat_adaptive=v,
+                               xi_hat=np.full(12, 0.01 * k), solve_ms=0.5, iterations=1, ok=k != 3,
+                               fallback="none")
+
+    spooled = Trace("adaptive_mod", DT, spool=tmp_path / "r" / "adaptive_mod.csv.part")
+    plain = Trace("adaptive_mod", DT)
+    for k in range(100):
+        for tr in (spooled, plain):
+            tr.append(k * DT, np.full(4, k), np.full(4, -k), step(k), None, 1.0)
+    assert len(spooled) == 100 and spooled._rows["t"] == []          # nothing held while flying
+    assert (tmp_path / "r" / "adaptive_mod.csv.part").exists()
+    np.testing.assert_allclose(spooled.array("eta"), plain.array("eta"), rtol=1e-5)
+    np.testing.assert_allclose(spooled.array("xi_hat"), plain.array("xi_hat"), rtol=1e-5)
+    assert spooled.rows["ok"] == plain.rows["ok"]
+    spooled.write_csv(tmp_path / "r" / "adaptive_mod.csv")
+    assert not (tmp_path / "r" / "adaptive_mod.csv.part").exists()
+    assert len((tmp_path / "r" / "adaptive_mod.csv").read_text().splitlines()) == 101
