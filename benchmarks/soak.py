@@ -6,7 +6,8 @@ watchers attached (a router, `offboard watch --json` and `offboard record`), rea
 Samples the controller's resident memory every 2 s and, at the end, prints and writes
 (<out>/soak.json): memory growth after the first minute, loop/step time per minute (from the
 report's CSV), the report's completeness and the watchers' counts. Exit 1 if a criterion fails:
-memory growth >= 5 %, last-minute median step time > 1.5x the second minute's, incomplete report."""
+memory growth >= 5 % while flying (the report written after the flight reads the spooled rows
+back once; that peak is reported apart), last-minute median step time > 1.5x the second minute's, incomplete report."""
 
 from __future__ import annotations
 
@@ -111,10 +112,14 @@ def main() -> int:
                     "--controller", args.controller, "--scenario", str(LEMNISCATE), "--duration", str(args.duration),
                     "--report", str(out / "report"), "--no-figures", "--realtime", *zenoh)
         t0 = time.monotonic()
+        flight_over_s = None      # when the loop stopped: after it comes the report (rows read back, figures)
+        run_log = out / "run.log"
         while run.poll() is None:
             kib = rss_kib(run.pid)
             if kib is not None:
                 samples.append((time.monotonic() - t0, kib))
+            if flight_over_s is None and run_log.exists() and "stopped:" in run_log.read_text(errors="replace"):
+                flight_over_s = time.monotonic() - t0
             time.sleep(2.0)
             if time.monotonic() - t0 > args.duration + 180:
                 run.send_signal(signal.SIGINT)
@@ -144,7 +149,8 @@ def main() -> int:
     minutes = int(t[-1] // 60) + 1 if len(t) else 0
     per_minute = [float(np.median(step_ms[(t >= 60 * m) & (t < 60 * (m + 1))])) for m in range(minutes)
                   if np.any((t >= 60 * m) & (t < 60 * (m + 1)))]
-    flight = [(s, k) for s, k in samples]
+    flight = [(s, k) for s, k in samples if flight_over_s is None or s < flight_over_s]
+    report_peak = max((k for s, k in samples if flight_over_s is not None and s >= flight_over_s), default=None)
     ref_kib = next((k for s, k in flight if s >= 60.0), None)
     later = [k for s, k in flight if s >= 60.0]
     growth = (max(later) - ref_kib) / ref_kib if ref_kib else float("nan")
@@ -158,6 +164,7 @@ def main() -> int:
         "steps": r["steps"], "expected_steps": int(args.duration * 30),
         "csv_rows": len(rows), "rss_kib_at_60s": ref_kib, "rss_kib_max_after_60s": max(later) if later else None,
         "rss_kib_final": flight[-1][1] if flight else None, "memory_growth_after_60s": round(growth, 4),
+        "rss_kib_report_peak": report_peak,   # after the flight: the report reads the rows back once
         "step_ms_median_per_minute": [round(v, 3) for v in per_minute],
         "loop_ms": r.get("loop_ms"), "deadline_misses": r.get("deadline_misses"), "stale_steps": r.get("stale_steps"),
         "pos_rmse_m": r.get("pos_rmse_m"), "pos_rmse_after_10s_m": r.get("pos_rmse_after_10s_m"),
