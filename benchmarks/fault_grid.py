@@ -15,7 +15,6 @@ import csv
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -23,34 +22,18 @@ from pathlib import Path
 
 import numpy as np
 
+from offboard.ports import free_instances, free_port
+
 REPO = Path(__file__).resolve().parent.parent
 PAPER = REPO / "config" / "scenarios" / "paper.toml"
 SPEEDUP = 2.0
-
-
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def free_instance() -> int:
-    for inst in range(400 + os.getpid() % 300, 999):
-        try:
-            for base in (14540, 14580, 18570):
-                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                    s.bind(("127.0.0.1", base + inst))
-            return inst
-        except OSError:
-            continue
-    raise RuntimeError("no free instance")
 
 
 def fly(loss: float, delay_ms: float, phase: str, duration: float, out: Path, controller: str,
         config: Path | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
-    inst, port = free_instance(), free_port()
+    inst, port = free_instances(1, start=400 + os.getpid() % 300, stop=999)[0], free_port()
     procs = {}
 
     def start(name, *argv):

@@ -16,7 +16,6 @@ import csv
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -24,26 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from offboard.ports import free_instances, free_port
+
 REPO = Path(__file__).resolve().parent.parent
 LEMNISCATE = REPO / "config" / "scenarios" / "lemniscate.toml"
-
-
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def free_instance() -> int:
-    for inst in range(300 + os.getpid() % 300, 999):
-        try:
-            for base in (14540, 14580, 18570):
-                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                    s.bind(("127.0.0.1", base + inst))
-            return inst
-        except OSError:
-            continue
-    raise RuntimeError("no free instance")
 
 
 def rss_kib(pid: int) -> int | None:
@@ -67,9 +50,9 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
     py = sys.executable
-    inst = free_instance()
+    inst = free_instances(1, start=300 + os.getpid() % 300, stop=999)[0]
     relay_port = free_port()
-    ep = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+    ep = f"tcp/127.0.0.1:{free_port('tcp')}"
     procs: dict[str, subprocess.Popen] = {}
     logs = {}
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -11,34 +10,18 @@ from pathlib import Path
 
 import pytest
 
+from offboard.ports import free_port, instance_ports, port_free
+
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / "config"
 os.environ.setdefault("MAVLINK20", "1")
 
 
-def _free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 # Processes started without zenoh endpoints (e.g. `offboard run` with telemetry on by default)
 # meet on a local rendezvous port: give this test session its own instead of the fixed 7447,
 # so concurrent test runs neither clash nor hear each other. Children inherit os.environ.
-os.environ.setdefault("OFFBOARD_ZENOH_RENDEZVOUS_PORT", str(_free_tcp_port()))
+os.environ.setdefault("OFFBOARD_ZENOH_RENDEZVOUS_PORT", str(free_port('tcp')))
 
-# PX4 SITL port bases: instance I uses 14540+I (companion), 14580+I (vehicle offboard
-# link), 18570+I (vehicle GCS link).
-PORT_BASES = (14540, 14580, 18570)
-
-
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
 
 
 _handed_out: set[int] = set()   # ports already given to a test in this session
@@ -52,10 +35,10 @@ def free_instance():
     def pick() -> int:
         for off in range(980):
             inst = 10 + (start + off) % 980
-            ports = {base + inst for base in PORT_BASES}
+            ports = set(instance_ports(inst))
             if ports & _handed_out:      # 14540+I of one instance is 14580+(I-40) of another
                 continue
-            if all(_udp_free(p) for p in ports):
+            if all(port_free(p) for p in ports):
                 _handed_out.update(ports)
                 return inst
         raise RuntimeError("no free instance")

@@ -14,7 +14,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -22,33 +21,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-PORT_BASES = (14540, 14580, 18570)
+from offboard.ports import free_instances, free_port
+
 CLK_TCK = os.sysconf("SC_CLK_TCK")
-
-
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def free_instances(count: int, start: int = 400) -> list[int]:
-    found = []
-    for inst in range(start, 1000):
-        if all(_udp_free(base + inst) for base in PORT_BASES):
-            found.append(inst)
-            if len(found) == count:
-                return found
-    raise RuntimeError(f"only {len(found)} free PX4 instances for a fleet of {count}")
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass
@@ -95,7 +70,7 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
         for inst in instances:
             log = workdir / f"plant-{inst}.log"
             cmd = _exe("sitl-plant") + ["--instance", str(inst), "--bind", "127.0.0.1",
-                                        "--gcs-target", f"127.0.0.1:{_free_port()}", "--tcp-port", "0", *common]
+                                        "--gcs-target", f"127.0.0.1:{free_port()}", "--tcp-port", "0", *common]
             procs.append(Proc("sitl-plant", inst, subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT,
                                                                  env=env, start_new_session=True), log))
         for inst in instances:

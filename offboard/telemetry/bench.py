@@ -15,7 +15,6 @@ import argparse
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -25,13 +24,8 @@ import numpy as np
 from offboard.telemetry import schema
 from offboard.telemetry.session import ZenohOptions
 from offboard.telemetry.sink import StepSample
+from offboard.ports import free_port
 from offboard.telemetry.zenoh_sink import ZenohSink
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _pct(values) -> dict:
@@ -56,7 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--port", type=int, default=None, help="loopback TCP port (default: a free one)")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = ap.parse_args(argv)
-    ep = f"tcp/127.0.0.1:{args.port or _free_port()}"
+    ep = f"tcp/127.0.0.1:{args.port or free_port('tcp')}"
     vid = "bench"
     watcher = subprocess.Popen([sys.executable, "-m", "offboard.cli", "watch", "--json", "--vehicle", vid,
                                 "--count", str(args.steps), "--timeout", str(args.steps / args.rate + 60),

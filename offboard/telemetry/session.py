@@ -18,9 +18,10 @@ import argparse
 import json
 import logging
 import os
-import socket
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from offboard.ports import port_free
 
 LOCAL_RENDEZVOUS_PORT = 7447
 LOCAL_RENDEZVOUS = f"tcp/127.0.0.1:{LOCAL_RENDEZVOUS_PORT}"
@@ -86,15 +87,6 @@ def rendezvous_port() -> int:
     return int(text)
 
 
-def _port_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
 def build_config(opts: ZenohOptions, *, rendezvous_owner: bool | None = None):
     """A zenoh.Config for `opts`; `rendezvous_owner` is decided here in automatic mode."""
     import zenoh
@@ -119,7 +111,7 @@ def build_config(opts: ZenohOptions, *, rendezvous_owner: bool | None = None):
         if opts.automatic:
             port = rendezvous_port()
             rv = f"tcp/127.0.0.1:{port}"
-            owner = _port_free(port) if rendezvous_owner is None else rendezvous_owner
+            owner = port_free(port, "tcp") if rendezvous_owner is None else rendezvous_owner
             listen, connect = ([rv], []) if owner else ([EPHEMERAL_LOOPBACK], [rv])
         if listen:
             conf.insert_json5("listen/endpoints", json.dumps(listen))

@@ -13,6 +13,8 @@ import time
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
+from offboard import ports  # noqa: E402
+
 NAN = math.nan
 MASK_VEL_YAWRATE = 1479
 MASK_VEL_ONLY = 3527
@@ -95,10 +97,7 @@ class Client:
 
 def free_port(kind=None) -> int:
     """A currently free loopback port (UDP by default, TCP with kind='tcp')."""
-    import socket
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return ports.free_port(kind or "udp")
 
 
 def start_plant(spawn, inst: int, *extra: str, gcs_port: int | None = None):

@@ -10,23 +10,17 @@ import json
 import os
 import re
 import signal
-import socket
 import time
 
 import pytest
 
+from offboard.ports import free_port
 from tests.conftest import CONFIG, wait_for
 
 pytestmark = pytest.mark.integration
 
 SPEEDUP = 2.0
 PAPER = CONFIG / "scenarios" / "paper.toml"
-
-
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def start_plant(spawn, inst, *extra):
@@ -97,7 +91,7 @@ def test_two_terminal_flow_paper_adaptive_mod(spawn, free_instance, tmp_path):
 
 def test_ardupilot_persona_over_tcp(spawn, free_instance, tmp_path):
     inst = free_instance()
-    tcp = free_port(socket.SOCK_STREAM)
+    tcp = free_port('tcp')
     plant = start_plant(spawn, inst, "--autopilot", "ardupilot", "--tcp-port", str(tcp))
     assert wait_for(lambda: "listening" in plant.output(), 20)
     run = start_run(spawn, inst, "--connect", f"tcp:127.0.0.1:{tcp}", "--autopilot", "ardupilot",
@@ -128,7 +122,7 @@ def test_plant_killed_mid_flight(spawn, free_instance, tmp_path, persona):
         plant = start_plant(spawn, inst)
         link = ()
     else:
-        tcp = free_port(socket.SOCK_STREAM)
+        tcp = free_port('tcp')
         plant = start_plant(spawn, inst, "--autopilot", "ardupilot", "--tcp-port", str(tcp))
         assert wait_for(lambda: "listening" in plant.output(), 20)
         link = ("--connect", f"tcp:127.0.0.1:{tcp}")

@@ -21,7 +21,7 @@ def _rel_alt_m(client: Client) -> float:
 
 def test_ardupilot_guided_arm_takeoff_velocity_guid_timeout(spawn, free_instance):
     inst = free_instance()
-    tcp = free_port("tcp")
+    tcp = free_port('tcp')
     start_plant(spawn, inst, "--autopilot", "ardupilot", "--tcp-port", str(tcp), "--no-disturbance")
     udp = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=255, compid=190)
     time.sleep(0.5)

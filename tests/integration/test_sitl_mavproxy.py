@@ -93,7 +93,7 @@ def test_mavproxy_sees_mode_changes_and_arming(spawn, free_instance, tmp_path):
 
 def test_mavproxy_flies_the_ardupilot_persona_over_tcp(spawn, free_instance, tmp_path):
     inst = free_instance()
-    tcp = free_port("tcp")
+    tcp = free_port('tcp')
     observer = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=255, compid=191)
     start_plant(spawn, inst, "--autopilot", "ardupilot", "--tcp-port", str(tcp), "--no-disturbance",
                 "--speedup", "2")

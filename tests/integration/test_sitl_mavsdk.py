@@ -52,7 +52,7 @@ async def _fly(inst: int, grpc_port: int) -> dict:
 def test_mavsdk_arms_offboard_and_moves_as_commanded(spawn, free_instance):
     inst = free_instance()
     plant = start_plant(spawn, inst, "--no-disturbance")
-    result = asyncio.run(asyncio.wait_for(_fly(inst, free_port("tcp")), 90))
+    result = asyncio.run(asyncio.wait_for(_fly(inst, free_port('tcp')), 90))
     start, end, heading = result["start"], result["end"], math.radians(result["heading_deg"])
     assert result["mode"] == "OFFBOARD" and result["hold"] == "HOLD"
     assert -start.position.down_m > 1.0, "the climb command lifted the vehicle"

@@ -5,6 +5,7 @@ import socket
 import pytest
 
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
+from offboard.ports import free_port
 from tests.fakes import mavlink
 
 
@@ -31,14 +32,8 @@ def test_constructor_does_no_io():
         conn.poll()
 
 
-def _free_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_loopback_drain_and_garbage():
-    port = _free_port()
+    port = free_port()
     with MavlinkConnection(f"udpin:127.0.0.1:{port}") as conn:
         assert conn.poll() == []          # nothing waiting: returns at once
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
