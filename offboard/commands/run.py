@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from offboard.clock import MonotonicClock
+from offboard.commands.output_dir import add_force_argument, check_writable
 from offboard.commands.solver_option import add_solver_argument, apply_solver
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
@@ -27,6 +28,7 @@ from offboard.faults import install_from_env
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
 from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
 from offboard.loop import FlightLoop, LoopSettings, StopReason
+from offboard.progress import Progress, build_note, solver_step
 from offboard.telemetry import schema as telemetry_schema
 from offboard.telemetry.session import ZenohOptions, add_zenoh_args, describe
 from offboard.telemetry.sink import NullSink
@@ -48,12 +50,17 @@ def register(sub) -> None:
     p.add_argument("--instance", type=int, default=0, metavar="I", help="PX4 SITL instance number (default 0)")
     p.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), default="auto",
                    help="expected autopilot; auto takes it from the heartbeat")
-    p.add_argument("--controller", choices=FLIGHT_CONTROLLERS, default="adaptive_mod")
+    p.add_argument("--controller", choices=FLIGHT_CONTROLLERS, default="adaptive_mod",
+                   help="what flies: the NMPC alone (nominal), with the adaptive law, with the momentum "
+                        "observer (mod), or both (adaptive_mod, the paper's final controller)")
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: paper)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="scenario seconds to fly")
     p.add_argument("--takeoff-alt", type=float, default=None, metavar="M",
                    help="climb to this height above home first (default: the start's height)")
-    p.add_argument("--report", type=Path, default=None, metavar="DIR", help="write results.json, CSV, PNGs")
+    p.add_argument("--report", type=Path, default=None, metavar="DIR",
+                   help="write results.json, CSV, PNGs there (default: no report); refused if DIR holds an "
+                        "earlier report, unless --force")
+    add_force_argument(p)
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle/controller TOML")
     p.add_argument("--land", action="store_true", help="land at the end instead of holding")
     p.add_argument("--vehicle-id", default=None,
@@ -111,6 +118,8 @@ def _check(args) -> None:
         raise SpecError(f"--vehicle-id/--telemetry-prefix: {exc}") from None
     if args.telemetry_queue < 1:
         raise SpecError(f"--telemetry-queue: must be >= 1, got {args.telemetry_queue}")
+    if args.report is not None:
+        check_writable(args.report, "--report", args.force)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -126,9 +135,12 @@ def main(args: argparse.Namespace) -> int:
     def log(text: str) -> None:
         print(f"[{clock.now():8.2f}] {text}", flush=True)
 
-    stack = ControlStack(kind, config.vehicle, config.controller, scenario.reference)
-    stack.step(0.0, np.asarray(scenario.eta0, float), np.zeros(4))   # warm the solver before the clock matters
-    stack.reset()
+    progress = Progress()
+    with solver_step(progress, config.controller.solver) as outcome:
+        stack = ControlStack(kind, config.vehicle, config.controller, scenario.reference)
+        stack.step(0.0, np.asarray(scenario.eta0, float), np.zeros(4))   # warm the solver before the clock matters
+        stack.reset()
+        outcome.text = build_note(stack.nmpc.solver)
     try:
         injected = install_from_env(stack, log)     # test-only (offboard/faults.py); None in normal use
     except ValueError as exc:
@@ -154,7 +166,9 @@ def main(args: argparse.Namespace) -> int:
         return EXIT_NO_VEHICLE
     try:
         try:
-            session.wait_for_vehicle(args.connect_timeout * args.speedup)
+            with progress.step(f"waiting for the vehicle's heartbeat on {url}",
+                               detail=f"up to {args.connect_timeout:g} s, --connect-timeout"):
+                session.wait_for_vehicle(args.connect_timeout * args.speedup)
         except VehicleNotFound as exc:
             print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
             return EXIT_NO_VEHICLE
@@ -248,7 +262,9 @@ def _summary(result, connection, log) -> None:
     if len(result.trace):
         from offboard.experiment.metrics import summarize
         m = summarize(result.trace, (np.inf,) * 4)
-        log(f"position RMSE {m['pos_rmse_m']:.3f} m, after 10 s {m['pos_rmse_after_10s_m']:.3f} m")
+        after = m["pos_rmse_after_10s_m"]
+        log(f"position RMSE {m['pos_rmse_m']:.3f} m, "
+            + (f"after 10 s {after:.3f} m" if math.isfinite(after) else "no RMSE after 10 s (flight shorter)"))
 
 
 def _write_report(args, result, config, scenario, url, session, wall_s, log) -> None:

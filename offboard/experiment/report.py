@@ -6,6 +6,7 @@ temporary name and renamed, so a report is never half-written."""
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -24,6 +25,11 @@ def write_json(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
+def _num(value, width: int, fmt: str = ".3f") -> str:
+    """A table cell; '-' where a figure does not exist (e.g. the RMSE after 10 s of a shorter flight)."""
+    return f"{value:>{width}{fmt}}" if value is not None and math.isfinite(value) else f"{'-':>{width}}"
+
+
 def format_table(results: dict[str, dict]) -> str:
     """The comparison table printed by `offboard experiment` and quoted in notes."""
     head = (f"{'controller':<13} {'rmse[m]':>8} {'rmse>10s':>9} {'final |e| x/y/z/psi':>27} "
@@ -35,7 +41,7 @@ def format_table(results: dict[str, dict]) -> str:
         fe = "/".join(f"{v:.3f}" for v in r["final_abs_err"])
         sm = r["solve_ms"]
         bound = max(r["chatter"]["at_bound_fraction"])
-        lines.append(f"{name:<13} {r['pos_rmse_m']:>8.3f} {r['pos_rmse_after_10s_m']:>9.3f} {fe:>27} "
+        lines.append(f"{name:<13} {r['pos_rmse_m']:>8.3f} {_num(r['pos_rmse_after_10s_m'], 9)} {fe:>27} "
                      f"{sm['median']:>8.2f}/{sm['p99']:<8.2f} {r['solver_failures']:>6d} {bound:>9.3f}")
     return "\n".join(lines)
 
@@ -59,12 +65,22 @@ def write_report(out_dir: str | Path, traces: dict[str, Trace], mu_max, meta: di
     return results
 
 
+def _colors(names) -> dict[str, str]:
+    """One colour per controller, the same in every figure (matplotlib's tab10 cycle)."""
+    return {name: f"C{i % 10}" for i, name in enumerate(names)}
+
+
+STYLES = ("-", "--", "-.", ":")   # lines that coincide stay visible: each controller its own dash
+
+
 def plot_traces(out: Path, traces: dict[str, Trace]) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     paths = []
+    color = _colors(traces)
+    style = {name: STYLES[i % len(STYLES)] for i, name in enumerate(traces)}
 
     def save(fig, name):
         p = out / name
@@ -81,7 +97,7 @@ def plot_traces(out: Path, traces: dict[str, Trace]) -> list[Path]:
     ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1.5, label="reference")
     for name, tr in traces.items():
         eta = tr.array("eta")
-        ax.plot(eta[:, 0], eta[:, 1], eta[:, 2], lw=1, label=name)
+        ax.plot(eta[:, 0], eta[:, 1], eta[:, 2], lw=1, color=color[name], label=name)
     ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
     ax.legend(fontsize=8)
     save(fig, "path_3d.png")
@@ -92,41 +108,81 @@ def plot_traces(out: Path, traces: dict[str, Trace]) -> list[Path]:
         for name, tr in traces.items():
             data = tracking_error(tr) if key is None else tr.array(key)
             for i in range(4):
-                axes[i].plot(tr.array("t"), data[:, i], lw=1, label=name)
+                axes[i].plot(tr.array("t"), data[:, i], lw=1, color=color[name], ls=style[name], label=name)
         for i in range(4):
             axes[i].set_ylabel(labels[i])
             axes[i].grid(alpha=0.3)
         axes[0].set_title(title)
-        axes[0].legend(fontsize=7, ncol=3)
+        axes[0].legend(fontsize=7, ncol=min(len(traces), 5))
         axes[-1].set_xlabel("t [s]")
         save(fig, fname)
 
-    estimating = {n: tr for n, tr in traces.items()
-                  if np.any(tr.array("d_hat_observer")) or np.any(tr.array("d_hat_adaptive"))}
-    if estimating:
-        fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
-        truth = first.array("d_true")
-        for i in range(4):
-            if np.isfinite(truth[:, i]).any():
-                axes[i].plot(first.array("t"), truth[:, i], "k", lw=2, label="applied d")
-        for name, tr in estimating.items():
-            for key, style in (("d_hat_observer", "-"), ("d_hat_adaptive", ":")):
-                data = tr.array(key)
-                if np.any(data):
-                    for i in range(4):
-                        axes[i].plot(tr.array("t"), data[:, i], style, lw=1, label=f"{name} {key[6:]}")
-        for i in range(4):
-            axes[i].set_ylabel(CMD_LABELS[i].replace("mu", "d"))
-            axes[i].grid(alpha=0.3)
-        axes[0].set_title("disturbance estimates vs applied")
-        axes[0].legend(fontsize=7, ncol=2)
-        axes[-1].set_xlabel("t [s]")
-        save(fig, "disturbance_estimates.png")
-
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    for name, tr in traces.items():
-        ax.plot(tr.array("t"), tr.array("solve_ms"), lw=0.8, label=name)
-    ax.set_xlabel("t [s]"), ax.set_ylabel("solve time [ms]"), ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=3)
-    save(fig, "solve_time.png")
+    p = _plot_disturbance(plt, traces, color, style)
+    if p is not None:
+        save(p, "disturbance_estimates.png")
+    save(_plot_solve_time(plt, traces, color), "solve_time.png")
     return paths
+
+
+ESTIMATORS = (("d_hat_observer", "d_hat of the momentum observer (eq. 36)"),
+              ("d_hat_adaptive", "d_hat of the adaptive law (eq. 15; in adaptive_mod the residual, eq. 38)"))
+
+
+def _plot_disturbance(plt, traces: dict[str, Trace], color, style):
+    """Truth against each estimator's d_hat: one column per estimator, so every legend entry
+    names one controller once, and the applied d (the plant's truth) under both."""
+    columns = [(key, title, {n: tr for n, tr in traces.items() if np.any(np.nan_to_num(tr.array(key)))})
+               for key, title in ESTIMATORS]
+    columns = [c for c in columns if c[2]]
+    if not columns:
+        return None
+    fig, axes = plt.subplots(4, len(columns), figsize=(6 * len(columns), 8), sharex=True, squeeze=False)
+    truth_tr = next((tr for tr in traces.values() if np.isfinite(tr.array("d_true")).any()), None)
+    for col, (key, title, estimating) in enumerate(columns):
+        for i in range(4):
+            ax = axes[i, col]
+            if truth_tr is not None:
+                ax.plot(truth_tr.array("t"), truth_tr.array("d_true")[:, i], color="0.2", lw=2.5, alpha=0.45,
+                        label="applied d (truth)")
+            for name, tr in estimating.items():
+                ax.plot(tr.array("t"), tr.array(key)[:, i], lw=1.1, color=color[name], ls=style[name], label=name)
+            ax.set_ylabel(CMD_LABELS[i].replace("mu", "d"))
+            ax.grid(alpha=0.3)
+        axes[0, col].set_title(title + ("" if truth_tr is not None else ", truth not recorded"))
+        axes[0, col].legend(fontsize=7, ncol=3)
+        axes[-1, col].set_xlabel("t [s]")
+    return fig
+
+
+def _plot_solve_time(plt, traces: dict[str, Trace], color):
+    """Solver time as a distribution per controller: box (median, quartiles; whiskers p1-p99)
+    and the empirical CDF on a log axis, which shows the tail a time series hides."""
+    names = list(traces)
+    data = {}
+    for n in names:
+        v = traces[n].array("solve_ms")
+        data[n] = v[np.isfinite(v) & (v > 0)]
+    names = [n for n in names if data[n].size]
+    fig, (box, cdf) = plt.subplots(1, 2, figsize=(10, 3.8), gridspec_kw={"width_ratios": [1, 1.3]})
+    if names:
+        parts = box.boxplot([data[n] for n in names], whis=(1, 99), showfliers=False, patch_artist=True)
+        for patch, n in zip(parts["boxes"], names):
+            patch.set(facecolor=color[n], alpha=0.35)
+        box.set_xticks(range(1, len(names) + 1), names, rotation=20, fontsize=8)
+        for k, n in enumerate(names, start=1):
+            box.annotate(f"p99 {np.percentile(data[n], 99):.2f}", (k, np.percentile(data[n], 99)),
+                         textcoords="offset points", xytext=(0, 4), ha="center", fontsize=7)
+        box.set_yscale("log")
+        for n in names:
+            v = np.sort(data[n])
+            cdf.step(v, np.arange(1, v.size + 1) / v.size, where="post", color=color[n],
+                     label=f"{n}: median {np.median(v):.2f}, max {v[-1]:.2f}")
+        cdf.set_xscale("log")
+        cdf.legend(fontsize=7, loc="lower right")
+    box.set_ylabel("solve time per step [ms]")
+    box.set_title("median, quartiles, whiskers p1-p99", fontsize=9)
+    box.grid(alpha=0.3, axis="y")
+    cdf.set_xlabel("solve time per step [ms]"), cdf.set_ylabel("fraction of steps <= x")
+    cdf.set_title("empirical CDF", fontsize=9)
+    cdf.grid(alpha=0.3, which="both")
+    return fig
