@@ -1,8 +1,10 @@
 """`offboard watch`: a live view of every vehicle on the Zenoh network.
 
-One row per vehicle: liveliness, controller, step rate, tracking error, solver time,
-disturbance estimates against the plant's truth (when a sitl-plant publishes it), link
-state and publisher drops. `--json` prints one JSON line per control step instead (all
+One row per vehicle. The default view fits 80 terminal columns: vehicle (red when its
+liveliness is gone), step rate, scenario time, position error, solver time and status.
+`--wide` adds the controller, yaw error, disturbance estimates against the plant's truth
+(when a sitl-plant publishes it), link state and publisher drops; `--columns` picks any
+set. `--json` prints one JSON line per control step instead (all
 seven topics of the step plus the latest truth); `--count N` exits after N steps.
 """
 
@@ -20,6 +22,7 @@ from dataclasses import dataclass, field
 from offboard.telemetry import schema
 from offboard.telemetry.listener import StepAssembler, TelemetryListener, tracking_errors
 from offboard.telemetry.session import ZenohOptions, ZenohSetupError, add_zenoh_args, describe, open_session
+from quadsim.spec import SpecError
 
 
 def register(sub) -> None:
@@ -30,6 +33,12 @@ def register(sub) -> None:
     p.add_argument("--timeout", type=float, default=None, help="give up after S seconds (exit 1)")
     p.add_argument("--prefix", default=schema.DEFAULT_PREFIX, help="controller key prefix (%(default)s)")
     p.add_argument("--truth-prefix", default=schema.TRUTH_PREFIX, help="plant key prefix (%(default)s)")
+    view = p.add_mutually_exclusive_group()
+    view.add_argument("--wide", action="store_true",
+                      help="every column: estimates vs truth, link, drops (about 200 terminal columns)")
+    view.add_argument("--columns", default=None, metavar="LIST",
+                      help=f"comma list of columns to show, from {', '.join(COLUMNS)} "
+                           f"(default: {','.join(COMPACT)}, which fits 80 columns)")
     add_zenoh_args(p)
     p.set_defaults(func=main)
 
@@ -59,10 +68,16 @@ class VehicleView:
         return (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
 
 
-def _fmt_vec(v, n=4, fmt="{:+.2f}") -> str:
+def _fmt_vec(v, n=4, fmt="{:+.2f}", per_line=4) -> str:
     if not v:
         return "-"
-    return " ".join("nan" if x is None else fmt.format(x) for x in v[:n])
+    cells = ["nan" if x is None else fmt.format(x) for x in v[:n]]
+    return "\n".join(" ".join(cells[i:i + per_line]) for i in range(0, len(cells), per_line))
+
+
+def _vec2(v) -> str:
+    """A 4-vector on two lines (x y / z yaw), so three of them fit a 200-column terminal."""
+    return _fmt_vec(v, per_line=2)
 
 
 def _dist(a, b) -> float | None:
@@ -71,47 +86,116 @@ def _dist(a, b) -> float | None:
     return math.dist(a, b)
 
 
-def build_table(views: dict[str, VehicleView], now: float, link_text: str):
-    from rich.table import Table
+@dataclass(frozen=True)
+class Column:
+    """One column of the live table: header, how to fill it from (view, record, now), and
+    whether its text may wrap onto a second line instead of being cut (long vectors)."""
 
-    t = Table(title=f"offboard watch — {link_text}", expand=False)
-    for col in ("vehicle", "alive", "ctrl", "rate Hz", "t [s]", "|e_p| m", "e_psi rad", "solve ms p50/max",
-                "d_hat obs", "d_hat adapt", "d true", "|d_hat-d| obs/adapt", "pos err vs truth m", "status", "link",
-                "drops"):
-        t.add_column(col, no_wrap=True)
+    header: str
+    cell: object
+    wrap: bool = False
+    justify: str = "right"
+
+
+def _alive(v: VehicleView, r, now) -> str:
+    return ("[green]yes[/]" if v.alive else "[red]no[/]") + (" +truth" if v.truth_alive else "")
+
+
+def _vehicle(v: VehicleView, r, now) -> str:
+    from rich.markup import escape
+    name = escape(v.vehicle_id) + (" +truth" if v.truth_alive else "")
+    return f"[green]{name}[/]" if v.alive else f"[red]{name} (gone)[/]"
+
+
+def _solve(v: VehicleView, r, now) -> str:
+    solve = sorted(v.solve_ms)
+    return f"{solve[len(solve) // 2]:.1f}/{solve[-1]:.1f}" if solve else "-"
+
+
+def _truth(r) -> dict:
+    return r.get("truth") or {}
+
+
+def _pos_vs_truth(v, r, now) -> str:
+    truth_eta = _truth(r).get("state", {}).get("eta")
+    if truth_eta and all(x is not None for x in truth_eta[:3]):
+        return f"{math.dist(truth_eta[:3], [x or 0.0 for x in r['state']['eta'][:3]]):.3f}"
+    return "-"
+
+
+def _d_err(v, r, now) -> str:
+    d_true = _truth(r).get("disturbance", {}).get("d")
+    if not (d_true and all(x is not None for x in d_true)):
+        return "-"
+    errs = [_dist(r[k]["d_hat"], d_true) for k in ("estimate/observer", "estimate/adaptive")]
+    return "\n".join("-" if e is None else f"{e:.3f}" for e in errs)
+
+
+def _status(v, r, now) -> str:
+    st = r["status"]
+    fallback = st.get("fallback", "")
+    return f"{st.get('status', '')}" + (f" {fallback}" if fallback and fallback != "none" else "")
+
+
+def _drops(v, r, now) -> str:
+    pub = r["status"].get("publisher", {})
+    return str(pub.get("dropped_queue_full", 0) + pub.get("publish_failed", 0))
+
+
+COLUMNS = {
+    "vehicle": Column("vehicle", _vehicle, justify="left"),
+    "alive": Column("alive", _alive, justify="left"),
+    "ctrl": Column("ctrl", lambda v, r, now: r["status"].get("controller", "?"), justify="left"),
+    "rate": Column("Hz", lambda v, r, now: f"{v.rate_hz(now):.1f}"),
+    "t": Column("t [s]", lambda v, r, now: f"{r['t_s'] or 0:.1f}"),
+    "e_pos": Column("|e_p| m", lambda v, r, now: f"{tracking_errors(r)[0]:.3f}"),
+    "e_psi": Column("e_psi\nrad", lambda v, r, now: f"{tracking_errors(r)[1]:+.3f}"),
+    "solve": Column("solve ms\np50/max", _solve),
+    "status": Column("status\n(fallback)", _status, wrap=True, justify="left"),
+    "d_obs": Column("d_hat\nobserver", lambda v, r, now: _vec2(r["estimate/observer"]["d_hat"])),
+    "d_adapt": Column("d_hat\nadaptive", lambda v, r, now: _vec2(r["estimate/adaptive"]["d_hat"])),
+    "d_true": Column("d true", lambda v, r, now: _vec2(_truth(r).get("disturbance", {}).get("d"))),
+    "d_err": Column("|d_hat-d|\nobs/adapt", _d_err),
+    "pos_truth": Column("pos err vs\ntruth m", _pos_vs_truth),
+    "link": Column("link", lambda v, r, now: r["status"].get("link", "") or "-", wrap=True, justify="left"),
+    "drops": Column("drops", _drops),
+}
+COMPACT = ("vehicle", "rate", "t", "e_pos", "solve", "status")   # fits 80 columns
+WIDE = ("vehicle", "ctrl", "rate", "t", "e_pos", "e_psi", "solve", "status", "d_obs", "d_adapt", "d_true",
+        "d_err", "pos_truth", "link", "drops")
+
+
+def parse_columns(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    bad = [n for n in names if n not in COLUMNS]
+    if bad or not names:
+        raise SpecError(f"--columns: unknown column {bad[0] if bad else text!r}; choose from {', '.join(COLUMNS)}")
+    return names
+
+
+def build_table(views: dict[str, VehicleView], now: float, link_text: str, columns: tuple[str, ...] = COMPACT):
+    from rich.table import Table
+    from rich.text import Text
+
+    t = Table(title=f"offboard watch — {link_text}", expand=False, title_justify="left")
+    for name in columns:
+        col = COLUMNS[name]
+        t.add_column(Text(col.header), no_wrap=not col.wrap, overflow="fold", justify=col.justify,
+                     min_width=max(len(w) for w in col.header.split()))
     for vid in sorted(views):
         v = views[vid]
         r = v.last
-        alive = ("[green]yes[/]" if v.alive else "[red]no[/]") + (" +truth" if v.truth_alive else "")
         if r is None:
-            t.add_row(vid, alive, *["-"] * 14)
+            t.add_row(*[COLUMNS[c].cell(v, r, now) if c in ("vehicle", "alive") else "-" for c in columns])
             continue
-        e_p, e_psi = tracking_errors(r)
-        solve = sorted(v.solve_ms)
-        solve_txt = f"{solve[len(solve) // 2]:.1f}/{solve[-1]:.1f}" if solve else "-"
-        truth = r.get("truth") or {}
-        d_true = truth.get("disturbance", {}).get("d")
-        truth_eta = truth.get("state", {}).get("eta")
-        if truth_eta and all(x is not None for x in truth_eta[:3]):
-            eta = r["state"]["eta"]
-            pos_err = f"{math.dist(truth_eta[:3], [x or 0.0 for x in eta[:3]]):.3f}"
-        else:
-            pos_err = "-"
-        d_err = "-"
-        if d_true and all(x is not None for x in d_true):
-            errs = [_dist(r[k]["d_hat"], d_true) for k in ("estimate/observer", "estimate/adaptive")]
-            d_err = "/".join("-" if e is None else f"{e:.3f}" for e in errs)
-        pub = r["status"].get("publisher", {})
-        drops = pub.get("dropped_queue_full", 0) + pub.get("publish_failed", 0)
-        t.add_row(vid, alive, r["status"].get("controller", "?"), f"{v.rate_hz(now):.1f}", f"{r['t_s'] or 0:.1f}",
-                  f"{e_p:.3f}", f"{e_psi:+.3f}", solve_txt, _fmt_vec(r["estimate/observer"]["d_hat"]),
-                  _fmt_vec(r["estimate/adaptive"]["d_hat"]), _fmt_vec(d_true), d_err, pos_err,
-                  f"{r['status'].get('status', '')}/{r['status'].get('fallback', '')}",
-                  r["status"].get("link", "") or "-", str(drops))
+        t.add_row(*[COLUMNS[c].cell(v, r, now) for c in columns])
+    if not views:
+        t.caption = "waiting for a vehicle's telemetry ..."
     return t
 
 
 def main(args: argparse.Namespace) -> int:
+    columns = WIDE if args.wide else parse_columns(args.columns) if args.columns else COMPACT
     opts = ZenohOptions.from_args(args)
     try:
         session = open_session(opts)
@@ -126,7 +210,7 @@ def main(args: argparse.Namespace) -> int:
     live = None
     if not args.json:
         from rich.live import Live
-        live = Live(build_table(views, time.time(), describe(opts)), refresh_per_second=4)
+        live = Live(build_table(views, time.time(), describe(opts), columns), refresh_per_second=4)
         live.start()
     last_draw = 0.0
     code = 0
@@ -156,12 +240,12 @@ def main(args: argparse.Namespace) -> int:
                         sys.stdout.flush()
             if live is not None and time.monotonic() - last_draw > 0.25:
                 last_draw = time.monotonic()
-                live.update(build_table(views, time.time(), describe(opts)))
+                live.update(build_table(views, time.time(), describe(opts), columns))
     except KeyboardInterrupt:
         pass
     finally:
         if live is not None:
-            live.update(build_table(views, time.time(), describe(opts)))
+            live.update(build_table(views, time.time(), describe(opts), columns))
             live.stop()
         listener.stop()
         session.close()
