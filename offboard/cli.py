@@ -10,14 +10,25 @@ import argparse
 import importlib
 import sys
 
+from quadsim.cli_help import HelpFormatter, add_version
 from quadsim.spec import SpecError
 
 SUBCOMMANDS = ("experiment", "run", "bench", "identify", "watch", "record", "plot", "router", "impair")
 
 
+class _Parser(argparse.ArgumentParser):
+    """Every subcommand's parser: its help shows each option's default (quadsim.cli_help)."""
+
+    def __init__(self, *args, formatter_class=HelpFormatter, **kwargs):
+        if formatter_class in (argparse.HelpFormatter, argparse.RawDescriptionHelpFormatter):
+            formatter_class = HelpFormatter
+        super().__init__(*args, formatter_class=formatter_class, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="offboard", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser = _Parser(prog="offboard", description=__doc__.splitlines()[0])
+    add_version(parser)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     for name in SUBCOMMANDS:
         importlib.import_module(f"offboard.commands.{name}").register(sub)
     return parser

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from quadsim.autopilot import VelocityLoop
+from quadsim.cli_help import HelpFormatter, add_version
 from quadsim.signing import allow_unsigned, load_signing_key
 from quadsim.spec import SpecError, load_scenario, load_vehicle
 from sitl_plant.endpoint import TcpServerLink, UdpLink
@@ -39,13 +40,15 @@ def _positive(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="sitl-plant", description=(
+    ap = argparse.ArgumentParser(prog="sitl-plant", formatter_class=HelpFormatter, description=(
         "PX4-like (or ArduPilot-like) simulated quadrotor over MAVLink 2 / UDP: the paper's "
         "eq. (40) model with the scenario's disturbance."))
+    add_version(ap)
     ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle file ([vehicle], [home], [sensor_noise])")
     ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO,
                     help="scenario file: disturbance, spawn x/y/yaw (on the ground), [plant] xi override")
-    ap.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    ap.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                    help="which autopilot's modes, commands and streams to imitate")
     ap.add_argument("--instance", type=int, default=0, help="PX4 instance I: ports 14580+I -> 14540+I, 18570+I")
     ap.add_argument("--speedup", type=_positive, default=1.0, help="simulation time runs S x wall time")
     ap.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
@@ -62,11 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="d(t) uses t since first airborne after arming (default) or since boot")
     ap.add_argument("--no-disturbance", action="store_true", help="ignore the scenario's disturbance")
     ap.add_argument("--physics-hz", type=float, default=300.0, help="fixed integration rate (>= 200)")
-    ap.add_argument("--truth-log", type=Path, default=None, help="CSV of the true state, mu and d (flushed per row)")
+    ap.add_argument("--truth-log", type=Path, default=None,
+                    help="CSV of the true state, mu and d (flushed per row; default: none)")
     ap.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
-                    help="MAVLink 2 signing: 64 hex chars or 32 raw bytes; unsigned commands and setpoints "
+                    help="MAVLink 2 signing (default: off): 64 hex chars or 32 raw bytes; unsigned commands and setpoints "
                          "are then refused (HEARTBEAT and RADIO_STATUS excepted) and counted")
-    ap.add_argument("--duration", type=_positive, default=None, help="stop after this much simulation time (s)")
+    ap.add_argument("--duration", type=_positive, default=None,
+                    help="stop after this much simulation time (s; default: run until stopped)")
     truth_telemetry.add_args(ap)
     return ap
 

@@ -59,9 +59,11 @@ def add_args(ap) -> None:
     g = ap.add_argument_group("zenoh truth telemetry (off unless --zenoh or an endpoint is given)")
     g.add_argument("--zenoh", action="store_true", help="publish ground truth under sitl/<vehicle-id>/")
     g.add_argument("--vehicle-id", default=None, help="key chunk for this vehicle (default v<instance>)")
-    g.add_argument("--zenoh-connect", action="append", metavar="EP", help="endpoint to dial (repeatable)")
-    g.add_argument("--zenoh-listen", action="append", metavar="EP", help="endpoint to listen on (repeatable)")
-    g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file")
+    g.add_argument("--zenoh-connect", action="append", metavar="EP",
+                   help="endpoint to dial (repeatable; default: join or start the loopback hub tcp/127.0.0.1:7447)")
+    g.add_argument("--zenoh-listen", action="append", metavar="EP",
+                   help="endpoint to listen on (repeatable; default: the loopback hub, if no one holds it)")
+    g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file (default: none)")
 
 
 def wanted(args) -> bool:

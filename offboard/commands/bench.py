@@ -46,7 +46,7 @@ def register(sub) -> None:
     p.add_argument("--controller", default="adaptive_mod", choices=ALL_CONTROLLERS, help="controller (%(default)s)")
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: paper)")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle/controller TOML")
-    p.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
+    p.add_argument("--json", type=Path, default=None, help="write the results as JSON here (default: printed only)")
     p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
                    help="pace the lockstep at the control rate (30 Hz: every solver's period, then "
                         "sleep) under SCHED_FIFO at PRIO (default 10), as a companion computer runs "
@@ -55,7 +55,8 @@ def register(sub) -> None:
                    help="fly each solver's whole flight in turn instead of period by period (in lockstep "
                         "IPOPT evicts the caches between two RTI periods; lockstep suits a noisy machine)")
     p.add_argument("--fleet", type=int, default=None, metavar="N",
-                   help="instead: N sitl-plant + offboard run pairs over UDP at 30 Hz (offboard/commands/bench_fleet.py)")
+                   help="instead: N sitl-plant + offboard run pairs over UDP at 30 Hz (offboard/commands/bench_fleet.py; "
+                        "default: no fleet, the in-process bench)")
     p.add_argument("--fleet-duration", type=float, default=30.0, metavar="S",
                    help="--fleet: scenario seconds each pair flies (%(default)s)")
     p.add_argument("--fleet-solver", choices=SOLVERS, default=None,

@@ -75,8 +75,9 @@ def main(args: argparse.Namespace) -> int:
     solver = config.controller.solver
     with solver_step(progress, solver) as outcome:
         # builds (and for -jit compiles and caches) the solver every controller below loads
-        outcome.text = build_note(ControlStack(ControllerKind(names[0]), config.vehicle, config.controller, scenario.reference,
-                     oracle_disturbance=scenario.disturbance.value).nmpc.solver)
+        stack = ControlStack(ControllerKind(names[0]), config.vehicle, config.controller, scenario.reference,
+                             oracle_disturbance=scenario.disturbance.value)
+        outcome.text = build_note(stack.nmpc.solver)
     traces = {}
     started = time.perf_counter()
     per_step_s = None

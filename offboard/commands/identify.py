@@ -34,14 +34,16 @@ def register(sub) -> None:
     p.add_argument("log", type=Path, help="flight CSV (`offboard run --report` / `offboard experiment --out`) "
                                           "or an `offboard record` .mcap")
     p.add_argument("--trace", default=None, metavar="NAME",
-                   help="MCAP with several flights: which one ('<vehicle> <controller>')")
+                   help="MCAP with several flights: which one ('<vehicle> <controller>'); default: the only one")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
                    help="vehicle file: prior xi, offsets; copied to --out with xi replaced (%(default)s)")
     p.add_argument("--out", type=Path, default=Path("identified.toml"), help="config to write (%(default)s)")
-    p.add_argument("--validate", type=Path, default=None, metavar="LOG2", help="a second log to check the model on")
+    p.add_argument("--validate", type=Path, default=None, metavar="LOG2",
+                   help="a second log to check the model on (default: none)")
     p.add_argument("--offsets", default=None, metavar="A,B",
                    help="point-of-interest offset (a, b) in m; default: the config's offset_m")
-    p.add_argument("--window", default=None, metavar="T0,T1", help="use only t0 <= t <= t1 (s) of LOG")
+    p.add_argument("--window", default=None, metavar="T0,T1",
+                   help="use only t0 <= t <= t1 (s) of LOG (default: all of it)")
     p.add_argument("--cutoff", type=float, default=IdentifyOptions.cutoff_hz, metavar="HZ",
                    help="filter half-power frequency (default %(default)s Hz): above the excitation")
     p.add_argument("--delay", type=float, default=None, metavar="S",

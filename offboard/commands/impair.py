@@ -36,12 +36,14 @@ def register(sub) -> None:
                    help="probability a datagram is held back 20 ms (later ones overtake it)")
     p.add_argument("--garbage", type=float, default=0.0, metavar="P",
                    help="probability a random datagram is injected before one")
-    p.add_argument("--seed", type=int, default=0, metavar="N")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the impairment's random draws")
     p.add_argument("--queue", type=int, default=4096, metavar="N", help="datagrams in flight per direction")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S wall seconds")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S wall seconds (default: until interrupted)")
     p.add_argument("--start-paused", action="store_true",
                    help="relay untouched until the first SIGUSR1; each SIGUSR1 toggles the impairment")
-    p.add_argument("--stats", type=Path, default=None, metavar="FILE", help="write the counters as JSON at exit")
+    p.add_argument("--stats", type=Path, default=None, metavar="FILE",
+                   help="write the counters as JSON at exit (default: printed only)")
     p.set_defaults(func=main)
 
 

@@ -18,9 +18,9 @@ def register(sub) -> None:
     p = sub.add_parser("router", help="run a Zenoh router in-process", description=__doc__)
     p.add_argument("--listen", action="append", metavar="EP",
                    help="endpoint to listen on (repeatable; default tcp/0.0.0.0:7447)")
-    p.add_argument("--connect", action="append", metavar="EP", help="other router to join (repeatable)")
+    p.add_argument("--connect", action="append", metavar="EP", help="other router to join (repeatable; default: none)")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE",
-                   help="Zenoh JSON5 config file (the flags override it)")
+                   help="Zenoh JSON5 config file (the flags override it; default: none)")
     p.set_defaults(func=main)
 
 

@@ -54,7 +54,8 @@ def register(sub) -> None:
                    help="what flies: the NMPC alone (nominal), with the adaptive law, with the momentum "
                         "observer (mod), or both (adaptive_mod, the paper's final controller)")
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: paper)")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="scenario seconds to fly")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="scenario seconds to fly (default: the scenario's duration)")
     p.add_argument("--takeoff-alt", type=float, default=None, metavar="M",
                    help="climb to this height above home first (default: the start's height)")
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
@@ -81,7 +82,8 @@ def register(sub) -> None:
                    help="wait this long (wall seconds) for the vehicle's first heartbeat (default 15 s)")
     p.add_argument("--sysid", type=int, default=1, help="companion MAVLink system id (default 1)")
     p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
-                   help="MAVLink 2 signing key (64 hex chars or 32 raw bytes), as given to the vehicle")
+                   help="MAVLink 2 signing key (64 hex chars or 32 raw bytes), as given to the vehicle "
+                        "(default: unsigned)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures of the report")
     p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
                    help="run the loop under SCHED_FIFO at PRIO (default 10), as a companion computer "

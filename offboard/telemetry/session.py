@@ -60,11 +60,13 @@ class ZenohOptions:
 
 def add_zenoh_args(parser: argparse.ArgumentParser, modes: tuple[str, ...] = ("peer", "client")) -> None:
     g = parser.add_argument_group("zenoh", "session setup (default: peer on loopback, no multicast)")
-    g.add_argument("--zenoh-connect", action="append", metavar="EP", help="endpoint to dial (repeatable)")
-    g.add_argument("--zenoh-listen", action="append", metavar="EP", help="endpoint to listen on (repeatable)")
+    g.add_argument("--zenoh-connect", action="append", metavar="EP",
+                   help="endpoint to dial (repeatable; default: join or start the loopback hub tcp/127.0.0.1:7447)")
+    g.add_argument("--zenoh-listen", action="append", metavar="EP",
+                   help="endpoint to listen on (repeatable; default: the loopback hub, if no one holds it)")
     if len(modes) > 1:
         g.add_argument("--zenoh-mode", choices=modes, default=None, help="session mode (default peer)")
-    g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file")
+    g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file (default: none)")
 
 
 def check_endpoint(ep: str) -> str:
