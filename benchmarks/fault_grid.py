@@ -57,7 +57,8 @@ def fly(loss: float, delay_ms: float, phase: str, duration: float, out: Path, co
             time.sleep(0.05)
         run = start("run", "offboard.cli", "run", "--connect", f"udpout:127.0.0.1:{port}", "--speedup", str(SPEEDUP),
                     "--solver", "rti", "--controller", controller, "--scenario", str(PAPER), "--duration",
-                    str(duration), "--connect-timeout", "20", "--report", str(out / "report"), "--no-figures",
+                    str(duration), "--connect-timeout", "20", "--report", str(out / "report"), "--force",
+                    "--no-figures",
                     "--telemetry", "off", *(("--config", str(config)) if config else ()))
         switched = phase != "tracking"
         t0 = time.monotonic()

@@ -86,14 +86,14 @@ def main() -> int:
               "--forward", f"127.0.0.1:{14580 + inst}", "--loss", str(args.loss), "--seed", "1",
               "--stats", str(out / "impair.json"))
         wait_text("impair", "impair:")
-        start("record", "offboard.cli", "record", "--out", str(out / "soak.mcap"), *zenoh)
+        start("record", "offboard.cli", "record", "--out", str(out / "soak.mcap"), "--force", *zenoh)
         wait_text("record", "recording to")
         watch_out = (out / "watch.jsonl").open("wb")
         procs["watch"] = subprocess.Popen([py, "-m", "offboard.cli", "watch", "--json", *zenoh], cwd=REPO, env=env,
                                           stdout=watch_out, stderr=subprocess.DEVNULL)
         run = start("run", "offboard.cli", "run", "--connect", f"udpout:127.0.0.1:{relay_port}", "--solver", "rti",
                     "--controller", args.controller, "--scenario", str(LEMNISCATE), "--duration", str(args.duration),
-                    "--report", str(out / "report"), "--no-figures", "--realtime", *zenoh)
+                    "--report", str(out / "report"), "--force", "--no-figures", "--realtime", *zenoh)
         t0 = time.monotonic()
         flight_over_s = None      # when the loop stopped: after it comes the report (rows read back, figures)
         run_log = out / "run.log"

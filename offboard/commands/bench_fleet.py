@@ -77,7 +77,7 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
             log = workdir / f"run-{inst}.log"
             cmd = _exe("offboard") + ["run", "--instance", str(inst), "--duration", str(duration_s),
                                       "--controller", controller, "--telemetry", "off", "--no-figures",
-                                      "--report", str(workdir / f"report-{inst}"), *common]
+                                      "--report", str(workdir / f"report-{inst}"), "--force", *common]
             if solver:
                 cmd += ["--solver", solver]
             if realtime is not None:

@@ -1,9 +1,12 @@
 """`offboard plot FILE`: the paper-style figures from an MCAP recording or a report directory.
 
 A recording is turned back into one Trace per (vehicle, controller); a report directory
-(from `offboard experiment` or `offboard run --report`) is read from its CSVs. The PNGs
-are the ones `write_report` draws (path_3d, errors, commands, disturbance_estimates,
-solve_time)."""
+(from `offboard experiment` or `offboard run --report`) is read from its CSVs. What a crash
+leaves is read too, and said so: a recording without its footer (a killed `offboard record`)
+up to its last complete chunk, a `<controller>.csv.part` (a killed `offboard run --report`)
+up to its last complete row. The PNGs are the ones `write_report` draws (path_3d, errors,
+commands, disturbance_estimates, solve_time). They go to --out, by default
+results/plot/<name of FILE>/, and never replace earlier figures without --force."""
 
 from __future__ import annotations
 
@@ -11,43 +14,77 @@ import argparse
 import sys
 from pathlib import Path
 
+from offboard.commands.output_dir import FIGURE_FILES, add_force_argument, check_writable
 from offboard.experiment.report import plot_traces
 from offboard.telemetry import schema
 from offboard.telemetry.recording import trace_from_csv, traces_from_recording
+
+DEFAULT_ROOT = Path("results/plot")
 
 
 def register(sub) -> None:
     p = sub.add_parser("plot", help="figures from a recording (MCAP) or a report directory", description=__doc__)
     p.add_argument("file", type=Path, help="recording .mcap or report directory")
-    p.add_argument("--out", type=Path, default=None, help="figure directory (default: next to FILE)")
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"figure directory (default: {DEFAULT_ROOT}/<name of FILE>)")
+    add_force_argument(p)
     p.add_argument("--prefix", default=schema.DEFAULT_PREFIX, help="controller key prefix (%(default)s)")
     p.add_argument("--all-phases", action="store_true",
                    help="recording: keep take-off, climb and hold steps too (default: the tracked scenario)")
     p.set_defaults(func=main)
 
 
+def default_out(src: Path) -> Path:
+    name = src.resolve().name if src.is_dir() else src.name.removesuffix(".mcap")
+    return DEFAULT_ROOT / name
+
+
+def report_traces(src: Path) -> tuple[dict, list[str]]:
+    """The traces of a report directory, and a line per crash leftover it recovered.
+    A finished `<name>.csv` wins over a `<name>.csv.part` of the same controller."""
+    files = {p.name.removesuffix(".csv"): p for p in sorted(src.glob("*.csv"))}
+    for part in sorted(src.glob("*.csv.part")):
+        files.setdefault(part.name.removesuffix(".csv.part"), part)
+    traces, notes = {}, []
+    for name, path in sorted(files.items()):
+        recovery = {}
+        traces[name] = trace_from_csv(path, recovery)
+        if recovery:
+            notes.append(f"recovered {recovery['rows']} rows from {path.name}, left by a flight that did not finish"
+                         + ("; its last row, cut short, was dropped" if recovery["cut_row"] else ""))
+    return traces, notes
+
+
 def main(args: argparse.Namespace) -> int:
     src: Path = args.file
-    if src.is_dir():
-        csvs = sorted(src.glob("*.csv"))
-        if not csvs:
-            print(f"offboard plot: {src}: no CSV traces in this directory", file=sys.stderr)
-            return 2
-        traces = {p.stem: trace_from_csv(p) for p in csvs}
-        out = args.out or src
-    elif src.is_file():
-        try:
-            traces = traces_from_recording(src, args.prefix, phases=None if args.all_phases else ("track",))
-        except Exception as exc:   # mcap raises its own errors for truncated / foreign files
-            print(f"offboard plot: {src}: not a readable MCAP recording ({exc})", file=sys.stderr)
-            return 2
-        if not traces:
-            print(f"offboard plot: {src}: no complete controller steps recorded", file=sys.stderr)
-            return 2
-        out = args.out or src.with_suffix("")
-    else:
+    if not src.exists():
         print(f"offboard plot: {src}: no such file or directory", file=sys.stderr)
         return 2
+    out = args.out if args.out is not None else default_out(src)
+    check_writable(out, "--out", args.force, FIGURE_FILES)     # before reading anything
+    if src.is_dir():
+        traces, notes = report_traces(src)
+        if not traces:
+            print(f"offboard plot: {src}: no CSV traces (*.csv, *.csv.part) in this directory", file=sys.stderr)
+            return 2
+    else:
+        recovery: dict = {}
+        try:
+            traces = traces_from_recording(src, args.prefix, phases=None if args.all_phases else ("track",),
+                                           recovery=recovery)
+        except Exception as exc:   # mcap raises its own errors for foreign files
+            print(f"offboard plot: {src}: not a readable MCAP recording ({type(exc).__name__}: {exc})",
+                  file=sys.stderr)
+            return 2
+        notes = ([f"recovered {recovery['messages']} messages from a recording without its footer (the recorder "
+                  f"did not finish it: {recovery['stopped']})"] if recovery else [])
+        if not traces:
+            for note in notes:
+                print(f"offboard plot: {src}: {note}", file=sys.stderr)
+            print(f"offboard plot: {src}: no complete controller steps recorded", file=sys.stderr)
+            return 2
+    for note in notes:
+        print(f"offboard plot: {src}: {note}", file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)
     paths = plot_traces(out, traces)
     for name, tr in traces.items():

@@ -20,7 +20,8 @@ from offboard.telemetry.session import ZenohOptions, ZenohSetupError, add_zenoh_
 
 def register(sub) -> None:
     p = sub.add_parser("record", help="record telemetry to MCAP (Foxglove)", description=__doc__)
-    p.add_argument("--out", type=Path, required=True, help="MCAP file to write")
+    p.add_argument("--out", type=Path, required=True, help="MCAP file to write (refused if it exists, unless --force)")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file")
     p.add_argument("--vehicle", default="all", help="vehicle id to record, or 'all' (default)")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds (default: until Ctrl-C)")
     p.add_argument("--count", type=int, default=None, help="stop after N messages (default: no limit)")
@@ -31,6 +32,10 @@ def register(sub) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.out.exists() and not args.force:
+        print(f"offboard record: --out {args.out}: exists; pick another name or add --force to replace it",
+              file=sys.stderr)
+        return 2
     stop = {"flag": False}
 
     def on_signal(signum, _frame):

@@ -120,17 +120,37 @@ def _format(row: dict) -> list:
 
 def read_rows(path: str | Path) -> dict[str, list]:
     """The rows of a trace CSV (as written by write_csv or a spool)."""
+    return read_rows_checked(path)[0]
+
+
+def read_rows_checked(path: str | Path) -> tuple[dict[str, list], bool]:
+    """(rows, cut): the complete rows of a trace CSV, and whether a last row cut short by a
+    crash (no newline, missing or half-written cells) was left out. A bad row elsewhere raises."""
     rows = _empty_rows()
     with Path(path).open(newline="") as fh:
-        for r in csv.DictReader(fh):
-            if r.get("fallback") is None:      # a row cut short by a crash: stop there
-                break
-            rows["t"].append(float(r["t"]))
-            for k, comps in COLUMNS.items():
-                rows[k].append(np.array([float(r[f"{k}_{c}"]) for c in comps]))
-            rows["solve_ms"].append(float(r["solve_ms"]))
-            rows["step_ms"].append(float(r["step_ms"]))
-            rows["iterations"].append(int(r["iterations"]))
-            rows["ok"].append(bool(int(r["ok"])))
-            rows["fallback"].append(r["fallback"])
-    return rows
+        text = fh.read()
+    lines = text.splitlines(keepends=True)
+    cut = bool(lines) and not lines[-1].endswith("\n")
+    if cut:
+        lines = lines[:-1]
+    parsed = list(csv.DictReader(lines))
+    for i, r in enumerate(parsed):
+        try:
+            if r.get("fallback") is None or None in r.values():
+                raise ValueError("row has too few cells")
+            values = (float(r["t"]), [np.array([float(r[f"{k}_{c}"]) for c in comps]) for k, comps in COLUMNS.items()],
+                      float(r["solve_ms"]), float(r["step_ms"]), int(r["iterations"]), bool(int(r["ok"])))
+        except (ValueError, TypeError, KeyError):
+            if i == len(parsed) - 1:     # the last row a crash interrupted
+                return rows, True
+            raise
+        t, vectors, solve_ms, step_ms, iterations, ok = values
+        rows["t"].append(t)
+        for k, v in zip(COLUMNS, vectors):
+            rows[k].append(v)
+        rows["solve_ms"].append(solve_ms)
+        rows["step_ms"].append(step_ms)
+        rows["iterations"].append(iterations)
+        rows["ok"].append(ok)
+        rows["fallback"].append(r["fallback"])
+    return rows, cut

@@ -119,6 +119,8 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
             lines = [ln for ln in fh]
     except (OSError, UnicodeDecodeError) as exc:
         raise LogError(f"{path}: cannot read: {exc}") from None
+    if path.name.endswith(".part") and lines and not lines[-1].endswith("\n"):
+        lines = lines[:-1]      # a flight's spool cut by a crash: its last row is incomplete
     comments = [ln for ln in lines if ln.startswith("#")]
     for ln in comments:
         _units_line(path, ln)
@@ -228,7 +230,8 @@ def read_mcap(path: str | Path, trace: str | None = None) -> tuple[dict[str, np.
         raise LogError(f"{path}: file not found")
     try:
         from offboard.telemetry.recording import traces_from_recording
-        traces = traces_from_recording(path)
+        recovery: dict = {}
+        traces = traces_from_recording(path, recovery=recovery)
     except ImportError as exc:
         raise LogError(f"{path}: reading MCAP recordings needs the telemetry extras ({exc})") from None
     except Exception as exc:   # a truncated or foreign file: say so, not a traceback
@@ -246,7 +249,11 @@ def read_mcap(path: str | Path, trace: str | None = None) -> tuple[dict[str, np.
         arr = tr.array(key)
         for i, c in enumerate(cols):
             data[c] = arr[:, i]
-    return data, (f"MCAP recording, flight {name!r}: each command taken as acting from its step's time",)
+    notes = (f"MCAP recording, flight {name!r}: each command taken as acting from its step's time",)
+    if recovery:
+        notes += (f"recovered {recovery['messages']} messages from a recording without its footer (the recorder "
+                  f"did not finish it: {recovery['stopped']})",)
+    return data, notes
 
 
 def load_flight_log(path: str | Path, window_s: tuple[float, float] | None = None,
@@ -261,6 +268,9 @@ def load_flight_log(path: str | Path, window_s: tuple[float, float] | None = Non
         data = read_csv(path)
         _nan_rows(path, data)
         sent, notes = _send_times(Path(path), data)
+        if Path(path).name.endswith(".csv.part"):
+            notes = (*notes, f"recovered {len(data['t'])} complete rows from a flight's spool that a crash left "
+                             "(.csv.part); a last row cut short is dropped")
     t = data["t"]
     eta = np.stack([data[c] for c in ETA_COLUMNS], axis=1)
     nu = np.stack([data[c] for c in NU_COLUMNS], axis=1)

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
-from offboard.experiment.trace import COLUMNS, Trace
+from offboard.experiment.trace import Trace, read_rows_checked
 from offboard.telemetry import schema
 from offboard.telemetry.listener import Event
 
@@ -28,9 +29,13 @@ def _ns(seconds: float) -> int:
 
 
 class McapRecorder:
-    """Writes Events to an MCAP file; call close() (or use `with`) to finish it readable."""
+    """Writes Events to an MCAP file; call close() (or use `with`) to finish it with its index.
 
-    def __init__(self, path: str | Path, prefix: str = schema.DEFAULT_PREFIX, chunk_size: int = 256 * 1024):
+    The file is unbuffered: every finished chunk reaches the OS at once, so a recorder that is
+    killed loses only the chunk it was filling (64 KiB: about 2 s of one vehicle at 30 Hz), and
+    `read_messages` reads the rest back without the missing footer."""
+
+    def __init__(self, path: str | Path, prefix: str = schema.DEFAULT_PREFIX, chunk_size: int = 64 * 1024):
         self.path = Path(path)
         self.prefix = prefix
         self._chunk_size = chunk_size
@@ -45,7 +50,7 @@ class McapRecorder:
         from mcap.writer import Writer
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = self.path.open("wb")
+        self._fh = self.path.open("wb", buffering=0)
         self._writer = Writer(self._fh, chunk_size=self._chunk_size)
         self._writer.start(profile="", library="offboard record")
         return self
@@ -99,18 +104,44 @@ class McapRecorder:
         self.close()
 
 
-def read_messages(path: str | Path):
-    """Yield (topic, payload dict, log_time_s) from an MCAP recording, in log-time order."""
-    from mcap.reader import make_reader
+def read_messages(path: str | Path, recovery: dict | None = None):
+    """Yield (topic, payload dict, log_time_s) from an MCAP recording, in log-time order.
+
+    A recording a crash cut short (no summary or footer: the recorder was killed) is read
+    record by record up to where it breaks; `recovery`, if given, then receives
+    {"messages": n, "stopped": why}. A file that is not MCAP at all still raises."""
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader, make_reader
 
     with Path(path).open("rb") as fh:
-        reader = make_reader(fh)
-        for _schema, channel, message in reader.iter_messages():
+        try:
+            reader = make_reader(fh)
+            complete = reader.get_summary() is not None
+        except (McapError, EOFError, ValueError, struct.error):
+            complete = False
+        if complete:
+            messages = ((channel.topic, message.data, message.log_time)
+                        for _schema, channel, message in reader.iter_messages())
+        else:
+            fh.seek(0)
+            got, stopped = [], None
             try:
-                payload = schema.loads(message.data)
+                for _schema, channel, message in NonSeekingReader(fh).iter_messages(log_time_order=False):
+                    got.append((channel.topic, message.data, message.log_time))
+            except (McapError, EOFError, ValueError, struct.error) as exc:
+                if not got and fh.tell() < 64:      # not even the header and a first record: not an MCAP
+                    raise
+                stopped = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+            got.sort(key=lambda m: m[2])
+            if recovery is not None:
+                recovery.update(messages=len(got), stopped=stopped or "end of data without a footer")
+            messages = iter(got)
+        for topic, data, log_time in messages:
+            try:
+                payload = schema.loads(data)
             except schema.SchemaError:
                 continue
-            yield channel.topic, payload, message.log_time / 1e9
+            yield topic, payload, log_time / 1e9
 
 
 class _Step:
@@ -138,16 +169,17 @@ def _phase(step: dict) -> str:
 
 def traces_from_recording(path: str | Path, prefix: str = schema.DEFAULT_PREFIX,
                           truth_prefix: str = schema.TRUTH_PREFIX,
-                          phases: tuple[str, ...] | None = ("track",)) -> dict[str, Trace]:
+                          phases: tuple[str, ...] | None = ("track",),
+                          recovery: dict | None = None) -> dict[str, Trace]:
     """One Trace per (vehicle, controller) in the recording, named '<vehicle> <controller>'.
 
     Only steps whose status is one of `phases` are kept (`offboard run` reports its loop
     phase there: the scenario is flown in "track"); a vehicle with no such step keeps all,
     and phases=None keeps all. d_true is the plant's applied disturbance last published
-    before each step (wall stamps)."""
+    before each step (wall stamps). `recovery`: see read_messages (a file a crash cut short)."""
     steps: dict[tuple[str, int], dict] = defaultdict(dict)
     truth: dict[str, list[tuple[float, list]]] = defaultdict(list)
-    for topic, payload, _log_s in read_messages(path):
+    for topic, payload, _log_s in read_messages(path, recovery):
         parsed = schema.parse_key(topic, (prefix, truth_prefix))
         if parsed is None:
             continue
@@ -183,23 +215,16 @@ def traces_from_recording(path: str | Path, prefix: str = schema.DEFAULT_PREFIX,
     return traces
 
 
-def trace_from_csv(path: str | Path) -> Trace:
-    """Read back a CSV written by Trace.write_csv (a report directory's per-controller file)."""
-    import csv
-
+def trace_from_csv(path: str | Path, recovery: dict | None = None) -> Trace:
+    """Read back a CSV written by Trace.write_csv (a report directory's per-controller file),
+    or the `<controller>.csv.part` spool a flight that did not finish left behind: its
+    complete rows, without a last row the crash cut short (`recovery` gets the counts)."""
     path = Path(path)
-    with path.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    t = np.array([float(r["t"]) for r in rows])
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1 / 30
-    tr = Trace(path.stem, dt)
-    for r in rows:
-        for k, comps in COLUMNS.items():
-            tr.rows[k].append(np.array([float(r[f"{k}_{c}"]) for c in comps]))
-        tr.rows["t"].append(float(r["t"]))
-        tr.rows["solve_ms"].append(float(r["solve_ms"]))
-        tr.rows["step_ms"].append(float(r["step_ms"]))
-        tr.rows["iterations"].append(int(r["iterations"]))
-        tr.rows["ok"].append(bool(int(r["ok"])))
-        tr.rows["fallback"].append(r["fallback"])
+    name = path.name.removesuffix(".part").removesuffix(".csv")
+    rows, cut = read_rows_checked(path)
+    if recovery is not None and (cut or path.name.endswith(".part")):
+        recovery.update(rows=len(rows["t"]), cut_row=cut)
+    t = np.asarray(rows["t"], float)
+    tr = Trace(name, float(np.median(np.diff(t))) if len(t) > 1 else 1 / 30)
+    tr.rows.update(rows)
     return tr

@@ -5,9 +5,6 @@ Walks every subcommand's parser (so an option added later is held to the same ru
 from __future__ import annotations
 
 import argparse
-import subprocess
-import sys
-
 import pytest
 
 from offboard.cli import build_parser as offboard_parser
@@ -53,10 +50,11 @@ def test_controller_option_is_explained():
         "adaptive_mod" in run._get_formatter()._expand_help(action)
 
 
-@pytest.mark.parametrize("module", ["offboard.cli", "sitl_plant.cli"])
-def test_version(module):
-    out = subprocess.run([sys.executable, "-m", module, "--version"], capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0, out.stderr
-    prog = "offboard" if module == "offboard.cli" else "sitl-plant"
-    assert out.stdout.strip() == f"{prog} {version()}"
+@pytest.mark.parametrize("prog", ["offboard", "sitl-plant"])
+def test_version(prog, capsys):
+    parser = offboard_parser() if prog == "offboard" else plant_parser()
+    with pytest.raises(SystemExit) as done:
+        parser.parse_args(["--version"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out.strip() == f"{prog} {version()}"
     assert version()[0].isdigit()    # installed: the package's version, not "unknown"

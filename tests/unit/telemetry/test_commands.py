@@ -3,7 +3,7 @@
 import time
 
 from offboard.cli import main
-from offboard.commands.watch import VehicleView, build_table
+from offboard.commands.watch import WIDE, VehicleView, build_table
 from offboard.telemetry.listener import StepAssembler
 from tests.unit.telemetry.test_listener_recording import controller_events, truth_events
 from tests.unit.telemetry.test_schema import sample
@@ -39,8 +39,9 @@ def test_watch_table_shows_every_vehicle_with_truth_and_drops():
                 if rec:
                     views.setdefault(vid, VehicleView(vid, alive=True)).add(rec)
     console = Console(width=250, record=True)
-    console.print(build_table(views, time.time(), "test"))
+    console.print(build_table(views, time.time(), "test", WIDE))
     text = console.export_text()
     assert "v1" in text and "v2" in text and "+0.50" in text     # truth column for v1 only
-    assert "0.493/0.510" in text      # |d_hat - d|: observer (.01,.02,.03,.04), adaptive (0,0,.1,0) vs d (.5,0,0,0)
+    # |d_hat - d|, one per line: observer (.01,.02,.03,.04), adaptive (0,0,.1,0) vs d (.5,0,0,0)
+    assert "0.493" in text and "0.510" in text
     assert views["v1"].steps == 3 and views["v1"].rate_hz(time.time()) > 0
