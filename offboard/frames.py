@@ -1,6 +1,6 @@
 """Angles and frames: the only place where frames change.
 
-Model frames (the paper's, see PAPER.md): inertial ENU (x east, y north, z up, psi CCW
+Model frames (the paper's, docs/paper.md): inertial ENU (x east, y north, z up, psi CCW
 from east); body FLU (forward, left, up), nu = [u_l, u_m, u_n, omega] with omega the yaw
 rate CCW positive. MAVLink is NED (north, east, down, yaw clockwise from north) and body
 FRD (forward, right, down). Relations used throughout:

@@ -1,7 +1,7 @@
 """sitl_plant: a PX4-like (or ArduPilot-like) simulated quadrotor over MAVLink 2 / UDP.
 
 The bundled vehicle users fly before a real one. It never imports `offboard`: the
-contract is the wire (../shared/MAVLINK_PROFILE.md).
+contract is the wire (docs/mavlink.md).
 
     cli.py       argument parsing; builds everything from the vehicle + scenario files
       |

@@ -1,6 +1,6 @@
 """MAVLink 2 sockets of the plant: UDP links (PX4 SITL style) and a TCP server (ArduPilot SITL).
 
-Wire facts (../shared/MAVLINK_PROFILE.md):
+Wire facts (docs/mavlink.md):
 - offboard/API link: bind UDP 14580+I, send to 127.0.0.1:14540+I until a peer speaks,
   then to whoever spoke last (garbage does not count as speaking); GCS link: bind 18570+I, send to 14550 (configurable).
 - ArduPilot persona: TCP server on 5760+10*I (SERIAL0 of ArduPilot SITL); every

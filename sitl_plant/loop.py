@@ -42,7 +42,7 @@ TRUTH_ID = -1              # pseudo message id of the ground-truth bundle (GCS l
 RESPONSE_PUSH_HZ = 30.0    # re-send rate of a state-dependent command into the response model
 MIN_WAKE_S = 0.02          # wake at least every 20 ms of sim time (timers, even with streams off)
 
-# PX4's onboard-link rates (MAVLINK_PROFILE.md; ATTITUDE at 50 Hz as the issue asks).
+# PX4's onboard-link rates (docs/mavlink.md), except ATTITUDE: 50 Hz, not PX4's 100.
 ONBOARD_RATES_HZ = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0, M.MAVLINK_MSG_ID_ODOMETRY: 30.0,
     M.MAVLINK_MSG_ID_ATTITUDE: 50.0, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,

@@ -116,7 +116,7 @@ class PositionLoop:
 
     mu_i = C_ii v_des_i + k_v (v_des_i - nu_i): the first term is the identified steady-state
     command for v_des, the second adds damping. Along x this gives
-    M s^2 + (C + k_v) s + (C + k_v) k_p, about zeta 0.8 for the M100 (PAPER.md, Table 1)."""
+    M s^2 + (C + k_v) s + (C + k_v) k_p, about zeta 0.8 for the M100 (Table 1, docs/paper.md)."""
 
     gain: Vec4                     # diag of C: mu = gain * desired steady velocity
     kp_xy: float = 1.0

@@ -30,19 +30,23 @@ def _num(value, width: int, fmt: str = ".3f") -> str:
     return f"{value:>{width}{fmt}}" if value is not None and math.isfinite(value) else f"{'-':>{width}}"
 
 
-def format_table(results: dict[str, dict]) -> str:
-    """The comparison table printed by `offboard experiment` and quoted in notes."""
-    head = (f"{'controller':<13} {'rmse[m]':>8} {'rmse>10s':>9} {'final |e| x/y/z/psi':>27} "
-            f"{'solve med/p99 [ms]':>19} {'fail':>5} {'at bound':>9}")
+def format_table(results: dict[str, dict], timing: bool = True) -> str:
+    """The comparison table printed by `offboard experiment`; `timing=False` leaves out the
+    solver-time column (machine- and load-dependent), e.g. for the README's tables, which are
+    regenerated from committed results (scripts/readme_tables.py)."""
+    solve_head = f" {'solve med/p99 [ms]':>19}" if timing else ""
+    head = (f"{'controller':<13} {'rmse[m]':>8} {'rmse>10s':>9} {'final |e| x/y/z/psi':>27}{solve_head} "
+            f"{'fail':>5} {'at bound':>9}")
     lines = [head, "-" * len(head)]
     for name, r in results.items():
         if "pos_rmse_m" not in r:
             continue
         fe = "/".join(f"{v:.3f}" for v in r["final_abs_err"])
         sm = r["solve_ms"]
+        solve = f" {sm['median']:>8.2f}/{sm['p99']:<8.2f}" if timing else ""
         bound = max(r["chatter"]["at_bound_fraction"])
-        lines.append(f"{name:<13} {r['pos_rmse_m']:>8.3f} {_num(r['pos_rmse_after_10s_m'], 9)} {fe:>27} "
-                     f"{sm['median']:>8.2f}/{sm['p99']:<8.2f} {r['solver_failures']:>6d} {bound:>9.3f}")
+        lines.append(f"{name:<13} {r['pos_rmse_m']:>8.3f} {_num(r['pos_rmse_after_10s_m'], 9)} {fe:>27}{solve} "
+                     f"{r['solver_failures']:>{6 if timing else 5}d} {bound:>9.3f}")
     return "\n".join(lines)
 
 

@@ -215,8 +215,8 @@ def test_zenoh_router_killed_mid_flight(spawn, free_instance, tmp_path):
 def test_solver_forced_to_fail(spawn, free_instance, tmp_path):
     inst = free_instance()
     plant, truth = start_plant(spawn, inst, tmp_path)
-    # 10 calls (0.33 s: one shifted-plan step, then zero-velocity hold) 5 s into the scenario; longer runs of
-    # failures leave RTI unable to recover (tests/unit/controllers/test_solver_fault_recovery.py, xfail)
+    # 10 calls (0.33 s: one shifted-plan step, then zero-velocity hold) 5 s into the scenario; longer runs
+    # (1 s, 3 s) and the recovery after them: tests/unit/controllers/test_solver_fault_recovery.py
     fail_from, fail_count = 150, 10
     run = start_run(spawn, f"udpin:127.0.0.1:{14540 + inst}", tmp_path / "r", "--telemetry", "off", duration=12,
                     env={"OFFBOARD_TEST_SOLVER_FAIL": f"{fail_from}:{fail_count}"})

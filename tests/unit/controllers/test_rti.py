@@ -50,7 +50,8 @@ def test_iterated_rti_solves_the_same_ocp_as_ipopt(seed):
     ref = IpoptSolver(spec).solve(params, *cold_guess(spec, params))
     got = RtiSolver(spec, max_sqp_iter=40, step_tol=1e-10).solve(params, *cold_guess(spec, params))
     assert ref.ok and got.ok
-    # IPOPT stops at tol 1e-6 and the KKT solve is regularised at 1e-9: inputs agree to ~1e-5
+    # IPOPT stops at tol 1e-6 and the KKT solve carries a 1e-4 proximal / 1e-7 dual regularisation:
+    # inputs agree to ~1e-5
     np.testing.assert_allclose(got.mu[0], ref.mu[0], atol=1e-4)
     np.testing.assert_allclose(got.x, ref.x, atol=1e-3)
 
@@ -86,7 +87,7 @@ def test_rti_respects_tight_bounds_on_mu_and_nu(seed):
         sol = solver.solve(params, *guess)
         assert sol.ok, sol.status
         assert np.all(np.abs(sol.mu) <= mu_max + 1e-12)
-        assert np.all(np.abs(sol.x[1:, 4:]) <= nu_max + 1e-6)   # hpipm's interior point tolerance
+        assert np.all(np.abs(sol.x[1:, 4:]) <= nu_max + 1e-6)   # a bound is held by a 1e8 penalty
         guess = (sol.x, sol.mu)
     assert solver.qp_stats["active_set"] > 0   # the bounded path really ran
 

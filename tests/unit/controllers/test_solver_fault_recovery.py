@@ -43,8 +43,8 @@ def test_rti_recovers_after_short_failure(count):
 
 @pytest.mark.parametrize("count", [30, 90])
 def test_rti_recovers_after_long_failure(count):
-    """1 s and 3 s of failures (zero-velocity hold meanwhile). Before main's 97b849b/8905ee4 RTI's hpipm
-    QP hit iter_max from the cold guess after >= 20 failures and never succeeded again."""
+    """1 s and 3 s of failures (zero-velocity hold meanwhile), then the solver succeeds again: an
+    earlier QP solver, since replaced, never recovered from the cold guess after >= 20 failures."""
     trace, _ = fly("rti", 150, count)
     ok = np.asarray(trace.rows["ok"], bool)
     assert (~ok).sum() == count and ok[150 + count:].all()

@@ -24,6 +24,12 @@ def _fly(observer, plant, mu_fn, d_fn, seconds):
     return np.array(ts), np.array(est)
 
 
+# relative tolerance on tau per gain: ~2x the error measured with the exact discretisation
+# (0.18 %, 0.34 %, 1.6 %: linear interpolation of t63 between samples), well below what a
+# forward-Euler observer would show (-5 %, -10 %, -21 %: its pole 1 - K_o dt instead of exp(-K_o dt))
+TAU_RTOL = {3.0: 0.004, 6.0: 0.007, 12.0: 0.032}
+
+
 @pytest.mark.parametrize("K_o", [3.0, 6.0, 12.0])
 def test_step_response_is_first_order_with_time_constant_1_over_Ko(K_o):
     plant = DisturbedPlant(M100_XI)
@@ -38,10 +44,9 @@ def test_step_response_is_first_order_with_time_constant_1_over_Ko(K_o):
         after = ts > t_step
         i = np.argmax(after & (frac >= 1 - np.exp(-1)))
         t63 = ts[i - 1] + (1 - np.exp(-1) - frac[i - 1]) / (frac[i] - frac[i - 1]) * DT
-        # exact discretisation: at t_step + n dt the estimate is 1 - exp(-K_o n dt) of the step;
-        # linear interpolation between samples costs ~1 %; the issue allows 10 %
+        # exact discretisation: at t_step + n dt the estimate is 1 - exp(-K_o n dt) of the step
         tau = t63 - t_step
-        assert tau == pytest.approx(1 / K_o, rel=0.10), (axis, tau)
+        assert tau == pytest.approx(1 / K_o, rel=TAU_RTOL[K_o]), (axis, tau)
         np.testing.assert_allclose(est[-1, axis], step[axis], rtol=1e-3)
 
 

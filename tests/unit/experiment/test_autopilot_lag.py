@@ -44,6 +44,10 @@ def test_observer_controllers_are_stable_and_beat_nominal(setup):
         {k: v["pos_rmse_after_10s_m"] for k, v in results.items()}
 
 
+# README: told half / double the dead time, adaptive_mod's RMSE after 10 s is 0.86 / 2.44 m; ~2x that
+WRONG_DELAY_RMSE_MAX_M = {0.5: 1.7, 2.0: 4.8}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("factor", [0.5, 2.0])
 def test_wrong_delay_belief_stays_stable(setup, factor):
@@ -52,5 +56,6 @@ def test_wrong_delay_belief_stays_stable(setup, factor):
     wrong = replace(config, controller=replace(config.controller,
                                                prediction=ResponseSpec(told.dead_time_s, told.lag_s)))
     result = _fly("adaptive_mod", wrong, scenario)
+    print(f"told {factor:g} x the dead time: rmse after 10 s {result['pos_rmse_after_10s_m']:.3f} m")
     assert _stable(result), result["chatter"]
-    assert result["pos_rmse_after_10s_m"] < 3.0
+    assert result["pos_rmse_after_10s_m"] < WRONG_DELAY_RMSE_MAX_M[factor]

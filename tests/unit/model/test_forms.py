@@ -54,7 +54,7 @@ def test_kinematics_is_a_yaw_rotation_without_offsets():
 
 
 def test_plant_steady_state_gain_is_C_inverse():
-    """PAPER.md: a constant command settles at C^-1 mu (1.68x forward for the M100)."""
+    """docs/paper.md: a constant command settles at C^-1 mu (1.68x forward for the M100)."""
     plant = DisturbedPlant(M100_XI)
     x = np.zeros(8)
     mu = np.array([1.0, 0.0, 0.0, 0.0])
