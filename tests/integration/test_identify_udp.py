@@ -1,6 +1,6 @@
 """Round trip over MAVLink: `sitl-plant` simulates a vehicle whose xi differs from the file
 by seeded factors in [0.7, 1.3]; `offboard run` flies the excitation scenario and writes its
---report CSV; `offboard identify` recovers every identifiable parameter within 5 %.
+--report CSV; `offboard identify` recovers every identifiable parameter within 3 % (README: 1.5 %).
 
 Two processes over loopback UDP at --speedup 2, 40 s of scenario (~25 s wall). The log is
 what the companion saw: measured velocities and the commands it sent, with the link's
@@ -44,6 +44,9 @@ def test_identify_round_trip_over_udp(spawn, free_instance, tmp_path):
     assert fit["not_identifiable"] == ["xi6", "xi7", "xi8", "xi12", "xi15", "xi17", "xi18"]
     got = np.array(load_config(tmp_path / "mine.toml").vehicle.xi)
     ok = np.array([p["identifiable"] for p in fit["parameters"]])
-    np.testing.assert_allclose(got[ok], truth[ok], rtol=0.05)
+    rel = np.abs(got[ok] / truth[ok] - 1)
+    print(f"identified over UDP: worst relative error {100 * rel.max():.2f} %")
+    # README: within 1.5 % over MAVLink; 2x that
+    np.testing.assert_allclose(got[ok], truth[ok], rtol=0.03)
     # the link and the plant's 300 Hz loop delay the command a little; far below a control period x 3
     assert max(a["dead_time_s"] for a in fit["axes"]) < 0.1

@@ -16,7 +16,7 @@ spec.loader.exec_module(readme_tables)
 
 def test_readme_tables_match_their_results_files(capsys):
     assert readme_tables.main([]) == 0, capsys.readouterr().out
-    assert len(readme_tables.blocks((REPO / "README.md").read_text())) >= 2
+    assert len(readme_tables.blocks((REPO / "README.md").read_text())) >= 3
 
 
 def test_a_changed_figure_is_caught(tmp_path, capsys):
