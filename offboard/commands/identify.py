@@ -14,6 +14,7 @@ from pathlib import Path
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.identify import FitOptions, IdentifyOptions, identify, load_flight_log, validate
 from offboard.identify.report import format_table, write_outputs
+from offboard.progress import Progress
 from quadsim.spec import SpecError
 
 
@@ -51,6 +52,7 @@ def register(sub) -> None:
     p.add_argument("--ridge", type=float, default=FitOptions.ridge,
                    help="pull toward the prior, relative to one excited column (default %(default)g)")
     p.add_argument("--no-figure", action="store_true", help="skip the PNG")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file and its fit report")
     p.set_defaults(func=main)
 
 
@@ -64,11 +66,17 @@ def main(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     offset_ab = _pair(args.offsets, "offsets") if args.offsets else tuple(config.vehicle.offset_m[:2])
     window = _pair(args.window, "window") if args.window else None
+    if args.out.exists() and not args.force:
+        raise SpecError(f"--out {args.out}: exists; pick another name or add --force to replace it "
+                        "(and its .fit.json / .fit.png)")
     log = load_flight_log(args.log, window, args.trace)
     if args.cutoff >= 0.5 / log.dt_s:
         raise SpecError(f"--cutoff: {args.cutoff:g} Hz is above the log's Nyquist frequency {0.5 / log.dt_s:g} Hz")
     options = IdentifyOptions(cutoff_hz=args.cutoff, delay_s=args.delay, fit=FitOptions(ridge=args.ridge))
-    ident = identify(log, config.vehicle.xi, offset_ab, options)
+    progress = Progress()
+    with progress.step(f"identifying xi from {log.samples} samples",
+                       detail="dead time searched per axis" if args.delay is None else ""):
+        ident = identify(log, config.vehicle.xi, offset_ab, options)
     validation = validate(load_flight_log(args.validate, trace=args.trace), ident, options) if args.validate else None
     meta = {"command": "offboard identify", "config_in": str(args.config), "ridge": args.ridge}
     offset_m = None

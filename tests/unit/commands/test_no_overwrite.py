@@ -85,3 +85,10 @@ def test_plot_writes_under_results_plot_by_default_and_never_over_earlier_figure
     assert main(["plot", "x.mcap"]) == 2
     assert "already holds" in capsys.readouterr().err
     assert main(["plot", str(tmp_path / "missing.mcap")]) == 2
+
+
+def test_identify_refuses_an_existing_config(tmp_path, capsys):
+    out = tmp_path / "mine.toml"
+    out.write_text("# earlier\n")
+    assert main(["identify", str(tmp_path / "log.csv"), "--out", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err and out.read_text() == "# earlier\n"
