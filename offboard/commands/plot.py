@@ -11,6 +11,7 @@ results/plot/<name of FILE>/, and never replace earlier figures without --force.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -45,8 +46,14 @@ def report_traces(src: Path) -> tuple[dict, list[str]]:
     files = {p.name.removesuffix(".csv"): p for p in sorted(src.glob("*.csv"))}
     for part in sorted(src.glob("*.csv.part")):
         files.setdefault(part.name.removesuffix(".csv.part"), part)
+    order = []
+    try:      # the report's own controller order (results.json), then the rest by name
+        order = [k for k in json.loads((src / "results.json").read_text()) if not k.startswith("_")]
+    except (OSError, ValueError):
+        pass
     traces, notes = {}, []
-    for name, path in sorted(files.items()):
+    for name, path in sorted(files.items(), key=lambda kv: (order.index(kv[0]) if kv[0] in order else len(order),
+                                                           kv[0])):
         recovery = {}
         traces[name] = trace_from_csv(path, recovery)
         if recovery:

@@ -111,6 +111,8 @@ def plot_traces(out: Path, traces: dict[str, Trace]) -> list[Path]:
         fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
         for name, tr in traces.items():
             data = tracking_error(tr) if key is None else tr.array(key)
+            if key is None:
+                data[1:, 3][np.abs(np.diff(data[:, 3])) > np.pi] = np.nan   # no vertical line at a +-pi wrap
             for i in range(4):
                 axes[i].plot(tr.array("t"), data[:, i], lw=1, color=color[name], ls=style[name], label=name)
         for i in range(4):
@@ -129,7 +131,7 @@ def plot_traces(out: Path, traces: dict[str, Trace]) -> list[Path]:
 
 
 ESTIMATORS = (("d_hat_observer", "d_hat of the momentum observer (eq. 36)"),
-              ("d_hat_adaptive", "d_hat of the adaptive law (eq. 15; in adaptive_mod the residual, eq. 38)"))
+              ("d_hat_adaptive", "d_hat of the adaptive law (eq. 15)\nin adaptive_mod: what the observer leaves (eq. 38)"))
 
 
 def _plot_disturbance(plt, traces: dict[str, Trace], color, style):
@@ -152,7 +154,7 @@ def _plot_disturbance(plt, traces: dict[str, Trace], color, style):
                 ax.plot(tr.array("t"), tr.array(key)[:, i], lw=1.1, color=color[name], ls=style[name], label=name)
             ax.set_ylabel(CMD_LABELS[i].replace("mu", "d"))
             ax.grid(alpha=0.3)
-        axes[0, col].set_title(title + ("" if truth_tr is not None else ", truth not recorded"))
+        axes[0, col].set_title(title + ("" if truth_tr is not None else " (truth not recorded)"), fontsize=10)
         axes[0, col].legend(fontsize=7, ncol=3)
         axes[-1, col].set_xlabel("t [s]")
     return fig
@@ -177,6 +179,7 @@ def _plot_solve_time(plt, traces: dict[str, Trace], color):
             box.annotate(f"p99 {np.percentile(data[n], 99):.2f}", (k, np.percentile(data[n], 99)),
                          textcoords="offset points", xytext=(0, 4), ha="center", fontsize=7)
         box.set_yscale("log")
+        box.set_ylim(top=box.get_ylim()[1] * 2)    # room for the p99 labels
         for n in names:
             v = np.sort(data[n])
             cdf.step(v, np.arange(1, v.size + 1) / v.size, where="post", color=color[n],
