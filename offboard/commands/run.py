@@ -201,7 +201,8 @@ def main(args: argparse.Namespace) -> int:
         result.timing["injected_solver_failures"] = injected.failed
     _summary(result, connection, log)
     if args.report is not None:
-        _write_report(args, result, config, scenario, url, session, wall_s, log)
+        with progress.step("writing the report" + ("" if args.no_figures else " and figures")):
+            _write_report(args, result, config, scenario, url, session, wall_s, log)
     if result.exit_code:
         print(f"offboard: {result.reason.name.lower().replace('_', ' ')}: {result.message}", file=sys.stderr,
               flush=True)
