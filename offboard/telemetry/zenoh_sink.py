@@ -3,8 +3,8 @@
     loop --publish(sample)--> bounded deque (drop oldest, counted) --> publisher thread
                                                                        --> 7 zenoh publishers
 
-`publish()` only appends under a lock the publisher thread holds for a pop; encoding
-and every zenoh call happen on the thread. Zenoh publishers use CongestionControl.DROP,
+The queue and thread are ThreadedSink's (offboard/telemetry/threaded.py); encoding and
+every zenoh call happen on the thread. Zenoh publishers use CongestionControl.DROP,
 so a slow network drops in zenoh instead of blocking the thread. If the session cannot
 be opened (bad endpoint, port in use) the sink warns once and counts every step it could
 not publish; the controller flies on.
@@ -15,15 +15,14 @@ answering the running configuration and publisher status (parameter `what=all|co
 
 from __future__ import annotations
 
-import collections
 import logging
-import threading
 import time
 from typing import Callable
 
 from offboard.telemetry import schema
-from offboard.telemetry.session import ZenohOptions, ZenohSetupError, open_session
+from offboard.telemetry.session import ZenohOptions, open_session
 from offboard.telemetry.sink import StepSample
+from offboard.telemetry.threaded import ThreadedSink
 
 log = logging.getLogger(__name__)
 
@@ -50,50 +49,36 @@ def answer_config_query(parameters: dict[str, str], running: dict, status: dict)
     return reply
 
 
-class ZenohSink:
+class ZenohSink(ThreadedSink):
     """TelemetrySink over Zenoh. Constructing does no I/O; call open() (or use `with`)."""
+
+    transport = "telemetry"
 
     def __init__(self, vehicle_id: str, options: ZenohOptions | None = None, *,
                  prefix: str = schema.DEFAULT_PREFIX, queue_size: int = 64, running_config: dict | None = None,
                  session_factory: Callable[[], object] | None = None, wall_clock: Callable[[], float] = time.time):
         self.vehicle_id = schema.check_vehicle_id(vehicle_id)
         self.prefix = schema.check_prefix(prefix)
-        if queue_size < 1:
-            raise ValueError("queue_size must be >= 1")
+        super().__init__(self.vehicle_id, queue_size)
         self._options = options or ZenohOptions()
         self._factory = session_factory or (lambda: open_session(self._options))
         self._clock = wall_clock
         self._running = dict(running_config or {})
-        self._queue: collections.deque[StepSample] = collections.deque()
-        self._maxlen = queue_size
-        self._cond = threading.Condition()
-        self._stop = False
-        self._thread: threading.Thread | None = None
         self._session = None
         self._publishers: dict[str, object] = {}
         self._token = None
         self._queryable = None
-        self._last: StepSample | None = None
-        self._warned = False
-        self.unavailable: str | None = None
-        # counters (ints; written under the lock or by the single publisher thread)
-        self.queued = 0
-        self.dropped_queue_full = 0
-        self.published = 0
-        self.publish_failed = 0
 
-    # -- lifecycle -------------------------------------------------------------------
-    def open(self) -> "ZenohSink":
-        try:
-            self._session = self._factory()
-            self._declare()
-        except (ZenohSetupError, Exception) as exc:   # telemetry must never stop a flight
-            self.unavailable = str(exc)
-            self._warn(f"telemetry off: {exc}")
-            self._close_session()
-        self._thread = threading.Thread(target=self._drain, name=f"telemetry-{self.vehicle_id}", daemon=True)
-        self._thread.start()
-        return self
+    # -- transport -------------------------------------------------------------------
+    def _start(self) -> None:
+        self._session = self._factory()
+        self._declare()
+
+    def _ready(self) -> bool:
+        return bool(self._publishers)
+
+    def _stop_transport(self) -> None:
+        self._close_session()
 
     def _declare(self) -> None:
         import zenoh
@@ -107,15 +92,6 @@ class ZenohSink:
         self._token = s.liveliness().declare_token(schema.key(self.prefix, self.vehicle_id, schema.ALIVE))
         self._queryable = s.declare_queryable(schema.key(self.prefix, self.vehicle_id, schema.CONFIG),
                                               self._on_query)
-
-    def close(self) -> None:
-        with self._cond:
-            self._stop = True
-            self._cond.notify()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        self._close_session()
-        log.info("telemetry %s: %s", self.vehicle_id, self.summary())
 
     def _close_session(self) -> None:
         for obj in (self._queryable, self._token, *self._publishers.values()):
@@ -132,59 +108,12 @@ class ZenohSink:
                 pass
             self._session = None
 
-    def __enter__(self) -> "ZenohSink":
-        return self.open()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    # -- the loop's side ---------------------------------------------------------------
-    def publish(self, sample: StepSample) -> None:
-        """Hand one step over; O(1), never waits on the network (drops the oldest when full)."""
-        with self._cond:
-            if len(self._queue) >= self._maxlen:
-                self._queue.popleft()
-                self.dropped_queue_full += 1
-            self._queue.append(sample)
-            self.queued += 1
-            self._cond.notify()
-
-    # -- the publisher thread ------------------------------------------------------------
-    def _drain(self) -> None:
-        while True:
-            with self._cond:
-                while not self._queue and not self._stop:
-                    self._cond.wait(timeout=0.5)
-                if not self._queue and self._stop:
-                    return
-                sample = self._queue.popleft()
-            self._send(sample)
-
-    def _send(self, sample: StepSample) -> None:
-        self._last = sample
-        if not self._publishers:
-            self.publish_failed += 1
-            return
-        try:
-            payloads = schema.encode_step(sample, self._clock(), self.counters())
-            for topic, payload in payloads.items():
-                self._publishers[topic].put(schema.dumps(payload))
-            self.published += 1
-        except Exception as exc:
-            self.publish_failed += 1
-            self._warn(f"telemetry publish failed ({exc}); counting further failures")
-
-    def _warn(self, message: str) -> None:
-        if not self._warned:
-            self._warned = True
-            log.warning("%s [%s]", message, self.vehicle_id)
+    def _emit(self, sample: StepSample) -> None:
+        payloads = schema.encode_step(sample, self._clock(), self.counters())
+        for topic, payload in payloads.items():
+            self._publishers[topic].put(schema.dumps(payload))
 
     # -- status ------------------------------------------------------------------------
-    def counters(self) -> dict:
-        return {"queued": self.queued, "published": self.published, "dropped_queue_full": self.dropped_queue_full,
-                "publish_failed": self.publish_failed, "queue_depth": len(self._queue),
-                "queue_size": self._maxlen, "available": self.unavailable is None}
-
     def status(self) -> dict:
         last = self._last
         out = {"vehicle_id": self.vehicle_id, "publisher": self.counters(), "unavailable": self.unavailable}
@@ -194,10 +123,7 @@ class ZenohSink:
         return out
 
     def summary(self) -> str:
-        c = self.counters()
-        text = (f"{c['published']}/{c['queued']} steps published, {c['dropped_queue_full']} dropped (queue full), "
-                f"{c['publish_failed']} not published")
-        return text + (f" (zenoh unavailable: {self.unavailable})" if self.unavailable else "")
+        return super().summary().replace("(telemetry unavailable", "(zenoh unavailable")
 
     def _on_query(self, query) -> None:
         try:

@@ -14,9 +14,10 @@ from quadsim.disturbance import AXES, Disturbance
 from quadsim.reference import Reference, TangentYaw
 from quadsim.signals import MinJerkPath, Piecewise, Sine, SineSum, SignOf, Tapered
 from quadsim.spec.reader import Section, SpecError, load_toml
+from quadsim.spec.trajectory import load_csv_trajectory
 from quadsim.spec.vehicle import N_XI, SensorNoise, parse_noise, parse_response
 
-REFERENCE_KINDS = ("sinusoid", "hover", "lemniscate", "waypoints", "multisine")
+REFERENCE_KINDS = ("sinusoid", "hover", "lemniscate", "waypoints", "multisine", "csv")
 DISTURBANCE_KINDS = ("constant", "sine", "piecewise", "sign")
 
 
@@ -67,8 +68,14 @@ def _sine_sum(sec: Section) -> SineSum:
     return out
 
 
-def _parse_reference(sec: Section, duration_s: float) -> Reference:
+def _parse_reference(sec: Section, duration_s: float) -> tuple[Reference, tuple | None]:
+    """The reference, and the start eta a CSV trajectory implies (None for the others)."""
     kind = sec.string("kind", choices=REFERENCE_KINDS)
+    if kind == "csv":
+        # `file` is relative to the scenario file; errors name the CSV's line and column
+        traj = load_csv_trajectory(Path(sec.source).parent / sec.string("file"))
+        sec.finish()
+        return traj.reference, traj.start_eta
     if kind == "multisine":
         ref = _parse_multisine(sec, duration_s)
     elif kind == "sinusoid":
@@ -101,7 +108,7 @@ def _parse_reference(sec: Section, duration_s: float) -> Reference:
         arr[:, 3] = np.unwrap(arr[:, 3])
         ref = Reference(*(MinJerkPath(times, tuple(arr[:, i])) for i in range(4)))
     sec.finish()
-    return ref
+    return ref, None
 
 
 def _multisine_axis(offset: float, freqs: tuple[float, ...], max_rate: float, max_excursion: float,
@@ -233,12 +240,15 @@ def load_scenario(path: str | Path) -> ScenarioSpec:
         nu0 = initial.vector("nu", 4, nu0)
         initial.finish()
     duration_s = root.number("duration_s", positive=True)
+    reference, start_eta = _parse_reference(root.section("reference"), duration_s)
+    if start_eta is not None and initial is None:
+        eta0 = start_eta          # a CSV trajectory starts where its first row is
     spec = ScenarioSpec(
         name=root.string("name", Path(path).stem),
         description=root.string("description", ""),
         duration_s=duration_s,
         eta0=eta0, nu0=nu0,
-        reference=_parse_reference(root.section("reference"), duration_s),
+        reference=reference,
         disturbance=_parse_disturbance(root.section("disturbance", optional=True)),
         plant=_parse_plant(root.section("plant", optional=True)),
         source=str(path),

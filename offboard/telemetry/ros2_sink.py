@@ -1,0 +1,131 @@
+"""Ros2Sink: each control step as standard ROS 2 messages over Zenoh, the way rmw_zenoh carries them.
+
+A ROS 2 machine with `RMW_IMPLEMENTATION=rmw_zenoh_cpp` sees a node `/<id>/offboard` and
+these topics (`ros2 topic list`, `ros2 topic echo /v0/odom`); no ROS install is needed here.
+
+    /<id>/odom                nav_msgs/Odometry          measured state: pose in odom (ENU), twist in base_link (FLU)
+    /<id>/reference/pose      geometry_msgs/PoseStamped  eta_d(t), odom
+    /<id>/reference/path      nav_msgs/Path              eta_d over the whole flight, odom (1 Hz)
+    /<id>/cmd_vel             geometry_msgs/TwistStamped command sent mu, base_link (m/s, rad/s about z)
+    /<id>/estimate/observer   geometry_msgs/TwistStamped momentum observer d_hat, base_link, command units
+    /<id>/estimate/adaptive   geometry_msgs/TwistStamped adaptive law d_hat, base_link, command units
+    /<id>/solver/timing       geometry_msgs/Vector3Stamped x solve_ms, y compute_ms, z loop_ms
+    /diagnostics              diagnostic_msgs/DiagnosticArray  controller, solver status, fallback, link (1 Hz)
+    /tf                       tf2_msgs/TFMessage         odom -> base_link
+
+Same queue and thread as ZenohSink (publish() never waits); only the declarations and the
+encoding differ. Wire conventions: quadsim/ros2/rmw_zenoh.py; frames: quadsim/ros2/messages.py.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from quadsim.ros2 import messages as msgs
+from quadsim.ros2.rmw_zenoh import Ros2Node, check_name
+from offboard.telemetry.sink import StepSample
+from offboard.telemetry.zenoh_sink import ZenohSink
+
+NODE_NAME = "offboard"
+SLOW_EVERY_S = 1.0          # path and diagnostics
+PATH_MAX_POSES = 400
+
+TOPICS = {
+    "odom": msgs.ODOMETRY,
+    "reference/pose": msgs.POSE_STAMPED,
+    "reference/path": msgs.PATH,
+    "cmd_vel": msgs.TWIST_STAMPED,
+    "estimate/observer": msgs.TWIST_STAMPED,
+    "estimate/adaptive": msgs.TWIST_STAMPED,
+    "solver/timing": msgs.VECTOR3_STAMPED,
+    "/diagnostics": msgs.DIAGNOSTIC_ARRAY,
+    "/tf": msgs.TF_MESSAGE,
+}
+
+
+def domain_id_from_env(default: int = 0) -> int:
+    text = os.environ.get("ROS_DOMAIN_ID", "")
+    return int(text) if text.isdigit() else default
+
+
+def reference_path(reference, duration_s: float, max_poses: int = PATH_MAX_POSES) -> np.ndarray:
+    """eta_d sampled over [0, duration_s]: at most max_poses rows, at least every 0.1 s when that fits."""
+    n = int(min(max_poses, max(2, duration_s / 0.1 + 1)))
+    return np.asarray(reference.sample(np.linspace(0.0, duration_s, n)).eta)
+
+
+def diagnostic_level(sample: StepSample) -> int:
+    if not sample.ok:
+        return msgs.DIAG_ERROR
+    return msgs.DIAG_OK if sample.fallback == "none" else msgs.DIAG_WARN
+
+
+class Ros2Sink(ZenohSink):
+    """TelemetrySink publishing ROS 2 messages; open() declares the node, publishers and tokens."""
+
+    transport = "ROS 2"
+
+    def __init__(self, vehicle_id: str, options=None, *, domain_id: int | None = None, reference=None,
+                 duration_s: float = 0.0, rate_hz: float = 30.0, **kwargs):
+        super().__init__(vehicle_id, options, **kwargs)
+        msgs.typestore()     # fail here, with the install hint, rather than on the thread
+        self.domain_id = domain_id_from_env() if domain_id is None else int(domain_id)
+        self.namespace = check_name(f"/{vehicle_id}", "--vehicle-id (the ROS 2 namespace)")
+        self._path = reference_path(reference, duration_s) if reference is not None and duration_s > 0 else None
+        self._slow_every = max(1, int(round(SLOW_EVERY_S * rate_hz)))
+        self._node: Ros2Node | None = None
+        self._sent_slow = 0
+
+    def _declare(self) -> None:
+        self._node = Ros2Node(self._session, NODE_NAME, self.namespace, self.domain_id).open()
+        for topic, msgtype in TOPICS.items():
+            if topic == "reference/path" and self._path is None:
+                continue
+            self._publishers[topic] = self._node.publisher(topic, msgtype, msgs.type_hash(msgtype))
+
+    def _close_session(self) -> None:
+        if self._node is not None:
+            self._node.close()
+            self._node = None
+        self._publishers = {}
+        super()._close_session()
+
+    @property
+    def node(self) -> Ros2Node | None:
+        return self._node
+
+    def encode(self, sample: StepSample, stamp_ns: int) -> dict[str, bytes]:
+        """topic -> CDR bytes for one step (the 1 Hz topics only every SLOW_EVERY_S)."""
+        eta, nu = sample.eta, sample.nu
+        out = {
+            "odom": msgs.serialize(msgs.odometry(stamp_ns, eta, nu), msgs.ODOMETRY),
+            "reference/pose": msgs.serialize(msgs.pose_stamped(stamp_ns, sample.eta_ref), msgs.POSE_STAMPED),
+            "cmd_vel": msgs.serialize(msgs.twist_stamped(stamp_ns, sample.mu), msgs.TWIST_STAMPED),
+            "estimate/observer": msgs.serialize(msgs.twist_stamped(stamp_ns, sample.d_hat_observer),
+                                                msgs.TWIST_STAMPED),
+            "estimate/adaptive": msgs.serialize(msgs.twist_stamped(stamp_ns, sample.d_hat_adaptive),
+                                                msgs.TWIST_STAMPED),
+            "solver/timing": msgs.serialize(msgs.vector3_stamped(
+                stamp_ns, (sample.solve_ms, sample.compute_ms, sample.loop_ms)), msgs.VECTOR3_STAMPED),
+        }
+        if all(math.isfinite(v) for v in eta):
+            out["/tf"] = msgs.serialize(msgs.tf_message(stamp_ns, eta), msgs.TF_MESSAGE)
+        if self._sent_slow % self._slow_every == 0:
+            if self._path is not None:
+                out["reference/path"] = msgs.serialize(msgs.path(stamp_ns, self._path), msgs.PATH)
+            values = {"controller": sample.controller, "status": sample.status, "fallback": sample.fallback,
+                      "link": sample.link, "iterations": sample.iterations, "solve_ms": f"{sample.solve_ms:.3f}",
+                      "t_s": f"{sample.t_s:.3f}", "seq": sample.seq}
+            out["/diagnostics"] = msgs.serialize(msgs.diagnostic_array(
+                stamp_ns, f"{self.namespace}/{NODE_NAME}: controller", diagnostic_level(sample),
+                sample.status, values, hardware_id=self.vehicle_id), msgs.DIAGNOSTIC_ARRAY)
+        self._sent_slow += 1
+        return out
+
+    def _emit(self, sample: StepSample) -> None:
+        stamp_ns = int(self._clock() * 1e9)
+        for topic, cdr in self.encode(sample, stamp_ns).items():
+            self._publishers[topic].put(cdr, stamp_ns)
