@@ -17,6 +17,7 @@ from sitl_plant.endpoint import TcpServerLink, UdpLink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
 from sitl_plant.modes import Options, Persona, Vehicle
 from sitl_plant.physics import Params, Plant
+from sitl_plant import ros2 as truth_ros2
 from sitl_plant import telemetry as truth_telemetry
 
 REPO = Path(__file__).resolve().parent.parent
@@ -68,6 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "are then refused (HEARTBEAT and RADIO_STATUS excepted) and counted")
     ap.add_argument("--duration", type=_positive, default=None, help="stop after this much simulation time (s)")
     truth_telemetry.add_args(ap)
+    truth_ros2.add_args(ap)
     return ap
 
 
@@ -133,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"sitl-plant: --vehicle-id {vid!r}: use letters, digits, '_', '-' or '.'", file=sys.stderr)
             return 2
         truth_pub = truth_telemetry.TruthPublisher(vid, args.zenoh_connect, args.zenoh_listen, args.zenoh_config).open()
+    truth_pub = truth_ros2.attach(args, truth_pub)      # --ros2: the truth as ROS 2 messages too
     batch = None if (args.no_disturbance or dist.is_zero) else (lambda ts: dist.value(np.asarray(ts)))
     loop = SimLoop(plant, vehicle, disturbance, onboard, gcs, WallClock(args.speedup), config, truth, batch,
                    truth_sink=truth_pub)

@@ -123,20 +123,41 @@ class TruthPublisher:
 
     def open(self) -> "TruthPublisher":
         try:
-            import zenoh
-
-            self._session = _open_session(*self._endpoints)
-            for topic in ("state", "disturbance"):
-                enc = zenoh.Encoding.APPLICATION_JSON.with_schema(f"sitl.truth.{topic}/{SCHEMA_VERSION}")
-                self._pubs[topic] = self._session.declare_publisher(
-                    f"{PREFIX}/{self.vehicle_id}/{topic}", encoding=enc, congestion_control=zenoh.CongestionControl.DROP)
-            self._token = self._session.liveliness().declare_token(f"{PREFIX}/{self.vehicle_id}/alive")
+            self._session = self._connect()
+            self._declare()
         except Exception as exc:   # truth telemetry is optional: the plant flies on
             self.error = str(exc)
             print(f"sitl-plant: zenoh truth telemetry off: {exc}", file=sys.stderr, flush=True)
         self._thread = threading.Thread(target=self._drain, name="sitl-truth", daemon=True)
         self._thread.start()
         return self
+
+    # the transport: a subclass (sitl_plant/ros2.py) replaces these three
+    def _connect(self):
+        return _open_session(*self._endpoints)
+
+    def _declare(self) -> None:
+        import zenoh
+
+        for topic in ("state", "disturbance"):
+            enc = zenoh.Encoding.APPLICATION_JSON.with_schema(f"sitl.truth.{topic}/{SCHEMA_VERSION}")
+            self._pubs[topic] = self._session.declare_publisher(
+                f"{PREFIX}/{self.vehicle_id}/{topic}", encoding=enc, congestion_control=zenoh.CongestionControl.DROP)
+        self._token = self._session.liveliness().declare_token(f"{PREFIX}/{self.vehicle_id}/alive")
+
+    def _emit(self, item) -> None:
+        seq, t_s, stamp, eta, nu, d, t_dist, mode, armed = item
+        for topic, payload in truth_payloads(self.vehicle_id, seq, t_s, stamp, eta, nu, d, t_dist,
+                                             mode, armed).items():
+            self._pubs[topic].put(json.dumps(payload, allow_nan=False, separators=(",", ":")))
+
+    def _release(self) -> None:
+        if self._session is not None:
+            try:
+                self._session.close()
+            except Exception:
+                pass
+            self._session = None
 
     def publish(self, t_s: float, eta, nu, d, t_dist_s, mode: str, armed: bool) -> None:
         item = (self.seq, t_s, time.time(), tuple(eta), tuple(nu), tuple(d), t_dist_s, mode, armed)
@@ -155,14 +176,12 @@ class TruthPublisher:
                     self._cond.wait(0.5)
                 if not self._q:
                     return
-                seq, t_s, stamp, eta, nu, d, t_dist, mode, armed = self._q.popleft()
+                item = self._q.popleft()
             if not self._pubs:
                 self.failed += 1
                 continue
             try:
-                for topic, payload in truth_payloads(self.vehicle_id, seq, t_s, stamp, eta, nu, d, t_dist,
-                                                     mode, armed).items():
-                    self._pubs[topic].put(json.dumps(payload, allow_nan=False, separators=(",", ":")))
+                self._emit(item)
                 self.published += 1
             except Exception:
                 self.failed += 1
@@ -173,12 +192,7 @@ class TruthPublisher:
             self._cond.notify()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        if self._session is not None:
-            try:
-                self._session.close()
-            except Exception:
-                pass
-            self._session = None
+        self._release()
 
     def summary(self) -> dict:
         return {"vehicle_id": self.vehicle_id, "published": self.published, "dropped": self.dropped,

@@ -31,6 +31,8 @@ def register(sub) -> None:
     p = sub.add_parser("experiment", help="run a scenario for several controllers in one process",
                        description=__doc__)
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: paper)")
+    p.add_argument("--trajectory", type=Path, default=None, metavar="CSV",
+                   help="fly this CSV of t_s,x_m,y_m,z_m,yaw_rad (ENU) instead of the scenario's reference")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle/controller TOML")
     p.add_argument("--controllers", default="all", help="comma list or 'all' (%(default)s)")
     p.add_argument("--out", type=Path, default=Path("results/experiment"), help="report directory")
@@ -46,7 +48,7 @@ def main(args: argparse.Namespace) -> int:
     if args.cost:
         from dataclasses import replace
         config = replace(config, controller=replace(config.controller, cost=args.cost))
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, trajectory=args.trajectory)
     names = parse_controllers(args.controllers)
     traces = {}
     started = time.perf_counter()

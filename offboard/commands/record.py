@@ -1,7 +1,10 @@
 """`offboard record --out FILE`: write every telemetry message heard to an MCAP file.
 
-Channels are the zenoh keys (JSON messages with JSON Schemas), so Foxglove opens the
-file as is. SIGINT/SIGTERM (or --duration / --count) finish the file cleanly."""
+Channels are the zenoh keys (JSON messages with JSON Schemas) and, beside them, the same
+data as ROS 2 well-known messages (nav_msgs/Odometry, tf2_msgs/TFMessage, nav_msgs/Path,
+geometry_msgs/TwistStamped, ...; schema encoding ros2msg, CDR), so Foxglove's 3D panel shows
+the vehicle and its paths without configuration. SIGINT/SIGTERM (or --duration / --count,
+which counts telemetry messages) finish the file cleanly."""
 
 from __future__ import annotations
 
@@ -26,6 +29,7 @@ def register(sub) -> None:
     p.add_argument("--count", type=int, default=None, help="stop after N messages")
     p.add_argument("--prefix", default=schema.DEFAULT_PREFIX, help="controller key prefix (%(default)s)")
     p.add_argument("--truth-prefix", default=schema.TRUTH_PREFIX, help="plant key prefix (%(default)s)")
+    p.add_argument("--json-only", action="store_true", help="skip the ROS 2 well-known channels")
     add_zenoh_args(p)
     p.set_defaults(func=main)
 
@@ -47,7 +51,7 @@ def main(args: argparse.Namespace) -> int:
     listener = TelemetryListener(session, args.prefix, args.truth_prefix, args.vehicle).start()
     deadline = None if args.duration is None else time.monotonic() + args.duration
     print(f"recording to {args.out} ({describe(opts)}); Ctrl-C to stop", file=sys.stderr, flush=True)
-    with McapRecorder(args.out, args.prefix) as rec:
+    with McapRecorder(args.out, args.prefix, ros2=not args.json_only) as rec:
         try:
             while not stop["flag"]:
                 if deadline is not None and time.monotonic() > deadline:
@@ -66,5 +70,6 @@ def main(args: argparse.Namespace) -> int:
                 except queue.Empty:
                     break
             session.close()
-    print(f"wrote {rec.messages} messages to {args.out}", file=sys.stderr)
+    extra = f" (+ {rec.ros2_messages} as ROS 2 messages)" if rec.ros2 else ""
+    print(f"wrote {rec.messages} messages{extra} to {args.out}", file=sys.stderr)
     return 0

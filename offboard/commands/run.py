@@ -28,6 +28,7 @@ from offboard.link.connection import LinkError, MavlinkConnection, parse_url
 from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
 from offboard.loop import FlightLoop, LoopSettings, StopReason
 from offboard.telemetry import schema as telemetry_schema
+from offboard.telemetry.live import LiveOutputs, add_live_args
 from offboard.telemetry.session import ZenohOptions, add_zenoh_args, describe
 from offboard.telemetry.sink import NullSink
 from offboard.telemetry.zenoh_sink import ZenohSink
@@ -50,6 +51,8 @@ def register(sub) -> None:
                    help="expected autopilot; auto takes it from the heartbeat")
     p.add_argument("--controller", choices=FLIGHT_CONTROLLERS, default="adaptive_mod")
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: paper)")
+    p.add_argument("--trajectory", type=Path, default=None, metavar="CSV",
+                   help="fly this CSV of t_s,x_m,y_m,z_m,yaw_rad (ENU) instead of the scenario's reference")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="scenario seconds to fly")
     p.add_argument("--takeoff-alt", type=float, default=None, metavar="M",
                    help="climb to this height above home first (default: the start's height)")
@@ -81,6 +84,7 @@ def register(sub) -> None:
                         "would; needs CAP_SYS_NICE, otherwise a warning and normal scheduling")
     add_solver_argument(p)
     add_zenoh_args(p)
+    add_live_args(p)
     p.set_defaults(func=main)
 
 
@@ -116,7 +120,7 @@ def _check(args) -> None:
 def main(args: argparse.Namespace) -> int:
     _check(args)
     config = apply_solver(load_config(args.config), args)
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, trajectory=args.trajectory)
     url = args.connect or f"udpin:0.0.0.0:{COMPANION_PORT_BASE + args.instance}"
     kind = ControllerKind(args.controller)
     duration = args.duration if args.duration is not None else scenario.duration_s
@@ -144,13 +148,14 @@ def main(args: argparse.Namespace) -> int:
     connection = MavlinkConnection(url, source_system=args.sysid, signing_key=signing_key)
     session = VehicleSession(connection, clock, autopilot=expected, log=log)
     sink = _make_sink(args, config, scenario, url, duration, log)
+    live = LiveOutputs.open(args, scenario, duration, config.controller.rate_hz, log, zenoh_sink=sink)
     log(f"offboard run: {kind.value} on {scenario.name} for {duration:g} s, link {url}"
         + (f", speedup {args.speedup:g}" if args.speedup != 1 else ""))
     try:
         session.open()
     except LinkError as exc:
         print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
-        sink.close()
+        live.close(), sink.close()
         return EXIT_NO_VEHICLE
     try:
         try:
@@ -164,7 +169,7 @@ def main(args: argparse.Namespace) -> int:
                                # tunes the NMPC's prediction (e.g. a link's round trip), while this
                                # simple law is only slowed for a vehicle that is itself slow to answer
                                belief=config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
-        loop = FlightLoop(clock, session, stack, sink, settings, ctrl.mu_max, approach, log=log)
+        loop = FlightLoop(clock, session, stack, live.tee(sink), settings, ctrl.mu_max, approach, log=log)
         if args.realtime is not None:
             _realtime(args.realtime, log)
         previous = _install_signals(loop, log)
@@ -175,6 +180,7 @@ def main(args: argparse.Namespace) -> int:
             _restore_signals(previous)
     finally:
         session.close()
+        live.close()
         sink.close()
         if isinstance(sink, ZenohSink):
             log(f"telemetry: {sink.summary()}")

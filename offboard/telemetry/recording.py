@@ -4,6 +4,13 @@ One MCAP channel per zenoh key (topic = the key, e.g. `offboard/v1/state`), mess
 encoding `json`, schema encoding `jsonschema` (the schemas in offboard.telemetry.schema).
 log_time is the recorder's receive time, publish_time the sender's stamp_s. Liveliness
 changes are recorded on the `.../alive` key as {"alive": bool}.
+
+Beside them, the same data as ROS 2 well-known messages (schema encoding `ros2msg`,
+message encoding `cdr`), so Foxglove's 3D panel shows the vehicle and paths with no setup:
+`/<id>/odom`, `/tf`, `/<id>/reference/pose`, `/<id>/cmd_vel`, `/<id>/estimate/*`,
+`/<id>/solver/timing`, `/<id>/truth/*` (offboard.telemetry.ros2_sink's mapping), and, once a
+second, `/<id>/path` (flown) and `/<id>/reference/path` (eta_d seen so far) as nav_msgs/Path.
+Needs the ros2 extra (rosbags); without it only the JSON channels are written.
 """
 
 from __future__ import annotations
@@ -23,15 +30,39 @@ ALIVE_SCHEMA = {"$schema": "https://json-schema.org/draft/2020-12/schema", "titl
                 "properties": {"alive": {"type": "boolean"}, "rx_s": {"type": "number"}}, "required": ["alive"]}
 
 
+PATH_MAX_POSES = 500
+
+
 def _ns(seconds: float) -> int:
     return max(0, int(round(seconds * 1e9)))
+
+
+def _ros2_available() -> bool:
+    try:
+        from quadsim.ros2.messages import typestore
+        typestore()
+        return True
+    except RuntimeError:
+        return False
+
+
+def _decimate(rows: list, n: int) -> list:
+    if len(rows) <= n:
+        return list(rows)
+    idx = np.linspace(0, len(rows) - 1, n).round().astype(int)
+    return [rows[i] for i in idx]
 
 
 class McapRecorder:
     """Writes Events to an MCAP file; call close() (or use `with`) to finish it readable."""
 
-    def __init__(self, path: str | Path, prefix: str = schema.DEFAULT_PREFIX, chunk_size: int = 256 * 1024):
+    def __init__(self, path: str | Path, prefix: str = schema.DEFAULT_PREFIX, chunk_size: int = 256 * 1024,
+                 ros2: bool = True):
         self.path = Path(path)
+        self.ros2 = ros2 and _ros2_available()
+        self._paths: dict[tuple[str, str], list] = defaultdict(list)     # (vehicle, "path"|"reference/path") -> etas
+        self._path_sent_s: dict[str, float] = {}
+        self.ros2_messages = 0
         self.prefix = prefix
         self._chunk_size = chunk_size
         self._fh = None
@@ -83,6 +114,54 @@ class McapRecorder:
         self._writer.add_message(channel_id=ch, log_time=_ns(ev.rx_s), data=data,
                                  publish_time=_ns(float(publish_s)), sequence=self._seq[ch])
         self.messages += 1
+        if self.ros2 and ev.kind != "alive":
+            self._write_ros2(ev, "controller" if ev.prefix == self.prefix else "truth", float(publish_s))
+
+    # -- the ROS 2 well-known channels ---------------------------------------------------------
+    def _write_ros2(self, ev: Event, kind: str, publish_s: float) -> None:
+        from offboard.telemetry.ros2_sink import step_messages, truth_messages
+        from quadsim.ros2 import messages as msgs
+
+        stamp_ns = _ns(publish_s)
+        mapping = step_messages if kind == "controller" else truth_messages
+        try:
+            out = mapping(ev.topic, ev.payload, stamp_ns)
+        except (KeyError, TypeError, ValueError):
+            return                                   # a payload this mapping cannot read: JSON only
+        for topic, msgtype, msg in out:
+            self._add_ros2(ev, topic, msgtype, msgs.serialize(msg, msgtype), stamp_ns)
+        if kind != "controller" or ev.topic not in ("state", "reference"):
+            return
+        field = "eta" if ev.topic == "state" else "eta_ref"
+        eta = ev.payload.get(field) or []
+        if len(eta) == 4 and all(isinstance(v, (int, float)) for v in eta):
+            self._paths[(ev.vehicle_id, "path" if ev.topic == "state" else "reference/path")].append(eta)
+        last = self._path_sent_s.get(ev.vehicle_id)
+        if ev.topic == "state" and (last is None or publish_s - last >= 1.0):
+            self._path_sent_s[ev.vehicle_id] = publish_s
+            for name in ("path", "reference/path"):
+                etas = _decimate(self._paths[(ev.vehicle_id, name)], PATH_MAX_POSES)
+                if etas:
+                    self._add_ros2(ev, name, msgs.PATH, msgs.serialize(msgs.path(stamp_ns, etas), msgs.PATH),
+                                   stamp_ns)
+
+    def _add_ros2(self, ev: Event, topic: str, msgtype: str, cdr: bytes, stamp_ns: int) -> None:
+        from quadsim.ros2 import messages as msgs
+
+        fq = topic if topic.startswith("/") else f"/{ev.vehicle_id}/{topic}"
+        key = ("ros2", msgtype)
+        if key not in self._schemas:
+            self._schemas[key] = self._writer.register_schema(name=msgtype, encoding="ros2msg",
+                                                              data=msgs.msgdef(msgtype).encode())
+        ch = self._channels.get(fq)
+        if ch is None:
+            ch = self._channels[fq] = self._writer.register_channel(
+                topic=fq, message_encoding="cdr", schema_id=self._schemas[key],
+                metadata={"vehicle_id": ev.vehicle_id, "source": ev.prefix})
+        self._seq[ch] += 1
+        self._writer.add_message(channel_id=ch, log_time=_ns(ev.rx_s), data=cdr, publish_time=stamp_ns,
+                                 sequence=self._seq[ch])
+        self.ros2_messages += 1
 
     def close(self) -> None:
         if self._writer is not None:

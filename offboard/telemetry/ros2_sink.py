@@ -26,6 +26,7 @@ import numpy as np
 
 from quadsim.ros2 import messages as msgs
 from quadsim.ros2.rmw_zenoh import Ros2Node, check_name
+from offboard.telemetry import schema
 from offboard.telemetry.sink import StepSample
 from offboard.telemetry.zenoh_sink import ZenohSink
 
@@ -33,6 +34,7 @@ NODE_NAME = "offboard"
 SLOW_EVERY_S = 1.0          # path and diagnostics
 PATH_MAX_POSES = 400
 
+# relative names resolve under the node's namespace /<id>
 TOPICS = {
     "odom": msgs.ODOMETRY,
     "reference/pose": msgs.POSE_STAMPED,
@@ -44,6 +46,46 @@ TOPICS = {
     "/diagnostics": msgs.DIAGNOSTIC_ARRAY,
     "/tf": msgs.TF_MESSAGE,
 }
+TRUTH_BASE_FRAME = "truth/base_link"     # as sitl_plant/ros2.py (duplicated on purpose)
+
+
+def _v(values) -> list[float]:
+    """JSON numbers back to floats (null -> NaN)."""
+    return [math.nan if x is None else float(x) for x in values]
+
+
+def step_messages(topic: str, payload: dict, stamp_ns: int) -> list[tuple[str, str, object]]:
+    """One JSON telemetry topic (offboard.telemetry.schema) -> [(ROS topic, type, message)].
+
+    The one mapping from our telemetry to ROS 2 messages: the live Ros2Sink and the MCAP
+    recorder both use it; ROS topics are relative to /<vehicle_id> unless they start with '/'."""
+    if topic == "state":
+        eta, nu = _v(payload["eta"]), _v(payload["nu"])
+        out = [("odom", msgs.ODOMETRY, msgs.odometry(stamp_ns, eta, nu))]
+        if all(math.isfinite(v) for v in eta):
+            out.append(("/tf", msgs.TF_MESSAGE, msgs.tf_message(stamp_ns, eta)))
+        return out
+    if topic == "reference":
+        return [("reference/pose", msgs.POSE_STAMPED, msgs.pose_stamped(stamp_ns, _v(payload["eta_ref"])))]
+    if topic == "command":
+        return [("cmd_vel", msgs.TWIST_STAMPED, msgs.twist_stamped(stamp_ns, _v(payload["mu"])))]
+    if topic in ("estimate/observer", "estimate/adaptive"):
+        return [(topic, msgs.TWIST_STAMPED, msgs.twist_stamped(stamp_ns, _v(payload["d_hat"])))]
+    if topic == "timing":
+        ms = _v([payload["solve_ms"], payload["compute_ms"], payload["loop_ms"]])
+        return [("solver/timing", msgs.VECTOR3_STAMPED, msgs.vector3_stamped(stamp_ns, ms))]
+    return []
+
+
+def truth_messages(topic: str, payload: dict, stamp_ns: int) -> list[tuple[str, str, object]]:
+    """The plant's JSON truth -> ROS 2 messages, as `sitl-plant --ros2` publishes them."""
+    if topic == "state":
+        return [("truth/odom", msgs.ODOMETRY, msgs.odometry(stamp_ns, _v(payload["eta"]), _v(payload["nu"]),
+                                                          child_frame_id=TRUTH_BASE_FRAME))]
+    if topic == "disturbance":
+        return [("truth/disturbance", msgs.TWIST_STAMPED, msgs.twist_stamped(stamp_ns, _v(payload["d"]),
+                                                                              TRUTH_BASE_FRAME))]
+    return []
 
 
 def domain_id_from_env(default: int = 0) -> int:
@@ -69,8 +111,13 @@ class Ros2Sink(ZenohSink):
     transport = "ROS 2"
 
     def __init__(self, vehicle_id: str, options=None, *, domain_id: int | None = None, reference=None,
-                 duration_s: float = 0.0, rate_hz: float = 30.0, **kwargs):
+                 duration_s: float = 0.0, rate_hz: float = 30.0, session=None, **kwargs):
+        """`session`: an open zenoh session to share (it stays open at close); otherwise one
+        is opened from `options` like ZenohSink's."""
+        if session is not None:
+            kwargs["session_factory"] = lambda: session
         super().__init__(vehicle_id, options, **kwargs)
+        self._owns_session = session is None
         msgs.typestore()     # fail here, with the install hint, rather than on the thread
         self.domain_id = domain_id_from_env() if domain_id is None else int(domain_id)
         self.namespace = check_name(f"/{vehicle_id}", "--vehicle-id (the ROS 2 namespace)")
@@ -98,21 +145,11 @@ class Ros2Sink(ZenohSink):
         return self._node
 
     def encode(self, sample: StepSample, stamp_ns: int) -> dict[str, bytes]:
-        """topic -> CDR bytes for one step (the 1 Hz topics only every SLOW_EVERY_S)."""
-        eta, nu = sample.eta, sample.nu
-        out = {
-            "odom": msgs.serialize(msgs.odometry(stamp_ns, eta, nu), msgs.ODOMETRY),
-            "reference/pose": msgs.serialize(msgs.pose_stamped(stamp_ns, sample.eta_ref), msgs.POSE_STAMPED),
-            "cmd_vel": msgs.serialize(msgs.twist_stamped(stamp_ns, sample.mu), msgs.TWIST_STAMPED),
-            "estimate/observer": msgs.serialize(msgs.twist_stamped(stamp_ns, sample.d_hat_observer),
-                                                msgs.TWIST_STAMPED),
-            "estimate/adaptive": msgs.serialize(msgs.twist_stamped(stamp_ns, sample.d_hat_adaptive),
-                                                msgs.TWIST_STAMPED),
-            "solver/timing": msgs.serialize(msgs.vector3_stamped(
-                stamp_ns, (sample.solve_ms, sample.compute_ms, sample.loop_ms)), msgs.VECTOR3_STAMPED),
-        }
-        if all(math.isfinite(v) for v in eta):
-            out["/tf"] = msgs.serialize(msgs.tf_message(stamp_ns, eta), msgs.TF_MESSAGE)
+        """ROS topic -> CDR bytes for one step (the 1 Hz topics only every SLOW_EVERY_S)."""
+        out: dict[str, bytes] = {}
+        for topic, payload in schema.encode_step(sample, stamp_ns / 1e9).items():
+            for ros_topic, msgtype, msg in step_messages(topic, payload, stamp_ns):
+                out[ros_topic] = msgs.serialize(msg, msgtype)
         if self._sent_slow % self._slow_every == 0:
             if self._path is not None:
                 out["reference/path"] = msgs.serialize(msgs.path(stamp_ns, self._path), msgs.PATH)

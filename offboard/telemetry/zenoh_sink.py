@@ -62,6 +62,7 @@ class ZenohSink(ThreadedSink):
         super().__init__(self.vehicle_id, queue_size)
         self._options = options or ZenohOptions()
         self._factory = session_factory or (lambda: open_session(self._options))
+        self._owns_session = True      # False: the session is another sink's; it closes it
         self._clock = wall_clock
         self._running = dict(running_config or {})
         self._session = None
@@ -101,17 +102,22 @@ class ZenohSink(ThreadedSink):
             except Exception:
                 pass
         self._publishers, self._token, self._queryable = {}, None, None
-        if self._session is not None:
+        if self._session is not None and self._owns_session:
             try:
                 self._session.close()
             except Exception:
                 pass
-            self._session = None
+        self._session = None
 
     def _emit(self, sample: StepSample) -> None:
         payloads = schema.encode_step(sample, self._clock(), self.counters())
         for topic, payload in payloads.items():
             self._publishers[topic].put(schema.dumps(payload))
+
+    @property
+    def session(self):
+        """The open zenoh session (None when unavailable), for another sink to share."""
+        return self._session
 
     # -- status ------------------------------------------------------------------------
     def status(self) -> dict:

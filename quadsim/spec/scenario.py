@@ -14,7 +14,7 @@ from quadsim.disturbance import AXES, Disturbance
 from quadsim.reference import Reference, TangentYaw
 from quadsim.signals import MinJerkPath, Piecewise, Sine, SineSum, SignOf, Tapered
 from quadsim.spec.reader import Section, SpecError, load_toml
-from quadsim.spec.trajectory import load_csv_trajectory
+from quadsim.spec.trajectory import load_csv_trajectory, with_trajectory
 from quadsim.spec.vehicle import N_XI, SensorNoise, parse_noise, parse_response
 
 REFERENCE_KINDS = ("sinusoid", "hover", "lemniscate", "waypoints", "multisine", "csv")
@@ -231,7 +231,10 @@ def _parse_plant(sec: Section | None) -> PlantOverride:
     return replace(override, sensor_noise=noise)
 
 
-def load_scenario(path: str | Path) -> ScenarioSpec:
+def load_scenario(path: str | Path, trajectory: str | Path | None = None) -> ScenarioSpec:
+    """The scenario file; with `trajectory` (a CSV), flown along it instead of its reference."""
+    if trajectory is not None:
+        return with_trajectory(load_scenario(path), trajectory)
     root = Section(path, load_toml(path))
     initial = root.section("initial", optional=True)
     eta0, nu0 = (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0)
