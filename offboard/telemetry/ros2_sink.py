@@ -88,6 +88,12 @@ def truth_messages(topic: str, payload: dict, stamp_ns: int) -> list[tuple[str, 
     return []
 
 
+_ZERO_SAMPLE = StepSample(vehicle_id="warmup", seq=0, t_s=0.0, eta=(0.0,) * 4, nu=(0.0,) * 4, eta_ref=(0.0,) * 4,
+                          mu=(0.0,) * 4, d_hat_observer=(0.0,) * 4, d_hat_adaptive=(0.0,) * 4, xi_hat=(),
+                          solve_ms=0.0, compute_ms=0.0, loop_ms=0.0, telemetry_age_ms=0.0, controller="",
+                          status="")
+
+
 def domain_id_from_env(default: int = 0) -> int:
     text = os.environ.get("ROS_DOMAIN_ID", "")
     return int(text) if text.isdigit() else default
@@ -121,9 +127,13 @@ class Ros2Sink(ZenohSink):
         msgs.typestore()     # fail here, with the install hint, rather than on the thread
         self.domain_id = domain_id_from_env() if domain_id is None else int(domain_id)
         self.namespace = check_name(f"/{vehicle_id}", "--vehicle-id (the ROS 2 namespace)")
-        self._path = reference_path(reference, duration_s) if reference is not None and duration_s > 0 else None
+        # the reference path is built once (5 ms for 250 poses); each send only restamps its header
+        self._path = (msgs.path(0, reference_path(reference, duration_s))
+                      if reference is not None and duration_s > 0 else None)
         self._slow_every = max(1, int(round(SLOW_EVERY_S * rate_hz)))
         self._node: Ros2Node | None = None
+        self._sent_slow = 0
+        self.encode(_ZERO_SAMPLE, 0)     # rosbags builds its serialisers on first use: not mid-flight
         self._sent_slow = 0
 
     def _declare(self) -> None:
@@ -152,7 +162,8 @@ class Ros2Sink(ZenohSink):
                 out[ros_topic] = msgs.serialize(msg, msgtype)
         if self._sent_slow % self._slow_every == 0:
             if self._path is not None:
-                out["reference/path"] = msgs.serialize(msgs.path(stamp_ns, self._path), msgs.PATH)
+                restamped = type(self._path)(header=msgs.header(stamp_ns, msgs.ODOM_FRAME), poses=self._path.poses)
+                out["reference/path"] = msgs.serialize(restamped, msgs.PATH)
             values = {"controller": sample.controller, "status": sample.status, "fallback": sample.fallback,
                       "link": sample.link, "iterations": sample.iterations, "solve_ms": f"{sample.solve_ms:.3f}",
                       "t_s": f"{sample.t_s:.3f}", "seq": sample.seq}
