@@ -73,7 +73,10 @@ def _parse_reference(sec: Section, duration_s: float) -> tuple[Reference, tuple 
     kind = sec.string("kind", choices=REFERENCE_KINDS)
     if kind == "csv":
         # `file` is relative to the scenario file; errors name the CSV's line and column
-        traj = load_csv_trajectory(Path(sec.source).parent / sec.string("file"))
+        try:
+            traj = load_csv_trajectory(Path(sec.source).parent / sec.string("file"))
+        except SpecError as exc:       # name the scenario and its key too, then the CSV's line
+            raise sec.error("file", str(exc)) from None
         sec.finish()
         return traj.reference, traj.start_eta
     if kind == "multisine":

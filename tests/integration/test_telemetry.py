@@ -164,8 +164,8 @@ def test_record_then_plot_rebuilds_traces(spawn, tmp_path):
     assert n == summary.statistics.message_count > 0
     topics = {ch.topic for ch in summary.channels.values()}
     assert {f"offboard/rec1/{t}" for t in schema.CONTROLLER_TOPICS} <= topics
-    assert all(summary.schemas[ch.schema_id].encoding == "jsonschema" for ch in summary.channels.values()
-               if ch.schema_id)
+    assert all(summary.schemas[ch.schema_id].encoding == {"json": "jsonschema", "cdr": "ros2msg"}[ch.message_encoding]
+               for ch in summary.channels.values() if ch.schema_id)       # JSON + the ROS 2 well-known beside
     traces = traces_from_recording(out)
     tr = traces["rec1 mod"]
     assert len(tr) >= 50                                       # 2 s at 30 Hz, a few lost at start at most

@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from quadsim.reference import ClampedCubicSpline
 from quadsim.spec import SpecError, load_scenario
@@ -63,7 +65,7 @@ def test_scenario_kind_csv_and_the_trajectory_override(tmp_path):
     assert over.disturbance == load_scenario(CONFIG / "scenarios" / "hover.toml").disturbance
     np.testing.assert_allclose(over.reference.sample(8.0).eta, [4.0, 1.0, 3.5, 0.785], atol=1e-12)
     bad = write(tmp_path, 'duration_s = 5.0\n[reference]\nkind = "csv"\nfile = "nope.csv"\n', "s.toml")
-    with pytest.raises(SpecError, match="nope.csv: trajectory file not found"):
+    with pytest.raises(SpecError, match=r"s.toml: reference.file: .*nope.csv: trajectory file not found"):
         load_scenario(bad)
 
 
@@ -95,3 +97,25 @@ def test_columns_in_any_order_and_yaw_unwrapped(tmp_path):
     traj = load_csv_trajectory(p)
     assert traj.points[1, 3] == pytest.approx(-3.1 + 2 * math.pi)     # 0.083 rad on, not a turn back
     np.testing.assert_allclose(traj.reference.sample(2.0).eta[:3], [1.0, 0.0, 2.0])
+
+
+_CELL = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32).map(repr),
+                  st.sampled_from(["", "x", "1e400", " 2 ", "-0"]))
+
+
+@settings(max_examples=120, deadline=2000, database=None, suppress_health_check=list(HealthCheck))
+@given(st.lists(st.lists(_CELL, min_size=4, max_size=6), max_size=8), st.booleans())
+def test_any_table_is_a_finite_smooth_reference_or_a_spec_error(tmp_path_factory, rows, sort_time):
+    """Outside input: whatever the cells, the loader accepts a valid trajectory or says why."""
+    if sort_time:
+        rows = sorted(rows, key=lambda r: r[0])
+    p = tmp_path_factory.mktemp("fuzz") / "t.csv"
+    p.write_text(HEADER + "".join(",".join(r) + "\n" for r in rows))
+    try:
+        traj = load_csv_trajectory(p)
+    except SpecError as exc:
+        assert str(p) in str(exc)
+        return
+    assert np.all(np.diff(traj.times_s) > 0) and np.all(np.isfinite(traj.points))
+    ref = traj.reference.sample(np.linspace(traj.times_s[0] - 1, traj.end_s + 1, 50))
+    assert all(np.all(np.isfinite(a)) for a in (ref.eta, ref.eta_dot, ref.eta_ddot))
