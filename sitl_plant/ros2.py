@@ -17,7 +17,7 @@ import os
 import sys
 
 from quadsim.ros2 import messages as msgs
-from quadsim.ros2.rmw_zenoh import Ros2Node, check_name
+from quadsim.ros2.rmw_zenoh import Ros2Node, check_domain_id, check_name
 from sitl_plant.telemetry import TruthPublisher, default_vehicle_id
 
 NODE_NAME = "sitl_plant"
@@ -38,7 +38,7 @@ class Ros2Truth(TruthPublisher):
         msgs.typestore()
         self.namespace = check_name(f"/{vehicle_id}", "--vehicle-id (the ROS 2 namespace)")
         env = os.environ.get("ROS_DOMAIN_ID", "")
-        self.domain_id = int(domain_id) if domain_id is not None else (int(env) if env.isdigit() else 0)
+        self.domain_id = check_domain_id(domain_id if domain_id is not None else (int(env) if env.isdigit() else 0))
         self._shared = session
         self._node = None
 

@@ -25,7 +25,7 @@ import os
 import numpy as np
 
 from quadsim.ros2 import messages as msgs
-from quadsim.ros2.rmw_zenoh import Ros2Node, check_name
+from quadsim.ros2.rmw_zenoh import Ros2Node, check_domain_id, check_name
 from offboard.telemetry import schema
 from offboard.telemetry.sink import StepSample
 from offboard.telemetry.zenoh_sink import ZenohSink
@@ -125,7 +125,7 @@ class Ros2Sink(ZenohSink):
         super().__init__(vehicle_id, options, **kwargs)
         self._owns_session = session is None
         msgs.typestore()     # fail here, with the install hint, rather than on the thread
-        self.domain_id = domain_id_from_env() if domain_id is None else int(domain_id)
+        self.domain_id = check_domain_id(domain_id_from_env() if domain_id is None else domain_id)
         self.namespace = check_name(f"/{vehicle_id}", "--vehicle-id (the ROS 2 namespace)")
         # the reference path is built once (5 ms for 250 poses); each send only restamps its header
         self._path = (msgs.path(0, reference_path(reference, duration_s))

@@ -67,6 +67,12 @@ def check_name(name: str, what: str) -> str:
     return name
 
 
+def check_domain_id(domain_id) -> int:
+    if isinstance(domain_id, bool) or not isinstance(domain_id, int) or not 0 <= domain_id <= 232:
+        raise Ros2NameError(f"ROS domain id {domain_id!r}: must be an integer 0-232")
+    return domain_id
+
+
 def topic_keyexpr(domain_id: int, fq_topic: str, msgtype: str, type_hash: str) -> str:
     return f"{int(domain_id)}/{fq_topic.strip('/')}/{dds_type_name(msgtype)}/{type_hash}"
 
@@ -157,9 +163,7 @@ class Ros2Node:
             raise Ros2NameError(f"node name {name!r}: one token, no '/'")
         self.namespace = check_name(namespace, "namespace")
         self.name = name
-        self.domain_id = int(domain_id)
-        if not 0 <= self.domain_id <= 232:
-            raise Ros2NameError(f"ROS domain id {domain_id}: must be 0-232")
+        self.domain_id = check_domain_id(domain_id)
         self.qos = qos or qos_keyexpr()
         self._session = session
         self._ids = itertools.count(10)   # entity ids within the node (rmw_zenoh starts after the node's)
