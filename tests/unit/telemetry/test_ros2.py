@@ -154,3 +154,20 @@ def test_recording_has_ros2_well_known_channels(tmp_path):
     assert len(paths) == 2 and len(paths[-1]["poses"]) == 31          # at t = 0 s and 1 s: all states so far
     assert math.isclose(odoms[-1]["header"]["stamp_ns"], (100.0 + 44 / 30) * 1e9, abs_tol=1e3)
 
+
+
+def test_heading_quaternion_round_trips_and_agrees_with_offboard_frames():
+    """REP 103: base_link x (forward) turned by the quaternion points psi CCW from east in ENU,
+    the same rotation offboard/frames.py applies to the model's body velocities."""
+    from offboard.frames import vel_body_flu_to_world_enu_m_s, wrap_pi
+
+    for psi in np.linspace(-3 * math.pi, 3 * math.pi, 37):
+        q = msgs.quaternion_from_yaw(psi)
+        assert msgs.yaw_from_quaternion(*q) == pytest.approx(wrap_pi(psi), abs=1e-12) or \
+            abs(abs(wrap_pi(psi)) - math.pi) < 1e-9
+        x, y, z, w = q
+        rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        v_body = np.array([0.7, -0.2, 0.3])
+        np.testing.assert_allclose(rot @ v_body, vel_body_flu_to_world_enu_m_s(v_body, psi), atol=1e-12)
