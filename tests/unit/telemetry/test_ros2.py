@@ -171,3 +171,25 @@ def test_heading_quaternion_round_trips_and_agrees_with_offboard_frames():
                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
         v_body = np.array([0.7, -0.2, 0.3])
         np.testing.assert_allclose(rot @ v_body, vel_body_flu_to_world_enu_m_s(v_body, psi), atol=1e-12)
+
+
+def test_plant_truth_and_the_recorders_truth_mapping_agree_byte_for_byte():
+    """sitl_plant/ros2.py and offboard's truth_messages are two copies (the packages never import
+    each other): the same truth must give the same CDR on the same topics."""
+    from offboard.telemetry.ros2_sink import truth_messages
+    from sitl_plant.ros2 import Ros2Truth
+    from sitl_plant.telemetry import truth_payloads
+
+    class Pub:
+        def put(self, cdr, stamp_ns):
+            self.cdr, self.stamp_ns = cdr, stamp_ns
+
+    plant = Ros2Truth("v2")
+    plant._pubs = {"truth/odom": Pub(), "truth/disturbance": Pub()}
+    item = (3, 1.5, 1_700_000_001.25, (1.0, -2.0, 4.0, 0.3), (0.2, 0.1, -0.1, 0.05), (0.5, -0.5, 0.0, 0.1), 1.4,
+            "OFFBOARD", True)
+    plant._emit(item)
+    payloads = truth_payloads("v2", *item[:2], item[2], *item[3:])
+    for topic, payload in payloads.items():
+        (ros_topic, msgtype, msg), = truth_messages(topic, payload, int(item[2] * 1e9))
+        assert plant._pubs[ros_topic].cdr == msgs.serialize(msg, msgtype), ros_topic
