@@ -62,6 +62,7 @@ class FoxgloveSink(ThreadedSink):
         self._path = reference_path(reference, duration_s) if reference is not None and duration_s > 0 else None
         self._slow_every = max(1, int(round(SLOW_EVERY_S * rate_hz)))
         self._sent = 0
+        self._path_poses = None
         self._server = None
         self._ch: dict[str, object] = {}
         self._ctx = None
@@ -124,8 +125,10 @@ class FoxgloveSink(ThreadedSink):
             self._ch["reference/pose"].log(m.PoseInFrame(timestamp=ts, frame_id=ODOM_FRAME,
                                                          pose=_pose(m, sample.eta_ref)))
         if self._path is not None and self._sent % self._slow_every == 0:
+            if self._path_poses is None:         # built once: the reference does not change
+                self._path_poses = [_pose(m, e) for e in self._path]
             self._ch["reference/path"].log(m.PosesInFrame(timestamp=ts, frame_id=ODOM_FRAME,
-                                                          poses=[_pose(m, e) for e in self._path]))
+                                                          poses=self._path_poses))
         self._sent += 1
         payloads = schema.encode_step(sample, stamp, self.counters())
         for topic in JSON_TOPICS:
