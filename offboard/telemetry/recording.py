@@ -135,7 +135,10 @@ class McapRecorder:
         field = "eta" if ev.topic == "state" else "eta_ref"
         eta = ev.payload.get(field) or []
         if len(eta) == 4 and all(isinstance(v, (int, float)) for v in eta):
-            self._paths[(ev.vehicle_id, "path" if ev.topic == "state" else "reference/path")].append(eta)
+            rows = self._paths[(ev.vehicle_id, "path" if ev.topic == "state" else "reference/path")]
+            rows.append(eta)
+            if len(rows) > 4 * PATH_MAX_POSES:       # bounded memory on long flights: keep every other
+                del rows[1:-1:2]
         last = self._path_sent_s.get(ev.vehicle_id)
         if ev.topic == "state" and (last is None or publish_s - last >= 1.0):
             self._path_sent_s[ev.vehicle_id] = publish_s
