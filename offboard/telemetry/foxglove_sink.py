@@ -6,6 +6,7 @@ Open Foxglove -> "Open connection" -> Foxglove WebSocket -> ws://HOST:PORT. Chan
     /<id>/pose                foxglove.PoseInFrame      measured pose, frame odom
     /<id>/reference/pose      foxglove.PoseInFrame      eta_d(t), frame odom
     /<id>/reference/path      foxglove.PosesInFrame     eta_d over the whole flight, frame odom (1 Hz)
+    /<id>/path                foxglove.PosesInFrame     the flown path, last 60 s at 10 Hz (1 Hz)
     /<id>/state, /command, /estimate/observer, /estimate/adaptive, /timing, /status
                               JSON with the JSON Schemas of offboard.telemetry.schema (Plot panel)
 
@@ -22,7 +23,7 @@ import time
 from typing import Callable
 
 from offboard.telemetry import schema
-from offboard.telemetry.ros2_sink import SLOW_EVERY_S, reference_path
+from offboard.telemetry.ros2_sink import SLOW_EVERY_S, TRAIL_EVERY_STEPS, TRAIL_MAX_POSES, reference_path
 from offboard.telemetry.sink import StepSample
 from offboard.telemetry.threaded import ThreadedSink
 from quadsim.ros2.messages import BASE_FRAME, ODOM_FRAME, quaternion_from_yaw
@@ -63,6 +64,7 @@ class FoxgloveSink(ThreadedSink):
         self._slow_every = max(1, int(round(SLOW_EVERY_S * rate_hz)))
         self._sent = 0
         self._path_poses = None
+        self._trail: list = []
         self._server = None
         self._ch: dict[str, object] = {}
         self._ctx = None
@@ -81,7 +83,8 @@ class FoxgloveSink(ThreadedSink):
         vid = self.vehicle_id
         self._ch = {"tf": channels.FrameTransformChannel("/tf", context=ctx),
                     "pose": channels.PoseInFrameChannel(f"/{vid}/pose", context=ctx),
-                    "reference/pose": channels.PoseInFrameChannel(f"/{vid}/reference/pose", context=ctx)}
+                    "reference/pose": channels.PoseInFrameChannel(f"/{vid}/reference/pose", context=ctx),
+                    "path": channels.PosesInFrameChannel(f"/{vid}/path", context=ctx)}
         if self._path is not None:
             self._ch["reference/path"] = channels.PosesInFrameChannel(f"/{vid}/reference/path", context=ctx)
         for topic in JSON_TOPICS:
@@ -121,6 +124,11 @@ class FoxgloveSink(ThreadedSink):
                                                 translation=m.Vector3(x=eta[0], y=eta[1], z=eta[2]),
                                                 rotation=_quaternion(m, eta[3])))
             self._ch["pose"].log(m.PoseInFrame(timestamp=ts, frame_id=ODOM_FRAME, pose=_pose(m, eta)))
+            if self._sent % TRAIL_EVERY_STEPS == 0:
+                self._trail.append(_pose(m, eta))
+                del self._trail[:-TRAIL_MAX_POSES]
+        if self._trail and self._sent % self._slow_every == 0:
+            self._ch["path"].log(m.PosesInFrame(timestamp=ts, frame_id=ODOM_FRAME, poses=list(self._trail)))
         if all(math.isfinite(v) for v in sample.eta_ref):
             self._ch["reference/pose"].log(m.PoseInFrame(timestamp=ts, frame_id=ODOM_FRAME,
                                                          pose=_pose(m, sample.eta_ref)))

@@ -6,6 +6,7 @@ these topics (`ros2 topic list`, `ros2 topic echo /v0/odom`); no ROS install is 
     /<id>/odom                nav_msgs/Odometry          measured state: pose in odom (ENU), twist in base_link (FLU)
     /<id>/reference/pose      geometry_msgs/PoseStamped  eta_d(t), odom
     /<id>/reference/path      nav_msgs/Path              eta_d over the whole flight, odom (1 Hz)
+    /<id>/path                nav_msgs/Path              the flown path, last 60 s at 10 Hz, odom (1 Hz)
     /<id>/cmd_vel             geometry_msgs/TwistStamped command sent mu, base_link (m/s, rad/s about z)
     /<id>/estimate/observer   geometry_msgs/TwistStamped momentum observer d_hat, base_link, command units
     /<id>/estimate/adaptive   geometry_msgs/TwistStamped adaptive law d_hat, base_link, command units
@@ -33,12 +34,15 @@ from offboard.telemetry.zenoh_sink import ZenohSink
 NODE_NAME = "offboard"
 SLOW_EVERY_S = 1.0          # path and diagnostics
 PATH_MAX_POSES = 400
+TRAIL_EVERY_STEPS = 3        # the flown path: one pose every 3 steps (10 Hz at 30 Hz) ...
+TRAIL_MAX_POSES = 600        # ... over the last 60 s
 
 # relative names resolve under the node's namespace /<id>
 TOPICS = {
     "odom": msgs.ODOMETRY,
     "reference/pose": msgs.POSE_STAMPED,
     "reference/path": msgs.PATH,
+    "path": msgs.PATH,
     "cmd_vel": msgs.TWIST_STAMPED,
     "estimate/observer": msgs.TWIST_STAMPED,
     "estimate/adaptive": msgs.TWIST_STAMPED,
@@ -133,8 +137,10 @@ class Ros2Sink(ZenohSink):
         self._slow_every = max(1, int(round(SLOW_EVERY_S * rate_hz)))
         self._node: Ros2Node | None = None
         self._sent_slow = 0
+        self._trail: list = []
         self.encode(_ZERO_SAMPLE, 0)     # rosbags builds its serialisers on first use: not mid-flight
         self._sent_slow = 0
+        self._trail = []
 
     def _declare(self) -> None:
         self._node = Ros2Node(self._session, NODE_NAME, self.namespace, self.domain_id).open()
@@ -160,7 +166,14 @@ class Ros2Sink(ZenohSink):
         for topic, payload in schema.encode_step(sample, stamp_ns / 1e9).items():
             for ros_topic, msgtype, msg in step_messages(topic, payload, stamp_ns):
                 out[ros_topic] = msgs.serialize(msg, msgtype)
+        if self._sent_slow % TRAIL_EVERY_STEPS == 0 and all(math.isfinite(v) for v in sample.eta):
+            self._trail.append(msgs.pose_stamped(stamp_ns, sample.eta))
+            del self._trail[:-TRAIL_MAX_POSES]
         if self._sent_slow % self._slow_every == 0:
+            if self._trail:
+                trail = type(self._path or msgs.path(0, []))(header=msgs.header(stamp_ns, msgs.ODOM_FRAME),
+                                                              poses=list(self._trail))
+                out["path"] = msgs.serialize(trail, msgs.PATH)
             if self._path is not None:
                 restamped = type(self._path)(header=msgs.header(stamp_ns, msgs.ODOM_FRAME), poses=self._path.poses)
                 out["reference/path"] = msgs.serialize(restamped, msgs.PATH)

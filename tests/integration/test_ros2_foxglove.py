@@ -119,6 +119,8 @@ def test_csv_trajectory_flown_two_process_seen_over_ros2_foxglove_and_mcap(spawn
     assert truth[-1]["pose"]["position"][2] == pytest.approx(z[-1], abs=0.3)   # truth and measured agree
     path = [cdr_reader.path(p) for k, _t, p, _a in ros if k.startswith(f"0/{vid}/reference/path/")]
     assert path and len(path[-1]["poses"]) > 100
+    trail = [cdr_reader.path(p) for k, _t, p, _a in ros if k.startswith(f"0/{vid}/path/")]
+    assert trail and trail[-1]["poses"][-1]["position"][2] > 2.5          # the flown path, up to the end
 
     # --- liveliness: what `ros2 topic list` / `ros2 node list` are built from --------------------------
     puts = {k for kind, k in tokens if "PUT" in kind}
@@ -134,6 +136,9 @@ def test_csv_trajectory_flown_two_process_seen_over_ros2_foxglove_and_mcap(spawn
     timing = [(t, json.loads(p)) for topic, t, p in fox.messages if topic == f"/{vid}/timing"]
     assert fox.channel("/tf")["schemaName"] == "foxglove.FrameTransform"
     assert fox.channel(f"/{vid}/reference/path")["schemaName"] == "foxglove.PosesInFrame"
+    poses = fox.decoder(f"/{vid}/path")
+    trail = [poses(p) for topic, _t, p in fox.messages if topic == f"/{vid}/path"]
+    assert trail and trail[-1].frame_id == "odom" and len(trail[-1].poses) > 100
     track = [(t, m) for t, m in tf if m.translation.z > 2.8]            # at the CSV's height: the track phase
     rate = (len(track) - 1) / (track[-1][0] - track[0][0])
     print(f"Foxglove /tf: {len(tf)} messages, {rate:.1f} Hz wall in the track phase (control loop at "
