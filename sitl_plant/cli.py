@@ -16,7 +16,7 @@ from quadsim.spec import SpecError, load_scenario, load_vehicle
 from sitl_plant.endpoint import TcpServerLink, UdpLink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
 from sitl_plant.modes import Options, Persona, Vehicle
-from sitl_plant.physics import Params, Plant
+from sitl_plant.physics import Params, PhysicsModel, Plant
 from sitl_plant import telemetry as truth_telemetry
 
 REPO = Path(__file__).resolve().parent.parent
@@ -71,6 +71,13 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def build_physics(args, params: Params, eta0, response) -> PhysicsModel:
+    """The physics model the loop integrates (sitl_plant.physics.PhysicsModel): eq. (40) here.
+
+    The one place a second model plugs in (chosen by a CLI option)."""
+    return Plant(params, eta0, h=1.0 / args.physics_hz, response=response)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.physics_hz < 200:
@@ -90,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     eta0 = (x0, y0, 0.0, psi0)    # spawn on the ground below the scenario's start
     response = scenario.plant.response if scenario.plant.response is not None else vehicle_spec.response
     loop_model = VelocityLoop(response) if response.active else None
-    plant = Plant(params, eta0, h=1.0 / args.physics_hz, response=loop_model)
+    plant = build_physics(args, params, eta0, loop_model)
     home = vehicle_spec.home
     persona = Persona(args.autopilot)
     options = Options(persona=persona, offboard_timeout_s=args.offboard_timeout, failsafe=args.failsafe,

@@ -30,7 +30,7 @@ from sitl_plant import frames
 from sitl_plant.endpoint import Link, Received, mavlink
 from sitl_plant.modes import (ACCEPTED, DENIED, UNSUPPORTED, CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_LAND,
                               CMD_NAV_RTL, CMD_NAV_TAKEOFF, FLAG_CUSTOM, SEV_WARNING, Vehicle)
-from sitl_plant.physics import Plant, Vec4, ZERO4
+from sitl_plant.physics import PhysicsModel, Vec4, ZERO4
 from sitl_plant.streams import RateScheduler
 
 M = mavlink
@@ -119,7 +119,7 @@ class Measured:
 
 
 class SimLoop:
-    def __init__(self, plant: Plant, vehicle: Vehicle, disturbance: Callable[[float], Vec4],
+    def __init__(self, plant: PhysicsModel, vehicle: Vehicle, disturbance: Callable[[float], Vec4],
                  onboard_links: list[Link], gcs_links: list[Link], clock: Clock,
                  config: LoopConfig | None = None, truth_log=None,
                  disturbance_batch: Callable[[list], object] | None = None, truth_sink=None):

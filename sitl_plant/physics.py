@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol
 
 State = tuple[float, float, float, float, float, float, float, float]   # eta (4), nu (4)
 Vec4 = tuple[float, float, float, float]
@@ -99,6 +99,37 @@ def rk4_step(p: Params, s: State, mu: Vec4, t: float, h: float,
 
 def no_disturbance(_t: float) -> Vec4:
     return ZERO4
+
+
+class PhysicsModel(Protocol):
+    """What sitl_plant.loop needs from a physics model: the integration point of a plant.
+
+    `Plant` below (eq. (40), the paper's model) is one; a second model (e.g. a 6-DoF rigid
+    body under an autopilot cascade) plugs in by offering the same members. The input is
+    always mu, the velocity reference of the autopilot command (body FLU + yaw rate, the
+    paper's units), and the disturbance d(t) in the same units; the outputs are eta (ENU)
+    and nu (body FLU velocity, yaw rate) as the vehicle reports them.
+    """
+
+    h: float                    # fixed integration step (s)
+    response: object            # quadsim.autopilot.VelocityLoop applied to companion commands, or None
+    mu_effective: Vec4          # the command that drove the last step (after the response model)
+    last_d: Vec4                # the disturbance applied in the last step (command units)
+
+    @property
+    def eta(self) -> Vec4: ...
+    @property
+    def nu(self) -> Vec4: ...
+    @property
+    def state(self) -> State: ...    # eta + nu (truth log)
+    @property
+    def on_ground(self) -> bool: ...
+
+    def step(self, mu: Vec4, disturbance_t: float | None, disturbance: Callable[[float], Vec4] = no_disturbance,
+             motors_on: bool = True, t: float | None = None) -> None: ...
+    def command(self, t: float, mu: Vec4) -> None: ...
+    def reset_response(self, mu0: Vec4) -> None: ...
+    def is_finite(self) -> bool: ...
 
 
 class Plant:
