@@ -227,7 +227,7 @@ class SimLoop:
                 self.airborne_t0 = self.t_phys
             if not veh.armed and self.plant.on_ground:
                 self.airborne_t0 = None
-            veh.update(self.t_phys, self.plant.eta, self.plant.on_ground, self.plant.nu)
+            veh.update(self.t_phys, self.plant.eta, self.plant.on_ground, self.plant.nu, self.plant.mu_effective)
 
     def _command_through_response(self, mu: Vec4, setpoint) -> None:
         """Send a companion's command into the autopilot response model.

@@ -21,9 +21,10 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from sitl_plant import frames
+from sitl_plant.autopilot import DisturbanceEstimate, PositionLoop, TakeoffHandling, diagonal_inertia
 from sitl_plant.physics import Vec4
 
 # MAV_RESULT
@@ -46,6 +47,8 @@ IGNORE_POS, IGNORE_VEL, IGNORE_ACC, IGNORE_YAW, IGNORE_YAW_RATE = 0x7, 0x38, 0x1
 SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
 
 LAND_DISARM_S = 2.0        # PX4 COM_DISARM_LAND
+AP_DISARM_DELAY_S = 10.0   # ArduPilot DISARM_DELAY: landed in LOITER with no throttle -> disarm
+AP_NO_RC_DESCENT_M_S = 2.5 # ArduPilot LOITER without RC: throttle reads low, descends at PILOT_SPEED_DN (2.5 m/s)
 FALL_SPEED_M_S = 3.0       # motors off in the air: drop (the kinematic model has no gravity)
 MAX_ABS_VEL_M_S = 20.0     # setpoint sanity bounds: beyond these a value is "absurd"
 MAX_ABS_YAW_RATE = 10.0
@@ -69,17 +72,24 @@ class Mode(enum.Enum):
     AP_LOITER = "LOITER"
     AP_RTL = "RTL"
     AP_LAND = "LAND"
+    AP_BRAKE = "BRAKE"
 
 
 PX4_MODES = {Mode.POSCTL: (3, 0), Mode.OFFBOARD: (6, 0), Mode.TAKEOFF: (4, 2), Mode.LOITER: (4, 3),
              Mode.RTL: (4, 5), Mode.LAND: (4, 6)}
 PX4_MANUAL_MAINS = {1: "MANUAL", 2: "ALTCTL", 5: "ACRO", 7: "STABILIZED", 8: "RATTITUDE"}
-ARDUPILOT_MODES = {Mode.STABILIZE: 0, Mode.GUIDED: 4, Mode.AP_LOITER: 5, Mode.AP_RTL: 6, Mode.AP_LAND: 9}
+ARDUPILOT_MODES = {Mode.STABILIZE: 0, Mode.GUIDED: 4, Mode.AP_LOITER: 5, Mode.AP_RTL: 6, Mode.AP_LAND: 9,
+                   Mode.AP_BRAKE: 17}
 
 
 def px4_custom_mode(main: int, sub: int) -> int:
     """PX4 custom_mode packing: main << 16 | sub << 24."""
     return (main << 16) | (sub << 24)
+
+
+def _cap_up(mu: Vec4, up: float) -> Vec4:
+    """The take-off handling's upward limit applied to a command."""
+    return mu if mu[2] <= up else (mu[0], mu[1], up, mu[3])
 
 
 def _finite(*values: float) -> bool:
@@ -110,53 +120,6 @@ class Setpoint:
     received_s: float
 
 
-@dataclass
-class PositionLoop:
-    """Position -> velocity (P, + I near the target) -> mu with velocity feedback.
-
-    mu_i = C_ii v_des_i + k_v (v_des_i - nu_i): the first term is the identified steady-state
-    command for v_des, the second adds damping. Along x this gives
-    M s^2 + (C + k_v) s + (C + k_v) k_p, about zeta 0.8 for the M100 (PAPER.md, Table 1)."""
-
-    gain: Vec4                     # diag of C: mu = gain * desired steady velocity
-    kp_xy: float = 1.0
-    kp_z: float = 1.5
-    kp_yaw: float = 1.5
-    ki: float = 0.3
-    ki_zone_m: float = 1.0         # integrate only this close to the target (no wind-up on long moves)
-    kv: Vec4 = (1.0, 1.0, 1.0, 0.5)
-    max_xy_m_s: float = 3.0
-    max_up_m_s: float = 1.5
-    max_down_m_s: float = 1.0
-    max_yaw_rate: float = 1.0
-    integ: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-
-    def reset(self) -> None:
-        self.integ = [0.0, 0.0, 0.0]
-
-    def mu(self, eta: Vec4, nu: Vec4, target: Vec4, h: float, vz_override: float | None = None,
-           max_up: float | None = None) -> Vec4:
-        x, y, z, psi = eta
-        err = (target[0] - x, target[1] - y, target[2] - z)
-        lim = 2.0
-        for i, e in enumerate(err):
-            if abs(e) < self.ki_zone_m:
-                self.integ[i] = max(-lim, min(lim, self.integ[i] + self.ki * e * h))
-        ve = self.kp_xy * err[0] + self.integ[0]
-        vn = self.kp_xy * err[1] + self.integ[1]
-        speed = math.hypot(ve, vn)
-        if speed > self.max_xy_m_s:
-            ve, vn = ve * self.max_xy_m_s / speed, vn * self.max_xy_m_s / speed
-        up = self.max_up_m_s if max_up is None else max_up
-        vz = (vz_override if vz_override is not None
-              else max(-self.max_down_m_s, min(up, self.kp_z * err[2] + self.integ[2])))
-        w = max(-self.max_yaw_rate, min(self.max_yaw_rate, self.kp_yaw * frames.wrap_pi(target[3] - psi)))
-        u_l, u_m = frames.enu_to_body_flu(ve, vn, psi)
-        g, kv = self.gain, self.kv
-        return (g[0] * u_l + kv[0] * (u_l - nu[0]), g[1] * u_m + kv[1] * (u_m - nu[1]),
-                g[2] * vz + kv[2] * (vz - nu[2]), g[3] * w + kv[3] * (w - nu[3]))
-
-
 class Vehicle:
     """Arming, modes, setpoints and failsafes of one simulated autopilot."""
 
@@ -166,7 +129,11 @@ class Vehicle:
         self.xi = xi               # for braking distances (M_ii / C_ii); None: hold where the mode changed
         self._nu: Vec4 = (0.0, 0.0, 0.0, 0.0)
         self.px4 = options.persona is Persona.PX4
-        self.loop = PositionLoop(gain)
+        inertia = diagonal_inertia(xi)
+        self.loop = PositionLoop(gain, inertia)
+        self.estimate = DisturbanceEstimate(gain, inertia)   # what the autopilot's own integrators know
+        self.takeoff = TakeoffHandling(options.climb_speed_m_s)
+        self._now = 0.0
         self.gain = gain
         self.armed = False
         self.mode = Mode.LOITER if self.px4 else Mode.STABILIZE
@@ -200,7 +167,7 @@ class Vehicle:
         if self.mode not in (Mode.STABILIZE,):
             flags |= FLAG_GUIDED
         if self.mode in (Mode.OFFBOARD, Mode.LOITER, Mode.TAKEOFF, Mode.LAND, Mode.RTL,
-                         Mode.GUIDED, Mode.AP_RTL, Mode.AP_LAND):
+                         Mode.GUIDED, Mode.AP_RTL, Mode.AP_LAND, Mode.AP_BRAKE):
             flags |= FLAG_AUTO
         if self.armed:
             flags |= FLAG_ARMED
@@ -246,7 +213,7 @@ class Vehicle:
         if mode is not self.mode:
             self.changed = True
         self.mode = mode
-        self.loop.reset()
+        self.loop.reset(self.estimate.value)
         self.hold_target = self._stopping_point()
         self.guided_sub = "hold"
         if mode in (Mode.RTL, Mode.AP_RTL):   # to home (the spawn point) at >= 10 m, then land
@@ -297,6 +264,7 @@ class Vehicle:
             self.ground_since = None
             self.hold_target = self._eta
             self.loop.reset()
+            self.takeoff.arm(now)
             self._say(SEV_INFO, "Armed")
             return ACCEPTED
         if not self.armed:
@@ -418,6 +386,15 @@ class Vehicle:
                 frame = FRAME_BODY_NED
         if kind == "position" and frame == FRAME_BODY_NED:
             return "bad_type_mask"     # PX4: body-frame positions are not supported
+        if (not self.px4 and kind == "velocity" and not any(xyz)
+                and (yaw_mode == "hold" or (yaw_mode == "rate" and yaw_value == 0.0))):
+            # ArduPilot GUIDED integrates a velocity target into a position target: zero velocity
+            # holds where the vehicle stops, against the disturbance (a hand-back hold)
+            if self.setpoint is None or self.setpoint.kind != "stop" or self.guided_sub != "setpoint":
+                self._hold_here()
+            self.setpoint = Setpoint("stop", FRAME_LOCAL_NED, (0.0, 0.0, 0.0), "hold", 0.0, now)
+            self.guided_sub = "setpoint"
+            return None
         if yaw_mode == "hold":
             yaw_value = frames.yaw_enu_to_ned(self._eta[3])
             yaw_mode = "angle"
@@ -431,14 +408,21 @@ class Vehicle:
 
     def _hold_here(self) -> None:
         self.hold_target = self._stopping_point()
-        self.loop.reset()
+        self.loop.reset(self.estimate.value)
 
     # ---------------------------------------------------------------- time
-    def update(self, now: float, eta: Vec4, on_ground: bool, nu: Vec4 = (0.0, 0.0, 0.0, 0.0)) -> None:
-        """Timeouts and landing logic; call after every physics step."""
+    def update(self, now: float, eta: Vec4, on_ground: bool, nu: Vec4 = (0.0, 0.0, 0.0, 0.0),
+               mu: Vec4 | None = None) -> None:
+        """Timeouts and landing logic; call after every physics step (mu: the command that drove it)."""
+        h = now - self._now
+        self._now = now
         self._eta = eta
         self._nu = nu
         self._on_ground = on_ground
+        if mu is not None and h > 0.0:
+            self.estimate.update(nu, mu, h, on_ground or not self.armed)
+        if on_ground:
+            self.takeoff.landed()
         if self.armed and not on_ground:
             self.airborne_since_arm = True
         if self.px4 and self.mode is Mode.OFFBOARD and not self._fresh_setpoint(now, self.opt.offboard_timeout_s):
@@ -468,7 +452,7 @@ class Vehicle:
             if self.ground_since is None:
                 self.ground_since = now
                 self._say(SEV_INFO, "Landing detected")
-            elif now - self.ground_since >= LAND_DISARM_S:
+            elif now - self.ground_since >= (AP_DISARM_DELAY_S if self.mode is Mode.AP_LOITER else LAND_DISARM_S):
                 self._disarm("Disarmed by landing")
         elif not on_ground:
             self.ground_since = None
@@ -486,28 +470,47 @@ class Vehicle:
         if not self.armed:
             return (0.0, 0.0, -FALL_SPEED_M_S * g[2], 0.0), False
         mode = self.mode
-        x, y, z, psi = eta
+        up = self.takeoff.up_limit(self._now, self._on_ground, self._wants_up(eta))
+        live = not self._on_ground          # the integrators do not wind up on the ground
+        loop = self.loop
         self.from_companion = False
         if mode is Mode.OFFBOARD and self.setpoint is not None:
             self.from_companion = True
-            return self._setpoint_mu(self.setpoint, eta, h), True
+            return _cap_up(self._setpoint_mu(self.setpoint, eta, h), up), True
         if mode is Mode.GUIDED and self.guided_sub == "setpoint" and self.setpoint is not None:
             if self.setpoint.kind == "stop":
-                return self.loop.mu(eta, self._nu, self.hold_target, h), True
+                return loop.mu(eta, self._nu, self.hold_target, h, max_up=min(loop.max_up_m_s, up),
+                               integrate=live), True
             self.from_companion = True
-            return self._setpoint_mu(self.setpoint, eta, h), True
+            return _cap_up(self._setpoint_mu(self.setpoint, eta, h), up), True
+        climb = min(self.opt.climb_speed_m_s, up)
         if mode is Mode.TAKEOFF:
             t = self.hold_target
-            return self.loop.mu(eta, self._nu, (t[0], t[1], self.takeoff_alt_m, t[3]), h,
-                                max_up=self.opt.climb_speed_m_s), True
+            return loop.mu(eta, self._nu, (t[0], t[1], self.takeoff_alt_m, t[3]), h, max_up=climb,
+                           integrate=live), True
         if mode is Mode.GUIDED and self.guided_sub == "takeoff":
-            return self.loop.mu(eta, self._nu, self.hold_target, h, max_up=self.opt.climb_speed_m_s), True
+            return loop.mu(eta, self._nu, self.hold_target, h, max_up=climb, integrate=live), True
         if mode in (Mode.LAND, Mode.AP_LAND) or (mode in (Mode.RTL, Mode.AP_RTL) and self._rtl_landing):
             t = self.hold_target if mode in (Mode.LAND, Mode.AP_LAND) else (*self.home_xy, 0.0, self.hold_target[3])
-            return self.loop.mu(eta, self._nu, t, h, vz_override=-self.opt.land_speed_m_s), True
-        if self._on_ground:
+            return loop.mu(eta, self._nu, t, h, vz_override=-self.opt.land_speed_m_s, integrate=live), True
+        if mode is Mode.AP_LOITER and not self._on_ground:   # no RC: the throttle stick reads low
+            return loop.mu(eta, self._nu, self.hold_target, h, vz_override=-AP_NO_RC_DESCENT_M_S,
+                           integrate=live), True
+        if self._on_ground and not (self.hold_target[2] > 0.1 and up > 0.0):
             return (0.0, 0.0, 0.0, 0.0), True   # idling on the ground: nothing climbs
-        return self.loop.mu(eta, self._nu, self.hold_target, h), True
+        return loop.mu(eta, self._nu, self.hold_target, h, max_up=min(loop.max_up_m_s, up), integrate=live), True
+
+    def _wants_up(self, eta: Vec4) -> bool:
+        """Does the current mode ask to climb (for the take-off handling)?"""
+        mode, sp = self.mode, self.setpoint
+        companion = sp is not None and (mode is Mode.OFFBOARD or (mode is Mode.GUIDED and self.guided_sub == "setpoint"))
+        if companion:
+            return -sp.xyz_ned[2] > (0.0 if sp.kind == "velocity" else eta[2] + 0.05)
+        if mode is Mode.TAKEOFF or (mode is Mode.GUIDED and self.guided_sub == "takeoff"):
+            return True
+        if mode in (Mode.LAND, Mode.AP_LAND, Mode.RTL, Mode.AP_RTL, Mode.AP_LOITER):
+            return False
+        return self.hold_target[2] > eta[2] + 0.1
 
     def _setpoint_mu(self, sp: Setpoint, eta: Vec4, h: float) -> Vec4:
         x, y, z, psi = eta

@@ -3,7 +3,7 @@ import math
 import pytest
 
 from quadsim.spec import load_vehicle
-from sitl_plant import modes
+from sitl_plant import modes, physics
 from sitl_plant.modes import Mode, Options, Persona, Vehicle
 from sitl_plant.physics import Params
 from tests.conftest import CONFIG
@@ -148,14 +148,15 @@ def test_heartbeat_flags_are_bits():
     assert v.base_mode & modes.FLAG_ARMED and v.system_status == modes.STATE_ACTIVE
 
 
-def _sim(v, plant, seconds, t0=0.0):
+def _sim(v, plant, seconds, t0=0.0, disturbance=None):
     t = t0
     peak = plant.eta[2]
     for _ in range(int(round(seconds / plant.h))):
         mu, motors = v.mu(plant.eta, plant.h, plant.nu)
-        plant.step(mu, None, motors_on=motors)
+        plant.step(mu, None if disturbance is None else t, disturbance or physics.no_disturbance,
+                   motors_on=motors)
         t += plant.h
-        v.update(t, plant.eta, plant.on_ground, plant.nu)
+        v.update(t, plant.eta, plant.on_ground, plant.nu, plant.mu_effective)
         peak = max(peak, plant.eta[2])
     return t, peak
 
@@ -167,6 +168,8 @@ def test_takeoff_bounded_climb_small_overshoot_and_land_rate():
     v.command(modes.CMD_ARM_DISARM, _p(1), 0.0)
     v.command(modes.CMD_NAV_TAKEOFF, _p(), 0.0)
     t, _ = _sim(v, plant, 1.0)
+    assert plant.on_ground                                       # spooling up (MPC_SPOOLUP_TIME 1 s)
+    t, _ = _sim(v, plant, 3.0, t)
     assert 0 < plant.nu[2] <= 1.5 * 1.02                        # MPC_TKO_SPEED bound
     t, peak = _sim(v, plant, 9.0, t)
     assert v.mode is Mode.LOITER                                 # takeoff done -> hold
