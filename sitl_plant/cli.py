@@ -58,8 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--offboard-timeout", type=_positive, default=1.0, help="offboard loss after S s (COM_OF_LOSS_T)")
     ap.add_argument("--failsafe", choices=("hold", "land"), default="hold", help="action on offboard loss")
     ap.add_argument("--guided-timeout", type=_positive, default=3.0, help="ArduPilot GUID_TIMEOUT (s)")
-    ap.add_argument("--disturbance-clock", choices=("airborne", "boot"), default="airborne",
-                    help="d(t) uses t since first airborne after arming (default) or since boot")
+    ap.add_argument("--disturbance-clock", choices=("scenario", "airborne", "boot"), default="scenario",
+                    help="d(t) on the companion's scenario clock (default: t = 0 when tracking starts, told by "
+                         "NAMED_VALUE_FLOAT scn_t), since first airborne after arming, or since boot")
     ap.add_argument("--no-disturbance", action="store_true", help="ignore the scenario's disturbance")
     ap.add_argument("--physics-hz", type=float, default=300.0, help="fixed integration rate (>= 200)")
     ap.add_argument("--truth-log", type=Path, default=None, help="CSV of the true state, mu and d (flushed per row)")

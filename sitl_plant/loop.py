@@ -8,10 +8,17 @@ messages are handled and the due streams sent. The clock is injected: `WallClock
 runs simulation time at S x wall time (every timer and rate is in simulation time, so
 --speedup scales all of them consistently); a fake clock makes the loop testable.
 
-Disturbance clock: d(t) of the scenario is evaluated at t = seconds since the vehicle
-first became airborne after arming ("airborne", the default, so a flight meets the
-scenario's disturbance profile from its start however long it idled on the ground),
-or at t = seconds since boot ("boot"). It never acts on the ground.
+Disturbance clock (--disturbance-clock): d(t) of the scenario is evaluated at
+- "scenario" (default): t = the companion's scenario time, so the disturbance and the
+  reference share t = 0 when tracking starts. The plant cannot see when that is, so the
+  companion tells it: NAMED_VALUE_FLOAT name "scn_t", value = scenario time (s), sent when
+  tracking starts and then about once a second. The first one received in a flight sets
+  t0 = now - value (later ones do not move it: d must not jump); d does not act before
+  it, and a new flight (after a landing disarm) waits for a new one. A real autopilot
+  ignores the message (PX4 turns it into a debug topic).
+- "airborne": t = seconds since the vehicle first became airborne after arming;
+- "boot": t = seconds since the plant started.
+It never acts on the ground.
 """
 
 from __future__ import annotations
@@ -38,6 +45,8 @@ SYSID, COMPID = 1, 1
 FAULT_KINDS = ("garbage", "bad_crc", "unknown_msg", "wrong_target", "bad_frame", "bad_type_mask",
                "nan_setpoint", "absurd_setpoint", "bad_command_param", "handler_error", "bad_signature")
 VEHICLE_COMMANDS = (CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_TAKEOFF, CMD_NAV_LAND, CMD_NAV_RTL)
+SCENARIO_TIME_NAME = "scn_t"   # NAMED_VALUE_FLOAT from the companion: its scenario time (s)
+MAX_SCENARIO_TIME_S = 1e6
 TRUTH_ID = -1              # pseudo message id of the ground-truth bundle (GCS link)
 RESPONSE_PUSH_HZ = 30.0    # re-send rate of a state-dependent command into the response model
 MIN_WAKE_S = 0.02          # wake at least every 20 ms of sim time (timers, even with streams off)
@@ -98,7 +107,7 @@ class WallClock:
 
 @dataclass
 class LoopConfig:
-    disturbance_clock: str = "airborne"      # airborne | boot
+    disturbance_clock: str = "scenario"      # scenario | airborne | boot (module docstring)
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)   # lat, lon, alt AMSL
     noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # pos m, vel m/s, yaw rad, yaw rate rad/s
     seed: int = 0
@@ -135,6 +144,7 @@ class SimLoop:
         self.t_phys = 0.0
         self.mu: Vec4 = ZERO4
         self.airborne_t0: float | None = None
+        self.scenario_t0: float | None = None     # t_phys at the companion's scenario t = 0
         self.faults = {k: 0 for k in FAULT_KINDS}
         self.ignored: dict[str, int] = {}
         self.received = 0
@@ -181,11 +191,8 @@ class SimLoop:
         self._dcache = {}
         if self.disturbance_batch is None or n_steps <= 0:
             return
-        if self.cfg.disturbance_clock == "boot":
-            t0 = 0.0
-        elif self.airborne_t0 is not None:
-            t0 = self.airborne_t0
-        else:
+        t0 = self._clock_origin()
+        if t0 is None:
             return
         h = self.plant.h
         times = []
@@ -198,13 +205,19 @@ class SimLoop:
         rows = values.tolist() if hasattr(values, "tolist") else values
         self._dcache = {t: tuple(row) for t, row in zip(times, rows)}
 
+    def _clock_origin(self) -> float | None:
+        """t_phys at which the disturbance clock reads 0, or None before it started."""
+        clock = self.cfg.disturbance_clock
+        if clock == "boot":
+            return 0.0
+        return self.scenario_t0 if clock == "scenario" else self.airborne_t0
+
     def disturbance_time(self) -> float | None:
-        """t at which d(.) is evaluated now, or None while it must not act (on the ground)."""
+        """t at which d(.) is evaluated now, or None while it must not act (on the ground, clock not started)."""
         if self.plant.on_ground:
             return None
-        if self.cfg.disturbance_clock == "boot":
-            return self.t_phys
-        return None if self.airborne_t0 is None else self.t_phys - self.airborne_t0
+        t0 = self._clock_origin()
+        return None if t0 is None else self.t_phys - t0
 
     def advance(self, now: float) -> None:
         h = self.plant.h
@@ -226,7 +239,7 @@ class SimLoop:
             if veh.armed and self.airborne_t0 is None and not self.plant.on_ground:
                 self.airborne_t0 = self.t_phys
             if not veh.armed and self.plant.on_ground:
-                self.airborne_t0 = None
+                self.airborne_t0 = self.scenario_t0 = None
             veh.update(self.t_phys, self.plant.eta, self.plant.on_ground, self.plant.nu, self.plant.mu_effective)
 
     def _command_through_response(self, mu: Vec4, setpoint) -> None:
@@ -415,6 +428,17 @@ class SimLoop:
             self._fault(outcome, f"frame {msg.coordinate_frame} mask {msg.type_mask}")
         else:
             self._ignore(outcome)
+
+    def _on_NAMED_VALUE_FLOAT(self, rec, msg, now) -> None:
+        if msg.name != SCENARIO_TIME_NAME:
+            self._ignore("unhandled")
+            return
+        value = msg.value
+        if not (_finite(value) and 0.0 <= value < MAX_SCENARIO_TIME_S):
+            self._ignore("bad_scenario_time")
+            return
+        if self.scenario_t0 is None and self.vehicle.armed:
+            self.scenario_t0 = self.t_phys - value
 
     def _on_PING(self, rec, msg, now) -> None:
         if msg.target_system == 0 and msg.target_component == 0:

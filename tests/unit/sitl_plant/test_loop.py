@@ -97,19 +97,44 @@ def test_acks_addressed_to_sender_and_immediate_heartbeat():
     assert len(hbs) == n_hb + 1 and hbs[-1].base_mode & 128   # armed shows at once, not at the next 1 Hz tick
 
 
-def test_disturbance_clock_starts_when_airborne():
+def test_disturbance_clock_starts_when_airborne_or_at_boot():
     for clock in ("airborne", "boot"):
         loop, link, _ = _loop(clock)
         loop.run(until_s=5.0)                 # 5 s idle on the ground: no disturbance
         assert loop.plant.last_d == (0.0, 0.0, 0.0, 0.0) and loop.disturbance_time() is None
-        _climb(loop, link, 7.0)
+        _climb(loop, link, 9.0)               # 1 s spool-up, then the take-off ramp lifts it
         t_dist = loop.disturbance_time()
         assert t_dist is not None
         if clock == "airborne":
-            assert t_dist == pytest.approx(loop.t_phys - loop.airborne_t0) and t_dist < 2.1
+            assert t_dist == pytest.approx(loop.t_phys - loop.airborne_t0) and t_dist < 3.05   # lift-off after the 1 s spool-up
         else:
             assert t_dist == pytest.approx(loop.t_phys)
         assert loop.plant.last_d == pytest.approx(tuple(DIST.value(t_dist)), abs=1e-9)
+
+
+def _scenario_time(link, t_s, name=b"scn_t"):
+    link.push(mavlink.MAVLink_named_value_float_message(0, name, t_s))
+
+
+def test_scenario_clock_starts_at_the_companions_t0_and_holds_it():
+    loop, link, _ = _loop("scenario")
+    _climb(loop, link, 6.0)
+    assert loop.plant.eta[2] > 0.3 and loop.disturbance_time() is None      # flying, clock not started
+    assert loop.plant.last_d == (0.0, 0.0, 0.0, 0.0)
+    for bad in (NAN, -1.0, math.inf):
+        _scenario_time(link, bad)
+        loop.step_once()
+    _scenario_time(link, 0.0, b"other")
+    loop.step_once()
+    assert loop.scenario_t0 is None and loop.ignored["bad_scenario_time"] == 3
+    _scenario_time(link, 0.0)               # tracking starts now
+    loop.step_once()
+    t0 = loop.t_phys
+    _climb(loop, link, 8.0)
+    _scenario_time(link, 5.0)               # a later announcement does not move the clock
+    _climb(loop, link, 9.0)
+    assert loop.disturbance_time() == pytest.approx(loop.t_phys - t0, abs=1e-9)
+    assert loop.plant.last_d == pytest.approx(tuple(DIST.value(loop.disturbance_time())), abs=1e-9)
 
 
 def test_truth_log_and_gcs_truth_messages():
