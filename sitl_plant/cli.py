@@ -56,7 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tcp-port", type=int, default=None,
                     help="ArduPilot persona: TCP server port (default 5760+10*I; 0 disables)")
     ap.add_argument("--offboard-timeout", type=_positive, default=1.0, help="offboard loss after S s (COM_OF_LOSS_T)")
-    ap.add_argument("--failsafe", choices=("hold", "land"), default="hold", help="action on offboard loss")
+    ap.add_argument("--failsafe", choices=("rtl", "hold", "land"), default="rtl",
+                    help="PX4 action on offboard loss (default rtl: real PX4 without RC)")
+    ap.add_argument("--sysid", type=int, default=None,
+                    help="MAVLink system id (default: PX4 instance + 1 as PX4 SITL, modulo 255; ArduPilot 1)")
     ap.add_argument("--guided-timeout", type=_positive, default=3.0, help="ArduPilot GUID_TIMEOUT (s)")
     ap.add_argument("--disturbance-clock", choices=("scenario", "airborne", "boot"), default="scenario",
                     help="d(t) on the companion's scenario clock (default: t = 0 when tracking starts, told by "
@@ -108,18 +111,24 @@ def main(argv: list[str] | None = None) -> int:
     disturbance = (lambda t: (0.0, 0.0, 0.0, 0.0)) if (args.no_disturbance or dist.is_zero) else dist.value
     noise = vehicle_spec.sensor_noise
     i = args.instance
-    onboard = [UdpLink("onboard", (args.bind, 14580 + i), args.offboard_target or ("127.0.0.1", 14540 + i))]
-    gcs = [UdpLink("gcs", (args.bind, 18570 + i), args.gcs_target)]
+    # PX4 SITL: MAV_SYS_ID = instance + 1 (kept within 1..255 for instances above 254)
+    sysid = args.sysid if args.sysid is not None else (i % 255 + 1 if persona is Persona.PX4 else 1)
+    if not 1 <= sysid <= 255:
+        print(f"sitl-plant: --sysid {sysid} must be in 1..255", file=sys.stderr)
+        return 2
+    onboard = [UdpLink("onboard", (args.bind, 14580 + i), args.offboard_target or ("127.0.0.1", 14540 + i), sysid)]
+    gcs = [UdpLink("gcs", (args.bind, 18570 + i), args.gcs_target, sysid)]
     tcp_port = args.tcp_port if args.tcp_port is not None else 5760 + 10 * i
     if persona is Persona.ARDUPILOT and tcp_port:
-        onboard.append(TcpServerLink("tcp", (args.bind, tcp_port)))
-    params_table = ({"COM_OF_LOSS_T": args.offboard_timeout, "COM_OBL_RC_ACT": 0.0 if args.failsafe == "hold" else 2.0,
+        onboard.append(TcpServerLink("tcp", (args.bind, tcp_port), sysid))
+    params_table = ({"COM_OF_LOSS_T": args.offboard_timeout, "NAV_RCL_ACT": {"hold": 1.0, "rtl": 2.0, "land": 3.0}[
+                        args.failsafe], "MAV_SYS_ID": float(sysid),
                      "MIS_TAKEOFF_ALT": options.takeoff_alt_m, "MPC_LAND_SPEED": options.land_speed_m_s}
                     if persona is Persona.PX4 else
-                    {"GUID_TIMEOUT": args.guided_timeout, "SYSID_THISMAV": 1.0})
+                    {"GUID_TIMEOUT": args.guided_timeout, "SYSID_THISMAV": float(sysid)})
     config = LoopConfig(disturbance_clock=args.disturbance_clock, home=(home.lat_deg, home.lon_deg, home.alt_m),
                         noise=(noise.position_m, noise.velocity_m_s, noise.yaw_rad, noise.yaw_rate_rad_s),
-                        seed=args.seed, params=params_table)
+                        seed=args.seed, params=params_table, sysid=sysid)
     if signing_key is not None:
         for link_id, link in enumerate(onboard + gcs):
             link.set_signing(signing_key, link_id, allow_unsigned)

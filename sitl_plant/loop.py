@@ -33,15 +33,15 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
-from sitl_plant import frames
+from sitl_plant import frames, px4_messages
 from sitl_plant.endpoint import Link, Received, mavlink
-from sitl_plant.modes import (ACCEPTED, DENIED, UNSUPPORTED, CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_LAND,
+from sitl_plant.modes import (ACCEPTED, DENIED, FAILED, UNSUPPORTED, CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_LAND,
                               CMD_NAV_RTL, CMD_NAV_TAKEOFF, FLAG_CUSTOM, SEV_WARNING, Vehicle)
 from sitl_plant.physics import PhysicsModel, Vec4, ZERO4
 from sitl_plant.streams import RateScheduler
 
 M = mavlink
-SYSID, COMPID = 1, 1
+COMPID = 1
 FAULT_KINDS = ("garbage", "bad_crc", "unknown_msg", "wrong_target", "bad_frame", "bad_type_mask",
                "nan_setpoint", "absurd_setpoint", "bad_command_param", "handler_error", "bad_signature")
 VEHICLE_COMMANDS = (CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_TAKEOFF, CMD_NAV_LAND, CMD_NAV_RTL)
@@ -51,15 +51,40 @@ TRUTH_ID = -1              # pseudo message id of the ground-truth bundle (GCS l
 RESPONSE_PUSH_HZ = 30.0    # re-send rate of a state-dependent command into the response model
 MIN_WAKE_S = 0.02          # wake at least every 20 ms of sim time (timers, even with streams off)
 
-# PX4's onboard-link rates (MAVLINK_PROFILE.md; ATTITUDE at 50 Hz as the issue asks).
+CURRENT_MODE_ID = px4_messages.MAVLINK_MSG_ID_CURRENT_MODE
+EVENT_SEQUENCE_ID = px4_messages.MAVLINK_MSG_ID_CURRENT_EVENT_SEQUENCE
+# The onboard-link streams of PX4 (measured on a real PX4 SIH, docs/sitl_plant.md; those the plant
+# has something to say in). ArduPilot streams only HEARTBEAT until asked (SET_MESSAGE_INTERVAL,
+# REQUEST_DATA_STREAM); any of these rates is then its default.
 ONBOARD_RATES_HZ = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0, M.MAVLINK_MSG_ID_ODOMETRY: 30.0,
-    M.MAVLINK_MSG_ID_ATTITUDE: 50.0, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 100.0, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, M.MAVLINK_MSG_ID_ALTITUDE: 10.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 5.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
     M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
-    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 10.0, M.MAVLINK_MSG_ID_TIMESYNC: 10.0,
+    CURRENT_MODE_ID: 0.5, EVENT_SEQUENCE_ID: 1.0 / 3.0,
 }
+PX4_ONLY = (CURRENT_MODE_ID, EVENT_SEQUENCE_ID)
+# REQUEST_DATA_STREAM groups (ArduPilot's assignment of messages to MAV_DATA_STREAM ids)
+DATA_STREAMS = {
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                                        M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED),
+    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
+    M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
+    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_SYSTEM_TIME),
+}
+# ArduPilot does arithmetic on these COMMAND_LONG params (0-based): a NaN there aborts SITL (floating-point
+# trap); the persona refuses it with DENIED and says why. Commands with a location carry it in p5/p6/p7.
+ARDUPILOT_USED_PARAMS = {
+    CMD_ARM_DISARM: (0, 1), CMD_DO_SET_MODE: (0, 1), CMD_NAV_TAKEOFF: (4, 5, 6), CMD_NAV_LAND: (4, 5, 6),
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: (0, 1, 2), M.MAV_CMD_REQUEST_MESSAGE: (0,),
+}
+# PX4 event ids (EVENT.id) the persona sends; the arming refusal's was captured from a real PX4.
+PX4_EVENT_ID = 0x0102089D
+PX4_EVENT_LOG_LEVELS = {2: 0x62, 4: 0x64, 5: 0x65, 6: 0x66}   # internal << 4 | external, per MAV_SEVERITY
 GCS_RATES_HZ = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0, M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
@@ -113,6 +138,7 @@ class LoopConfig:
     seed: int = 0
     truth_rate_hz: float = 30.0
     params: dict[str, float] = field(default_factory=dict)
+    sysid: int = 1                           # PX4: instance + 1 (as PX4's start script sets MAV_SYS_ID)
 
 
 @dataclass
@@ -149,11 +175,15 @@ class SimLoop:
         self.ignored: dict[str, int] = {}
         self.received = 0
         self._announced: set[str] = set()
+        self.sysid = self.cfg.sysid
         self.schedulers: dict[int, RateScheduler] = {}
+        onboard = ({k: v for k, v in ONBOARD_RATES_HZ.items()} if self.px4
+                   else {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0})
         for link in onboard_links:
-            self.schedulers[id(link)] = RateScheduler(ONBOARD_RATES_HZ)
+            self.schedulers[id(link)] = RateScheduler(onboard)
         for link in gcs_links:
             self.schedulers[id(link)] = RateScheduler(GCS_RATES_HZ)
+        self._event_seq = 0
         self._meas: Measured | None = None
         self._stop = False
         self._truth_writer = csv.writer(truth_log) if truth_log is not None else None
@@ -298,14 +328,32 @@ class SimLoop:
             self._sink_next = now + 1.0 / self.cfg.truth_rate_hz
 
     def _announce(self) -> None:
+        """ArduPilot: a mode or arming change is announced by a HEARTBEAT at once, events by STATUSTEXT.
+
+        PX4 (measured): the change shows in the next 1 Hz HEARTBEAT and 0.5 Hz CURRENT_MODE only, and
+        refusals/failsafes are EVENT messages (the text goes to the plant's console)."""
         veh = self.vehicle
         if veh.changed:
             veh.changed = False
-            for link in self.links:
-                link.send(self.heartbeat())
+            if not self.px4:
+                for link in self.links:
+                    link.send(self.heartbeat())
         while veh.events:
             sev, text = veh.events.pop(0)
-            self.statustext(sev, text)
+            if self.px4:
+                self.event(sev, text)
+            else:
+                self.statustext(sev, text)
+
+    def event(self, severity: int, text: str) -> None:
+        """A PX4 EVENT to every link (no text on the wire, as PX4: the text is printed)."""
+        self._event_seq = (self._event_seq + 1) & 0xFFFF
+        ms = int(self.clock.now() * 1000) & 0xFFFFFFFF
+        msg = px4_messages.EventMessage(0, 0, PX4_EVENT_ID, ms, self._event_seq,
+                                        PX4_EVENT_LOG_LEVELS.get(severity, 0x66), [0] * px4_messages.EVENT_ARGUMENTS)
+        for link in self.links:
+            link.send(msg)
+        print(f"sitl-plant event {self._event_seq}: {text}", flush=True)
 
     def statustext(self, severity: int, text: str) -> None:
         for link in self.links:
@@ -321,9 +369,8 @@ class SimLoop:
     def _ignore(self, kind: str) -> None:
         self.ignored[kind] = self.ignored.get(kind, 0) + 1
 
-    @staticmethod
-    def _for_us(sysid: int, compid: int | None) -> bool:
-        return sysid in (0, SYSID) and (compid is None or compid in (0, COMPID))
+    def _for_us(self, sysid: int, compid: int | None) -> bool:
+        return sysid in (0, self.sysid) and (compid is None or compid in (0, COMPID))
 
     def handle(self, rec: Received, now: float) -> None:
         msg = rec.msg
@@ -364,6 +411,11 @@ class SimLoop:
 
     def _command(self, rec, msg, cmd: int, p: tuple, now: float) -> None:
         follow_up = None
+        if not self.px4 and not _finite(*(p[i] for i in ARDUPILOT_USED_PARAMS.get(cmd, ()))):
+            self._fault("bad_command_param", f"command {cmd}")
+            self.statustext(SEV_WARNING, f"Command {cmd} denied: NaN parameter")
+            self._ack(rec, msg, cmd, DENIED)
+            return
         if cmd in VEHICLE_COMMANDS:
             result = self.vehicle.command(cmd, p, now)
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -379,6 +431,8 @@ class SimLoop:
         else:
             result = UNSUPPORTED
         self._ack(rec, msg, cmd, result)
+        if self.px4 and cmd == CMD_DO_SET_MODE:
+            self._ack(rec, msg, cmd, result)      # real PX4 answers DO_SET_MODE twice (measured, < 5 ms apart)
         if follow_up is not None:
             rec.link.send(follow_up, rec.addr)
         self._announce()
@@ -389,10 +443,10 @@ class SimLoop:
             return DENIED
         msg_id = int(p[0])
         sched = self.schedulers[id(link)]
-        if msg_id not in ONBOARD_RATES_HZ and msg_id != M.MAVLINK_MSG_ID_TIMESYNC:
+        if msg_id not in ONBOARD_RATES_HZ or (not self.px4 and msg_id in PX4_ONLY):
             return DENIED
-        if msg_id == M.MAVLINK_MSG_ID_TIMESYNC:
-            return ACCEPTED   # TIMESYNC is answered, not streamed
+        if self.px4 and msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return FAILED     # measured on PX4: the heartbeat rate is not negotiable
         interval = p[1]
         if 0 < interval < 1000:   # faster than 1 kHz: refuse rather than flood
             return DENIED
@@ -401,8 +455,24 @@ class SimLoop:
         sched.set_interval_us(msg_id, interval, now)
         return ACCEPTED
 
+    def _on_REQUEST_DATA_STREAM(self, rec, msg, now) -> None:
+        """The old stream request (ArduPilot answers it; PX4 does not implement it)."""
+        if self.px4 or not self._for_us(msg.target_system, msg.target_component):
+            self._ignore("request_data_stream")
+            return
+        sched = self.schedulers.get(id(rec.link))
+        if sched is None or not _finite(msg.req_message_rate):
+            return
+        groups = (DATA_STREAMS.values() if msg.req_stream_id == M.MAV_DATA_STREAM_ALL
+                  else [DATA_STREAMS.get(msg.req_stream_id, ())])
+        hz = float(msg.req_message_rate) if msg.start_stop else 0.0
+        for group in groups:
+            for msg_id in group:
+                sched.default_hz.setdefault(msg_id, ONBOARD_RATES_HZ[msg_id])
+                sched.set_rate(msg_id, hz, now)
+
     def _on_SET_MODE(self, rec, msg, now) -> None:
-        if msg.target_system not in (0, SYSID):
+        if msg.target_system not in (0, self.sysid):
             self._fault("wrong_target", "SET_MODE")
             return
         if not (msg.base_mode & FLAG_CUSTOM):
@@ -450,14 +520,14 @@ class SimLoop:
             rec.link.send(M.MAVLink_timesync_message(int(now * 1e9), msg.ts1), rec.addr)
 
     def _on_PARAM_REQUEST_LIST(self, rec, msg, now) -> None:
-        if msg.target_system not in (0, SYSID):
+        if msg.target_system not in (0, self.sysid):
             return
         names = sorted(self.params)
         for i, name in enumerate(names):
             rec.link.send(self._param_value(name, i, len(names)), rec.addr)
 
     def _on_PARAM_REQUEST_READ(self, rec, msg, now) -> None:
-        if msg.target_system not in (0, SYSID):
+        if msg.target_system not in (0, self.sysid):
             return
         names = sorted(self.params)
         name = msg.param_id if msg.param_index < 0 else (names[msg.param_index] if msg.param_index < len(names) else None)
@@ -465,7 +535,7 @@ class SimLoop:
             rec.link.send(self._param_value(name, names.index(name), len(names)), rec.addr)
 
     def _on_PARAM_SET(self, rec, msg, now) -> None:
-        if msg.target_system not in (0, SYSID) or msg.param_id not in self.params:
+        if msg.target_system not in (0, self.sysid) or msg.param_id not in self.params:
             return
         if _finite(msg.param_value):
             self.params[msg.param_id] = float(msg.param_value)
@@ -476,7 +546,7 @@ class SimLoop:
         return M.MAVLink_param_value_message(name.encode(), self.params[name], M.MAV_PARAM_TYPE_REAL32, count, index)
 
     def _on_MISSION_REQUEST_LIST(self, rec, msg, now) -> None:
-        if msg.target_system in (0, SYSID):
+        if msg.target_system in (0, self.sysid):
             rec.link.send(M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
                                                           msg.mission_type), rec.addr)
 
@@ -510,7 +580,7 @@ class SimLoop:
     def autopilot_version(self):
         version = PX4_VERSION if self.px4 else ARDUPILOT_VERSION
         return M.MAVLink_autopilot_version_message(CAPABILITIES, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                                   0, 0, 0x5157 + SYSID, [0] * 18)
+                                                   0, 0, 0x5157 + self.sysid, [0] * 18)
 
     def home_position(self, now: float):
         """Home is the spawn point; [home] lat/lon/alt is the local origin (PX4's EKF origin)."""
@@ -534,6 +604,15 @@ class SimLoop:
             return M.MAVLink_sys_status_message(SENSORS, SENSORS, SENSORS, 100, 16200, -1, 100, 0, 0, 0, 0, 0, 0)
         if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_MC, self.vehicle.landed_state)
+        if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return M.MAVLink_system_time_message(int(time.time() * 1e6), ms)
+        if msg_id == M.MAVLINK_MSG_ID_TIMESYNC:       # PX4 starts a time sync itself (a request: tc1 = 0)
+            return M.MAVLink_timesync_message(0, int(now * 1e9))
+        if self.px4 and msg_id == CURRENT_MODE_ID:
+            cm = self.vehicle.custom_mode
+            return px4_messages.CurrentModeMessage(0, cm, cm)
+        if self.px4 and msg_id == EVENT_SEQUENCE_ID:
+            return px4_messages.CurrentEventSequenceMessage(self._event_seq, 0)
         if msg_id == M.MAVLINK_MSG_ID_BATTERY_STATUS:
             return M.MAVLink_battery_status_message(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767,
                                                     [16200] + [65535] * 9, -1, -1, -1, 100)
@@ -565,6 +644,10 @@ class SimLoop:
         if msg_id == M.MAVLINK_MSG_ID_ALTITUDE:
             alt0 = self.cfg.home[2]
             return M.MAVLink_altitude_message(us, alt0 - d, alt0 - d, -d, -d, math.nan, -d)
+        if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
+            hdg = int(round(math.degrees(m.yaw_ned))) % 360
+            return M.MAVLink_vfr_hud_message(math.hypot(*m.vel_ned[:2]), math.hypot(*m.vel_ned[:2]), hdg, 0,
+                                             self.cfg.home[2] - d, -m.vel_ned[2])
         return None
 
     def _position_target(self, ms: int):
@@ -630,5 +713,5 @@ class SimLoop:
         print("sitl-plant counters: " + json.dumps(self.summary()), file=stream or sys.stderr, flush=True)
 
 
-def _finite(v) -> bool:
-    return isinstance(v, (int, float)) and math.isfinite(v)
+def _finite(*values) -> bool:
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)

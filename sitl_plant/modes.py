@@ -34,7 +34,7 @@ CMD_NAV_LAND, CMD_NAV_TAKEOFF, CMD_NAV_RTL = 21, 22, 20
 CMD_DO_SET_MODE, CMD_ARM_DISARM = 176, 400
 FORCE_MAGIC = 21196
 # MAV_STATE
-STATE_STANDBY, STATE_ACTIVE, STATE_CRITICAL = 3, 4, 5
+STATE_UNINIT, STATE_STANDBY, STATE_ACTIVE, STATE_CRITICAL = 0, 3, 4, 5
 # MAV_LANDED_STATE
 LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
 # MAV_MODE_FLAG
@@ -100,7 +100,7 @@ def _finite(*values: float) -> bool:
 class Options:
     persona: Persona = Persona.PX4
     offboard_timeout_s: float = 1.0      # PX4 COM_OF_LOSS_T
-    failsafe: str = "hold"               # PX4 COM_OBL_RC_ACT: hold | land
+    failsafe: str = "rtl"                # PX4 without RC: NAV_RCL_ACT RTL (measured); hold | land | rtl
     guided_timeout_s: float = 3.0        # ArduPilot GUID_TIMEOUT
     takeoff_alt_m: float = 2.5           # PX4 MIS_TAKEOFF_ALT
     climb_speed_m_s: float = 1.5         # PX4 MPC_TKO_SPEED
@@ -145,7 +145,7 @@ class Vehicle:
         self.guided_sub = "hold"       # ArduPilot GUIDED: hold | takeoff | setpoint
         self.airborne_since_arm = False
         self.ground_since: float | None = None
-        self.events: list[tuple[int, str]] = []   # (severity, STATUSTEXT) to announce
+        self.events: list[tuple[int, str]] = []   # (severity, text) to announce (STATUSTEXT; PX4: EVENT)
         self.changed = False           # mode/arming changed: announce a HEARTBEAT now
         self._eta: Vec4 = eta0
         self._on_ground = True
@@ -161,6 +161,8 @@ class Vehicle:
 
     @property
     def base_mode(self) -> int:
+        if self.px4 and self.mode is Mode.OFFBOARD:   # measured on PX4: 145 armed, 1 disarmed
+            return FLAG_CUSTOM | (FLAG_STABILIZE | FLAG_ARMED if self.armed else 0)
         flags = FLAG_CUSTOM | FLAG_STABILIZE
         if self.mode in (Mode.POSCTL, Mode.STABILIZE, Mode.AP_LOITER):
             flags |= FLAG_MANUAL
@@ -177,6 +179,8 @@ class Vehicle:
     def system_status(self) -> int:
         if self.failsafe:
             return STATE_CRITICAL
+        if self.px4 and self.mode is Mode.OFFBOARD and not self.armed:
+            return STATE_UNINIT                 # measured on PX4, disarmed in OFFBOARD
         return STATE_ACTIVE if (self.armed or not self._on_ground) else STATE_STANDBY
 
     @property
@@ -257,7 +261,7 @@ class Vehicle:
                 return DENIED
             if self.px4 and self.mode is Mode.OFFBOARD and not self._fresh_setpoint(now, self.opt.offboard_timeout_s):
                 self._say(SEV_CRITICAL, "Arming denied: no offboard signal")
-                return DENIED
+                return TEMPORARILY_REJECTED     # measured on PX4 (OFFBOARD itself was accepted disarmed)
             self.armed = True
             self.changed = True
             self.airborne_since_arm = False
@@ -301,7 +305,11 @@ class Vehicle:
         return self.set_mode(mode, now)
 
     def set_mode(self, mode: Mode, now: float) -> int:
-        if mode is Mode.OFFBOARD and not self._fresh_setpoint(now, self.opt.offboard_timeout_s):
+        if mode is Mode.OFFBOARD and self.armed and not self._fresh_setpoint(now, self.opt.offboard_timeout_s):
+            # PX4 (measured): disarmed, OFFBOARD is accepted without a stream and arming is refused;
+            # armed in a failsafe the command is ACCEPTED but the failsafe keeps its mode
+            if self.failsafe:
+                return ACCEPTED
             self._say(SEV_CRITICAL, "Offboard denied: no setpoint stream")
             return TEMPORARILY_REJECTED
         if mode is Mode.TAKEOFF:
@@ -425,11 +433,13 @@ class Vehicle:
             self.takeoff.landed()
         if self.armed and not on_ground:
             self.airborne_since_arm = True
-        if self.px4 and self.mode is Mode.OFFBOARD and not self._fresh_setpoint(now, self.opt.offboard_timeout_s):
-            land = self.opt.failsafe == "land"
-            self._set_mode(Mode.LAND if land else Mode.LOITER)
-            self.failsafe = self.armed
-            self._say(SEV_CRITICAL, "Failsafe: offboard lost, " + ("landing" if land else "holding position"))
+        if (self.px4 and self.armed and self.mode is Mode.OFFBOARD
+                and not self._fresh_setpoint(now, self.opt.offboard_timeout_s)):
+            action = self.opt.failsafe
+            self._set_mode({"land": Mode.LAND, "rtl": Mode.RTL}.get(action, Mode.LOITER))
+            self.failsafe = True
+            self._say(SEV_CRITICAL, "Failsafe: offboard lost, " + {"land": "landing", "rtl": "returning"}.get(
+                action, "holding position"))
         if (not self.px4 and self.mode is Mode.GUIDED and self.guided_sub == "setpoint"
                 and self.setpoint is not None and self.setpoint.kind == "velocity"
                 and now - self.setpoint.received_s > self.opt.guided_timeout_s):

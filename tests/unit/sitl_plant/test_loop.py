@@ -9,7 +9,7 @@ import pytest
 from quadsim.spec import load_scenario, load_vehicle
 from sitl_plant.endpoint import Link, Received, mavlink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
-from sitl_plant.modes import Options, Vehicle
+from sitl_plant.modes import Options, Persona, Vehicle
 from sitl_plant.physics import Params, Plant
 from tests.conftest import CONFIG
 
@@ -57,9 +57,9 @@ class FakeLink(Link):
         pass
 
 
-def _loop(clock="airborne", truth=None):
+def _loop(clock="airborne", truth=None, persona=Persona.PX4):
     plant = Plant(Params(XI))
-    veh = Vehicle(Options(), Params(XI).steady_gain, xi=XI)
+    veh = Vehicle(Options(persona=persona), Params(XI).steady_gain, xi=XI)
     link, gcs = FakeLink("onboard"), FakeLink("gcs")
     dist = lambda t: tuple(float(v) for v in DIST.value(t))
     loop = SimLoop(plant, veh, dist, [link], [gcs], FakeClock(), LoopConfig(disturbance_clock=clock), truth,
@@ -84,17 +84,53 @@ def _climb(loop, link, until):
         loop.run(until_s=loop.clock.now() + 0.02)
 
 
-def test_acks_addressed_to_sender_and_immediate_heartbeat():
+def _types(link, since=0):
+    return [m.get_type() for m in link.out[since:]]
+
+
+def test_px4_acks_to_sender_twice_for_set_mode_heartbeat_only_at_1_hz_events_not_text():
     loop, link, _ = _loop()
     loop.run(until_s=0.5)
-    _cmd(link, 400, 1)
-    n_hb = sum(m.get_type() == "HEARTBEAT" for m in link.out)
+    _cmd(link, 400, 1)                      # LOITER on the ground, no setpoint: arming is fine
+    n = len(link.out)
     loop.step_once()
-    acks = [m for m in link.out if m.get_type() == "COMMAND_ACK"]
-    assert acks[-1].command == 400 and acks[-1].result == 0
-    assert (acks[-1].target_system, acks[-1].target_component) == (9, 191)
-    hbs = [m for m in link.out if m.get_type() == "HEARTBEAT"]
-    assert len(hbs) == n_hb + 1 and hbs[-1].base_mode & 128   # armed shows at once, not at the next 1 Hz tick
+    acks = [m for m in link.out[n:] if m.get_type() == "COMMAND_ACK"]
+    assert [(a.command, a.result) for a in acks] == [(400, 0)]
+    assert (acks[0].target_system, acks[0].target_component) == (9, 191)
+    assert "HEARTBEAT" not in _types(link, n)          # the change waits for the 1 Hz heartbeat (measured)
+    _cmd(link, 176, 1, 6, 0)                           # armed, no setpoint: OFFBOARD refused
+    n = len(link.out)
+    loop.step_once()
+    acks = [m for m in link.out[n:] if m.get_type() == "COMMAND_ACK"]
+    assert [(a.command, a.result) for a in acks] == [(176, 1), (176, 1)]   # two ACKs, as real PX4
+    assert "EVENT" in _types(link, n) and "STATUSTEXT" not in _types(link, n)
+    loop.run(until_s=10.5)
+    hb = [m for m in link.out if m.get_type() == "HEARTBEAT"]
+    assert len(hb) == 11 and hb[-1].base_mode == 128 | 29
+    modes_ = [m for m in link.out if m.get_type() == "CURRENT_MODE"]
+    assert len(modes_) == 6 and modes_[-1].custom_mode == 0x03040000     # 0.5 Hz, AUTO.LOITER
+
+
+def test_ardupilot_streams_only_heartbeat_until_asked_and_refuses_nan_params():
+    loop, link, _ = _loop(persona=Persona.ARDUPILOT)
+    loop.run(until_s=3.0)
+    assert set(_types(link)) == {"HEARTBEAT"}
+    _cmd(link, 511, 32, 100000)                        # SET_MESSAGE_INTERVAL p3..p7 NaN: SITL would abort
+    n = len(link.out)
+    loop.step_once()
+    ack = next(m for m in link.out[n:] if m.get_type() == "COMMAND_ACK")
+    assert (ack.command, ack.result) == (511, 2)
+    assert any(m.get_type() == "STATUSTEXT" and "NaN" in m.text for m in link.out[n:])
+    _cmd(link, 511, 32, 100000, 0, 0, 0, 0, 0)         # zeros: accepted, 10 Hz
+    link.push(mavlink.MAVLink_request_data_stream_message(1, 1, 10, 4, 1))   # EXTRA1 (ATTITUDE) at 4 Hz
+    n = len(link.out)
+    loop.run(until_s=5.0)
+    counts = {k: _types(link, n).count(k) for k in ("LOCAL_POSITION_NED", "ATTITUDE", "HEARTBEAT")}
+    assert counts == {"LOCAL_POSITION_NED": 21, "ATTITUDE": 9, "HEARTBEAT": 2}, counts   # 2 s, the first at once
+    _cmd(link, 400, 1, 0, 0, 0, 0, 0, 0)               # arming changes show in a heartbeat at once
+    n = len(link.out)
+    loop.step_once()
+    assert "HEARTBEAT" in _types(link, n)
 
 
 def test_disturbance_clock_starts_when_airborne_or_at_boot():

@@ -30,20 +30,29 @@ def test_px4_custom_mode_packing():
     assert modes.px4_custom_mode(6, 0) == 0x00060000 and modes.px4_custom_mode(4, 3) == 0x03040000
 
 
-def test_offboard_needs_one_fresh_setpoint():
+def test_px4_offboard_accepted_disarmed_refused_at_arming_until_one_fresh_setpoint():
+    """Measured on PX4: OFFBOARD is ACCEPTED while disarmed without a stream; arming is then
+    TEMPORARILY_REJECTED until a setpoint is fresh; armed, OFFBOARD needs a fresh setpoint."""
     v = _vehicle()
-    assert v.command(modes.CMD_DO_SET_MODE, _p(1, 6, 0), 0.0) == modes.TEMPORARILY_REJECTED
+    assert v.command(modes.CMD_DO_SET_MODE, _p(1, 6, 0), 0.0) == modes.ACCEPTED
+    assert v.mode is Mode.OFFBOARD and v.base_mode == 1 and v.system_status == modes.STATE_UNINIT
+    assert v.command(modes.CMD_ARM_DISARM, _p(1), 0.1) == modes.TEMPORARILY_REJECTED and not v.armed
     assert _sp(v, 1.0) is None
-    assert v.command(modes.CMD_DO_SET_MODE, _p(129, 6, NAN), 1.01) == modes.ACCEPTED   # p1 flags, p3 NaN
-    assert v.custom_mode == 0x00060000 and v.base_mode & modes.FLAG_CUSTOM
+    assert v.command(modes.CMD_ARM_DISARM, _p(1), 1.01) == modes.ACCEPTED
+    assert v.base_mode == 145                                   # armed in OFFBOARD: 128 | 16 | 1
     v2 = _vehicle()
+    v2.command(modes.CMD_ARM_DISARM, _p(1), 0.0)
     _sp(v2, 0.0)
-    assert v2.command(modes.CMD_DO_SET_MODE, _p(1, 6, 0), 1.5) == modes.TEMPORARILY_REJECTED   # stale
-    assert v2.command(modes.CMD_DO_SET_MODE, _p(0, 6, 0), 0.1) == modes.DENIED   # custom bit not set
+    assert v2.command(modes.CMD_DO_SET_MODE, _p(1, 6, 0), 1.5) == modes.TEMPORARILY_REJECTED   # armed, stale
+    assert v2.command(modes.CMD_DO_SET_MODE, _p(129, 6, NAN), 1.5) == modes.TEMPORARILY_REJECTED
+    _sp(v2, 1.6)
+    assert v2.command(modes.CMD_DO_SET_MODE, _p(129, 6, NAN), 1.61) == modes.ACCEPTED   # p1 flags, p3 NaN
+    assert v2.custom_mode == 0x00060000
+    assert v2.command(modes.CMD_DO_SET_MODE, _p(0, 6, 0), 1.7) == modes.DENIED   # custom bit not set
 
 
-def test_offboard_loss_failsafe_hold_then_land_option():
-    for failsafe, expect in (("hold", Mode.LOITER), ("land", Mode.LAND)):
+def test_offboard_loss_failsafe_rtl_by_default_hold_and_land_options():
+    for failsafe, expect in (("rtl", Mode.RTL), ("hold", Mode.LOITER), ("land", Mode.LAND)):
         v = _vehicle(failsafe=failsafe, offboard_timeout_s=1.0)
         v.update(0.0, AIR, on_ground=False)
         _sp(v, 0.0)
@@ -183,7 +192,7 @@ def test_takeoff_bounded_climb_small_overshoot_and_land_rate():
 
 def test_hold_brakes_without_swinging_back():
     from sitl_plant.physics import Plant
-    v = _vehicle(offboard_timeout_s=0.5)
+    v = _vehicle(offboard_timeout_s=0.5, failsafe="hold")
     plant = Plant(Params(XI), (0.0, 0.0, 5.0, 0.0))
     v.update(0.0, plant.eta, False)
     v.command(modes.CMD_ARM_DISARM, _p(1, 21196), 0.0)
