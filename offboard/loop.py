@@ -378,13 +378,23 @@ class FlightLoop:
 
     def _begin_tracking(self, now):
         self._t_start = now
+        self._announce_scenario_time(0.0)
         self.stack.reset()
         self.stack.notify_sent(self._last_mu)
         self._log(f"at the start; flying the scenario for {self.s.duration_s:g} s with {self.controller}")
         self._enter(Phase.TRACK)
 
+    def _announce_scenario_time(self, t: float) -> None:
+        """Tell a simulated vehicle the scenario clock (t = 0 now, then ~1 Hz against loss)."""
+        self.session.send_scenario_time(t)
+        self._next_scenario_time_s = math.floor(t) + 1.0
+
+    _next_scenario_time_s = math.inf
+
     def _phase_track(self, now, state, fresh):
         t = now - self._t_start
+        if t >= self._next_scenario_time_s:
+            self._announce_scenario_time(t)
         if t >= self.s.duration_s:
             self._log(f"scenario done after {t:.1f} s")
             self._stop(StopReason.COMPLETED, f"flew {self.s.duration_s:g} s of the scenario", hold=True)

@@ -183,6 +183,17 @@ def build_setpoint(sp: VelocitySetpoint, target_system: int, target_component: i
         0.0, 0.0, 0.0, sp.vx_m_s, sp.vy_m_s, sp.vz_m_s, 0.0, 0.0, 0.0, 0.0, sp.yaw_rate_rad_s)
 
 
+SCENARIO_TIME_NAME = "scn_t"    # must match sitl_plant.loop.SCENARIO_TIME_NAME (tests/unit/link check it)
+
+
+def build_scenario_time(t_s: float, time_boot_ms: int):
+    """NAMED_VALUE_FLOAT scn_t: the companion's scenario time (s), so a simulated vehicle shares t = 0."""
+    if not (math.isfinite(t_s) and t_s >= 0.0):
+        raise ValueError(f"scenario time must be finite and >= 0, got {t_s}")
+    return mavlink.MAVLink_named_value_float_message(int(time_boot_ms) & 0xFFFFFFFF, SCENARIO_TIME_NAME.encode(),
+                                                     float(t_s))
+
+
 def build_command_long(target_system: int, target_component: int, command: int, params, confirmation: int = 0):
     """COMMAND_LONG with up to 7 params; unused params are NaN as real clients send them."""
     p = list(params) + [NAN] * (7 - len(params))

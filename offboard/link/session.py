@@ -11,6 +11,8 @@ Times are on the injected clock (seconds; with --speedup they are simulated seco
 
 from __future__ import annotations
 
+import math
+
 import enum
 from collections import Counter
 from dataclasses import dataclass, field
@@ -324,7 +326,11 @@ class VehicleSession:
 
     def _send_command(self, req: CommandRequest, confirmation: int = 0) -> None:
         sysid, compid = self._target()
-        self.connection.send(codec.build_command_long(sysid, compid, req.command, req.params, confirmation))
+        params = req.params
+        if self.autopilot is Autopilot.ARDUPILOT:
+            # ArduPilot computes with "unused" params (NaN aborts its SITL): send 0 there, NaN to PX4 as MAVSDK
+            params = tuple(p if math.isfinite(p) else 0.0 for p in params) + (0.0,) * (7 - len(params))
+        self.connection.send(codec.build_command_long(sysid, compid, req.command, params, confirmation))
 
     def command(self, command: int, params, label: str | None = None) -> CommandRequest:
         """Send a COMMAND_LONG now; update() retries it and records the ACK."""
@@ -355,6 +361,12 @@ class VehicleSession:
     def request_message_interval(self, msg_id: int, rate_hz: float) -> CommandRequest:
         return self.command(codec.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), 1e6 / rate_hz),
                             f"stream msg {msg_id} at {rate_hz:g} Hz")
+
+    def send_scenario_time(self, t_s: float) -> None:
+        """NAMED_VALUE_FLOAT "scn_t" = the scenario time now: a simulated vehicle starts its disturbance
+        clock from it (sitl-plant --disturbance-clock scenario); a real autopilot ignores it."""
+        boot_ms = int((self.clock.now() - (self._t_open or 0.0)) * 1000)
+        self.connection.send(codec.build_scenario_time(t_s, boot_ms))
 
     def send_setpoint(self, sp) -> None:
         sysid, compid = self._target()
