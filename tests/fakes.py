@@ -60,6 +60,12 @@ class FakeVehicle:
         self._next_tel = self._t
         self._outbox: list = []
         self.takeoff_alt = None
+        # ArduPilot Copter: no telemetry on a new link until asked (stream rates default to 0)
+        self.streams_need_request = False
+        self.intervals_set: set[int] = set()     # message ids SET_MESSAGE_INTERVAL enabled
+        self.data_streams: dict[int, int] = {}   # REQUEST_DATA_STREAM group -> rate
+        self.aborted = False                     # ArduPilot SITL: a NaN it computes with traps and aborts
+        self._injected: list = []
 
     # -- companion -> vehicle --
     def receive(self, msg) -> None:
@@ -72,7 +78,14 @@ class FakeVehicle:
             self.heartbeats_from_companion.append((t, m))
         elif kind == "COMMAND_LONG":
             self.commands.append((t, m))
+            if not self.px4 and any(math.isnan(getattr(m, f"param{i}")) for i in range(1, 8)):
+                self.aborted = self.silent = True
+                return
             self._command(m)
+        elif kind == "REQUEST_DATA_STREAM":
+            self.data_streams[m.req_stream_id] = m.req_message_rate
+        elif kind == "TIMESYNC" and m.tc1 == 0:
+            self._outbox.append(mavlink.MAVLink_timesync_message(int(t * 1e9) + 1, m.ts1))
 
     def _ack(self, command, result):
         if command not in self.no_ack:
@@ -97,6 +110,8 @@ class FakeVehicle:
                 self.custom_mode = mode
         elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             self.takeoff_alt = m.param7
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self.intervals_set.add(int(m.param1))
         self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
 
     def _fresh_setpoint(self) -> bool:
@@ -124,7 +139,8 @@ class FakeVehicle:
         if not self.silent:
             out += self._outbox
         self._outbox = []
-        return [wire(m, self.sysid, 1) for m in out]
+        injected, self._injected = self._injected, []
+        return [wire(m, self.sysid, 1) for m in out] + injected
 
     def _tracking(self) -> bool:
         return self.armed and self.custom_mode == (PX4_OFFBOARD if self.px4 else APM_GUIDED)
@@ -156,17 +172,30 @@ class FakeVehicle:
         return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, ap, base, self.custom_mode,
                                                  mavlink.MAV_STATE_ACTIVE, 3)
 
+    def _streaming(self, msg_id: int, group: int) -> bool:
+        return not self.streams_need_request or msg_id in self.intervals_set or self.data_streams.get(group, 0) > 0
+
     def _telemetry(self):
         ms = int(self._t * 1000)
         p, v = self.pos_ned, self.vel_ned
-        return [mavlink.MAVLink_local_position_ned_message(ms, p[0], p[1], p[2], v[0], v[1], v[2]),
-                mavlink.MAVLink_attitude_message(ms, 0.0, 0.0, self.yaw_ned, 0.0, 0.0, self.yaw_rate)]
+        out = []
+        if self._streaming(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAV_DATA_STREAM_POSITION):
+            out.append(mavlink.MAVLink_local_position_ned_message(ms, p[0], p[1], p[2], v[0], v[1], v[2]))
+        if self._streaming(mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAV_DATA_STREAM_EXTRA1):
+            out.append(mavlink.MAVLink_attitude_message(ms, 0.0, 0.0, self.yaw_ned, 0.0, 0.0, self.yaw_rate))
+        return out
+
+    def inject(self, msg, src_system: int, src_component: int) -> None:
+        """Something else on the link (another companion, a spoofer): delivered with the next poll."""
+        self._injected.append(wire(msg, src_system, src_component))
 
 
 class FakeLink:
     """Stands in for MavlinkConnection: same methods, talks to a FakeVehicle."""
 
+    source_system = 1
     source_component = 191
+    signing_key = None
 
     def __init__(self, vehicle: FakeVehicle, url: str = "fake:vehicle"):
         self.vehicle = vehicle

@@ -1,8 +1,9 @@
 """`offboard run`: fly a scenario on a vehicle over MAVLink (SITL plant, PX4 or ArduPilot).
 
 Two terminals:  `sitl-plant`  then  `offboard run --controller adaptive_mod --report results/flight`.
-Exit status: 0 flown and handed back, 2 bad input file or argument (URL included), 3 no vehicle or vehicle
-heartbeat lost, 4 pilot/failsafe took over, 5 the vehicle refused a step, 130 interrupted.
+Exit status: 0 flown and handed back, 2 bad input file or argument (URL included), 3 no vehicle, no telemetry
+stream, another companion on the link, or vehicle heartbeat lost, 4 pilot/failsafe took over, 5 the vehicle
+refused a step, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStac
 from offboard.controllers.approach import ApproachLaw
 from offboard.faults import install_from_env
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
-from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
+from offboard.link.session import Autopilot, LinkSetupError, VehicleSession
+from offboard.link.setup import LinkLock, establish, link_summary, with_link_delay
 from offboard.loop import FlightLoop, LoopSettings, StopReason
 from offboard.telemetry import schema as telemetry_schema
 from offboard.telemetry.session import ZenohOptions, add_zenoh_args, describe
@@ -126,13 +128,7 @@ def main(args: argparse.Namespace) -> int:
     def log(text: str) -> None:
         print(f"[{clock.now():8.2f}] {text}", flush=True)
 
-    stack = ControlStack(kind, config.vehicle, config.controller, scenario.reference)
-    stack.step(0.0, np.asarray(scenario.eta0, float), np.zeros(4))   # warm the solver before the clock matters
-    stack.reset()
-    try:
-        injected = install_from_env(stack, log)     # test-only (offboard/faults.py); None in normal use
-    except ValueError as exc:
-        raise SpecError(str(exc)) from None
+    stack, injected = _build_stack(kind, config, scenario, log)
     settings = LoopSettings(
         rate_hz=config.controller.rate_hz, duration_s=duration, start_eta=tuple(scenario.eta0),
         takeoff_alt_m=takeoff_alt, stale_after_s=args.stale_after, heartbeat_timeout_s=args.heartbeat_timeout,
@@ -146,24 +142,31 @@ def main(args: argparse.Namespace) -> int:
     sink = _make_sink(args, config, scenario, url, duration, log)
     log(f"offboard run: {kind.value} on {scenario.name} for {duration:g} s, link {url}"
         + (f", speedup {args.speedup:g}" if args.speedup != 1 else ""))
+    lock = LinkLock()
     try:
+        lock.claim_url(url)          # before opening: a second listener on the port would take the telemetry
         session.open()
-    except LinkError as exc:
+    except (LinkError, LinkSetupError) as exc:
         print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
         sink.close()
+        lock.release()
         return EXIT_NO_VEHICLE
     try:
         try:
-            session.wait_for_vehicle(args.connect_timeout * args.speedup)
-        except VehicleNotFound as exc:
+            link = establish(session, lock, connect_timeout_s=args.connect_timeout * args.speedup,
+                             stream_rate_hz=settings.stream_rate_hz, log=log)
+        except LinkSetupError as exc:
             print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
             return EXIT_NO_VEHICLE
+        config, response = _account_for_link(config, session.round_trip_s(), log)
+        if config.controller.prediction is not None and response is not None:
+            stack, injected = _build_stack(kind, config, scenario, log)
         ctrl = config.controller
         approach = ApproachLaw(config.vehicle.xi, config.vehicle.offset_m[:2], ctrl.K_o, ctrl.dt, ctrl.mu_max,
-                               # the vehicle file's autopilot, not [controller.prediction]: that knob
-                               # tunes the NMPC's prediction (e.g. a link's round trip), while this
-                               # simple law is only slowed for a vehicle that is itself slow to answer
-                               belief=config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
+                               # the vehicle's own response (plus a measured link round trip), not a
+                               # [controller.prediction] from the file: that knob tunes the NMPC's
+                               # prediction, while this simple law is only slowed for a slow answer
+                               belief=response or config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
         loop = FlightLoop(clock, session, stack, sink, settings, ctrl.mu_max, approach, log=log)
         if args.realtime is not None:
             _realtime(args.realtime, log)
@@ -175,6 +178,7 @@ def main(args: argparse.Namespace) -> int:
             _restore_signals(previous)
     finally:
         session.close()
+        lock.release()
         sink.close()
         if isinstance(sink, ZenohSink):
             log(f"telemetry: {sink.summary()}")
@@ -183,6 +187,7 @@ def main(args: argparse.Namespace) -> int:
         result.timing["telemetry"] = sink.counters()     # -> results.json with --report
     if injected is not None:
         result.timing["injected_solver_failures"] = injected.failed
+    result.timing["link"] = link_summary(link, session)       # -> results.json with --report
     _summary(result, connection, log)
     if args.report is not None:
         _write_report(args, result, config, scenario, url, session, wall_s, log)
@@ -190,6 +195,32 @@ def main(args: argparse.Namespace) -> int:
         print(f"offboard: {result.reason.name.lower().replace('_', ' ')}: {result.message}", file=sys.stderr,
               flush=True)
     return result.exit_code
+
+
+def _build_stack(kind, config, scenario, log):
+    stack = ControlStack(kind, config.vehicle, config.controller, scenario.reference)
+    stack.step(0.0, np.asarray(scenario.eta0, float), np.zeros(4))   # warm the solver before the clock matters
+    stack.reset()
+    try:
+        injected = install_from_env(stack, log)     # test-only (offboard/faults.py); None in normal use
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
+    return stack, injected
+
+
+def _account_for_link(config, rtt_s, log):
+    """A measured round trip joins the dead time the controller believes, unless the file fixes it with
+    [controller.prediction]. -> (config, the response the approach law should assume or None)."""
+    response = with_link_delay(config.vehicle.response, rtt_s, config.controller.dt)
+    if response is None:
+        return config, None
+    if config.controller.prediction is not None:
+        log(f"link round trip {rtt_s * 1e3:.0f} ms measured; [controller.prediction] in the config fixes the "
+            "dead time, so it is not added")
+        return config, None
+    log(f"link round trip {rtt_s * 1e3:.0f} ms added to the dead time the controller predicts over: "
+        f"{[round(d, 3) for d in response.dead_time_s]} s")
+    return replace(config, controller=replace(config.controller, prediction=response)), response
 
 
 def _make_sink(args, config, scenario, url, duration, log):

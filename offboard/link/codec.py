@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +19,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402  (common + ArduPilot)
 
 from offboard.frames import VelocitySetpoint, model_state_from_ned  # noqa: E402
+from offboard.link import px4_events  # noqa: E402
 
 MAV_TYPE_ONBOARD_CONTROLLER = mavlink.MAV_TYPE_ONBOARD_CONTROLLER   # 18
 MAV_TYPE_GCS = mavlink.MAV_TYPE_GCS                                 # 6
@@ -35,20 +37,31 @@ MAV_CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE                    # 176
 MAV_CMD_NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF                    # 22
 MAV_CMD_NAV_LAND = mavlink.MAV_CMD_NAV_LAND                          # 21
 MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL  # 511
+MAV_CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE            # 512
 
 MSG_ID_LOCAL_POSITION_NED = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED  # 32
 MSG_ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE                      # 30
+MSG_ID_TIMESYNC = mavlink.MAVLINK_MSG_ID_TIMESYNC                      # 111
+
+# ArduPilot's legacy stream groups (REQUEST_DATA_STREAM), for when SET_MESSAGE_INTERVAL is refused:
+# the group that carries each message the controller needs (ArduPilot's GCS_MAVLink stream tables)
+DATA_STREAM_OF_MESSAGE = {MSG_ID_LOCAL_POSITION_NED: mavlink.MAV_DATA_STREAM_POSITION,   # 6
+                          MSG_ID_ATTITUDE: mavlink.MAV_DATA_STREAM_EXTRA1}               # 10
 
 # vehicle types that are not vehicles (their heartbeats are ignored when looking for one)
 NON_VEHICLE_TYPES = frozenset({mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                                mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_CAMERA})
 
-NAN = float("nan")
-
-
 def result_name(result: int) -> str:
     entry = mavlink.enums["MAV_RESULT"].get(result)
     return entry.name if entry else str(result)
+
+
+def message_name(msg_id: int) -> str:
+    cls = mavlink.mavlink_map.get(msg_id)
+    if cls is not None:
+        return cls.msgname
+    return _EXTRA_FIELDS[msg_id][0] if msg_id in _EXTRA_FIELDS else f"message {msg_id}"
 
 
 def command_name(command: int) -> str:
@@ -114,7 +127,90 @@ class StatusText:
     text: str
 
 
-Decoded = Heartbeat | LocalPositionNed | Attitude | CommandAck | StatusText
+@dataclass(frozen=True)
+class CurrentMode:
+    """CURRENT_MODE (436): PX4 announces a mode switch here at once, the 1 Hz HEARTBEAT up to 2 s later."""
+
+    t_s: float
+    sysid: int
+    custom_mode: int
+    intended_custom_mode: int
+    standard_mode: int
+
+
+@dataclass(frozen=True)
+class TimeSync:
+    t_s: float
+    sysid: int
+    tc1_ns: int
+    ts1_ns: int
+
+
+Decoded = Heartbeat | LocalPositionNed | Attitude | CommandAck | StatusText | CurrentMode | TimeSync
+
+
+# --- messages newer than pymavlink's dialect ---------------------------------------------------
+# pymavlink hands frames of ids it does not know over as UNKNOWN_<id> with the raw frame and no CRC
+# check. These are the ones the companion reads, with their fields in wire order (MAVLink sorts
+# fields by size), from which the CRC_EXTRA seed is computed as the MAVLink generator does.
+
+_EXTRA_FIELDS = {
+    410: ("EVENT", (("uint32_t", "id", 0), ("uint32_t", "event_time_boot_ms", 0), ("uint16_t", "sequence", 0),
+                    ("uint8_t", "destination_component", 0), ("uint8_t", "destination_system", 0),
+                    ("uint8_t", "log_levels", 0), ("uint8_t", "arguments", 40)), "<IIHBBB40s"),
+    436: ("CURRENT_MODE", (("uint32_t", "custom_mode", 0), ("uint32_t", "intended_custom_mode", 0),
+                           ("uint8_t", "standard_mode", 0)), "<IIB"),
+}
+MSG_ID_EVENT, MSG_ID_CURRENT_MODE = 410, 436
+MAVLINK2_MAGIC, MAVLINK2_HEADER_LEN, MAVLINK2_SIGNATURE_LEN = 0xFD, 10, 13
+
+
+def crc_extra(name: str, fields) -> int:
+    """The MAVLink CRC_EXTRA seed of a message from its name and (type, name, array length) wire fields."""
+    from pymavlink.generator.mavcrc import x25crc
+    crc = x25crc((name + " ").encode())
+    for type_name, field_name, array_len in fields:
+        crc.accumulate_str(type_name + " ")
+        crc.accumulate_str(field_name + " ")
+        if array_len:
+            crc.accumulate(bytes([array_len]))
+    return (crc.crc & 0xFF) ^ (crc.crc >> 8)
+
+
+EXTRA_CRC = {msg_id: crc_extra(name, fields) for msg_id, (name, fields, _) in _EXTRA_FIELDS.items()}
+
+
+def parse_extra_frame(frame: bytes) -> tuple[int, tuple] | None:
+    """A MAVLink 2 frame of an id in _EXTRA_FIELDS -> (msg id, unpacked fields), or None when it is not
+    one, is truncated or fails its CRC."""
+    from pymavlink.generator.mavcrc import x25crc
+    frame = bytes(frame)
+    if len(frame) < MAVLINK2_HEADER_LEN + 2 or frame[0] != MAVLINK2_MAGIC:
+        return None
+    length = frame[1]
+    msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
+    if msg_id not in _EXTRA_FIELDS or len(frame) < MAVLINK2_HEADER_LEN + length + 2:
+        return None
+    end = MAVLINK2_HEADER_LEN + length
+    crc = x25crc(frame[1:end] + bytes([EXTRA_CRC[msg_id]]))
+    if crc.crc != int.from_bytes(frame[end:end + 2], "little"):
+        return None
+    layout = _EXTRA_FIELDS[msg_id][2]
+    payload = frame[MAVLINK2_HEADER_LEN:end].ljust(struct.calcsize(layout), b"\0")   # MAVLink 2 trims zeros
+    return msg_id, struct.unpack_from(layout, payload)
+
+
+def _decode_extra(msg, t_s: float) -> Decoded | None:
+    parsed = parse_extra_frame(getattr(msg, "data", b""))
+    if parsed is None:
+        return None
+    msg_id, f = parsed
+    src = msg.get_srcSystem() if msg.get_srcSystem() else bytes(msg.data)[5]
+    if msg_id == MSG_ID_EVENT:
+        event_id, _boot_ms, _seq, _dst_comp, _dst_sys, log_levels, args = f
+        return StatusText(t_s, src, log_levels & 0x0F, px4_events.event_text(event_id, args))
+    custom_mode, intended, standard = f
+    return CurrentMode(t_s, src, custom_mode, intended, standard)
 
 
 def decode(msg, t_s: float) -> Decoded | None:
@@ -133,6 +229,10 @@ def decode(msg, t_s: float) -> Decoded | None:
     if kind == "STATUSTEXT":
         text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
         return StatusText(t_s, src, msg.severity, text.rstrip("\x00"))
+    if kind == "TIMESYNC":
+        return TimeSync(t_s, src, msg.tc1, msg.ts1)
+    if kind.startswith("UNKNOWN_"):
+        return _decode_extra(msg, t_s)
     return None
 
 
@@ -183,12 +283,44 @@ def build_setpoint(sp: VelocitySetpoint, target_system: int, target_component: i
         0.0, 0.0, 0.0, sp.vx_m_s, sp.vy_m_s, sp.vz_m_s, 0.0, 0.0, 0.0, 0.0, sp.yaw_rate_rad_s)
 
 
-def build_command_long(target_system: int, target_component: int, command: int, params, confirmation: int = 0):
-    """COMMAND_LONG with up to 7 params; unused params are NaN as real clients send them."""
-    p = list(params) + [NAN] * (7 - len(params))
+# COMMAND_LONG params an autopilot reads NaN as "unchanged / default" in (1-based). Everywhere else an
+# unused param is 0: ArduPilot does arithmetic on params it does not document as used (SET_MESSAGE_INTERVAL's
+# param3 is tested with is_zero(); a NaN there aborts its SITL on the floating-point trap), and PX4 reads 0
+# the same as NaN in all of them except a yaw, where 0 would mean "turn north".
+NAN_MEANS_UNCHANGED: dict[tuple[str, int], frozenset[int]] = {
+    ("px4", MAV_CMD_NAV_TAKEOFF): frozenset({4}),     # yaw
+    ("px4", MAV_CMD_NAV_LAND): frozenset({4}),        # yaw
+}
+
+
+def build_command_long(target_system: int, target_component: int, command: int, params, confirmation: int = 0,
+                       autopilot: str | None = None):
+    """COMMAND_LONG with up to 7 params; unused params are 0.
+
+    A NaN is accepted only where `autopilot` ("px4" / "ardupilot") reads it as "unchanged"
+    (NAN_MEANS_UNCHANGED); any other non-finite param raises ValueError naming it."""
+    p = [float(v) for v in params] + [0.0] * (7 - len(params))
     if len(p) != 7:
         raise ValueError("COMMAND_LONG takes at most 7 params")
+    allowed = NAN_MEANS_UNCHANGED.get((autopilot, command), frozenset())
+    for i, v in enumerate(p, start=1):
+        if not math.isfinite(v) and not (math.isnan(v) and i in allowed):
+            raise ValueError(f"{command_name(command)} param{i} = {v}: an autopilot computes with it "
+                             f"({autopilot or 'any autopilot'}); send a finite value")
     return mavlink.MAVLink_command_long_message(target_system, target_component, command, confirmation, *p)
+
+
+def build_request_data_stream(target_system: int, target_component: int, stream_id: int, rate_hz: float):
+    """REQUEST_DATA_STREAM (ArduPilot's legacy stream rates): start stream group `stream_id` at rate_hz."""
+    rate = int(round(rate_hz))
+    if not 1 <= rate <= 0xFFFF:
+        raise ValueError(f"REQUEST_DATA_STREAM rate {rate_hz} Hz: must be 1-65535")
+    return mavlink.MAVLink_request_data_stream_message(target_system, target_component, stream_id, rate, 1)
+
+
+def build_timesync(ts1_ns: int):
+    """TIMESYNC request (tc1 = 0): the peer answers with tc1 = its time and our ts1 echoed."""
+    return mavlink.MAVLink_timesync_message(0, int(ts1_ns))
 
 
 def parse_setpoint(msg) -> VelocitySetpoint:

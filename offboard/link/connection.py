@@ -129,9 +129,27 @@ class MavlinkConnection:
             if msg.get_type() == "BAD_DATA":
                 self._garbage += 1
                 continue
+            if msg.get_type().startswith("UNKNOWN_") and not self._trust_unknown(msg):
+                self._garbage += 1
+                continue
             self._received += 1
             out.append(msg)
         return out
+
+    def _trust_unknown(self, msg) -> bool:
+        """pymavlink checks neither CRC nor signature of ids it does not know (PX4's EVENT, CURRENT_MODE):
+        on a signed link such a frame counts only with a valid signature (the codec checks the CRC)."""
+        if self.signing_key is None:
+            return True
+        frame = bytearray(getattr(msg, "data", b""))
+        if len(frame) < 10 + 2 + 13 or frame[0] != 0xFD or not frame[2] & 0x01:   # MAVLINK_IFLAG_SIGNED
+            return False
+        try:
+            ok = bool(self._conn.mav.check_signature(frame, frame[5], frame[6]))
+        except Exception:   # noqa: BLE001 - a malformed frame is garbage, whatever pymavlink raises
+            return False
+        msg._signed = ok
+        return ok
 
     def send(self, msg) -> None:
         conn = self._require()
@@ -146,6 +164,19 @@ class MavlinkConnection:
         if self._next_heartbeat_s is None or now_s >= self._next_heartbeat_s:
             self.send(build_heartbeat())
             self._next_heartbeat_s = now_s + self.heartbeat_period_s
+
+    @property
+    def peer_address(self) -> tuple[str, int] | None:
+        """UDP: the address the vehicle's datagrams come from (None before any, and on TCP/serial)."""
+        conn = self._conn
+        if conn is None or not self.device.startswith(("udpin:", "udpout:")):
+            return None
+        if getattr(conn, "udp_server", False):     # udpin: the peer heard most recently
+            alive = getattr(conn, "clients_last_alive", {}) or {}
+            addr = max(alive, key=alive.get) if alive else None
+        else:
+            addr = getattr(conn, "destination_addr", None)
+        return (addr[0], int(addr[1])) if addr else None
 
     @property
     def stats(self) -> LinkStats:

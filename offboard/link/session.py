@@ -3,8 +3,19 @@
 `VehicleSession.update()` is called once per control period: it sends the companion's
 heartbeat when due, drains every pending message, keeps the newest vehicle heartbeat,
 position and attitude, retries unacknowledged commands (0.5 s, 3 tries) and settles mode
-requests, which count as done only when a HEARTBEAT shows the new mode (an ACK alone is not
-enough). Nothing here blocks except `wait_for_vehicle`, used once before the loop starts.
+requests, which count as done only when a HEARTBEAT or CURRENT_MODE shows the new mode (an
+ACK alone is not enough: PX4 ACKs a mode it then does not enter, and ACKs twice). It also
+sends a TIMESYNC request once a second and keeps the measured round trips.
+
+Trust: the vehicle's sysid/compid come from its first HEARTBEAT; from then on only its
+messages count. With a signing key, a HEARTBEAT counts only when signed (MAVLink lets
+unsigned heartbeats through for radios; a spoofer could otherwise keep a dead link alive or
+fake a mode), and a COMMAND_ACK only when it comes from the vehicle's sysid/compid and is
+addressed to us (or to everyone). Another onboard controller heard on the link is recorded in
+`other_companions`.
+
+Blocking calls, used once before the loop starts (they keep our heartbeat going):
+`wait_for_vehicle`, `listen_for_companions`, `start_streams`, `measure_round_trip`.
 
 Times are on the injected clock (seconds; with --speedup they are simulated seconds).
 """
@@ -12,16 +23,29 @@ Times are on the injected clock (seconds; with --speedup they are simulated seco
 from __future__ import annotations
 
 import enum
-from collections import Counter
+import statistics
+from collections import Counter, deque
 from dataclasses import dataclass, field
 
 from offboard.link import codec
-from offboard.link.codec import (Attitude, CommandAck, Heartbeat, LocalPositionNed, StatusText, VehicleState,
-                                 vehicle_state)
+from offboard.link.codec import (Attitude, CommandAck, CurrentMode, Heartbeat, LocalPositionNed, StatusText,
+                                 TimeSync, VehicleState, vehicle_state)
 
 
-class VehicleNotFound(RuntimeError):
+class LinkSetupError(RuntimeError):
+    """The link to the vehicle could not be set up safely; the message says why."""
+
+
+class VehicleNotFound(LinkSetupError):
     """No vehicle heartbeat arrived in time; the message says where and what was heard."""
+
+
+class StreamError(LinkSetupError):
+    """A telemetry stream the controller needs did not arrive; the message names it."""
+
+
+class LinkConflict(LinkSetupError):
+    """Another companion is on this vehicle or link."""
 
 
 # --- autopilots and their custom modes ---------------------------------------------------------
@@ -95,6 +119,9 @@ class Autopilot(enum.Enum):
 
 # --- commands --------------------------------------------------------------------------------
 
+# commands that stand apart per message id (param1): one for LOCAL_POSITION_NED does not replace one for ATTITUDE
+_PER_MESSAGE_COMMANDS = frozenset({codec.MAV_CMD_SET_MESSAGE_INTERVAL, codec.MAV_CMD_REQUEST_MESSAGE})
+
 class RequestState(enum.Enum):
     PENDING = "pending"
     DONE = "done"
@@ -151,7 +178,7 @@ class Heard:
 class VehicleSession:
     def __init__(self, connection, clock, *, autopilot: Autopilot | None = None, target_system: int | None = None,
                  command_timeout_s: float = 0.5, command_tries: int = 3, mode_confirm_s: float = 3.0,
-                 log=None):
+                 timesync_period_s: float = 1.0, log=None):
         self.connection = connection
         self.clock = clock
         self.expected_autopilot = autopilot
@@ -167,6 +194,15 @@ class VehicleSession:
         self.attitude: Attitude | None = None
         self.heard = Heard()
         self.status_texts: list[StatusText] = []
+        self.current_mode: CurrentMode | None = None
+        self.other_companions: dict[tuple[int, int], str] = {}   # (sysid, compid) -> what gave it away
+        self.ignored_unsigned_heartbeats = 0
+        self.ignored_acks = 0
+        self.rtt_samples_s: list[float] = []
+        self.timesync_period_s = timesync_period_s
+        self._timesync_sent: dict[int, float] = {}      # ts1 (ns) -> clock time sent
+        self._next_timesync_s = None
+        self._arrivals: dict[int, deque] = {}           # msg id -> receive times (vehicle's messages)
         self._commands: list[CommandRequest] = []
         self._modes: list[ModeRequest] = []
         self._t_open = None
@@ -197,18 +233,32 @@ class VehicleSession:
         for msg in self.connection.poll():
             self._route(msg, self.clock.now())
         self._service_commands(now)
+        if self.target_system is not None and self.timesync_period_s > 0:
+            if self._next_timesync_s is None or now >= self._next_timesync_s:
+                self._send_timesync(now)
+                self._next_timesync_s = now + self.timesync_period_s
+
+    @property
+    def signed_link(self) -> bool:
+        return getattr(self.connection, "signing_key", None) is not None
 
     def _route(self, msg, t: float) -> None:
         kind = msg.get_type()
-        self.heard.by_source[(msg.get_srcSystem(), msg.get_srcComponent(), kind)] += 1
+        src, comp = _source(msg)
+        self.heard.by_source[(src, comp, kind)] += 1
+        if (src, comp) != (getattr(self.connection, "source_system", None), self.connection.source_component):
+            self._watch_for_companion(msg, kind, src, comp)
         value = codec.decode(msg, t)
         if value is None:
             return
         if isinstance(value, Heartbeat):
-            self._on_heartbeat(value)
+            self._on_heartbeat(value, signed=bool(getattr(msg, "_signed", False)))
             return
         if self.target_system is None or value.sysid != self.target_system:
             return
+        if self.target_component is not None and comp not in (self.target_component, 0):
+            return       # another component of the vehicle (camera, gimbal): not the autopilot
+        self._arrivals.setdefault(msg.get_msgId(), deque(maxlen=512)).append(t)
         if isinstance(value, LocalPositionNed):
             self.position = value
         elif isinstance(value, Attitude):
@@ -217,8 +267,26 @@ class VehicleSession:
             self._on_ack(value, msg)
         elif isinstance(value, StatusText):
             self.status_texts.append(value)
+        elif isinstance(value, CurrentMode):
+            self.current_mode = value
+            self._settle_modes(t)
+        elif isinstance(value, TimeSync):
+            self._on_timesync(value)
 
-    def _on_heartbeat(self, hb: Heartbeat) -> None:
+    def _watch_for_companion(self, msg, kind: str, src: int, comp: int) -> None:
+        """Another onboard controller on the link: its heartbeat, or setpoints it streams (forwarded)."""
+        if (src, comp) in self.other_companions:
+            return
+        why = None
+        if kind == "HEARTBEAT" and msg.type == codec.MAV_TYPE_ONBOARD_CONTROLLER:
+            why = "HEARTBEAT as an onboard controller"
+        elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET"):
+            why = f"streaming {kind}"
+        if why is not None:
+            self.other_companions[(src, comp)] = why
+            self.log(f"warning: another companion on the link: {src}/{comp} ({why})")
+
+    def _on_heartbeat(self, hb: Heartbeat, signed: bool = False) -> None:
         if not hb.is_vehicle:
             return
         if self.target_system is not None and hb.sysid != self.target_system:
@@ -228,17 +296,32 @@ class VehicleSession:
         autopilot = Autopilot.from_heartbeat(hb)
         if autopilot is None or (self.expected_autopilot is not None and autopilot is not self.expected_autopilot):
             return
+        if self.signed_link and not signed:
+            # MAVLink passes unsigned heartbeats (radios send them); on a signed link they prove nothing
+            self.ignored_unsigned_heartbeats += 1
+            if self.ignored_unsigned_heartbeats == 1:
+                self.log(f"warning: ignoring unsigned HEARTBEAT from {hb.sysid}/{hb.compid} on a signed link")
+            return
         if self.heartbeat is None:
             self.target_system, self.target_component, self.autopilot = hb.sysid, hb.compid, autopilot
         self.heartbeat = hb
+        self._settle_modes(hb.t_s)
+
+    def _settle_modes(self, t: float) -> None:
         for req in self._modes:
-            if req.pending and hb.t_s > req.command.first_sent_s and self.mode == req.name:
+            if req.pending and t > req.command.first_sent_s and self.mode == req.name:
                 req.state = RequestState.DONE
-                req.detail = f"heartbeat shows {req.name}"
+                req.detail = f"{self._mode_source} shows {req.name}"
 
     def _on_ack(self, ack: CommandAck, msg) -> None:
-        ours = getattr(msg, "target_component", 0) in (0, self.connection.source_component)
+        comp = _source(msg)[1]
+        to_system = getattr(msg, "target_system", 0)
+        to_component = getattr(msg, "target_component", 0)
+        ours = (comp == self.target_component
+                and to_system in (0, getattr(self.connection, "source_system", to_system))
+                and to_component in (0, self.connection.source_component))
         if not ours:
+            self.ignored_acks += 1
             return
         for req in self._commands:
             if req.pending and req.command == ack.command:
@@ -250,6 +333,41 @@ class VehicleSession:
                 req.state = RequestState.DONE if accepted else RequestState.FAILED
                 req.detail = codec.result_name(ack.result)
                 break
+
+    # -- TIMESYNC round trip --
+    def _send_timesync(self, now: float) -> None:
+        ts1 = int(now * 1e9) + len(self._timesync_sent)     # unique per request
+        self._timesync_sent[ts1] = now
+        if len(self._timesync_sent) > 32:                   # unanswered ones: forget the oldest
+            self._timesync_sent.pop(next(iter(self._timesync_sent)))
+        self.connection.send(codec.build_timesync(ts1))
+
+    def _on_timesync(self, ts: TimeSync) -> None:
+        if ts.tc1_ns == 0:
+            return                         # the vehicle's own request, not an answer to ours
+        sent = self._timesync_sent.pop(ts.ts1_ns, None)
+        if sent is not None:
+            self.rtt_samples_s.append(ts.t_s - sent)
+
+    def round_trip_s(self) -> float | None:
+        """Median TIMESYNC round trip so far (clock seconds), None before the first answer."""
+        return statistics.median(self.rtt_samples_s) if self.rtt_samples_s else None
+
+    def measure_round_trip(self, samples: int = 7, timeout_s: float = 3.0, spacing_s: float = 0.1,
+                           poll_s: float = 0.002) -> float | None:
+        """Block until `samples` TIMESYNC answers (or the timeout): -> median round trip, None if unanswered."""
+        start = self.clock.now()
+        have = len(self.rtt_samples_s)
+        next_send = start
+        while len(self.rtt_samples_s) - have < samples and self.clock.now() - start < timeout_s:
+            now = self.clock.now()
+            if now >= next_send:
+                self._send_timesync(now)
+                next_send = now + spacing_s
+            self.update()
+            self.clock.sleep_until(self.clock.now() + poll_s)
+        got = self.rtt_samples_s[have:]
+        return statistics.median(got) if got else None
 
     def _service_commands(self, now: float) -> None:
         for req in self._commands:
@@ -287,18 +405,110 @@ class VehicleSession:
                 want = f" {self.expected_autopilot.value}" if self.expected_autopilot else ""
                 stats = getattr(self.connection, "stats", None)
                 garbage = f"; {stats.garbage} garbage frames" if stats and stats.garbage else ""
+                unsigned = (f"; {self.ignored_unsigned_heartbeats} unsigned vehicle heartbeats ignored (signing key "
+                            "given here: is the same key set on the vehicle?)" if self.ignored_unsigned_heartbeats
+                            else "")
                 raise VehicleNotFound(
-                    f"no{want} vehicle HEARTBEAT on {self.url} within {timeout_s:g} s; heard: "
-                    f"{self.heard.describe()}{garbage}")
+                    f"no{want} {'signed ' if self.signed_link else ''}vehicle HEARTBEAT on {self.url} within "
+                    f"{timeout_s:g} s; heard: {self.heard.describe()}{garbage}{unsigned}")
             self.clock.sleep_until(self.clock.now() + poll_s)
         return self.heartbeat
+
+    def listen_for_companions(self, duration_s: float, poll_s: float = 0.02) -> None:
+        """Listen (commanding nothing) for `duration_s`; raise LinkConflict if another companion is heard.
+        A companion sends its heartbeat at 1 Hz, so a little over 1 s hears any that is there."""
+        end = self.clock.now() + duration_s
+        while not self.other_companions and self.clock.now() < end:
+            self.update()
+            self.clock.sleep_until(self.clock.now() + poll_s)
+        if self.other_companions:
+            who = ", ".join(f"{s}/{c} ({why})" for (s, c), why in self.other_companions.items())
+            raise LinkConflict(f"another companion is already on vehicle {self.target_system} via {self.url}: "
+                               f"{who}; refusing to command it (stop the other one first)")
+
+    def start_streams(self, rates_hz: dict[int, float], timeout_s: float = 6.0, window_s: float = 1.0,
+                      poll_s: float = 0.005) -> dict[int, "StreamCheck"]:
+        """Ask for every stream the controller needs and check that each arrives.
+
+        SET_MESSAGE_INTERVAL first; when it is refused, unanswered or the stream still does not come
+        at half the rate, REQUEST_DATA_STREAM for the message's stream group (ArduPilot's legacy
+        rates, which default to 0 on a new link). Each stream's rate is measured over `window_s`
+        once the request settled. Raises StreamError naming every message that did not arrive
+        within `timeout_s`; a stream that arrives slower than half the rate is returned with ok=False."""
+        checks = {msg_id: StreamCheck(msg_id, hz) for msg_id, hz in rates_hz.items()}
+        start = self.clock.now()
+        for c in checks.values():
+            c.request = self.request_message_interval(c.msg_id, c.requested_hz)
+            c.how = "SET_MESSAGE_INTERVAL"
+        while True:
+            self.update()
+            now = self.clock.now()
+            for c in checks.values():
+                if not c.done:
+                    self._step_stream_check(c, now, window_s)
+            if all(c.done for c in checks.values()):
+                return checks
+            if now - start > timeout_s:
+                missing = [c for c in checks.values() if not c.done]
+                if all(c.measured_hz > 0 for c in missing):   # arriving, only slower than asked
+                    for c in missing:
+                        c.done, c.ok = True, False
+                    return checks
+                raise StreamError("telemetry did not arrive: " + "; ".join(
+                    c.describe() for c in missing if c.measured_hz == 0) + f" (within {timeout_s:g} s on {self.url})")
+            self.clock.sleep_until(self.clock.now() + poll_s)
+
+    def _step_stream_check(self, c: "StreamCheck", now: float, window_s: float) -> None:
+        settle_s = 0.2
+        if c.settled_at is None:
+            if c.request.state is RequestState.DONE:
+                c.settled_at = now
+            elif c.request.state is RequestState.FAILED:
+                c.interval_result = c.request.detail
+                self._fall_back(c, now)
+            return
+        c.measured_hz = self.arrival_rate_hz(c.msg_id, now, window_s)
+        if now - c.settled_at < settle_s + window_s:
+            return
+        if c.measured_hz >= 0.5 * c.requested_hz:
+            c.done, c.ok = True, True
+        elif c.fallback_sent_at is None:
+            c.interval_result = c.interval_result or f"{codec.result_name(c.request.result or 0)} but " \
+                                                     f"{c.measured_hz:.1f} Hz"
+            self._fall_back(c, now)
+        elif now - c.fallback_sent_at >= 1.0 and c.measured_hz == 0:
+            self._fall_back(c, now)      # REQUEST_DATA_STREAM has no ACK: repeat it while nothing comes
+
+    def _fall_back(self, c: "StreamCheck", now: float) -> None:
+        group = codec.DATA_STREAM_OF_MESSAGE.get(c.msg_id)
+        if group is None:
+            c.settled_at = now
+            return
+        sysid, compid = self._target()
+        self.connection.send(codec.build_request_data_stream(sysid, compid, group, c.requested_hz))
+        c.fallback_sent_at = now
+        c.settled_at = now
+        c.how = "REQUEST_DATA_STREAM"
+
+    def arrival_rate_hz(self, msg_id: int, now: float, window_s: float = 1.0) -> float:
+        """Messages of `msg_id` from the vehicle per second over the last `window_s`."""
+        times = self._arrivals.get(msg_id, ())
+        return sum(1 for t in times if now - window_s < t <= now) / window_s
 
     # -- what is known --
     @property
     def mode(self) -> str:
+        """The vehicle's mode from the newest of HEARTBEAT and CURRENT_MODE."""
         if self.heartbeat is None or self.autopilot is None:
             return "UNKNOWN"
-        return self.autopilot.mode_name(self.heartbeat.custom_mode)
+        cm = self.current_mode
+        custom = cm.custom_mode if cm is not None and cm.t_s > self.heartbeat.t_s else self.heartbeat.custom_mode
+        return self.autopilot.mode_name(custom)
+
+    @property
+    def _mode_source(self) -> str:
+        cm = self.current_mode
+        return "CURRENT_MODE" if cm is not None and self.heartbeat and cm.t_s > self.heartbeat.t_s else "heartbeat"
 
     @property
     def armed(self) -> bool:
@@ -324,13 +534,16 @@ class VehicleSession:
 
     def _send_command(self, req: CommandRequest, confirmation: int = 0) -> None:
         sysid, compid = self._target()
-        self.connection.send(codec.build_command_long(sysid, compid, req.command, req.params, confirmation))
+        ap = self.autopilot.value if self.autopilot else None
+        self.connection.send(codec.build_command_long(sysid, compid, req.command, req.params, confirmation, ap))
 
     def command(self, command: int, params, label: str | None = None) -> CommandRequest:
         """Send a COMMAND_LONG now; update() retries it and records the ACK."""
         now = self.clock.now()
+        params = tuple(params)
         for old in self._commands:          # a newer request of the same command supersedes the old
-            if old.pending and old.command == command:
+            if old.pending and old.command == command and (command not in _PER_MESSAGE_COMMANDS
+                                                           or old.params[:1] == params[:1]):
                 old.state, old.detail = RequestState.FAILED, "superseded"
         req = CommandRequest(command, tuple(params), label or codec.command_name(command), now, now)
         self._commands.append(req)
@@ -349,14 +562,51 @@ class VehicleSession:
         return self.command(codec.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm")
 
     def takeoff(self, altitude_m: float) -> CommandRequest:
-        nan = float("nan")
-        return self.command(codec.MAV_CMD_NAV_TAKEOFF, (nan, nan, nan, nan, nan, nan, float(altitude_m)), "takeoff")
+        # yaw (param4): PX4 keeps the heading on NaN; ArduPilot ignores it and must not see a NaN
+        yaw = float("nan") if self.autopilot is Autopilot.PX4 else 0.0
+        return self.command(codec.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, yaw, 0.0, 0.0, float(altitude_m)), "takeoff")
 
     def request_message_interval(self, msg_id: int, rate_hz: float) -> CommandRequest:
-        return self.command(codec.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), 1e6 / rate_hz),
-                            f"stream msg {msg_id} at {rate_hz:g} Hz")
+        # param3 = 0: "send to the requester's link" (ArduPilot tests it; NaN aborts its SITL)
+        return self.command(codec.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), 1e6 / rate_hz, 0.0),
+                            f"stream {codec.message_name(msg_id)} at {rate_hz:g} Hz")
 
     def send_setpoint(self, sp) -> None:
         sysid, compid = self._target()
         boot_ms = int((self.clock.now() - (self._t_open or 0.0)) * 1000)
         self.connection.send(codec.build_setpoint(sp, sysid, compid, boot_ms))
+
+
+@dataclass
+class StreamCheck:
+    """One stream asked for by start_streams(): how, and what arrived."""
+
+    msg_id: int
+    requested_hz: float
+    how: str = ""
+    request: CommandRequest | None = None
+    interval_result: str = ""          # why SET_MESSAGE_INTERVAL was not enough, if it was not
+    settled_at: float | None = None
+    fallback_sent_at: float | None = None
+    measured_hz: float = 0.0
+    done: bool = False
+    ok: bool = False
+
+    @property
+    def name(self) -> str:
+        return codec.message_name(self.msg_id)
+
+    def describe(self) -> str:
+        tried = "SET_MESSAGE_INTERVAL" + (f" ({self.interval_result})" if self.interval_result else "")
+        if self.fallback_sent_at is not None:
+            tried += ", then REQUEST_DATA_STREAM"
+        return f"{self.name} at {self.measured_hz:.1f} Hz of {self.requested_hz:g} Hz requested (tried {tried})"
+
+
+def _source(msg) -> tuple[int, int]:
+    """(sysid, compid) of a message; frames pymavlink does not know carry them only in their header."""
+    src, comp = msg.get_srcSystem(), msg.get_srcComponent()
+    data = getattr(msg, "data", None)
+    if not src and isinstance(data, (bytes, bytearray)) and len(data) > 6 and data[0] == codec.MAVLINK2_MAGIC:
+        src, comp = data[5], data[6]
+    return src, comp

@@ -1,0 +1,172 @@
+"""Setting up the link before anything is commanded: one companion per vehicle, the vehicle found,
+its telemetry streams requested and verified, the round trip measured.
+
+    lock = LinkLock()                 # no I/O
+    lock.claim_url(url)               # before the socket is opened: a second listener would steal
+                                      # the first one's telemetry (UDP port reuse)
+    session.open()
+    report = establish(session, lock, connect_timeout_s=15, stream_rate_hz=50)
+    ...
+    lock.release()
+
+Every failure raises a LinkSetupError (VehicleNotFound, LinkConflict, StreamError) whose message
+says what was heard and what to do; the vehicle has then been sent nothing but our heartbeat,
+stream requests and TIMESYNC.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import re
+import socket
+import tempfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from offboard.link import codec
+from offboard.link.connection import parse_url
+from offboard.link.session import LinkConflict, VehicleSession
+from quadsim.autopilot import ResponseSpec
+
+LOCK_DIR_ENV = "OFFBOARD_LOCK_DIR"
+
+
+def lock_dir() -> Path:
+    """Where the per-link lock files live: $OFFBOARD_LOCK_DIR, else a per-user folder in the temp dir."""
+    explicit = os.environ.get(LOCK_DIR_ENV)
+    return Path(explicit) if explicit else Path(tempfile.gettempdir()) / f"offboard-locks-{os.getuid()}"
+
+
+def _host(host: str) -> str:
+    try:
+        return socket.gethostbyname(host)
+    except OSError:
+        return host
+
+
+def url_lock_key(url: str) -> str:
+    """The resource a link URL holds: a local UDP port, a remote vehicle address, a device."""
+    kind, _, rest = url.partition(":")
+    if kind == "udpin":
+        return f"udp-listen-{rest.rpartition(':')[2]}"     # any local address: the port is what is shared
+    if kind in ("udpout", "tcp"):
+        host, _, port = rest.rpartition(":")
+        return f"{'udp' if kind == 'udpout' else 'tcp'}-vehicle-{_host(host)}-{port}"
+    device, _baud = parse_url(url)
+    return "serial-" + re.sub(r"[^A-Za-z0-9._-]", "_", os.path.realpath(device))
+
+
+def vehicle_lock_key(address) -> str | None:
+    """The vehicle's own UDP address (where its datagrams come from), whatever URL form reached it."""
+    if not address:
+        return None
+    host, port = address[0], address[1]
+    return f"udp-vehicle-{_host(host)}-{port}"
+
+
+class LinkLock:
+    """Advisory locks (flock) on per-link files: held for the process's life, released by the OS if it
+    dies. A second `offboard run` on the same port or vehicle finds them taken and is refused."""
+
+    def __init__(self, directory: Path | None = None):
+        self.directory = directory
+        self._held: dict[str, int] = {}
+
+    def claim(self, key: str) -> None:
+        if key in self._held:
+            return
+        folder = self.directory or lock_dir()
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{key}.lock"
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
+            os.close(fd)
+            raise LinkConflict(f"another companion holds this link ({key}): {holder}; refusing to start "
+                               f"(lock {path})") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"offboard run, pid {os.getpid()}\n".encode(), 0)
+        self._held[key] = fd
+
+    def claim_url(self, url: str) -> None:
+        self.claim(url_lock_key(url))
+
+    def release(self) -> None:
+        for fd in self._held.values():
+            try:
+                os.ftruncate(fd, 0)
+            finally:
+                os.close(fd)
+        self._held.clear()
+
+    @property
+    def keys(self) -> list[str]:
+        return sorted(self._held)
+
+
+@dataclass
+class LinkReport:
+    """What establish() found, for the log and results.json."""
+
+    vehicle: str = ""
+    autopilot: str = ""
+    streams: dict = field(default_factory=dict)     # name -> {requested_hz, measured_hz, how, ok}
+    rtt_ms: float | None = None                     # median TIMESYNC round trip before the flight
+    signed: bool = False
+    locks: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {"vehicle": self.vehicle, "autopilot": self.autopilot, "streams": self.streams,
+                "rtt_ms_preflight": self.rtt_ms, "signed": self.signed, "locks": self.locks}
+
+
+def establish(session: VehicleSession, lock: LinkLock, *, connect_timeout_s: float, stream_rate_hz: float,
+              listen_s: float = 1.2, stream_timeout_s: float = 6.0, log=lambda text: None) -> LinkReport:
+    """Find the vehicle, make sure no other companion is on it, get its streams, measure the round trip."""
+    hb = session.wait_for_vehicle(connect_timeout_s)
+    key = vehicle_lock_key(getattr(session.connection, "peer_address", None))
+    if key is not None:
+        lock.claim(key)
+    session.listen_for_companions(listen_s)
+    log(f"vehicle {hb.sysid}/{hb.compid} ({session.autopilot.value}, mode {session.mode}) on {session.url}"
+        + (", signed link" if session.signed_link else ""))
+    checks = session.start_streams({codec.MSG_ID_LOCAL_POSITION_NED: stream_rate_hz,
+                                    codec.MSG_ID_ATTITUDE: stream_rate_hz}, timeout_s=stream_timeout_s)
+    report = LinkReport(vehicle=f"{hb.sysid}/{hb.compid}", autopilot=session.autopilot.value,
+                        signed=session.signed_link, locks=lock.keys)
+    for c in checks.values():
+        report.streams[c.name] = {"requested_hz": c.requested_hz, "measured_hz": round(c.measured_hz, 1),
+                                  "how": c.how, "ok": c.ok}
+        note = "" if c.ok else " - slower than half the rate asked for"
+        log(f"stream {c.name}: {c.measured_hz:.1f} Hz ({c.how}){note}")
+    rtt = session.measure_round_trip()
+    report.rtt_ms = None if rtt is None else round(rtt * 1e3, 2)
+    log("link round trip (TIMESYNC): " + ("no answer" if rtt is None else f"{rtt * 1e3:.1f} ms"))
+    return report
+
+
+def with_link_delay(response: ResponseSpec, rtt_s: float | None, period_s: float) -> ResponseSpec | None:
+    """The autopilot's response with the link's round trip added to every axis' dead time (a command
+    travels one way, the telemetry it acts on came the other), or None when the round trip is below
+    half a control period (it would not change the prediction by a step)."""
+    if rtt_s is None or rtt_s < 0.5 * period_s:
+        return None
+    return replace(response, dead_time_s=tuple(d + rtt_s for d in response.dead_time_s))
+
+
+def link_summary(report: LinkReport, session: VehicleSession) -> dict:
+    """results.json's "link": the set-up report plus the round trips measured in flight (ms, loop clock)."""
+    rtts = sorted(session.rtt_samples_s)
+    out = report.as_dict()
+    if rtts:
+        pick = lambda q: round(rtts[min(len(rtts) - 1, int(q * len(rtts)))] * 1e3, 2)   # noqa: E731
+        # answers are read once per control period, so these include up to one period of waiting
+        out["rtt_ms_in_flight"] = {"median": pick(0.5), "p95": pick(0.95), "max": round(rtts[-1] * 1e3, 2),
+                                   "samples": len(rtts)}
+    out["ignored_unsigned_heartbeats"] = session.ignored_unsigned_heartbeats
+    out["ignored_acks"] = session.ignored_acks
+    out["other_companions"] = [f"{s}/{c}: {why}" for (s, c), why in session.other_companions.items()]
+    return out
