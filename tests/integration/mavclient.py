@@ -26,9 +26,11 @@ def px4_mode(main: int, sub: int = 0) -> int:
 
 
 class Client:
-    def __init__(self, url: str, sysid: int = 1, compid: int = 191):
+    def __init__(self, url: str, sysid: int = 1, compid: int = 191, unused: float = NAN):
         self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid)
         self.sysid, self.compid = sysid, compid
+        self.unused = unused            # unused COMMAND_LONG params: NaN as MAVSDK (PX4), 0.0 for ArduPilot
+        self.vehicle_sysid: int | None = None   # from the first autopilot HEARTBEAT (PX4: instance + 1)
         self.msgs: list[tuple[float, object]] = []
         self.lock = threading.Lock()
         self.setpoint: tuple | None = None      # (frame, mask, vx, vy, vz, yaw, yaw_rate)
@@ -44,6 +46,9 @@ class Client:
             msg = self.conn.recv_match(blocking=True, timeout=0.01)
             now = time.monotonic()
             if msg is not None:
+                if (self.vehicle_sysid is None and msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == 1
+                        and msg.autopilot != 8):
+                    self.vehicle_sysid = msg.get_srcSystem()
                 with self.lock:
                     self.msgs.append((now, msg))
             sp = self.setpoint
@@ -58,13 +63,20 @@ class Client:
         self.conn.close()
 
     # ------------------------------------------------------------------ sending
-    def send_setpoint(self, frame, mask, vx, vy, vz, yaw=0.0, yaw_rate=0.0, target=(1, 1)) -> None:
+    @property
+    def target(self) -> tuple[int, int]:
+        """The vehicle's (sysid, 1) once its heartbeat was heard, else broadcast (0, 0)."""
+        return (self.vehicle_sysid, 1) if self.vehicle_sysid is not None else (0, 0)
+
+    def send_setpoint(self, frame, mask, vx, vy, vz, yaw=0.0, yaw_rate=0.0, target=None) -> None:
+        target = target or self.target
         self.conn.mav.set_position_target_local_ned_send(0, target[0], target[1], frame, mask, 0, 0, 0,
                                                          vx, vy, vz, 0, 0, 0, yaw, yaw_rate)
 
-    def command(self, cmd: int, *params: float, target=(1, 1), timeout: float = 2.0):
-        """COMMAND_LONG with unused params NaN (as MAVSDK sends); returns the matching ACK or None."""
-        p = list(params) + [NAN] * (7 - len(params))
+    def command(self, cmd: int, *params: float, target=None, timeout: float = 2.0):
+        """COMMAND_LONG with unused params `self.unused` (NaN as MAVSDK sends); returns the matching ACK or None."""
+        target = target or self.target
+        p = list(params) + [self.unused] * (7 - len(params))
         t0 = time.monotonic()
         self.conn.mav.command_long_send(target[0], target[1], cmd, 0, *p)
         return self.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, timeout, since=t0)

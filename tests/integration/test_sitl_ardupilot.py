@@ -10,7 +10,7 @@ from tests.integration.mavclient import FRAME_LOCAL_NED, MASK_VEL_ONLY, Client, 
 
 pytestmark = pytest.mark.integration
 
-CMD_ARM, CMD_TAKEOFF = 400, 22
+CMD_ARM, CMD_TAKEOFF, CMD_SET_INTERVAL = 400, 22, 511
 GUIDED, STABILIZE = 4, 0
 AUTOPILOT_ARDUPILOTMEGA = 3
 
@@ -23,13 +23,15 @@ def test_ardupilot_guided_arm_takeoff_velocity_guid_timeout(spawn, free_instance
     inst = free_instance()
     tcp = free_port('tcp')
     start_plant(spawn, inst, "--autopilot", "ardupilot", "--tcp-port", str(tcp), "--no-disturbance")
-    udp = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=255, compid=190)
+    udp = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=255, compid=190, unused=0.0)
     time.sleep(0.5)
-    client = Client(f"tcp:127.0.0.1:{tcp}", sysid=255, compid=190)
+    client = Client(f"tcp:127.0.0.1:{tcp}", sysid=255, compid=190, unused=0.0)   # ArduPilot: no NaN params
     try:
         hb = client.wait_heartbeat(10)
         assert hb is not None and hb.autopilot == AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == STABILIZE
         assert udp.wait_heartbeat(5).autopilot == AUTOPILOT_ARDUPILOTMEGA      # UDP too, as SITL offers
+        for msg_id in (32, 33):            # Copter streams nothing until asked: LOCAL_ / GLOBAL_POSITION_INT
+            assert client.command(CMD_SET_INTERVAL, msg_id, 50000).result == 0
         # outside GUIDED a velocity target is ignored
         client.send_setpoint(FRAME_LOCAL_NED, MASK_VEL_ONLY, 1.0, 0.0, -1.0)
         t0 = time.monotonic()

@@ -1,4 +1,7 @@
-"""sitl-plant against the PX4 rules, over real UDP between two processes (pymavlink client)."""
+"""sitl-plant against the PX4 rules, over real UDP between two processes (pymavlink client).
+
+What real PX4 was measured to do (sysid, ACKs, heartbeats, events, streams, take-off) is probed
+against both the plant and the real SITL in test_personas.py."""
 
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ from tests.integration.mavclient import (FRAME_BODY_NED, MASK_VEL_YAWRATE, Clien
 pytestmark = pytest.mark.integration
 
 CMD_ARM, CMD_SET_MODE, CMD_SET_INTERVAL = 400, 176, 511
-OFFBOARD, LOITER = px4_mode(6), px4_mode(4, 3)
+OFFBOARD, LOITER, RTL = px4_mode(6), px4_mode(4, 3), px4_mode(4, 5)
 STATE_CRITICAL = 5
 
 
@@ -24,6 +27,8 @@ def px4(spawn, free_instance, request):
     extra = getattr(request, "param", ())
     client = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=1, compid=191)
     proc = start_plant(spawn, inst, "--no-disturbance", *extra)
+    from tests.integration.test_personas import _register_px4_messages
+    _register_px4_messages(client)
     try:
         assert client.wait_heartbeat(10) is not None, proc.output()
         yield proc, client, inst
@@ -32,25 +37,12 @@ def px4(spawn, free_instance, request):
 
 
 def _climb(client: Client, seconds: float) -> None:
+    client.rate_hz = 40.0          # at --speedup 4 the 1 s loss timeout is 0.25 s of wall time
     client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 0.0, 0.0, -1.0, 0.0, 0.0)
     time.sleep(0.2)
     assert client.command(CMD_ARM, 1).result == 0
     assert client.command(CMD_SET_MODE, 1, 6, 0).result == 0
     time.sleep(seconds)
-
-
-def test_offboard_refused_without_setpoints_accepted_with_one(px4):
-    proc, client, _ = px4
-    ack = client.command(CMD_SET_MODE, 1, 6, 0)
-    assert ack is not None and ack.result != 0          # no setpoint yet: refused
-    hb = client.wait(lambda m: m.get_type() == "HEARTBEAT", 2, since=time.monotonic())
-    assert hb.custom_mode != OFFBOARD
-    client.send_setpoint(FRAME_BODY_NED, MASK_VEL_YAWRATE, 0, 0, 0)   # one fresh setpoint (as MAVSDK)
-    time.sleep(0.05)
-    ack = client.command(CMD_SET_MODE, 1 | 128, 6, 0)    # p1 is a flag set: 129 still means custom mode
-    assert ack is not None and ack.result == 0
-    hb = client.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == OFFBOARD, 2)
-    assert hb is not None and hb.base_mode & 1
 
 
 def test_command_ack_addressed_to_the_sender(px4):
@@ -67,35 +59,42 @@ def test_command_ack_addressed_to_the_sender(px4):
         assert not [m for _, m in client.since(t0, "COMMAND_ACK")]
         ack = client.command(CMD_ARM, 1)
         assert (ack.target_system, ack.target_component) == (1, 191)
+        # addressed to sysid 1 (not this vehicle's instance + 1): dropped as wrong_target, no ACK
+        if client.vehicle_sysid != 1:
+            assert client.command(CMD_ARM, 0, target=(1, 1), timeout=0.5) is None
     finally:
         other.close()
 
 
-@pytest.mark.parametrize("px4,timeout_s", [((), 1.0), (("--offboard-timeout", "0.5"), 0.5),
-                                           (("--speedup", "4"), 0.25)],      # 1 s of sim time at 4x
-                         indirect=["px4"], ids=["default-1s", "0.5s", "speedup-4"])
-def test_offboard_loss_failsafe_within_200_ms(px4, timeout_s):
+@pytest.mark.parametrize("px4,timeout_s,action", [((), 1.0, RTL),
+                                                  (("--offboard-timeout", "0.5", "--failsafe", "hold"), 0.5, LOITER),
+                                                  (("--speedup", "4", "--offboard-timeout", "2"), 0.5, RTL)],   # 2 s sim
+                         indirect=["px4"], ids=["default-1s-rtl", "0.5s-hold", "speedup-4"])
+def test_offboard_loss_failsafe_within_200_ms(px4, timeout_s, action):
+    """The failsafe's EVENT marks the switch (PX4 sends no STATUSTEXT); the 1 Hz heartbeat shows it later."""
     proc, client, _ = px4
-    _climb(client, 1.5)
+    _climb(client, 3.0)
     assert client.latest("HEARTBEAT").custom_mode == OFFBOARD
     client.setpoint = None
     time.sleep(0.06)
     t_last = client.last_setpoint_sent
+    event = client.wait(lambda m: m.get_type() == "EVENT", 3, since=t_last)
+    assert event is not None
+    t_event = next(t for t, m in client.since(t_last, "EVENT") if m is event)
+    delay = t_event - t_last
     hb = client.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode != OFFBOARD, 3, since=t_last)
-    assert hb is not None
-    t_hb = next(t for t, m in client.since(t_last, "HEARTBEAT") if m is hb)
-    delay = t_hb - t_last
-    print(f"offboard loss: timeout {timeout_s} s, failsafe HEARTBEAT after {delay:.3f} s")
+    print(f"offboard loss: timeout {timeout_s} s, failsafe EVENT after {delay:.3f} s")
     assert abs(delay - timeout_s) < min(0.2, timeout_s / 4), delay
-    assert hb.custom_mode == LOITER and hb.system_status == STATE_CRITICAL and hb.base_mode & 128
-    assert client.wait(lambda m: m.get_type() == "STATUSTEXT" and "Failsafe" in m.text, 1, since=t_last)
-    time.sleep(2.0)   # position hold: the climb stops
-    assert abs(client.latest("LOCAL_POSITION_NED").vz) < 0.2
+    assert hb.custom_mode == action and hb.system_status == STATE_CRITICAL and hb.base_mode & 128
+    assert not client.since(t_last, "STATUSTEXT")
+    if action == LOITER:
+        time.sleep(2.0)   # position hold: the climb stops
+        assert abs(client.latest("LOCAL_POSITION_NED").vz) < 0.2
 
 
 def test_body_ned_rotated_by_yaw_only(px4, tmp_path):
     proc, client, _ = px4
-    _climb(client, 1.0)
+    _climb(client, 3.0)                               # 1 s spool-up, then the take-off ramp
     # yaw to about 120 deg NED with a yaw-rate command, then fly body-forward and body-right
     client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 0.0, 0.0, 0.0, 0.0, 0.5)
     deadline = time.monotonic() + 10
@@ -118,32 +117,6 @@ def test_body_ned_rotated_by_yaw_only(px4, tmp_path):
     assert abs(lp.vz) < 0.05                          # vz is world-down: no climb from pitch
 
 
-def test_stream_rates_within_15_percent(px4):
-    proc, client, _ = px4
-    time.sleep(1.0)
-    t0 = time.monotonic()
-    time.sleep(5.0)
-    msgs = client.since(t0)
-    span = msgs[-1][0] - t0
-    counts: dict[str, int] = {}
-    for _, m in msgs:
-        counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
-    expected = {"LOCAL_POSITION_NED": 30, "ODOMETRY": 30, "ATTITUDE": 50, "ATTITUDE_QUATERNION": 50,
-                "GLOBAL_POSITION_INT": 50, "ALTITUDE": 10, "SYS_STATUS": 5, "EXTENDED_SYS_STATE": 5,
-                "HEARTBEAT": 1}
-    rates = {k: counts.get(k, 0) / span for k in expected}
-    print("measured stream rates (Hz) over %.2f s: %s" % (span, {k: round(v, 2) for k, v in rates.items()}))
-    for kind, hz in expected.items():
-        assert abs(rates[kind] - hz) <= 0.15 * hz + (1.0 / span if hz < 2 else 0), (kind, rates[kind])
-    # SET_MESSAGE_INTERVAL changes a rate
-    assert client.command(CMD_SET_INTERVAL, 32, 100000).result == 0
-    time.sleep(0.3)
-    t1 = time.monotonic()
-    time.sleep(3.0)
-    n = len(client.since(t1, "LOCAL_POSITION_NED"))
-    assert abs(n / 3.0 - 10.0) <= 1.5, n
-
-
 def test_timesync_and_ping_replies(px4):
     proc, client, _ = px4
     t0 = time.monotonic()
@@ -152,7 +125,7 @@ def test_timesync_and_ping_replies(px4):
     assert reply is not None and reply.tc1 > 0          # the plant's clock in ns
     client.conn.mav.ping_send(42, 5, 0, 0)
     ping = client.wait(lambda m: m.get_type() == "PING" and m.seq == 5, 2, since=t0)
-    assert (ping.target_system, ping.target_component, ping.time_usec) == (1, 191, 42)
+    assert (ping.target_system, ping.target_component, ping.time_usec) == (1, 191, 42)   # our sysid 1, compid 191
 
 
 @pytest.mark.parametrize("px4", [("--config", "config/vehicles/arducopter-like.toml")], indirect=True)
