@@ -5,7 +5,7 @@
 Starts `sitl-plant` as a child process, flies it with a pymavlink client (arm, OFFBOARD,
 BODY_NED climb + forward + yaw rate at 20 Hz, the scenario's disturbance on), and prints
 the plant's CPU share (from /proc, Linux), the rates of its streams as received, and the
-delay from the last setpoint to the failsafe HEARTBEAT. Figures, not assertions.
+delay from the last setpoint to the failsafe EVENT and HEARTBEAT. Figures, not assertions.
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ import time
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
+
+from sitl_plant import px4_messages  # noqa: E402
 
 
 def _cpu_s(pid: int) -> float:
@@ -51,11 +53,14 @@ def main(argv: list[str] | None = None) -> int:
             print("no HEARTBEAT from sitl-plant", file=sys.stderr)
             return 1
 
+        sysid = conn.target_system                    # PX4: instance + 1
+        px4_messages.register(sys.modules[type(conn.mav).__module__])
+
         def setpoint():
-            conn.mav.set_position_target_local_ned_send(0, 1, 1, 8, 1479, 0, 0, 0, 0.5, 0, -0.5, 0, 0, 0, 0, 0.2)
+            conn.mav.set_position_target_local_ned_send(0, sysid, 1, 8, 1479, 0, 0, 0, 0.5, 0, -0.5, 0, 0, 0, 0, 0.2)
 
         def command(cmd, *p):
-            conn.mav.command_long_send(1, 1, cmd, 0, *(list(p) + [math.nan] * (7 - len(p))))
+            conn.mav.command_long_send(sysid, 1, cmd, 0, *(list(p) + [math.nan] * (7 - len(p))))
 
         setpoint()
         command(400, 1)
@@ -84,11 +89,16 @@ def main(argv: list[str] | None = None) -> int:
         print("stream rates received (Hz): " + ", ".join(
             f"{k} {v / span:.2f}" for k, v in sorted(counts.items()) if v / span >= 0.3))
         t_last = last_sent                            # stop streaming: offboard loss
+        event_seen = False
         while time.monotonic() < t_last + 5:
-            msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1)
-            if msg is not None and msg.custom_mode != 6 << 16:
+            msg = conn.recv_match(type=["HEARTBEAT", "EVENT"], blocking=True, timeout=0.1)
+            if msg is not None and msg.get_type() == "EVENT" and not event_seen:
+                event_seen = True
+                print(f"failsafe EVENT {time.monotonic() - t_last:.3f} s after the last setpoint (the switch)")
+            if msg is not None and msg.get_type() == "HEARTBEAT" and msg.custom_mode != 6 << 16:
                 print(f"failsafe HEARTBEAT {time.monotonic() - t_last:.3f} s after the last setpoint "
-                      f"(custom_mode 0x{msg.custom_mode:08x}, system_status {msg.system_status})")
+                      f"(custom_mode 0x{msg.custom_mode:08x}, system_status {msg.system_status}; the 1 Hz "
+                      "heartbeat announces it late, as real PX4)")
                 break
         return 0
     finally:

@@ -151,6 +151,7 @@ def main(args: argparse.Namespace) -> int:
         sink.close()
         lock.release()
         return EXIT_NO_VEHICLE
+    applied = None
     try:
         try:
             link = establish(session, lock, connect_timeout_s=args.connect_timeout * args.speedup,
@@ -168,6 +169,7 @@ def main(args: argparse.Namespace) -> int:
                                # prediction, while this simple law is only slowed for a slow answer
                                belief=response or config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
         loop = FlightLoop(clock, session, stack, sink, settings, ctrl.mu_max, approach, log=log)
+        applied = _follow_applied_disturbance(args, sink, loop, log)
         if args.realtime is not None:
             _realtime(args.realtime, log)
         previous = _install_signals(loop, log)
@@ -190,7 +192,8 @@ def main(args: argparse.Namespace) -> int:
     result.timing["link"] = link_summary(link, session)       # -> results.json with --report
     _summary(result, connection, log)
     if args.report is not None:
-        _write_report(args, result, config, scenario, url, session, wall_s, log)
+        heard = applied is not None and len(applied) > 0
+        _write_report(args, result, config, scenario, url, session, wall_s, log, heard)
     if result.exit_code:
         print(f"offboard: {result.reason.name.lower().replace('_', ' ')}: {result.message}", file=sys.stderr,
               flush=True)
@@ -282,7 +285,22 @@ def _summary(result, connection, log) -> None:
         log(f"position RMSE {m['pos_rmse_m']:.3f} m, after 10 s {m['pos_rmse_after_10s_m']:.3f} m")
 
 
-def _write_report(args, result, config, scenario, url, session, wall_s, log) -> None:
+def _follow_applied_disturbance(args, sink, loop, log):
+    """With a report and Zenoh telemetry: hear the plant's applied d (sitl/<id>/disturbance, on the scenario
+    clock) so the report plots it against the estimates. A real vehicle publishes nothing: d stays NaN."""
+    from offboard.telemetry.truth import AppliedDisturbance
+    if args.report is None or not isinstance(sink, ZenohSink) or sink.session is None:
+        return None
+    try:
+        applied = AppliedDisturbance(str(args.vehicle_id)).start(sink.session)
+    except Exception as exc:   # noqa: BLE001 - never fails the flight
+        log(f"telemetry: not following the applied disturbance ({exc})")
+        return None
+    loop.applied_disturbance = applied.at
+    return applied
+
+
+def _write_report(args, result, config, scenario, url, session, wall_s, log, heard_d: bool = False) -> None:
     from offboard.experiment.report import write_report
     name = result.trace.controller
     extra = dict(result.timing)
@@ -292,7 +310,8 @@ def _write_report(args, result, config, scenario, url, session, wall_s, log) -> 
             "cost": config.controller.cost, "solver": config.controller.solver, "link": url,
             "autopilot": session.autopilot.value if session.autopilot else None,
             "speedup": args.speedup, "wall_s": round(wall_s, 2),
-            "d_true": "unknown to the controller (NaN)", "events": result.events[-200:]}
+            "d_true": ("applied by the plant (sitl/<id>/disturbance), on the scenario clock" if heard_d
+                       else "unknown to the controller (NaN)"), "events": result.events[-200:]}
     figures = not args.no_figures and len(result.trace) > 1
     write_report(args.report, {name: result.trace}, config.controller.mu_max, meta, extra={name: extra},
                  figures=figures)

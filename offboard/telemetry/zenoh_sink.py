@@ -132,6 +132,11 @@ class ZenohSink:
                 pass
             self._session = None
 
+    @property
+    def session(self):
+        """The open zenoh session (None when telemetry is unavailable): others may subscribe on it."""
+        return self._session
+
     def __enter__(self) -> "ZenohSink":
         return self.open()
 

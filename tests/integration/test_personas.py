@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -75,10 +76,32 @@ def _sitl_script(env: str, name: str) -> Path:
     return script
 
 
+def _run_start_script(args: list[str], env: dict, out_path: Path, stop) -> str:
+    """A start script with its output in a file (the autopilot it leaves running holds a pipe open);
+    stopped again if the start fails half-way."""
+    try:
+        with out_path.open("w") as fh:
+            subprocess.run(args, env=env, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, timeout=150)
+    except subprocess.TimeoutExpired:
+        stop()
+        raise
+    return out_path.read_text(errors="replace")
+
+
+def _console_live(path: Path) -> bool:
+    """A running PX4 answers on its console socket (a stopped one leaves the file behind)."""
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
+        try:
+            sock.connect(str(path))
+        except OSError:
+            return False
+    return True
+
+
 def _real_px4_instance() -> int:
     first, _, last = os.environ.get("OFFBOARD_PX4_INSTANCES", "0-9").partition("-")
     for inst in range(int(first), int(last or first) + 1):
-        if all(port_free(p) for p in instance_ports(inst)) and not Path(f"/tmp/px4-sock-{inst}").exists():
+        if all(port_free(p) for p in instance_ports(inst)) and not _console_live(Path(f"/tmp/px4-sock-{inst}")):
             return inst
     pytest.skip("no free PX4 instance")
 
@@ -96,12 +119,12 @@ def px4(request, tmp_path_factory):
         inst = _real_px4_instance()
         client = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=1, compid=191)
         env = dict(os.environ, PX4_INSTANCE=str(inst))
-        out = subprocess.run([str(script), "start", str(tmp / "run")], env=env, capture_output=True, text=True,
-                             timeout=150, stdin=subprocess.DEVNULL)
-        stop = lambda: subprocess.run([str(script), "stop", str(tmp / "run")], env=env, timeout=30)   # noqa: E731
-        if "ready" not in out.stdout:
+        stop = lambda: (tmp / "run" / "px4.pid").exists() and subprocess.run(   # noqa: E731
+            [str(script), "stop", str(tmp / "run")], env=env, timeout=30)
+        out = _run_start_script([str(script), "start", str(tmp / "run")], env, tmp / "start.out", stop)
+        if "ready" not in out:
             stop()
-            pytest.fail(f"px4-sih did not boot: {out.stdout[-500:]}")
+            pytest.fail(f"px4-sih did not boot: {out[-500:]}")
     _register_px4_messages(client)
     try:
         assert client.wait_heartbeat(20) is not None, f"no heartbeat from the {request.param} PX4"
@@ -226,10 +249,10 @@ def ardupilot(request, tmp_path_factory):
         client = Client(f"udpin:127.0.0.1:{port}", sysid=255, compid=190, unused=0.0)   # bind first
         inst = next(i for i in range(20, 100) if port_free(5501 + 10 * i) and port_free(5760 + 10 * i, "tcp"))
         env = dict(os.environ, AP_INSTANCE=str(inst))
-        out = subprocess.run([str(script), "start", str(tmp / "run"), str(port)], env=env, capture_output=True,
-                             text=True, timeout=30, stdin=subprocess.DEVNULL)
         pid_file = tmp / "run" / "arducopter.pid"
-        stop = lambda: subprocess.run([str(script), "stop", str(tmp / "run")], env=env, timeout=30)   # noqa: E731
+        stop = lambda: pid_file.exists() and subprocess.run(   # noqa: E731
+            [str(script), "stop", str(tmp / "run")], env=env, timeout=30)
+        out = _run_start_script([str(script), "start", str(tmp / "run"), str(port)], env, tmp / "start.out", stop)
 
         def alive():
             try:
@@ -237,8 +260,9 @@ def ardupilot(request, tmp_path_factory):
                 return True
             except (OSError, ValueError):
                 return False
-        if "started" not in out.stdout:
-            pytest.fail(f"arducopter-sitl did not start: {out.stdout[-500:]}")
+        if "started" not in out:
+            stop()
+            pytest.fail(f"arducopter-sitl did not start: {out[-500:]}")
     try:
         assert client.wait_heartbeat(30) is not None, f"no heartbeat from the {request.param} ArduPilot"
         yield Target(request.param, client, inst, stop, alive)

@@ -68,3 +68,40 @@ def test_mavsdk_arms_offboard_and_moves_as_commanded(spawn, free_instance):
     assert speed_along == pytest.approx(FORWARD_GAIN, rel=0.03)  # steady state C^-1 mu, e^-5 of the step left
     assert abs(v.down_m_s) < 0.05   # vz = 0 commanded: the climb has stopped (xi5/xi16 = 0.44 s)
     plant.stop()
+
+
+async def _arm_offboard_land(inst: int, grpc_port: int) -> dict:
+    drone = System(port=grpc_port)
+    await drone.connect(system_address=f"udpin://0.0.0.0:{14540 + inst}")
+    try:
+        await _first(drone.core.connection_state(), lambda s: s.is_connected, 20)
+        await _first(drone.telemetry.health(), lambda h: h.is_local_position_ok and h.is_armable, 15)
+        await drone.action.arm()
+        await drone.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, -1.0, 0.0))
+        await drone.offboard.start()
+        await _first(drone.telemetry.flight_mode(), lambda m: m.name == "OFFBOARD", 5)
+        await asyncio.sleep(3.0)                    # 6 s of sim time at 2x: spool-up, ramp, climb ~3 m
+        await drone.offboard.stop()                 # AUTO.LOITER: brakes and holds against the disturbance
+        await asyncio.sleep(2.0)
+        top = await _first(drone.telemetry.position_velocity_ned())
+        await drone.action.land()
+        await _first(drone.telemetry.armed(), lambda armed: not armed, 30)   # landed and disarmed itself
+        end = await _first(drone.telemetry.position_velocity_ned())
+        return {"top": top, "end": end}
+    finally:
+        drone._stop_mavsdk_server()
+
+
+def test_mavsdk_arm_offboard_land_lands_and_disarms_under_the_paper_disturbance(spawn, free_instance):
+    """The disturbance acts from lift-off (MAVSDK sends no scenario clock): the persona's own loops land
+    against it, where the old fixed-speed LAND ended 56 m up with the disarm denied."""
+    inst = free_instance()
+    plant = start_plant(spawn, inst, "--speedup", "2", "--disturbance-clock", "airborne")
+    result = asyncio.run(asyncio.wait_for(_arm_offboard_land(inst, free_port('tcp')), 90))
+    top, end = result["top"].position, result["end"].position
+    drift = math.hypot(end.north_m - top.north_m, end.east_m - top.east_m)
+    print(f"MAVSDK land under the paper disturbance: from {-top.down_m:.2f} m up, landed {drift:.2f} m "
+          f"from where LAND began, at {-end.down_m:.3f} m")
+    assert -top.down_m > 1.5 and abs(end.down_m) < 0.05
+    assert drift < 0.3
+    plant.stop()
