@@ -17,6 +17,7 @@ from sitl_plant.endpoint import TcpServerLink, UdpLink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
 from sitl_plant.modes import Options, Persona, Vehicle
 from sitl_plant.physics import Params, PhysicsModel, Plant
+from sitl_plant import rigid_body_args
 from sitl_plant import telemetry as truth_telemetry
 
 REPO = Path(__file__).resolve().parent.parent
@@ -61,12 +62,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--disturbance-clock", choices=("airborne", "boot"), default="airborne",
                     help="d(t) uses t since first airborne after arming (default) or since boot")
     ap.add_argument("--no-disturbance", action="store_true", help="ignore the scenario's disturbance")
-    ap.add_argument("--physics-hz", type=float, default=300.0, help="fixed integration rate (>= 200)")
+    ap.add_argument("--physics-hz", type=float, default=None,
+                    help="fixed integration rate (>= 200; default 300, 200 with --physics rigid-body)")
     ap.add_argument("--truth-log", type=Path, default=None, help="CSV of the true state, mu and d (flushed per row)")
     ap.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                     help="MAVLink 2 signing: 64 hex chars or 32 raw bytes; unsigned commands and setpoints "
                          "are then refused (HEARTBEAT and RADIO_STATUS excepted) and counted")
     ap.add_argument("--duration", type=_positive, default=None, help="stop after this much simulation time (s)")
+    rigid_body_args.add_args(ap)
     truth_telemetry.add_args(ap)
     return ap
 
@@ -75,11 +78,16 @@ def build_physics(args, params: Params, eta0, response) -> PhysicsModel:
     """The physics model the loop integrates (sitl_plant.physics.PhysicsModel): eq. (40) here.
 
     The one place a second model plugs in (chosen by a CLI option)."""
+    if args.physics == "rigid-body":
+        return rigid_body_args.build(args, eta0)
+    rigid_body_args.wind_from_args(args)     # refuses the wind options on eq. (40)
     return Plant(params, eta0, h=1.0 / args.physics_hz, response=response)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.physics_hz is None:
+        args.physics_hz = rigid_body_args.default_physics_hz(args)
     if args.physics_hz < 200:
         print("sitl-plant: --physics-hz must be >= 200", file=sys.stderr)
         return 2
@@ -96,8 +104,13 @@ def main(argv: list[str] | None = None) -> int:
     x0, y0, _, psi0 = scenario.eta0
     eta0 = (x0, y0, 0.0, psi0)    # spawn on the ground below the scenario's start
     response = scenario.plant.response if scenario.plant.response is not None else vehicle_spec.response
-    loop_model = VelocityLoop(response) if response.active else None
-    plant = build_physics(args, params, eta0, loop_model)
+    loop_model = VelocityLoop(response) if response.active and args.physics == "model-form" else None
+    try:
+        plant = build_physics(args, params, eta0, loop_model)
+        params = rigid_body_args.mode_params(args, params)
+    except (ValueError, RuntimeError) as exc:     # bad wind option, or the 6-DoF extra missing
+        print(f"sitl-plant: {exc}", file=sys.stderr)
+        return 2
     home = vehicle_spec.home
     persona = Persona(args.autopilot)
     options = Options(persona=persona, offboard_timeout_s=args.offboard_timeout, failsafe=args.failsafe,
@@ -149,7 +162,8 @@ def main(argv: list[str] | None = None) -> int:
     previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     ports = ", ".join(f"{link.name} {link.bind_addr[1]}" for link in onboard + gcs)
     print(f"sitl-plant: {persona.value} persona, instance {i}, speedup {args.speedup:g}, "
-          f"xi from {vehicle_spec.source} + scenario {scenario.name}"
+          f"{'6-DoF rigid body' if args.physics == 'rigid-body' else 'xi from ' + str(vehicle_spec.source)}"
+          f" + scenario {scenario.name}"
           f"{'; autopilot response model on' if loop_model else ''}"
           f"{'; MAVLink 2 signing on' if signing_key is not None else ''}; listening on {ports}", flush=True)
     try:

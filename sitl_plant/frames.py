@@ -79,3 +79,12 @@ def local_to_global(north_m: float, east_m: float, lat0_deg: float, lon0_deg: fl
     lat = lat0_deg + math.degrees(north_m / EARTH_RADIUS_M)
     lon = lon0_deg + math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(lat0_deg))))
     return lat, lon
+
+
+def quaternion_ned_from_euler(roll: float, pitch: float, psi_ned: float) -> tuple[float, float, float, float]:
+    """[w, x, y, z] rotating FRD into NED for ZYX Euler angles (roll, pitch, yaw), rad."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(psi_ned / 2), math.sin(psi_ned / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)

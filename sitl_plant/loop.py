@@ -518,15 +518,18 @@ class SimLoop:
         if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             return M.MAVLink_local_position_ned_message(ms, n, e, d, *m.vel_ned)
         if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
-            return M.MAVLink_attitude_message(ms, 0.0, 0.0, m.yaw_ned, 0.0, 0.0, m.yaw_rate_ned)
+            roll, pitch, p, q = self._tilt()
+            return M.MAVLink_attitude_message(ms, roll, pitch, m.yaw_ned, p, q, m.yaw_rate_ned)
         if msg_id == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            return M.MAVLink_attitude_quaternion_message(ms, *frames.quaternion_ned_from_yaw(m.yaw_ned),
-                                                         0.0, 0.0, m.yaw_rate_ned)
+            roll, pitch, p, q = self._tilt()
+            return M.MAVLink_attitude_quaternion_message(ms, *frames.quaternion_ned_from_euler(roll, pitch, m.yaw_ned),
+                                                         p, q, m.yaw_rate_ned)
         if msg_id == M.MAVLINK_MSG_ID_ODOMETRY:
             nan21 = [math.nan] + [0.0] * 20
+            roll, pitch, p, q = self._tilt()
             return M.MAVLink_odometry_message(us, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, n, e, d,
-                                              list(frames.quaternion_ned_from_yaw(m.yaw_ned)), *m.vel_frd,
-                                              0.0, 0.0, m.yaw_rate_ned, nan21, nan21, 0,
+                                              list(frames.quaternion_ned_from_euler(roll, pitch, m.yaw_ned)),
+                                              *m.vel_frd, p, q, m.yaw_rate_ned, nan21, nan21, 0,
                                               M.MAV_ESTIMATOR_TYPE_GPS, 100)
         if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             lat0, lon0, alt0 = self.cfg.home
@@ -542,6 +545,14 @@ class SimLoop:
             alt0 = self.cfg.home[2]
             return M.MAVLink_altitude_message(us, alt0 - d, alt0 - d, -d, -d, math.nan, -d)
         return None
+
+    def _tilt(self) -> tuple[float, float, float, float]:
+        """(roll, pitch, roll rate, pitch rate) FRD: the 6-DoF plant's (`attitude_frd`), else level."""
+        attitude = getattr(self.plant, "attitude_frd", None)
+        if attitude is None:
+            return 0.0, 0.0, 0.0, 0.0
+        roll, pitch, _, p, q, _ = attitude()
+        return roll, pitch, p, q
 
     def _position_target(self, ms: int):
         """The setpoint being followed, in LOCAL_NED (only while a companion's setpoint is in use)."""
