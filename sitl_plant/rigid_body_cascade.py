@@ -155,22 +155,29 @@ class Cascade:
     def _shape(self, vel_sp: np.ndarray, dt: float) -> None:
         """Move the reference toward the setpoint with bounded acceleration and jerk.
 
-        Per axis, the wanted acceleration is the largest from which a jerk-limited stop still
-        ends at the setpoint (|a| <= sqrt(2 J |e|)), so the reference does not overshoot."""
+        Horizontal (as a vector, so the path stays straight) and vertical apart: the wanted
+        acceleration points at the setpoint with the largest size from which a jerk-limited stop
+        still ends there (|a| <= sqrt(2 J |e|)); the reference never steps past the setpoint."""
         lim = self.lim
         jerk = lim.jerk_max_m_s3
-        err = vel_sp - self.vel_ref
-        a_des = np.sign(err) * np.sqrt(2.0 * jerk * np.abs(err))
-        a_des[:2] = _limit_norm(a_des[:2], lim.acc_hor_max_m_s2)
-        a_des[2] = _clamp(a_des[2], -lim.acc_down_max_m_s2, lim.acc_up_max_m_s2)
         step = jerk * dt
-        self.acc_ref = self.acc_ref + np.clip(a_des - self.acc_ref, -step, step)
-        new = self.vel_ref + self.acc_ref * dt
-        # never step past the setpoint: land on it and stop accelerating
-        crossed = np.sign(vel_sp - new) != np.sign(err)
-        new[crossed] = vel_sp[crossed]
-        self.acc_ref[crossed] = 0.0
-        self.vel_ref = new
+        a_max = ((lim.acc_hor_max_m_s2, lim.acc_hor_max_m_s2), (lim.acc_up_max_m_s2, lim.acc_down_max_m_s2))
+        for part, (up, down) in zip((slice(0, 2), slice(2, 3)), a_max):
+            err = vel_sp[part] - self.vel_ref[part]
+            size = float(np.sqrt(np.sum(err ** 2)))
+            if size < 1e-12:    # on the setpoint: the feed-forward fades at the jerk limit
+                self.acc_ref[part] -= np.clip(self.acc_ref[part], -step, step)
+                continue
+            direction = err / size
+            limit = up if (part.start == 0 or direction[0] > 0) else down
+            a_des = direction * min(limit, math.sqrt(2.0 * jerk * size))
+            change = a_des - self.acc_ref[part]
+            n = float(np.sqrt(np.sum(change ** 2)))
+            self.acc_ref[part] += change * (min(1.0, step / n) if n > 0 else 0.0)
+            new = self.vel_ref[part] + self.acc_ref[part] * dt
+            if float(np.dot(vel_sp[part] - new, err)) <= 0.0:     # reached or passed: land on it
+                new = vel_sp[part].copy()
+            self.vel_ref[part] = new
 
     def step(self, mu: tuple[float, float, float, float], rot: np.ndarray, vel_enu_m_s: np.ndarray,
              dt: float) -> Command:
