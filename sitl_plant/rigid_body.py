@@ -25,10 +25,11 @@ from typing import Callable
 import numpy as np
 
 from sitl_plant.physics import Params, State, Vec4, ZERO4, no_disturbance
-from sitl_plant.rigid_body_cascade import Cascade, Gains, Limits, Mixer, euler_zyx, rate_moments, yaw_rate_of
+from sitl_plant.rigid_body_cascade import Cascade, Gains, Limits, Mixer, RateLoop, euler_zyx, yaw_rate_of
 from sitl_plant.rigid_body_wind import DrydenWind, WindSpec
 
 RATE_GAIN_1_S = 10.0       # body-rate P gain (1/s): with tau_m = 0.05 s, zeta ~0.7 at 14 rad/s
+RATE_INTEGRAL_1_S2 = 5.0   # body-rate I gain: removes a steady rate error in ~2 s
 ROTOR_DRAG = 1.25e-4       # k_d = k_z, N/(rad/s * m/s): about 0.35 N/(m/s) at hover (4 rotors x 700 rad/s)
 GROUND_EPS_M = 1e-6
 IDLE_FRACTION = 0.3        # armed on the ground: rotors at 30 % of the hover speed
@@ -103,6 +104,7 @@ class RigidBodyPlant:
         self.airframe = Airframe(params["mass"], n * rotor_max_n,
                                  math.sqrt(params["mass"] * 9.81 / (n * self._k_eta)))
         self.mixer = Mixer(self._mr.f_to_TM, rotor_max_n)
+        self.rate_loop = RateLoop(self._mr.inertia, RATE_GAIN_1_S, RATE_INTEGRAL_1_S2)
         self.cascade = Cascade(self.airframe.mass_kg, self.airframe.thrust_max_n, limits, gains)
         self.h = h
         self.wind = DrydenWind(wind, h)
@@ -189,7 +191,7 @@ class RigidBodyPlant:
         if motors_on:
             cmd = self.cascade.step(cmd_mu, rot, s[_V], h)
             self.last_command = cmd
-            moments = rate_moments(cmd.rates_flu_rad_s, s[_W], self._mr.inertia, RATE_GAIN_1_S)
+            moments = self.rate_loop.moments(cmd.rates_flu_rad_s, s[_W], h)
             rotors = np.sqrt(self.mixer.rotor_thrusts(cmd.thrust_n, moments) / self._k_eta)
         else:
             rotors = np.zeros(4)
@@ -211,6 +213,7 @@ class RigidBodyPlant:
         yaw = self._ground_contact()
         self._s[_ROT] = IDLE_FRACTION * self.airframe.hover_rotor_rad_s if spin else 0.0
         self.cascade.reset(np.zeros(3), yaw)
+        self.rate_loop.reset()
 
     def _integrate(self, s: np.ndarray, rotors: np.ndarray, h: float) -> np.ndarray:
         """One explicit midpoint (RK2) step of RotorPy's state derivative with the rotor commands held."""

@@ -203,9 +203,10 @@ class Cascade:
         acc_out = thrust / self.mass_kg - GRAVITY_M_S2 * E_Z
         if not saturated:   # anti-windup: integrate only while the command is not limited
             self.integ = np.clip(self.integ + ki * err * dt, -k.integ_max_m_s2, k.integ_max_m_s2)
-        # attitude: thrust direction + yaw setpoint (the commanded rate integrated, kept near the yaw)
+        # attitude: thrust direction + the yaw one step ahead at the commanded rate (PX4 with a yaw-rate
+        # setpoint and no yaw: the heading is not held, the rate is fed forward, nothing winds up)
         yaw_rate_sp = _clamp(mu[3], -lim.rate_yaw_max_rad_s, lim.rate_yaw_max_rad_s)
-        self.yaw_sp = yaw + _clamp(wrap_pi(self.yaw_sp + yaw_rate_sp * dt - yaw), -0.5, 0.5)
+        self.yaw_sp = wrap_pi(yaw + yaw_rate_sp * dt)
         rot_sp = attitude_from_thrust_yaw(thrust, self.yaw_sp)
         e = 0.5 * (rot_sp.T @ rot - rot.T @ rot_sp)
         att_err = np.array([e[2, 1], e[0, 2], e[1, 0]])      # vee map of the skew part
@@ -218,12 +219,29 @@ class Cascade:
         return Command(collective, rates, self.vel_ref.copy(), acc_out, self.yaw_sp)
 
 
-def rate_moments(rates_sp: np.ndarray, rates: np.ndarray, inertia: np.ndarray, gain_1_s: float) -> np.ndarray:
-    """The rate loop: moment (N m) = J k (omega_sp - omega) + omega x J omega (body FLU)."""
-    jx, jy, jz = inertia @ rates
-    wx, wy, wz = rates
-    gyro = np.array([wy * jz - wz * jy, wz * jx - wx * jz, wx * jy - wy * jx])    # omega x J omega
-    return inertia @ (gain_1_s * (rates_sp - rates)) + gyro
+class RateLoop:
+    """Body rates -> moments (N m): J (k e + k_i integral(e)) + omega x J omega, e = omega_sp - omega.
+
+    The integral (PX4's MC_*RATE_I) removes the steady error a constant moment leaves, e.g. the
+    rotor-drag damping of a sustained yaw rate; it is bounded against wind-up."""
+
+    def __init__(self, inertia: np.ndarray, gain_1_s: float, integral_1_s2: float, integ_max_rad_s: float = 1.0):
+        self.inertia = np.asarray(inertia, float)
+        self.k = gain_1_s
+        self.ki = integral_1_s2
+        self.integ_max = integ_max_rad_s
+        self.integ = np.zeros(3)
+
+    def reset(self) -> None:
+        self.integ = np.zeros(3)
+
+    def moments(self, rates_sp: np.ndarray, rates: np.ndarray, dt: float) -> np.ndarray:
+        err = rates_sp - rates
+        self.integ = np.clip(self.integ + err * dt, -self.integ_max, self.integ_max)
+        jx, jy, jz = self.inertia @ rates
+        wx, wy, wz = rates
+        gyro = np.array([wy * jz - wz * jy, wz * jx - wx * jz, wx * jy - wy * jx])    # omega x J omega
+        return self.inertia @ (self.k * err + self.ki * self.integ) + gyro
 
 
 def _largest_fraction(base: np.ndarray, delta: np.ndarray, lo: float, hi: float) -> float:
