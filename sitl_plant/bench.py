@@ -1,6 +1,6 @@
 """Measure one sitl-plant at 1x: CPU share, stream rates, offboard-loss failsafe delay.
 
-    python -m sitl_plant.bench [--seconds 20] [--instance 190] [-- extra sitl-plant args]
+    python -m sitl_plant.bench [--seconds 20] [--instance 190] [--physics rigid-body] [-- extra sitl-plant args]
 
 Starts `sitl-plant` as a child process, flies it with a pymavlink client (arm, OFFBOARD,
 BODY_NED climb + forward + yaw rate at 20 Hz, the scenario's disturbance on), and prints
@@ -39,12 +39,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sitl_plant.bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=20.0, help="measurement window (wall s)")
     ap.add_argument("--instance", type=int, default=190)
+    ap.add_argument("--physics", choices=("model-form", "rigid-body"), default="model-form",
+                    help="sitl-plant --physics (%(default)s)")
     ap.add_argument("extra", nargs="*", help="extra sitl-plant arguments (after --)")
     args = ap.parse_args(argv)
     inst = args.instance
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + inst}", source_system=1, source_component=191)
     plant = subprocess.Popen([sys.executable, "-m", "sitl_plant.cli", "--instance", str(inst), "--bind", "127.0.0.1",
-                              "--gcs-target", f"127.0.0.1:{_free_udp()}", *args.extra],
+                              "--gcs-target", f"127.0.0.1:{_free_udp()}", "--physics", args.physics, *args.extra],
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         if conn.wait_heartbeat(timeout=10) is None:
@@ -79,8 +81,8 @@ def main(argv: list[str] | None = None) -> int:
             if msg is not None:
                 counts[msg.get_type()] += 1
         span, cpu = time.monotonic() - t0, _cpu_s(plant.pid) - c0
-        print(f"sitl-plant CPU share at 1x (flying OFFBOARD, client at 20 Hz): {100 * cpu / span:.1f}% "
-              f"of one core over {span:.1f} s")
+        print(f"sitl-plant CPU share at 1x, {args.physics} physics (flying OFFBOARD, client at 20 Hz): "
+              f"{100 * cpu / span:.1f}% of one core over {span:.1f} s (1-min load {os.getloadavg()[0]:.2f})")
         print("stream rates received (Hz): " + ", ".join(
             f"{k} {v / span:.2f}" for k, v in sorted(counts.items()) if v / span >= 0.3))
         t_last = last_sent                            # stop streaming: offboard loss

@@ -1,0 +1,65 @@
+"""`offboard run` against `sitl-plant --physics rigid-body`: two real processes over loopback UDP.
+
+15 s of the paper's reference in calm air (--no-disturbance) with the vehicle file identified on
+the 6-DoF plant, at 1x. Holds the tracking figure (rmse after 10 s) within ~2x of what was
+measured, and that the plant's ATTITUDE on the GCS link carries the real roll and pitch."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+
+import pytest
+
+from tests.conftest import CONFIG
+
+pytest.importorskip("rotorpy", reason="the 'sixdof' extra (rotorpy) is not installed")
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+pytestmark = pytest.mark.integration
+
+# measured: rmse after 10 s 0.37-0.45 m over this 15 s window (nominal, calm, 1x)
+RMSE_AFTER_10S_MAX_M = 0.9
+
+
+def _gcs_listener() -> tuple[socket.socket, int]:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.2)
+    return sock, sock.getsockname()[1]
+
+
+def test_rigid_body_flight_over_udp(spawn, free_instance, tmp_path):
+    inst = free_instance()
+    gcs, gcs_port = _gcs_listener()
+    plant = spawn("sitl_plant.cli", "--physics", "rigid-body", "--instance", str(inst), "--bind", "127.0.0.1",
+                  "--gcs-target", f"127.0.0.1:{gcs_port}", "--no-disturbance", "--offboard-timeout", "3")
+    report = tmp_path / "flight"
+    run = spawn("offboard.cli", "run", "--instance", str(inst), "--controller", "nominal",
+                "--config", str(CONFIG / "vehicles" / "rigid-body.toml"), "--duration", "15",
+                "--connect-timeout", "20", "--report", str(report), "--no-figures", "--telemetry", "off",
+                "--stale-after", "1.0")
+    mav = mavutil.mavlink.MAVLink(None)
+    tilts = []
+    try:
+        while run.popen.poll() is None:
+            try:
+                data = gcs.recv(4096)
+            except socket.timeout:
+                continue
+            for msg in mav.parse_buffer(data) or []:
+                if msg.get_type() == "ATTITUDE":
+                    tilts.append(max(abs(msg.roll), abs(msg.pitch)))
+        assert run.wait(timeout=5) == 0, run.output()[-3000:]
+    finally:
+        gcs.close()
+    plant.stop()
+    result = json.loads((report / "results.json").read_text())["nominal"]
+    print(f"rmse after 10 s {result['pos_rmse_after_10s_m']:.3f} m, max tilt {max(tilts):.3f} rad")
+    assert result["stop_reason"] == "completed"
+    assert result["pos_rmse_after_10s_m"] < RMSE_AFTER_10S_MAX_M
+    # the reference needs accelerations of ~1 m/s^2: the vehicle tilts (about 0.1 rad), never beyond 45 deg
+    assert 0.03 < max(tilts) < 0.79
+    assert "state_finite\": true" in plant.output()
