@@ -74,6 +74,9 @@ def register(sub) -> None:
                    help="vehicle heartbeat silent this long -> stop (default 3 s)")
     p.add_argument("--connect-timeout", type=float, default=15.0, metavar="S",
                    help="wait this long (wall seconds) for the vehicle's first heartbeat (default 15 s)")
+    p.add_argument("--stream-timeout", type=float, default=60.0, metavar="S",
+                   help="wait this long (wall seconds) for the position and attitude streams (default 60 s: "
+                        "ArduPilot sends position only once its EKF has an origin)")
     p.add_argument("--sysid", type=int, default=1, help="companion MAVLink system id (default 1)")
     p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                    help="MAVLink 2 signing key (64 hex chars or 32 raw bytes), as given to the vehicle")
@@ -95,6 +98,7 @@ def _check(args) -> None:
     positive("stale-after", args.stale_after)
     positive("heartbeat-timeout", args.heartbeat_timeout)
     positive("connect-timeout", args.connect_timeout)
+    positive("stream-timeout", args.stream_timeout)
     if args.takeoff_alt is not None and not (math.isfinite(args.takeoff_alt) and 0.5 <= args.takeoff_alt <= 100):
         raise SpecError(f"--takeoff-alt: must be within 0.5-100 m, got {args.takeoff_alt}")
     if not 0 <= args.instance < 1000:
@@ -154,7 +158,8 @@ def main(args: argparse.Namespace) -> int:
     try:
         try:
             link = establish(session, lock, connect_timeout_s=args.connect_timeout * args.speedup,
-                             stream_rate_hz=settings.stream_rate_hz, log=log)
+                             stream_rate_hz=settings.stream_rate_hz,
+                             stream_timeout_s=args.stream_timeout * args.speedup, log=log)
         except LinkSetupError as exc:
             print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
             return EXIT_NO_VEHICLE

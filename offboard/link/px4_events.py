@@ -71,7 +71,14 @@ PX4_EVENTS: dict[int, EventKind] = {
     185258: EventKind("rtl_land_at_destination", "RTL: land at destination"),
     16725343: EventKind("rtl_completed_loiter", "RTL: completed, loitering"),
     3878855: EventKind("navigator_takeoff_default_alt", "Using default takeoff altitude: {1:.2m}", ("float",)),
-    3087815: EventKind("check_modes_offboard_signal", "No offboard signal", ("uint32_t", "uint8_t")),
+    # arming checks: arguments (modes affected, health component), text only
+    3087815: EventKind("check_modes_offboard_signal", "Preflight: No offboard signal"),
+    377561: EventKind("check_modes_mission", "Preflight: No valid mission available"),
+    453929: EventKind("check_modes_manual_control", "Preflight: No manual control input"),
+    6801787: EventKind("check_rc_dl_no_dllink", "Preflight: No connection to the ground control station"),
+    # the summaries a GCS turns into its arming-check panel (bit fields; shown by name only)
+    11047904: EventKind("commander_arming_check_summary", "Arming check summary"),
+    1914663: EventKind("commander_health_summary", "Health report summary"),
 }
 
 _PLACEHOLDER = re.compile(r"\{(\d+)(?::[^}]*)?\}")

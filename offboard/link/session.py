@@ -238,6 +238,12 @@ class VehicleSession:
                 self._send_timesync(now)
                 self._next_timesync_s = now + self.timesync_period_s
 
+    def _update_and_echo(self) -> None:
+        """update() for the blocking set-up calls: what the vehicle says meanwhile is logged at once."""
+        self.update()
+        for text in self.pop_status_texts():
+            self.log(f"vehicle says: {text.text}")
+
     @property
     def signed_link(self) -> bool:
         return getattr(self.connection, "signing_key", None) is not None
@@ -364,7 +370,7 @@ class VehicleSession:
             if now >= next_send:
                 self._send_timesync(now)
                 next_send = now + spacing_s
-            self.update()
+            self._update_and_echo()
             self.clock.sleep_until(self.clock.now() + poll_s)
         got = self.rtt_samples_s[have:]
         return statistics.median(got) if got else None
@@ -398,7 +404,7 @@ class VehicleSession:
         """Block (sending our heartbeat) until a vehicle heartbeat arrives; raise VehicleNotFound."""
         start = self.clock.now()
         while self.heartbeat is None:
-            self.update()
+            self._update_and_echo()
             if self.heartbeat is not None:
                 break
             if self.clock.now() - start > timeout_s:
@@ -419,35 +425,44 @@ class VehicleSession:
         A companion sends its heartbeat at 1 Hz, so a little over 1 s hears any that is there."""
         end = self.clock.now() + duration_s
         while not self.other_companions and self.clock.now() < end:
-            self.update()
+            self._update_and_echo()
             self.clock.sleep_until(self.clock.now() + poll_s)
         if self.other_companions:
             who = ", ".join(f"{s}/{c} ({why})" for (s, c), why in self.other_companions.items())
             raise LinkConflict(f"another companion is already on vehicle {self.target_system} via {self.url}: "
                                f"{who}; refusing to command it (stop the other one first)")
 
-    def start_streams(self, rates_hz: dict[int, float], timeout_s: float = 6.0, window_s: float = 1.0,
-                      poll_s: float = 0.005) -> dict[int, "StreamCheck"]:
+    def start_streams(self, rates_hz: dict[int, float], timeout_s: float = 60.0, window_s: float = 1.0,
+                      poll_s: float = 0.005, progress_s: float = 5.0) -> dict[int, "StreamCheck"]:
         """Ask for every stream the controller needs and check that each arrives.
 
         SET_MESSAGE_INTERVAL first; when it is refused, unanswered or the stream still does not come
         at half the rate, REQUEST_DATA_STREAM for the message's stream group (ArduPilot's legacy
         rates, which default to 0 on a new link). Each stream's rate is measured over `window_s`
         once the request settled. Raises StreamError naming every message that did not arrive
-        within `timeout_s`; a stream that arrives slower than half the rate is returned with ok=False."""
+        within `timeout_s`; a stream that arrives slower than half the rate is returned with ok=False.
+        ArduPilot accepts LOCAL_POSITION_NED at once but sends it only when its EKF has an origin (20-40 s
+        after boot), so a missing stream is waited for with progress every `progress_s`."""
         checks = {msg_id: StreamCheck(msg_id, hz) for msg_id, hz in rates_hz.items()}
         start = self.clock.now()
         for c in checks.values():
             c.request = self.request_message_interval(c.msg_id, c.requested_hz)
             c.how = "SET_MESSAGE_INTERVAL"
+        next_progress = start + progress_s
         while True:
-            self.update()
+            self._update_and_echo()
             now = self.clock.now()
             for c in checks.values():
                 if not c.done:
                     self._step_stream_check(c, now, window_s)
             if all(c.done for c in checks.values()):
                 return checks
+            if now >= next_progress:
+                next_progress = now + progress_s
+                self.log(f"waiting {now - start:.0f} s of {timeout_s:g} s for telemetry: " + "; ".join(
+                    c.describe() for c in checks.values() if not c.done)
+                    + (" (ArduPilot sends LOCAL_POSITION_NED once its EKF has an origin)"
+                       if self.autopilot is Autopilot.ARDUPILOT else ""))
             if now - start > timeout_s:
                 missing = [c for c in checks.values() if not c.done]
                 if all(c.measured_hz > 0 for c in missing):   # arriving, only slower than asked
@@ -468,8 +483,12 @@ class VehicleSession:
                 self._fall_back(c, now)
             return
         c.measured_hz = self.arrival_rate_hz(c.msg_id, now, window_s)
+        if c.measured_hz > 0 and c.first_seen_at is None:
+            c.first_seen_at = now
         if now - c.settled_at < settle_s + window_s:
             return
+        if c.first_seen_at is not None and now - c.first_seen_at < window_s:
+            return                       # a stream that just began: measure it over a whole window
         if c.measured_hz >= 0.5 * c.requested_hz:
             c.done, c.ok = True, True
         elif c.fallback_sent_at is None:
@@ -588,6 +607,7 @@ class StreamCheck:
     interval_result: str = ""          # why SET_MESSAGE_INTERVAL was not enough, if it was not
     settled_at: float | None = None
     fallback_sent_at: float | None = None
+    first_seen_at: float | None = None
     measured_hz: float = 0.0
     done: bool = False
     ok: bool = False

@@ -124,7 +124,7 @@ class LinkReport:
 
 
 def establish(session: VehicleSession, lock: LinkLock, *, connect_timeout_s: float, stream_rate_hz: float,
-              listen_s: float = 1.2, stream_timeout_s: float = 6.0, log=lambda text: None) -> LinkReport:
+              listen_s: float = 1.2, stream_timeout_s: float = 60.0, log=lambda text: None) -> LinkReport:
     """Find the vehicle, make sure no other companion is on it, get its streams, measure the round trip."""
     hb = session.wait_for_vehicle(connect_timeout_s)
     key = vehicle_lock_key(getattr(session.connection, "peer_address", None))
