@@ -133,6 +133,7 @@ class MavlinkConnection:
                 self._garbage += 1
                 continue
             self._received += 1
+            msg._peer_address = self._latest_peer()
             out.append(msg)
         return out
 
@@ -165,17 +166,14 @@ class MavlinkConnection:
             self.send(build_heartbeat())
             self._next_heartbeat_s = now_s + self.heartbeat_period_s
 
-    @property
-    def peer_address(self) -> tuple[str, int] | None:
-        """UDP: the address the vehicle's datagrams come from (None before any, and on TCP/serial)."""
+    def _latest_peer(self) -> tuple[str, int] | None:
+        """UDP: the address of the newest datagram (where the message just parsed came from)."""
         conn = self._conn
-        if conn is None or not self.device.startswith(("udpin:", "udpout:")):
-            return None
-        if getattr(conn, "udp_server", False):     # udpin: the peer heard most recently
-            alive = getattr(conn, "clients_last_alive", {}) or {}
+        if getattr(conn, "udp_server", False):     # udpin: pymavlink keeps each peer's last-heard time
+            alive = getattr(conn, "clients_last_alive", None) or {}
             addr = max(alive, key=alive.get) if alive else None
         else:
-            addr = getattr(conn, "destination_addr", None)
+            addr = getattr(conn, "destination_addr", None) if self.device.startswith("udpout:") else None
         return (addr[0], int(addr[1])) if addr else None
 
     @property

@@ -195,6 +195,7 @@ class VehicleSession:
         self.heard = Heard()
         self.status_texts: list[StatusText] = []
         self.current_mode: CurrentMode | None = None
+        self.vehicle_address = None          # UDP: where the vehicle's first counted heartbeat came from
         self.other_companions: dict[tuple[int, int], str] = {}   # (sysid, compid) -> what gave it away
         self.ignored_unsigned_heartbeats = 0
         self.ignored_acks = 0
@@ -258,7 +259,10 @@ class VehicleSession:
         if value is None:
             return
         if isinstance(value, Heartbeat):
+            locked = self.heartbeat is None
             self._on_heartbeat(value, signed=bool(getattr(msg, "_signed", False)))
+            if locked and self.heartbeat is not None:
+                self.vehicle_address = getattr(msg, "_peer_address", None)
             return
         if self.target_system is None or value.sysid != self.target_system:
             return

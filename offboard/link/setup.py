@@ -127,7 +127,7 @@ def establish(session: VehicleSession, lock: LinkLock, *, connect_timeout_s: flo
               listen_s: float = 1.2, stream_timeout_s: float = 60.0, log=lambda text: None) -> LinkReport:
     """Find the vehicle, make sure no other companion is on it, get its streams, measure the round trip."""
     hb = session.wait_for_vehicle(connect_timeout_s)
-    key = vehicle_lock_key(getattr(session.connection, "peer_address", None))
+    key = vehicle_lock_key(session.vehicle_address)
     if key is not None:
         lock.claim(key)
     session.listen_for_companions(listen_s)
