@@ -163,15 +163,16 @@ def main(args: argparse.Namespace) -> int:
         except LinkSetupError as exc:
             print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
             return EXIT_NO_VEHICLE
-        config, response = _account_for_link(config, session.round_trip_s(), log)
-        if config.controller.prediction is not None and response is not None:
+        config, changed = _account_for_link(config, session.round_trip_s(), log)
+        if changed:
             stack, injected = _build_stack(kind, config, scenario, log)
         ctrl = config.controller
         approach = ApproachLaw(config.vehicle.xi, config.vehicle.offset_m[:2], ctrl.K_o, ctrl.dt, ctrl.mu_max,
-                               # the vehicle's own response (plus a measured link round trip), not a
-                               # [controller.prediction] from the file: that knob tunes the NMPC's
-                               # prediction, while this simple law is only slowed for a slow answer
-                               belief=response or config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
+                               # the vehicle file's autopilot, not [controller.prediction] nor a measured
+                               # link round trip: those tune the NMPC's prediction, while this simple law
+                               # is only slowed for a vehicle that is itself slow to answer (with a 0.3 s
+                               # belief its slowed observer loses the paper's disturbance on the way)
+                               belief=config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
         loop = FlightLoop(clock, session, stack, sink, settings, ctrl.mu_max, approach, log=log)
         if args.realtime is not None:
             _realtime(args.realtime, log)
@@ -214,18 +215,18 @@ def _build_stack(kind, config, scenario, log):
 
 
 def _account_for_link(config, rtt_s, log):
-    """A measured round trip joins the dead time the controller believes, unless the file fixes it with
-    [controller.prediction]. -> (config, the response the approach law should assume or None)."""
+    """A measured round trip joins the dead time the controller predicts over, unless the file fixes it
+    with [controller.prediction]. -> (config, whether it changed)."""
     response = with_link_delay(config.vehicle.response, rtt_s, config.controller.dt)
     if response is None:
-        return config, None
+        return config, False
     if config.controller.prediction is not None:
         log(f"link round trip {rtt_s * 1e3:.0f} ms measured; [controller.prediction] in the config fixes the "
             "dead time, so it is not added")
-        return config, None
+        return config, False
     log(f"link round trip {rtt_s * 1e3:.0f} ms added to the dead time the controller predicts over: "
         f"{[round(d, 3) for d in response.dead_time_s]} s")
-    return replace(config, controller=replace(config.controller, prediction=response)), response
+    return replace(config, controller=replace(config.controller, prediction=response)), True
 
 
 def _make_sink(args, config, scenario, url, duration, log):

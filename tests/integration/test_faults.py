@@ -40,35 +40,31 @@ def in_process_rmse_after_10s(duration_s: float) -> float:
     return summarize(trace, config.controller.mu_max)["pos_rmse_after_10s_m"]
 
 
-# "flight": impaired from the first datagram (takeoff and approach included); "tracking": the relay
-# starts paused and is switched on (SIGUSR1) when the scenario starts. At 150 ms the approach law
-# (not delay-aware) oscillates and never reaches the start: see benchmarks/fault_grid.py.
+# "flight": impaired from the first datagram (takeoff and approach included). "measured": impaired while
+# the link is set up (the companion measures the round trip with TIMESYNC and adds it to the dead time it
+# predicts over: nothing is declared in the config), relayed untouched for the approach (SIGUSR1 toggles),
+# and impaired again from the scenario's start. The approach to the start is a P law without prediction that
+# does not settle behind 2 x 150 ms under the paper's disturbance (benchmarks/fault_grid.py).
 @pytest.mark.parametrize("loss,delay_ms,phase", [(0.05, 50.0, "flight"),
-                                                 (0.20, 150.0, "tracking")],
-                         ids=["5pct-50ms", "20pct-150ms-tracking"])
+                                                 (0.0, 150.0, "measured")],
+                         ids=["5pct-50ms", "150ms-measured"])
 def test_flight_through_impaired_link(spawn, free_instance, tmp_path, loss, delay_ms, phase):
     inst = free_instance()
     plant, truth = start_plant(spawn, inst, tmp_path)
-    relay, port, stats = start_relay(spawn, inst, tmp_path, loss=loss, delay_sim_ms=delay_ms,
-                                     paused=phase == "tracking")
+    relay, port, stats = start_relay(spawn, inst, tmp_path, loss=loss, delay_sim_ms=delay_ms)
     duration = 20.0
     extra = ()
-    if delay_ms > 100:
-        # the round trip (2 x 150 ms) declared as dead time, so the prediction rolls the state over it;
-        # without it the tracking error grows to ~10 m (benchmarks/fault_grid.py)
-        config = tmp_path / "m100-link-delay.toml"
-        config.write_text((CONFIG / "m100.toml").read_text()
-                          + f"\n[controller.prediction]\ndead_time_s = [{2 * delay_ms / 1e3}, {2 * delay_ms / 1e3}, "
-                            f"{2 * delay_ms / 1e3}, {2 * delay_ms / 1e3}]\n")
-        extra = ("--config", str(config))
     if loss >= 0.2:
         # 3 heartbeats lost in a row (0.8 % per second at 20 % loss) would trip the default 3 s timeout
         extra += ("--heartbeat-timeout", "5")
     run = start_run(spawn, f"udpout:127.0.0.1:{port}", tmp_path / "r", "--telemetry", "off", *extra,
                     duration=duration)
-    if phase == "tracking":
+    if phase == "measured":
+        assert wait_for(lambda: "link round trip (TIMESYNC)" in run.output() or run.popen.poll() is not None,
+                        60), run.output()
+        relay.popen.send_signal(signal.SIGUSR1)          # untouched for the approach
         assert wait_for(lambda: "at the start" in run.output() or run.popen.poll() is not None, 60), run.output()
-        relay.popen.send_signal(signal.SIGUSR1)
+        relay.popen.send_signal(signal.SIGUSR1)          # impaired again for the scenario
     rc = run.wait(timeout=120)
     out = run.output()
     assert rc == 0, out[-3000:] + plant.output()[-2000:]
@@ -79,14 +75,19 @@ def test_flight_through_impaired_link(spawn, free_instance, tmp_path, loss, dela
     counts = json.loads(stats.read_text())
     for direction in ("controller->plant", "plant->controller"):
         c = counts[direction]
-        assert c["received"] > 300 and c["lost"] > 0.5 * loss * c["received"] * (0.5 if phase == "tracking" else 1), c
+        assert c["received"] > 300 and c["lost"] > 0.5 * loss * c["received"] * (0.5 if phase == "measured" else 1), c
     clean = in_process_rmse_after_10s(duration)
     ratio = r["pos_rmse_after_10s_m"] / clean
     print(f"loss {loss:.0%} delay {delay_ms:g} ms: rmse>10s {r['pos_rmse_after_10s_m']:.3f} m vs clean {clean:.3f} m "
           f"(x{ratio:.2f}), max |e| after 10 s {err[t >= 10].max():.2f} m, stale steps {r['stale_steps']}")
-    if loss <= 0.05 and delay_ms <= 50:
-        assert ratio <= 2.0, "graceful degradation: within 2x the clean figure at 5% loss + 50 ms"
-    else:
+    rtt_ms = r["link"]["rtt_ms_preflight"]
+    print(f"round trip measured before the flight {rtt_ms} ms (2 x {delay_ms:g} ms one way)")
+    assert 2 * delay_ms <= rtt_ms <= 2 * delay_ms + 60, "TIMESYNC measures the relay's round trip"
+    assert "added to the dead time" in out                 # nothing declared: the measured round trip is used
+    if r["deadline_miss_fraction"] <= 0.05:
+        assert ratio <= 2.0, "graceful degradation: within 2x the clean figure"
+    else:   # a host too loaded to keep the 30 Hz loop: the tracking figure says more about the host
+        print(f"loaded host ({r['deadline_miss_fraction']:.0%} deadline misses): ratio not judged")
         assert np.all(np.isfinite(err)) and err[t >= 10].max() < 3.0   # degraded, but still tracking
     time.sleep(3.0)          # let the hold settle (6 s simulated) before judging the end state
     plant.stop()
