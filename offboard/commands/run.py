@@ -85,6 +85,9 @@ def register(sub) -> None:
                    help="vehicle heartbeat silent this long -> stop (default 3 s)")
     p.add_argument("--connect-timeout", type=float, default=15.0, metavar="S",
                    help="wait this long (wall seconds) for the vehicle's first heartbeat (default 15 s)")
+    p.add_argument("--stream-timeout", type=float, default=60.0, metavar="S",
+                   help="wait this long (wall seconds) for the position and attitude streams (default 60 s: "
+                        "ArduPilot sends position only once its EKF has an origin)")
     p.add_argument("--sysid", type=int, default=1, help="companion MAVLink system id (default 1)")
     p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                    help="MAVLink 2 signing key (64 hex chars or 32 raw bytes), as given to the vehicle "
@@ -108,6 +111,7 @@ def _check(args) -> None:
     positive("stale-after", args.stale_after)
     positive("heartbeat-timeout", args.heartbeat_timeout)
     positive("connect-timeout", args.connect_timeout)
+    positive("stream-timeout", args.stream_timeout)
     if args.takeoff_alt is not None and not (math.isfinite(args.takeoff_alt) and 0.5 <= args.takeoff_alt <= 100):
         raise SpecError(f"--takeoff-alt: must be within 0.5-100 m, got {args.takeoff_alt}")
     if not 0 <= args.instance < 1000:
@@ -174,19 +178,21 @@ def main(args: argparse.Namespace) -> int:
             with progress.step(f"waiting for the vehicle's heartbeat and streams on {url}",
                                detail=f"up to {args.connect_timeout:g} s, --connect-timeout"):
                 link = establish(session, lock, connect_timeout_s=args.connect_timeout * args.speedup,
-                                 stream_rate_hz=settings.stream_rate_hz, log=log)
+                                 stream_rate_hz=settings.stream_rate_hz,
+                                 stream_timeout_s=args.stream_timeout * args.speedup, log=log)
         except LinkSetupError as exc:
             print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
             return EXIT_NO_VEHICLE
-        config, response = _account_for_link(config, session.round_trip_s(), log)
-        if config.controller.prediction is not None and response is not None:
+        config, changed = _account_for_link(config, session.round_trip_s(), log)
+        if changed:
             stack, injected = _build_stack(kind, config, scenario, log, progress)
         ctrl = config.controller
         approach = ApproachLaw(config.vehicle.xi, config.vehicle.offset_m[:2], ctrl.K_o, ctrl.dt, ctrl.mu_max,
-                               # the vehicle's own response (plus a measured link round trip), not a
-                               # [controller.prediction] from the file: that knob tunes the NMPC's
-                               # prediction, while this simple law is only slowed for a slow answer
-                               belief=response or config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
+                               # the vehicle file's autopilot, not [controller.prediction] nor a measured
+                               # link round trip: those tune the NMPC's prediction, while this simple law
+                               # is only slowed for a vehicle that is itself slow to answer (with a 0.3 s
+                               # belief its slowed observer loses the paper's disturbance on the way)
+                               belief=config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
         loop = FlightLoop(clock, session, stack, live.tee(sink), settings, ctrl.mu_max, approach, log=log)
         applied = _follow_applied_disturbance(args, sink, loop, log)
         if args.realtime is not None:
@@ -235,18 +241,18 @@ def _build_stack(kind, config, scenario, log, progress):
 
 
 def _account_for_link(config, rtt_s, log):
-    """A measured round trip joins the dead time the controller believes, unless the file fixes it with
-    [controller.prediction]. -> (config, the response the approach law should assume or None)."""
+    """A measured round trip joins the dead time the controller predicts over, unless the file fixes it
+    with [controller.prediction]. -> (config, whether it changed)."""
     response = with_link_delay(config.vehicle.response, rtt_s, config.controller.dt)
     if response is None:
-        return config, None
+        return config, False
     if config.controller.prediction is not None:
         log(f"link round trip {rtt_s * 1e3:.0f} ms measured; [controller.prediction] in the config fixes the "
             "dead time, so it is not added")
-        return config, None
+        return config, False
     log(f"link round trip {rtt_s * 1e3:.0f} ms added to the dead time the controller predicts over: "
         f"{[round(d, 3) for d in response.dead_time_s]} s")
-    return replace(config, controller=replace(config.controller, prediction=response)), response
+    return replace(config, controller=replace(config.controller, prediction=response)), True
 
 
 def _make_sink(args, config, scenario, url, duration, log):
