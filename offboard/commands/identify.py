@@ -2,7 +2,9 @@
 
 Fly config/scenarios/identify.toml (`offboard run --scenario config/scenarios/identify.toml
 --controller nominal --report DIR`), then `offboard identify DIR/nominal.csv --out my.toml`.
-Writes my.toml (the --config file with xi replaced), my.fit.json and my.fit.png.
+Writes my.toml (the --config file with xi and [autopilot_response] dead time / lag replaced, acceleration
+limits where the log reached them), my.fit.json and my.fit.png; prints which values came from the log
+and which were kept from --config.
 """
 
 from __future__ import annotations
@@ -74,7 +76,7 @@ def main(args: argparse.Namespace) -> int:
         offset_m = (*offset_ab, config.vehicle.offset_m[2])
     try:
         report = write_outputs(args.out, Path(args.config).read_text(), ident, validation, meta,
-                               figure=not args.no_figure, offset_m=offset_m)
+                               figure=not args.no_figure, offset_m=offset_m, prior_response=config.vehicle.response)
     except ValueError as exc:
         raise SpecError(f"{args.config}: cannot write xi into it: {exc}") from None
     written = load_config(args.out)   # what we hand over must load
@@ -86,6 +88,9 @@ def main(args: argparse.Namespace) -> int:
     for note in log.notes:
         print(f"note: {note}")
     print(format_table(report))
+    fitted = [f"xi{j + 1}" for j in range(len(ident.fit.xi)) if ident.fit.identifiable[j]]
+    print(f"\nwritten to {args.out}: xi from the log for {', '.join(fitted) or 'none'}; "
+          f"kept from {args.config}: {', '.join(report['not_identifiable']) or 'none'}")
     print(f"\nconfig: {args.out}\nreport: {report['outputs']['report']}"
           + (f" (+ {report['outputs']['figure']})" if "figure" in report["outputs"] else ""))
     return 0

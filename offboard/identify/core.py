@@ -16,8 +16,11 @@ from offboard.identify.regression import (Fit, FitOptions, Signals, fit_quality,
 class IdentifyOptions:
     cutoff_hz: float = 1.5          # F's half-power frequency: above the excitation, below the noise
     delay_s: float | None = None    # None: estimate the input dead time per axis; a number: use it
-    max_delay_s: float = 0.25       # dead-time search range [0, max_delay_s]
-    max_lag_s: float = 0.3          # first-order lag search range (reported, not used in xi)
+    max_delay_s: float = 0.6        # dead-time search range [0, max_delay_s] (ArduCopter: up to ~0.3 s)
+    max_lag_s: float = 0.3          # first-order lag search range
+    lag_gain_r2: float = 0.005      # a lag enters the fit of an axis only if it raises that axis' R^2 this much
+    limit_margin: float = 1.25      # an acceleration limit is read from the log only where the model asks
+    limit_fraction: float = 0.02    # for > margin x the measured peak in more than this fraction of samples
     fit: FitOptions = FitOptions()
 
 
@@ -34,9 +37,19 @@ class Timing:
 
 
 @dataclass(frozen=True)
+class AccelLimits:
+    """Per axis: the peak measured (filtered) acceleration, and whether the log shows it to be a
+    limit: the identified model asked for clearly more in a good fraction of the samples."""
+
+    peak: tuple[float, ...]
+    reached: tuple[bool, ...]
+    asked_fraction: tuple[float, ...]
+
+
+@dataclass(frozen=True)
 class Identification:
     fit: Fit
-    fit_delay_s: tuple[float, ...]   # dead time per axis used for xi (no lag: the controller's model has none)
+    fit_delay_s: tuple[float, ...]   # dead time per axis xi was fitted with
     timing: Timing
     quality: dict          # fit_quality on the fit log (filtered accelerations)
     signals: Signals
@@ -45,6 +58,8 @@ class Identification:
     noise_std: np.ndarray  # (4,) estimated white-noise std of nu per axis
     log: FlightLog
     filter: ZeroPhaseFilter
+    fit_lag_s: tuple[float, ...] = (0.0,) * 4   # first-order lag per axis xi was fitted with (0: none helped)
+    limits: AccelLimits | None = None
 
 
 def _noise_std(log: FlightLog) -> np.ndarray:
@@ -145,8 +160,8 @@ def _peak(grid: np.ndarray, score: np.ndarray) -> float:
 
 def identify(log: FlightLog, prior, offset_ab=(0.0, 0.0), options: IdentifyOptions = IdentifyOptions()
              ) -> Identification:
-    """xi at the dead time that predicts the accelerations best (the model the controller
-    uses has no lag); then, for the report, the (dead time, lag) pair that fits best."""
+    """xi at the dead time that predicts the accelerations best; then the (dead time, lag) pair
+    that fits best, and xi refitted with it on the axes where the lag clearly helps."""
     filt = ZeroPhaseFilter(log.dt_s, options.cutoff_hz)
     noise = _noise_std(log)
     span = max(options.max_delay_s, options.delay_s or 0.0)
@@ -163,13 +178,36 @@ def identify(log: FlightLog, prior, offset_ab=(0.0, 0.0), options: IdentifyOptio
         delays = tuple(float(np.clip(d, 0.0, options.max_delay_s)) for d in delays)
     else:
         delays = (float(options.delay_s),) * 4
-    sig = _with_input(prep, filt, delays)
-    fit = fit_xi(sig, prior, offset_ab, options.fit)
     r2_base = score(delays)[0]
     timing = _timing(score, delays, r2_base, estimated, filt.dt_s, options)
+    # an autopilot's velocity loop is a dead time plus a lag: where the pair predicts clearly better,
+    # xi is fitted with it (the controller's prediction takes both from [autopilot_response])
+    use_lag = [timing.lag_s[i] > 0 and timing.r2_with_lag[i] >= timing.r2_no_lag[i] + options.lag_gain_r2
+               for i in range(4)]
+    fit_delays = tuple(timing.delay_s[i] if use_lag[i] else delays[i] for i in range(4))
+    fit_lags = tuple(timing.lag_s[i] if use_lag[i] else 0.0 for i in range(4))
+    sig = _with_input(prep, filt, fit_delays, fit_lags)
+    fit = fit_xi(sig, prior, offset_ab, options.fit)
     measured = measured_acceleration(sig)
     predicted = predicted_acceleration(sig, fit.xi, offset_ab)
-    return Identification(fit, delays, timing, fit_quality(measured, predicted), sig, predicted, measured, noise, log, filt)
+    return Identification(fit, fit_delays, timing, fit_quality(measured, predicted), sig, predicted, measured, noise,
+                          log, filt, fit_lags, accel_limits(measured, predicted, options))
+
+
+def accel_limits(measured: np.ndarray, predicted: np.ndarray, options: IdentifyOptions = IdentifyOptions()
+                 ) -> AccelLimits:
+    """The acceleration limit per axis where the log shows one: the measured peak (99.5th
+    percentile of |filtered acceleration|), counted as a limit only when the fitted model asked
+    for more than `limit_margin` x that peak in more than `limit_fraction` of the samples.
+    (The filter rounds peaks off, so a peak read from a log that never hit the limit is no limit.)"""
+    peak, reached, asked = [], [], []
+    for i in range(measured.shape[1]):
+        p = float(np.percentile(np.abs(measured[:, i]), 99.5)) if len(measured) else 0.0
+        frac = float(np.mean(np.abs(predicted[:, i]) > options.limit_margin * p)) if p > 0 else 0.0
+        peak.append(p)
+        asked.append(frac)
+        reached.append(frac > options.limit_fraction)
+    return AccelLimits(tuple(peak), tuple(reached), tuple(asked))
 
 
 def _timing(score, delays, r2_base, estimated, dt, options: IdentifyOptions) -> Timing:
@@ -220,7 +258,8 @@ class Validation:
 def validate(log: FlightLog, ident: Identification, options: IdentifyOptions = IdentifyOptions()) -> Validation:
     """The identified model on another log, with the fit log's dead times and filter cut-off."""
     filt = replace(ident.filter, dt_s=log.dt_s)
-    sig = filtered_signals(log, filt, ident.fit_delay_s, (0.0,) * 4, max(ident.fit_delay_s), 0.0, _noise_std(log))
+    sig = filtered_signals(log, filt, ident.fit_delay_s, ident.fit_lag_s, max(ident.fit_delay_s),
+                           5 * max(ident.fit_lag_s), _noise_std(log))
     measured = measured_acceleration(sig)
     predicted = predicted_acceleration(sig, ident.fit.xi, ident.fit.offset_ab)
     return Validation(fit_quality(measured, predicted), measured, predicted, sig.t, log.source)

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from offboard.identify.core import Identification, Validation
+from quadsim.autopilot import ResponseSpec
 from offboard.identify.regression import ACCEL_UNITS, AXIS_NAMES, COLUMNS, N_XI
 
 ASSUMPTIONS = ("input: the command actually sent (mu_mu_* columns), zero-order held from its time stamp "
@@ -46,7 +47,7 @@ def fit_report(ident: Identification, validation: Validation | None, meta: dict)
                      "command_r2": _finite(ax.r2_command),
                      "validation_accel_r2": _finite(validation.quality["r2"][a]) if validation else None,
                      "validation_accel_nrmse": _finite(validation.quality["nrmse"][a]) if validation else None,
-                     "fit_dead_time_s": ident.fit_delay_s[a],
+                     "fit_dead_time_s": ident.fit_delay_s[a], "fit_lag_s": ident.fit_lag_s[a],
                      "dead_time_s": ident.timing.delay_s[a], "lag_s": ident.timing.lag_s[a],
                      "accel_r2_dead_time_only": _finite(ident.timing.r2_no_lag[a]),
                      "accel_r2_dead_time_and_lag": _finite(ident.timing.r2_with_lag[a]),
@@ -94,6 +95,14 @@ def format_table(report: dict) -> str:
         cond = f"{a['condition']:.1f}" if a["condition"] is not None else "-"
         lines.append(f"{a['axis']:<15} {r2:>7} {nr:>6} {val:>7} {cond:>7} {1e3 * a['dead_time_s']:>8.1f} "
                      f"{1e3 * a['lag_s']:>8.1f}")
+    if report.get("autopilot_response"):
+        lines.append("")
+        lines.append("[autopilot_response] written:")
+        for key, item in report["autopilot_response"].items():
+            shown = "[" + ", ".join(f"{v:g}" for v in item["value"]) + "]" if item["value"] is not None else "-"
+            where = {"log": "from the log", "--delay": "from --delay", "kept": "kept from the input file",
+                     "none": "not written"}[item["source"]]
+            lines.append(f"  {key:<12} {shown:<32} {where}: {item['note']}")
     if report["not_identifiable"]:
         lines.append("")
         lines.append("not identifiable from this log (prior kept): " + ", ".join(report["not_identifiable"]))
@@ -102,24 +111,34 @@ def format_table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def _vehicle_table(text: str) -> tuple[int, int]:
-    sec = re.search(r"^\s*\[vehicle\]\s*$", text, re.M)
+def _table_span(text: str, table: str) -> tuple[int, int] | None:
+    """(start, end) of the body of [table] (after its header line, up to the next header)."""
+    sec = re.search(rf"^[ \t]*\[{re.escape(table)}\][^\n]*$", text, re.M)
     if sec is None:
-        raise ValueError("no [vehicle] table")
+        return None
     nxt = re.search(r"^\s*\[", text[sec.end():], re.M)
     return sec.end(), sec.end() + (nxt.start() if nxt else len(text) - sec.end())
 
 
-def replace_array(text: str, key: str, values, comment: str | None = None, per_line: int = 10) -> str:
-    """The vehicle file's text with [vehicle] key = [...] replaced (comments and layout elsewhere kept)."""
-    start, end = _vehicle_table(text)
+def replace_array(text: str, key: str, values, comment: str | None = None, per_line: int = 10,
+                  table: str = "vehicle") -> str:
+    """The file's text with [table] key = [...] replaced (comments and layout elsewhere kept);
+    the key is added to the table if absent, and the table appended if absent."""
+    span = _table_span(text, table)
+    if span is None:
+        if table == "vehicle":
+            raise ValueError("no [vehicle] table")
+        text = text.rstrip("\n") + f"\n\n[{table}]"
+        span = (len(text), len(text))
+    start, end = span
     body = text[start:end]
-    m = re.compile(rf"^(\s*{re.escape(key)}\s*=\s*)\[", re.M).search(body)
+    m = re.compile(rf"^([ \t]*{re.escape(key)}[ \t]*=[ \t]*)\[", re.M).search(body)
     if m is None:
         if key == "xi":
             raise ValueError("no xi in [vehicle]")
         items = ", ".join(f"{v:.6g}" for v in values)
-        body = body.rstrip("\n") + f"\n{key} = [{items}]\n\n"
+        note = f"# {comment}\n" if comment else ""
+        body = body.rstrip("\n") + f"\n{note}{key} = [{items}]\n" + ("\n" if end < len(text) else "")
         return text[:start] + body + text[end:]
     close = body.index("]", m.end())
     items = [f"{v:.6g}" for v in values]
@@ -140,10 +159,47 @@ def _atomic_write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def response_written(ident: Identification, prior: ResponseSpec) -> dict:
+    """What goes into [autopilot_response], key by key: {"value": [4] or None, "source", "note"}.
+    source "log": estimated from this flight; "kept": the input file's; "none": neither (not written)."""
+    src = "log" if ident.timing.estimated else "--delay"
+    out = {"dead_time_s": {"value": [round(v, 4) for v in ident.fit_delay_s], "source": src,
+                           "note": "input dead time per axis xi was fitted with"},
+           "lag_s": {"value": [round(v, 4) for v in ident.fit_lag_s], "source": src,
+                     "note": "first-order lag xi was fitted with (0 where a lag did not improve the fit)"}}
+    lim = ident.limits
+    file_accel = np.asarray(prior.accel_max, float)
+    accel, from_log, missing = [], [], []
+    for i in range(4):
+        if lim is not None and lim.reached[i]:
+            accel.append(round(lim.peak[i], 3))
+            from_log.append(AXIS_NAMES[i].split()[0])
+        elif np.isfinite(file_accel[i]):
+            accel.append(float(file_accel[i]))
+        else:
+            missing.append(AXIS_NAMES[i].split()[0])
+    peaks = ", ".join(f"{p:.2f}" for p in lim.peak) if lim is not None else "-"
+    if missing:
+        out["accel_max"] = {"value": list(file_accel) if np.isfinite(file_accel).all() else None, "source": "none",
+                            "note": f"not reached in this log on {', '.join(missing)} and not in the input file "
+                                    f"(measured peaks {peaks} m/s^2, rad/s^2): not written"}
+    else:
+        out["accel_max"] = {"value": accel, "source": "log" if from_log else "kept",
+                            "note": (f"limit reached on {', '.join(from_log)}; " if from_log else "")
+                                    + f"measured peaks {peaks} (m/s^2, rad/s^2)"}
+    file_jerk = np.asarray(prior.jerk_max, float)
+    out["jerk_max"] = {"value": list(file_jerk) if np.isfinite(file_jerk).all() else None,
+                       "source": "kept" if np.isfinite(file_jerk).all() else "none",
+                       "note": "not estimated (a jerk limit is not observable through the filter)"}
+    return out
+
+
 def write_outputs(out_path: Path, config_text: str, ident: Identification, validation: Validation | None,
-                  meta: dict, figure: bool = True, offset_m=None) -> dict:
+                  meta: dict, figure: bool = True, offset_m=None, prior_response: ResponseSpec | None = None) -> dict:
     """out_path (config TOML), out_path.with_suffix('.fit.json') and '.fit.png'; offset_m, when
-    given, replaces [vehicle] offset_m too (xi identified for other offsets belong with them)."""
+    given, replaces [vehicle] offset_m too (xi identified for other offsets belong with them).
+    [autopilot_response] gets the dead time and lag xi was fitted with, and the acceleration
+    limits where the log reached them (report["autopilot_response"] says which came from where)."""
     out_path.parent.mkdir(parents=True, exist_ok=True)
     report = fit_report(ident, validation, meta)
     comment = (f"identified by `offboard identify` from {ident.log.source} "
@@ -151,6 +207,12 @@ def write_outputs(out_path: Path, config_text: str, ident: Identification, valid
     text = replace_xi(config_text, ident.fit.xi, comment)
     if offset_m is not None:
         text = replace_array(text, "offset_m", offset_m)
+    response = response_written(ident, prior_response or ResponseSpec())
+    report["autopilot_response"] = response
+    for key, item in response.items():
+        if item["source"] in ("log", "--delay") or (key == "accel_max" and item["source"] == "kept"):
+            note = f"{key}: {item['source']} ({item['note']})" if item["source"] != "kept" else None
+            text = replace_array(text, key, item["value"], note, table="autopilot_response")
     _atomic_write(out_path, text)
     json_path = out_path.with_suffix(".fit.json")
     report["outputs"] = {"config": str(out_path), "report": str(json_path)}

@@ -105,11 +105,12 @@ def _parse_reference(sec: Section, duration_s: float) -> Reference:
 
 
 def _multisine_axis(offset: float, freqs: tuple[float, ...], max_rate: float, max_excursion: float,
-                    ramp_s: float, end_s: float) -> Tapered:
+                    ramp_s: float, end_s: float, max_accel: float = math.inf, max_jerk: float = math.inf) -> Tapered:
     """Equal-velocity sines A_i = c / w_i with Schroeder phases (low crest factor), faded in and
     out, with c as large as the limits allow: the peak rate and excursion over the whole flight,
     found on a grid fine enough (w_max dt <= 0.05) that a peak is under-read by < 0.2 %, are
-    99 % of max_rate and max_excursion."""
+    99 % of max_rate and max_excursion (or of max_accel / max_jerk, an autopilot's limits, when
+    they bind first: an excitation beyond them identifies the limiter, not the vehicle)."""
     n = len(freqs)
     if n == 0:
         return Tapered(SineSum(offset), ramp_s, end_s)
@@ -118,7 +119,10 @@ def _multisine_axis(offset: float, freqs: tuple[float, ...], max_rate: float, ma
     t = np.linspace(0.0, end_s, int(end_s * max(freqs) / 0.05) + 2)
     peak_rate = float(np.max(np.abs(unit.derivative(t, 1))))
     peak_excursion = float(np.max(np.abs(unit.derivative(t, 0))))
-    c = 0.99 * min(max_rate / peak_rate, max_excursion / peak_excursion)
+    peak_accel = float(np.max(np.abs(unit.derivative(t, 2))))
+    peak_jerk = float(np.max(np.abs(unit.derivative(t, 3))))
+    c = 0.99 * min(max_rate / peak_rate, max_excursion / peak_excursion, max_accel / peak_accel,
+                   max_jerk / peak_jerk)
     terms = tuple(Sine(s.amplitude * c, s.freq_rad_s, s.phase_rad) for s in unit.inner.terms)
     return Tapered(SineSum(offset, terms), ramp_s, end_s)
 
@@ -135,6 +139,9 @@ def _parse_multisine(sec: Section, duration_s: float) -> Reference:
     excursion = sec.vector("max_excursion_m", 3, positive=True)
     yaw_rate = sec.number("max_yaw_rate_rad_s", positive=True)
     yaw_excursion = sec.number("max_yaw_excursion_rad", positive=True, max=math.pi)
+    # optional: an autopilot's acceleration / jerk limits (x, y, z) the excitation must stay inside
+    accel = sec.vector("max_accel_m_s2", 3, positive=True) if "max_accel_m_s2" in sec.data else (math.inf,) * 3
+    jerk = sec.vector("max_jerk_m_s3", 3, positive=True) if "max_jerk_m_s3" in sec.data else (math.inf,) * 3
     fsec = sec.section("freqs_rad_s")
     names = ("x", "y", "z", "yaw")
     freqs = {a: fsec.vector(a, None, (), positive=True) for a in names}
@@ -149,10 +156,12 @@ def _parse_multisine(sec: Section, duration_s: float) -> Reference:
                                         f"{resolution:.3g} rad/s of {w2:g} rad/s on {a2}: every frequency "
                                         "must be distinct, or the fit cannot tell the axes (or terms) apart")
             seen.append((w, a))
-    limits = {"x": (speed[0], excursion[0]), "y": (speed[1], excursion[1]), "z": (speed[2], excursion[2]),
-              "yaw": (yaw_rate, yaw_excursion)}
+    limits = {"x": (speed[0], excursion[0], ramp, duration_s, accel[0], jerk[0]),
+              "y": (speed[1], excursion[1], ramp, duration_s, accel[1], jerk[1]),
+              "z": (speed[2], excursion[2], ramp, duration_s, accel[2], jerk[2]),
+              "yaw": (yaw_rate, yaw_excursion, ramp, duration_s)}
     offsets = {"x": center[0], "y": center[1], "z": center[2], "yaw": yaw0}
-    axes = [_multisine_axis(offsets[a], freqs[a], *limits[a], ramp, duration_s) for a in names]
+    axes = [_multisine_axis(offsets[a], freqs[a], *limits[a]) for a in names]
     return Reference(*axes)
 
 
