@@ -23,6 +23,7 @@ from offboard.commands.solver_option import add_solver_argument, apply_solver
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
 from offboard.controllers.approach import ApproachLaw
+from offboard.controllers.guard import GuardedStack
 from offboard.faults import install_from_env
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
 from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
@@ -133,6 +134,7 @@ def main(args: argparse.Namespace) -> int:
         injected = install_from_env(stack, log)     # test-only (offboard/faults.py); None in normal use
     except ValueError as exc:
         raise SpecError(str(exc)) from None
+    stack = GuardedStack(stack, log=log)            # never keep limit-cycling (controllers/guard.py)
     settings = LoopSettings(
         rate_hz=config.controller.rate_hz, duration_s=duration, start_eta=tuple(scenario.eta0),
         takeoff_alt_m=takeoff_alt, stale_after_s=args.stale_after, heartbeat_timeout_s=args.heartbeat_timeout,
@@ -183,6 +185,7 @@ def main(args: argparse.Namespace) -> int:
         result.timing["telemetry"] = sink.counters()     # -> results.json with --report
     if injected is not None:
         result.timing["injected_solver_failures"] = injected.failed
+    result.timing["guard"] = stack.report()
     _summary(result, connection, log)
     if args.report is not None:
         _write_report(args, result, config, scenario, url, session, wall_s, log)

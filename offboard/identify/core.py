@@ -144,7 +144,11 @@ def _score_fit(sig: Signals, prior, offset_ab, options: FitOptions):
     q = fit_quality(measured_acceleration(sig), predicted_acceleration(sig, fit.xi, offset_ab))
     xi = fit.xi
     tau = np.array([xi[0] / xi[9], xi[2] / xi[13], xi[4] / xi[15], xi[8] / xi[18]])
-    return np.array(q["r2"]), tau
+    r2 = np.array(q["r2"], float)
+    # a dead time (or lag) at which the axis' inertia or damping comes out negative is no model
+    # of a vehicle: a long dead time is otherwise "explained" by a negative inertia
+    r2[~(tau > 0)] = np.nan
+    return r2, tau
 
 
 def _peak(grid: np.ndarray, score: np.ndarray) -> float:

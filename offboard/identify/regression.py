@@ -258,7 +258,7 @@ def fit_xi(sig: Signals, prior, offset_ab=(0.0, 0.0), options: FitOptions = FitO
             if abs(se[j]) > options.poor_relative_se * max(abs(xi[j]), 1e-9):
                 warnings.append(f"xi{j + 1} poorly determined: standard error {se[j]:.3g} is "
                                 f"{100 * se[j] / max(abs(xi[j]), 1e-9):.0f} % of its value")
-    for i in (0, 2, 4):
+    for i in (0, 2, 4, 8):
         if xi[i] <= 0:
             warnings.append(f"xi{i + 1} = {xi[i]:.4g} <= 0 (diagonal of M): the log does not support it; prior kept")
             xi[i] = prior[i]

@@ -19,8 +19,11 @@ folder and is always stopped. Use from a test module:
 from __future__ import annotations
 
 import fcntl
+import functools
 import os
+import socket
 import subprocess
+import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +36,14 @@ ENV_PX4 = "OFFBOARD_PX4_SITL"
 ENV_ARDUPILOT = "OFFBOARD_ARDUPILOT_SITL"
 PX4_BOOT_TIMEOUT_S = 120.0
 LOCK_DIR = Path(tempfile.gettempdir()) / "offboard-autopilot-locks"
+
+
+@functools.lru_cache(maxsize=None)
+def arm_flags() -> tuple[str, ...]:
+    """("--arm",) where `offboard run` arms only when told to (the opt-in for real vehicles), else ()."""
+    out = subprocess.run([sys.executable, "-m", "offboard.cli", "run", "--help"], capture_output=True, text=True,
+                         timeout=60).stdout
+    return ("--arm",) if "--arm" in out.split() or "--arm " in out else ()
 
 
 def sitl_script(env: str, name: str) -> Path:
@@ -77,15 +88,37 @@ def _claim(kind: str, candidates, usable) -> tuple[int, _InstanceLock]:
     raise RuntimeError(f"no free {kind} instance")
 
 
+def _console_live(path: Path) -> bool:
+    """A PX4 console socket a running PX4 answers on (a stopped PX4 leaves the file behind)."""
+    if not path.exists():
+        return False
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+        try:
+            s.connect(str(path))
+        except OSError:
+            return False
+    return True
+
+
 def _px4_usable(inst: int) -> bool:
     # PX4 binds 14580+I and 18570+I and sends to 14540+I; its console server is /tmp/px4-sock-I
     return (all(port_free(p) for p in instance_ports(inst))
-            and not Path(tempfile.gettempdir(), f"px4-sock-{inst}").exists())
+            and not _console_live(Path(tempfile.gettempdir(), f"px4-sock-{inst}")))
 
 
 def _ardupilot_usable(inst: int) -> bool:
     # SITL instance I listens for RC input on UDP 5501+10I and would serve TCP 5760+10I
     return port_free(5501 + 10 * inst) and port_free(5760 + 10 * inst, "tcp")
+
+
+def _run_script(args: list[str], env: dict, timeout: float, out_path: Path) -> tuple[int, str]:
+    """Run a start script with its output in a file: the autopilot it leaves running in the
+    background would hold a pipe open, and a captured run would wait for it to end."""
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    with out_path.open("w") as fh:
+        rc = subprocess.run(args, env=env, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                            timeout=timeout).returncode
+    return rc, out_path.read_text(errors="replace")
 
 
 @dataclass
@@ -103,6 +136,10 @@ class Px4Sitl:
         return self.instance + 1
 
     @property
+    def arm_flags(self) -> tuple[str, ...]:
+        return arm_flags()
+
+    @property
     def companion_port(self) -> int:
         return 14540 + self.instance
 
@@ -117,14 +154,14 @@ class Px4Sitl:
         return env
 
     def start(self) -> None:
-        proc = subprocess.run([str(self.script), "start", str(self.run_dir)], env=self._env(), capture_output=True,
-                              text=True, timeout=PX4_BOOT_TIMEOUT_S)
-        if proc.returncode != 0 or "ready" not in proc.stdout:
-            raise RuntimeError(f"px4-sih did not boot (instance {self.instance}):\n{proc.stdout}\n{proc.stderr}")
+        rc, out = _run_script([str(self.script), "start", str(self.run_dir)], self._env(), PX4_BOOT_TIMEOUT_S,
+                              self.run_dir.parent / f"{self.run_dir.name}-start.out")
+        if rc != 0 or "ready" not in out:
+            raise RuntimeError(f"px4-sih did not boot (instance {self.instance}):\n{out}")
 
     def param_set(self, name: str, value) -> None:
         subprocess.run([str(self.script), "cmd", str(self.run_dir), "param", "set", name, str(value)],
-                       env=self._env(), capture_output=True, text=True, timeout=20, check=True)
+                       env=self._env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=20, check=True)
 
     def log(self) -> str:
         path = self.run_dir / "px4.log"
@@ -132,8 +169,8 @@ class Px4Sitl:
 
     def stop(self) -> None:
         if (self.run_dir / "px4.pid").is_file():
-            subprocess.run([str(self.script), "stop", str(self.run_dir)], env=self._env(), capture_output=True,
-                           timeout=30)
+            subprocess.run([str(self.script), "stop", str(self.run_dir)], env=self._env(), stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, timeout=30)
         if self._lock is not None:
             self._lock.close()
             self._lock = None
@@ -157,6 +194,10 @@ class ArduPilotSitl:
     sysid = 1   # ArduPilot's default SYSID_THISMAV
 
     @property
+    def arm_flags(self) -> tuple[str, ...]:
+        return arm_flags()
+
+    @property
     def companion_url(self) -> str:
         return f"udpin:127.0.0.1:{self.port}"
 
@@ -169,11 +210,10 @@ class ArduPilotSitl:
         env = dict(os.environ, AP_INSTANCE=str(self.instance))
         if self.speedup != 1.0:
             env["AP_SPEEDUP"] = f"{self.speedup:g}"
-        proc = subprocess.run([str(self.script), "start", str(self.run_dir), str(self.port), *extra], env=env,
-                              capture_output=True, text=True, timeout=30)
-        if proc.returncode != 0 or "started" not in proc.stdout:
-            raise RuntimeError(f"arducopter-sitl did not start (instance {self.instance}):\n{proc.stdout}\n"
-                               f"{proc.stderr}")
+        rc, out = _run_script([str(self.script), "start", str(self.run_dir), str(self.port), *extra], env, 30,
+                              self.run_dir.parent / f"{self.run_dir.name}-start.out")
+        if rc != 0 or "started" not in out:
+            raise RuntimeError(f"arducopter-sitl did not start (instance {self.instance}):\n{out}")
 
     def running(self) -> bool:
         pid_file = self.run_dir / "arducopter.pid"
@@ -191,14 +231,16 @@ class ArduPilotSitl:
 
     def stop(self) -> None:
         if (self.run_dir / "arducopter.pid").is_file():
-            subprocess.run([str(self.script), "stop", str(self.run_dir)], capture_output=True, timeout=30)
+            subprocess.run([str(self.script), "stop", str(self.run_dir)], stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, timeout=30)
         if self._lock is not None:
             self._lock.close()
             self._lock = None
 
 
-def claim_px4(run_root: Path, params: dict | None = None, first: int = 20, last: int = 200) -> Px4Sitl:
-    """A Px4Sitl on a free instance (not booted yet); stop() releases the instance."""
+def claim_px4(run_root: Path, params: dict | None = None, first: int = 0, last: int = 10) -> Px4Sitl:
+    """A Px4Sitl on a free instance (not booted yet); stop() releases the instance. PX4 instances
+    above 9 all send their offboard link to 14549 (PX4's px4-rc.mavlink), so only 0-9 are usable."""
     script = sitl_script(ENV_PX4, "px4-sih")
     inst, lock = _claim("px4", range(first, last), _px4_usable)
     return Px4Sitl(script, run_root / f"px4-{inst}", inst, dict(params or {}), lock)

@@ -1,0 +1,205 @@
+"""Limit-cycle guard: the controller must never keep oscillating against an autopilot.
+
+A real autopilot's velocity loop (dead time, lag, acceleration limits) is dynamics the model
+may not hold; estimators that chase it can close a loop that cycles at 0.3-0.6 Hz with the
+command slamming between its bounds (measured on PX4 SIH with the M100 model). The guard
+watches the commands sent, per axis, and steps in:
+
+Detect (LimitCycleGuard.update, pure: commands in, verdict out)
+- oscillation: the command's fast part f = mu - s (s: its moving average over `slow_tau_s`;
+  the mission's own reference, 0.02-0.04 Hz, passes into s) swings across +-h
+  (h = `swing_fraction` x mu_max) `min_swings` times in a row, each half-period within
+  [min_half_period_s, max_half_period_s] (0.2-1.7 Hz: the band where limit cycles were measured);
+- persistent saturation: at least `saturation_fraction` of the last `saturation_window_s` at
+  +-mu_max.
+Respond in stages (each reported once, never undone within the flight):
+  1. DROP_ESTIMATES: the observer and the adaptive law are taken out, the NMPC predicts with
+     d = 0 (nominal: what the model alone can do is never worse than the estimates cycling);
+  2. REDUCE_GAIN: if still cycling `escalate_after_s` later, the fast part is scaled,
+     mu = s + k f, with k halved each further `escalate_after_s` down to `min_gain`.
+
+GuardedStack wraps a ControlStack so the flight loop needs no change: same step/reset/
+notify_sent, the guard applied to every command.
+"""
+
+from __future__ import annotations
+
+import collections
+import enum
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+AXES = ("x", "y", "z", "yaw")
+
+
+class GuardLevel(enum.IntEnum):
+    NORMAL = 0
+    DROP_ESTIMATES = 1
+    REDUCE_GAIN = 2
+
+
+@dataclass(frozen=True)
+class GuardSettings:
+    slow_tau_s: float = 1.0              # the command's slow part: first-order average, time constant
+    swing_fraction: float = 0.15         # hysteresis h as a fraction of mu_max
+    min_swings: int = 4                  # alternate crossings of +-h in a row (two full cycles)
+    min_half_period_s: float = 0.3
+    max_half_period_s: float = 2.5
+    saturation_window_s: float = 3.0
+    saturation_fraction: float = 0.5
+    escalate_after_s: float = 4.0        # still cycling this long after a response: the next stage
+    min_gain: float = 0.25
+
+
+@dataclass(frozen=True)
+class GuardVerdict:
+    level: GuardLevel
+    gain: float                          # k on the command's fast part (1: untouched)
+    cycling: tuple[bool, ...]            # per axis, now
+    message: str | None = None           # set on the step a response starts
+
+
+@dataclass
+class _Axis:
+    sign: int = 0                        # last side of the band crossed (+1, -1, 0 none yet)
+    last_cross_s: float | None = None
+    swings: int = 0
+    half_periods: list = field(default_factory=list)
+
+
+class LimitCycleGuard:
+    """Pure: update(t, mu) once per control period with the command about to be sent."""
+
+    def __init__(self, dt: float, mu_max, settings: GuardSettings = GuardSettings(), can_drop_estimates=True):
+        self.dt = float(dt)
+        self.mu_max = np.asarray(mu_max, float)
+        self.s = settings
+        self.can_drop_estimates = can_drop_estimates
+        self.reset()
+
+    def reset(self) -> None:
+        self._slow = None
+        self._axes = [_Axis() for _ in AXES]
+        n = max(1, int(round(self.s.saturation_window_s / self.dt)))
+        self._saturated = collections.deque(maxlen=n)
+        self.level = GuardLevel.NORMAL
+        self.gain = 1.0
+        self._responded_s = None
+        self.events: list[str] = []
+        self.cycling_s = np.zeros(len(AXES))     # time each axis was flagged
+        self._cycling_since = None
+        self.longest_cycle_s = 0.0
+
+    def slow_part(self) -> np.ndarray:
+        return self._slow.copy() if self._slow is not None else np.zeros(len(AXES))
+
+    def _oscillating(self, t: float, fast: np.ndarray) -> np.ndarray:
+        s = self.s
+        out = np.zeros(len(AXES), bool)
+        for i, ax in enumerate(self._axes):
+            h = s.swing_fraction * self.mu_max[i]
+            side = 1 if fast[i] > h else (-1 if fast[i] < -h else 0)
+            if side and side != ax.sign:
+                if ax.last_cross_s is not None and ax.sign:
+                    half = t - ax.last_cross_s
+                    ax.swings = ax.swings + 1 if s.min_half_period_s <= half <= s.max_half_period_s else 1
+                else:
+                    ax.swings = 1
+                ax.sign, ax.last_cross_s = side, t
+            if ax.last_cross_s is not None and t - ax.last_cross_s > s.max_half_period_s:
+                ax.swings = 0                  # it stopped swinging
+            out[i] = ax.swings >= s.min_swings
+        return out
+
+    def update(self, t: float, mu) -> GuardVerdict:
+        mu = np.asarray(mu, float)
+        a = self.dt / (self.s.slow_tau_s + self.dt)
+        self._slow = mu.copy() if self._slow is None else self._slow + a * (mu - self._slow)
+        fast = mu - self._slow
+        osc = self._oscillating(t, fast)
+        self._saturated.append(np.abs(mu) >= self.mu_max * (1 - 1e-6))
+        full = len(self._saturated) == self._saturated.maxlen
+        sat = (np.mean(self._saturated, axis=0) >= self.s.saturation_fraction) if full else np.zeros(len(AXES), bool)
+        cycling = osc | sat
+        self.cycling_s += cycling * self.dt
+        if cycling.any():
+            self._cycling_since = t if self._cycling_since is None else self._cycling_since
+            self.longest_cycle_s = max(self.longest_cycle_s, t - self._cycling_since + self.dt)
+        else:
+            self._cycling_since = None
+        message = None
+        if cycling.any():
+            message = self._respond(t, cycling, osc, sat)
+        return GuardVerdict(self.level, self.gain, tuple(bool(c) for c in cycling), message)
+
+    def _respond(self, t, cycling, osc, sat) -> str | None:
+        s = self.s
+        if self._responded_s is not None and t - self._responded_s < s.escalate_after_s:
+            return None
+        what = ", ".join(f"{AXES[i]} ({'oscillating' if osc[i] else ''}{' and ' if osc[i] and sat[i] else ''}"
+                         f"{'at its bound' if sat[i] else ''})" for i in np.flatnonzero(cycling))
+        if self.level is GuardLevel.NORMAL and self.can_drop_estimates:
+            self.level = GuardLevel.DROP_ESTIMATES
+            action = "estimates dropped from the prediction (nominal NMPC from now on)"
+        elif self.gain > s.min_gain:
+            self.level = GuardLevel.REDUCE_GAIN
+            self.gain = max(s.min_gain, self.gain / 2)
+            action = f"fast part of the command scaled by {self.gain:g}"
+        else:
+            return None
+        self._responded_s = t
+        message = f"guard at t = {t:.1f} s: limit cycle on {what}: {action}"
+        self.events.append(message)
+        return message
+
+    def shape(self, mu) -> np.ndarray:
+        """The command with the current gain applied to its fast part."""
+        mu = np.asarray(mu, float)
+        if self.gain >= 1.0 or self._slow is None:
+            return mu
+        return self._slow + self.gain * (mu - self._slow)
+
+    def report(self) -> dict:
+        return {"level": self.level.name.lower(), "gain": self.gain, "events": list(self.events),
+                "cycling_s": {a: round(float(v), 2) for a, v in zip(AXES, self.cycling_s)},
+                "longest_cycle_s": round(self.longest_cycle_s, 2)}
+
+
+class GuardedStack:
+    """A ControlStack with a LimitCycleGuard on its output (same interface for the loop)."""
+
+    def __init__(self, stack, guard: LimitCycleGuard | None = None, log=None):
+        self.inner = stack
+        uses_estimates = stack.observer is not None or stack.adaptive is not None
+        self.guard = guard or LimitCycleGuard(stack.dt, stack.config.mu_max, can_drop_estimates=uses_estimates)
+        self._log = log or (lambda text: None)
+        self._mu_max = np.asarray(stack.config.mu_max, float)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.guard.reset()
+
+    def drop_estimates(self) -> None:
+        """Observer and adaptive law out: the stack then runs as its nominal NMPC."""
+        self.inner.observer = None
+        self.inner.adaptive = None
+
+    def step(self, t: float, eta, nu):
+        out = self.inner.step(t, eta, nu)
+        verdict = self.guard.update(t, out.mu)
+        if verdict.message:
+            self._log(verdict.message)
+            if verdict.level is GuardLevel.DROP_ESTIMATES:
+                self.drop_estimates()
+        if verdict.gain < 1.0:
+            mu = np.clip(self.guard.shape(out.mu), -self._mu_max, self._mu_max)
+            self.inner.notify_sent(mu)
+            out = replace(out, mu=mu)
+        return out
+
+    def report(self) -> dict:
+        return self.guard.report()

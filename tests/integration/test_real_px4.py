@@ -1,0 +1,47 @@
+"""`offboard run` on a real PX4 (SITL, SIH quadrotor, PX4's default parameters), end to end.
+
+Needs OFFBOARD_PX4_SITL (the px4-sih folder; skipped with the reason otherwise). One PX4 boots for
+the module (~5 s); the flight is the paper reference, shortened to 25 s, with the controller a user
+gets by default (adaptive_mod) and the vehicle file identified on this autopilot. Real time only
+(SIH has no lockstep): about 50 s in all.
+
+Tolerances: measured 0.84 m (adaptive_mod) / 0.66 m (nominal) after 10 s on 60 s flights under a
+loaded 2-core host; 25 s flights cover the first climb of the reference, so the bound is ~2x that.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.conftest import CONFIG
+from tests.integration.autopilots import px4_sih  # noqa: F401  (module fixture)
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+VEHICLE = CONFIG / "vehicles" / "px4-sih.toml"
+DURATION_S = 25.0
+
+
+def test_adaptive_mod_flies_the_paper_reference_on_real_px4(px4_sih, spawn, tmp_path):  # noqa: F811
+    report = tmp_path / "report"
+    run = spawn("offboard.cli", "run", "--instance", str(px4_sih.instance), "--config", str(VEHICLE),
+                "--duration", str(DURATION_S), "--telemetry", "off", "--no-figures", "--report", str(report),
+                *px4_sih.arm_flags)
+    rc = run.wait(timeout=150)
+    out = run.output()
+    assert rc == 0, out + px4_sih.log()[-3000:]
+    # the PX4 flow, in order: sysid from the heartbeat (instance + 1), OFFBOARD, armed, start, hand-back
+    order = [out.index(s) for s in (f"vehicle {px4_sih.sysid}/1: px4", "vehicle in OFFBOARD", "armed",
+                                    "at the start", "scenario done", "vehicle in AUTO.LOITER")]
+    assert order == sorted(order), out
+    data = json.loads((report / "results.json").read_text())
+    r = data["adaptive_mod"]
+    print(f"real PX4: rmse after 10 s {r['pos_rmse_after_10s_m']:.3f} m, at bound "
+          f"{r['chatter']['at_bound_fraction']}, loop p99 {r['loop_ms']['p99']:.1f} ms, guard {r['guard']}")
+    assert r["steps"] >= 0.8 * DURATION_S * 30          # deadline misses on a loaded host drop a few periods
+    assert r["solver_failures"] == 0
+    assert r["pos_rmse_after_10s_m"] < 1.6
+    assert max(r["chatter"]["at_bound_fraction"][:3]) <= 0.05
+    assert r["guard"]["longest_cycle_s"] <= 5.0

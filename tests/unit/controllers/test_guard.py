@@ -1,0 +1,92 @@
+"""The limit-cycle guard on synthetic command histories (pure) and on a real ControlStack."""
+
+import numpy as np
+import pytest
+
+from offboard.config import load_config
+from offboard.controllers import ControllerKind, ControlStack
+from offboard.controllers.guard import GuardedStack, GuardLevel, GuardSettings, LimitCycleGuard
+from quadsim.spec import load_scenario
+from tests.conftest import CONFIG
+
+DT = 1 / 30
+MU_MAX = np.array([4.0, 4.0, 5.0, 3.0])
+
+
+def _feed(guard, mu_of_t, seconds):
+    verdicts = []
+    for k in range(int(seconds / DT)):
+        t = k * DT
+        verdicts.append((t, guard.update(t, mu_of_t(t))))
+    return verdicts
+
+
+def _first(verdicts, level):
+    return next((t for t, v in verdicts if v.level >= level), None)
+
+
+def test_the_mission_itself_never_triggers_it():
+    # the paper reference's commands: slow sines (0.02-0.04 Hz) of up to 3 m/s, plus sensor-like jitter
+    rng = np.random.default_rng(0)
+    guard = LimitCycleGuard(DT, MU_MAX)
+    verdicts = _feed(guard, lambda t: np.array([3 * np.sin(0.12 * t), 3.5 * np.cos(0.24 * t), 1.0 * np.sin(0.24 * t),
+                                                0.5 * np.sin(0.1 * t)]) + 0.1 * rng.standard_normal(4), 60)
+    assert _first(verdicts, GuardLevel.DROP_ESTIMATES) is None
+    assert guard.report()["events"] == [] and guard.longest_cycle_s == 0.0
+
+
+def test_a_bang_bang_cycle_drops_the_estimates_within_5_s_then_reduces_the_gain():
+    # measured on PX4 SIH with the M100 model: x between its bounds at 0.36-0.62 Hz
+    guard = LimitCycleGuard(DT, MU_MAX)
+    cycle = lambda t: np.array([4.0 * np.sign(np.sin(2 * np.pi * 0.45 * t)), 0.0, 0.0, 0.0])  # noqa: E731
+    verdicts = _feed(guard, cycle, 20)
+    t_drop = _first(verdicts, GuardLevel.DROP_ESTIMATES)
+    t_gain = _first(verdicts, GuardLevel.REDUCE_GAIN)
+    assert t_drop is not None and t_drop <= 5.0
+    assert t_gain is not None and t_drop + 3.9 <= t_gain <= t_drop + 5.0   # escalate_after_s = 4 s
+    assert guard.gain == GuardSettings().min_gain       # halved each 4 s while it kept cycling, then floored
+    assert "limit cycle on x (" in guard.events[0] and "estimates dropped" in guard.events[0]
+    assert "x (oscillating and at its bound)" in guard.events[1]
+    # the shaped command swings less: the fast part is scaled by the gain
+    assert np.abs(guard.shape(np.array([4.0, 0, 0, 0]))[0]) < 4.0
+
+
+def test_persistent_saturation_alone_triggers_it():
+    guard = LimitCycleGuard(DT, MU_MAX)
+    verdicts = _feed(guard, lambda t: np.array([0.0, -4.0, 0.0, 0.0]), 6)
+    t_drop = _first(verdicts, GuardLevel.DROP_ESTIMATES)
+    assert t_drop == pytest.approx(GuardSettings().saturation_window_s, abs=2 * DT)
+    assert "y (at its bound)" in guard.events[0]
+
+
+def test_a_slow_or_damped_swing_is_no_limit_cycle():
+    guard = LimitCycleGuard(DT, MU_MAX)
+    # 0.1 Hz (half-period 5 s > 2.5 s) at full amplitude, and a 0.5 Hz swing that decays in 2 s
+    verdicts = _feed(guard, lambda t: np.array([3.5 * np.sin(2 * np.pi * 0.1 * t),
+                                                3.0 * np.exp(-t / 1.0) * np.sin(2 * np.pi * 0.5 * t), 0, 0]), 40)
+    assert _first(verdicts, GuardLevel.DROP_ESTIMATES) is None
+
+
+def test_nominal_has_no_estimates_to_drop_so_it_reduces_the_gain_first():
+    guard = LimitCycleGuard(DT, MU_MAX, can_drop_estimates=False)
+    verdicts = _feed(guard, lambda t: np.array([0, 0, 5.0 * np.sign(np.sin(2 * np.pi * 0.4 * t)), 0]), 6)
+    levels = {v.level for _, v in verdicts}
+    assert GuardLevel.DROP_ESTIMATES not in levels and GuardLevel.REDUCE_GAIN in levels
+    assert guard.gain == 0.5
+
+
+def test_guarded_stack_drops_observer_and_adaptive_law_and_still_steps():
+    config = load_config(CONFIG / "m100.toml")
+    scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
+    stack = GuardedStack(ControlStack(ControllerKind.ADAPTIVE_MOD, config.vehicle, config.controller,
+                                      scenario.reference))
+    assert stack.guard.can_drop_estimates
+    eta, nu = np.array(scenario.eta0, float), np.zeros(4)
+    stack.step(0.0, eta, nu)
+    stack.drop_estimates()
+    assert stack.observer is None and stack.adaptive is None
+    out = stack.step(DT, eta, nu)
+    assert np.all(np.isfinite(out.mu)) and not np.any(out.d_hat_observer) and not np.any(out.mu_adaptive)
+    assert stack.report()["level"] == "normal"
+    nominal = GuardedStack(ControlStack(ControllerKind.NOMINAL, config.vehicle, config.controller, scenario.reference))
+    assert not nominal.guard.can_drop_estimates
