@@ -55,7 +55,7 @@ def fly(loss: float, delay_ms: float, phase: str, duration: float, out: Path, co
         t0 = time.monotonic()
         while "impair:" not in text("impair") and time.monotonic() - t0 < 20:
             time.sleep(0.05)
-        run = start("run", "offboard.cli", "run", "--connect", f"udpout:127.0.0.1:{port}", "--speedup", str(SPEEDUP),
+        run = start("run", "offboard.cli", "run", "--arm", "--connect", f"udpout:127.0.0.1:{port}", "--speedup", str(SPEEDUP),
                     "--solver", "rti", "--controller", controller, "--scenario", str(PAPER), "--duration",
                     str(duration), "--connect-timeout", "20", "--report", str(out / "report"), "--no-figures",
                     "--telemetry", "off", *(("--config", str(config)) if config else ()))

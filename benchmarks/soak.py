@@ -91,7 +91,7 @@ def main() -> int:
         watch_out = (out / "watch.jsonl").open("wb")
         procs["watch"] = subprocess.Popen([py, "-m", "offboard.cli", "watch", "--json", *zenoh], cwd=REPO, env=env,
                                           stdout=watch_out, stderr=subprocess.DEVNULL)
-        run = start("run", "offboard.cli", "run", "--connect", f"udpout:127.0.0.1:{relay_port}", "--solver", "rti",
+        run = start("run", "offboard.cli", "run", "--arm", "--connect", f"udpout:127.0.0.1:{relay_port}", "--solver", "rti",
                     "--controller", args.controller, "--scenario", str(LEMNISCATE), "--duration", str(args.duration),
                     "--report", str(out / "report"), "--no-figures", "--realtime", *zenoh)
         t0 = time.monotonic()

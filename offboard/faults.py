@@ -3,6 +3,8 @@
     OFFBOARD_TEST_SOLVER_FAIL=START:COUNT   solver calls START .. START+COUNT-1 (0 = the first
                                             tracking step) return a failed solution, as a
                                             diverged or timed-out solver would
+    OFFBOARD_TEST_RAISE=K                   the K-th tracking step (0 = the first) raises inside the
+                                            control stack, as a bug would: the loop must hold
 
 Nothing here runs unless the variable is set; `offboard run` logs a warning when it is, so a
 flight with injected faults can never pass for a normal one.
@@ -14,6 +16,30 @@ import os
 from dataclasses import replace
 
 SOLVER_FAIL_ENV = "OFFBOARD_TEST_SOLVER_FAIL"
+RAISE_ENV = "OFFBOARD_TEST_RAISE"
+
+
+class InjectedFault(RuntimeError):
+    """The exception OFFBOARD_TEST_RAISE throws from inside the stack."""
+
+
+class RaisingStack:
+    """Wraps a ControlStack; its step number `at` raises InjectedFault (and every later one)."""
+
+    def __init__(self, inner, at: int):
+        self.inner = inner
+        self.at = at
+        self.calls = 0
+
+    def step(self, t, eta, nu):
+        k = self.calls
+        self.calls += 1
+        if k >= self.at:
+            raise InjectedFault(f"injected fault (test) at tracking step {k} ({RAISE_ENV})")
+        return self.inner.step(t, eta, nu)
+
+    def __getattr__(self, name):          # kind, reset, notify_sent, reference, observer ...
+        return getattr(self.inner, name)
 
 
 class FailingSolver:
@@ -57,3 +83,14 @@ def install_from_env(stack, log, environ=os.environ) -> FailingSolver | None:
     stack.nmpc.solver = wrapper
     log(f"warning: TEST FAULT INJECTION: solver calls {start}..{start + count - 1} will fail ({SOLVER_FAIL_ENV})")
     return wrapper
+
+
+def wrap_stack_from_env(stack, log, environ=os.environ):
+    """`stack`, or a RaisingStack around it when OFFBOARD_TEST_RAISE=K is set."""
+    text = environ.get(RAISE_ENV)
+    if not text:
+        return stack
+    if not text.strip().isdigit():
+        raise ValueError(f"{RAISE_ENV}={text!r}: expected K, the tracking step that raises")
+    log(f"warning: TEST FAULT INJECTION: tracking step {int(text)} will raise ({RAISE_ENV})")
+    return RaisingStack(stack, int(text))

@@ -1,30 +1,43 @@
 """The real-time flight loop: read -> estimate -> solve -> send -> publish, every period.
 
-    FlightLoop(clock, session, stack, sink, settings).run() -> FlightResult
+    FlightLoop(clock, session, stack, sink, settings, mu_max, approach,
+               safety=SafetyMonitor(limits), stats=FlightStats(rate)).run() -> FlightResult
 
 One periodic cycle drives everything, so setpoints keep streaming while commands wait
 for their ACKs and heartbeats: nothing in a period blocks on I/O (the session drains the
-socket without waiting, the sink drops rather than waits). The phases:
+socket without waiting, the sink drops rather than waits). The loop owns the phases; the
+safety monitor (flight/safety.py) decides what may be commanded and the stats recorder
+(flight/stats.py) keeps the figures. The phases:
 
-    PX4:        STREAM (zero setpoints > 1 s) -> ENGAGE (OFFBOARD) -> ARM -> CLIMB -> TRACK -> HOLD
-    ArduPilot:  ENGAGE (GUIDED) -> ARM -> TAKEOFF (NAV_TAKEOFF) -> CLIMB -> TRACK -> HOLD
+    PX4:        PREFLIGHT -> STREAM (zero setpoints > 1 s) -> ENGAGE (OFFBOARD) -> ARM -> CLIMB -> TRACK -> HOLD
+    ArduPilot:  PREFLIGHT -> ENGAGE (GUIDED) -> ARM -> TAKEOFF (NAV_TAKEOFF) -> CLIMB -> TRACK -> HOLD
 
-CLIMB flies to the takeoff altitude, then to the scenario's start eta0 with a bounded
-P velocity law plus the momentum observer's disturbance estimate (controllers/approach.py:
-the SITL plant applies its disturbance from lift-off, and a pure P law would hover metres
-off the start). Scenario time t = 0 when
-the start is reached. HOLD asks for AUTO.LOITER / LOITER (AUTO.LAND / LAND with land=True)
-and streams zero velocity until the heartbeat shows it.
+Before anything is sent (only our heartbeat and the stream requests go out): a vehicle that is
+armed or already in OFFBOARD/GUIDED is refused unless `takeover`, a disarmed one unless `arm`
+(StopReason.NOT_ENGAGED). PREFLIGHT waits for telemetry, refuses a start too far away, below
+the floor or outside the geofence, and waits while the autopilot reports its pre-arm checks
+failing (SYS_STATUS); ENGAGE and ARM retry what the autopilot refuses for now (booting: EKF,
+GPS) with a backoff until `ready_timeout_s`. CLIMB goes straight up to the take-off height
+(at least the safe altitude), across at that height, then to the scenario's start eta0 with a
+bounded P velocity law plus the momentum observer's estimate (controllers/approach.py).
+Scenario time t = 0 when the start is reached. HOLD hands the vehicle back where it holds
+without a pilot: PX4 AUTO.LOITER, ArduPilot GUIDED at zero velocity (its LOITER descends
+without RC throttle); with land=True AUTO.LAND / LAND, then it waits for the disarm.
 
 Safety, checked every period before anything is sent:
-- telemetry older than `stale_after_s` (or non-finite): zero velocity and a warning;
-  normal commanding resumes when it is fresh again;
+- telemetry older than `stale_after_s` (or non-finite): zero velocity and a warning; normal
+  commanding resumes when it is fresh again; stale longer than the stale limit while heartbeats
+  still arrive: hold, StopReason.SAFETY_STOP;
 - no vehicle heartbeat for `heartbeat_timeout_s`: one zero setpoint and a hold request
   (best effort), then stop with StopReason.LINK_LOST;
 - the vehicle leaves OFFBOARD/GUIDED or disarms after we engaged it (pilot took over, or a
   failsafe): stop commanding at once, StopReason.PILOT_TAKEOVER;
-- every command is clamped to +-mu_max and a non-finite one is replaced by zero before it
-  reaches the codec (which refuses non-finite values as a last line);
+- every command is clamped to +-mu_max, its descent limited so the height stays above the
+  floor, a non-finite one replaced by zero before it reaches the codec (which refuses
+  non-finite values as a last line); a command that would leave the geofence: hold, SAFETY_STOP;
+- an exception anywhere in a period: logged with its traceback, zero velocity and a hold
+  request in the same period, then only the minimal hold cycle runs (StopReason.INTERNAL_ERROR);
+  trace, telemetry and log failures (full disk, closed pipe) are warned about and flown through;
 - request_stop() (SIGINT/SIGTERM): zero velocity, hold, StopReason.INTERRUPTED.
 
 Times are on the injected clock (simulated seconds under --speedup); loop_ms and the other
@@ -38,14 +51,16 @@ from __future__ import annotations
 import enum
 import math
 import time
+import traceback
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from offboard.controllers.approach import ApproachLaw
 from offboard.controllers.stack import ControlStack
-from offboard.experiment.metrics import percentiles
 from offboard.experiment.trace import Trace
+from offboard.flight.safety import SafetyLimits, SafetyMonitor
+from offboard.flight.stats import FlightStats
 from offboard.frames import setpoint_body_ned_from_mu, setpoint_local_ned_from_mu, wrap_pi
 from offboard.link import codec
 from offboard.link.session import Autopilot, RequestState, VehicleSession
@@ -53,6 +68,7 @@ from offboard.telemetry.sink import StepSample
 
 
 class Phase(enum.Enum):
+    PREFLIGHT = "preflight"
     STREAM = "stream"
     ENGAGE = "engage"
     ARM = "arm"
@@ -70,6 +86,9 @@ class StopReason(enum.Enum):
     LINK_LOST = 3
     PILOT_TAKEOVER = 4
     REFUSED = 5          # the vehicle refused or never confirmed a step of the sequence
+    NOT_ENGAGED = 6      # the companion refused to start (arming/takeover not allowed, start checks): untouched
+    SAFETY_STOP = 7      # geofence or stale-telemetry limit: stopped and handed back in a hold
+    INTERNAL_ERROR = 8   # an exception in the loop: logged, the vehicle told to hold
     INTERRUPTED = 130
 
     @property
@@ -77,12 +96,24 @@ class StopReason(enum.Enum):
         return self.value
 
 
+# the autopilot refuses for now (booting, pre-arm checks) or did not answer: worth another try
+RETRYABLE_RESULTS = (None, 1, 4)    # no ACK, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_FAILED
+
+
+def hand_back_mode(autopilot: Autopilot, land: bool) -> str:
+    """Where the vehicle holds without a pilot: ArduPilot's LOITER needs RC throttle (it descends
+    at 2.5 m/s without it), so ArduPilot stays in GUIDED at zero velocity."""
+    if land:
+        return autopilot.land_mode
+    return "AUTO.LOITER" if autopilot is Autopilot.PX4 else "GUIDED"
+
+
 @dataclass(frozen=True)
 class LoopSettings:
     rate_hz: float = 30.0
     duration_s: float = 60.0                       # scenario seconds to fly
     start_eta: tuple[float, ...] = (0.0, 0.0, 1.0, 0.0)   # eta0 [x_m, y_m, z_m, psi_rad] (ENU)
-    takeoff_alt_m: float = 1.0
+    takeoff_alt_m: float = 2.5                     # straight up to this height first, then across
     stale_after_s: float = 0.3
     heartbeat_timeout_s: float = 3.0
     stream_before_engage_s: float = 1.2            # PX4 wants > 1 s of setpoints before OFFBOARD
@@ -94,6 +125,11 @@ class LoopSettings:
     start_timeout_s: float = 45.0                  # climb + fly to start; then start anyway if within 1 m
     takeoff_timeout_s: float = 30.0
     land: bool = False
+    land_timeout_s: float = 60.0                   # with land: the heartbeat must show disarmed by then
+    hold_settle_s: float = 0.5                     # zero velocity streamed once the hold mode shows
+    arm: bool = False                              # the companion may arm the vehicle (--arm)
+    takeover: bool = False                         # ... and engage one already armed / in OFFBOARD/GUIDED
+    ready_timeout_s: float = 90.0                  # wait this long for the vehicle to become ready to arm
     stream_rate_hz: float = 50.0                   # requested LOCAL_POSITION_NED / ATTITUDE rate
     vehicle_id: str = "1"
     trace_spool: str | None = None                  # stream the flight's rows to this CSV (long flights)
@@ -133,8 +169,11 @@ class FlightResult:
 
 
 class FlightLoop:
+    MAX_FAULTS = 5          # exceptions in the minimal hold cycle before the loop gives up
+
     def __init__(self, clock, session: VehicleSession, stack: ControlStack, sink, settings: LoopSettings,
-                 mu_max, approach: ApproachLaw, log=None, perf=time.perf_counter):
+                 mu_max, approach: ApproachLaw, log=None, perf=time.perf_counter,
+                 safety: SafetyMonitor | None = None, stats: FlightStats | None = None):
         self.clock = clock
         self.session = session
         self.stack = stack
@@ -142,40 +181,43 @@ class FlightLoop:
         self.s = settings
         self.mu_max = np.asarray(mu_max, float)
         self.approach = approach
+        self._damping_z = float(approach.xi[15])      # xi16: vertical damping of eq. (4)
+        self.safety = safety or SafetyMonitor(SafetyLimits())
+        self.stats = stats or FlightStats(settings.rate_hz, float(getattr(clock, "speedup", 1.0)))
         self._log_fn = log or (lambda text: None)
         self.perf = perf
         self.controller = stack.kind.value
         self.trace = Trace(self.controller, settings.period_s, spool=settings.trace_spool)
         self.events: list[str] = []
-        self.phase = Phase.STREAM
+        self.phase = Phase.PREFLIGHT
         self._phase_t0 = 0.0
         self._reason: StopReason | None = None
         self._message = ""
         self._stop_requested = False
         self._engaged = False          # heartbeat confirmed the tracking mode
         self._armed_seen = False
+        self._touched = False          # a setpoint or a command that changes the vehicle went out
         self._request = None           # the pending command or mode request of this phase
+        self._retry_at = None          # ENGAGE/ARM: when to ask again after a temporary refusal
+        self._backoff_s = 1.0
+        self._t_ready0 = 0.0
         self._t_start = None           # clock time of scenario t = 0
         self._last_mu = np.zeros(4)
         self._stale_since = None
         self._nonfinite_warned = False
         self._climb_origin = None
+        self._over_start = False
         self._last_step = None
         self._takeoff_alt_reached = False
         self._at_start_since = None
         self._hold_failed = False
+        self._hold_shown_at = None
+        self._faults = 0
+        self._degraded = False         # after an exception: only the minimal hold cycle runs
+        self._sink_ok = True
+        self._next_progress_s = 0.0
         self._seq = 0
         self._sent_age_s = math.inf
-        # per TRACK step
-        self._loop_ms: list[float] = []
-        self._age_ms: list[float] = []
-        self._send_ms: list[float] = []
-        self._compute_ms: list[float] = []
-        self._misses = 0
-        self._steps = 0
-        self._stale_steps = 0
-        self._all_misses = 0
-        self._all_steps = 0
 
     # -- public --
     def request_stop(self) -> None:
@@ -184,62 +226,53 @@ class FlightLoop:
 
     def run(self) -> FlightResult:
         s = self.s
-        autopilot = self.session.autopilot
+        ses = self.session
+        autopilot = ses.autopilot
         if autopilot is None:
             raise RuntimeError("session has no vehicle: wait_for_vehicle() first")
-        self._log(f"vehicle {self.session.target_system}/{self.session.target_component}: {autopilot.value}, "
-                  f"mode {self.session.mode}, {'armed' if self.session.armed else 'disarmed'}")
+        self._log(f"vehicle {ses.target_system}/{ses.target_component}: {autopilot.value}, "
+                  f"mode {ses.mode}, {'armed' if ses.armed else 'disarmed'}")
+        refusal = self.safety.engage_refusal(ses.armed, ses.mode, autopilot.tracking_mode, s.arm, s.takeover)
+        if refusal is not None:
+            self._stop(StopReason.NOT_ENGAGED, "refused to start: " + refusal, hold=False)
+            return self._result()
+        if ses.armed or ses.mode == autopilot.tracking_mode:
+            self._log(f"--takeover: engaging a vehicle {'armed' if ses.armed else 'disarmed'} in {ses.mode}")
         for msg_id in (codec.MSG_ID_LOCAL_POSITION_NED, codec.MSG_ID_ATTITUDE):
-            self.session.request_message_interval(msg_id, s.stream_rate_hz)
-        self._enter(Phase.STREAM if autopilot is Autopilot.PX4 else Phase.ENGAGE)
+            ses.request_message_interval(msg_id, s.stream_rate_hz)
+        self._t_ready0 = self.clock.now()
+        self._enter(Phase.PREFLIGHT)
         period = s.period_s
         deadline = self.clock.now()
         while self.phase is not Phase.DONE:
             w0 = self.perf()
             self._sent_age_s = math.inf
             in_track = self.phase is Phase.TRACK
-            age_s, send_ms, compute_ms, stale = self._cycle(w0)
+            try:
+                if self._degraded:
+                    age, send_ms, compute_ms, stale = self._minimal_cycle()
+                else:
+                    age, send_ms, compute_ms, stale = self._cycle(w0)
+            except Exception as exc:   # noqa: BLE001 - any fault must end in a hold, never a frozen setpoint
+                self._on_exception(exc)
+                age, send_ms, compute_ms, stale = math.inf, 0.0, None, True
             work_ms = (self.perf() - w0) * 1e3
             deadline += period
             now = self.clock.now()
             missed = now > deadline
-            self._all_steps += 1
-            self._all_misses += missed
-            if in_track:
-                self._steps += 1
-                self._misses += missed
-                self._stale_steps += stale
-                self._loop_ms.append(work_ms)
-                self._send_ms.append(send_ms)
-                if math.isfinite(self._sent_age_s):
-                    self._age_ms.append(self._sent_age_s * 1e3)
-                if compute_ms is not None:
-                    self._compute_ms.append(compute_ms)
+            self.stats.record(in_track, missed, work_ms, send_ms, compute_ms, stale, self._sent_age_s)
             if missed:
                 deadline = now          # run the next period at once, re-anchored
             else:
                 self.clock.sleep_until(deadline)
+        return self._result()
+
+    def _result(self) -> FlightResult:
         return FlightResult(self._reason or StopReason.COMPLETED, self._message, self.trace, self.timing(),
                             self.events)
 
     def timing(self) -> dict:
-        loop = percentiles(self._loop_ms)
-        age = percentiles(self._age_ms)
-        return {
-            "loop_ms": {"median": loop["median"], "p99": loop["p99"], "max": loop["max"]},
-            "deadline_misses": int(self._misses),
-            "deadline_miss_fraction": self._misses / self._steps if self._steps else float("nan"),
-            "telemetry_age_ms": {"median": age["median"], "p99": age["p99"], "max": age["max"]},
-            "send_ms": {"p99": percentiles(self._send_ms)["p99"]},
-            "compute_ms": {"median": percentiles(self._compute_ms)["median"],
-                           "p99": percentiles(self._compute_ms)["p99"]},
-            "track_steps": int(self._steps),
-            "stale_steps": int(self._stale_steps),
-            "loop_steps_all_phases": int(self._all_steps),
-            "deadline_misses_all_phases": int(self._all_misses),
-            "rate_hz": self.s.rate_hz,
-            "speedup": float(getattr(self.clock, "speedup", 1.0)),
-        }
+        return self.stats.timing()
 
     # -- one period --
     def _cycle(self, w0: float):
@@ -261,7 +294,7 @@ class FlightLoop:
             return age, 0.0, None, not fresh
         if self._stop_requested and self.phase not in (Phase.HOLD, Phase.DONE):
             self._log("stop requested: zero velocity, then hold")
-            self._stop(StopReason.INTERRUPTED, "interrupted by signal", hold=self.session.armed)
+            self._stop(StopReason.INTERRUPTED, "interrupted by signal", hold=True)
             if self.phase is Phase.DONE:
                 return age, 0.0, None, not fresh
 
@@ -269,6 +302,76 @@ class FlightLoop:
         send_ms, compute_ms = handler(now, state, fresh)
         self._publish(now, state, age, w0)
         return age, send_ms, compute_ms, not fresh
+
+    def _minimal_cycle(self):
+        """After an exception: read, zero velocity, settle the hold request; nothing else runs."""
+        self.session.update()
+        now = self.clock.now()
+        state = self.session.vehicle_state()
+        if self.session.heartbeat_age_s(now) > self.s.heartbeat_timeout_s:
+            self._log("error: vehicle heartbeat lost while holding after the error")
+            self._enter(Phase.DONE)
+            return math.inf, 0.0, None, True
+        ms = self._send(np.zeros(4), state) if not self.s.land else 0.0
+        self._settle_hold(now)
+        return math.inf, ms, None, True
+
+    def _on_exception(self, exc: BaseException) -> None:
+        self._faults += 1
+        where = self.phase.value
+        if self._reason is None or self._faults == 1:
+            self._reason = StopReason.INTERNAL_ERROR
+            self._message = (f"internal error in the {where} phase: {type(exc).__name__}: {exc}; "
+                             "the vehicle was told to hold")
+        self._log(f"error: {type(exc).__name__} in the {where} phase: {exc}")
+        for line in traceback.format_exc().rstrip().splitlines():
+            self._log("  " + line)
+        if self._faults > self.MAX_FAULTS or self.phase is Phase.DONE:
+            self._log("error: giving up after repeated faults; the vehicle is left to its own failsafe")
+            self._enter(Phase.DONE)
+            return
+        if self._degraded:
+            return                              # the hold request is already out; keep settling it
+        self._degraded = True
+        try:
+            if not (self._touched and self.session.armed):
+                self._log("the vehicle was not engaged: nothing to hold")
+                self._enter(Phase.DONE)
+                return
+            self._send(np.zeros(4), self.session.vehicle_state())
+            self._request_hold()
+        except Exception as again:   # noqa: BLE001 - the hold request itself failed
+            self._faults += 1
+            self.phase, self._request = Phase.HOLD, None
+            self._retry_at = self.clock.now() + 0.5
+            self._log(f"error: could not request the hold ({type(again).__name__}: {again}); "
+                      "streaming zero velocity while retrying")
+
+    def _phase_preflight(self, now, state, fresh):
+        """Nothing moves: telemetry, the start checks, and the autopilot's own readiness."""
+        s = self.s
+        waited = now - self._t_ready0
+        if waited > s.ready_timeout_s:
+            what = ("no fresh LOCAL_POSITION_NED + ATTITUDE" if not fresh else
+                    "the autopilot still reports its pre-arm checks failing")
+            self._stop(StopReason.REFUSED, f"vehicle not ready within {s.ready_timeout_s:g} s: {what}", hold=False)
+            return 0.0, None
+        if not fresh:
+            self._progress(now, f"waiting for telemetry ({waited:.0f} s of {s.ready_timeout_s:g} s)")
+            return 0.0, None
+        refusal = self.safety.start_refusal(state.eta, s.start_eta)
+        if refusal is not None:
+            self._stop(StopReason.NOT_ENGAGED, "refused to start: " + refusal, hold=False)
+            return 0.0, None
+        prearm = getattr(self.session, "prearm_ok", None)
+        if prearm is False and not self.session.armed:
+            self._progress(now, f"waiting for the vehicle's pre-arm checks ({waited:.0f} s of "
+                           f"{s.ready_timeout_s:g} s)")
+            return 0.0, None
+        if waited > 1.0:
+            self._log(f"vehicle ready after {waited:.1f} s")
+        self._enter(Phase.STREAM if self.session.autopilot is Autopilot.PX4 else Phase.ENGAGE)
+        return 0.0, None
 
     def _phase_stream(self, now, state, fresh):
         ms = self._send(np.zeros(4), state)
@@ -283,13 +386,27 @@ class FlightLoop:
             if self.session.mode == ap.tracking_mode:
                 self._engaged_now()
                 return ms, None
-            self._request = self.session.set_mode(ap.tracking_mode)
+            if self._retry_at is None or now >= self._retry_at:
+                self._touched = True
+                self._request = self.session.set_mode(ap.tracking_mode)
         elif self._request.state is RequestState.DONE:
             self._engaged_now()
         elif self._request.state is RequestState.FAILED:
-            self._stop(StopReason.REFUSED, f"vehicle refused {ap.tracking_mode}: {self._request.detail}",
-                       hold=False)
+            self._retry_or_stop(now, f"{ap.tracking_mode}", self._request.command.result, self._request.detail)
         return ms, None
+
+    def _retry_or_stop(self, now, what: str, result, detail: str) -> None:
+        """A temporary refusal while the autopilot boots (EKF, GPS, pre-arm checks): ask again
+        with a growing pause until the ready timeout; anything else ends the flight."""
+        left = self._t_ready0 + self.s.ready_timeout_s - now
+        if result in RETRYABLE_RESULTS and left > self._backoff_s:
+            self._log(f"vehicle refused {what} for now ({detail}); retrying in {self._backoff_s:.0f} s "
+                      f"({now - self._t_ready0:.0f} s of {self.s.ready_timeout_s:g} s)")
+            self._retry_at = now + self._backoff_s
+            self._backoff_s = min(2 * self._backoff_s, 5.0)
+            self._request = None
+            return
+        self._stop(StopReason.REFUSED, f"vehicle refused {what}: {detail}", hold=False)
 
     def _engaged_now(self):
         self._engaged = True
@@ -303,7 +420,10 @@ class FlightLoop:
     def _phase_arm(self, now, state, fresh):
         ap = self.session.autopilot
         ms = self._send(np.zeros(4), state) if ap is Autopilot.PX4 else 0.0
-        if self._request is None:
+        if self._request is None and not self.session.armed:
+            if self._retry_at is not None and now < self._retry_at:
+                return ms, None
+            self._touched = True
             self._request = self.session.arm()
         if self.session.armed:
             self._armed_seen = True
@@ -315,7 +435,7 @@ class FlightLoop:
             else:
                 self._enter(Phase.CLIMB)
         elif self._request.state is RequestState.FAILED:
-            self._stop(StopReason.REFUSED, f"vehicle refused to arm: {self._request.detail}", hold=False)
+            self._retry_or_stop(now, "to arm", self._request.result, self._request.detail)
         elif (self._request.state is RequestState.DONE
               and now - self._request.last_sent_s > self.s.arm_confirm_s):
             self._stop(StopReason.REFUSED, "arm was acknowledged but the heartbeat never showed armed", hold=False)
@@ -333,6 +453,20 @@ class FlightLoop:
                        f"{self.s.takeoff_timeout_s:g} s", hold=True)
         return 0.0, None
 
+    def _climb_target(self, eta) -> np.ndarray:
+        """Straight up to the take-off height, across at max(take-off height, start height), then
+        to the start: a low start is reached from above, the descent limited by the floor."""
+        s = self.s
+        start = np.asarray(s.start_eta, float)
+        if not self._takeoff_alt_reached:
+            o = self._climb_origin
+            return np.array([o[0], o[1], s.takeoff_alt_m, o[3]])
+        if not self._over_start and np.linalg.norm(start[:2] - eta[:2]) <= 2 * s.start_tolerance_m:
+            self._over_start = True
+        if self._over_start:
+            return start
+        return np.array([start[0], start[1], max(s.takeoff_alt_m, start[2]), start[3]])
+
     def _phase_climb(self, now, state, fresh):
         s = self.s
         if not fresh:
@@ -343,19 +477,16 @@ class FlightLoop:
         start = np.asarray(s.start_eta, float)
         if not self._takeoff_alt_reached and eta[2] >= s.takeoff_alt_m - s.start_tolerance_m:
             self._takeoff_alt_reached = True
-        if self._takeoff_alt_reached:
-            target = start
-        else:   # straight up first, holding position and heading
-            target = np.array([self._climb_origin[0], self._climb_origin[1], s.takeoff_alt_m, self._climb_origin[3]])
+        target = self._climb_target(eta)
         airborne = eta[2] > 0.3
         mu = self.approach.step(eta, nu, target, self._last_mu, estimate=airborne)
         if not airborne:
             mu[[0, 1, 3]] = 0.0   # straight up off the ground
-        ms = self._send(mu, state)
-        if now >= self._next_progress_s:
-            self._next_progress_s = now + 2.0
-            self._log(f"climb: at {np.round(eta, 2).tolist()} nu {np.round(nu, 2).tolist()}, "
-                      f"target {np.round(target, 2).tolist()}, command {np.round(mu, 2).tolist()}")
+        ms = self._command(mu, state, float(self.approach.observer.d_hat[2]) if airborne else 0.0)
+        if self.phase is not Phase.CLIMB:
+            return ms, None
+        self._progress(now, f"climb: at {np.round(eta, 2).tolist()} nu {np.round(nu, 2).tolist()}, "
+                       f"target {np.round(target, 2).tolist()}, command {np.round(self._last_mu, 2).tolist()}")
         near = (self._takeoff_alt_reached and np.linalg.norm(start[:3] - eta[:3]) <= s.start_tolerance_m
                 and abs(wrap_pi(start[3] - eta[3])) <= s.start_tolerance_rad
                 and np.linalg.norm(nu[:3]) <= s.start_speed_m_s)
@@ -396,31 +527,59 @@ class FlightLoop:
             if state is not None and state.finite:
                 ref = self.stack.reference.sample(t)
                 z4 = np.zeros(4)
-                self.trace.append(t, state.eta, state.nu, _SentStep(self._last_mu, z4, z4, z4, z4, ref.eta),
-                                  None, 0.0)
+                self._append_trace(t, state, _SentStep(self._last_mu, z4, z4, z4, z4, ref.eta), 0.0)
             return ms, None
         out = self.stack.step(t, state.eta, state.nu)
-        ms = self._send(out.mu, state)
+        ms = self._command(out.mu, state, float(out.d_hat_observer[2] + out.d_hat_adaptive[2]))
         if not np.array_equal(self._last_mu, out.mu):
             self.stack.notify_sent(self._last_mu)
-        self.trace.append(t, state.eta, state.nu, replace(out, mu=self._last_mu.copy()), None, out.compute_ms)
+        self._append_trace(t, state, replace(out, mu=self._last_mu.copy()), out.compute_ms)
         self._last_step = out
         return ms, out.compute_ms
 
     def _phase_hold(self, now, state, fresh):
-        ms = self._send(np.zeros(4), state)
-        req = self._request
-        if req.state is RequestState.DONE:
-            self._log(f"vehicle in {self.session.mode}; handing back")
-            self._enter(Phase.DONE)
-        elif req.state is RequestState.FAILED:
-            self._hold_failed = True
-            self._log(f"warning: {req.detail}; vehicle left in {self.session.mode}")
-            if self._reason is StopReason.COMPLETED:
-                self._reason = StopReason.REFUSED
-                self._message += f"; hold refused ({req.detail})"
-            self._enter(Phase.DONE)
+        shown = self._hold_shown_at is not None
+        ms = 0.0 if (self.s.land and shown) else self._send(np.zeros(4), state)
+        self._settle_hold(now)
         return ms, None
+
+    def _settle_hold(self, now) -> None:
+        """HOLD: the hold (or land) mode confirmed from the heartbeat, a short settle at zero
+        velocity; with land, until the heartbeat shows disarmed."""
+        s = self.s
+        req = self._request
+        if self._hold_shown_at is None:
+            if req is None:
+                if self._retry_at is not None and now >= self._retry_at:
+                    self._retry_at = None
+                    self._request_hold()
+                return
+            if req.state is RequestState.DONE:
+                self._hold_shown_at = now
+                self._log(f"vehicle in {self.session.mode}" + ("; waiting for the landing" if s.land
+                                                               else "; handing back"))
+            elif req.state is RequestState.FAILED:
+                self._hold_failed = True
+                self._log(f"warning: {req.detail}; vehicle left in {self.session.mode}")
+                if self._reason is StopReason.COMPLETED:
+                    self._reason = StopReason.REFUSED
+                    self._message += f"; hold refused ({req.detail})"
+                self._enter(Phase.DONE)
+            return
+        if s.land:
+            if not self.session.armed:
+                self._log("landed and disarmed")
+                self._enter(Phase.DONE)
+            elif now - self._hold_shown_at > s.land_timeout_s:
+                self._log(f"warning: still armed {s.land_timeout_s:g} s after {self.session.mode}")
+                self._message += f"; not disarmed within {s.land_timeout_s:g} s of landing"
+                if self._reason is StopReason.COMPLETED:
+                    self._reason = StopReason.REFUSED
+                self._enter(Phase.DONE)
+            else:
+                self._progress(now, f"landing: {self.session.mode}, armed")
+        elif now - self._hold_shown_at >= s.hold_settle_s:
+            self._enter(Phase.DONE)
 
     def _phase_done(self, now, state, fresh):
         return 0.0, None
@@ -430,8 +589,11 @@ class FlightLoop:
         self.phase = phase
         self._phase_t0 = self.clock.now()
         self._request = None
+        self._retry_at = None
+        self._backoff_s = 1.0
         if phase is Phase.CLIMB:
             self._climb_origin = None
+            self._over_start = False
             self._next_progress_s = self.clock.now() + 1.0
             self.approach.reset()
             self._at_start_since = None
@@ -443,22 +605,36 @@ class FlightLoop:
             self._message = message
         level = "" if reason is StopReason.COMPLETED else "stopping: "
         self._log(level + message)
-        if hold and self.session.armed:
-            ap = self.session.autopilot
-            mode = ap.land_mode if self.s.land else ap.hold_mode
+        if hold and self._touched and self.session.armed:
             self._enter(Phase.HOLD)
-            self._request = self.session.set_mode(mode)
-            self._log(f"requesting {mode}")
+            self._request_hold()
         else:
             self._enter(Phase.DONE)
 
+    def _request_hold(self) -> None:
+        """Ask for the hand-back mode (the caller has entered HOLD or is degraded). Already in it
+        (ArduPilot holds in GUIDED, where it flies): count it as shown at once."""
+        ap = self.session.autopilot
+        mode = hand_back_mode(ap, self.s.land)
+        if self.phase is not Phase.HOLD:
+            self.phase = Phase.HOLD
+            self._phase_t0 = self.clock.now()
+            self._event("phase hold")
+        self._hold_shown_at = None
+        if self.session.mode == mode:
+            self._request = None
+            self._hold_shown_at = self.clock.now()
+            self._log(f"holding in {mode}" + (" at zero velocity" if not self.s.land else ""))
+            return
+        self._request = self.session.set_mode(mode)
+        self._log(f"requesting {mode}")
+
     def _link_lost(self, now: float) -> None:
         hb_age = self.session.heartbeat_age_s(now)
-        if self.phase is not Phase.DONE and self.session.target_system is not None:
+        if self.phase is not Phase.DONE and self.session.target_system is not None and self._touched:
             try:   # best effort: if only the downlink died, the vehicle still hears these
                 self._send(np.zeros(4), self.session.vehicle_state())
-                ap = self.session.autopilot
-                self.session.set_mode(ap.land_mode if self.s.land else ap.hold_mode)
+                self.session.set_mode(hand_back_mode(self.session.autopilot, self.s.land))
             except Exception:   # noqa: BLE001 - the link is already gone; nothing more to do
                 pass
         self._reason = StopReason.LINK_LOST
@@ -488,8 +664,8 @@ class FlightLoop:
         return True
 
     def _watch_staleness(self, fresh: bool, age: float, now: float) -> None:
-        commanding = self.phase in (Phase.STREAM, Phase.ENGAGE, Phase.ARM, Phase.CLIMB, Phase.TRACK, Phase.HOLD)
-        if not fresh and self._stale_since is None and commanding and self.phase is not Phase.STREAM:
+        commanding = self.phase in (Phase.ENGAGE, Phase.ARM, Phase.CLIMB, Phase.TRACK, Phase.HOLD)
+        if not fresh and self._stale_since is None and commanding:
             self._stale_since = now
             shown = "none yet" if not math.isfinite(age) else f"{age:.2f} s old"
             self._log(f"warning: telemetry stale ({shown}, limit {self.s.stale_after_s:g} s): "
@@ -502,8 +678,29 @@ class FlightLoop:
             observer = getattr(self.stack, "observer", None)
             if observer is not None:
                 observer.restart()
+        if self.phase in (Phase.ARM, Phase.TAKEOFF, Phase.CLIMB, Phase.TRACK):
+            hb = self.session.heartbeat
+            verdict = self.safety.stale_verdict(self._stale_since, now, hb.t_s if hb is not None else math.inf)
+            if verdict is not None:
+                self._stop(StopReason.SAFETY_STOP, verdict, hold=True)
 
     # -- output --
+    def _command(self, mu, state, d_hat_z: float = 0.0) -> float:
+        """A flight command: clamped, kept above the floor and inside the geofence, then sent.
+        `d_hat_z`: the vertical disturbance the controller cancels (the floor judges the motion the
+        command makes, not its sign). A command the fence refuses is replaced by zero velocity
+        and the flight ends in a hold."""
+        mu = np.asarray(mu, float)
+        mu = np.clip(np.where(np.isfinite(mu), mu, 0.0), -self.mu_max, self.mu_max)
+        mu = self.safety.clamp_floor(mu, state.eta, d_hat_z, self._damping_z)
+        mu = np.clip(mu, -self.mu_max, self.mu_max)
+        breach = self.safety.fence_breach(mu, state.eta)
+        if breach is not None:
+            ms = self._send(np.zeros(4), state)
+            self._stop(StopReason.SAFETY_STOP, "geofence: " + breach, hold=True)
+            return ms
+        return self._send(mu, state)
+
     def _send(self, mu, state) -> float:
         """Clamp, refuse non-finite, convert at the boundary and send; -> send time in ms."""
         t0 = self.perf()
@@ -522,12 +719,31 @@ class FlightLoop:
                 mu = np.zeros(4)
                 psi = 0.0
             sp = setpoint_local_ned_from_mu(mu, psi)
+        self._touched = True
         self.session.send_setpoint(sp)
         self._sent_age_s = self.clock.now() - state.t_s if state is not None else math.inf
         self._last_mu = mu
         return (self.perf() - t0) * 1e3
 
+    def _append_trace(self, t, state, step, step_ms) -> None:
+        """A trace row; a failing spool (full disk) is warned about once and flown through."""
+        error = self.trace.spool_error
+        self.trace.append(t, state.eta, state.nu, step, None, step_ms)
+        if self.trace.spool_error is not None and error is None:
+            self._log(f"warning: cannot write the trace to disk ({self.trace.spool_error}); "
+                      "the flight goes on, rows kept in memory")
+
     def _publish(self, now, state, age, w0) -> None:
+        if not self._sink_ok:
+            return
+        try:
+            self.sink.publish(self._sample(now, state, age, w0))
+        except Exception as exc:   # noqa: BLE001 - telemetry is never worth the vehicle
+            self._sink_ok = False
+            self._log(f"warning: telemetry publishing failed ({type(exc).__name__}: {exc}); "
+                      "flying on without it")
+
+    def _sample(self, now, state, age, w0) -> StepSample:
         eta = tuple(state.eta) if state is not None else (math.nan,) * 4
         nu = tuple(state.nu) if state is not None else (math.nan,) * 4
         tracking = self.phase is Phase.TRACK and self._t_start is not None
@@ -557,11 +773,20 @@ class FlightLoop:
             link=f"{self.session.mode}{' armed' if self.session.armed else ''}",
         )
         self._seq += 1
-        self.sink.publish(sample)
+        return sample
+
+    def _progress(self, now: float, text: str) -> None:
+        """A progress line at most every 2 s (waiting phases, the climb)."""
+        if now >= self._next_progress_s:
+            self._next_progress_s = now + 2.0
+            self._log(text)
 
     def _log(self, text: str) -> None:
         self._event(text)
-        self._log_fn(text)
+        try:
+            self._log_fn(text)
+        except Exception:   # noqa: BLE001 - a closed stdout must not end the flight; the event is kept
+            pass
 
     def _event(self, text: str) -> None:
         self.events.append(f"{self.clock.now():9.3f} {text}")

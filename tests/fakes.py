@@ -51,6 +51,8 @@ class FakeVehicle:
         self.commands: list = []      # (t, COMMAND_LONG message)
         self.heartbeats_from_companion: list = []
         self.refuse: set[int] = set()
+        self.reject_next: dict[int, list] = {}   # command -> [MAV_RESULT, times]: refused that often first
+        self.prearm_ok: bool | None = None        # None: no SYS_STATUS at all
         self.silent = False           # nothing at all is sent (link dead)
         self.telemetry_paused = False  # heartbeats only
         self.no_ack: set[int] = set()
@@ -82,6 +84,11 @@ class FakeVehicle:
         cmd = m.command
         if cmd in self.refuse:
             self._ack(cmd, mavlink.MAV_RESULT_DENIED)
+            return
+        pending = self.reject_next.get(cmd)
+        if pending and pending[1] > 0:
+            pending[1] -= 1
+            self._ack(cmd, pending[0])
             return
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = m.param1 == 1
@@ -139,6 +146,10 @@ class FakeVehicle:
             want_rate = sp.yaw_rate
         elif not self.px4 and self.armed and self.takeoff_alt is not None and self.custom_mode == APM_GUIDED:
             want = np.array([0.0, 0.0, -1.0 if -self.pos_ned[2] < self.takeoff_alt else 0.0])
+        if self.armed and self.custom_mode == (PX4_LAND if self.px4 else APM_LAND):
+            want = np.array([0.0, 0.0, 1.0])          # descend at 1 m/s, disarm on the ground
+            if -self.pos_ned[2] < 0.02:
+                self.armed = False
         if not self.armed:
             want = np.zeros(3)
         a = (want - self.vel_ned) / 0.15
@@ -159,7 +170,12 @@ class FakeVehicle:
     def _telemetry(self):
         ms = int(self._t * 1000)
         p, v = self.pos_ned, self.vel_ned
-        return [mavlink.MAVLink_local_position_ned_message(ms, p[0], p[1], p[2], v[0], v[1], v[2]),
+        status = []
+        if self.prearm_ok is not None:
+            bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            status = [mavlink.MAVLink_sys_status_message(bit, bit, bit if self.prearm_ok else 0,
+                                                         100, 16200, -1, 100, 0, 0, 0, 0, 0, 0)]
+        return status + [mavlink.MAVLink_local_position_ned_message(ms, p[0], p[1], p[2], v[0], v[1], v[2]),
                 mavlink.MAVLink_attitude_message(ms, 0.0, 0.0, self.yaw_ned, 0.0, 0.0, self.yaw_rate)]
 
 

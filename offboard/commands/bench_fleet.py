@@ -75,7 +75,7 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
                                                                  env=env, start_new_session=True), log))
         for inst in instances:
             log = workdir / f"run-{inst}.log"
-            cmd = _exe("offboard") + ["run", "--instance", str(inst), "--duration", str(duration_s),
+            cmd = _exe("offboard") + ["run", "--arm", "--instance", str(inst), "--duration", str(duration_s),
                                       "--controller", controller, "--telemetry", "off", "--no-figures",
                                       "--report", str(workdir / f"report-{inst}"), *common]
             if solver:

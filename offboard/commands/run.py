@@ -1,8 +1,12 @@
 """`offboard run`: fly a scenario on a vehicle over MAVLink (SITL plant, PX4 or ArduPilot).
 
-Two terminals:  `sitl-plant`  then  `offboard run --controller adaptive_mod --report results/flight`.
+Two terminals:  `sitl-plant`  then  `offboard run --arm --controller adaptive_mod --report results/flight`.
+The companion arms only with --arm and engages a vehicle already armed or in OFFBOARD/GUIDED only with
+--takeover; before anything moves it checks the start (--max-start-distance, the floor, the geofence).
 Exit status: 0 flown and handed back, 2 bad input file or argument (URL included), 3 no vehicle or vehicle
-heartbeat lost, 4 pilot/failsafe took over, 5 the vehicle refused a step, 130 interrupted.
+heartbeat lost, 4 pilot/failsafe took over, 5 the vehicle refused a step, 6 refused to start (no --arm,
+no --takeover, start checks; the vehicle untouched), 7 safety stop (geofence, --stale-limit) ended in a
+hold, 8 internal error ended in a hold, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -23,7 +27,8 @@ from offboard.commands.solver_option import add_solver_argument, apply_solver
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
 from offboard.controllers.approach import ApproachLaw
-from offboard.faults import install_from_env
+from offboard.faults import install_from_env, wrap_stack_from_env
+from offboard.flight.safety import SafetyLimits, SafetyMonitor
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
 from offboard.link.session import Autopilot, VehicleNotFound, VehicleSession
 from offboard.loop import FlightLoop, LoopSettings, StopReason
@@ -55,7 +60,21 @@ def register(sub) -> None:
                    help="climb to this height above home first (default: the start's height)")
     p.add_argument("--report", type=Path, default=None, metavar="DIR", help="write results.json, CSV, PNGs")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle/controller TOML")
-    p.add_argument("--land", action="store_true", help="land at the end instead of holding")
+    p.add_argument("--land", action="store_true",
+                   help="land at the end (and on a stop) instead of holding; waits for the disarm")
+    p.add_argument("--arm", action="store_true",
+                   help="let the companion arm the vehicle (it never arms without this flag)")
+    p.add_argument("--takeover", action="store_true",
+                   help="engage a vehicle that is already armed or in OFFBOARD/GUIDED (refused otherwise)")
+    p.add_argument("--max-start-distance", type=float, default=10.0, metavar="M",
+                   help="refuse when the scenario's start is farther than this from the vehicle (default 10 m)")
+    p.add_argument("--min-altitude", type=float, default=None, metavar="M",
+                   help="no command descends below this height (default: the vehicle file's "
+                        "[safety] min_altitude_m, 0.5 m)")
+    p.add_argument("--stale-limit", type=float, default=2.0, metavar="S",
+                   help="telemetry stale this long while heartbeats arrive -> stop and hold (default 2 s)")
+    p.add_argument("--ready-timeout", type=float, default=90.0, metavar="S",
+                   help="wait this long for a booting autopilot to be ready to arm (default 90 s)")
     p.add_argument("--vehicle-id", default=None,
                    help="telemetry key chunk for this vehicle (default v<INSTANCE>, as sitl-plant)")
     p.add_argument("--telemetry", choices=("zenoh", "off"), default="zenoh",
@@ -93,6 +112,11 @@ def _check(args) -> None:
     positive("stale-after", args.stale_after)
     positive("heartbeat-timeout", args.heartbeat_timeout)
     positive("connect-timeout", args.connect_timeout)
+    positive("max-start-distance", args.max_start_distance)
+    positive("stale-limit", args.stale_limit)
+    positive("ready-timeout", args.ready_timeout)
+    if args.min_altitude is not None and not (math.isfinite(args.min_altitude) and 0 <= args.min_altitude <= 100):
+        raise SpecError(f"--min-altitude: must be within 0-100 m, got {args.min_altitude}")
     if args.takeoff_alt is not None and not (math.isfinite(args.takeoff_alt) and 0.5 <= args.takeoff_alt <= 100):
         raise SpecError(f"--takeoff-alt: must be within 0.5-100 m, got {args.takeoff_alt}")
     if not 0 <= args.instance < 1000:
@@ -120,23 +144,27 @@ def main(args: argparse.Namespace) -> int:
     url = args.connect or f"udpin:0.0.0.0:{COMPANION_PORT_BASE + args.instance}"
     kind = ControllerKind(args.controller)
     duration = args.duration if args.duration is not None else scenario.duration_s
-    takeoff_alt = args.takeoff_alt if args.takeoff_alt is not None else max(scenario.eta0[2], 1.0)
+    limits = _safety_limits(args, config, scenario)
+    # a start lower than the safe altitude is reached from above: up, across, then down to it
+    takeoff_alt = args.takeoff_alt if args.takeoff_alt is not None else max(scenario.eta0[2], limits.safe_altitude_m)
     clock = MonotonicClock(args.speedup)
 
     def log(text: str) -> None:
-        print(f"[{clock.now():8.2f}] {text}", flush=True)
+        _print_line(f"[{clock.now():8.2f}] {text}")
 
     stack = ControlStack(kind, config.vehicle, config.controller, scenario.reference)
     stack.step(0.0, np.asarray(scenario.eta0, float), np.zeros(4))   # warm the solver before the clock matters
     stack.reset()
     try:
         injected = install_from_env(stack, log)     # test-only (offboard/faults.py); None in normal use
+        stack = wrap_stack_from_env(stack, log)     # test-only: OFFBOARD_TEST_RAISE
     except ValueError as exc:
         raise SpecError(str(exc)) from None
     settings = LoopSettings(
         rate_hz=config.controller.rate_hz, duration_s=duration, start_eta=tuple(scenario.eta0),
         takeoff_alt_m=takeoff_alt, stale_after_s=args.stale_after, heartbeat_timeout_s=args.heartbeat_timeout,
-        land=args.land, vehicle_id=str(args.vehicle_id),
+        land=args.land, arm=args.arm, takeover=args.takeover, ready_timeout_s=args.ready_timeout,
+        vehicle_id=str(args.vehicle_id),
         # with a report, the rows go to disk as they come: O(1) memory however long the flight
         trace_spool=(str(Path(args.report) / f"{kind.value}.csv.part") if args.report is not None else None))
     expected = None if args.autopilot == "auto" else Autopilot(args.autopilot)
@@ -164,7 +192,8 @@ def main(args: argparse.Namespace) -> int:
                                # tunes the NMPC's prediction (e.g. a link's round trip), while this
                                # simple law is only slowed for a vehicle that is itself slow to answer
                                belief=config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
-        loop = FlightLoop(clock, session, stack, sink, settings, ctrl.mu_max, approach, log=log)
+        loop = FlightLoop(clock, session, stack, sink, settings, ctrl.mu_max, approach, log=log,
+                          safety=SafetyMonitor(limits))
         if args.realtime is not None:
             _realtime(args.realtime, log)
         previous = _install_signals(loop, log)
@@ -185,11 +214,46 @@ def main(args: argparse.Namespace) -> int:
         result.timing["injected_solver_failures"] = injected.failed
     _summary(result, connection, log)
     if args.report is not None:
-        _write_report(args, result, config, scenario, url, session, wall_s, log)
+        try:
+            _write_report(args, result, config, scenario, url, session, wall_s, log)
+        except OSError as exc:      # a full disk costs the report, never the exit status of the flight
+            print(f"offboard: error: cannot write the report to {args.report}: {exc}", file=sys.stderr, flush=True)
     if result.exit_code:
         print(f"offboard: {result.reason.name.lower().replace('_', ' ')}: {result.message}", file=sys.stderr,
               flush=True)
     return result.exit_code
+
+
+def _safety_limits(args, config, scenario) -> SafetyLimits:
+    """The vehicle file's [safety] with the command line's overrides; a start below the floor is
+    refused here, before any socket opens."""
+    spec = config.vehicle.safety
+    floor = args.min_altitude if args.min_altitude is not None else spec.min_altitude_m
+    where = "--min-altitude" if args.min_altitude is not None else f"{config.source}: [safety] min_altitude_m"
+    if scenario.eta0[2] < floor:
+        raise SpecError(f"{args.scenario}: initial.eta: the start is at {scenario.eta0[2]:g} m, below the minimum "
+                        f"altitude {floor:g} m ({where}); raise the start or lower the floor")
+    if args.takeoff_alt is not None and args.takeoff_alt < floor:
+        raise SpecError(f"--takeoff-alt: {args.takeoff_alt:g} m is below the minimum altitude {floor:g} m ({where})")
+    fence = spec.geofence
+    if fence is not None and not fence.contains(scenario.eta0[:3]):
+        raise SpecError(f"{args.scenario}: initial.eta {list(scenario.eta0[:3])} is outside the geofence of "
+                        f"{config.source} ({fence.describe()})")
+    return SafetyLimits(min_altitude_m=floor, safe_altitude_m=max(spec.safe_altitude_m, floor), geofence=fence,
+                        max_start_distance_m=args.max_start_distance, stale_limit_s=args.stale_limit)
+
+
+def _print_line(text: str) -> None:
+    """stdout may be a pipe the reader closed: the flight goes on (the events keep the text)."""
+    try:
+        print(text, flush=True)
+    except (BrokenPipeError, ValueError, OSError):
+        try:   # point fd 1 at /dev/null so the interpreter's exit flush does not fail either
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+        except (OSError, ValueError):
+            pass
 
 
 def _make_sink(args, config, scenario, url, duration, log):

@@ -47,11 +47,15 @@ class Trace:
         self._writer = None
         self._count = 0
         self._loaded = False
+        self._pending: list[dict] = []    # rows written since the last flush (lost if the flush fails)
+        self._flushed = 0
+        self.spool_error: OSError | None = None   # the spool failed (full disk): rows kept in memory since
 
     @property
     def rows(self) -> dict[str, list]:
         if self._spool is not None and not self._loaded:
             self.close()
+        if self._spool is not None and not self._loaded:
             self._rows = read_rows(self._spool) if self._spool.exists() else _empty_rows()
             self._loaded = True
         return self._rows
@@ -75,19 +79,53 @@ class Trace:
             for key, value in row.items():
                 self._rows[key].append(value)
             return
-        if self._fh is None:
-            self._spool.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = self._spool.open("w", newline="")
-            self._writer = csv.writer(self._fh)
-            self._writer.writerow(HEADER)
-        self._writer.writerow(_format(row))
-        if self._count % self.FLUSH_EVERY == 0:
-            self._fh.flush()
+        try:
+            if self._fh is None:
+                self._spool.parent.mkdir(parents=True, exist_ok=True)
+                self._fh = self._spool.open("w", newline="")
+                self._writer = csv.writer(self._fh)
+                self._writer.writerow(HEADER)
+            self._pending.append(row)
+            self._writer.writerow(_format(row))
+            if self._count % self.FLUSH_EVERY == 0:
+                self._fh.flush()
+                self._flushed += len(self._pending)
+                self._pending = []
+        except OSError as exc:
+            self._spool_failed(exc)
+
+    def _spool_failed(self, exc: OSError) -> None:
+        """Keep flying on a full or vanished disk: the rows flushed to the file are read back, the
+        unflushed ones (the row in hand included) come from memory, and memory holds the rest."""
+        self.spool_error = exc
+        try:
+            if self._fh is not None:
+                self._fh.close()
+        except OSError:
+            pass
+        self._fh = self._writer = None
+        try:   # a regular file only: a device (/dev/full in the tests) would read forever
+            rows = read_rows(self._spool) if self._spool.is_file() else _empty_rows()
+        except (OSError, ValueError, KeyError):
+            rows = _empty_rows()
+        self._rows = {k: v[:self._flushed] for k, v in rows.items()}
+        self._loaded = True
+        for row in self._pending:
+            for key, value in row.items():
+                self._rows[key].append(value)
+        self._pending = []
+        self._count = len(self._rows["t"])
 
     def close(self) -> None:
         """Flush and close the spool file (rows stay readable)."""
         if self._fh is not None:
-            self._fh.close()
+            try:
+                self._fh.close()
+            except OSError as exc:      # the last flush met a full disk
+                self._spool_failed(exc)
+                return
+            self._flushed += len(self._pending)
+            self._pending = []
             self._fh = self._writer = None
 
     def __len__(self) -> int:

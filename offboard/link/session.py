@@ -167,6 +167,7 @@ class VehicleSession:
         self.attitude: Attitude | None = None
         self.heard = Heard()
         self.status_texts: list[StatusText] = []
+        self.prearm_ok: bool | None = None     # SYS_STATUS pre-arm checks; None until reported
         self._commands: list[CommandRequest] = []
         self._modes: list[ModeRequest] = []
         self._t_open = None
@@ -201,6 +202,8 @@ class VehicleSession:
     def _route(self, msg, t: float) -> None:
         kind = msg.get_type()
         self.heard.by_source[(msg.get_srcSystem(), msg.get_srcComponent(), kind)] += 1
+        if kind == "SYS_STATUS" and msg.get_srcSystem() == self.target_system:
+            self._on_sys_status(msg)
         value = codec.decode(msg, t)
         if value is None:
             return
@@ -235,6 +238,12 @@ class VehicleSession:
             if req.pending and hb.t_s > req.command.first_sent_s and self.mode == req.name:
                 req.state = RequestState.DONE
                 req.detail = f"heartbeat shows {req.name}"
+
+    def _on_sys_status(self, msg) -> None:
+        """PX4 and ArduPilot report their pre-arm checks as the PREARM_CHECK sensor bit."""
+        bit = codec.MAV_SYS_STATUS_PREARM_CHECK
+        if getattr(msg, "onboard_control_sensors_present", 0) & bit:
+            self.prearm_ok = bool(msg.onboard_control_sensors_health & bit)
 
     def _on_ack(self, ack: CommandAck, msg) -> None:
         ours = getattr(msg, "target_component", 0) in (0, self.connection.source_component)

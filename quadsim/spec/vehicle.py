@@ -1,4 +1,4 @@
-"""The vehicle file: identified parameters xi (Table 1), offsets (a, b, c), home, noise.
+"""The vehicle file: identified parameters xi (Table 1), offsets (a, b, c), home, noise, safety.
 
 The same file also carries a [controller] table; that table belongs to `offboard`
 (see offboard/config.py) and is only tolerated here."""
@@ -39,6 +39,45 @@ class SensorNoise:
 
 
 @dataclass(frozen=True)
+class Geofence:
+    """Where the companion may command the vehicle, in the local ENU frame (metres from home).
+
+    kind "box": x_m = [min, max], y_m = [min, max]; kind "cylinder": center_m = [x, y], radius_m.
+    Both have a ceiling z_max_m (height above home); the floor is SafetySpec.min_altitude_m."""
+
+    kind: str
+    z_max_m: float
+    x_m: tuple[float, float] = (0.0, 0.0)
+    y_m: tuple[float, float] = (0.0, 0.0)
+    center_m: tuple[float, float] = (0.0, 0.0)
+    radius_m: float = 0.0
+
+    def contains(self, pos_enu_m) -> bool:
+        x, y, z = (float(v) for v in pos_enu_m[:3])
+        if z > self.z_max_m:
+            return False
+        if self.kind == "box":
+            return self.x_m[0] <= x <= self.x_m[1] and self.y_m[0] <= y <= self.y_m[1]
+        return (x - self.center_m[0]) ** 2 + (y - self.center_m[1]) ** 2 <= self.radius_m ** 2
+
+    def describe(self) -> str:
+        if self.kind == "box":
+            return f"box x {list(self.x_m)} m, y {list(self.y_m)} m, up to {self.z_max_m:g} m"
+        return (f"cylinder r {self.radius_m:g} m around {list(self.center_m)} m, "
+                f"up to {self.z_max_m:g} m")
+
+
+@dataclass(frozen=True)
+class SafetySpec:
+    """[safety]: the floor no command descends below (a commanded landing excepted), the height a
+    vehicle climbs to before it moves sideways when the start is lower, and an optional geofence."""
+
+    min_altitude_m: float = 0.5
+    safe_altitude_m: float = 2.5
+    geofence: Geofence | None = None
+
+
+@dataclass(frozen=True)
 class VehicleSpec:
     name: str = "dji-m100"
     xi: tuple[float, ...] = M100_XI            # eq. (4)-(6), Table 1
@@ -46,6 +85,7 @@ class VehicleSpec:
     home: Home = field(default_factory=Home)
     sensor_noise: SensorNoise = field(default_factory=SensorNoise)
     response: ResponseSpec = field(default_factory=ResponseSpec)   # [autopilot_response]
+    safety: SafetySpec = field(default_factory=SafetySpec)          # [safety], [safety.geofence]
     source: str = "<defaults>"
 
     def with_xi(self, xi) -> "VehicleSpec":
@@ -77,7 +117,51 @@ def parse_vehicle(root: Section) -> VehicleSpec:
     resp = root.section("autopilot_response", optional=True)
     if resp is not None:
         spec = replace(spec, response=parse_response(resp))
+    safety = root.section("safety", optional=True)
+    if safety is not None:
+        spec = replace(spec, safety=parse_safety(safety))
     return spec
+
+
+def parse_safety(sec: Section) -> SafetySpec:
+    """[safety]: min_altitude_m, safe_altitude_m, optional [safety.geofence]."""
+    d = SafetySpec()
+    floor = sec.number("min_altitude_m", d.min_altitude_m, min=0.0, max=100.0)
+    safe = sec.number("safe_altitude_m", max(d.safe_altitude_m, floor), min=0.0, max=100.0)
+    if safe < floor:
+        raise sec.error("safe_altitude_m", f"must be >= min_altitude_m ({floor:g}), got {safe:g}")
+    fence_sec = sec.section("geofence", optional=True)
+    fence = parse_geofence(fence_sec, floor) if fence_sec is not None else None
+    sec.finish()
+    return SafetySpec(floor, safe, fence)
+
+
+def _interval(sec: Section, key: str) -> tuple[float, float]:
+    lo, hi = sec.vector(key, 2, min=-1e5, max=1e5)
+    if not lo < hi:
+        raise sec.error(key, f"expected [min, max] with min < max, got [{lo:g}, {hi:g}]")
+    return lo, hi
+
+
+def parse_geofence(sec: Section, floor_m: float) -> Geofence:
+    """[safety.geofence]: kind = "box" (x_m, y_m) or "cylinder" (center_m, radius_m), and z_max_m."""
+    kind = sec.string("kind", choices=("box", "cylinder"))
+    z_max = sec.number("z_max_m", min=-1e5, max=1e5)
+    if z_max <= floor_m:
+        raise sec.error("z_max_m", f"must be above [safety] min_altitude_m ({floor_m:g} m), got {z_max:g}")
+    if kind == "box":
+        fence = Geofence("box", z_max, x_m=_interval(sec, "x_m"), y_m=_interval(sec, "y_m"))
+        for key in ("center_m", "radius_m"):
+            if sec.has(key):
+                raise sec.error(key, 'belongs to kind = "cylinder", not "box"')
+    else:
+        fence = Geofence("cylinder", z_max, center_m=sec.vector("center_m", 2, min=-1e5, max=1e5),
+                         radius_m=sec.number("radius_m", positive=True, max=1e5))
+        for key in ("x_m", "y_m"):
+            if sec.has(key):
+                raise sec.error(key, 'belongs to kind = "box", not "cylinder"')
+    sec.finish()
+    return fence
 
 
 def parse_noise(sec: Section) -> SensorNoise:

@@ -40,7 +40,7 @@ def start_relay(spawn, inst, tmp_path, loss=0.0, delay_sim_ms=0.0, seed=1, *extr
 
 
 def start_run(spawn, url, report, *extra, controller="adaptive_mod", duration=20.0, env=None):
-    return spawn("offboard.cli", "run", "--connect", url, "--speedup", str(SPEEDUP), "--solver", "rti",
+    return spawn("offboard.cli", "run", "--arm", "--connect", url, "--speedup", str(SPEEDUP), "--solver", "rti",
                  "--controller", controller, "--scenario", str(PAPER), "--duration", str(duration),
                  "--connect-timeout", "20", "--report", str(report), "--no-figures", *extra, env=env)
 

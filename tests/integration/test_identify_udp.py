@@ -32,7 +32,7 @@ def test_identify_round_trip_over_udp(spawn, free_instance, tmp_path):
     plant = spawn("sitl_plant.cli", "--instance", str(inst), "--speedup", SPEEDUP, "--scenario", str(scen),
                   "--no-disturbance", "--gcs-target", f"127.0.0.1:{free_port()}")
     report = tmp_path / "flight"
-    run = spawn("offboard.cli", "run", "--instance", str(inst), "--speedup", SPEEDUP, "--solver", "rti",
+    run = spawn("offboard.cli", "run", "--arm", "--instance", str(inst), "--speedup", SPEEDUP, "--solver", "rti",
                 "--controller", "nominal", "--scenario", str(CONFIG / "scenarios" / "identify.toml"),
                 "--duration", "40", "--connect-timeout", "20", "--report", str(report), "--no-figures")
     assert run.wait(timeout=120) == 0, run.output()[-3000:]

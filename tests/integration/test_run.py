@@ -29,7 +29,7 @@ def start_plant(spawn, inst, *extra):
 
 
 def start_run(spawn, inst, *extra):
-    return spawn("offboard.cli", "run", "--instance", str(inst), "--speedup", str(SPEEDUP),
+    return spawn("offboard.cli", "run", "--arm", "--instance", str(inst), "--speedup", str(SPEEDUP),
                  "--solver", "rti", "--connect-timeout", "20", "--realtime", *extra)
 
 
@@ -208,7 +208,7 @@ def test_restarted_plant_is_not_flown_blindly(spawn, free_instance):
     inst = free_instance()
     gcs_port = free_port()
     plant = spawn("sitl_plant.cli", "--instance", str(inst), "--gcs-target", f"127.0.0.1:{gcs_port}")
-    run = spawn("offboard.cli", "run", "--instance", str(inst), "--solver", "rti", "--realtime",
+    run = spawn("offboard.cli", "run", "--arm", "--instance", str(inst), "--solver", "rti", "--realtime",
                 "--controller", "nominal", "--duration", "60", "--telemetry", "off")
     assert _wait_line(run, "at the start", 60), run.output()
     plant.popen.kill()

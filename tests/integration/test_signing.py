@@ -46,7 +46,7 @@ def test_unsigned_injector_cannot_command_a_signed_vehicle(spawn, free_instance,
         assert not hb.base_mode & ARMED_FLAG and hb.custom_mode != OFFBOARD
 
         # the signed controller flies while the injector keeps trying
-        run = spawn("offboard.cli", "run", "--connect", f"udpin:127.0.0.1:{14540 + inst}", "--speedup", str(SPEEDUP), "--solver", "rti",
+        run = spawn("offboard.cli", "run", "--arm", "--connect", f"udpin:127.0.0.1:{14540 + inst}", "--speedup", str(SPEEDUP), "--solver", "rti",
                     "--signing-key", str(key), "--controller", "adaptive_mod", "--duration", "8",
                     "--scenario", str(CONFIG / "scenarios" / "paper.toml"), "--telemetry", "off",
                     "--report", str(tmp_path / "r"), "--no-figures", "--connect-timeout", "20")

@@ -25,7 +25,7 @@ def plant(spawn, instance: int, *zenoh_args: str):
 
 
 def controller(spawn, instance: int, *zenoh_args: str, controller: str = "mod", duration: str = "2"):
-    return spawn("offboard.cli", "run", "--instance", str(instance), "--controller", controller,
+    return spawn("offboard.cli", "run", "--arm", "--instance", str(instance), "--controller", controller,
                  "--scenario", HOVER, "--duration", duration, "--connect-timeout", "30", *zenoh_args)
 
 
@@ -126,7 +126,7 @@ def test_controller_flies_when_zenoh_port_is_in_use(spawn, free_instance):
     holder = open_session(ZenohOptions(listen=(endpoint(port),)))   # someone already has the port
     try:
         pl = spawn("sitl_plant.cli", "--instance", str(inst), "--scenario", HOVER, "--speedup", "3")
-        ctl = spawn("offboard.cli", "run", "--instance", str(inst), "--controller", "nominal", "--scenario", HOVER,
+        ctl = spawn("offboard.cli", "run", "--arm", "--instance", str(inst), "--controller", "nominal", "--scenario", HOVER,
                     "--duration", "1", "--speedup", "3", "--zenoh-listen", endpoint(port))
         assert ctl.wait(timeout=90) == 0, ctl.output()[-3000:]
         out = ctl.output()

@@ -10,12 +10,13 @@ from offboard.config import load_config
 from offboard.controllers.approach import ApproachLaw
 from offboard.controllers.nmpc import Fallback
 from offboard.controllers.stack import ControllerKind, ControlStep
+from offboard.flight.safety import SafetyLimits, SafetyMonitor
 from offboard.link.session import VehicleSession
 from offboard.loop import FlightLoop, LoopSettings, Phase, StopReason
 from offboard.telemetry.sink import NullSink
 from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
-from tests.fakes import APM_LAND, APM_LOITER, PX4_LAND, PX4_LOITER, PX4_POSCTL, FakeLink, FakeVehicle
+from tests.fakes import APM_GUIDED, APM_LAND, PX4_LAND, PX4_LOITER, PX4_POSCTL, FakeLink, FakeVehicle
 
 MU_MAX = (4.0, 4.0, 5.0, 3.0)
 CFG = load_config()
@@ -78,15 +79,23 @@ class RecordingSink:
         pass
 
 
-def fly(flavour="px4", stack=None, duration=3.0, script=None, sink=None, **settings):
+def fly(flavour="px4", stack=None, duration=3.0, script=None, sink=None, prepare=None, limits=None, **settings):
+    """One flight against the fake vehicle. `prepare(vehicle)` runs before its first heartbeat,
+    `script(clock, vehicle, loop)` before the loop starts; `limits` are the SafetyLimits."""
     clock = ScriptedClock()
     vehicle = FakeVehicle(clock, flavour)
+    if prepare:
+        prepare(vehicle)
     log = []
     session = VehicleSession(FakeLink(vehicle), clock, log=log.append).open()
     session.wait_for_vehicle(3.0)
-    s = LoopSettings(duration_s=duration, start_eta=(0.0, 0.0, 2.0, 0.0), takeoff_alt_m=2.0, **settings)
+    settings.setdefault("arm", True)
+    settings.setdefault("start_eta", (0.0, 0.0, 2.0, 0.0))
+    settings.setdefault("takeoff_alt_m", 2.0)
+    s = LoopSettings(duration_s=duration, **settings)
     approach = ApproachLaw(CFG.vehicle.xi, (0.0, 0.0), CFG.controller.K_o, s.period_s, MU_MAX)
-    loop = FlightLoop(clock, session, stack or FakeStack(), sink or NullSink(), s, MU_MAX, approach, log=log.append)
+    loop = FlightLoop(clock, session, stack or FakeStack(), sink or NullSink(), s, MU_MAX, approach, log=log.append,
+                      safety=SafetyMonitor(limits or SafetyLimits()))
     if script:
         script(clock, vehicle, loop)
     result = loop.run()
@@ -121,24 +130,31 @@ def test_px4_sequence_stream_offboard_arm_climb_track_loiter():
     assert {s.status for s in sink.samples} >= {"stream", "climb", "track", "hold"}
 
 
-def test_ardupilot_sequence_guided_arm_takeoff_velocity_loiter():
+def test_ardupilot_sequence_guided_arm_takeoff_velocity_hold_in_guided():
     result, v, log, clock = fly("ardupilot")
     assert result.reason is StopReason.COMPLETED, log
     order = [(m.command, m.param2) for _, m in v.commands if m.command in (176, 400, 22)]
-    assert order[0] == (176, 4) and order[1][0] == 400 and order[2][0] == 22 and order[-1] == (176, 5)
+    # hand-back: no mode change at all (LOITER would descend without a pilot's throttle)
+    assert order[0] == (176, 4) and order[1][0] == 400 and order[2][0] == 22 and len(order) == 3
     t_takeoff = next(t for t, m in v.commands if m.command == 22)
     assert v.takeoff_alt == pytest.approx(2.0)
     # no velocity setpoints between NAV_TAKEOFF and reaching the altitude
     after = [t for t, _ in v.setpoints if t > t_takeoff]
     assert after and after[0] - t_takeoff > 1.0
     assert all(m.coordinate_frame == 1 and m.type_mask == 1479 for _, m in v.setpoints)
-    assert v.custom_mode == APM_LOITER
+    assert v.custom_mode == APM_GUIDED and v.armed
+    assert any("holding in GUIDED at zero velocity" in line for line in log)
+    tail = [m for t, m in v.setpoints if t > v.setpoints[-1][0] - 0.4]
+    assert len(tail) >= 10 and all(m.vx == m.vy == m.vz == m.yaw_rate == 0 for m in tail)
 
 
 @pytest.mark.parametrize("flavour,mode", [("px4", PX4_LAND), ("ardupilot", APM_LAND)])
 def test_land_instead_of_hold(flavour, mode):
     result, v, log, _ = fly(flavour, land=True, duration=1.0)
-    assert result.reason is StopReason.COMPLETED and v.custom_mode == mode
+    assert result.reason is StopReason.COMPLETED and v.custom_mode == mode, log
+    # --land waits for the disarm: the loop ends on the ground, from 2 m at 1 m/s
+    assert not v.armed and -v.pos_ned[2] < 0.05
+    assert any("landed and disarmed" in line for line in log)
 
 
 def test_stale_telemetry_zero_velocity_then_resume():
