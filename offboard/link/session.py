@@ -203,6 +203,7 @@ class VehicleSession:
         self._timesync_sent: dict[int, float] = {}      # ts1 (ns) -> clock time sent
         self._next_timesync_s = None
         self._arrivals: dict[int, deque] = {}           # msg id -> receive times (vehicle's messages)
+        self.prearm_ok: bool | None = None     # SYS_STATUS pre-arm checks; None until reported
         self._commands: list[CommandRequest] = []
         self._modes: list[ModeRequest] = []
         self._t_open = None
@@ -248,6 +249,8 @@ class VehicleSession:
         self.heard.by_source[(src, comp, kind)] += 1
         if (src, comp) != (getattr(self.connection, "source_system", None), self.connection.source_component):
             self._watch_for_companion(msg, kind, src, comp)
+        if kind == "SYS_STATUS" and src == self.target_system:
+            self._on_sys_status(msg)
         value = codec.decode(msg, t)
         if value is None:
             return
@@ -312,6 +315,12 @@ class VehicleSession:
             if req.pending and t > req.command.first_sent_s and self.mode == req.name:
                 req.state = RequestState.DONE
                 req.detail = f"{self._mode_source} shows {req.name}"
+
+    def _on_sys_status(self, msg) -> None:
+        """PX4 and ArduPilot report their pre-arm checks as the PREARM_CHECK sensor bit."""
+        bit = codec.MAV_SYS_STATUS_PREARM_CHECK
+        if getattr(msg, "onboard_control_sensors_present", 0) & bit:
+            self.prearm_ok = bool(msg.onboard_control_sensors_health & bit)
 
     def _on_ack(self, ack: CommandAck, msg) -> None:
         comp = _source(msg)[1]
