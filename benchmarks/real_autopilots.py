@@ -97,13 +97,15 @@ def fly(autopilot: str, config: Path, controller: str, out: Path, args) -> dict:
         _script_run([str(script), "start", str(run_dir), "0", str(parm)], env, 30, out.parent / f"{out.name}.start")
         try:
             time.sleep(args.ardupilot_settle)
-            for _ in range(6):       # "Arm: Need Position Estimate" until the EKF has GPS: try again
+            for _ in range(8):
                 with log.open("w") as fh:
                     rc = subprocess.run(cmd + ["--connect", f"tcp:127.0.0.1:{5760 + 10 * inst}"], stdout=fh,
                                         stderr=subprocess.STDOUT, cwd=REPO, timeout=args.duration + 240).returncode
-                if "refused to arm" not in log.read_text():
+                text = log.read_text()
+                # no LOCAL_POSITION_NED before the EKF has an origin; "Need Position Estimate": try again
+                if not ("refused to arm" in text or "telemetry did not arrive: LOCAL_POSITION_NED" in text):
                     break
-                time.sleep(10)
+                time.sleep(5)
         finally:
             _script_run([str(script), "stop", str(run_dir)], env, 30)
     return row(out, rc, time.monotonic() - started)

@@ -46,9 +46,9 @@ class GuardSettings:
     min_swings: int = 4                  # alternate crossings of +-h in a row (two full cycles)
     min_half_period_s: float = 0.3
     max_half_period_s: float = 2.5
-    saturation_window_s: float = 3.0
+    saturation_window_s: float = 2.0
     saturation_fraction: float = 0.5
-    escalate_after_s: float = 4.0        # still cycling this long after a response: the next stage
+    escalate_after_s: float = 2.0        # still cycling this long after a response: the next stage
     min_gain: float = 0.25
 
 

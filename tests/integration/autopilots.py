@@ -190,6 +190,7 @@ class ArduPilotSitl:
     params: dict = field(default_factory=dict)   # written to a parm file loaded over the defaults
     speedup: float = 1.0
     _lock: _InstanceLock | None = None
+    tcp: bool = False        # SERIAL0 as a TCP server on 5760+10I instead of a UDP client to `port`
 
     sysid = 1   # ArduPilot's default SYSID_THISMAV
 
@@ -199,7 +200,7 @@ class ArduPilotSitl:
 
     @property
     def companion_url(self) -> str:
-        return f"udpin:127.0.0.1:{self.port}"
+        return f"tcp:127.0.0.1:{5760 + 10 * self.instance}" if self.tcp else f"udpin:127.0.0.1:{self.port}"
 
     def start(self) -> None:
         extra = []
@@ -208,6 +209,8 @@ class ArduPilotSitl:
             parm.write_text("".join(f"{k} {v}\n" for k, v in self.params.items()))
             extra = [str(parm)]
         env = dict(os.environ, AP_INSTANCE=str(self.instance))
+        if self.tcp:
+            env["SERIAL0"] = "tcp:0"
         if self.speedup != 1.0:
             env["AP_SPEEDUP"] = f"{self.speedup:g}"
         rc, out = _run_script([str(self.script), "start", str(self.run_dir), str(self.port), *extra], env, 30,

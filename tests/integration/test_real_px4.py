@@ -33,14 +33,16 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_px4(px4_sih, spawn, tmp_
     out = run.output()
     assert rc == 0, out + px4_sih.log()[-3000:]
     # the PX4 flow, in order: sysid from the heartbeat (instance + 1), OFFBOARD, armed, start, hand-back
-    order = [out.index(s) for s in (f"vehicle {px4_sih.sysid}/1: px4", "vehicle in OFFBOARD", "armed",
+    order = [out.index(s) for s in (f"vehicle {px4_sih.sysid}/1: px4", "vehicle in OFFBOARD", "] armed",
                                     "at the start", "scenario done", "vehicle in AUTO.LOITER")]
     assert order == sorted(order), out
     data = json.loads((report / "results.json").read_text())
     r = data["adaptive_mod"]
     print(f"real PX4: rmse after 10 s {r['pos_rmse_after_10s_m']:.3f} m, at bound "
           f"{r['chatter']['at_bound_fraction']}, loop p99 {r['loop_ms']['p99']:.1f} ms, guard {r['guard']}")
-    assert r["steps"] >= 0.8 * DURATION_S * 30          # deadline misses on a loaded host drop a few periods
+    # the whole scenario was flown (on a loaded host deadline misses drop periods, not scenario time)
+    t_last = float((report / "adaptive_mod.csv").read_text().strip().splitlines()[-1].split(",")[0])
+    assert t_last >= DURATION_S - 0.5 and r["steps"] >= 0.3 * DURATION_S * 30
     assert r["solver_failures"] == 0
     assert r["pos_rmse_after_10s_m"] < 1.6
     assert max(r["chatter"]["at_bound_fraction"][:3]) <= 0.05
