@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import fcntl
 import functools
+import json
 import os
 import socket
 import subprocess
@@ -256,6 +257,21 @@ def claim_ardupilot(run_root: Path, params: dict | None = None, speedup: float =
     inst, lock = _claim("ardupilot", range(first, last), _ardupilot_usable)
     return ArduPilotSitl(script, run_root / f"arducopter-{inst}", inst, free_port(), dict(params or {}), speedup,
                          lock)
+
+
+def check_flight(report: Path, controller: str, duration_s: float, rmse_max_m: float, label: str) -> dict:
+    """The checks every real-autopilot flight test makes on `offboard run --report`; -> its results."""
+    r = json.loads((report / "results.json").read_text())[controller]
+    print(f"{label}: rmse after 10 s {r['pos_rmse_after_10s_m']:.3f} m, at bound {r['chatter']['at_bound_fraction']}, "
+          f"loop p99 {r['loop_ms']['p99']:.1f} ms, guard {r['guard']}")
+    # the whole scenario was flown (on a loaded host deadline misses drop periods, not scenario time)
+    t_last = float((report / f"{controller}.csv").read_text().strip().splitlines()[-1].split(",")[0])
+    assert t_last >= duration_s - 0.5 and r["steps"] >= 0.3 * duration_s * 30
+    assert r["solver_failures"] == 0
+    assert r["pos_rmse_after_10s_m"] < rmse_max_m
+    assert max(r["chatter"]["at_bound_fraction"][:3]) <= 0.05       # x, y, z
+    assert r["guard"]["longest_cycle_s"] <= 5.0                       # never cycling for long
+    return r
 
 
 @pytest.fixture(scope="module")

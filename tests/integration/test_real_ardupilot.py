@@ -11,13 +11,12 @@ Tolerances: measured 0.27-0.31 m after 10 s on 60 s flights (docs/autopilots.md)
 
 from __future__ import annotations
 
-import json
 import time
 
 import pytest
 
 from tests.conftest import CONFIG
-from tests.integration.autopilots import arducopter  # noqa: F401  (fixture)
+from tests.integration.autopilots import arducopter, check_flight  # noqa: F401  (fixture)
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -48,16 +47,6 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_ardupilot(arducopter, sp
     assert rc == 0, out + arducopter.log()[-3000:]
     assert arducopter.running(), "the autopilot process must survive the flight (no floating-point trap)"
     order = [out.index(s) for s in ("ardupilot", "vehicle in GUIDED", "] armed", "takeoff to", "at the start",
-                                    "scenario done")]
+                                    "scenario done", "holding in GUIDED at zero velocity")]
     assert order == sorted(order), out
-    data = json.loads((report / "results.json").read_text())
-    r = data["adaptive_mod"]
-    print(f"real ArduPilot: rmse after 10 s {r['pos_rmse_after_10s_m']:.3f} m, at bound "
-          f"{r['chatter']['at_bound_fraction']}, loop p99 {r['loop_ms']['p99']:.1f} ms, guard {r['guard']}")
-    # the whole scenario was flown (on a loaded host deadline misses drop periods, not scenario time)
-    t_last = float((report / "adaptive_mod.csv").read_text().strip().splitlines()[-1].split(",")[0])
-    assert t_last >= DURATION_S - 0.5 and r["steps"] >= 0.3 * DURATION_S * 30
-    assert r["solver_failures"] == 0
-    assert r["pos_rmse_after_10s_m"] < 0.7
-    assert max(r["chatter"]["at_bound_fraction"][:3]) <= 0.05
-    assert r["guard"]["longest_cycle_s"] <= 5.0
+    check_flight(report, "adaptive_mod", DURATION_S, 0.7, "real ArduPilot")

@@ -11,12 +11,11 @@ loaded 2-core host; 25 s flights cover the first climb of the reference, so the 
 
 from __future__ import annotations
 
-import json
 
 import pytest
 
 from tests.conftest import CONFIG
-from tests.integration.autopilots import px4_sih  # noqa: F401  (module fixture)
+from tests.integration.autopilots import check_flight, px4_sih  # noqa: F401  (module fixture)
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -36,14 +35,4 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_px4(px4_sih, spawn, tmp_
     order = [out.index(s) for s in (f"vehicle {px4_sih.sysid}/1: px4", "vehicle in OFFBOARD", "] armed",
                                     "at the start", "scenario done", "vehicle in AUTO.LOITER")]
     assert order == sorted(order), out
-    data = json.loads((report / "results.json").read_text())
-    r = data["adaptive_mod"]
-    print(f"real PX4: rmse after 10 s {r['pos_rmse_after_10s_m']:.3f} m, at bound "
-          f"{r['chatter']['at_bound_fraction']}, loop p99 {r['loop_ms']['p99']:.1f} ms, guard {r['guard']}")
-    # the whole scenario was flown (on a loaded host deadline misses drop periods, not scenario time)
-    t_last = float((report / "adaptive_mod.csv").read_text().strip().splitlines()[-1].split(",")[0])
-    assert t_last >= DURATION_S - 0.5 and r["steps"] >= 0.3 * DURATION_S * 30
-    assert r["solver_failures"] == 0
-    assert r["pos_rmse_after_10s_m"] < 1.6
-    assert max(r["chatter"]["at_bound_fraction"][:3]) <= 0.05
-    assert r["guard"]["longest_cycle_s"] <= 5.0
+    check_flight(report, "adaptive_mod", DURATION_S, 1.6, "real PX4")
