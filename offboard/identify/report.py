@@ -93,8 +93,9 @@ def format_table(report: dict) -> str:
         r2 = f"{a['accel_r2']:.4f}" if a["accel_r2"] is not None else "-"
         nr = f"{a['accel_nrmse']:.3f}" if a["accel_nrmse"] is not None else "-"
         cond = f"{a['condition']:.1f}" if a["condition"] is not None else "-"
-        lines.append(f"{a['axis']:<15} {r2:>7} {nr:>6} {val:>7} {cond:>7} {1e3 * a['dead_time_s']:>8.1f} "
-                     f"{1e3 * a['lag_s']:>8.1f}")
+        # the dead time and lag xi was fitted with (what [autopilot_response] gets)
+        lines.append(f"{a['axis']:<15} {r2:>7} {nr:>6} {val:>7} {cond:>7} {1e3 * a['fit_dead_time_s']:>8.1f} "
+                     f"{1e3 * a['fit_lag_s']:>8.1f}")
     if report.get("autopilot_response"):
         lines.append("")
         lines.append("[autopilot_response] written:")
