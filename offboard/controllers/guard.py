@@ -9,7 +9,8 @@ Detect (LimitCycleGuard.update, pure: commands in, verdict out)
 - oscillation: the command's fast part f = mu - s (s: its moving average over `slow_tau_s`;
   the mission's own reference, 0.02-0.04 Hz, passes into s) swings across +-h
   (h = `swing_fraction` x mu_max) `min_swings` times in a row, each half-period within
-  [min_half_period_s, max_half_period_s] (0.2-1.7 Hz: the band where limit cycles were measured);
+  [min_half_period_s, max_half_period_s] (0.08-1.7 Hz: limit cycles were measured at 0.3-0.6 Hz,
+  an observer winding up against an autopilot's speed limit at 0.1 Hz);
 - persistent saturation: at least `saturation_fraction` of the last `saturation_window_s` at
   +-mu_max.
 Respond in stages (each reported once, never undone within the flight):
@@ -45,7 +46,7 @@ class GuardSettings:
     swing_fraction: float = 0.15         # hysteresis h as a fraction of mu_max
     min_swings: int = 4                  # alternate crossings of +-h in a row (two full cycles)
     min_half_period_s: float = 0.3
-    max_half_period_s: float = 2.5
+    max_half_period_s: float = 6.0       # 0.08 Hz: the mission itself is slower (0.02-0.04 Hz)
     saturation_window_s: float = 2.0
     saturation_fraction: float = 0.5
     escalate_after_s: float = 2.0        # still cycling this long after a response: the next stage

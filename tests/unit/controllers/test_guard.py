@@ -61,8 +61,9 @@ def test_persistent_saturation_alone_triggers_it():
 
 def test_a_slow_or_damped_swing_is_no_limit_cycle():
     guard = LimitCycleGuard(DT, MU_MAX)
-    # 0.1 Hz (half-period 5 s > 2.5 s) at full amplitude, and a 0.5 Hz swing that decays in 2 s
-    verdicts = _feed(guard, lambda t: np.array([3.5 * np.sin(2 * np.pi * 0.1 * t),
+    # 0.04 Hz (the mission's own pace, half-period 12.5 s > 6 s) at full amplitude, and a 0.5 Hz swing
+    # that decays in 2 s
+    verdicts = _feed(guard, lambda t: np.array([3.5 * np.sin(2 * np.pi * 0.04 * t),
                                                 3.0 * np.exp(-t / 1.0) * np.sin(2 * np.pi * 0.5 * t), 0, 0]), 40)
     assert _first(verdicts, GuardLevel.DROP_ESTIMATES) is None
 
@@ -90,3 +91,13 @@ def test_guarded_stack_drops_observer_and_adaptive_law_and_still_steps():
     assert stack.report()["level"] == "normal"
     nominal = GuardedStack(ControlStack(ControllerKind.NOMINAL, config.vehicle, config.controller, scenario.reference))
     assert not nominal.guard.can_drop_estimates
+
+
+def test_a_slow_growing_wind_up_cycle_is_caught():
+    # measured on ArduCopter SITL (mod, z bound 5 m/s above its 1.5 m/s descent limit): the observer wound
+    # up against the clipped command, z commands swinging at ~0.1 Hz and growing from 1 to 5 m/s
+    guard = LimitCycleGuard(DT, MU_MAX)
+    verdicts = _feed(guard, lambda t: np.array([0, 0, min(5.0, 1.0 + 0.1 * t) * np.sin(2 * np.pi * 0.1 * t), 0]), 40)
+    t_drop = _first(verdicts, GuardLevel.DROP_ESTIMATES)
+    assert t_drop is not None and t_drop <= 25.0
+    assert "limit cycle on z" in guard.events[0]
