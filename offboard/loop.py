@@ -694,7 +694,7 @@ class FlightLoop:
         mu = np.clip(np.where(np.isfinite(mu), mu, 0.0), -self.mu_max, self.mu_max)
         mu = self.safety.clamp_floor(mu, state.eta, d_hat_z, self._damping_z)
         mu = np.clip(mu, -self.mu_max, self.mu_max)
-        breach = self.safety.fence_breach(mu, state.eta)
+        breach = self.safety.fence_breach(mu, state.eta, state.nu)
         if breach is not None:
             ms = self._send(np.zeros(4), state)
             self._stop(StopReason.SAFETY_STOP, "geofence: " + breach, hold=True)

@@ -4,7 +4,7 @@
       .engage_refusal(armed, mode, tracking_mode, arm, takeover) -> str | None   before anything is sent
       .start_refusal(eta_vehicle, start_eta)                      -> str | None   before anything moves
       .clamp_floor(mu_flu, eta)        the vertical command never takes the predicted height below the floor
-      .fence_breach(mu_flu, eta)       -> str | None: the vehicle, or where the command takes it, leaves the fence
+      .fence_breach(mu_flu, eta, nu)   -> str | None: the vehicle, or where it is heading, leaves the fence
       .stale_verdict(stale_since_s, now_s, heartbeat_s) -> str | None: telemetry stopped, heartbeats alive
 
 Positions are local ENU metres from home (eta of eq. (1)); commands mu are body FLU, which the
@@ -28,7 +28,7 @@ class SafetyLimits:
     min_altitude_m: float = 0.5          # floor: no command descends below it (a commanded landing excepted)
     safe_altitude_m: float = 2.5         # climb this high before moving sideways when the start is lower
     floor_lookahead_s: float = 1.5       # descent allowed: (height above the floor) / this
-    fence_lookahead_s: float = 1.0       # a command that would cross the fence within this -> hold
+    fence_lookahead_s: float = 1.5       # heading out of the fence within this -> hold (braking included)
     geofence: Geofence | None = None
     max_start_distance_m: float = 10.0   # vehicle -> scenario start, checked before anything moves
     stale_limit_s: float = 2.0           # telemetry stale this long while heartbeats arrive -> hold
@@ -92,7 +92,9 @@ class SafetyMonitor:
             mu[2] = mu_z_min
         return mu
 
-    def fence_breach(self, mu_flu, eta) -> str | None:
+    def fence_breach(self, mu_flu, eta, nu=None) -> str | None:
+        """Outside already, or heading out within the look-ahead at the commanded velocity or at
+        the measured one (a vehicle may move faster than its command: the M100 flies 1.7x it)."""
         fence = self.limits.geofence
         if fence is None:
             return None
@@ -100,12 +102,15 @@ class SafetyMonitor:
         if not fence.contains(eta[:3]):
             return f"the vehicle is outside the geofence at {np.round(eta[:3], 2).tolist()} m ({fence.describe()})"
         mu = np.asarray(mu_flu, float)
-        v_world = vel_body_flu_to_world_enu_m_s(mu[:3], eta[3])
-        ahead = eta[:3] + v_world * self.limits.fence_lookahead_s
-        if not fence.contains(ahead):
-            return (f"the command {np.round(mu, 2).tolist()} would take the vehicle from "
-                    f"{np.round(eta[:3], 2).tolist()} m out of the geofence ({fence.describe()}) "
-                    f"within {self.limits.fence_lookahead_s:g} s")
+        t_s = self.limits.fence_lookahead_s
+        for what, vel_flu in (("command", mu[:3]), ("velocity", None if nu is None else np.asarray(nu, float)[:3])):
+            if vel_flu is None:
+                continue
+            ahead = eta[:3] + vel_body_flu_to_world_enu_m_s(vel_flu, eta[3]) * t_s
+            if not fence.contains(ahead):
+                return (f"the {what} {np.round(vel_flu, 2).tolist()} would take the vehicle from "
+                        f"{np.round(eta[:3], 2).tolist()} m out of the geofence ({fence.describe()}) "
+                        f"within {t_s:g} s")
         return None
 
     # -- telemetry --

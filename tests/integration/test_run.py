@@ -101,8 +101,9 @@ def test_ardupilot_persona_over_tcp(spawn, free_instance, tmp_path):
     out = run.output()
     assert rc == 0, out + plant.output()
     order = [out.index(s) for s in ("ardupilot", "vehicle in GUIDED", "] armed", "takeoff to 2 m",
-                                    "at the start", "scenario done", "requesting LOITER", "vehicle in LOITER")]
+                                    "at the start", "scenario done", "holding in GUIDED at zero velocity")]
     assert order == sorted(order), out
+    assert "LOITER" not in out      # ArduPilot's LOITER descends without a pilot's throttle
     name, r, meta = results(tmp_path / "report")
     assert meta["autopilot"] == "ardupilot" and r["steps"] > 150
     # the Table 2 reference starts 5.8 m from eta0: after 6 s the error must have shrunk markedly
