@@ -101,11 +101,8 @@ RETRYABLE_RESULTS = (None, 1, 4)    # no ACK, MAV_RESULT_TEMPORARILY_REJECTED, M
 
 
 def hand_back_mode(autopilot: Autopilot, land: bool) -> str:
-    """Where the vehicle holds without a pilot: ArduPilot's LOITER needs RC throttle (it descends
-    at 2.5 m/s without it), so ArduPilot stays in GUIDED at zero velocity."""
-    if land:
-        return autopilot.land_mode
-    return "AUTO.LOITER" if autopilot is Autopilot.PX4 else "GUIDED"
+    """The land mode, or where the vehicle holds without a pilot (Autopilot.hold_mode)."""
+    return autopilot.land_mode if land else autopilot.hold_mode
 
 
 @dataclass(frozen=True)

@@ -62,7 +62,9 @@ class Autopilot(enum.Enum):
 
     @property
     def hold_mode(self) -> str:
-        return "AUTO.LOITER" if self is Autopilot.PX4 else "LOITER"
+        """Where the vehicle holds without a pilot: Copter's LOITER needs RC throttle (without it,
+        it descends at 2.5 m/s), so ArduPilot holds in GUIDED at zero velocity."""
+        return "AUTO.LOITER" if self is Autopilot.PX4 else "GUIDED"
 
     @property
     def land_mode(self) -> str:
