@@ -10,6 +10,7 @@ def test_run_is_a_subcommand_with_the_issue_options():
     args = build_parser().parse_args(["run"])
     assert args.connect is None and args.instance == 0 and args.autopilot == "auto"
     assert args.controller == "adaptive_mod" and args.speedup == 1.0 and not args.land
+    assert not args.arm and not args.takeover and args.max_start_distance == 10.0 and args.stale_limit == 2.0
     args = build_parser().parse_args(["run", "--connect", "tcp:127.0.0.1:5760", "--autopilot", "ardupilot",
                                       "--controller", "mod", "--duration", "5", "--takeoff-alt", "3",
                                       "--land", "--vehicle-id", "uav7", "--instance", "2", "--speedup", "4"])
@@ -21,6 +22,13 @@ def test_run_is_a_subcommand_with_the_issue_options():
     (["--duration", "-1"], "--duration"),
     (["--speedup", "nan"], "--speedup"),
     (["--scenario", "/nonexistent.toml"], "nonexistent"),
+    (["--max-start-distance", "0"], "--max-start-distance"),
+    (["--stale-limit", "-2"], "--stale-limit"),
+    (["--ready-timeout", "inf"], "--ready-timeout"),
+    (["--min-altitude", "-1"], "--min-altitude"),
+    (["--min-altitude", "1.5"], "below the minimum altitude 1.5 m (--min-altitude)"),   # the paper starts at 1 m
+    (["--min-altitude", "0.5", "--takeoff-alt", "0.6", "--scenario", "config/scenarios/hover.toml",
+      "--min-altitude", "0.8"], "--takeoff-alt: 0.6 m is below the minimum altitude 0.8 m"),
 ])
 def test_bad_arguments_exit_2_naming_the_option(argv, needle, capsys):
     assert main(["run", *argv]) == 2
