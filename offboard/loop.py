@@ -101,11 +101,8 @@ RETRYABLE_RESULTS = (None, 1, 4)    # no ACK, MAV_RESULT_TEMPORARILY_REJECTED, M
 
 
 def hand_back_mode(autopilot: Autopilot, land: bool) -> str:
-    """Where the vehicle holds without a pilot: ArduPilot's LOITER needs RC throttle (it descends
-    at 2.5 m/s without it), so ArduPilot stays in GUIDED at zero velocity."""
-    if land:
-        return autopilot.land_mode
-    return "AUTO.LOITER" if autopilot is Autopilot.PX4 else "GUIDED"
+    """The land mode, or where the vehicle holds without a pilot (Autopilot.hold_mode)."""
+    return autopilot.land_mode if land else autopilot.hold_mode
 
 
 @dataclass(frozen=True)
@@ -707,7 +704,7 @@ class FlightLoop:
         mu = np.clip(np.where(np.isfinite(mu), mu, 0.0), -self.mu_max, self.mu_max)
         mu = self.safety.clamp_floor(mu, state.eta, d_hat_z, self._damping_z)
         mu = np.clip(mu, -self.mu_max, self.mu_max)
-        breach = self.safety.fence_breach(mu, state.eta)
+        breach = self.safety.fence_breach(mu, state.eta, state.nu)
         if breach is not None:
             ms = self._send(np.zeros(4), state)
             self._stop(StopReason.SAFETY_STOP, "geofence: " + breach, hold=True)
