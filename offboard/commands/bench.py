@@ -136,7 +136,7 @@ def _row(loop: ClosedLoop, config: OffboardConfig, build: dict) -> dict:
         "fallbacks": {f.value: fallbacks.count(f.value) for f in Fallback if f is not Fallback.NONE},
         "pos_rmse_m": summary["pos_rmse_m"],
         "pos_rmse_after_10s_m": summary["pos_rmse_after_10s_m"],
-        "active_set": dict(getattr(loop.stack.nmpc.solver, "qp_stats", {})),
+        "qp": dict(getattr(loop.stack.nmpc.solver, "qp_stats", {})),
         "build": build,
     }
 
@@ -144,8 +144,10 @@ def _row(loop: ClosedLoop, config: OffboardConfig, build: dict) -> dict:
 def probe_fallback(config: OffboardConfig, scenario, solver: str) -> dict:
     """Force failures and report what the stack did (it must not raise).
 
-    A NaN state twice in a row (expect SHIFTED then HOLD), then an infeasible problem:
-    a body velocity far above nu_max that no bounded command can bring back in one period.
+    A NaN state twice in a row (expect SHIFTED then HOLD), then a problem infeasible with
+    its velocity bounds: a body velocity 3x nu_max that no bounded command can bring back in
+    one period (expect NONE twice: the plan keeps the input bounds only, status "state
+    bounds relaxed").
     """
     cfg = _with_solver(config, solver)
     stack = ControlStack(ControllerKind.NOMINAL, cfg.vehicle, cfg.controller, scenario.reference)
@@ -157,7 +159,7 @@ def probe_fallback(config: OffboardConfig, scenario, solver: str) -> dict:
     seq += [stack.step(dt, nan_eta, nu0), stack.step(2 * dt, nan_eta, nu0)]
     stack.reset()
     seq.append(stack.step(0.0, eta0, nu0))
-    fast = np.asarray(cfg.controller.nu_max, float) * 20.0
+    fast = np.asarray(cfg.controller.nu_max, float) * 3.0
     seq += [stack.step(dt, eta0, fast), stack.step(2 * dt, eta0, fast)]
     return {"nan_state": [s.fallback.value for s in seq[1:3]],
             "infeasible": [s.fallback.value for s in seq[4:6]],

@@ -1,4 +1,8 @@
-"""IPOPT through CasADi on the multiple-shooting NLP, as in the paper."""
+"""IPOPT through CasADi on the multiple-shooting NLP, as in the paper.
+
+Only the input bounds are hard (as in `RtiSolver`): when the velocity bounds make the
+problem infeasible (the vehicle already faster than nu_max, or pushed beyond what mu_max
+can hold), it is solved again without them and the status says "state bounds relaxed"."""
 
 from __future__ import annotations
 
@@ -46,6 +50,9 @@ class IpoptSolver:
         lbx[0, 4:], ubx[0, 4:] = -np.inf, np.inf   # the measured initial state is what it is
         self._lbw = np.concatenate([lbx.ravel(), np.tile(lbu, N)])
         self._ubw = np.concatenate([ubx.ravel(), np.tile(ubu, N)])
+        n_x = NX * (N + 1)   # the same without the state bounds
+        self._lbw_u = np.concatenate([np.full(n_x, -np.inf), self._lbw[n_x:]])
+        self._ubw_u = np.concatenate([np.full(n_x, np.inf), self._ubw[n_x:]])
         self._ng = NX * (N + 1)
         self._N = N
 
@@ -56,10 +63,18 @@ class IpoptSolver:
         w0 = np.concatenate([guess_x.ravel(), guess_mu.ravel()])
         start = time.perf_counter()
         sol = self._solver(x0=w0, p=p, lbx=self._lbw, ubx=self._ubw, lbg=0, ubg=0)
-        elapsed = time.perf_counter() - start
         stats = self._solver.stats()
         w = np.asarray(sol["x"]).ravel()
+        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
+        status, iters = str(stats.get("return_status", "")), int(stats.get("iter_count", -1))
+        if not ok and status == "Infeasible_Problem_Detected":
+            sol = self._solver(x0=w0, p=p, lbx=self._lbw_u, ubx=self._ubw_u, lbg=0, ubg=0)
+            stats = self._solver.stats()
+            w = np.asarray(sol["x"]).ravel()
+            ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
+            status = f"{stats.get('return_status', '')}; state bounds relaxed ({status})"
+            iters += int(stats.get("iter_count", -1))
+        elapsed = time.perf_counter() - start
         x = w[: NX * (N + 1)].reshape(N + 1, NX)
         mu = w[NX * (N + 1):].reshape(N, NU)
-        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
-        return OcpSolution(mu, x, ok, str(stats.get("return_status", "")), int(stats.get("iter_count", -1)), elapsed)
+        return OcpSolution(mu, x, ok, status, iters, elapsed)

@@ -8,22 +8,28 @@ Why Gauss-Newton: the cost is a sum of squares 1/2 |r(w)|^2, so J_r' J_r is a po
 semi-definite Hessian that needs no second derivatives.
 
 The QP: bounds rarely bind on the paper's flight, so its step without bounds (one sparse
-LDL' of the KKT matrix, compiled) comes first. When it violates a bound, a primal-dual
-active set holds the violating variables at their bounds (a stiff diagonal penalty, so the
-KKT pattern and its symbolic factorisation never change) and releases those whose
-multiplier turns negative, until the set settles: the QP's solution (checked against IPOPT
-on the same QPs to 3e-4). hpipm through CasADi's conic interface was tried first and
-returned steps that violate the linearised dynamics by 0.1-0.2 on these QPs (stage 0
-without states), so it is not used.
+LDL' of the KKT matrix, compiled) comes first. When that step leaves a bound, the QP is
+solved with its bounds by HPIPM (a structured interior-point method: one Riccati recursion
+per iteration, through CasADi's conic interface given the stage structure), whose answer is
+checked (linearised dynamics, bounds, finiteness) before it is used; measured against IPOPT
+on the same QPs to ~1e-8 (tests/unit/controllers/test_rti_qp.py).
+
+Only the input bounds are hard. The velocity bounds (eq. 11d) can make a QP infeasible
+when the vehicle already moves faster than nu_max or a disturbance pushes it beyond what
+mu_max can hold: the QP is then solved again with the input bounds only, and the status
+says "state bounds relaxed" (counted in `qp_stats`), instead of failing to hold.
 
 Decision variables are stage-ordered, [u_0, z_1, u_1, z_2, ..., u_{N-1}, z_N];
 x_0 is the measured state (a parameter, so stage 0 has no state). With a rate penalty
 (R_rate != 0) the state is augmented, z_k = [x_k; u_{k-1}], so the penalty on
 u_k - u_{k-1} stays stage-wise (the Hessian block-diagonal); without one z_k = x_k.
+This is HPIPM's OCP layout with nx_0 = 0, and the rows of the dynamics Jacobian are
+[B_0 -I; A_1 B_1 -I; ...] in stage order, as it requires.
 
 Calls go through CasADi function buffers (numpy arrays read and written in place): a plain
 call converts every argument and costs more than the computation. With `jit=True` the
-linearisation and LDL' step are compiled to C once and cached (see `codegen.py`).
+linearisation and LDL' step are compiled to C once and cached (see `codegen.py`); HPIPM is
+called as it is (it is compiled already).
 """
 
 from __future__ import annotations
@@ -41,16 +47,22 @@ from offboard.controllers.ocp import NU, NX, OcpParams, OcpSolution, OcpSpec
 # (Levenberg-Marquardt: the SQP fixed point is unchanged; H is singular on nu without it);
 # d_d leaves a gap of d_d * multiplier (~1e-5 here). Smaller values lose accuracy in the
 # LDL' (measured against a dense solve: 1e-9/1e-9 errs by 3e-3, 1e-4/1e-7 by 6e-8).
+# The bounded QP is the same QP: HPIPM gets H + d_p I too.
 KKT_PRIMAL = 1e-4
 KKT_DUAL = 1e-7
-# Weight that holds a variable at its bound in the active-set loop: off by |multiplier| / 1e8.
-HOLD_WEIGHT = 1e8
-# Largest residual of the linearised dynamics accepted from a held active set (normally ~1e-5).
-GAP_TOL = 1e-3
+# HPIPM: "speed" mode, residual tolerances well below what a command needs; 8-15 iterations
+# on bound-active QPs of this problem (~1-2 ms). INF stands for a missing bound (the eta
+# states): a finite stand-in far outside any step keeps its complementarity term harmless.
+HPIPM_OPTIONS = {"mode": "speed", "iter_max": 30, "res_g_max": 1e-9, "res_b_max": 1e-9,
+                 "res_d_max": 1e-9, "res_m_max": 1e-9}
+HPIPM_INF = 1e4
+# What a bounded step must meet to be used: linearised dynamics and bounds (absolute).
+GAP_TOL = 1e-6
+BOUND_TOL = 1e-6
 
 
 class RtiSolver:
-    """Gauss-Newton RTI: each step's QP by sparse LDL', with a primal-dual active set when bounds bind.
+    """Gauss-Newton RTI: each step's QP by sparse LDL', or by HPIPM when a bound binds.
 
     max_sqp_iter: SQP steps per solve at most. One is Diehl's real-time iteration; on the
     paper's flight it tracks 1.3% (adaptive) to 2.6% (nominal) worse than IPOPT, because
@@ -59,22 +71,18 @@ class RtiSolver:
     for all four controllers at about 1.1 steps per period on average (README, Benchmarks).
     step_tol: stop iterating when the largest change of a planned input falls below it
     (rad/s or m/s of command).
-    max_active_set_iter: KKT solves allowed to settle the active set; beyond, the solve
-    fails (ok=False) and the NMPC falls back.
     jit: compile the linearisation and the KKT solve to C (cached; see `build_info`).
     """
 
     name = "rti"
 
     def __init__(self, spec: OcpSpec, max_sqp_iter: int = 3, step_tol: float = 0.1,
-                 max_active_set_iter: int = 25, jit: bool = False,
-                 cache_dir=None):
+                 jit: bool = False, cache_dir=None):
         if max_sqp_iter < 1:
             raise ValueError("max_sqp_iter must be >= 1")
         self.spec = spec
         self.max_sqp_iter = max_sqp_iter
         self.step_tol = step_tol
-        self.max_active_set_iter = max_active_set_iter
         N = self._N = spec.horizon_steps
         self._rate = bool(np.any(np.asarray(spec.R_rate, float) > 0))
         nz = self._nz = NX + (NU if self._rate else 0)
@@ -95,6 +103,20 @@ class RtiSolver:
             lin_c = lin
         self._fns = (lin_c, kkt)   # keep the Functions alive while their buffers are used
         H_sp, A_sp = lin.sparsity_out(0), lin.sparsity_out(2)
+        self._H_sp, self._A_sp = H_sp, A_sp
+        # the bounded QP: H + KKT_PRIMAL I (its pattern has the full diagonal), the same A
+        self._Hq_sp = H_sp + ca.Sparsity.diag(n)
+        self._diag = np.asarray(ca.DM(ca.project(ca.DM.eye(n), self._Hq_sp)).nonzeros()) * KKT_PRIMAL
+        slot = np.asarray(ca.project(ca.DM(H_sp, np.arange(1, H_sp.nnz() + 1)),
+                                     self._Hq_sp).nonzeros(), int) - 1   # each Hq entry's slot in H, or -1
+        self._hq_at, self._hq_from = np.flatnonzero(slot >= 0), slot[slot >= 0]
+        self._Hq = np.zeros(self._Hq_sp.nnz())
+        self._hpipm = ca.conic("rti_qp", "hpipm", {"h": self._Hq_sp, "a": A_sp},
+                               {"N": N, "nx": [0] + [nz] * N, "nu": [NU] * N + [0], "ng": [0] * (N + 1),
+                                "inf": HPIPM_INF, "hpipm": dict(HPIPM_OPTIONS), "error_on_fail": False})
+        A_sym, c_sym, dw_sym = ca.MX.sym("A", A_sp), ca.MX.sym("c", A_sp.size1()), ca.MX.sym("dw", n)
+        gap_fn = ca.Function("rti_gap", [A_sym, c_sym, dw_sym], [ca.norm_inf(ca.mtimes(A_sym, dw_sym) + c_sym)])
+        self._qp_fns = (self._hpipm, gap_fn)
         self.build_info["build_s"] = round(time.perf_counter() - started, 3)
 
         # zero-copy evaluation: the Functions read and write these arrays in place
@@ -102,14 +124,16 @@ class RtiSolver:
         self._w, self._p = np.zeros(n), np.zeros(lin.nnz_in(1))
         self._H, self._g = np.zeros(H_sp.nnz()), np.zeros(n)
         self._A, self._c = np.zeros(A_sp.nnz()), np.zeros(m)
-        self._dw, self._resid, self._gap = np.zeros(n), np.zeros(n), np.zeros(1)
-        self._hold, self._target = np.zeros(n), np.zeros(n)
+        self._dw = np.zeros(n)
         self._lin_buf, self._lin_eval = self._bind(lin_c, (self._w, self._p),
                                                    (self._H, self._g, self._A, self._c))
-        self._kkt_buf, self._kkt_eval = self._bind(
-            kkt, (self._H, self._g, self._A, self._c, self._hold, self._target), (self._dw, self._resid, self._gap))
+        self._kkt_buf, self._kkt_eval = self._bind(kkt, (self._H, self._g, self._A, self._c), (self._dw,))
         self._lo, self._hi = np.zeros(n), np.zeros(n)   # bounds of the step dw
-        self._qrqp = None   # built on first need
+        # HPIPM is called plainly: evaluated repeatedly through a function buffer, it returned
+        # steps that break the linearised dynamics by 0.1-0.3 from the second call on (CasADi 3.8)
+        self._q_x, self._gap = np.zeros(n), np.zeros(1)
+        self._gap_buf, self._gap_eval = self._bind(gap_fn, (self._A, self._c, self._q_x), (self._gap,))
+        self.hpipm_stats: dict = {}
 
         lbx_s, ubx_s, lbu, ubu = spec.bounds()
         lb, ub = np.empty(n), np.empty(n)
@@ -119,10 +143,10 @@ class RtiSolver:
             if self._rate:
                 lb[self._z_idx[k, NX:]], ub[self._z_idx[k, NX:]] = -np.inf, np.inf
         self._lb, self._ub = lb, ub
+        self._state_bounded = np.isin(np.arange(n), self._z_idx.ravel()) & np.isfinite(ub)
         self._mu_max = np.asarray(spec.mu_max, float)
-        self._nu_max = np.asarray(spec.nu_max, float)
-        # QPs where a bound was active, and the KKT solves their active set took
-        self.qp_stats = {"active_set": 0, "active_set_iter": 0, "unsettled": 0}
+        # QPs solved with their bounds, HPIPM iterations, and solves with the state bounds relaxed
+        self.qp_stats = {"bounded": 0, "hpipm_iter": 0, "relaxed": 0}
 
     @staticmethod
     def _bind(fn: ca.Function, args, results):
@@ -169,78 +193,56 @@ class RtiSolver:
                            ["w", "p"], ["H", "g", "A", "c"])
 
     def _kkt_solve(self, lin: ca.Function) -> ca.Function:
-        """(H, g, A, c, hold, target) -> (dw, r, gap): the QP step without its bounds, with the
-        variables where hold = 1 pulled to target by a stiff penalty HOLD_WEIGHT, and the
-        stationarity residual r = H dw + g + A' y (at a held variable, minus its bound
-        multiplier: <= 0 at an upper bound, >= 0 at a lower one), and the largest residual
-        of the linearised dynamics (~KKT_DUAL * multiplier; large when the held bounds
-        cannot be met: the QP is infeasible).
-
-        The penalty only changes diagonal entries, so every active set has the same KKT
-        pattern (one symbolic LDL') and no zero pivot appears."""
+        """(H, g, A, c) -> dw: the QP step without its bounds, from the regularised KKT system."""
         H = ca.MX.sym("H", lin.sparsity_out(0))
         g = ca.MX.sym("g", lin.sparsity_out(1))
         A = ca.MX.sym("A", lin.sparsity_out(2))
         c = ca.MX.sym("c", lin.sparsity_out(3))
         n, m = H.size1(), A.size1()
-        hold, target = ca.MX.sym("hold", n), ca.MX.sym("target", n)
-        K = ca.blockcat([[H + KKT_PRIMAL * ca.DM.eye(n) + HOLD_WEIGHT * ca.diag(hold), A.T],
-                         [A, -KKT_DUAL * ca.DM.eye(m)]])
-        sol = ca.solve(K, ca.vertcat(HOLD_WEIGHT * hold * target - g, -c), "ldl")
-        dw, y = sol[:n], sol[n:]
-        r = ca.mtimes(H, dw) + g + ca.mtimes(A.T, y)
-        gap = ca.norm_inf(ca.mtimes(A, dw) + c)
-        return ca.Function("rti_kkt", [H, g, A, c, hold, target], [dw, r, gap],
-                           ["H", "g", "A", "c", "hold", "target"], ["dw", "r", "gap"])
+        K = ca.blockcat([[H + KKT_PRIMAL * ca.DM.eye(n), A.T], [A, -KKT_DUAL * ca.DM.eye(m)]])
+        dw = ca.solve(K, ca.vertcat(-g, -c), "ldl")[:n]
+        return ca.Function("rti_kkt", [H, g, A, c], [dw], ["H", "g", "A", "c"], ["dw"])
 
     def _qp_step(self, w: np.ndarray) -> tuple[bool, str]:
-        """Solve the linearised QP at w into self._dw; (ok, status)."""
-        dw, r, hold, target = self._dw, self._resid, self._hold, self._target
+        """Solve the linearised QP at w into self._dw; (ok, status note)."""
         lo, hi = self._lo, self._hi
         np.subtract(self._lb, w, out=lo)
         np.subtract(self._ub, w, out=hi)
-        hold[:] = 0.0
         self._kkt_eval()
-        up, down = dw > hi, dw < lo
-        if not (up.any() or down.any()):
+        dw = self._dw
+        if np.all(dw <= hi) and np.all(dw >= lo):
             return True, ""
-        # primal-dual active set: hold violators at their bound, release a held variable
-        # whose multiplier turns negative; repeat until the set stops changing
-        self.qp_stats["active_set"] += 1
-        for _ in range(self.max_active_set_iter):
-            held = up | down
-            hold[:] = held
-            np.copyto(target, np.where(up, hi, lo), where=held)
-            self._kkt_eval()
-            self.qp_stats["active_set_iter"] += 1
-            new_up = (up & (r < 0)) | (~held & (dw > hi + 1e-9))
-            new_down = (down & (r > 0)) | (~held & (dw < lo - 1e-9))
-            if np.array_equal(new_up, up) and np.array_equal(new_down, down):
-                if self._gap[0] > GAP_TOL:
-                    return False, f"QP infeasible: bounds leave a dynamics gap of {self._gap[0]:.3g}"
-                np.clip(dw, lo, hi, out=dw)   # held ones sit within 1/HOLD_WEIGHT of their bound
-                return True, ""
-            up, down = new_up, new_down
-        # the active set cycles (rare: many bounds at once): CasADi's active-set QP solver
-        self.qp_stats["unsettled"] += 1
-        return self._backstop(lo, hi)
+        self.qp_stats["bounded"] += 1
+        Hq = self._Hq
+        np.copyto(Hq, self._diag)
+        Hq[self._hq_at] += self._H[self._hq_from]
+        data = {"h": ca.DM(self._Hq_sp, Hq), "g": self._g, "a": ca.DM(self._A_sp, self._A),
+                "lba": -self._c, "uba": -self._c}
+        ok, why = self._bounded(data, lo, hi)
+        if ok:
+            return True, ""
+        # only the input bounds are hard: without the velocity bounds the QP is always feasible
+        self.qp_stats["relaxed"] += 1
+        ok, why2 = self._bounded(data, np.where(self._state_bounded, -np.inf, lo),
+                                 np.where(self._state_bounded, np.inf, hi))
+        if ok:
+            return True, f"state bounds relaxed ({why})"
+        return False, f"bounded QP failed: {why}; with the input bounds only: {why2}"
 
-    def _backstop(self, lo: np.ndarray, hi: np.ndarray) -> tuple[bool, str]:
-        H_sp, A_sp = self._fns[0].sparsity_out(0), self._fns[0].sparsity_out(2)
-        if self._qrqp is None:
-            self._qrqp = ca.conic("rti_backstop", "qrqp", {"h": H_sp, "a": A_sp},
-                                  {"print_iter": False, "print_header": False, "print_info": False,
-                                   "error_on_fail": False, "max_iter": 200})
-        b = -self._c
-        sol = self._qrqp(h=ca.DM(H_sp, self._H), g=self._g, a=ca.DM(A_sp, self._A), lba=b, uba=b,
-                         lbx=lo, ubx=hi, x0=np.clip(self._dw, lo, hi))
-        step = np.asarray(sol["x"]).ravel()
-        ok = bool(self._qrqp.stats().get("success", False)) and bool(np.all(np.isfinite(step)))
-        if ok:   # trust but verify: linearised dynamics and bounds (an infeasible QP ends here)
-            gap = np.asarray(ca.mtimes(ca.DM(A_sp, self._A), step)).ravel() + self._c
-            ok = bool(np.max(np.abs(gap)) < 1e-6 and np.all(step >= lo - 1e-8) and np.all(step <= hi + 1e-8))
-        if not ok:
-            return False, f"active set did not settle in {self.max_active_set_iter} KKT solves; qrqp failed"
+    def _bounded(self, data: dict, lo: np.ndarray, hi: np.ndarray) -> tuple[bool, str]:
+        """HPIPM on the QP with bounds lo <= dw <= hi into self._dw, checked; (ok, why not)."""
+        step = self._q_x
+        step[:] = np.asarray(self._hpipm(lbx=lo, ubx=hi, **data)["x"]).ravel()
+        stats = self.hpipm_stats = self._hpipm.stats()
+        self.qp_stats["hpipm_iter"] += int(stats.get("iter_count", 0))
+        if not np.all(np.isfinite(step)):
+            return False, f"non-finite step (hpipm status {stats.get('return_status')})"
+        self._gap_eval()
+        gap = self._gap[0]
+        excess = max(np.max(step - hi), np.max(lo - step))
+        if gap > GAP_TOL or excess > BOUND_TOL:
+            return False, (f"hpipm status {stats.get('return_status')}: dynamics gap {gap:.2g}, "
+                           f"bound excess {excess:.2g}")
         np.clip(step, lo, hi, out=self._dw)
         return True, ""
 
@@ -261,10 +263,12 @@ class RtiSolver:
             o += part.size
         self._pack(guess_x, guess_mu, params.mu_prev)
         w, dw = self._w, self._dw
-        ok, status, sqp = True, "", 0
+        ok, status, sqp, notes = True, "", 0, ""
         for sqp in range(1, self.max_sqp_iter + 1):
             self._lin_eval()
             ok, status = self._qp_step(w)
+            if ok and status:
+                notes = status
             if ok and not np.all(np.isfinite(dw)):
                 ok, status = False, "non-finite step"
             if not ok:
@@ -276,8 +280,8 @@ class RtiSolver:
         x = np.empty((self._N + 1, NX))
         x[0] = params.x0
         x[1:] = W[:, NU:NU + NX]
-        # held variables sit within 1/HOLD_WEIGHT of their bound; make the bound exact
         mu = np.clip(W[:, :NU], -self._mu_max, self._mu_max)
         if ok:
-            status = "Solve_Succeeded" + (f" ({sqp} SQP steps)" if sqp > 1 else "")
+            status = ("Solve_Succeeded" + (f" ({sqp} SQP steps)" if sqp > 1 else "")
+                      + (f"; {notes}" if notes else ""))
         return OcpSolution(mu, x, ok, status, sqp, time.perf_counter() - start)

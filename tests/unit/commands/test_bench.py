@@ -37,7 +37,8 @@ def test_bench_runs_a_few_steps_and_writes_json(tmp_path, capsys):
     assert res["solvers"]["ipopt"]["pos_rmse_ratio"] == 1.0
     for probe in res["forced_failure"].values():
         assert probe["nan_state"] == ["shifted", "hold"]
-        assert probe["infeasible"] == ["shifted", "hold"]
+        assert probe["infeasible"] == ["none", "none"]
+        assert "state bounds relaxed" in probe["infeasible_status"]
         assert probe["commands_finite"]
 
 

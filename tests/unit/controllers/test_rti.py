@@ -88,7 +88,8 @@ def test_rti_respects_tight_bounds_on_mu_and_nu(seed):
         assert np.all(np.abs(sol.mu) <= mu_max + 1e-12)
         assert np.all(np.abs(sol.x[1:, 4:]) <= nu_max + 1e-6)   # hpipm's interior point tolerance
         guess = (sol.x, sol.mu)
-    assert solver.qp_stats["active_set"] > 0   # the bounded path really ran
+    assert solver.qp_stats["bounded"] > 0   # the bounded path really ran
+    assert solver.qp_stats["relaxed"] == 0   # and these QPs are feasible with every bound
 
 
 @pytest.mark.parametrize("name", ["ipopt", "rti"])
@@ -107,17 +108,21 @@ def test_nan_state_falls_back_shifted_then_hold(name):
 
 
 @pytest.mark.parametrize("name", ["ipopt", "rti"])
-def test_infeasible_bounds_fall_back_shifted_then_hold(name):
+def test_infeasible_state_bounds_are_relaxed_not_held(name):
     spec = paper_spec()
     nmpc = Nmpc(spec, make_solver(name, spec))
     params = random_problem(spec, 5)
     assert nmpc.step(params).ok
-    # 20x the velocity bound: no bounded command brings nu back under nu_max in one period
-    fast = dataclasses.replace(params, x0=np.concatenate([params.x0[:4], 20.0 * np.asarray(spec.nu_max)]))
-    out1, out2 = nmpc.step(fast), nmpc.step(fast)
-    assert (out1.fallback, out2.fallback) == (Fallback.SHIFTED, Fallback.HOLD)
-    assert np.all(np.isfinite(out1.mu)) and np.all(np.abs(out1.mu) <= np.asarray(spec.mu_max))
-    assert out1.status   # the reason is reported
+    # 3x the velocity bound: no bounded command brings nu back under nu_max in one period,
+    # so the plan keeps the input bounds only, brakes, and says so
+    nu = 3.0 * np.asarray(spec.nu_max) * np.array([1.0, -1.0, 1.0, 0.2])
+    fast = dataclasses.replace(params, x0=np.concatenate([params.x0[:4], nu]))
+    out = nmpc.step(fast)
+    assert out.ok and out.fallback is Fallback.NONE, out.status
+    assert "state bounds relaxed" in out.status
+    assert np.all(np.abs(out.mu) <= np.asarray(spec.mu_max) + 1e-9)
+    assert np.all(out.mu[:3] * nu[:3] < 0)   # braking on x, y, z
+    assert np.any(np.abs(out.mu) >= np.asarray(spec.mu_max) - 1e-6)   # at the bound on some axis
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="needs a C compiler")
