@@ -91,6 +91,8 @@ def parse_controller(sec: Section) -> ControllerConfig:
             bound_damping=ad.number("bound_damping", g.bound_damping, min=0),
             bound_bias=ad.number("bound_bias", g.bound_bias, min=0),
             leakage=ad.number("leakage", g.leakage, min=0),
+            antiwindup_rate=ad.number("antiwindup_rate", g.antiwindup_rate, min=0),
+            projection_leakage=ad.number("projection_leakage", g.projection_leakage, min=0),
             engage_error=_vec4(ad, "engage_error", g.engage_error, positive=True)))
         ad.finish()
     sec.finish()

@@ -392,7 +392,7 @@ class FlightLoop:
         if not fresh:
             zero = np.zeros(4)
             ms = self._send(zero, state)
-            self.stack.notify_sent(self._last_mu)
+            self.stack.notify_sent(self._last_mu, t)   # the dead-time predictor counts it
             if state is not None and state.finite:
                 ref = self.stack.reference.sample(t)
                 z4 = np.zeros(4)

@@ -1,5 +1,9 @@
 """NMPC around any OcpSolver: warm start from the shifted previous plan, and a safe
-fallback when a solve fails (the shifted previous plan once, then hold)."""
+fallback when a solve fails (the shifted previous plan once, then hold).
+
+The warm start's yaw follows the measured yaw across +-pi: a vehicle reports yaw wrapped
+to (-pi, pi], so when it crosses the wrap the shifted plan is re-wrapped by the same 2 pi
+(otherwise the first SQP step has to close a 2 pi gap in the dynamics)."""
 
 from __future__ import annotations
 
@@ -50,6 +54,7 @@ class Nmpc:
             return np.tile(x0, (self.N + 1, 1)), np.zeros((self.N, NU))
         gx = np.vstack([self._plan_x[1:], self._plan_x[-1:]])
         gu = np.vstack([self._plan_mu[1:], self._plan_mu[-1:]])
+        gx[:, 3] += 2 * np.pi * np.round((x0[3] - gx[0, 3]) / (2 * np.pi))
         gx[0] = x0
         return gx, gu
 

@@ -95,7 +95,8 @@ class ControlStack:
         self.delay = DelayCompensator(vehicle.xi, offset_ab, belief, self.dt)
         K_o = observer_gain(config.K_o, belief, config.observer_delay_margin)
         self.observer = MomentumObserver(vehicle.xi, offset_ab, K_o, self.dt) if kind.uses_observer else None
-        self.adaptive = AdaptiveLaw(vehicle.xi, offset_ab, config.adaptive, self.dt) if kind.uses_adaptive else None
+        self.adaptive = (AdaptiveLaw(vehicle.xi, offset_ab, config.adaptive, self.dt, mu_max=config.mu_max)
+                         if kind.uses_adaptive else None)
         if kind is ControllerKind.ORACLE and oracle_disturbance is None:
             raise ValueError("the oracle controller needs the true disturbance")
         self._oracle = oracle_disturbance
@@ -112,19 +113,33 @@ class ControlStack:
             self.adaptive.reset()
         self.delay.reset()
         self._mu_last = np.zeros(4)
-        self._started = False
+        self._pending: tuple[float, np.ndarray] | None = None   # last sent, not yet in the delay history
+        self._unapplied = np.zeros(4)   # the adaptive correction's part the limits took away
+        self._nmpc_saturated = np.zeros(4, bool)   # the NMPC's command at its bound, per axis
+        self.at_limit = False           # the adaptive estimate at a projection bound (last step)
 
-    def notify_sent(self, mu: np.ndarray) -> None:
-        """Tell the stack what was actually sent (e.g. zero while telemetry was stale)."""
+    def notify_sent(self, mu: np.ndarray, t: float | None = None) -> None:
+        """Tell the stack what was actually sent: without t, instead of the command of the
+        last step; with t, a command sent at t without a step (e.g. zero while telemetry
+        was stale), which the dead-time predictor then counts as one of its period's."""
         self._mu_last = np.asarray(mu, float).copy()
+        if t is None:
+            if self._pending is not None:
+                self._pending = (self._pending[0], self._mu_last)
+            return
+        self._flush_sent()
+        self._pending = (float(t), self._mu_last)
+
+    def _flush_sent(self) -> None:
+        if self._pending is not None:
+            self.delay.record_sent(*self._pending)
+            self._pending = None
 
     def step(self, t: float, eta: np.ndarray, nu: np.ndarray) -> ControlStep:
         start = time.perf_counter()
         eta = np.asarray(eta, float)
         nu = np.asarray(nu, float)
-        if self._started:
-            self.delay.record_sent(t - self.dt, self._mu_last)
-        self._started = True
+        self._flush_sent()
         mu_acted = self.delay.applied(t) if self.delay.active else self._mu_last
         d_obs = self.observer.step(nu, mu_acted) if self.observer else np.zeros(4)
         # plan from where the vehicle will be when this command starts to act
@@ -136,8 +151,10 @@ class ControlStack:
         ref = self.reference.sample(t0 + self._offsets)
         if self.adaptive:
             # on the predicted state: its sigma feedback then acts when it is due, not tau late
-            ad = self.adaptive.step(x0[:4], x0[4:], ref.eta[0], ref.eta_dot[0], ref.eta_ddot[0])
+            ad = self.adaptive.step(x0[:4], x0[4:], ref.eta[0], ref.eta_dot[0], ref.eta_ddot[0],
+                                    unapplied=self._unapplied, saturated=self._nmpc_saturated)
             mu_adapt, d_adapt, xi_hat = ad.mu_hat_u, ad.d_hat, ad.xi_hat
+            self.at_limit = ad.at_limit
         else:
             mu_adapt, d_adapt, xi_hat = np.zeros(4), np.zeros(4), np.zeros(0)
         if self._oracle is not None and self.kind is ControllerKind.ORACLE:
@@ -149,12 +166,16 @@ class ControlStack:
         mu_ff = (self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1]) - d_pred
                  if self.config.cost == "feedforward" else np.zeros((self.N, 4)))
         out = self.nmpc.step(OcpParams(x0, eta_ref, mu_ff, d_pred, self._mu_last))
-        mu = out.mu + mu_adapt if out.fallback is Fallback.NONE else out.mu
-        mu = np.nan_to_num(mu, nan=0.0, posinf=0.0, neginf=0.0)
+        added = mu_adapt if out.fallback is Fallback.NONE else np.zeros(4)
+        wanted = np.nan_to_num(out.mu + added, nan=0.0, posinf=0.0, neginf=0.0)
         step_max = self._mu_rate * self.dt      # what the autopilot can follow
-        mu = np.clip(mu, self._mu_last - step_max, self._mu_last + step_max)
+        mu = np.clip(wanted, self._mu_last - step_max, self._mu_last + step_max)
         mu = np.clip(mu, -self._mu_max, self._mu_max)
+        # what of the adaptive correction the limits took away (for the law's anti-windup)
+        self._unapplied = np.clip(np.nan_to_num(wanted - mu), np.minimum(added, 0.0), np.maximum(added, 0.0))
+        self._nmpc_saturated = np.abs(out.mu) >= self._mu_max * (1 - 1e-6)
         self._mu_last = mu.copy()
+        self._pending = (float(t), self._mu_last)
         compute_ms = (time.perf_counter() - start) * 1e3
         return ControlStep(mu, out.mu, mu_adapt, d_obs, d_adapt, xi_hat, ref.eta[0], out.ok, out.fallback,
                            out.status, out.iterations, out.solve_ms, compute_ms)

@@ -2,7 +2,11 @@
 
 results.json keys per controller: pos_rmse_m, pos_rmse_after_10s_m, final_abs_err
 (mean |e| over the last 5 s, [x, y, z, psi]), max_abs_err_after_10s, solve_ms
-{median, p95, p99, max}, steps, solver_failures; plus chatter metrics of the command.
+{median, p95, p99, max}, steps, solver_failures; the behaviour at the bounds:
+solver_fallbacks {shifted, hold} (periods flown on a fallback), saturated_fraction (periods
+with some command axis at mu_max), at_projection_limit_fraction (periods with some adaptive
+parameter at its projection bound; null without an adaptive law or without the bounds, which
+the trace carries as `estimate_bounds`); plus chatter metrics of the command.
 """
 
 from __future__ import annotations
@@ -63,6 +67,24 @@ def chatter(mu: np.ndarray, mu_max, dt: float) -> dict:
             "limit_cycle_hz": freqs}
 
 
+def at_bounds(trace: Trace, mu_max) -> dict:
+    """Fallbacks, saturated fraction and time with the adaptive estimate at its projection bound."""
+    fallback = [str(f) for f in trace.rows["fallback"]]
+    mu = trace.array("mu")
+    mu_max = np.asarray(mu_max, float)
+    saturated = np.any(np.abs(mu) >= mu_max * (1 - 1e-6), axis=1) if len(mu) else np.zeros(0, bool)
+    limit = None
+    bounds = getattr(trace, "estimate_bounds", None)
+    xi = trace.array("xi_hat")
+    if bounds is not None and len(xi) and np.all(np.isfinite(xi)):
+        bounds = np.asarray(bounds, float)
+        pinned = (bounds > 0) & (np.abs(xi) >= bounds * (1 - 1e-6))
+        limit = float(np.mean(np.any(pinned, axis=1)))
+    return {"solver_fallbacks": {"shifted": fallback.count("shifted"), "hold": fallback.count("hold")},
+            "saturated_fraction": float(np.mean(saturated)) if saturated.size else 0.0,
+            "at_projection_limit_fraction": limit}
+
+
 def summarize(trace: Trace, mu_max) -> dict:
     t = trace.array("t")
     if len(trace) == 0:
@@ -86,5 +108,6 @@ def summarize(trace: Trace, mu_max) -> dict:
         "iterations_median": float(np.median(trace.array("iterations"))),
         "steps": int(len(trace)),
         "solver_failures": int((~ok).sum()),
+        **at_bounds(trace, mu_max),
         "chatter": chatter(trace.array("mu"), mu_max, trace.dt),
     }

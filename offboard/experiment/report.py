@@ -27,16 +27,21 @@ def write_json(path: Path, data) -> None:
 def format_table(results: dict[str, dict]) -> str:
     """The comparison table printed by `offboard experiment` and quoted in notes."""
     head = (f"{'controller':<13} {'rmse[m]':>8} {'rmse>10s':>9} {'final |e| x/y/z/psi':>27} "
-            f"{'solve med/p99 [ms]':>19} {'fail':>5} {'at bound':>9}")
+            f"{'solve med/p99 [ms]':>19} {'fail':>5} {'fallbk':>6} {'sat':>5} {'@lim':>5}")
     lines = [head, "-" * len(head)]
     for name, r in results.items():
         if "pos_rmse_m" not in r:
             continue
         fe = "/".join(f"{v:.3f}" for v in r["final_abs_err"])
         sm = r["solve_ms"]
-        bound = max(r["chatter"]["at_bound_fraction"])
+        fb = sum(r.get("solver_fallbacks", {}).values())
+        lim = r.get("at_projection_limit_fraction")
+        lim_s = "-" if lim is None else f"{lim:.2f}"
         lines.append(f"{name:<13} {r['pos_rmse_m']:>8.3f} {r['pos_rmse_after_10s_m']:>9.3f} {fe:>27} "
-                     f"{sm['median']:>8.2f}/{sm['p99']:<8.2f} {r['solver_failures']:>6d} {bound:>9.3f}")
+                     f"{sm['median']:>8.2f}/{sm['p99']:<8.2f} {r['solver_failures']:>6d} {fb:>6d} "
+                     f"{r.get('saturated_fraction', 0.0):>5.2f} {lim_s:>5}")
+    lines.append("fallbk: periods on a fallback plan; sat: fraction of periods with a command at mu_max; "
+                 "@lim: fraction with an adaptive parameter at its projection bound")
     return "\n".join(lines)
 
 

@@ -43,6 +43,8 @@ class ClosedLoop:
         duration = settings.duration_s if settings.duration_s is not None else scenario.duration_s
         self.steps = int(round(duration / self.dt))
         self.trace = Trace(kind.value, self.dt)
+        if self.stack.adaptive is not None:   # for the time-at-projection-limit metric
+            self.trace.estimate_bounds = self.stack.adaptive.bounds.copy()
         self._x = np.concatenate([scenario.eta0, scenario.nu0]).astype(float)
         noise = truth.sensor_noise if truth.sensor_noise is not None else config.vehicle.sensor_noise
         self._noise_sigma = (np.array([noise.position_m] * 3 + [noise.yaw_rad] + [noise.velocity_m_s] * 3

@@ -71,18 +71,22 @@ class RtiSolver:
     for all four controllers at about 1.1 steps per period on average (README, Benchmarks).
     step_tol: stop iterating when the largest change of a planned input falls below it
     (rad/s or m/s of command).
+    max_bounded_sqp_iter: SQP steps at most once a step's QP needed its bounds (HPIPM costs
+    ~1 ms where the unbounded step costs ~0.05 ms): 1 keeps a saturated period at one
+    bounded QP, the real-time iteration proper.
     jit: compile the linearisation and the KKT solve to C (cached; see `build_info`).
     """
 
     name = "rti"
 
     def __init__(self, spec: OcpSpec, max_sqp_iter: int = 3, step_tol: float = 0.1,
-                 jit: bool = False, cache_dir=None):
+                 jit: bool = False, cache_dir=None, max_bounded_sqp_iter: int = 1):
         if max_sqp_iter < 1:
             raise ValueError("max_sqp_iter must be >= 1")
         self.spec = spec
         self.max_sqp_iter = max_sqp_iter
         self.step_tol = step_tol
+        self.max_bounded_sqp_iter = max_bounded_sqp_iter
         N = self._N = spec.horizon_steps
         self._rate = bool(np.any(np.asarray(spec.R_rate, float) > 0))
         nz = self._nz = NX + (NU if self._rate else 0)
@@ -264,6 +268,7 @@ class RtiSolver:
         self._pack(guess_x, guess_mu, params.mu_prev)
         w, dw = self._w, self._dw
         ok, status, sqp, notes = True, "", 0, ""
+        bounded_before = self.qp_stats["bounded"]
         for sqp in range(1, self.max_sqp_iter + 1):
             self._lin_eval()
             ok, status = self._qp_step(w)
@@ -275,6 +280,8 @@ class RtiSolver:
                 break
             w += dw
             if np.max(np.abs(dw.reshape(self._N, NU + self._nz)[:, :NU])) < self.step_tol:
+                break
+            if self.qp_stats["bounded"] > bounded_before and sqp >= self.max_bounded_sqp_iter:
                 break
         W = w.reshape(self._N, NU + self._nz)
         x = np.empty((self._N + 1, NX))
