@@ -36,7 +36,7 @@ def format_table(results: dict[str, dict], timing: bool = True) -> str:
     regenerated from committed results (scripts/readme_tables.py)."""
     solve_head = f" {'solve med/p99 [ms]':>19}" if timing else ""
     head = (f"{'controller':<13} {'rmse[m]':>8} {'rmse>10s':>9} {'final |e| x/y/z/psi':>27}{solve_head} "
-            f"{'fail':>5} {'at bound':>9}")
+            f"{'fail':>5} {'fallbk':>6} {'at bound':>9} {'sat':>5} {'@lim':>5}")
     lines = [head, "-" * len(head)]
     for name, r in results.items():
         if "pos_rmse_m" not in r:
@@ -45,8 +45,15 @@ def format_table(results: dict[str, dict], timing: bool = True) -> str:
         sm = r["solve_ms"]
         solve = f" {sm['median']:>8.2f}/{sm['p99']:<8.2f}" if timing else ""
         bound = max(r["chatter"]["at_bound_fraction"])
+        fb = sum(r.get("solver_fallbacks", {}).values())
+        lim = r.get("at_projection_limit_fraction")
+        lim_s = "-" if lim is None else f"{lim:.2f}"
         lines.append(f"{name:<13} {r['pos_rmse_m']:>8.3f} {_num(r['pos_rmse_after_10s_m'], 9)} {fe:>27}{solve} "
-                     f"{r['solver_failures']:>{6 if timing else 5}d} {bound:>9.3f}")
+                     f"{r['solver_failures']:>{6 if timing else 5}d} {fb:>6d} {bound:>9.3f} "
+                     f"{r.get('saturated_fraction', 0.0):>5.2f} {lim_s:>5}")
+    lines.append("fallbk: periods on a fallback plan; at bound: largest per-axis fraction of periods at mu_max; "
+                 "sat: fraction with any command at mu_max; @lim: fraction with an adaptive parameter at its "
+                 "projection bound")
     return "\n".join(lines)
 
 
