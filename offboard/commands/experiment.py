@@ -14,7 +14,7 @@ from offboard.commands.output_dir import add_force_argument, check_writable
 from offboard.commands.solver_option import add_solver_argument, apply_solver
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import ALL_CONTROLLERS, ControllerKind, ControlStack
-from offboard.experiment.report import format_table, write_report
+from offboard.experiment.report import format_table, TABLE_LEGEND, write_report
 from offboard.experiment.runner import RunSettings, run_closed_loop
 from offboard.progress import Progress, build_note, solver_step
 from quadsim.spec import SpecError, load_scenario
@@ -101,5 +101,6 @@ def main(args: argparse.Namespace) -> int:
         return 0
     print(f"\nscenario {scenario.name}, cost {config.controller.cost}, solver {config.controller.solver}")
     print(format_table(results))
+    print(TABLE_LEGEND)
     print(f"\nreport: {args.out}/results.json (+ CSV, PNG)")
     return 0

@@ -25,6 +25,11 @@ def write_json(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
+TABLE_LEGEND = ("fallbk: periods on a fallback plan; at bound: largest per-axis fraction of periods at mu_max; "
+                "sat: fraction with any command at mu_max; @lim: fraction with an adaptive parameter at its "
+                "projection bound")
+
+
 def _num(value, width: int, fmt: str = ".3f") -> str:
     """A table cell; '-' where a figure does not exist (e.g. the RMSE after 10 s of a shorter flight)."""
     return f"{value:>{width}{fmt}}" if value is not None and math.isfinite(value) else f"{'-':>{width}}"
@@ -51,9 +56,6 @@ def format_table(results: dict[str, dict], timing: bool = True) -> str:
         lines.append(f"{name:<13} {r['pos_rmse_m']:>8.3f} {_num(r['pos_rmse_after_10s_m'], 9)} {fe:>27}{solve} "
                      f"{r['solver_failures']:>{6 if timing else 5}d} {fb:>6d} {bound:>9.3f} "
                      f"{r.get('saturated_fraction', 0.0):>5.2f} {lim_s:>5}")
-    lines.append("fallbk: periods on a fallback plan; at bound: largest per-axis fraction of periods at mu_max; "
-                 "sat: fraction with any command at mu_max; @lim: fraction with an adaptive parameter at its "
-                 "projection bound")
     return "\n".join(lines)
 
 
