@@ -21,10 +21,10 @@ def add_args(ap: argparse.ArgumentParser) -> None:
                         "rotor dynamics, drag, wind) under a PX4-like velocity/attitude/rate cascade "
                         "(needs the 'sixdof' extra)")
     g.add_argument("--wind-mean", default=None, metavar="E,N,U",
-                   help="rigid-body: mean wind, the air's velocity in ENU (m/s), e.g. 3,0,0 blows toward east")
+                   help="rigid-body: mean wind, the air's velocity in ENU (m/s), e.g. 3,0,0 blows toward east (default: none)")
     g.add_argument("--wind-turbulence", default=None, metavar="SIGMA[,SV,SW]",
                    help="rigid-body: Dryden turbulence intensity (m/s): one value for all axes, or "
-                        "along-wind, across-wind, vertical")
+                        "along-wind, across-wind, vertical (default: none)")
     g.add_argument("--wind-altitude", type=float, default=5.0, metavar="M",
                    help="rigid-body: altitude for the Dryden length scales (default %(default)s m)")
     g.add_argument("--wind-seed", type=int, default=0, help="rigid-body: seed of the turbulence")

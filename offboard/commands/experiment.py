@@ -38,7 +38,8 @@ def register(sub) -> None:
                        description=__doc__)
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML")
     p.add_argument("--trajectory", type=Path, default=None, metavar="CSV",
-                   help="fly this CSV of t_s,x_m,y_m,z_m,yaw_rad (ENU) instead of the scenario's reference")
+                   help="fly this CSV of t_s,x_m,y_m,z_m,yaw_rad (ENU) instead of the scenario's reference "
+                        "(default: the scenario's own reference)")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle/controller TOML")
     p.add_argument("--controllers", default="all", help=f"comma list of {', '.join(ALL_CONTROLLERS)}, or 'all'")
     p.add_argument("--out", type=Path, default=Path("results/experiment"),

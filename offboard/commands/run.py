@@ -63,7 +63,8 @@ def register(sub) -> None:
                         "observer (mod), or both (adaptive_mod, the paper's final controller)")
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: paper)")
     p.add_argument("--trajectory", type=Path, default=None, metavar="CSV",
-                   help="fly this CSV of t_s,x_m,y_m,z_m,yaw_rad (ENU) instead of the scenario's reference")
+                   help="fly this CSV of t_s,x_m,y_m,z_m,yaw_rad (ENU) instead of the scenario's reference "
+                        "(default: the scenario's own reference)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="scenario seconds to fly (default: the scenario's duration)")
     p.add_argument("--takeoff-alt", type=float, default=None, metavar="M",
