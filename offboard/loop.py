@@ -60,6 +60,8 @@ from offboard.controllers.approach import ApproachLaw
 from offboard.controllers.stack import ControlStack
 from offboard.experiment.trace import Trace
 from offboard.flight.safety import SafetyLimits, SafetyMonitor
+from offboard.flight.handback import HandBack
+from offboard.flight.sample import step_sample
 from offboard.flight.stats import FlightStats
 from offboard.frames import setpoint_body_ned_from_mu, setpoint_local_ned_from_mu, wrap_pi
 from offboard.link import codec
@@ -98,11 +100,6 @@ class StopReason(enum.Enum):
 
 # the autopilot refuses for now (booting, pre-arm checks) or did not answer: worth another try
 RETRYABLE_RESULTS = (None, 1, 4)    # no ACK, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_FAILED
-
-
-def hand_back_mode(autopilot: Autopilot, land: bool) -> str:
-    """The land mode, or where the vehicle holds without a pilot (Autopilot.hold_mode)."""
-    return autopilot.land_mode if land else autopilot.hold_mode
 
 
 @dataclass(frozen=True)
@@ -207,8 +204,8 @@ class FlightLoop:
         self._last_step = None
         self._takeoff_alt_reached = False
         self._at_start_since = None
-        self._hold_failed = False
-        self._hold_shown_at = None
+        self.handback = HandBack(session, clock, settings.land, settings.hold_settle_s, settings.land_timeout_s,
+                                 log=self._log)
         self._faults = 0
         self._degraded = False         # after an exception: only the minimal hold cycle runs
         self._sink_ok = True
@@ -339,8 +336,8 @@ class FlightLoop:
             self._request_hold()
         except Exception as again:   # noqa: BLE001 - the hold request itself failed
             self._faults += 1
-            self.phase, self._request = Phase.HOLD, None
-            self._retry_at = self.clock.now() + 0.5
+            self.phase = Phase.HOLD
+            self.handback.retry_at(self.clock.now() + 0.5)
             self._log(f"error: could not request the hold ({type(again).__name__}: {again}); "
                       "streaming zero velocity while retrying")
 
@@ -535,48 +532,19 @@ class FlightLoop:
         return ms, out.compute_ms
 
     def _phase_hold(self, now, state, fresh):
-        shown = self._hold_shown_at is not None
-        ms = 0.0 if (self.s.land and shown) else self._send(np.zeros(4), state)
+        ms = 0.0 if (self.s.land and self.handback.shown) else self._send(np.zeros(4), state)
         self._settle_hold(now)
         return ms, None
 
     def _settle_hold(self, now) -> None:
-        """HOLD: the hold (or land) mode confirmed from the heartbeat, a short settle at zero
-        velocity; with land, until the heartbeat shows disarmed."""
-        s = self.s
-        req = self._request
-        if self._hold_shown_at is None:
-            if req is None:
-                if self._retry_at is not None and now >= self._retry_at:
-                    self._retry_at = None
-                    self._request_hold()
-                return
-            if req.state is RequestState.DONE:
-                self._hold_shown_at = now
-                self._log(f"vehicle in {self.session.mode}" + ("; waiting for the landing" if s.land
-                                                               else "; handing back"))
-            elif req.state is RequestState.FAILED:
-                self._hold_failed = True
-                self._log(f"warning: {req.detail}; vehicle left in {self.session.mode}")
-                if self._reason is StopReason.COMPLETED:
-                    self._reason = StopReason.REFUSED
-                    self._message += f"; hold refused ({req.detail})"
-                self._enter(Phase.DONE)
+        outcome = self.handback.step(now)
+        if outcome is None:
             return
-        if s.land:
-            if not self.session.armed:
-                self._log("landed and disarmed")
-                self._enter(Phase.DONE)
-            elif now - self._hold_shown_at > s.land_timeout_s:
-                self._log(f"warning: still armed {s.land_timeout_s:g} s after {self.session.mode}")
-                self._message += f"; not disarmed within {s.land_timeout_s:g} s of landing"
-                if self._reason is StopReason.COMPLETED:
-                    self._reason = StopReason.REFUSED
-                self._enter(Phase.DONE)
-            else:
-                self._progress(now, f"landing: {self.session.mode}, armed")
-        elif now - self._hold_shown_at >= s.hold_settle_s:
-            self._enter(Phase.DONE)
+        if not outcome.ok:
+            self._message += f"; {outcome.detail}"
+            if self._reason is StopReason.COMPLETED:
+                self._reason = StopReason.REFUSED
+        self._enter(Phase.DONE)
 
     def _phase_done(self, now, state, fresh):
         return 0.0, None
@@ -609,29 +577,19 @@ class FlightLoop:
             self._enter(Phase.DONE)
 
     def _request_hold(self) -> None:
-        """Ask for the hand-back mode (the caller has entered HOLD or is degraded). Already in it
-        (ArduPilot holds in GUIDED, where it flies): count it as shown at once."""
-        ap = self.session.autopilot
-        mode = hand_back_mode(ap, self.s.land)
+        """Enter HOLD (without resetting the phase's state when degraded) and ask for the hand-back."""
         if self.phase is not Phase.HOLD:
             self.phase = Phase.HOLD
             self._phase_t0 = self.clock.now()
             self._event("phase hold")
-        self._hold_shown_at = None
-        if self.session.mode == mode:
-            self._request = None
-            self._hold_shown_at = self.clock.now()
-            self._log(f"holding in {mode}" + (" at zero velocity" if not self.s.land else ""))
-            return
-        self._request = self.session.set_mode(mode)
-        self._log(f"requesting {mode}")
+        self.handback.request()
 
     def _link_lost(self, now: float) -> None:
         hb_age = self.session.heartbeat_age_s(now)
         if self.phase is not Phase.DONE and self.session.target_system is not None and self._touched:
             try:   # best effort: if only the downlink died, the vehicle still hears these
                 self._send(np.zeros(4), self.session.vehicle_state())
-                self.session.set_mode(hand_back_mode(self.session.autopilot, self.s.land))
+                self.session.set_mode(self.handback.mode)
             except Exception:   # noqa: BLE001 - the link is already gone; nothing more to do
                 pass
         self._reason = StopReason.LINK_LOST
@@ -741,34 +699,14 @@ class FlightLoop:
                       "flying on without it")
 
     def _sample(self, now, state, age, w0) -> StepSample:
-        eta = tuple(state.eta) if state is not None else (math.nan,) * 4
-        nu = tuple(state.nu) if state is not None else (math.nan,) * 4
         tracking = self.phase is Phase.TRACK and self._t_start is not None
-        step = self._last_step if tracking else None
-        z4 = (0.0,) * 4
-        sample = StepSample(
+        sample = step_sample(
             vehicle_id=self.s.vehicle_id, seq=self._seq,
-            t_s=(now - self._t_start) if self._t_start is not None else 0.0,
-            eta=eta, nu=nu,
-            eta_ref=tuple(step.eta_ref) if step is not None else tuple(self.s.start_eta),
-            mu=tuple(float(v) for v in self._last_mu),
-            d_hat_observer=tuple(step.d_hat_observer) if step is not None else z4,
-            d_hat_adaptive=tuple(step.d_hat_adaptive) if step is not None else z4,
-            xi_hat=tuple(step.xi_hat) if step is not None else (),
-            solve_ms=float(step.solve_ms) if step is not None else 0.0,
-            compute_ms=float(step.compute_ms) if step is not None else 0.0,
-            loop_ms=(self.perf() - w0) * 1e3,
-            telemetry_age_ms=age * 1e3 if math.isfinite(age) else -1.0,
-            controller=self.controller,
+            t_s=(now - self._t_start) if self._t_start is not None else 0.0, state=state,
+            step=self._last_step if tracking else None, mu_sent=self._last_mu, start_eta=self.s.start_eta,
+            loop_ms=(self.perf() - w0) * 1e3, age_s=age, controller=self.controller,
             status=self.phase.value if self._stale_since is None else f"{self.phase.value}:stale",
-            extra={"mode": self.session.mode, "armed": self.session.armed},
-            mu_nmpc=tuple(step.mu_nmpc) if step is not None else (),
-            mu_adaptive=tuple(step.mu_adaptive) if step is not None else (),
-            iterations=int(step.iterations) if step is not None else -1,
-            ok=bool(step.ok) if step is not None else True,
-            fallback=step.fallback.value if step is not None else "none",
-            link=f"{self.session.mode}{' armed' if self.session.armed else ''}",
-        )
+            mode=self.session.mode, armed=self.session.armed)
         self._seq += 1
         return sample
 
