@@ -39,3 +39,21 @@ def test_bad_url_exits_2(capsys):
     assert main(["run", "--connect", "bogus", "--duration", "1"]) == 2
     err = capsys.readouterr().err
     assert "--connect" in err and "bogus" in err and "udpin:HOST:PORT" in err
+
+
+def test_log_lines_survive_a_closed_stdout():
+    """A reader that goes away (`offboard run | head -1`) must not end the flight nor the exit status."""
+    import os
+    import subprocess
+    import sys
+    code = ("from offboard.commands.run import _print_line\n"
+            "for i in range(20000): _print_line(f'line {i} ' + 'x' * 60)\n"
+            "print('done', file=__import__('sys').stderr)\n")
+    r, w = os.pipe()
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=w, stderr=subprocess.PIPE)
+    os.close(w)
+    os.read(r, 100)
+    os.close(r)                                   # the reader leaves after the first line
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err.decode()
+    assert b"done" in err and b"BrokenPipe" not in err and b"Exception ignored" not in err
