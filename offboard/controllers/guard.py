@@ -11,13 +11,16 @@ Detect (LimitCycleGuard.update, pure: commands in, verdict out)
   (h = `swing_fraction` x mu_max) `min_swings` times in a row, each half-period within
   [min_half_period_s, max_half_period_s] (0.08-1.7 Hz: limit cycles were measured at 0.3-0.6 Hz,
   an observer winding up against an autopilot's speed limit at 0.1 Hz);
-- persistent saturation: at least `saturation_fraction` of the last `saturation_window_s` at
-  +-mu_max.
+- bang-bang saturation: at least `saturation_fraction` of the last `saturation_window_s` at
+  +mu_max AND as much at -mu_max (one-sided saturation is the controller closing a large gap,
+  e.g. the paper's start 5 m below the reference, and is left alone).
 Respond in stages (each reported once, never undone within the flight):
   1. DROP_ESTIMATES: the observer and the adaptive law are taken out, the NMPC predicts with
      d = 0 (nominal: what the model alone can do is never worse than the estimates cycling);
-  2. REDUCE_GAIN: if still cycling `escalate_after_s` later, the fast part is scaled,
-     mu = s + k f, with k halved each further `escalate_after_s` down to `min_gain`.
+  2. REDUCE_GAIN: if still cycling `escalate_after_s` later, the command of each cycling axis is
+     scaled by k (a pure loop-gain reduction, no added lag), k halved each further
+     `escalate_after_s` down to `min_gain`. (A blend toward the command's moving average was tried
+     and made things worse: its lag turned a saturated start into a slow 0.04 Hz swing.)
 
 GuardedStack wraps a ControlStack so the flight loop needs no change: same step/reset/
 notify_sent, the guard applied to every command.
@@ -47,16 +50,16 @@ class GuardSettings:
     min_swings: int = 4                  # alternate crossings of +-h in a row (two full cycles)
     min_half_period_s: float = 0.3
     max_half_period_s: float = 6.0       # 0.08 Hz: the mission itself is slower (0.02-0.04 Hz)
-    saturation_window_s: float = 2.0
-    saturation_fraction: float = 0.5
+    saturation_window_s: float = 4.0
+    saturation_fraction: float = 0.15    # of the window at each bound
     escalate_after_s: float = 2.0        # still cycling this long after a response: the next stage
-    min_gain: float = 0.25
+    min_gain: float = 0.5
 
 
 @dataclass(frozen=True)
 class GuardVerdict:
     level: GuardLevel
-    gain: float                          # k on the command's fast part (1: untouched)
+    gain: float                          # smallest k applied to an axis' command (1: untouched)
     cycling: tuple[bool, ...]            # per axis, now
     message: str | None = None           # set on the step a response starts
 
@@ -86,6 +89,7 @@ class LimitCycleGuard:
         self._saturated = collections.deque(maxlen=n)
         self.level = GuardLevel.NORMAL
         self.gain = 1.0
+        self.axis_gain = np.ones(len(AXES))
         self._responded_s = None
         self.events: list[str] = []
         self.cycling_s = np.zeros(len(AXES))     # time each axis was flagged
@@ -119,9 +123,11 @@ class LimitCycleGuard:
         self._slow = mu.copy() if self._slow is None else self._slow + a * (mu - self._slow)
         fast = mu - self._slow
         osc = self._oscillating(t, fast)
-        self._saturated.append(np.abs(mu) >= self.mu_max * (1 - 1e-6))
+        self._saturated.append((mu >= self.mu_max * (1 - 1e-6), mu <= -self.mu_max * (1 - 1e-6)))
         full = len(self._saturated) == self._saturated.maxlen
-        sat = (np.mean(self._saturated, axis=0) >= self.s.saturation_fraction) if full else np.zeros(len(AXES), bool)
+        hist = np.asarray(self._saturated)
+        sat = ((np.mean(hist[:, 0], axis=0) >= self.s.saturation_fraction)
+               & (np.mean(hist[:, 1], axis=0) >= self.s.saturation_fraction)) if full else np.zeros(len(AXES), bool)
         cycling = osc | sat
         self.cycling_s += cycling * self.dt
         if cycling.any():
@@ -143,10 +149,12 @@ class LimitCycleGuard:
         if self.level is GuardLevel.NORMAL and self.can_drop_estimates:
             self.level = GuardLevel.DROP_ESTIMATES
             action = "estimates dropped from the prediction (nominal NMPC from now on)"
-        elif self.gain > s.min_gain:
+        elif np.any(self.axis_gain[cycling] > s.min_gain):
             self.level = GuardLevel.REDUCE_GAIN
-            self.gain = max(s.min_gain, self.gain / 2)
-            action = f"fast part of the command scaled by {self.gain:g}"
+            self.axis_gain[cycling] = np.maximum(s.min_gain, self.axis_gain[cycling] / 2)
+            self.gain = float(self.axis_gain.min())
+            action = ("command scaled by " + ", ".join(f"{self.axis_gain[i]:g} on {AXES[i]}"
+                                                       for i in np.flatnonzero(cycling)))
         else:
             return None
         self._responded_s = t
@@ -155,14 +163,11 @@ class LimitCycleGuard:
         return message
 
     def shape(self, mu) -> np.ndarray:
-        """The command with the current gain applied to its fast part."""
-        mu = np.asarray(mu, float)
-        if self.gain >= 1.0 or self._slow is None:
-            return mu
-        return self._slow + self.gain * (mu - self._slow)
+        """The command with each axis' gain applied."""
+        return np.asarray(mu, float) * self.axis_gain
 
     def report(self) -> dict:
-        return {"level": self.level.name.lower(), "gain": self.gain, "events": list(self.events),
+        return {"level": self.level.name.lower(), "gain": [float(g) for g in self.axis_gain], "events": list(self.events),
                 "cycling_s": {a: round(float(v), 2) for a, v in zip(AXES, self.cycling_s)},
                 "longest_cycle_s": round(self.longest_cycle_s, 2)}
 

@@ -47,16 +47,20 @@ def test_a_bang_bang_cycle_drops_the_estimates_within_5_s_then_reduces_the_gain(
     assert guard.gain == GuardSettings().min_gain       # halved each 2 s while it kept cycling, then floored
     assert "limit cycle on x (" in guard.events[0] and "estimates dropped" in guard.events[0]
     assert "x (oscillating and at its bound)" in guard.events[1]
-    # the shaped command swings less: the fast part is scaled by the gain
-    assert np.abs(guard.shape(np.array([4.0, 0, 0, 0]))[0]) < 4.0
+    # only the cycling axis is scaled, by a pure gain
+    np.testing.assert_array_equal(guard.shape(np.array([4.0, 1.0, 1.0, 1.0])), [2.0, 1.0, 1.0, 1.0])
 
 
-def test_persistent_saturation_alone_triggers_it():
+def test_bang_bang_saturation_triggers_it_a_one_sided_one_does_not():
+    # one-sided: the paper's start is 5 m below the reference, the NMPC climbs at its bound for seconds
     guard = LimitCycleGuard(DT, MU_MAX)
-    verdicts = _feed(guard, lambda t: np.array([0.0, -4.0, 0.0, 0.0]), 6)
+    assert _first(_feed(guard, lambda t: np.array([0.0, -4.0, 0.0, 0.0]), 8), GuardLevel.DROP_ESTIMATES) is None
+    # from bound to bound every 3.5 s (too slow to count as swings of the oscillation test): saturation
+    guard = LimitCycleGuard(DT, MU_MAX)
+    verdicts = _feed(guard, lambda t: np.array([0.0, -4.0 if (t // 3.5) % 2 else 4.0, 0.0, 0.0]), 10)
     t_drop = _first(verdicts, GuardLevel.DROP_ESTIMATES)
-    assert t_drop == pytest.approx(GuardSettings().saturation_window_s, abs=2 * DT)
-    assert "y (at its bound)" in guard.events[0]
+    assert t_drop is not None and t_drop <= 7.5
+    assert "y (" in guard.events[0] and "at its bound" in guard.events[0]
 
 
 def test_a_slow_or_damped_swing_is_no_limit_cycle():
@@ -70,10 +74,10 @@ def test_a_slow_or_damped_swing_is_no_limit_cycle():
 
 def test_nominal_has_no_estimates_to_drop_so_it_reduces_the_gain_first():
     guard = LimitCycleGuard(DT, MU_MAX, can_drop_estimates=False)
-    verdicts = _feed(guard, lambda t: np.array([0, 0, 5.0 * np.sign(np.sin(2 * np.pi * 0.4 * t)), 0]), 3.5)
+    verdicts = _feed(guard, lambda t: np.array([0, 0, 5.0 * np.sign(np.sin(2 * np.pi * 0.4 * t)), 0]), 5.5)
     levels = {v.level for _, v in verdicts}
     assert GuardLevel.DROP_ESTIMATES not in levels and GuardLevel.REDUCE_GAIN in levels
-    assert guard.gain == 0.5
+    assert guard.gain == 0.5 and guard.axis_gain.tolist() == [1.0, 1.0, 0.5, 1.0]
 
 
 def test_guarded_stack_drops_observer_and_adaptive_law_and_still_steps():
