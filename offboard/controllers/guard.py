@@ -52,7 +52,8 @@ class GuardSettings:
     max_half_period_s: float = 6.0       # 0.08 Hz: the mission itself is slower (0.02-0.04 Hz)
     saturation_window_s: float = 4.0
     saturation_fraction: float = 0.15    # of the window at each bound
-    escalate_after_s: float = 2.0        # still cycling this long after a response: the next stage
+    escalate_after_s: float = 8.0        # still cycling this long after a response: the next stage (the
+                                         # nominal NMPC needs a few seconds to settle once estimates are out)
     min_gain: float = 0.5
 
 

@@ -39,12 +39,12 @@ def test_a_bang_bang_cycle_drops_the_estimates_within_5_s_then_reduces_the_gain(
     # measured on PX4 SIH with the M100 model: x between its bounds at 0.36-0.62 Hz
     guard = LimitCycleGuard(DT, MU_MAX)
     cycle = lambda t: np.array([4.0 * np.sign(np.sin(2 * np.pi * 0.45 * t)), 0.0, 0.0, 0.0])  # noqa: E731
-    verdicts = _feed(guard, cycle, 20)
+    verdicts = _feed(guard, cycle, 30)
     t_drop = _first(verdicts, GuardLevel.DROP_ESTIMATES)
     t_gain = _first(verdicts, GuardLevel.REDUCE_GAIN)
     assert t_drop is not None and t_drop <= 5.0
-    assert t_gain is not None and t_drop + 1.9 <= t_gain <= t_drop + 3.0   # escalate_after_s = 2 s
-    assert guard.gain == GuardSettings().min_gain       # halved each 2 s while it kept cycling, then floored
+    assert t_gain is not None and t_drop + 7.9 <= t_gain <= t_drop + 9.0   # escalate_after_s = 8 s
+    assert guard.gain == GuardSettings().min_gain       # halved each 8 s while it kept cycling, then floored
     assert "limit cycle on x (" in guard.events[0] and "estimates dropped" in guard.events[0]
     assert "x (oscillating and at its bound)" in guard.events[1]
     # only the cycling axis is scaled, by a pure gain
@@ -74,7 +74,7 @@ def test_a_slow_or_damped_swing_is_no_limit_cycle():
 
 def test_nominal_has_no_estimates_to_drop_so_it_reduces_the_gain_first():
     guard = LimitCycleGuard(DT, MU_MAX, can_drop_estimates=False)
-    verdicts = _feed(guard, lambda t: np.array([0, 0, 5.0 * np.sign(np.sin(2 * np.pi * 0.4 * t)), 0]), 5.5)
+    verdicts = _feed(guard, lambda t: np.array([0, 0, 5.0 * np.sign(np.sin(2 * np.pi * 0.4 * t)), 0]), 10)
     levels = {v.level for _, v in verdicts}
     assert GuardLevel.DROP_ESTIMATES not in levels and GuardLevel.REDUCE_GAIN in levels
     assert guard.gain == 0.5 and guard.axis_gain.tolist() == [1.0, 1.0, 0.5, 1.0]
