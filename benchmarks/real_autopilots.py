@@ -13,6 +13,8 @@ rmse after 10 s, its residual split (mean bias; the part explained by a pure lag
 reference, with that lag), the worst axis' share of steps at a bound, limit cycle (metrics' dominant
 frequency; the guard's longest cycling stretch), solver failures, loop p99 and the exit code.
 `--extra` passes arguments to every `offboard run` (e.g. `--extra=--arm` where the product needs it).
+`python benchmarks/real_autopilots.py --markdown OUT1/table.json OUT2/table.json ...` prints the merged
+table (docs/autopilots.md section 4).
 """
 
 from __future__ import annotations
@@ -165,7 +167,37 @@ def fmt(r: dict) -> str:
             f"fail {r['solver_failures']}  p99 {r['loop_p99_ms']:.1f} ms  exit {r['exit']}{split}")
 
 
+def markdown(rows: list[dict]) -> str:
+    """One line per (autopilot, config, controller): every flight's figures, and the ratio of the
+    median rmse to nominal's on the same autopilot and config."""
+    cells: dict = {}
+    for r in rows:
+        cells.setdefault((r["autopilot"], r["config"], r["controller"]), []).append(r)
+    nominal = {(a, c): np.median([r["rmse_after_10s_m"] for r in rs if r.get("rmse_after_10s_m") is not None])
+               for (a, c, k), rs in cells.items() if k == "nominal"}
+    lines = ["| autopilot | config | controller | flights | rmse after 10 s [m] | vs nominal | at bound (worst axis) % "
+             "| limit cycle | guard (longest flagged s) | solver failures | loop p99 [ms] | exit |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (ap, cfg, ctl), rs in cells.items():
+        ok = [r for r in rs if r.get("rmse_after_10s_m") is not None]
+        rmse = [r["rmse_after_10s_m"] for r in ok]
+        ratio = np.median(rmse) / nominal[(ap, cfg)] if ok and (ap, cfg) in nominal else float("nan")
+        cyc = sorted({f"{v:.2f} Hz" for r in ok for v in (r["limit_cycle_hz"] or []) if v}) or ["none"]
+        guard = ", ".join(f"{r['guard_level']} ({r['guard_longest_cycle_s']:.1f})" for r in ok)
+        rmse_s = " / ".join(f"{v:.3f}" for v in rmse)
+        bound_s = " / ".join(f"{100 * r['at_bound_max']:.1f}" for r in ok)
+        p99_s = " / ".join(f"{r['loop_p99_ms']:.0f}" for r in ok)
+        exits = " ".join(str(r["exit"]) for r in rs)
+        lines.append(f"| {ap} | {cfg} | {ctl} | {len(rs)} | {rmse_s} | {ratio:.2f} | {bound_s} | {', '.join(cyc)} | "
+                     f"{guard} | {sum(r['solver_failures'] for r in ok)} | {p99_s} | {exits} |")
+    return "\n".join(lines)
+
+
 def main() -> int:
+    if len(sys.argv) > 1 and sys.argv[1] == "--markdown":   # --markdown TABLE.json ...: merge and print
+        rows = [r for path in sys.argv[2:] for r in json.loads(Path(path).read_text())]
+        print(markdown(rows))
+        return 0
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--cells", nargs="+", action="extend", required=True, metavar="AUTOPILOT:CONFIG:CONTROLLERS")
