@@ -18,6 +18,7 @@ folder and is always stopped. Use from a test module:
 
 from __future__ import annotations
 
+import csv
 import fcntl
 import functools
 import json
@@ -29,6 +30,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from offboard.ports import free_port, instance_ports, port_free
@@ -259,17 +261,22 @@ def claim_ardupilot(run_root: Path, params: dict | None = None, speedup: float =
                          lock)
 
 
-def check_flight(report: Path, controller: str, duration_s: float, rmse_max_m: float, label: str) -> dict:
+def check_flight(report: Path, controller: str, duration_s: float, rmse_max_m: float, label: str, mu_max) -> dict:
     """The checks every real-autopilot flight test makes on `offboard run --report`; -> its results."""
     r = json.loads((report / "results.json").read_text())[controller]
-    print(f"{label}: rmse after 10 s {r['pos_rmse_after_10s_m']:.3f} m, at bound {r['chatter']['at_bound_fraction']}, "
-          f"loop p99 {r['loop_ms']['p99']:.1f} ms, guard {r['guard']}")
+    with (report / f"{controller}.csv").open() as fh:
+        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    t = np.array([float(row["t"]) for row in rows])
+    mu = np.array([[float(row[f"mu_mu_{a}"]) for a in "xyz"] for row in rows])
+    # after 10 s, as the rmse: the paper's start is 5 m below its reference, closed at the z bound
+    at_bound = np.mean(np.abs(mu[t >= 10.0]) >= np.asarray(mu_max[:3]) * (1 - 1e-6), axis=0)
+    print(f"{label}: rmse after 10 s {r['pos_rmse_after_10s_m']:.3f} m, at bound {r['chatter']['at_bound_fraction']} "
+          f"(after 10 s: {at_bound.round(3).tolist()}), loop p99 {r['loop_ms']['p99']:.1f} ms, guard {r['guard']}")
     # the whole scenario was flown (on a loaded host deadline misses drop periods, not scenario time)
-    t_last = float((report / f"{controller}.csv").read_text().strip().splitlines()[-1].split(",")[0])
-    assert t_last >= duration_s - 0.5 and r["steps"] >= 0.3 * duration_s * 30
+    assert t[-1] >= duration_s - 0.5 and r["steps"] >= 0.3 * duration_s * 30
     assert r["solver_failures"] == 0
     assert r["pos_rmse_after_10s_m"] < rmse_max_m
-    assert max(r["chatter"]["at_bound_fraction"][:3]) <= 0.05       # x, y, z
+    assert at_bound.max() <= 0.05                                      # x, y, z
     assert r["guard"]["longest_cycle_s"] <= 5.0                       # never cycling for long
     return r
 

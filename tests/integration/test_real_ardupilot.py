@@ -15,6 +15,7 @@ import time
 
 import pytest
 
+from offboard.config import load_config
 from tests.conftest import CONFIG
 from tests.integration.autopilots import arducopter, check_flight  # noqa: F401  (fixture)
 
@@ -49,4 +50,4 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_ardupilot(arducopter, sp
     order = [out.index(s) for s in ("ardupilot", "vehicle in GUIDED", "] armed", "takeoff to", "at the start",
                                     "scenario done", "holding in GUIDED at zero velocity")]
     assert order == sorted(order), out
-    check_flight(report, "adaptive_mod", DURATION_S, 0.7, "real ArduPilot")
+    check_flight(report, "adaptive_mod", DURATION_S, 0.7, "real ArduPilot", load_config(VEHICLE).controller.mu_max)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import pytest
 
+from offboard.config import load_config
 from tests.conftest import CONFIG
 from tests.integration.autopilots import check_flight, px4_sih  # noqa: F401  (module fixture)
 
@@ -35,4 +36,4 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_px4(px4_sih, spawn, tmp_
     order = [out.index(s) for s in (f"vehicle {px4_sih.sysid}/1: px4", "vehicle in OFFBOARD", "] armed",
                                     "at the start", "scenario done", "vehicle in AUTO.LOITER")]
     assert order == sorted(order), out
-    check_flight(report, "adaptive_mod", DURATION_S, 1.6, "real PX4")
+    check_flight(report, "adaptive_mod", DURATION_S, 1.6, "real PX4", load_config(VEHICLE).controller.mu_max)
