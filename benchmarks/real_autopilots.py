@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from offboard.config import load_config
 from offboard.ports import instance_ports, port_free
 
 REPO = Path(__file__).resolve().parent.parent
@@ -113,7 +114,7 @@ def fly(autopilot: str, config: Path, controller: str, out: Path, args) -> dict:
     return row(out, rc, time.monotonic() - started)
 
 
-def residual(csv_path: Path) -> dict:
+def residual(csv_path: Path, mu_max=None) -> dict:
     """What the position error after 10 s is made of, per axis: its mean (bias), the part a pure
     lag behind the reference explains (e ~ lag * d(eta_ref)/dt, least squares) and the rest."""
     with csv_path.open() as fh:
@@ -123,7 +124,12 @@ def residual(csv_path: Path) -> dict:
     eta = np.array([[float(r[f"eta_{a}"]) for a in "xyz"] for r in rows])
     keep = t >= 10.0
     e, ref_dot = (ref - eta)[keep], np.gradient(ref, t, axis=0)[keep]
-    out = {"rmse": [], "bias": [], "lag_s": [], "lag_share": []}
+    # the longest time between two control steps: a starved companion (a loaded host) leaves the
+    # autopilot flying its last setpoint meanwhile
+    out = {"rmse": [], "bias": [], "lag_s": [], "lag_share": [], "max_gap_s": float(np.max(np.diff(t)))}
+    if mu_max is not None:   # after 10 s, as the rmse (the paper's start is 5 m below its reference)
+        mu = np.array([[float(r[f"mu_mu_{a}"]) for a in "xyz"] for r in rows])[keep]
+        out["at_bound_after_10s"] = float(np.max(np.mean(np.abs(mu) >= np.asarray(mu_max[:3]) * (1 - 1e-6), axis=0)))
     for i in range(3):
         ei = e[:, i] - e[:, i].mean()
         d = ref_dot[:, i] - ref_dot[:, i].mean()
@@ -146,7 +152,9 @@ def row(out: Path, rc: int, wall_s: float) -> dict:
     r = data[name]
     chatter = r.get("chatter", {})
     guard = r.get("guard", {})
-    resid = residual(out / f"{name}.csv") if (out / f"{name}.csv").is_file() and r.get("steps", 0) > 400 else None
+    mu_max = load_config(data["_meta"]["config"]).controller.mu_max if "config" in data.get("_meta", {}) else None
+    resid = (residual(out / f"{name}.csv", mu_max) if (out / f"{name}.csv").is_file() and r.get("steps", 0) > 400
+             else None)
     return {"flight": out.name, "exit": rc, "rmse_after_10s_m": r.get("pos_rmse_after_10s_m"),
             "at_bound_max": max(chatter.get("at_bound_fraction", [0.0])[:3]),
             "limit_cycle_hz": chatter.get("limit_cycle_hz"), "guard_level": guard.get("level"),
@@ -175,9 +183,9 @@ def markdown(rows: list[dict]) -> str:
         cells.setdefault((r["autopilot"], r["config"], r["controller"]), []).append(r)
     nominal = {(a, c): np.median([r["rmse_after_10s_m"] for r in rs if r.get("rmse_after_10s_m") is not None])
                for (a, c, k), rs in cells.items() if k == "nominal"}
-    lines = ["| autopilot | config | controller | flights | rmse after 10 s [m] | vs nominal | at bound (worst axis) % "
-             "| limit cycle | guard (longest flagged s) | solver failures | loop p99 [ms] | exit |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| autopilot | config | controller | flights | rmse after 10 s [m] | vs nominal | at bound, worst axis % (after 10 s) "
+             "| limit cycle | guard (longest flagged s) | solver failures | loop p99 [ms] | longest step gap [s] | exit |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for (ap, cfg, ctl), rs in cells.items():
         ok = [r for r in rs if r.get("rmse_after_10s_m") is not None]
         rmse = [r["rmse_after_10s_m"] for r in ok]
@@ -185,17 +193,23 @@ def markdown(rows: list[dict]) -> str:
         cyc = sorted({f"{v:.2f} Hz" for r in ok for v in (r["limit_cycle_hz"] or []) if v}) or ["none"]
         guard = ", ".join(f"{r['guard_level']} ({r['guard_longest_cycle_s']:.1f})" for r in ok)
         rmse_s = " / ".join(f"{v:.3f}" for v in rmse)
-        bound_s = " / ".join(f"{100 * r['at_bound_max']:.1f}" for r in ok)
+        bound_s = " / ".join(f"{100 * r['at_bound_max']:.1f} ({100 * r['residual'].get('at_bound_after_10s', np.nan):.1f})"
+                             for r in ok if r.get("residual"))
         p99_s = " / ".join(f"{r['loop_p99_ms']:.0f}" for r in ok)
         exits = " ".join(str(r["exit"]) for r in rs)
+        gap_s = " / ".join(f"{r['residual']['max_gap_s']:.2f}" for r in ok if r.get("residual"))
         lines.append(f"| {ap} | {cfg} | {ctl} | {len(rs)} | {rmse_s} | {ratio:.2f} | {bound_s} | {', '.join(cyc)} | "
-                     f"{guard} | {sum(r['solver_failures'] for r in ok)} | {p99_s} | {exits} |")
+                     f"{guard} | {sum(r['solver_failures'] for r in ok)} | {p99_s} | {gap_s} | {exits} |")
     return "\n".join(lines)
 
 
 def main() -> int:
     if len(sys.argv) > 1 and sys.argv[1] == "--markdown":   # --markdown TABLE.json ...: merge and print
-        rows = [r for path in sys.argv[2:] for r in json.loads(Path(path).read_text())]
+        rows = []
+        for path in map(Path, sys.argv[2:]):
+            for r in json.loads(path.read_text()):   # re-read each flight's report: the same figures, newest analysis
+                fresh = row(path.parent / r["flight"], r["exit"], r.get("wall_s", 0.0))
+                rows.append({**r, **fresh})
         print(markdown(rows))
         return 0
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
