@@ -13,6 +13,8 @@ rmse after 10 s, its residual split (mean bias; the part explained by a pure lag
 reference, with that lag), the worst axis' share of steps at a bound, limit cycle (metrics' dominant
 frequency; the guard's longest cycling stretch), solver failures, loop p99 and the exit code.
 `--extra` passes arguments to every `offboard run` (e.g. `--extra=--arm` where the product needs it).
+`python benchmarks/real_autopilots.py --markdown OUT1/table.json OUT2/table.json ...` prints the merged
+table (docs/autopilots.md section 4).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from offboard.config import load_config
 from offboard.ports import instance_ports, port_free
 
 REPO = Path(__file__).resolve().parent.parent
@@ -111,7 +114,7 @@ def fly(autopilot: str, config: Path, controller: str, out: Path, args) -> dict:
     return row(out, rc, time.monotonic() - started)
 
 
-def residual(csv_path: Path) -> dict:
+def residual(csv_path: Path, mu_max=None) -> dict:
     """What the position error after 10 s is made of, per axis: its mean (bias), the part a pure
     lag behind the reference explains (e ~ lag * d(eta_ref)/dt, least squares) and the rest."""
     with csv_path.open() as fh:
@@ -121,7 +124,12 @@ def residual(csv_path: Path) -> dict:
     eta = np.array([[float(r[f"eta_{a}"]) for a in "xyz"] for r in rows])
     keep = t >= 10.0
     e, ref_dot = (ref - eta)[keep], np.gradient(ref, t, axis=0)[keep]
-    out = {"rmse": [], "bias": [], "lag_s": [], "lag_share": []}
+    # the longest time between two control steps: a starved companion (a loaded host) leaves the
+    # autopilot flying its last setpoint meanwhile
+    out = {"rmse": [], "bias": [], "lag_s": [], "lag_share": [], "max_gap_s": float(np.max(np.diff(t)))}
+    if mu_max is not None:   # after 10 s, as the rmse (the paper's start is 5 m below its reference)
+        mu = np.array([[float(r[f"mu_mu_{a}"]) for a in "xyz"] for r in rows])[keep]
+        out["at_bound_after_10s"] = float(np.max(np.mean(np.abs(mu) >= np.asarray(mu_max[:3]) * (1 - 1e-6), axis=0)))
     for i in range(3):
         ei = e[:, i] - e[:, i].mean()
         d = ref_dot[:, i] - ref_dot[:, i].mean()
@@ -144,7 +152,9 @@ def row(out: Path, rc: int, wall_s: float) -> dict:
     r = data[name]
     chatter = r.get("chatter", {})
     guard = r.get("guard", {})
-    resid = residual(out / f"{name}.csv") if (out / f"{name}.csv").is_file() and r.get("steps", 0) > 400 else None
+    mu_max = load_config(data["_meta"]["config"]).controller.mu_max if "config" in data.get("_meta", {}) else None
+    resid = (residual(out / f"{name}.csv", mu_max) if (out / f"{name}.csv").is_file() and r.get("steps", 0) > 400
+             else None)
     return {"flight": out.name, "exit": rc, "rmse_after_10s_m": r.get("pos_rmse_after_10s_m"),
             "at_bound_max": max(chatter.get("at_bound_fraction", [0.0])[:3]),
             "limit_cycle_hz": chatter.get("limit_cycle_hz"), "guard_level": guard.get("level"),
@@ -165,7 +175,43 @@ def fmt(r: dict) -> str:
             f"fail {r['solver_failures']}  p99 {r['loop_p99_ms']:.1f} ms  exit {r['exit']}{split}")
 
 
+def markdown(rows: list[dict]) -> str:
+    """One line per (autopilot, config, controller): every flight's figures, and the ratio of the
+    median rmse to nominal's on the same autopilot and config."""
+    cells: dict = {}
+    for r in rows:
+        cells.setdefault((r["autopilot"], r["config"], r["controller"]), []).append(r)
+    nominal = {(a, c): np.median([r["rmse_after_10s_m"] for r in rs if r.get("rmse_after_10s_m") is not None])
+               for (a, c, k), rs in cells.items() if k == "nominal"}
+    lines = ["| autopilot | config | controller | flights | rmse after 10 s [m] | vs nominal | at bound, worst axis % (after 10 s) "
+             "| limit cycle | guard (longest flagged s) | solver failures | loop p99 [ms] | longest step gap [s] | exit |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (ap, cfg, ctl), rs in cells.items():
+        ok = [r for r in rs if r.get("rmse_after_10s_m") is not None]
+        rmse = [r["rmse_after_10s_m"] for r in ok]
+        ratio = np.median(rmse) / nominal[(ap, cfg)] if ok and (ap, cfg) in nominal else float("nan")
+        cyc = sorted({f"{v:.2f} Hz" for r in ok for v in (r["limit_cycle_hz"] or []) if v}) or ["none"]
+        guard = ", ".join(f"{r['guard_level']} ({r['guard_longest_cycle_s']:.1f})" for r in ok)
+        rmse_s = " / ".join(f"{v:.3f}" for v in rmse)
+        bound_s = " / ".join(f"{100 * r['at_bound_max']:.1f} ({100 * r['residual'].get('at_bound_after_10s', np.nan):.1f})"
+                             for r in ok if r.get("residual"))
+        p99_s = " / ".join(f"{r['loop_p99_ms']:.0f}" for r in ok)
+        exits = " ".join(str(r["exit"]) for r in rs)
+        gap_s = " / ".join(f"{r['residual']['max_gap_s']:.2f}" for r in ok if r.get("residual"))
+        lines.append(f"| {ap} | {cfg} | {ctl} | {len(rs)} | {rmse_s} | {ratio:.2f} | {bound_s} | {', '.join(cyc)} | "
+                     f"{guard} | {sum(r['solver_failures'] for r in ok)} | {p99_s} | {gap_s} | {exits} |")
+    return "\n".join(lines)
+
+
 def main() -> int:
+    if len(sys.argv) > 1 and sys.argv[1] == "--markdown":   # --markdown TABLE.json ...: merge and print
+        rows = []
+        for path in map(Path, sys.argv[2:]):
+            for r in json.loads(path.read_text()):   # re-read each flight's report: the same figures, newest analysis
+                fresh = row(path.parent / r["flight"], r["exit"], r.get("wall_s", 0.0))
+                rows.append({**r, **fresh})
+        print(markdown(rows))
+        return 0
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--cells", nargs="+", action="extend", required=True, metavar="AUTOPILOT:CONFIG:CONTROLLERS")
