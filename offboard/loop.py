@@ -384,9 +384,6 @@ class FlightLoop:
         self._log(f"at the start; flying the scenario for {self.s.duration_s:g} s with {self.controller}")
         self._enter(Phase.TRACK)
 
-    # d_true of the trace: t -> applied d, or None (unknown to a companion; a simulated vehicle can tell it)
-    applied_disturbance = staticmethod(lambda t: None)
-
     def _announce_scenario_time(self, t: float) -> None:
         """Tell a simulated vehicle the scenario clock (t = 0 now, then ~1 Hz against loss)."""
         self.session.send_scenario_time(t)
@@ -410,14 +407,13 @@ class FlightLoop:
                 ref = self.stack.reference.sample(t)
                 z4 = np.zeros(4)
                 self.trace.append(t, state.eta, state.nu, _SentStep(self._last_mu, z4, z4, z4, z4, ref.eta),
-                                  self.applied_disturbance(t), 0.0)
+                                  None, 0.0)
             return ms, None
         out = self.stack.step(t, state.eta, state.nu)
         ms = self._send(out.mu, state)
         if not np.array_equal(self._last_mu, out.mu):
             self.stack.notify_sent(self._last_mu)
-        self.trace.append(t, state.eta, state.nu, replace(out, mu=self._last_mu.copy()), self.applied_disturbance(t),
-                          out.compute_ms)
+        self.trace.append(t, state.eta, state.nu, replace(out, mu=self._last_mu.copy()), None, out.compute_ms)
         self._last_step = out
         return ms, out.compute_ms
 

@@ -169,7 +169,7 @@ def main(args: argparse.Namespace) -> int:
                                # prediction, while this simple law is only slowed for a slow answer
                                belief=response or config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
         loop = FlightLoop(clock, session, stack, sink, settings, ctrl.mu_max, approach, log=log)
-        applied = _follow_applied_disturbance(args, sink, loop, log)
+        applied = _follow_applied_disturbance(args, sink, log)
         if args.realtime is not None:
             _realtime(args.realtime, log)
         previous = _install_signals(loop, log)
@@ -193,6 +193,9 @@ def main(args: argparse.Namespace) -> int:
     _summary(result, connection, log)
     if args.report is not None:
         heard = applied is not None and len(applied) > 0
+        if heard:   # every sample has arrived now: d_true at each row's t on the shared scenario clock
+            rows = result.trace.rows
+            rows["d_true"] = [np.asarray(applied.at(t) or [math.nan] * 4, float) for t in rows["t"]]
         _write_report(args, result, config, scenario, url, session, wall_s, log, heard)
     if result.exit_code:
         print(f"offboard: {result.reason.name.lower().replace('_', ' ')}: {result.message}", file=sys.stderr,
@@ -285,7 +288,7 @@ def _summary(result, connection, log) -> None:
         log(f"position RMSE {m['pos_rmse_m']:.3f} m, after 10 s {m['pos_rmse_after_10s_m']:.3f} m")
 
 
-def _follow_applied_disturbance(args, sink, loop, log):
+def _follow_applied_disturbance(args, sink, log):
     """With a report and Zenoh telemetry: hear the plant's applied d (sitl/<id>/disturbance, on the scenario
     clock) so the report plots it against the estimates. A real vehicle publishes nothing: d stays NaN."""
     from offboard.telemetry.truth import AppliedDisturbance
@@ -296,7 +299,6 @@ def _follow_applied_disturbance(args, sink, loop, log):
     except Exception as exc:   # noqa: BLE001 - never fails the flight
         log(f"telemetry: not following the applied disturbance ({exc})")
         return None
-    loop.applied_disturbance = applied.at
     return applied
 
 

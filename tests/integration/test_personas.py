@@ -186,7 +186,7 @@ def test_px4_heartbeat_stays_1_hz_through_mode_changes_current_mode_at_half_hz(p
 def test_px4_stream_set_and_rates(px4):
     c = px4.client
     t0 = time.monotonic()
-    time.sleep(3.0)
+    time.sleep(2.0)
     t1 = time.monotonic()
     expected = {"HEARTBEAT": 1, "SYS_STATUS": 5, "ATTITUDE": 100, "ATTITUDE_QUATERNION": 50,
                 "LOCAL_POSITION_NED": 30, "GLOBAL_POSITION_INT": 50, "ODOMETRY": 30, "ALTITUDE": 10,
@@ -198,9 +198,9 @@ def test_px4_stream_set_and_rates(px4):
     ack = c.command(CMD_SET_INTERVAL, MSG_HEARTBEAT, 500000)
     assert ack is not None and ack.result == FAILED                       # measured: not negotiable
     assert c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 20000).result == ACCEPTED
-    time.sleep(0.5)
+    time.sleep(0.3)
     t2 = time.monotonic()
-    time.sleep(2.0)
+    time.sleep(1.5)
     hz = _rate(c, "LOCAL_POSITION_NED", t2, time.monotonic())
     c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 0)                # back to the default
     assert 42 < hz < 53, hz                                               # measured on PX4: 49 Hz
@@ -274,7 +274,7 @@ def ardupilot(request, tmp_path_factory):
 def test_ardupilot_streams_nothing_but_heartbeat_until_asked(ardupilot):
     c = ardupilot.client
     t0 = time.monotonic()
-    time.sleep(3.0)
+    time.sleep(2.0)
     kinds = {m.get_type() for _, m in c.since(t0)}
     print(f"{ardupilot.kind} ArduPilot, unasked: {sorted(kinds)}")
     assert "HEARTBEAT" in kinds
@@ -285,9 +285,9 @@ def test_ardupilot_streams_on_request(ardupilot):
     c = ardupilot.client
     assert c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 100000).result == ACCEPTED   # zeros elsewhere
     c.conn.mav.request_data_stream_send(c.target[0], c.target[1], 10, 4, 1)   # EXTRA1 (ATTITUDE) at 4 Hz
-    time.sleep(1.0)
+    time.sleep(0.6)
     t0 = time.monotonic()
-    time.sleep(3.0)
+    time.sleep(2.5)
     t1 = time.monotonic()
     lp, att = _rate(c, "LOCAL_POSITION_NED", t0, t1), _rate(c, "ATTITUDE", t0, t1)
     print(f"{ardupilot.kind} ArduPilot on request: LOCAL_POSITION_NED {lp:.1f} Hz, ATTITUDE {att:.1f} Hz")

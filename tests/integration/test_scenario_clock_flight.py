@@ -94,11 +94,17 @@ def test_report_disturbance_on_the_scenario_clock_and_hold_after_hand_back(spawn
     steps_ref, steps_fly = _step_times(t_ref, d_ref[:, 0]), _step_times(t_fly[known], d_fly[known, 0])
     print(f"x steps: in-process {np.round(steps_ref, 3).tolist()}, flight report {np.round(steps_fly, 3).tolist()}")
     np.testing.assert_allclose(steps_ref, STEPS_S, atol=0.04)       # one 30 Hz period
-    np.testing.assert_allclose(steps_fly, STEPS_S, atol=0.1)        # + link latency and the 30 Hz truth rate
+    # + the one-way latency of scn_t (x4 at --speedup 4) and the plant's 30 Hz truth: worst 0.09 s measured
+    np.testing.assert_allclose(steps_fly, STEPS_S, atol=0.15)
     # away from the steps the two agree (y, z, yaw are smooth or slow: the truth's 33 ms age is small)
     away = known & (np.min(np.abs(t_fly[:, None] - np.array(STEPS_S)[None, :]), axis=1) > 0.15)
     d_ref_at = np.column_stack([np.interp(t_fly[away], t_ref, d_ref[:, i]) for i in range(4)])
-    err = np.abs(d_fly[away] - d_ref_at).max(axis=0)
-    print(f"report vs in-process applied d, away from steps: max |diff| per axis {np.round(err, 4).tolist()}")
-    assert err[0] < 1e-6 and err[1] < 0.03 and err[2] < 0.03 and err[3] < 1e-6   # yaw: no sign flip before 39 s
+    diff = np.abs(d_fly[away] - d_ref_at)
+    err, typical = diff.max(axis=0), np.median(diff, axis=0)
+    print(f"report vs in-process applied d, away from steps: max |diff| per axis {np.round(err, 4).tolist()}, "
+          f"median {np.round(typical, 4).tolist()}")
+    # x piecewise constant and yaw constant (no sign flip before 39 s): exact; y and z change by up to
+    # 0.3 /s and a row takes the newest sample at or before its t: measured max 0.05, median 0.002
+    assert err[0] < 1e-6 and err[3] < 1e-6
+    assert max(err[1], err[2]) < 0.1 and max(typical[1], typical[2]) < 0.01
     plant.stop()

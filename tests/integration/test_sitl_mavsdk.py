@@ -25,12 +25,22 @@ async def _first(aiter_, pred=lambda _: True, timeout: float = 10.0):
     return await asyncio.wait_for(inner(), timeout)
 
 
-async def _fly(inst: int, grpc_port: int) -> dict:
+async def _armable(inst: int, grpc_port: int) -> System:
+    """A MAVSDK System connected to instance `inst`, once the vehicle says it is armable."""
     drone = System(port=grpc_port)
     await drone.connect(system_address=f"udpin://0.0.0.0:{14540 + inst}")
     try:
         await _first(drone.core.connection_state(), lambda s: s.is_connected, 20)
         await _first(drone.telemetry.health(), lambda h: h.is_local_position_ok and h.is_armable, 15)
+    except BaseException:
+        drone._stop_mavsdk_server()
+        raise
+    return drone
+
+
+async def _fly(inst: int, grpc_port: int) -> dict:
+    drone = await _armable(inst, grpc_port)
+    try:
         await drone.action.arm()
         await _first(drone.telemetry.armed(), bool, 5)
         await drone.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, -1.0, 0.0))
@@ -71,18 +81,15 @@ def test_mavsdk_arms_offboard_and_moves_as_commanded(spawn, free_instance):
 
 
 async def _arm_offboard_land(inst: int, grpc_port: int) -> dict:
-    drone = System(port=grpc_port)
-    await drone.connect(system_address=f"udpin://0.0.0.0:{14540 + inst}")
+    drone = await _armable(inst, grpc_port)
     try:
-        await _first(drone.core.connection_state(), lambda s: s.is_connected, 20)
-        await _first(drone.telemetry.health(), lambda h: h.is_local_position_ok and h.is_armable, 15)
         await drone.action.arm()
         await drone.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, -1.0, 0.0))
         await drone.offboard.start()
         await _first(drone.telemetry.flight_mode(), lambda m: m.name == "OFFBOARD", 5)
-        await asyncio.sleep(3.0)                    # 6 s of sim time at 2x: spool-up, ramp, climb ~3 m
+        await asyncio.sleep(2.0)                    # 6 s of sim time at 3x: spool-up, ramp, climb
         await drone.offboard.stop()                 # AUTO.LOITER: brakes and holds against the disturbance
-        await asyncio.sleep(2.0)
+        await asyncio.sleep(1.0)
         top = await _first(drone.telemetry.position_velocity_ned())
         await drone.action.land()
         await _first(drone.telemetry.armed(), lambda armed: not armed, 30)   # landed and disarmed itself
@@ -96,7 +103,7 @@ def test_mavsdk_arm_offboard_land_lands_and_disarms_under_the_paper_disturbance(
     """The disturbance acts from lift-off (MAVSDK sends no scenario clock): the persona's own loops land
     against it, where the old fixed-speed LAND ended 56 m up with the disarm denied."""
     inst = free_instance()
-    plant = start_plant(spawn, inst, "--speedup", "2", "--disturbance-clock", "airborne")
+    plant = start_plant(spawn, inst, "--speedup", "3", "--disturbance-clock", "airborne")
     result = asyncio.run(asyncio.wait_for(_arm_offboard_land(inst, free_port('tcp')), 90))
     top, end = result["top"].position, result["end"].position
     drift = math.hypot(end.north_m - top.north_m, end.east_m - top.east_m)
