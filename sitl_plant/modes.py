@@ -5,9 +5,11 @@ Two personas share one machine: PX4 (default) and ArduPilot Copter. What each mo
 references, the same input the paper identifies) once per physics step:
 
     idle      motors off (disarmed); in the air the vehicle drops at FALL_SPEED_M_S
-    hold      PI position loop on a held pose (POSCTL / AUTO.LOITER / LOITER / failsafe)
-    takeoff   hold x, y, yaw; climb at <= climb_speed to the takeoff altitude
+    hold      the persona's position -> velocity PI loop (sitl_plant.autopilot) on a held pose
+              (POSCTL / AUTO.LOITER / BRAKE / GUIDED zero velocity / failsafe): it rejects the disturbance
+    takeoff   hold x, y, yaw; climb at <= climb_speed to the takeoff altitude (after spool-up and ramp)
     land      hold x, y, yaw; descend at land_speed; disarm LAND_DISARM_S after touchdown
+    (ArduPilot LOITER without RC: descend at 2.5 m/s, as the real one with its throttle stick low)
     setpoint  the offboard (PX4) or GUIDED (ArduPilot) setpoint: a velocity IS mu
               (mu = [vx, -vy, -vz, -yaw_rate] for BODY_NED, so the M100 moves 1.68x
               the command forward in steady state, as identified), a position goes

@@ -4,7 +4,8 @@ Each probe states one measured behaviour of a real autopilot (docs/sitl_plant.md
 against `sitl-plant` always and against the real PX4 SIH / ArduCopter SITL when OFFBOARD_PX4_SITL /
 OFFBOARD_ARDUPILOT_SITL name their folders (skipped with the reason otherwise). Real PX4 instances are
 taken from 0-9 (PX4 sends the offboard link of instances above 9 to one port); OFFBOARD_PX4_INSTANCES
-("8-9") narrows the range for a manual run beside other users of the same machine.
+("8-9") narrows the range for a manual run beside other users of the same machine (ArduPilot:
+OFFBOARD_ARDUPILOT_INSTANCES, default 20-99).
 """
 
 from __future__ import annotations
@@ -247,7 +248,11 @@ def ardupilot(request, tmp_path_factory):
         script = _sitl_script("OFFBOARD_ARDUPILOT_SITL", "arducopter-sitl")
         port = free_port()
         client = Client(f"udpin:127.0.0.1:{port}", sysid=255, compid=190, unused=0.0)   # bind first
-        inst = next(i for i in range(20, 100) if port_free(5501 + 10 * i) and port_free(5760 + 10 * i, "tcp"))
+        first, _, last = os.environ.get("OFFBOARD_ARDUPILOT_INSTANCES", "20-99").partition("-")
+        inst = next((i for i in range(int(first), int(last or first) + 1)
+                     if port_free(5501 + 10 * i) and port_free(5760 + 10 * i, "tcp")), None)
+        if inst is None:
+            pytest.skip("no free ArduPilot SITL instance")
         env = dict(os.environ, AP_INSTANCE=str(inst))
         pid_file = tmp / "run" / "arducopter.pid"
         stop = lambda: pid_file.exists() and subprocess.run(   # noqa: E731

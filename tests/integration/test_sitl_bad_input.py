@@ -87,9 +87,11 @@ def test_bad_input_counted_dropped_announced_once(plant):
         client.send_setpoint(FRAME_BODY_NED, MASK_VEL_YAWRATE, 1, 0, 0, target=(9, 1))  # not us
         client.conn.mav.command_long_send(9, 1, 400, 0, 1, *[math.nan] * 6)           # not us
     time.sleep(0.5)
-    # none of those setpoints counts as a stream: OFFBOARD is still refused, nothing armed
-    assert client.command(176, 1, 6, 0).result != 0
+    # none of those setpoints counts as a stream: OFFBOARD is taken while disarmed (as real PX4), arming is
+    # refused; the misaddressed ARM was never answered
     assert not [m for _, m in client.since(t0, "COMMAND_ACK") if m.command == 400]
+    assert client.command(176, 1, 6, 0).result == 0
+    assert client.command(400, 1).result == 1                                       # TEMPORARILY_REJECTED
     texts = [m.text for _, m in client.since(t0, "STATUSTEXT")]
     for kind in ("garbage", "bad_crc", "unknown_msg", "nan_setpoint", "absurd_setpoint", "bad_frame",
                  "wrong_target"):

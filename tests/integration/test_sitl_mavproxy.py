@@ -94,10 +94,12 @@ def test_mavproxy_sees_mode_changes_and_arming(spawn, free_instance, tmp_path):
 def test_mavproxy_flies_the_ardupilot_persona_over_tcp(spawn, free_instance, tmp_path):
     inst = free_instance()
     tcp = free_port('tcp')
-    observer = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=255, compid=191)
+    observer = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=255, compid=191, unused=0.0)
     start_plant(spawn, inst, "--autopilot", "ardupilot", "--tcp-port", str(tcp), "--no-disturbance",
                 "--speedup", "2")
-    time.sleep(1.0)
+    assert observer.wait_heartbeat(10) is not None
+    # ArduPilot streams nothing on a link until asked (MAVProxy asks on its own TCP link only)
+    assert observer.command(511, 32, 100000).result == 0
     mp = MavProxy(f"tcp:127.0.0.1:{tcp}", tmp_path)
     try:
         assert mp.expect("Mode STABILIZE", 20), mp.text()
