@@ -509,9 +509,6 @@ class FlightLoop:
         self._log(f"at the start; flying the scenario for {self.s.duration_s:g} s with {self.controller}")
         self._enter(Phase.TRACK)
 
-    # d_true of the trace: t -> applied d, or None (unknown to a companion; a simulated vehicle can tell it)
-    applied_disturbance = staticmethod(lambda t: None)
-
     def _announce_scenario_time(self, t: float) -> None:
         """Tell a simulated vehicle the scenario clock (t = 0 now, then ~1 Hz against loss)."""
         self.session.send_scenario_time(t)
@@ -696,7 +693,7 @@ class FlightLoop:
     def _append_trace(self, t, state, step, step_ms) -> None:
         """A trace row; a failing spool (full disk) is warned about once and flown through."""
         error = self.trace.spool_error
-        self.trace.append(t, state.eta, state.nu, step, self.applied_disturbance(t), step_ms)
+        self.trace.append(t, state.eta, state.nu, step, None, step_ms)
         if self.trace.spool_error is not None and error is None:
             self._log(f"warning: cannot write the trace to disk ({self.trace.spool_error}); "
                       "the flight goes on, rows kept in memory")

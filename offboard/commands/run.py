@@ -223,7 +223,7 @@ def main(args: argparse.Namespace) -> int:
                                belief=config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
         loop = FlightLoop(clock, session, stack, live.tee(sink), settings, ctrl.mu_max, approach, log=log,
                           safety=SafetyMonitor(limits))
-        applied = _follow_applied_disturbance(args, sink, loop, log)
+        applied = _follow_applied_disturbance(args, sink, log)
         if args.realtime is not None:
             _realtime(args.realtime, log)
         previous = _install_signals(loop, log)
@@ -249,6 +249,9 @@ def main(args: argparse.Namespace) -> int:
     _summary(result, connection, log)
     if args.report is not None:
         heard = applied is not None and len(applied) > 0
+        if heard:   # every sample has arrived now: d_true at each row's t on the shared scenario clock
+            rows = result.trace.rows
+            rows["d_true"] = [np.asarray(applied.at(t) or [math.nan] * 4, float) for t in rows["t"]]
         try:
             with progress.step("writing the report" + ("" if args.no_figures else " and figures")):
                 _write_report(args, result, config, scenario, url, session, wall_s, log, heard)
@@ -382,7 +385,7 @@ def _summary(result, connection, log) -> None:
             + (f"after 10 s {after:.3f} m" if math.isfinite(after) else "no RMSE after 10 s (flight shorter)"))
 
 
-def _follow_applied_disturbance(args, sink, loop, log):
+def _follow_applied_disturbance(args, sink, log):
     """With a report and Zenoh telemetry: hear the plant's applied d (sitl/<id>/disturbance, on the scenario
     clock) so the report plots it against the estimates. A real vehicle publishes nothing: d stays NaN."""
     from offboard.telemetry.truth import AppliedDisturbance
@@ -393,7 +396,6 @@ def _follow_applied_disturbance(args, sink, loop, log):
     except Exception as exc:   # noqa: BLE001 - never fails the flight
         log(f"telemetry: not following the applied disturbance ({exc})")
         return None
-    loop.applied_disturbance = applied.at
     return applied
 
 

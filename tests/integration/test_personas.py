@@ -4,7 +4,8 @@ Each probe states one measured behaviour of a real autopilot (docs/sitl_plant.md
 against `sitl-plant` always and against the real PX4 SIH / ArduCopter SITL when OFFBOARD_PX4_SITL /
 OFFBOARD_ARDUPILOT_SITL name their folders (skipped with the reason otherwise). Real PX4 instances are
 taken from 0-9 (PX4 sends the offboard link of instances above 9 to one port); OFFBOARD_PX4_INSTANCES
-("8-9") narrows the range for a manual run beside other users of the same machine.
+("8-9") narrows the range for a manual run beside other users of the same machine (ArduPilot:
+OFFBOARD_ARDUPILOT_INSTANCES, default 20-99).
 """
 
 from __future__ import annotations
@@ -186,7 +187,7 @@ def test_px4_heartbeat_stays_1_hz_through_mode_changes_current_mode_at_half_hz(p
 def test_px4_stream_set_and_rates(px4):
     c = px4.client
     t0 = time.monotonic()
-    time.sleep(3.0)
+    time.sleep(2.0)
     t1 = time.monotonic()
     expected = {"HEARTBEAT": 1, "SYS_STATUS": 5, "ATTITUDE": 100, "ATTITUDE_QUATERNION": 50,
                 "LOCAL_POSITION_NED": 30, "GLOBAL_POSITION_INT": 50, "ODOMETRY": 30, "ALTITUDE": 10,
@@ -198,9 +199,9 @@ def test_px4_stream_set_and_rates(px4):
     ack = c.command(CMD_SET_INTERVAL, MSG_HEARTBEAT, 500000)
     assert ack is not None and ack.result == FAILED                       # measured: not negotiable
     assert c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 20000).result == ACCEPTED
-    time.sleep(0.5)
+    time.sleep(0.3)
     t2 = time.monotonic()
-    time.sleep(2.0)
+    time.sleep(1.5)
     hz = _rate(c, "LOCAL_POSITION_NED", t2, time.monotonic())
     c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 0)                # back to the default
     assert 42 < hz < 53, hz                                               # measured on PX4: 49 Hz
@@ -247,7 +248,11 @@ def ardupilot(request, tmp_path_factory):
         script = _sitl_script("OFFBOARD_ARDUPILOT_SITL", "arducopter-sitl")
         port = free_port()
         client = Client(f"udpin:127.0.0.1:{port}", sysid=255, compid=190, unused=0.0)   # bind first
-        inst = next(i for i in range(20, 100) if port_free(5501 + 10 * i) and port_free(5760 + 10 * i, "tcp"))
+        first, _, last = os.environ.get("OFFBOARD_ARDUPILOT_INSTANCES", "20-99").partition("-")
+        inst = next((i for i in range(int(first), int(last or first) + 1)
+                     if port_free(5501 + 10 * i) and port_free(5760 + 10 * i, "tcp")), None)
+        if inst is None:
+            pytest.skip("no free ArduPilot SITL instance")
         env = dict(os.environ, AP_INSTANCE=str(inst))
         pid_file = tmp / "run" / "arducopter.pid"
         stop = lambda: pid_file.exists() and subprocess.run(   # noqa: E731
@@ -274,7 +279,7 @@ def ardupilot(request, tmp_path_factory):
 def test_ardupilot_streams_nothing_but_heartbeat_until_asked(ardupilot):
     c = ardupilot.client
     t0 = time.monotonic()
-    time.sleep(3.0)
+    time.sleep(2.0)
     kinds = {m.get_type() for _, m in c.since(t0)}
     print(f"{ardupilot.kind} ArduPilot, unasked: {sorted(kinds)}")
     assert "HEARTBEAT" in kinds
@@ -285,9 +290,9 @@ def test_ardupilot_streams_on_request(ardupilot):
     c = ardupilot.client
     assert c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 100000).result == ACCEPTED   # zeros elsewhere
     c.conn.mav.request_data_stream_send(c.target[0], c.target[1], 10, 4, 1)   # EXTRA1 (ATTITUDE) at 4 Hz
-    time.sleep(1.0)
+    time.sleep(0.6)
     t0 = time.monotonic()
-    time.sleep(3.0)
+    time.sleep(2.5)
     t1 = time.monotonic()
     lp, att = _rate(c, "LOCAL_POSITION_NED", t0, t1), _rate(c, "ATTITUDE", t0, t1)
     print(f"{ardupilot.kind} ArduPilot on request: LOCAL_POSITION_NED {lp:.1f} Hz, ATTITUDE {att:.1f} Hz")
