@@ -1,17 +1,21 @@
-"""The four controllers on the 6-DoF plant: `offboard run` against `sitl-plant --physics rigid-body`.
+"""The four controllers on the 6-DoF plant, calm air and wind, with the vehicle file identified on it.
 
-Two processes over loopback UDP per flight, the paper's reference (config/scenarios/paper.toml)
-without its additive disturbance (--no-disturbance: the disturbance here is physical wind),
-calm air and wind (mean + Dryden turbulence), with the vehicle file identified on this plant.
-Prints a Markdown table (rmse after 10 s, at-bound %, limit cycle) and writes <out>/table.json.
+The paper's reference (config/scenarios/paper.toml) without its additive disturbance (the
+disturbance here is physical wind: mean 3,1,0 m/s + Dryden 0.8 m/s). Prints a Markdown table
+(rmse after 10 s, at-bound % per axis, limit cycle) and writes <out>/table.json.
 
-    python benchmarks/rigid_body_table.py --out results/rigid_body_table
-    python benchmarks/rigid_body_table.py --controllers nominal adaptive_mod --conditions wind --speedup 0.5
+    python benchmarks/rigid_body_table.py --out results/rigid_body_table            # lockstep (default)
+    python benchmarks/rigid_body_table.py --udp --speedup 0.5 --controllers nominal adaptive_mod
 
---speedup below 1 gives both processes more wall time per simulated second on a busy machine;
-the figures are in simulation time either way. The plant's offboard-loss timeout and the
-companion's staleness limit are widened (3 s, 1 s) so that a scheduling hiccup of the machine
-does not end a flight: the failsafes are not what is measured here.
+Default, lockstep: the controller stack (offboard.controllers) and the 6-DoF plant
+(sitl_plant.rigid_body) in one process, one control period (1/30 s) of plant steps per
+controller step, starting in hover at the scenario's start; deterministic and independent of
+the machine's load (this script may import both packages; they never import each other).
+--udp: `offboard run` against `sitl-plant --physics rigid-body`, two processes over loopback
+UDP, take-off included; --speedup below 1 gives both more wall time per simulated second on a
+busy machine. The plant's offboard-loss timeout and the companion's staleness limit are widened
+(3 s, 1 s) so that a scheduling hiccup of the machine does not end a flight: the failsafes are
+not what is measured here.
 """
 
 from __future__ import annotations
@@ -25,6 +29,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from offboard.ports import free_instances, free_port
 
 REPO = Path(__file__).resolve().parent.parent
@@ -32,6 +38,45 @@ PAPER = REPO / "config" / "scenarios" / "paper.toml"
 VEHICLE = REPO / "config" / "vehicles" / "rigid-body.toml"
 CONTROLLERS = ("nominal", "adaptive", "mod", "adaptive_mod")
 CONDITIONS = {"calm": (), "wind": ("--wind-mean", "3,1,0", "--wind-turbulence", "0.8", "--wind-seed", "1")}
+WIND = {"calm": ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), "wind": ((3.0, 1.0, 0.0), (0.8, 0.8, 0.8))}
+
+
+def fly_lockstep(controller: str, condition: str, args: argparse.Namespace) -> dict:
+    """Controller and plant in one process, in lockstep (no link, no clock)."""
+    from offboard.config import load_config
+    from offboard.controllers import ControllerKind, ControlStack
+    from offboard.experiment.metrics import summarize
+    from offboard.experiment.trace import Trace
+    from quadsim.spec import load_scenario
+    from sitl_plant.rigid_body import RigidBodyPlant
+    from sitl_plant.rigid_body_wind import WindSpec
+
+    config = load_config(args.config)
+    scenario = load_scenario(PAPER)
+    ctrl = config.controller
+    mean, sigma = WIND[condition]
+    plant = RigidBodyPlant(tuple(scenario.eta0), h=1.0 / 200.0, wind=WindSpec(mean, sigma, 5.0, seed=1))
+    plant.start_hovering()
+    stack = ControlStack(ControllerKind(controller), config.vehicle, ctrl, scenario.reference)
+    trace = Trace(controller, ctrl.dt)
+    substeps = int(round(ctrl.dt / plant.h))
+    zero = (0.0, 0.0, 0.0, 0.0)
+    for k in range(int(round(args.duration / ctrl.dt))):
+        t = k * ctrl.dt
+        eta, nu = np.array(plant.eta), np.array(plant.nu)
+        start = time.perf_counter()
+        out = stack.step(t, eta, nu)
+        trace.append(t, eta, nu, out, zero, (time.perf_counter() - start) * 1e3)
+        mu = tuple(float(v) for v in out.mu)
+        for _ in range(substeps):
+            plant.step(mu, None)
+        if not plant.is_finite():
+            return {"controller": controller, "condition": condition, "stop_reason": f"plant not finite at {t:.2f} s"}
+    r = summarize(trace, ctrl.mu_max)
+    return {"controller": controller, "condition": condition, "stop_reason": "completed", "steps": r["steps"],
+            "rmse_after_10s_m": r["pos_rmse_after_10s_m"],
+            "at_bound_pct": [100 * v for v in r["chatter"]["at_bound_fraction"]],
+            "limit_cycle_hz": r["chatter"]["limit_cycle_hz"], "solver_failures": r["solver_failures"]}
 
 
 def fly(controller: str, condition: str, args: argparse.Namespace, out: Path) -> dict:
@@ -98,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
     ap.add_argument("--conditions", nargs="+", choices=tuple(CONDITIONS), default=list(CONDITIONS))
     ap.add_argument("--duration", type=float, default=40.0, help="scenario seconds per flight (%(default)s)")
-    ap.add_argument("--speedup", type=float, default=1.0, help="both processes (%(default)s)")
+    ap.add_argument("--udp", action="store_true", help="two processes over UDP instead of lockstep")
+    ap.add_argument("--speedup", type=float, default=1.0, help="--udp: both processes (%(default)s)")
     args = ap.parse_args(argv)
     if not (args.speedup > 0 and args.duration > 10):
         ap.error("--speedup must be > 0 and --duration > 10 s (the rmse is taken after 10 s)")
@@ -108,11 +154,13 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|", flush=True)
     for condition in args.conditions:
         for controller in args.controllers:
-            row = fly(controller, condition, args, args.out / f"{condition}-{controller}")
+            row = (fly(controller, condition, args, args.out / f"{condition}-{controller}") if args.udp
+                   else fly_lockstep(controller, condition, args))
             rows.append(row)
             print(_fmt(row), flush=True)
     print(f"load {open('/proc/loadavg').read().split()[0]}")
-    (args.out / "table.json").write_text(json.dumps({"speedup": args.speedup, "duration_s": args.duration,
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "table.json").write_text(json.dumps({"mode": "udp" if args.udp else "lockstep", "speedup": args.speedup, "duration_s": args.duration,
                                                      "config": str(args.config), "wind": CONDITIONS["wind"],
                                                      "rows": rows}, indent=2))
     return 0

@@ -118,6 +118,14 @@ class RigidBodyPlant:
         self.last_d: Vec4 = ZERO4
         self.last_command = None      # the cascade's last Command (tests, logs)
 
+    def start_hovering(self) -> None:
+        """Put the vehicle in hover where it is (rotors at the hover speed), for runs that start airborne."""
+        self._s[_ROT] = self.airframe.hover_rotor_rad_s
+        self._s[_V] = 0.0
+        self._s[_W] = 0.0
+        self.cascade.reset(np.zeros(3), self.eta[3])
+        self.rate_loop.reset()
+
     # ---------------------------------------------------------------- outputs
     @property
     def rotation(self) -> np.ndarray:

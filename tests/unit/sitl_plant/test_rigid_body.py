@@ -270,3 +270,38 @@ def _rot_wxyz(q) -> np.ndarray:
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def test_missing_extra_names_it(monkeypatch):
+    import sys
+    from sitl_plant.rigid_body import MissingExtra
+    monkeypatch.setitem(sys.modules, "rotorpy", None)      # import rotorpy now raises ImportError
+    monkeypatch.setitem(sys.modules, "rotorpy.vehicles", None)
+    with pytest.raises(MissingExtra, match=r"\.\[sixdof\]"):
+        RigidBodyPlant()
+
+
+def test_cli_refuses_bad_wind_before_opening_sockets(capsys):
+    from sitl_plant.cli import main
+    assert main(["--wind-mean", "1,0,0"]) == 2
+    assert "--wind-mean needs --physics rigid-body" in capsys.readouterr().err
+    assert main(["--physics", "rigid-body", "--wind-turbulence", "inf"]) == 2
+    assert "not a finite number" in capsys.readouterr().err
+
+
+def test_loop_streams_the_real_tilt(hovering):
+    from sitl_plant.loop import LoopConfig, SimLoop
+    from sitl_plant.modes import Options, Vehicle
+    p = RigidBodyPlant((0.0, 0.0, 0.0, 0.3), h=1.0 / HZ)
+    p._s = hovering._s.copy()
+    p.cascade.reset(p.velocity_enu, p.eta[3])
+    _fly(p, (0.0, 1.5, 0.0, 0.0), 0.3)                      # accelerating to the left: rolls left
+    eq = equivalent_params()
+    loop = SimLoop(p, Vehicle(Options(), eq.steady_gain, xi=eq.xi), lambda t: (0.0,) * 4, [], [],
+                   clock=None, config=LoopConfig())
+    att = loop.build(30, 1.0)                                 # ATTITUDE
+    roll, pitch, *_ = p.attitude_frd()
+    assert att.roll == pytest.approx(roll) and att.pitch == pytest.approx(pitch)
+    assert att.roll < -0.1                                    # FRD: left wing down is negative roll
+    q = loop.build(31, 1.0)                                   # ATTITUDE_QUATERNION
+    np.testing.assert_allclose(_rot_wxyz((q.q1, q.q2, q.q3, q.q4))[2, 2], math.cos(roll) * math.cos(pitch), atol=1e-6)
