@@ -95,8 +95,7 @@ class ControlStack:
         self.delay = DelayCompensator(vehicle.xi, offset_ab, belief, self.dt)
         K_o = observer_gain(config.K_o, belief, config.observer_delay_margin)
         self.observer = MomentumObserver(vehicle.xi, offset_ab, K_o, self.dt) if kind.uses_observer else None
-        self.adaptive = (AdaptiveLaw(vehicle.xi, offset_ab, config.adaptive, self.dt, mu_max=config.mu_max)
-                         if kind.uses_adaptive else None)
+        self.adaptive = AdaptiveLaw(vehicle.xi, offset_ab, config.adaptive, self.dt) if kind.uses_adaptive else None
         if kind is ControllerKind.ORACLE and oracle_disturbance is None:
             raise ValueError("the oracle controller needs the true disturbance")
         self._oracle = oracle_disturbance

@@ -26,9 +26,10 @@ that no command can remove, and the estimate winds up. Three guards, all per axi
   SATURATION_FADE_S) and back in (in SATURATION_RECOVER_S) once the NMPC is inside its bounds;
 - back-calculation: the bias moves back by antiwindup_rate * M^-1 (what was not applied), so
   the correction settles where the command fits inside what the vehicle can do;
-- projection without pinning: the bias box is no larger than the command range
-  (|M_ii xi_bias_i| <= mu_max_i), and in its outer PROJECTION_BAND a leakage ramping up to
-  projection_leakage pulls an estimate off the edge once nothing pushes it there.
+- projection without pinning: in the outer PROJECTION_BAND of each box a leakage ramping up
+  to projection_leakage pulls an estimate off the edge once nothing pushes it there. (The box
+  is not shrunk to the command range: through M's yaw column, xi2 = 1, a large x bias can be
+  what cancels the yaw bias's share of the x command.)
 The engagement gate compares the error in the body frame, the axes the law acts on.
 """
 
@@ -82,9 +83,7 @@ class AdaptiveOutput:
 
 
 class AdaptiveLaw:
-    """mu_max: the command bounds (command units); they cap the bias box (None: no cap)."""
-
-    def __init__(self, xi, offset_ab, gains: AdaptiveGains, dt: float, mu_max=None):
+    def __init__(self, xi, offset_ab, gains: AdaptiveGains, dt: float):
         self.offset_ab = tuple(offset_ab)
         self.M = inertia_M(np.asarray(xi, float), self.offset_ab)
         self._M_inv = np.linalg.inv(self.M)
@@ -94,10 +93,7 @@ class AdaptiveLaw:
         self._engage = np.asarray(gains.engage_error, float)
         self._K_sigma = np.asarray(gains.K_sigma, float)
         self._rates = gains.rates
-        bounds = gains.bounds.astype(float)
-        if mu_max is not None:   # a bias beyond what the command can deliver only winds up
-            bounds[8:] = np.minimum(bounds[8:], np.asarray(mu_max, float) / np.abs(np.diag(self.M)))
-        self.bounds = bounds
+        self.bounds = gains.bounds.astype(float)
         self._axis_of = np.tile(np.arange(4), 3)   # parameter -> the acceleration axis it acts on
         self.reset()
 

@@ -115,10 +115,10 @@ def _push(law, steps, unapplied):
 
 def test_adaptive_law_does_not_wind_up_against_a_clipped_correction():
     gains = AdaptiveGains(gamma_bias=(50.0,) * 4)
-    free = AdaptiveLaw(M100_XI, (0, 0), gains, DT, mu_max=(4.0, 4.0, 5.0, 3.0))
+    free = AdaptiveLaw(M100_XI, (0, 0), gains, DT)
     out_free = _push(free, 150, lambda out: None)
     assert out_free.at_limit                       # unclipped, a persistent push reaches the bound
-    clipped = AdaptiveLaw(M100_XI, (0, 0), gains, DT, mu_max=(4.0, 4.0, 5.0, 3.0))
+    clipped = AdaptiveLaw(M100_XI, (0, 0), gains, DT)
     # the vehicle takes only 0.5 of the correction on x: the rest comes back as unapplied
     out = _push(clipped, 150, lambda out: None if out is None else
                 np.array([max(out.mu_hat_u[0] - 0.5, 0.0), 0, 0, 0]))
@@ -127,15 +127,15 @@ def test_adaptive_law_does_not_wind_up_against_a_clipped_correction():
     assert clipped.xi_hat[8] < 0.3 * clipped.bounds[8]
 
 
-def test_projection_caps_the_bias_at_the_command_range_and_lets_go():
-    gains = AdaptiveGains(gamma_bias=(50.0,) * 4, bound_bias=100.0)
-    law = AdaptiveLaw(M100_XI, (0, 0), gains, DT, mu_max=(4.0, 4.0, 5.0, 3.0))
-    np.testing.assert_allclose(law.bounds[8:] * np.diag(law.M), [4.0, 4.0, 5.0, 3.0])
+def test_projection_lets_an_estimate_go_once_nothing_pushes_it_there():
+    gains = AdaptiveGains(gamma_bias=(50.0,) * 4, bound_bias=3.0)
+    law = AdaptiveLaw(M100_XI, (0, 0), gains, DT)
     _push(law, 150, lambda out: None)
-    assert law.xi_hat[8] == pytest.approx(law.bounds[8])
+    assert law.xi_hat[8] == pytest.approx(law.bounds[8])   # pushed hard: at the edge
     for _ in range(60):   # 2 s on the reference, nothing pushing: the estimate leaves the edge
         law.step(np.array([0.0, 0, 5.0, 0]), np.zeros(4), np.array([0.0, 0, 5.0, 0]), np.zeros(4), np.zeros(4))
     assert law.xi_hat[8] < (1 - 0.1) * law.bounds[8]
+    assert law.xi_hat[8] > (1 - 0.25) * law.bounds[8]   # into the inner box, not back to zero
 
 
 def test_observer_estimates_from_the_saturated_command():
