@@ -9,12 +9,18 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from offboard.ports import free_port, instance_ports, port_free
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / "config"
 os.environ.setdefault("MAVLINK20", "1")
+
+# Property tests judge what is computed, not how fast: on a loaded 2-core CI machine a
+# case can take 5x its quiet time, and hypothesis's 200 ms default deadline then fails it.
+settings.register_profile("ci", deadline=None)
+settings.load_profile("ci")
 
 
 # Processes started without zenoh endpoints (e.g. `offboard run` with telemetry on by default)
