@@ -26,6 +26,7 @@ from offboard.experiment.runner import ClosedLoop, RunSettings
 from quadsim.spec import SpecError, load_scenario
 
 DEFAULT_SCENARIO = DEFAULT_CONFIG.parent / "scenarios" / "paper.toml"
+SATURATED_SCENARIO = DEFAULT_CONFIG.parent / "scenarios" / "saturation-paper-x1.5.toml"
 BASELINE = "ipopt"
 
 
@@ -47,6 +48,9 @@ def register(sub) -> None:
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: paper)")
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle/controller TOML")
     p.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
+    p.add_argument("--saturated", type=Path, nargs="?", const=SATURATED_SCENARIO, default=None, metavar="FILE",
+                   help="also fly a scenario where the command bounds bind (default: "
+                        "saturation-paper-x1.5) and report it alike, under 'saturated' in the JSON")
     p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
                    help="pace the lockstep at the control rate (30 Hz: every solver's period, then "
                         "sleep) under SCHED_FIFO at PRIO (default 10), as a companion computer runs "
@@ -84,7 +88,8 @@ def _with_solver(config: OffboardConfig, name: str) -> OffboardConfig:
 
 
 def run_bench(config: OffboardConfig, scenario, solvers: list[str], controller: str,
-              steps: int | None = None, paced: bool = False, sequential: bool = False) -> dict:
+              steps: int | None = None, paced: bool = False, sequential: bool = False,
+              probe: bool = True) -> dict:
     kind = ControllerKind(controller)
     duration = None if steps is None else steps * config.controller.dt
     loops, build = {}, {}
@@ -120,7 +125,8 @@ def run_bench(config: OffboardConfig, scenario, solvers: list[str], controller: 
             "baseline": BASELINE, "wall_s": round(wall_s, 2), "machine": machine_info(),
             "cost": config.controller.cost, "paced_realtime": paced,
             "order": "sequential" if sequential else "lockstep", "solvers": rows,
-            "forced_failure": {name: probe_fallback(config, scenario, name) for name in solvers}}
+            "forced_failure": ({name: probe_fallback(config, scenario, name) for name in solvers}
+                               if probe else {})}
 
 
 def _row(loop: ClosedLoop, config: OffboardConfig, build: dict) -> dict:
@@ -137,8 +143,28 @@ def _row(loop: ClosedLoop, config: OffboardConfig, build: dict) -> dict:
         "pos_rmse_m": summary["pos_rmse_m"],
         "pos_rmse_after_10s_m": summary["pos_rmse_after_10s_m"],
         "qp": dict(getattr(loop.stack.nmpc.solver, "qp_stats", {})),
+        "parts_ms": step_parts(loop.parts),
         "build": build,
     }
+
+
+PARTS = ("estimators", "reference", "nmpc", "qp_assembly", "qp_solve", "limits")
+
+
+def step_parts(parts: list[dict]) -> dict:
+    """Percentiles of each part of the control step over a flight (ms): observer, predictor and
+    adaptive law; reference over the horizon and feed-forward; the NMPC call, and within it the
+    QP data (linearisation) and the QP solves (RTI only); the command limits."""
+    keys = [k for k in PARTS if any(k in p for p in parts)]
+    return {k: percentiles([p.get(k, np.nan) for p in parts]) for k in keys}
+
+
+def format_parts(results: dict) -> str:
+    lines = []
+    for name, r in results["solvers"].items():
+        cells = ", ".join(f"{k} {v['median']:.3f}/{v['p99']:.3f}" for k, v in r.get("parts_ms", {}).items())
+        lines.append(f"{name}: step parts med/p99 ms: {cells}")
+    return "\n".join(lines)
 
 
 def probe_fallback(config: OffboardConfig, scenario, solver: str) -> dict:
@@ -203,6 +229,17 @@ def main(args: argparse.Namespace) -> int:
     print(f"{results['steps']} steps each, {m['cpus']} CPUs ({m['cpu_model']}), {results['sched']}, "
           f"load {m['load_avg_1m_at_start']}, wall {results['wall_s']} s\n")
     print(format_table(results))
+    print(format_parts(results))
+    if args.saturated is not None:
+        sat = load_scenario(args.saturated)
+        print(f"\nsaturated: {args.controller} on {sat.name}", flush=True)
+        results["saturated"] = run_bench(config, sat, solvers, args.controller, args.steps,
+                                         paced=args.realtime is not None, sequential=args.sequential,
+                                         probe=False)
+        print(f"load {results['saturated']['machine']['load_avg_1m_at_start']}, "
+              f"wall {results['saturated']['wall_s']} s\n")
+        print(format_table(results["saturated"]))
+        print(format_parts(results["saturated"]))
     print("\nx med / x p99: IPOPT's whole-step time over this solver's (median, p99); "
           "ratio: pos_rmse over IPOPT's")
     for name, r in results["solvers"].items():

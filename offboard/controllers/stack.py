@@ -116,6 +116,7 @@ class ControlStack:
         self._unapplied = np.zeros(4)   # the adaptive correction's part the limits took away
         self._nmpc_saturated = np.zeros(4, bool)   # the NMPC's command at its bound, per axis
         self.at_limit = False           # the adaptive estimate at a projection bound (last step)
+        self.parts_ms: dict[str, float] = {}   # last step's time per part (offboard bench)
 
     def notify_sent(self, mu: np.ndarray, t: float | None = None) -> None:
         """Tell the stack what was actually sent: without t, instead of the command of the
@@ -139,6 +140,7 @@ class ControlStack:
         eta = np.asarray(eta, float)
         nu = np.asarray(nu, float)
         self._flush_sent()
+        clock = time.perf_counter
         mu_acted = self.delay.applied(t) if self.delay.active else self._mu_last
         d_obs = self.observer.step(nu, mu_acted) if self.observer else np.zeros(4)
         # plan from where the vehicle will be when this command starts to act
@@ -147,7 +149,9 @@ class ControlStack:
         if self.delay.active:
             planned = self.nmpc.planned_inputs()
             x0 = self.delay.predict(x0, t, d_obs, planned)
+        t_est = clock()
         ref = self.reference.sample(t0 + self._offsets)
+        t_ref = clock()
         if self.adaptive:
             # on the predicted state: its sigma feedback then acts when it is due, not tau late
             ad = self.adaptive.step(x0[:4], x0[4:], ref.eta[0], ref.eta_dot[0], ref.eta_ddot[0],
@@ -156,6 +160,7 @@ class ControlStack:
             self.at_limit = ad.at_limit
         else:
             mu_adapt, d_adapt, xi_hat = np.zeros(4), np.zeros(4), np.zeros(0)
+        t_adapt = clock()
         if self._oracle is not None and self.kind is ControllerKind.ORACLE:
             d_pred = np.atleast_2d(self._oracle(t0 + self._offsets[:-1]))
         else:
@@ -164,7 +169,9 @@ class ControlStack:
         eta_ref[:, 3] = x0[3] + np.unwrap(wrap_pi(ref.eta[:, 3] - x0[3]))
         mu_ff = (self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1]) - d_pred
                  if self.config.cost == "feedforward" else np.zeros((self.N, 4)))
+        t_ff = clock()
         out = self.nmpc.step(OcpParams(x0, eta_ref, mu_ff, d_pred, self._mu_last))
+        t_nmpc = clock()
         added = mu_adapt if out.fallback is Fallback.NONE else np.zeros(4)
         wanted = np.nan_to_num(out.mu + added, nan=0.0, posinf=0.0, neginf=0.0)
         step_max = self._mu_rate * self.dt      # what the autopilot can follow
@@ -175,7 +182,12 @@ class ControlStack:
         self._nmpc_saturated = np.abs(out.mu) >= self._mu_max * (1 - 1e-6)
         self._mu_last = mu.copy()
         self._pending = (float(t), self._mu_last)
-        compute_ms = (time.perf_counter() - start) * 1e3
+        end = clock()
+        compute_ms = (end - start) * 1e3
+        self.parts_ms = {"estimators": (t_est - start + t_adapt - t_ref) * 1e3,
+                         "reference": (t_ref - t_est + t_ff - t_adapt) * 1e3,
+                         "nmpc": (t_nmpc - t_ff) * 1e3, "limits": (end - t_nmpc) * 1e3,
+                         **getattr(self.nmpc.solver, "parts_ms", {})}
         return ControlStep(mu, out.mu, mu_adapt, d_obs, d_adapt, xi_hat, ref.eta[0], out.ok, out.fallback,
                            out.status, out.iterations, out.solve_ms, compute_ms)
 

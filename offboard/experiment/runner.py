@@ -51,6 +51,7 @@ class ClosedLoop:
                                       + [noise.yaw_rate_rad_s]) if noise.enabled else None)
         self._rng = np.random.default_rng(settings.seed)
         self._k = 0
+        self.parts: list[dict] = []   # per step: time per part of the control step (ms)
 
     @property
     def done(self) -> bool:
@@ -64,6 +65,7 @@ class ClosedLoop:
         out = self.stack.step(t, measured[:4], measured[4:])
         step_ms = (time.perf_counter() - start) * 1e3
         self.trace.append(t, x[:4], x[4:], out, self._disturbance(t), step_ms)   # the truth
+        self.parts.append(dict(self.stack.parts_ms))
         self._x = self._plant.step(x, out.mu, t, self.dt, self._disturbance, self._settings.plant_substeps)
         self._k += 1
 

@@ -151,6 +151,7 @@ class RtiSolver:
         self._mu_max = np.asarray(spec.mu_max, float)
         # QPs solved with their bounds, HPIPM iterations, and solves with the state bounds relaxed
         self.qp_stats = {"bounded": 0, "hpipm_iter": 0, "relaxed": 0}
+        self.parts_ms: dict[str, float] = {}   # last solve: linearisation (QP data) and QP solves
 
     @staticmethod
     def _bind(fn: ca.Function, args, results):
@@ -269,9 +270,14 @@ class RtiSolver:
         w, dw = self._w, self._dw
         ok, status, sqp, notes = True, "", 0, ""
         bounded_before = self.qp_stats["bounded"]
+        clock = time.perf_counter
+        t_lin = t_qp = 0.0
         for sqp in range(1, self.max_sqp_iter + 1):
+            t0 = clock()
             self._lin_eval()
+            t1 = clock()
             ok, status = self._qp_step(w)
+            t_lin, t_qp = t_lin + t1 - t0, t_qp + clock() - t1
             if ok and status:
                 notes = status
             if ok and not np.all(np.isfinite(dw)):
@@ -291,4 +297,5 @@ class RtiSolver:
         if ok:
             status = ("Solve_Succeeded" + (f" ({sqp} SQP steps)" if sqp > 1 else "")
                       + (f"; {notes}" if notes else ""))
+        self.parts_ms = {"qp_assembly": t_lin * 1e3, "qp_solve": t_qp * 1e3}
         return OcpSolution(mu, x, ok, status, sqp, time.perf_counter() - start)

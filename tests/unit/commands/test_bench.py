@@ -48,3 +48,22 @@ def test_config_rejects_an_unknown_solver(tmp_path):
     bad.write_text(DEFAULT_CONFIG.read_text().replace('solver = "rti-jit"', 'solver = "nope"'))
     with pytest.raises(SpecError, match="solver"):
         load_config(bad)
+
+
+def test_bench_reports_step_parts_and_a_saturated_scenario(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--steps", "6", "--solvers", "rti", "--saturated", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "saturated: adaptive_mod on saturation-paper-x1.5" in printed and "step parts" in printed
+    res = json.loads(out.read_text())
+    for doc in (res, res["saturated"]):
+        rti = doc["solvers"]["rti"]["parts_ms"]
+        assert set(rti) == {"estimators", "reference", "nmpc", "qp_assembly", "qp_solve", "limits"}
+        assert "qp_solve" not in doc["solvers"]["ipopt"]["parts_ms"]   # IPOPT is one call
+        for part in rti.values():
+            assert all(math.isfinite(v) and v >= 0 for v in part.values())
+        # the parts add up to (at most) the whole step
+        assert sum(rti[k]["median"] for k in ("estimators", "reference", "nmpc", "limits")) <= \
+            1.05 * doc["solvers"]["rti"]["step_ms"]["max"]
+    assert res["saturated"]["scenario"] == "saturation-paper-x1.5"
+    assert res["saturated"]["forced_failure"] == {}
