@@ -54,7 +54,7 @@ class FakeStack:
     def reset(self):
         self.resets += 1
 
-    def notify_sent(self, mu):
+    def notify_sent(self, mu, t=None):
         self.notified.append(np.asarray(mu).copy())
 
     def step(self, t, eta, nu):
