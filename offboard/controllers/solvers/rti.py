@@ -133,9 +133,15 @@ class RtiSolver:
                                                    (self._H, self._g, self._A, self._c))
         self._kkt_buf, self._kkt_eval = self._bind(kkt, (self._H, self._g, self._A, self._c), (self._dw,))
         self._lo, self._hi = np.zeros(n), np.zeros(n)   # bounds of the step dw
-        # HPIPM is called plainly: evaluated repeatedly through a function buffer, it returned
-        # steps that break the linearised dynamics by 0.1-0.3 from the second call on (CasADi 3.8)
-        self._q_x, self._gap = np.zeros(n), np.zeros(1)
+        # HPIPM reads H + KKT_PRIMAL I, g, A, -c (both sides of the dynamics) and the step's
+        # bounds, cold-started. A buffer evaluated a second time returned steps that break the
+        # linearised dynamics by 0.1-0.3 (CasADi 3.8: its memory keeps state of the first solve),
+        # so each bounded QP binds a fresh buffer to these arrays (~0.3 ms cheaper than a call)
+        self._neg_c, self._q_lo, self._q_hi, self._q_x = np.zeros(m), np.zeros(n), np.zeros(n), np.zeros(n)
+        self._q_args = (self._Hq, self._g, self._A, self._neg_c, self._neg_c, self._q_lo, self._q_hi,
+                        np.zeros(n), np.zeros(n), np.zeros(m))
+        self._q_res = (self._q_x, np.zeros(1), np.zeros(m), np.zeros(n))
+        self._gap = np.zeros(1)
         self._gap_buf, self._gap_eval = self._bind(gap_fn, (self._A, self._c, self._q_x), (self._gap,))
         self.hpipm_stats: dict = {}
 
@@ -221,24 +227,25 @@ class RtiSolver:
         Hq = self._Hq
         np.copyto(Hq, self._diag)
         Hq[self._hq_at] += self._H[self._hq_from]
-        data = {"h": ca.DM(self._Hq_sp, Hq), "g": self._g, "a": ca.DM(self._A_sp, self._A),
-                "lba": -self._c, "uba": -self._c}
-        ok, why = self._bounded(data, lo, hi)
+        np.negative(self._c, out=self._neg_c)
+        ok, why = self._bounded(lo, hi)
         if ok:
             return True, ""
         # only the input bounds are hard: without the velocity bounds the QP is always feasible
         self.qp_stats["relaxed"] += 1
-        ok, why2 = self._bounded(data, np.where(self._state_bounded, -np.inf, lo),
+        ok, why2 = self._bounded(np.where(self._state_bounded, -np.inf, lo),
                                  np.where(self._state_bounded, np.inf, hi))
         if ok:
             return True, f"state bounds relaxed ({why})"
         return False, f"bounded QP failed: {why}; with the input bounds only: {why2}"
 
-    def _bounded(self, data: dict, lo: np.ndarray, hi: np.ndarray) -> tuple[bool, str]:
+    def _bounded(self, lo: np.ndarray, hi: np.ndarray) -> tuple[bool, str]:
         """HPIPM on the QP with bounds lo <= dw <= hi into self._dw, checked; (ok, why not)."""
+        self._q_lo[:], self._q_hi[:] = lo, hi
+        buf, evaluate = self._bind(self._hpipm, self._q_args, self._q_res)
+        evaluate()
         step = self._q_x
-        step[:] = np.asarray(self._hpipm(lbx=lo, ubx=hi, **data)["x"]).ravel()
-        stats = self.hpipm_stats = self._hpipm.stats()
+        stats = self.hpipm_stats = buf.stats()
         self.qp_stats["hpipm_iter"] += int(stats.get("iter_count", 0))
         if not np.all(np.isfinite(step)):
             return False, f"non-finite step (hpipm status {stats.get('return_status')})"

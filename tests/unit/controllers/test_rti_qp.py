@@ -65,7 +65,7 @@ def test_bounded_qps_match_ipopt_on_the_same_qp():
         if solver.qp_stats["bounded"] == before["bounded"]:
             continue   # the unbounded step met every bound: nothing bound
         step = solver._dw.copy()
-        hpipm_ms.append(solver.hpipm_stats["t_wall_solver"] * 1e3)
+        hpipm_ms.append(solver.parts_ms["qp_solve"])
         ref = reference(h=ca.DM(solver._Hq_sp, solver._Hq), g=solver._g, a=ca.DM(solver._A_sp, solver._A),
                         lba=-solver._c, uba=-solver._c, lbx=solver._lo, ubx=solver._hi)
         assert reference.stats()["success"], reference.stats()["return_status"]
@@ -76,7 +76,7 @@ def test_bounded_qps_match_ipopt_on_the_same_qp():
     assert len(active_counts) >= 0.7 * N_QPS   # most of them really are bound-active
     assert min(active_counts) >= 1
     assert worst < 1e-6, worst                 # measured 3.4e-7 worst, 7e-12 median
-    assert np.median(hpipm_ms) < 10.0          # measured ~1.3 ms (a loose ceiling for a shared machine)
+    assert np.median(hpipm_ms) < 10.0          # QP solves of the period, measured ~1 ms (a loose ceiling)
 
 
 @pytest.mark.parametrize("seed", [3, 11])
