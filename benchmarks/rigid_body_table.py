@@ -100,7 +100,7 @@ def fly(controller: str, condition: str, args: argparse.Namespace, out: Path) ->
         time.sleep(1.0)
         run = start("run", "offboard.cli", "run", "--instance", str(inst), "--speedup", speed,
                     "--controller", controller, "--scenario", str(PAPER), "--config", str(args.config),
-                    "--duration", str(args.duration), "--connect-timeout", "30", "--report", str(out / "report"),
+                    "--duration", str(args.duration), "--connect-timeout", "60", "--report", str(out / "report"),
                     "--no-figures", "--telemetry", "off", "--stale-after", "1.0", "--heartbeat-timeout", "6")
         rc = run.wait(timeout=(args.duration + 60) / args.speedup + 120)
     finally:

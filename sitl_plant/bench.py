@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
                               "--gcs-target", f"127.0.0.1:{_free_udp()}", "--physics", args.physics, *args.extra],
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        if conn.wait_heartbeat(timeout=10) is None:
+        if conn.wait_heartbeat(timeout=30) is None:     # the 6-DoF plant imports scipy first
             print("no HEARTBEAT from sitl-plant", file=sys.stderr)
             return 1
 

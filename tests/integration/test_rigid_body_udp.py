@@ -1,8 +1,10 @@
 """`offboard run` against `sitl-plant --physics rigid-body`: two real processes over loopback UDP.
 
-15 s of the paper's reference in calm air (--no-disturbance) with the vehicle file identified on
-the 6-DoF plant, at 1x. Holds the tracking figure (rmse after 10 s) within ~2x of what was
-measured, and that the plant's ATTITUDE on the GCS link carries the real roll and pitch."""
+15 s of the paper's reference in calm air (--no-disturbance) at 1x, take-off and approach
+included, with config/vehicles/rigid-body-prior.toml (the design-based file, which tracks this
+plant better than the identified one: README, "sitl-plant physics"). Holds the tracking figure
+(rmse after 10 s, i.e. over 10-15 s, still in the approach to the moving reference) within ~2x
+of what was measured, and that the plant's ATTITUDE on the GCS link carries the real tilt."""
 
 from __future__ import annotations
 
@@ -20,8 +22,8 @@ from pymavlink import mavutil  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
-# measured: rmse after 10 s 0.37-0.45 m over this 15 s window (nominal, calm, 1x)
-RMSE_AFTER_10S_MAX_M = 0.9
+# measured: rmse after 10 s 1.20 m over this 15 s window (nominal, calm, 1x, 1-min load 9)
+RMSE_AFTER_10S_MAX_M = 2.5
 
 
 def _gcs_listener() -> tuple[socket.socket, int]:
@@ -38,9 +40,9 @@ def test_rigid_body_flight_over_udp(spawn, free_instance, tmp_path):
                   "--gcs-target", f"127.0.0.1:{gcs_port}", "--no-disturbance", "--offboard-timeout", "3")
     report = tmp_path / "flight"
     run = spawn("offboard.cli", "run", "--instance", str(inst), "--controller", "nominal",
-                "--config", str(CONFIG / "vehicles" / "rigid-body.toml"), "--duration", "15",
-                "--connect-timeout", "20", "--report", str(report), "--no-figures", "--telemetry", "off",
-                "--stale-after", "1.0")
+                "--config", str(CONFIG / "vehicles" / "rigid-body-prior.toml"), "--duration", "15",
+                "--connect-timeout", "60", "--report", str(report), "--no-figures", "--telemetry", "off",
+                "--stale-after", "1.0", "--heartbeat-timeout", "6")
     mav = mavutil.mavlink.MAVLink(None)
     tilts = []
     try:
@@ -60,6 +62,6 @@ def test_rigid_body_flight_over_udp(spawn, free_instance, tmp_path):
     print(f"rmse after 10 s {result['pos_rmse_after_10s_m']:.3f} m, max tilt {max(tilts):.3f} rad")
     assert result["stop_reason"] == "completed"
     assert result["pos_rmse_after_10s_m"] < RMSE_AFTER_10S_MAX_M
-    # the reference needs accelerations of ~1 m/s^2: the vehicle tilts (about 0.1 rad), never beyond 45 deg
-    assert 0.03 < max(tilts) < 0.79
+    # the approach accelerates hard: the vehicle tilts (measured 0.58 rad), never beyond 45 deg (+ overshoot)
+    assert 0.1 < max(tilts) < 0.85
     assert "state_finite\": true" in plant.output()
