@@ -22,7 +22,8 @@ from pymavlink import mavutil  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
-# measured: rmse after 10 s 1.20 m over this 15 s window (nominal, calm, 1x, 1-min load 9)
+# measured: rmse after 10 s 0.40 m over this 15 s window (nominal, calm, 1x) at a 1-min load of 3,
+# 1.20 m at a load of 9 (the link and both loops run late): the bound is ~2x the loaded figure
 RMSE_AFTER_10S_MAX_M = 2.5
 
 
@@ -62,6 +63,6 @@ def test_rigid_body_flight_over_udp(spawn, free_instance, tmp_path):
     print(f"rmse after 10 s {result['pos_rmse_after_10s_m']:.3f} m, max tilt {max(tilts):.3f} rad")
     assert result["stop_reason"] == "completed"
     assert result["pos_rmse_after_10s_m"] < RMSE_AFTER_10S_MAX_M
-    # the approach accelerates hard: the vehicle tilts (measured 0.58 rad), never beyond 45 deg (+ overshoot)
+    # the approach accelerates hard: the vehicle tilts (measured 0.45-0.58 rad), never beyond 45 deg (+ overshoot)
     assert 0.1 < max(tilts) < 0.85
-    assert "state_finite\": true" in plant.output()
+    assert "state_finite\": true" in plant.log_path.read_text()      # the counters printed on exit
