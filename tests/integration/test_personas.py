@@ -287,16 +287,17 @@ def test_ardupilot_streams_nothing_but_heartbeat_until_asked(ardupilot):
 
 
 def test_ardupilot_streams_on_request(ardupilot):
+    """Messages a just-booted ArduPilot has (no position before its EKF settles): ATTITUDE, SYS_STATUS."""
     c = ardupilot.client
-    assert c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 100000).result == ACCEPTED   # zeros elsewhere
-    c.conn.mav.request_data_stream_send(c.target[0], c.target[1], 10, 4, 1)   # EXTRA1 (ATTITUDE) at 4 Hz
+    assert c.command(CMD_SET_INTERVAL, MSG_ATTITUDE, 100000).result == ACCEPTED   # zeros in unused params
+    c.conn.mav.request_data_stream_send(c.target[0], c.target[1], 2, 4, 1)       # EXTENDED_STATUS at 4 Hz
     time.sleep(0.6)
     t0 = time.monotonic()
     time.sleep(2.5)
     t1 = time.monotonic()
-    lp, att = _rate(c, "LOCAL_POSITION_NED", t0, t1), _rate(c, "ATTITUDE", t0, t1)
-    print(f"{ardupilot.kind} ArduPilot on request: LOCAL_POSITION_NED {lp:.1f} Hz, ATTITUDE {att:.1f} Hz")
-    assert 8.5 <= lp <= 11.5 and 3.0 <= att <= 5.0
+    att, sys_status = _rate(c, "ATTITUDE", t0, t1), _rate(c, "SYS_STATUS", t0, t1)
+    print(f"{ardupilot.kind} ArduPilot on request: ATTITUDE {att:.1f} Hz, SYS_STATUS {sys_status:.1f} Hz")
+    assert 8.5 <= att <= 11.5 and 3.0 <= sys_status <= 5.0
 
 
 def test_ardupilot_nan_in_a_used_param_is_refused(ardupilot):
