@@ -82,8 +82,24 @@ ARDUPILOT_USED_PARAMS = {
     CMD_ARM_DISARM: (0, 1), CMD_DO_SET_MODE: (0, 1), CMD_NAV_TAKEOFF: (4, 5, 6), CMD_NAV_LAND: (4, 5, 6),
     M.MAV_CMD_SET_MESSAGE_INTERVAL: (0, 1, 2), M.MAV_CMD_REQUEST_MESSAGE: (0,),
 }
-# PX4 event ids (EVENT.id) the persona sends; the arming refusal's was captured from a real PX4.
-PX4_EVENT_ID = 0x0102089D
+# PX4 events (EVENT.id = namespace 1 << 24 | PX4's hash of the event name, arguments packed little-endian):
+# the persona's text prefix -> (sub-id, argument bytes). The ids are PX4's own (its events metadata; the
+# arming refusal 133277 was also captured from a real PX4); tests/unit/sitl_plant/test_px4_events.py holds
+# them against the companion's table, which decodes them (offboard/link/px4_events.py, duplicated on purpose).
+PX4_NAMESPACE = 1
+PX4_EVENTS = (
+    ("Arming denied", 133277, b""),                               # commander_arm_denied_resolve_failures
+    ("Armed", 9489139, bytes([4])),                               # commander_armed_by: external command
+    ("Disarming denied", 9091509, b""),                           # commander_disarm_denied_not_landed
+    ("Disarmed by landing", 16017271, bytes([6])),                # commander_disarmed_by: landing
+    ("Disarmed", 16017271, bytes([4])),                           # commander_disarmed_by: external command
+    ("Failsafe: offboard lost, returning", 14605264, bytes(4) + bytes([6])),   # failsafe_enter_generic: RTL
+    ("Failsafe: offboard lost, landing", 14605264, bytes(4) + bytes([7])),     # ... Land
+    ("Failsafe: offboard lost", 14605264, bytes(4) + bytes([5])),              # ... Hold
+    ("Offboard denied", 3087815, b""),                            # check_modes_offboard_signal
+    ("Landing detected", 9844908, b""),                           # commander_landing_detected
+)
+PX4_EVENT_OTHER = 10503063      # commander_modeswitch_not_avail: any other refusal
 PX4_EVENT_LOG_LEVELS = {2: 0x62, 4: 0x64, 5: 0x65, 6: 0x66}   # internal << 4 | external, per MAV_SEVERITY
 GCS_RATES_HZ = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0, M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
@@ -349,8 +365,10 @@ class SimLoop:
         """A PX4 EVENT to every link (no text on the wire, as PX4: the text is printed)."""
         self._event_seq = (self._event_seq + 1) & 0xFFFF
         ms = int(self.clock.now() * 1000) & 0xFFFFFFFF
-        msg = px4_messages.EventMessage(0, 0, PX4_EVENT_ID, ms, self._event_seq,
-                                        PX4_EVENT_LOG_LEVELS.get(severity, 0x66), [0] * px4_messages.EVENT_ARGUMENTS)
+        sub_id, args = next(((i, a) for prefix, i, a in PX4_EVENTS if text.startswith(prefix)), (PX4_EVENT_OTHER, b""))
+        msg = px4_messages.EventMessage(0, 0, PX4_NAMESPACE << 24 | sub_id, ms, self._event_seq,
+                                        PX4_EVENT_LOG_LEVELS.get(severity, 0x66),
+                                        list(args.ljust(px4_messages.EVENT_ARGUMENTS, b"\0")))
         for link in self.links:
             link.send(msg)
         print(f"sitl-plant event {self._event_seq}: {text}", flush=True)
