@@ -21,7 +21,7 @@ from tests.integration.mavclient import Client, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.faults]
 
-HEARTBEAT_ID, SET_MESSAGE_INTERVAL = 0, 511
+CURRENT_MODE_ID, SET_MESSAGE_INTERVAL = 436, 511
 
 
 def in_process_rmse_after_10s(duration_s: float) -> float:
@@ -95,14 +95,17 @@ def test_flight_through_impaired_link(spawn, free_instance, tmp_path, loss, dela
 
 
 def _gcs_with_fast_heartbeat(gcs_port, inst):
-    """A GCS client whose link gets HEARTBEAT at 20 Hz (simulated) so a mode change is timed to 50 ms."""
+    """A GCS client whose link gets CURRENT_MODE at 20 Hz (simulated) so a mode change is timed to 50 ms
+    (PX4's HEARTBEAT stays at 1 Hz and announces a change late, as on a real PX4)."""
+    from tests.integration.test_personas import _register_px4_messages
     gcs = Client(f"udpin:127.0.0.1:{gcs_port}", sysid=255, compid=190)
+    _register_px4_messages(gcs)
     assert gcs.wait_heartbeat(20) is not None
     gcs.conn.mav.srcSystem = 255
     ack = None
     for _ in range(3):
         t0 = time.monotonic()
-        gcs.conn.mav.command_long_send(1, 1, SET_MESSAGE_INTERVAL, 0, HEARTBEAT_ID, 50_000, 0, 0, 0, 0, 0)
+        gcs.conn.mav.command_long_send(*gcs.target, SET_MESSAGE_INTERVAL, 0, CURRENT_MODE_ID, 50_000, 0, 0, 0, 0, 0)
         ack = gcs.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == SET_MESSAGE_INTERVAL, 2, since=t0)
         if ack is not None:
             break
@@ -114,27 +117,27 @@ def test_controller_killed_plant_fails_safe_within_timeout(spawn, free_instance,
     inst = free_instance()
     gcs_port = free_port()
     timeout_s = 1.0
-    plant, truth = start_plant(spawn, inst, tmp_path, "--offboard-timeout", str(timeout_s), gcs_port=gcs_port)
+    plant, truth = start_plant(spawn, inst, tmp_path, "--offboard-timeout", str(timeout_s), "--failsafe", "hold",
+                               gcs_port=gcs_port)
     gcs = _gcs_with_fast_heartbeat(gcs_port, inst)
     try:
         run = start_run(spawn, f"udpin:127.0.0.1:{14540 + inst}", tmp_path / "r", "--telemetry", "off",
                         controller="mod", duration=60)
         assert wait_for(lambda: "at the start" in run.output(), 60), run.output()
         time.sleep(2.0)
-        assert gcs.latest("HEARTBEAT").custom_mode == PX4_OFFBOARD
+        assert gcs.latest("CURRENT_MODE").custom_mode == PX4_OFFBOARD
         run.popen.kill()                       # SIGKILL: no goodbye, the stream just stops
         killed = time.monotonic()
         run.popen.wait()
-        hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == PX4_AUTO_LOITER, 10, since=killed)
-        assert hb is not None
-        first = min(t for t, m in gcs.since(killed, "HEARTBEAT") if m.custom_mode == PX4_AUTO_LOITER)
+        cm = gcs.wait(lambda m: m.get_type() == "CURRENT_MODE" and m.custom_mode == PX4_AUTO_LOITER, 10, since=killed)
+        assert cm is not None
+        first = min(t for t, m in gcs.since(killed, "CURRENT_MODE") if m.custom_mode == PX4_AUTO_LOITER)
         latency_sim_s = (first - killed) * SPEEDUP
-        print(f"failsafe heartbeat {latency_sim_s:.3f} s (simulated) after the controller was killed")
-        # the last setpoint left at most one period before the kill; 0.05 s heartbeat period on top
+        print(f"failsafe CURRENT_MODE {latency_sim_s:.3f} s (simulated) after the controller was killed")
+        # the last setpoint left at most one period before the kill; 0.05 s CURRENT_MODE period on top
         assert latency_sim_s <= timeout_s + 0.2
         assert latency_sim_s >= timeout_s - 0.1, "not before the timeout either"
-        texts = [m.text for _, m in gcs.since(killed, "STATUSTEXT")]
-        assert any("Failsafe: offboard lost" in s for s in texts), texts
+        assert gcs.since(killed, "EVENT"), "the failsafe is announced by a PX4 EVENT"
         time.sleep(4.0 / SPEEDUP)
     finally:
         gcs.close()

@@ -159,8 +159,10 @@ def test_pilot_takeover_is_honoured(spawn, free_instance):
     gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{18570 + inst}", source_system=255, source_component=190)
     try:
         gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=5) is not None
-        gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 129, 3, 0, 0, 0, 0, 0)  # POSCTL
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+        assert hb is not None
+        sysid = hb.get_srcSystem()                 # PX4: instance + 1
+        gcs.mav.command_long_send(sysid, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 129, 3, 0, 0, 0, 0, 0)  # POSCTL
         ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
         assert ack is not None and ack.result == 0
         rc = run.wait(timeout=15)
