@@ -232,8 +232,8 @@ def test_px4_takeoff_spools_and_ramps_base_mode_145_rtl_on_offboard_loss(px4):
     assert hb is not None and hb.base_mode == 145
     assert 1.0 <= t_rtl <= 2.3     # RTL then flies home, lands, disarms: tests/unit/sitl_plant/test_modes.py
     if px4.kind == "real" and abs(t_4m - 5.4) > 0.6:
-        pytest.xfail(f"real PX4 SIH reached 4 m after {t_4m:.2f} s: the profile says 5.4 s, runs here under "
-                     "load 8-10 measured 6.5-7.0 s (SIH in real time on a loaded machine); the persona keeps 5.4")
+        pytest.xfail(f"real PX4 SIH reached 4 m after {t_4m:.2f} s: the profile says 5.4 s, runs here at load "
+                     "3-10 measured 6.2-7.0 s from the ARM ACK; the persona keeps the profile's 5.4")
     assert t_4m == pytest.approx(5.4, abs=0.6)
 
 
