@@ -89,7 +89,7 @@ async def _arm_offboard_land(inst: int, grpc_port: int) -> dict:
         await _first(drone.telemetry.flight_mode(), lambda m: m.name == "OFFBOARD", 5)
         await asyncio.sleep(2.0)                    # 6 s of sim time at 3x: spool-up, ramp, climb
         await drone.offboard.stop()                 # AUTO.LOITER: brakes and holds against the disturbance
-        await asyncio.sleep(1.0)
+        await asyncio.sleep(2.0)                    # 6 s of sim time: stopped at the stopping point
         top = await _first(drone.telemetry.position_velocity_ned())
         await drone.action.land()
         await _first(drone.telemetry.armed(), lambda armed: not armed, 30)   # landed and disarmed itself
@@ -110,5 +110,5 @@ def test_mavsdk_arm_offboard_land_lands_and_disarms_under_the_paper_disturbance(
     print(f"MAVSDK land under the paper disturbance: from {-top.down_m:.2f} m up, landed {drift:.2f} m "
           f"from where LAND began, at {-end.down_m:.3f} m")
     assert -top.down_m > 1.5 and abs(end.down_m) < 0.05
-    assert drift < 0.3
+    assert drift < 0.5          # the hold criterion of issue 14 (measured 0.06-0.30 m)
     plant.stop()
