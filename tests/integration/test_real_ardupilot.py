@@ -3,10 +3,11 @@
 Needs OFFBOARD_ARDUPILOT_SITL (the arducopter-sitl folder; skipped with the reason otherwise). Nothing set on the autopilot (its stream rates are 0 until the
 companion asks, unused COMMAND_LONG fields must not be NaN, EKF/GPS settle before it may arm: the
 product deals with all three). The GUIDED flow: arm, NAV_TAKEOFF, velocity setpoints, hand-back held
-in GUIDED. Paper reference, 25 s, the default controller (adaptive_mod), the identified vehicle file.
+in GUIDED. Paper reference, 20 s, the default controller (adaptive_mod), the identified vehicle file.
 Real time: about 70-90 s (~30 s of them the EKF settling).
 
-Tolerances: measured 0.27-0.31 m after 10 s on 60 s flights (docs/autopilots.md); ~2x that here.
+Tolerances: measured 0.23-0.25 m after 10 s on 25 s test flights (0.13-0.19 m for mod and under wind on
+60 s flights, docs/autopilots.md); the bound is 2x that.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from tests.integration.autopilots import arducopter, check_flight  # noqa: F401 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 VEHICLE = CONFIG / "vehicles" / "arducopter-sitl.toml"
-DURATION_S = 25.0
+DURATION_S = 20.0
 
 
 def _fly(arducopter, spawn, report):  # noqa: F811
@@ -50,4 +51,4 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_ardupilot(arducopter, sp
     order = [out.index(s) for s in ("ardupilot", "vehicle in GUIDED", "] armed", "takeoff to", "at the start",
                                     "scenario done", "holding in GUIDED at zero velocity")]
     assert order == sorted(order), out
-    check_flight(report, "adaptive_mod", DURATION_S, 0.7, "real ArduPilot", load_config(VEHICLE).controller.mu_max)
+    check_flight(report, "adaptive_mod", DURATION_S, 0.5, "real ArduPilot", load_config(VEHICLE).controller.mu_max)
