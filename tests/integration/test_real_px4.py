@@ -1,12 +1,13 @@
 """`offboard run` on a real PX4 (SITL, SIH quadrotor, PX4's default parameters), end to end.
 
 Needs OFFBOARD_PX4_SITL (the px4-sih folder; skipped with the reason otherwise). One PX4 boots for
-the module (~5 s); the flight is the paper reference, shortened to 20 s, with the controller a user
+the module (~5 s); the flight is the paper reference, shortened to 25 s, with the controller a user
 gets by default (adaptive_mod) and the vehicle file identified on this autopilot. Real time only
 (SIH has no lockstep): about 50 s in all.
 
 Tolerances: measured 0.84 m (adaptive_mod) / 0.66 m (nominal) after 10 s on 60 s flights under a
-loaded 2-core host (0.65-0.75 m on 25 s test flights), so the bound is ~2x that.
+loaded 2-core host (0.65-0.75 m on three 25 s test flights; 1.21 m on a 20 s one, whose 10 s window
+is the steepest part of the reference: hence 25 s), so the bound is ~2x that.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from tests.integration.autopilots import check_flight, px4_sih  # noqa: F401  (m
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 VEHICLE = CONFIG / "vehicles" / "px4-sih.toml"
-DURATION_S = 20.0
+DURATION_S = 25.0
 
 
 def test_adaptive_mod_flies_the_paper_reference_on_real_px4(px4_sih, spawn, tmp_path):  # noqa: F811
