@@ -181,13 +181,13 @@ def markdown(rows: list[dict]) -> str:
     cells: dict = {}
     for r in rows:
         cells.setdefault((r["autopilot"], r["config"], r["controller"]), []).append(r)
-    nominal = {(a, c): np.median([r["rmse_after_10s_m"] for r in rs if r.get("rmse_after_10s_m") is not None])
-               for (a, c, k), rs in cells.items() if k == "nominal"}
+    nominal = {(a, c): np.median([r["rmse_after_10s_m"] for r in rs if r.get("rmse_after_10s_m") is not None
+                                  and r["exit"] == 0]) for (a, c, k), rs in cells.items() if k == "nominal"}
     lines = ["| autopilot | config | controller | flights | rmse after 10 s [m] | vs nominal | at bound, worst axis % (after 10 s) "
              "| limit cycle | guard (longest flagged s) | solver failures | loop p99 [ms] | longest step gap [s] | exit |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for (ap, cfg, ctl), rs in cells.items():
-        ok = [r for r in rs if r.get("rmse_after_10s_m") is not None]
+        ok = [r for r in rs if r.get("rmse_after_10s_m") is not None and r["exit"] == 0]   # a cut-short flight: exit only
         rmse = [r["rmse_after_10s_m"] for r in ok]
         ratio = np.median(rmse) / nominal[(ap, cfg)] if ok and (ap, cfg) in nominal else float("nan")
         cyc = sorted({f"{v:.2f} Hz" for r in ok for v in (r["limit_cycle_hz"] or []) if v}) or ["none"]
