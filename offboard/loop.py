@@ -69,6 +69,9 @@ from offboard.link.session import Autopilot, RequestState, VehicleSession
 from offboard.telemetry.sink import StepSample
 
 
+PREARM_GRACE_S = 15.0    # wait this long for SYS_STATUS pre-arm health before letting the autopilot judge
+
+
 class Phase(enum.Enum):
     PREFLIGHT = "preflight"
     STREAM = "stream"
@@ -359,9 +362,15 @@ class FlightLoop:
             return 0.0, None
         prearm = getattr(self.session, "prearm_ok", None)
         if prearm is False and not self.session.armed:
-            self._progress(now, f"waiting for the vehicle's pre-arm checks ({waited:.0f} s of "
-                           f"{s.ready_timeout_s:g} s)")
-            return 0.0, None
+            if waited < PREARM_GRACE_S:
+                self._progress(now, f"waiting for the vehicle's pre-arm checks ({waited:.0f} s of "
+                               f"{PREARM_GRACE_S:g} s, then arming is tried: the autopilot decides)")
+                return 0.0, None
+            # ArduCopter can keep the SYS_STATUS pre-arm bit unhealthy in a mode it is not armed in
+            # (measured: STABILIZE on SITL for > 90 s) while GUIDED arms at once. The autopilot runs
+            # its own checks on the arm command, and ENGAGE/ARM retry its refusals until ready_timeout_s.
+            self._log(f"pre-arm checks still reported failing after {waited:.0f} s: asking the autopilot "
+                      "(it refuses an arm that is not safe; refusals are retried)")
         if waited > 1.0:
             self._log(f"vehicle ready after {waited:.1f} s")
         self._enter(Phase.STREAM if self.session.autopilot is Autopilot.PX4 else Phase.ENGAGE)
