@@ -21,11 +21,14 @@ def test_readme_tables_match_their_results_files(capsys):
 
 def test_a_changed_figure_is_caught(tmp_path, capsys):
     text = (REPO / "README.md").read_text()
-    edited = text.replace("3.909     4.041", "3.909     4.000", 1)
+    row = next(line for line in text.splitlines() if line.startswith("nominal ") and line.count("/") >= 3)
+    cells = row.split()
+    edited_row = row.replace(cells[2], "9.999", 1)          # the rmse after 10 s of the first table's nominal row
+    edited = text.replace(row, edited_row, 1)
     assert edited != text
     (tmp_path / "README.md").write_text(edited)
     assert readme_tables.main(["--readme", str(tmp_path / "README.md")]) == 1
-    assert "-nominal          3.909     4.000" in capsys.readouterr().out
+    assert "-" + edited_row in capsys.readouterr().out
 
 
 def test_results_files_name_the_command_that_made_them():
