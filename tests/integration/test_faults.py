@@ -75,7 +75,7 @@ def test_flight_through_impaired_link(spawn, free_instance, tmp_path, loss, dela
     counts = json.loads(stats.read_text())
     for direction in ("controller->plant", "plant->controller"):
         c = counts[direction]
-        assert c["received"] > 300 and c["lost"] > 0.5 * loss * c["received"] * (0.5 if phase == "measured" else 1), c
+        assert c["received"] > 300 and (loss == 0 or c["lost"] > 0.5 * loss * c["received"]), c
     clean = in_process_rmse_after_10s(duration)
     ratio = r["pos_rmse_after_10s_m"] / clean
     print(f"loss {loss:.0%} delay {delay_ms:g} ms: rmse>10s {r['pos_rmse_after_10s_m']:.3f} m vs clean {clean:.3f} m "
