@@ -163,7 +163,8 @@ def main(args: argparse.Namespace) -> int:
         except LinkSetupError as exc:
             print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
             return EXIT_NO_VEHICLE
-        config, changed = _account_for_link(config, session.round_trip_s(), log)
+        rtt_s = None if link.rtt_ms is None else link.rtt_ms / 1e3       # the set-up's own TIMESYNC median
+        config, changed = _account_for_link(config, rtt_s, log)
         if changed:
             stack, injected = _build_stack(kind, config, scenario, log)
         ctrl = config.controller

@@ -359,10 +359,6 @@ class VehicleSession:
         if sent is not None:
             self.rtt_samples_s.append(ts.t_s - sent)
 
-    def round_trip_s(self) -> float | None:
-        """Median TIMESYNC round trip so far (clock seconds), None before the first answer."""
-        return statistics.median(self.rtt_samples_s) if self.rtt_samples_s else None
-
     def measure_round_trip(self, samples: int = 7, timeout_s: float = 3.0, spacing_s: float = 0.1,
                            poll_s: float = 0.002) -> float | None:
         """Block until `samples` TIMESYNC answers (or the timeout): -> median round trip, None if unanswered."""
