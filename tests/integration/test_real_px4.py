@@ -6,8 +6,8 @@ gets by default (adaptive_mod) and the vehicle file identified on this autopilot
 (SIH has no lockstep): about 50 s in all.
 
 Tolerances: measured 0.84 m (adaptive_mod) / 0.66 m (nominal) after 10 s on 60 s flights under a
-loaded 2-core host (0.65-0.75 m on three 25 s test flights; 1.21 m on a 20 s one, whose 10 s window
-is the steepest part of the reference: hence 25 s), so the bound is ~2x that.
+loaded 2-core host (0.65-0.95 m on four 25 s test flights; 1.21 m on a 20 s one, whose 10 s window
+is the steepest part of the reference: hence 25 s), so the bound is ~1.7-2.5x that.
 """
 
 from __future__ import annotations
