@@ -26,7 +26,28 @@ settings.load_profile("ci")
 # Processes started without zenoh endpoints (e.g. `offboard run` with telemetry on by default)
 # meet on a local rendezvous port: give this test session its own instead of the fixed 7447,
 # so concurrent test runs neither clash nor hear each other. Children inherit os.environ.
-os.environ.setdefault("OFFBOARD_ZENOH_RENDEZVOUS_PORT", str(free_port('tcp')))
+# Each pytest-xdist worker is a session of its own: it gets its own port too.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ["OFFBOARD_ZENOH_RENDEZVOUS_PORT"] = str(free_port('tcp'))
+else:
+    os.environ.setdefault("OFFBOARD_ZENOH_RENDEZVOUS_PORT", str(free_port('tcp')))
+
+
+def _worker_group(path: str) -> str:
+    """With `-n 3 --dist loadgroup` (the README's test command) the suite runs as three queues:
+    the CPU-bound unit tests, the real-time flights against our own plant, and the flights
+    against real autopilot SITLs (mostly waiting on their boot and EKF). Within a queue tests
+    run one at a time, so the flights never compete with each other for the 2 cores of CI."""
+    if "/integration/" not in path:
+        return "unit"
+    if "test_real_" in path or "test_personas" in path:
+        return "autopilots"
+    return "integration"
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(_worker_group(str(item.path))))
 
 
 
