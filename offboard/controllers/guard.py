@@ -10,7 +10,10 @@ Detect (LimitCycleGuard.update, pure: commands in, verdict out)
   the mission's own reference, 0.02-0.04 Hz, passes into s) swings across +-h
   (h = `swing_fraction` x mu_max) `min_swings` times in a row, each half-period within
   [min_half_period_s, max_half_period_s] (0.08-1.7 Hz: limit cycles were measured at 0.3-0.6 Hz,
-  an observer winding up against an autopilot's speed limit at 0.1 Hz);
+  an observer winding up against an autopilot's speed limit at 0.1 Hz), while the tracking error
+  on that axis stays above `error_floor` (RMS over `error_window_s`): a command that swings to
+  reject the paper's disturbance steps (every 5 s, 0.1 Hz) keeps the error at centimetres and is
+  the controller working, not cycling;
 - bang-bang saturation: at least `saturation_fraction` of the last `saturation_window_s` at
   +mu_max AND as much at -mu_max (one-sided saturation is the controller closing a large gap,
   e.g. the paper's start 5 m below the reference, and is left alone).
@@ -55,6 +58,8 @@ class GuardSettings:
     escalate_after_s: float = 8.0        # still cycling this long after a response: the next stage (the
                                          # nominal NMPC needs a few seconds to settle once estimates are out)
     min_gain: float = 0.5
+    error_window_s: float = 4.0          # a swing counts as a limit cycle only if it costs tracking:
+    error_floor: tuple = (0.3, 0.3, 0.3, 0.2)   # RMS error over the window at least this (m, m, m, rad)
 
 
 @dataclass(frozen=True)
@@ -88,6 +93,7 @@ class LimitCycleGuard:
         self._axes = [_Axis() for _ in AXES]
         n = max(1, int(round(self.s.saturation_window_s / self.dt)))
         self._saturated = collections.deque(maxlen=n)
+        self._errors = collections.deque(maxlen=max(1, int(round(self.s.error_window_s / self.dt))))
         self.level = GuardLevel.NORMAL
         self.gain = 1.0
         self.axis_gain = np.ones(len(AXES))
@@ -118,12 +124,18 @@ class LimitCycleGuard:
             out[i] = ax.swings >= s.min_swings
         return out
 
-    def update(self, t: float, mu) -> GuardVerdict:
+    def update(self, t: float, mu, error=None) -> GuardVerdict:
+        """error: per command axis, the tracking error it answers for (x and y: the horizontal
+        distance, z, yaw), or None to judge the command alone."""
         mu = np.asarray(mu, float)
         a = self.dt / (self.s.slow_tau_s + self.dt)
         self._slow = mu.copy() if self._slow is None else self._slow + a * (mu - self._slow)
         fast = mu - self._slow
         osc = self._oscillating(t, fast)
+        if error is not None:
+            self._errors.append(np.abs(np.asarray(error, float)))
+            rms = np.sqrt(np.mean(np.square(self._errors), axis=0))
+            osc &= rms >= np.asarray(self.s.error_floor, float)
         self._saturated.append((mu >= self.mu_max * (1 - 1e-6), mu <= -self.mu_max * (1 - 1e-6)))
         full = len(self._saturated) == self._saturated.maxlen
         hist = np.asarray(self._saturated)
@@ -197,7 +209,10 @@ class GuardedStack:
 
     def step(self, t: float, eta, nu):
         out = self.inner.step(t, eta, nu)
-        verdict = self.guard.update(t, out.mu)
+        e = np.asarray(out.eta_ref, float) - np.asarray(eta, float)
+        horizontal = float(np.hypot(e[0], e[1]))
+        yaw = float(np.angle(np.exp(1j * e[3])))
+        verdict = self.guard.update(t, out.mu, (horizontal, horizontal, e[2], yaw))
         if verdict.message:
             self._log(verdict.message)
             if verdict.level is GuardLevel.DROP_ESTIMATES:

@@ -20,12 +20,10 @@ from __future__ import annotations
 
 import csv
 import fcntl
-import functools
 import json
 import os
 import socket
 import subprocess
-import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,14 +37,6 @@ ENV_PX4 = "OFFBOARD_PX4_SITL"
 ENV_ARDUPILOT = "OFFBOARD_ARDUPILOT_SITL"
 PX4_BOOT_TIMEOUT_S = 120.0
 LOCK_DIR = Path(tempfile.gettempdir()) / "offboard-autopilot-locks"
-
-
-@functools.lru_cache(maxsize=None)
-def arm_flags() -> tuple[str, ...]:
-    """("--arm",) where `offboard run` arms only when told to (the opt-in for real vehicles), else ()."""
-    out = subprocess.run([sys.executable, "-m", "offboard.cli", "run", "--help"], capture_output=True, text=True,
-                         timeout=60).stdout
-    return ("--arm",) if "--arm" in out.split() or "--arm " in out else ()
 
 
 def sitl_script(env: str, name: str) -> Path:
@@ -140,7 +130,7 @@ class Px4Sitl:
 
     @property
     def arm_flags(self) -> tuple[str, ...]:
-        return arm_flags()
+        return ("--arm",)       # the opt-in: offboard run never arms without it
 
     @property
     def companion_port(self) -> int:
@@ -199,7 +189,7 @@ class ArduPilotSitl:
 
     @property
     def arm_flags(self) -> tuple[str, ...]:
-        return arm_flags()
+        return ("--arm",)       # the opt-in: offboard run never arms without it
 
     @property
     def companion_url(self) -> str:

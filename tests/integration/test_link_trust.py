@@ -68,16 +68,16 @@ def test_signed_link_ignores_spoofed_heartbeats_and_a_second_companion_is_refuse
     env = {"OFFBOARD_LOCK_DIR": str(tmp_path / "locks")}
     with Spoofer(companion_port) as spoofer:
         # the companion starts first and hears only the spoofer: it must not take it for the vehicle
-        run = spawn("offboard.cli", "run", "--connect", f"udpin:127.0.0.1:{companion_port}", "--controller", "mod",
+        run = spawn("offboard.cli", "run", "--arm", "--connect", f"udpin:127.0.0.1:{companion_port}", "--controller", "mod",
                     "--duration", "24", "--report", str(tmp_path / "r"), *common, env=env)
         assert wait_for(lambda: "ignoring unsigned HEARTBEAT" in run.output(), 20), run.output()
         assert "vehicle 1/1" not in run.output()
         plant = start_plant(spawn, inst, "--speedup", str(SPEEDUP), "--signing-key", str(key), gcs_port=free_port())
         assert wait_for(lambda: "at the start" in run.output() or run.popen.poll() is not None, 60), run.output()
         # a second companion while the first flies: same port, and the same vehicle through udpout
-        second = spawn("offboard.cli", "run", "--connect", f"udpin:0.0.0.0:{companion_port}", "--duration", "5",
+        second = spawn("offboard.cli", "run", "--arm", "--connect", f"udpin:0.0.0.0:{companion_port}", "--duration", "5",
                        *common, env=env)
-        third = spawn("offboard.cli", "run", "--connect", f"udpout:127.0.0.1:{14580 + inst}", "--duration", "5",
+        third = spawn("offboard.cli", "run", "--arm", "--connect", f"udpout:127.0.0.1:{14580 + inst}", "--duration", "5",
                       *common, env=env)
         assert second.wait(timeout=30) == 3 and third.wait(timeout=30) == 3
         assert run.popen.poll() is None, "the first companion flies on while the others are refused"

@@ -40,7 +40,7 @@ def test_rigid_body_flight_over_udp(spawn, free_instance, tmp_path):
     plant = spawn("sitl_plant.cli", "--physics", "rigid-body", "--instance", str(inst), "--bind", "127.0.0.1",
                   "--gcs-target", f"127.0.0.1:{gcs_port}", "--no-disturbance", "--offboard-timeout", "3")
     report = tmp_path / "flight"
-    run = spawn("offboard.cli", "run", "--instance", str(inst), "--controller", "nominal",
+    run = spawn("offboard.cli", "run", "--arm", "--instance", str(inst), "--controller", "nominal",
                 "--config", str(CONFIG / "vehicles" / "rigid-body-prior.toml"), "--duration", "15",
                 "--connect-timeout", "60", "--report", str(report), "--no-figures", "--telemetry", "off",
                 "--stale-after", "1.0", "--heartbeat-timeout", "6")

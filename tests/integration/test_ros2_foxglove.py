@@ -51,7 +51,7 @@ def test_csv_trajectory_flown_two_process_seen_over_ros2_foxglove_and_mcap(spawn
     mcap = tmp_path / "flight.mcap"
     record = spawn("offboard.cli", "record", "--out", str(mcap), "--zenoh-connect", ep)
     report = tmp_path / "report"
-    run = spawn("offboard.cli", "run", "--instance", str(inst), "--speedup", str(SPEEDUP), "--solver", "rti",
+    run = spawn("offboard.cli", "run", "--arm", "--instance", str(inst), "--speedup", str(SPEEDUP), "--solver", "rti",
                 "--connect-timeout", "20", "--scenario", str(HOVER), "--trajectory", str(SURVEY),
                 "--controller", "adaptive_mod", "--ros2", "--foxglove", "0", "--zenoh-connect", ep,
                 "--report", str(report), "--no-figures")

@@ -8,15 +8,13 @@ from __future__ import annotations
 
 import csv
 import math
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
 from offboard.ports import free_port
-from tests.conftest import CONFIG, REPO
+from tests.conftest import CONFIG
 from tests.integration.mavclient import Client
 
 pytestmark = pytest.mark.integration
@@ -25,13 +23,6 @@ SPEEDUP = 4.0
 DURATION_S = 27.0          # past the last x step (25 s)
 STEPS_S = (5.0, 10.0, 15.0, 20.0, 25.0)
 PAPER = CONFIG / "scenarios" / "paper.toml"
-
-
-def _arm_flag() -> tuple[str, ...]:
-    """`offboard run` may need an explicit opt-in to arm (a safety rule of the flight side)."""
-    out = subprocess.run([sys.executable, "-m", "offboard.cli", "run", "--help"], capture_output=True, text=True,
-                         cwd=REPO, timeout=60).stdout
-    return ("--arm",) if "--arm" in out.split() else ()
 
 
 def _d_rows(path):
@@ -57,7 +48,7 @@ def test_report_disturbance_on_the_scenario_clock_and_hold_after_hand_back(spawn
     report = tmp_path / "report"
     run = spawn("offboard.cli", "run", "--instance", str(inst), "--speedup", str(SPEEDUP), "--solver", "rti",
                 "--controller", "adaptive_mod", "--scenario", str(PAPER), "--duration", str(DURATION_S),
-                "--connect-timeout", "30", "--report", str(report), *_arm_flag())
+                "--connect-timeout", "30", "--report", str(report), "--arm")
     try:
         rc = run.wait(timeout=150)
         t_back = time.monotonic()

@@ -105,3 +105,22 @@ def test_a_slow_growing_wind_up_cycle_is_caught():
     t_drop = _first(verdicts, GuardLevel.DROP_ESTIMATES)
     assert t_drop is not None and t_drop <= 25.0
     assert "limit cycle on z" in guard.events[0]
+
+
+def test_a_swing_that_keeps_the_error_small_is_the_controller_working():
+    """The paper's disturbance steps every 5 s make the command swing at 0.1 Hz; with the
+    tracking error at centimetres that is rejection, not a limit cycle (cf. the 0.3 m floor)."""
+    mu_max = np.array([4.0, 4.0, 5.0, 3.0])
+    dt = 1.0 / 30.0
+
+    def fly(error_m):
+        guard = LimitCycleGuard(dt, mu_max)
+        flagged = False
+        for k in range(int(40 / dt)):
+            t = k * dt
+            mu = np.array([2.0 if int(t // 5) % 2 else -2.0, 0.0, 0.0, 0.0])
+            flagged |= guard.update(t, mu, (error_m, error_m, 0.0, 0.0)).cycling[0]
+        return flagged
+
+    assert not fly(0.05)
+    assert fly(0.8)
