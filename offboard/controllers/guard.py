@@ -58,6 +58,8 @@ class GuardSettings:
     escalate_after_s: float = 8.0        # still cycling this long after a response: the next stage (the
                                          # nominal NMPC needs a few seconds to settle once estimates are out)
     min_gain: float = 0.5
+    start_after_s: float = 0.0           # scenario time before which nothing is flagged (the catch-up of a
+                                         # start away from the reference swings the command by design)
     error_window_s: float = 4.0          # a swing counts as a limit cycle only if it costs tracking:
     error_floor: tuple = (0.3, 0.3, 0.3, 0.2)   # RMS error over the window at least this (m, m, m, rad)
 
@@ -141,7 +143,7 @@ class LimitCycleGuard:
         hist = np.asarray(self._saturated)
         sat = ((np.mean(hist[:, 0], axis=0) >= self.s.saturation_fraction)
                & (np.mean(hist[:, 1], axis=0) >= self.s.saturation_fraction)) if full else np.zeros(len(AXES), bool)
-        cycling = osc | sat
+        cycling = (osc | sat) & (t >= self.s.start_after_s)
         self.cycling_s += cycling * self.dt
         if cycling.any():
             self._cycling_since = t if self._cycling_since is None else self._cycling_since
@@ -185,13 +187,19 @@ class LimitCycleGuard:
                 "longest_cycle_s": round(self.longest_cycle_s, 2)}
 
 
+# In flight: the first 12 s of a scenario are left to the controller (the paper's start is 5 m below and
+# 3 m behind the reference; closing that gap under the disturbance steps swings the command for ~10 s).
+FLIGHT_SETTINGS = GuardSettings(start_after_s=12.0)
+
+
 class GuardedStack:
     """A ControlStack with a LimitCycleGuard on its output (same interface for the loop)."""
 
     def __init__(self, stack, guard: LimitCycleGuard | None = None, log=None):
         self.inner = stack
         uses_estimates = stack.observer is not None or stack.adaptive is not None
-        self.guard = guard or LimitCycleGuard(stack.dt, stack.config.mu_max, can_drop_estimates=uses_estimates)
+        self.guard = guard or LimitCycleGuard(stack.dt, stack.config.mu_max, FLIGHT_SETTINGS,
+                                              can_drop_estimates=uses_estimates)
         self._log = log or (lambda text: None)
         self._mu_max = np.asarray(stack.config.mu_max, float)
 
