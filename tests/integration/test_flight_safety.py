@@ -220,7 +220,7 @@ def test_telemetry_stopped_with_heartbeats_alive_holds_after_the_stale_limit(spa
     (t_stop,) = stamps(out, r"stopping: telemetry stale")
     assert "heartbeats still arrive" in out and "vehicle in AUTO.LOITER" in out
     # stale noticed 0.3 s after the cut; the limit (2 s) counts from then; the 1 Hz heartbeat is alive
-    assert 2.0 <= t_stop - t_stale <= 2.5, (t_stale, t_stop)
+    assert 1.95 <= t_stop - t_stale <= 2.5, (t_stale, t_stop)     # log times are rounded to 10 ms
     assert "heartbeat lost" not in out
     rows = read_truth(truth)
     assert rows[-1]["mode"] == "AUTO.LOITER" and rows[-1]["armed"] == "1"

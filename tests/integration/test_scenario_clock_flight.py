@@ -88,13 +88,14 @@ def test_report_disturbance_on_the_scenario_clock_and_hold_after_hand_back(spawn
     # + the one-way latency of scn_t (x4 at --speedup 4) and the plant's 30 Hz truth: worst 0.09 s measured
     np.testing.assert_allclose(steps_fly, STEPS_S, atol=0.15)
     # away from the steps the two agree (y, z, yaw are smooth or slow: the truth's 33 ms age is small)
-    away = known & (np.min(np.abs(t_fly[:, None] - np.array(STEPS_S)[None, :]), axis=1) > 0.15)
+    jumps = np.concatenate([STEPS_S, t_ref[1:][np.any(np.abs(np.diff(d_ref, axis=0)) > 0.05, axis=1)]])
+    away = known & (np.min(np.abs(t_fly[:, None] - jumps[None, :]), axis=1) > 0.15)
     d_ref_at = np.column_stack([np.interp(t_fly[away], t_ref, d_ref[:, i]) for i in range(4)])
     diff = np.abs(d_fly[away] - d_ref_at)
     err, typical = diff.max(axis=0), np.median(diff, axis=0)
     print(f"report vs in-process applied d, away from steps: max |diff| per axis {np.round(err, 4).tolist()}, "
           f"median {np.round(typical, 4).tolist()}")
-    # x piecewise constant and yaw constant (no sign flip before 39 s): exact; y and z change by up to
+    # x and yaw piecewise constant away from their jumps: exact; y and z change by up to
     # 0.3 /s and a row takes the newest sample at or before its t: measured max 0.05, median 0.002
     assert err[0] < 1e-6 and err[3] < 1e-6
     assert max(err[1], err[2]) < 0.1 and max(typical[1], typical[2]) < 0.01
