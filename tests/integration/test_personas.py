@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -24,6 +23,7 @@ import pytest
 from offboard.ports import free_port, instance_ports, port_free
 from sitl_plant import px4_messages
 from tests.conftest import REPO
+from tests.integration.autopilots import _ardupilot_usable, _px4_usable, sitl_script
 from tests.integration.mavclient import FRAME_BODY_NED, MASK_VEL_YAWRATE, Client, px4_mode
 
 pytestmark = pytest.mark.integration
@@ -67,16 +67,6 @@ def _stop_proc(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
-def _sitl_script(env: str, name: str) -> Path:
-    folder = os.environ.get(env)
-    if not folder:
-        pytest.skip(f"{env} is not set: point it at the {name} folder to probe the real autopilot")
-    script = Path(folder).expanduser() / name
-    if not os.access(script, os.X_OK):
-        pytest.skip(f"{env}={folder}: no executable {name}")
-    return script
-
-
 def _run_start_script(args: list[str], env: dict, out_path: Path, stop) -> str:
     """A start script with its output in a file (the autopilot it leaves running holds a pipe open);
     stopped again if the start fails half-way."""
@@ -89,20 +79,10 @@ def _run_start_script(args: list[str], env: dict, out_path: Path, stop) -> str:
     return out_path.read_text(errors="replace")
 
 
-def _console_live(path: Path) -> bool:
-    """A running PX4 answers on its console socket (a stopped one leaves the file behind)."""
-    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
-        try:
-            sock.connect(str(path))
-        except OSError:
-            return False
-    return True
-
-
 def _real_px4_instance() -> int:
     first, _, last = os.environ.get("OFFBOARD_PX4_INSTANCES", "0-9").partition("-")
     for inst in range(int(first), int(last or first) + 1):
-        if all(port_free(p) for p in instance_ports(inst)) and not _console_live(Path(f"/tmp/px4-sock-{inst}")):
+        if _px4_usable(inst):
             return inst
     pytest.skip("no free PX4 instance")
 
@@ -116,7 +96,7 @@ def px4(request, tmp_path_factory):
         proc = _start_plant(tmp, "--instance", str(inst))
         stop = lambda: _stop_proc(proc)   # noqa: E731
     else:
-        script = _sitl_script("OFFBOARD_PX4_SITL", "px4-sih")
+        script = sitl_script("OFFBOARD_PX4_SITL", "px4-sih")
         inst = _real_px4_instance()
         client = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=1, compid=191)
         env = dict(os.environ, PX4_INSTANCE=str(inst))
@@ -248,12 +228,11 @@ def ardupilot(request, tmp_path_factory):
         proc = _start_plant(tmp, "--instance", str(inst), "--autopilot", "ardupilot", "--tcp-port", "0")
         stop, alive = (lambda: _stop_proc(proc)), (lambda: True)
     else:
-        script = _sitl_script("OFFBOARD_ARDUPILOT_SITL", "arducopter-sitl")
+        script = sitl_script("OFFBOARD_ARDUPILOT_SITL", "arducopter-sitl")
         port = free_port()
         client = Client(f"udpin:127.0.0.1:{port}", sysid=255, compid=190, unused=0.0)   # bind first
         first, _, last = os.environ.get("OFFBOARD_ARDUPILOT_INSTANCES", "20-99").partition("-")
-        inst = next((i for i in range(int(first), int(last or first) + 1)
-                     if port_free(5501 + 10 * i) and port_free(5760 + 10 * i, "tcp")), None)
+        inst = next((i for i in range(int(first), int(last or first) + 1) if _ardupilot_usable(i)), None)
         if inst is None:
             pytest.skip("no free ArduPilot SITL instance")
         env = dict(os.environ, AP_INSTANCE=str(inst))
