@@ -3,7 +3,6 @@
 12-21 s, where the adaptive law used to wind up: adaptive_mod 4.5 m RMSE over 10-25 s before,
 against mod's 1.66 m)."""
 
-from pathlib import Path
 
 import pytest
 
@@ -12,14 +11,14 @@ from offboard.controllers import ControllerKind
 from offboard.experiment.metrics import summarize
 from offboard.experiment.runner import ClosedLoop, RunSettings
 from quadsim.spec import load_scenario
+from tests.conftest import CONFIG
 
-REPO = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")
 def saturated():
-    config = load_config(REPO / "config" / "m100.toml")
-    scenario = load_scenario(REPO / "config" / "scenarios" / "saturation-paper-x1.5.toml")
+    config = load_config(CONFIG / "m100.toml")
+    scenario = load_scenario(CONFIG / "scenarios" / "saturation-paper-x1.5.toml")
     out = {}
     for name in ("mod", "adaptive_mod", "oracle"):
         loop = ClosedLoop(ControllerKind(name), config, scenario, RunSettings(duration_s=25.0))
