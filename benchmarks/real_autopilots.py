@@ -12,7 +12,7 @@ SIM_WIND_T 1: uniform 5 m/s wind), CONFIG a name in config/vehicles/ or config/ 
 rmse after 10 s, its residual split (mean bias; the part explained by a pure lag behind the
 reference, with that lag), the worst axis' share of steps at a bound, limit cycle (metrics' dominant
 frequency; the guard's longest cycling stretch), solver failures, loop p99 and the exit code.
-`--extra` passes arguments to every `offboard run` (e.g. `--extra=--arm` where the product needs it).
+`--extra` passes arguments to every `offboard run` (`--arm` is always given: these flights arm the SITL).
 `python benchmarks/real_autopilots.py --markdown OUT1/table.json OUT2/table.json ...` prints the merged
 table (docs/autopilots.md section 4).
 """
@@ -70,7 +70,7 @@ def _script_run(args, env, timeout, out_path=None) -> None:
 def fly(autopilot: str, config: Path, controller: str, out: Path, args) -> dict:
     """One flight on a freshly started autopilot; -> the row of the table."""
     run_dir = out.parent / "run-dirs" / out.name
-    cmd = [sys.executable, "-m", "offboard.cli", "run", "--controller", controller, "--config", str(config),
+    cmd = [sys.executable, "-m", "offboard.cli", "run", "--arm", "--controller", controller, "--config", str(config),
            "--scenario", str(args.scenario), "--duration", str(args.duration), "--telemetry", "off",
            "--no-figures", "--report", str(out), *args.extra]
     log = out.with_suffix(".log")

@@ -98,7 +98,7 @@ def fly(controller: str, condition: str, args: argparse.Namespace, out: Path) ->
               "--speedup", speed, "--gcs-target", f"127.0.0.1:{free_port()}", "--no-disturbance",
               "--offboard-timeout", "3", *CONDITIONS[condition])
         time.sleep(1.0)
-        run = start("run", "offboard.cli", "run", "--instance", str(inst), "--speedup", speed,
+        run = start("run", "offboard.cli", "run", "--arm", "--instance", str(inst), "--speedup", speed,
                     "--controller", controller, "--scenario", str(PAPER), "--config", str(args.config),
                     "--duration", str(args.duration), "--connect-timeout", "60", "--report", str(out / "report"),
                     "--no-figures", "--telemetry", "off", "--stale-after", "1.0", "--heartbeat-timeout", "6")
