@@ -31,6 +31,11 @@ class ControllerConfig:
     adaptive: AdaptiveGains = field(default_factory=AdaptiveGains)
     # what the controller believes of the autopilot's response; None: the vehicle file's
     prediction: ResponseSpec | None = None
+    # the link's round trip as measured before the flight (TIMESYNC; never read from a file): a pure,
+    # known delay the prediction rolls over on top of the autopilot's dead time. Unlike that dead time it
+    # does not slow the observer: the observer compares the state with the command that acted on it, so
+    # a delay known to a few milliseconds is not inside its loop (docs/derivation.md, section 8)
+    link_round_trip_s: float = 0.0
     # |d mu / dt| per axis; None: derived from the autopilot's acceleration limit (inf if none)
     mu_rate_max: tuple[float, ...] | None = None
 

@@ -31,12 +31,12 @@ class RaisingStack:
         self.at = at
         self.calls = 0
 
-    def step(self, t, eta, nu):
+    def step(self, t, eta, nu, state_age_s=0.0):
         k = self.calls
         self.calls += 1
         if k >= self.at:
             raise InjectedFault(f"injected fault (test) at tracking step {k} ({RAISE_ENV})")
-        return self.inner.step(t, eta, nu)
+        return self.inner.step(t, eta, nu, state_age_s)
 
     def __getattr__(self, name):          # kind, reset, notify_sent, reference, observer ...
         return getattr(self.inner, name)

@@ -130,6 +130,7 @@ class LoopSettings:
     stream_rate_hz: float = 50.0                   # requested LOCAL_POSITION_NED / ATTITUDE rate
     vehicle_id: str = "1"
     trace_spool: str | None = None                  # stream the flight's rows to this CSV (long flights)
+    telemetry_latency_s: float = 0.0               # one way, vehicle -> us (half the measured round trip)
 
     @property
     def period_s(self) -> float:
@@ -538,17 +539,21 @@ class FlightLoop:
             ms = self._send(zero, state)
             self.stack.notify_sent(self._last_mu, t)   # the dead-time predictor counts it
             if state is not None and state.finite:
-                ref = self.stack.reference.sample(t)
+                ref = self.stack.reference.sample(t - self._state_age_s(now, state))
                 z4 = np.zeros(4)
                 self._append_trace(t, state, _SentStep(self._last_mu, z4, z4, z4, z4, ref.eta), 0.0)
             return ms, None
-        out = self.stack.step(t, state.eta, state.nu)
+        out = self.stack.step(t, state.eta, state.nu, self._state_age_s(now, state))
         ms = self._command(out.mu, state, float(out.d_hat_observer[2] + out.d_hat_adaptive[2]))
         if not np.array_equal(self._last_mu, out.mu):
             self.stack.notify_sent(self._last_mu)
         self._append_trace(t, state, replace(out, mu=self._last_mu.copy()), out.compute_ms)
         self._last_step = out
         return ms, out.compute_ms
+
+    def _state_age_s(self, now, state) -> float:
+        """How long before now the state was true: since it arrived, plus its trip over the link."""
+        return max(0.0, state.age_s(now)) + self.s.telemetry_latency_s
 
     def _phase_hold(self, now, state, fresh):
         ms = 0.0 if (self.s.land and self.handback.shown) else self._send(np.zeros(4), state)

@@ -217,11 +217,13 @@ def main(args: argparse.Namespace) -> int:
             stack, injected = _build_stack(kind, config, scenario, log, progress)
         ctrl = config.controller
         approach = ApproachLaw(config.vehicle.xi, config.vehicle.offset_m[:2], ctrl.K_o, ctrl.dt, ctrl.mu_max,
-                               # the vehicle file's autopilot, not [controller.prediction] nor a measured
-                               # link round trip: those tune the NMPC's prediction, while this simple law
-                               # is only slowed for a vehicle that is itself slow to answer (with a 0.3 s
-                               # belief its slowed observer loses the paper's disturbance on the way)
-                               belief=config.vehicle.response, delay_margin=ctrl.observer_delay_margin)
+                               # the vehicle file's autopilot, not [controller.prediction]: that tunes the
+                               # NMPC's prediction, while this simple law is only slowed for a vehicle that
+                               # is itself slow to answer; a measured link round trip is known exactly
+                               belief=config.vehicle.response, delay_margin=ctrl.observer_delay_margin,
+                               link_s=ctrl.link_round_trip_s)
+        if rtt_s is not None:   # a state is half a round trip old when it arrives (TIMESYNC cannot split it)
+            settings = replace(settings, telemetry_latency_s=rtt_s / 2)
         loop = FlightLoop(clock, session, stack, live.tee(sink), settings, ctrl.mu_max, approach, log=log,
                           safety=SafetyMonitor(limits))
         applied = _follow_applied_disturbance(args, sink, log)
@@ -290,7 +292,7 @@ def _account_for_link(config, rtt_s, log):
         return config, False
     log(f"link round trip {rtt_s * 1e3:.0f} ms added to the dead time the controller predicts over: "
         f"{[round(d, 3) for d in response.dead_time_s]} s")
-    return replace(config, controller=replace(config.controller, prediction=response)), True
+    return replace(config, controller=replace(config.controller, link_round_trip_s=rtt_s)), True
 
 
 def _safety_limits(args, config, scenario) -> SafetyLimits:

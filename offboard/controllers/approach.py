@@ -21,13 +21,14 @@ from quadsim.autopilot import ResponseSpec
 class ApproachLaw:
     def __init__(self, xi, offset_ab, K_o, dt: float, mu_max, kp_1_s: float = 0.8,
                  speed_max_m_s: float = 1.0, yaw_rate_max_rad_s: float = 0.8,
-                 belief: ResponseSpec | None = None, delay_margin: float = 1.0):
+                 belief: ResponseSpec | None = None, delay_margin: float = 1.0, link_s: float = 0.0):
         self.xi = np.asarray(xi, float)
         self.offset_ab = tuple(offset_ab)
         belief = belief if belief is not None else ResponseSpec()
         # behind an autopilot with dead time: the observer balances the command that acted,
-        # its bandwidth and the P gain stay below what the dead time allows
-        self.delay = DelayCompensator(xi, offset_ab, belief, dt)
+        # its bandwidth and the P gain stay below what the dead time allows; a link's measured
+        # round trip (link_s) delays the command too, but is known: it only slows the P gain
+        self.delay = DelayCompensator(xi, offset_ab, belief, dt, link_s)
         self.dt = dt
         self._t = 0.0
         if self.delay.active:   # no prediction here, unlike the NMPC: a slower P loop

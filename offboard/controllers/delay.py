@@ -19,14 +19,17 @@ from quadsim.autopilot import ResponseSpec, VelocityLoop
 
 
 class DelayCompensator:
-    def __init__(self, xi, offset_ab, belief: ResponseSpec, dt: float):
+    """belief: the autopilot's response as believed; link_s: the link's round trip on top of it."""
+
+    def __init__(self, xi, offset_ab, belief: ResponseSpec, dt: float, link_s: float = 0.0):
         self.dt = dt
         self.belief = belief
-        effective = np.asarray(belief.dead_time_s) + np.asarray(belief.lag_s)
+        dead = tuple(float(d) + link_s for d in belief.dead_time_s)
+        effective = np.asarray(dead) + np.asarray(belief.lag_s)
         self.delay_steps = np.rint(effective / dt).astype(int)          # per axis
         self.max_steps = int(self.delay_steps.max())
         self._model = DisturbedPlant(xi, offset_ab)                      # the NMPC's own model
-        self._loop_spec = ResponseSpec(belief.dead_time_s, belief.lag_s)  # no limits: what we know
+        self._loop_spec = ResponseSpec(dead, belief.lag_s)               # no limits: what we know
         self.reset()
 
     @property
@@ -68,17 +71,21 @@ class DelayCompensator:
                 out[axis] = self._sent[-1][axis]
         return out
 
-    def predict(self, x: np.ndarray, t: float, d_pred: np.ndarray, planned: np.ndarray | None) -> np.ndarray:
-        """State at t + max_steps*dt under the commands already sent (RK4, the NMPC's model)."""
+    def predict(self, x: np.ndarray, t: float, d_pred, planned: np.ndarray | None) -> np.ndarray:
+        """State at t + max_steps*dt under the commands already sent (RK4, the NMPC's model), from
+        the state x at t; d_pred: the disturbance held (a 4-vector) or as a function of time."""
+        disturbance = d_pred if callable(d_pred) else (lambda _t: d_pred)
         for j in range(self.max_steps):
             x = self._model.step(x, self.acting_input(j, planned), t + j * self.dt, self.dt,
-                                 lambda _t: d_pred, substeps=1)
+                                 disturbance, substeps=1)
         return x
 
 
 def observer_gain(K_o, belief: ResponseSpec, delay_margin: float) -> np.ndarray:
-    """K_o capped per axis at delay_margin / (dead time + lag): a first-order loop around a
-    dead time keeps its phase margin only for a crossover below about 1/tau."""
+    """K_o capped per axis at delay_margin / (dead time + lag) of the autopilot's response (not
+    the link's measured round trip): what of that response the model gets wrong (its lag, its
+    dead time known to tens of ms) closes a loop through the observer, and a first-order loop
+    around a dead time keeps its phase margin only for a crossover below about 1/tau."""
     K_o = np.asarray(K_o, float)
     dead = np.asarray(belief.dead_time_s) + np.asarray(belief.lag_s)
     return np.where(dead > 0, np.minimum(K_o, delay_margin / np.maximum(dead, 1e-9)), K_o)

@@ -215,8 +215,8 @@ class GuardedStack:
         self.inner.observer = None
         self.inner.adaptive = None
 
-    def step(self, t: float, eta, nu):
-        out = self.inner.step(t, eta, nu)
+    def step(self, t: float, eta, nu, state_age_s: float = 0.0):
+        out = self.inner.step(t, eta, nu, state_age_s)
         e = np.asarray(out.eta_ref, float) - np.asarray(eta, float)
         horizontal = float(np.hypot(e[0], e[1]))
         yaw = float(np.angle(np.exp(1j * e[3])))

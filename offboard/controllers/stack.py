@@ -29,7 +29,7 @@ from offboard.controllers.solvers import make_solver
 from offboard.estimators import AdaptiveLaw, MomentumObserver
 from offboard.frames import wrap_pi
 from offboard.model.forms import coriolis_C, inertia_M, kinematics_J, kinematics_J_dpsi
-from quadsim.reference import Reference
+from quadsim.reference import Reference, RefSample
 from quadsim.spec import VehicleSpec
 
 
@@ -63,7 +63,7 @@ class ControlStep:
     d_hat_observer: np.ndarray
     d_hat_adaptive: np.ndarray
     xi_hat: np.ndarray
-    eta_ref: np.ndarray        # eta_d(t)
+    eta_ref: np.ndarray        # eta_d at the measurement's time (t - state age): what the state is judged by
     ok: bool
     fallback: Fallback
     status: str
@@ -92,7 +92,7 @@ class ControlStack:
                        mu_max=config.mu_max, nu_max=config.nu_max)
         self.nmpc = Nmpc(spec, solver if solver is not None else make_solver(config.solver, spec))
         belief = belief_of(vehicle, config)
-        self.delay = DelayCompensator(vehicle.xi, offset_ab, belief, self.dt)
+        self.delay = DelayCompensator(vehicle.xi, offset_ab, belief, self.dt, config.link_round_trip_s)
         K_o = observer_gain(config.K_o, belief, config.observer_delay_margin)
         self.observer = MomentumObserver(vehicle.xi, offset_ab, K_o, self.dt) if kind.uses_observer else None
         self.adaptive = AdaptiveLaw(vehicle.xi, offset_ab, config.adaptive, self.dt) if kind.uses_adaptive else None
@@ -135,7 +135,13 @@ class ControlStack:
             self.delay.record_sent(*self._pending)
             self._pending = None
 
-    def step(self, t: float, eta: np.ndarray, nu: np.ndarray) -> ControlStep:
+    def step(self, t: float, eta: np.ndarray, nu: np.ndarray, state_age_s: float = 0.0) -> ControlStep:
+        """One period at scenario time t on a state measured state_age_s before t.
+
+        The prediction rolls that state over the dead time (which holds the link's round trip),
+        so it ends when the command sent now starts to act: t - state_age_s + horizon_shift_s.
+        The reference is sampled there; eta_ref in the result is the reference at the state's
+        own time, so eta_ref - eta is the tracking error (not a look-ahead)."""
         start = time.perf_counter()
         eta = np.asarray(eta, float)
         nu = np.asarray(nu, float)
@@ -144,13 +150,17 @@ class ControlStack:
         mu_acted = self.delay.applied(t) if self.delay.active else self._mu_last
         d_obs = self.observer.step(nu, mu_acted) if self.observer else np.zeros(4)
         # plan from where the vehicle will be when this command starts to act
-        t0 = t + self.delay.horizon_shift_s
+        t_meas = t - state_age_s
+        t0 = t_meas + self.delay.horizon_shift_s
         x0 = np.concatenate([eta, nu])
         if self.delay.active:
             planned = self.nmpc.planned_inputs()
-            x0 = self.delay.predict(x0, t, d_obs, planned)
+            oracle = self._oracle if self.kind is ControllerKind.ORACLE else None
+            x0 = self.delay.predict(x0, t_meas, oracle or d_obs, planned)
         t_est = clock()
-        ref = self.reference.sample(t0 + self._offsets)
+        both = self.reference.sample(np.concatenate(([t_meas], t0 + self._offsets)))
+        eta_ref_now = both.eta[0]
+        ref = RefSample(both.eta[1:], both.eta_dot[1:], both.eta_ddot[1:])
         t_ref = clock()
         if self.adaptive:
             # on the predicted state: its sigma feedback then acts when it is due, not tau late
@@ -188,7 +198,7 @@ class ControlStack:
                          "reference": (t_ref - t_est + t_ff - t_adapt) * 1e3,
                          "nmpc": (t_nmpc - t_ff) * 1e3, "limits": (end - t_nmpc) * 1e3,
                          **getattr(self.nmpc.solver, "parts_ms", {})}
-        return ControlStep(mu, out.mu, mu_adapt, d_obs, d_adapt, xi_hat, ref.eta[0], out.ok, out.fallback,
+        return ControlStep(mu, out.mu, mu_adapt, d_obs, d_adapt, xi_hat, eta_ref_now, out.ok, out.fallback,
                            out.status, out.iterations, out.solve_ms, compute_ms)
 
     def feedforward(self, psi_d: np.ndarray, eta_d_dot: np.ndarray, eta_d_ddot: np.ndarray) -> np.ndarray:

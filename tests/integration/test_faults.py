@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 
-from tests.conftest import CONFIG, wait_for
+from tests.conftest import wait_for
 from tests.integration.faultkit import (PX4_AUTO_LOITER, PX4_OFFBOARD, SPEEDUP, check_report, plant_counters,
                                         read_truth, safe_end, start_plant, start_relay, start_run)
 from tests.integration.mavclient import Client, free_port
@@ -40,19 +40,14 @@ def in_process_rmse_after_10s(duration_s: float) -> float:
     return summarize(trace, config.controller.mu_max)["pos_rmse_after_10s_m"]
 
 
-# "flight": impaired from the first datagram (takeoff and approach included). "measured": impaired while
-# the link is set up (the companion measures the round trip with TIMESYNC and adds it to the dead time it
-# predicts over: nothing is declared in the config), relayed untouched for the approach (SIGUSR1 toggles),
-# and impaired again from the scenario's start. The approach to the start is a P law without prediction that
-# does not settle behind 2 x 150 ms under the paper's disturbance (benchmarks/fault_grid.py).
-@pytest.mark.parametrize("loss,delay_ms,phase", [
-    pytest.param(0.05, 50.0, "flight", id="5pct-50ms"),
-    # issue 13, open: behind a 300 ms round trip that is measured, not declared, the flight completes but
-    # tracks 3.9x (load 11) to 20x (quiet, with the limit-cycle guard dropping the estimates) the clean figure
-    pytest.param(0.0, 150.0, "measured", id="150ms-measured",
-                 marks=pytest.mark.xfail(reason="RMSE within 2x clean behind an undeclared 150 ms not yet met "
-                                                "(measured x3.9-x20)", strict=False))])
-def test_flight_through_impaired_link(spawn, free_instance, tmp_path, loss, delay_ms, phase):
+# Both cases are impaired from the first datagram (take-off and approach included), and nothing is
+# declared in the config; the companion measures the round trip with TIMESYNC while the link is set up and
+# rolls its prediction over it (and judges each state at the instant it was true: half a round trip before
+# it arrived). Before that, behind 2 x 150 ms the approach did not settle and the flight tracked 3.9-20x
+# the clean figure (the look-ahead reference judged as the error, the observer slowed by the link).
+@pytest.mark.parametrize("loss,delay_ms", [pytest.param(0.05, 50.0, id="5pct-50ms"),
+                                           pytest.param(0.0, 150.0, id="150ms-measured")])
+def test_flight_through_impaired_link(spawn, free_instance, tmp_path, loss, delay_ms):
     inst = free_instance()
     plant, truth = start_plant(spawn, inst, tmp_path)
     relay, port, stats = start_relay(spawn, inst, tmp_path, loss=loss, delay_sim_ms=delay_ms)
@@ -63,12 +58,6 @@ def test_flight_through_impaired_link(spawn, free_instance, tmp_path, loss, dela
         extra += ("--heartbeat-timeout", "5")
     run = start_run(spawn, f"udpout:127.0.0.1:{port}", tmp_path / "r", "--telemetry", "off", *extra,
                     duration=duration)
-    if phase == "measured":
-        assert wait_for(lambda: "link round trip (TIMESYNC)" in run.output() or run.popen.poll() is not None,
-                        60), run.output()
-        relay.popen.send_signal(signal.SIGUSR1)          # untouched for the approach
-        assert wait_for(lambda: "at the start" in run.output() or run.popen.poll() is not None, 60), run.output()
-        relay.popen.send_signal(signal.SIGUSR1)          # impaired again for the scenario
     rc = run.wait(timeout=120)
     out = run.output()
     assert rc == 0, out[-3000:] + plant.output()[-2000:]

@@ -58,7 +58,7 @@ class FakeStack:
     def notify_sent(self, mu, t=None):
         self.notified.append(np.asarray(mu).copy())
 
-    def step(self, t, eta, nu):
+    def step(self, t, eta, nu, state_age_s=0.0):
         self.on_step(t)
         self.steps.append(t)
         raw = np.asarray(self.law(t, eta, nu), float)
