@@ -10,7 +10,10 @@ Detect (LimitCycleGuard.update, pure: commands in, verdict out)
   the mission's own reference, 0.02-0.04 Hz, passes into s) swings across +-h
   (h = `swing_fraction` x mu_max) `min_swings` times in a row, each half-period within
   [min_half_period_s, max_half_period_s] (0.08-1.7 Hz: limit cycles were measured at 0.3-0.6 Hz,
-  an observer winding up against an autopilot's speed limit at 0.1 Hz), while the tracking error
+  an observer winding up against an autopilot's speed limit at 0.1 Hz), as a cycle does: at a steady
+  pace (the last half-periods within `regularity` of each other) and not dying out (the last swing's
+  peak at least `sustain_fraction` of the largest; the ringing after a disturbance step decays, and
+  behind a 0.3 s loop delay it rang at 0.8 Hz for two periods after the paper's steps), while the tracking error
   on that axis stays above `error_floor` (RMS over `error_window_s`): a command that swings to
   reject the paper's disturbance steps (every 5 s, 0.1 Hz) keeps the error at centimetres and is
   the controller working, not cycling;
@@ -53,6 +56,8 @@ class GuardSettings:
     min_swings: int = 4                  # alternate crossings of +-h in a row (two full cycles)
     min_half_period_s: float = 0.3
     max_half_period_s: float = 6.0       # 0.08 Hz: the mission itself is slower (0.02-0.04 Hz)
+    regularity: float = 2.0              # longest / shortest of the last min_swings - 1 half-periods
+    sustain_fraction: float = 0.6        # the last half-swing's peak |f| against the largest of them
     saturation_window_s: float = 4.0
     saturation_fraction: float = 0.15    # of the window at each bound
     escalate_after_s: float = 8.0        # still cycling this long after a response: the next stage (the
@@ -77,7 +82,9 @@ class _Axis:
     sign: int = 0                        # last side of the band crossed (+1, -1, 0 none yet)
     last_cross_s: float | None = None
     swings: int = 0
-    half_periods: list = field(default_factory=list)
+    half_periods: list = field(default_factory=list)   # of the current run of swings, s
+    peaks: list = field(default_factory=list)          # largest |f| of each finished half-swing
+    peak: float = 0.0                                  # ... of the half-swing under way
 
 
 class LimitCycleGuard:
@@ -111,20 +118,29 @@ class LimitCycleGuard:
     def _oscillating(self, t: float, fast: np.ndarray) -> np.ndarray:
         s = self.s
         out = np.zeros(len(AXES), bool)
+        n = s.min_swings - 1                   # half-periods between min_swings crossings
         for i, ax in enumerate(self._axes):
             h = s.swing_fraction * self.mu_max[i]
             side = 1 if fast[i] > h else (-1 if fast[i] < -h else 0)
+            ax.peak = max(ax.peak, abs(float(fast[i])))
             if side and side != ax.sign:
-                if ax.last_cross_s is not None and ax.sign:
-                    half = t - ax.last_cross_s
-                    ax.swings = ax.swings + 1 if s.min_half_period_s <= half <= s.max_half_period_s else 1
+                half = t - ax.last_cross_s if ax.last_cross_s is not None and ax.sign else None
+                if half is not None and s.min_half_period_s <= half <= s.max_half_period_s:
+                    ax.swings += 1
+                    ax.half_periods = (ax.half_periods + [half])[-n:]
+                    ax.peaks = (ax.peaks + [ax.peak])[-n:]
                 else:
-                    ax.swings = 1
-                ax.sign, ax.last_cross_s = side, t
+                    ax.swings, ax.half_periods, ax.peaks = 1, [], []
+                ax.sign, ax.last_cross_s, ax.peak = side, t, abs(float(fast[i]))
             if ax.last_cross_s is not None and t - ax.last_cross_s > s.max_half_period_s:
                 ax.swings = 0                  # it stopped swinging
-            out[i] = ax.swings >= s.min_swings
+            out[i] = (ax.swings >= s.min_swings and max(ax.half_periods) <= s.regularity * min(ax.half_periods)
+                      and ax.peaks[-1] >= s.sustain_fraction * max(ax.peaks))
         return out
+
+    def _forget_swings(self) -> None:
+        for ax in self._axes:
+            ax.swings, ax.half_periods, ax.peaks = 0, [], []
 
     def update(self, t: float, mu, error=None) -> GuardVerdict:
         """error: per command axis, the tracking error it answers for (x and y: the horizontal
@@ -133,6 +149,8 @@ class LimitCycleGuard:
         a = self.dt / (self.s.slow_tau_s + self.dt)
         self._slow = mu.copy() if self._slow is None else self._slow + a * (mu - self._slow)
         fast = mu - self._slow
+        if t < self.s.start_after_s:           # the catch-up's swings are not evidence of a cycle later
+            self._forget_swings()
         osc = self._oscillating(t, fast)
         if error is not None:
             self._errors.append(np.abs(np.asarray(error, float)))

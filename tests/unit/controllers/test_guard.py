@@ -124,3 +124,29 @@ def test_a_swing_that_keeps_the_error_small_is_the_controller_working():
 
     assert not fly(0.05)
     assert fly(0.8)
+
+
+def test_the_ringing_after_disturbance_steps_is_no_limit_cycle():
+    # behind a 0.3 s loop delay the command rang at ~0.8 Hz for two periods after each of the paper's
+    # steps (5 s apart), with the tracking error above the floor: a damped response, not a cycle
+    guard = LimitCycleGuard(DT, MU_MAX)
+
+    def ringing(t):
+        x = sum(2.5 * np.exp(-(t - ts) / 0.8) * np.sin(2 * np.pi * 0.8 * (t - ts)) for ts in (5, 10, 15, 20, 25)
+                if t >= ts)
+        return np.array([x, 0.0, 0.0, 0.0])
+
+    verdicts = [(k * DT, guard.update(k * DT, ringing(k * DT), (0.5, 0.5, 0.0, 0.0))) for k in range(int(30 / DT))]
+    assert _first(verdicts, GuardLevel.DROP_ESTIMATES) is None
+    # the same pace sustained is one
+    guard = LimitCycleGuard(DT, MU_MAX)
+    verdicts = [(k * DT, guard.update(k * DT, np.array([2.5 * np.sin(2 * np.pi * 0.8 * k * DT), 0, 0, 0]),
+                                      (0.5, 0.5, 0.0, 0.0))) for k in range(int(10 / DT))]
+    assert _first(verdicts, GuardLevel.DROP_ESTIMATES) <= 3.0
+
+
+def test_swings_before_start_after_are_not_counted_later():
+    # the catch-up to the reference swings the command by design; at start_after the guard starts afresh
+    guard = LimitCycleGuard(DT, MU_MAX, GuardSettings(start_after_s=12.0))
+    swing = lambda t: np.array([3.0 * np.sin(2 * np.pi * 0.45 * t) if t < 12.5 else 0.0, 0, 0, 0])  # noqa: E731
+    assert _first(_feed(guard, swing, 20), GuardLevel.DROP_ESTIMATES) is None

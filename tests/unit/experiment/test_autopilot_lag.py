@@ -44,8 +44,8 @@ def test_observer_controllers_are_stable_and_beat_nominal(setup):
         {k: v["pos_rmse_after_10s_m"] for k, v in results.items()}
 
 
-# README: told half / double the dead time, adaptive_mod's RMSE after 10 s is 0.86 / 2.44 m; ~2x that
-WRONG_DELAY_RMSE_MAX_M = {0.5: 1.7, 2.0: 4.8}
+# README: told half / double the dead time, adaptive_mod's RMSE after 10 s is 0.78 / 2.11 m; ~2x that
+WRONG_DELAY_RMSE_MAX_M = {0.5: 1.6, 2.0: 4.2}
 
 
 @pytest.mark.slow
