@@ -213,6 +213,7 @@ class FlightLoop:
         self._faults = 0
         self._degraded = False         # after an exception: only the minimal hold cycle runs
         self._sink_ok = True
+        self._spool_warned = False
         self._next_progress_s = 0.0
         self._seq = 0
         self._sent_age_s = math.inf
@@ -706,9 +707,9 @@ class FlightLoop:
 
     def _append_trace(self, t, state, step, step_ms) -> None:
         """A trace row; a failing spool (full disk) is warned about once and flown through."""
-        error = self.trace.spool_error
         self.trace.append(t, state.eta, state.nu, step, None, step_ms)
-        if self.trace.spool_error is not None and error is None:
+        if self.trace.spool_error is not None and not self._spool_warned:
+            self._spool_warned = True
             self._log(f"warning: cannot write the trace to disk ({self.trace.spool_error}); "
                       "the flight goes on, rows kept in memory")
 

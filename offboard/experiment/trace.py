@@ -6,6 +6,8 @@ so metrics, CSV and figures are computed by the same code."""
 from __future__ import annotations
 
 import csv
+import queue
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +36,11 @@ def _empty_rows() -> dict[str, list]:
 class Trace:
     """Rows in memory, or, with `spool=PATH`, streamed to a CSV as they come (flushed every
     second of flight) so a long flight holds O(1) memory and a crash leaves the rows on disk;
-    the rows are read back once, when a report asks for them."""
+    the rows are read back once, when a report asks for them.
+
+    The spool is written by its own thread: a disk that stalls (writeback throttling held one
+    control period for ~1 s once, long enough for PX4 to leave OFFBOARD) or fills up never holds
+    the control loop. A failure is seen in `spool_error` once the writer met it (`close()` waits)."""
 
     FLUSH_EVERY = 30   # rows
 
@@ -43,12 +49,10 @@ class Trace:
         self.dt = dt
         self._rows = _empty_rows()
         self._spool = Path(spool) if spool is not None else None
-        self._fh = None
-        self._writer = None
+        self._writer: _SpoolWriter | None = None
+        self._lock = threading.Lock()
         self._count = 0
         self._loaded = False
-        self._pending: list[dict] = []    # rows written since the last flush (lost if the flush fails)
-        self._flushed = 0
         self.spool_error: OSError | None = None   # the spool failed (full disk): rows kept in memory since
 
     @property
@@ -74,59 +78,38 @@ class Trace:
             "ok": bool(step.ok),
             "fallback": step.fallback.value if hasattr(step.fallback, "value") else str(step.fallback),
         }
-        self._count += 1
-        if self._spool is None or self._loaded:
-            for key, value in row.items():
-                self._rows[key].append(value)
-            return
-        try:
-            if self._fh is None:
-                self._spool.parent.mkdir(parents=True, exist_ok=True)
-                self._fh = self._spool.open("w", newline="")
-                self._writer = csv.writer(self._fh)
-                self._writer.writerow(HEADER)
-            self._pending.append(row)
-            self._writer.writerow(_format(row))
-            if self._count % self.FLUSH_EVERY == 0:
-                self._fh.flush()
-                self._flushed += len(self._pending)
-                self._pending = []
-        except OSError as exc:
-            self._spool_failed(exc)
+        with self._lock:
+            self._count += 1
+            if self._spool is None or self._loaded:
+                for key, value in row.items():
+                    self._rows[key].append(value)
+                return
+            if self._writer is None:
+                self._writer = _SpoolWriter(self, self._spool)
+            self._writer.queue.put(row)
 
-    def _spool_failed(self, exc: OSError) -> None:
-        """Keep flying on a full or vanished disk: the rows flushed to the file are read back, the
-        unflushed ones (the row in hand included) come from memory, and memory holds the rest."""
+    def _spool_failed(self, exc: OSError, flushed: int, unflushed: list[dict]) -> None:
+        """(The writer thread, holding the lock.) Keep flying on a full or vanished disk: the rows
+        flushed to the file are read back, the later ones (written but unflushed, or still queued)
+        come from memory, and memory holds the rest."""
         self.spool_error = exc
-        try:
-            if self._fh is not None:
-                self._fh.close()
-        except OSError:
-            pass
-        self._fh = self._writer = None
         try:   # a regular file only: a device (/dev/full in the tests) would read forever
             rows = read_rows(self._spool) if self._spool.is_file() else _empty_rows()
         except (OSError, ValueError, KeyError):
             rows = _empty_rows()
-        self._rows = {k: v[:self._flushed] for k, v in rows.items()}
+        self._rows = {k: v[:flushed] for k, v in rows.items()}
         self._loaded = True
-        for row in self._pending:
+        for row in unflushed:
             for key, value in row.items():
                 self._rows[key].append(value)
-        self._pending = []
         self._count = len(self._rows["t"])
 
     def close(self) -> None:
-        """Flush and close the spool file (rows stay readable)."""
-        if self._fh is not None:
-            try:
-                self._fh.close()
-            except OSError as exc:      # the last flush met a full disk
-                self._spool_failed(exc)
-                return
-            self._flushed += len(self._pending)
-            self._pending = []
-            self._fh = self._writer = None
+        """Flush and close the spool file, waiting for its writer (rows stay readable)."""
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            writer.queue.put(_CLOSE)
+            writer.join()
 
     def __len__(self) -> int:
         return self._count if self._spool is not None and not self._loaded else len(self._rows["t"])
@@ -146,6 +129,54 @@ class Trace:
         tmp.replace(path)
         if self._spool is not None and self._spool != path:
             self._spool.unlink(missing_ok=True)
+
+
+_CLOSE = object()
+
+
+class _SpoolWriter(threading.Thread):
+    """Writes a Trace's queued rows to its spool CSV, flushing every FLUSH_EVERY rows."""
+
+    def __init__(self, trace: Trace, path: Path):
+        super().__init__(name="trace-spool", daemon=True)
+        self.trace = trace
+        self.path = path
+        self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        self.start()
+
+    def run(self) -> None:
+        fh = writer = None
+        flushed, unflushed = 0, []
+        try:
+            while (row := self.queue.get()) is not _CLOSE:
+                unflushed.append(row)
+                if fh is None:
+                    self.path.parent.mkdir(parents=True, exist_ok=True)
+                    fh = self.path.open("w", newline="")
+                    writer = csv.writer(fh)
+                    writer.writerow(HEADER)
+                writer.writerow(_format(row))
+                if len(unflushed) >= Trace.FLUSH_EVERY:
+                    fh.flush()
+                    flushed, unflushed = flushed + len(unflushed), []
+            if fh is not None:
+                fh.close()
+        except OSError as exc:
+            if fh is not None:
+                try:
+                    fh.close()
+                except OSError:
+                    pass
+            with self.trace._lock:       # no row can join the queue meanwhile: what is in it is all
+                rest = []
+                while True:
+                    try:
+                        item = self.queue.get_nowait()
+                    except queue.Empty:
+                        break
+                    if item is not _CLOSE:
+                        rest.append(item)
+                self.trace._spool_failed(exc, flushed, unflushed + rest)
 
 
 def _format(row: dict) -> list:

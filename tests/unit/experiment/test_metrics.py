@@ -48,3 +48,52 @@ def test_spooled_trace_keeps_no_rows_in_memory_and_reads_back_the_same(tmp_path)
     spooled.write_csv(tmp_path / "r" / "adaptive_mod.csv")
     assert not (tmp_path / "r" / "adaptive_mod.csv.part").exists()
     assert len((tmp_path / "r" / "adaptive_mod.csv").read_text().splitlines()) == 101
+
+
+def test_a_stalled_disk_never_holds_the_control_thread(tmp_path, monkeypatch):
+    """The spool's writes wait on a disk that does not answer; append() returns at once and every row
+    reaches the file once the disk answers again."""
+    import threading
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    import pytest
+
+    from offboard.experiment.trace import Trace
+
+    z = np.zeros(4)
+    step = SimpleNamespace(eta_ref=z, mu=z, mu_nmpc=z, mu_adaptive=z, d_hat_observer=z, d_hat_adaptive=z,
+                           xi_hat=np.zeros(0), solve_ms=0.5, iterations=1, ok=True, fallback="none")
+    release = threading.Event()
+    writers: set[str] = set()
+    real_open = Path.open
+
+    class StalledFile:
+        def __init__(self, fh):
+            self.fh = fh
+
+        def write(self, text):
+            writers.add(threading.current_thread().name)
+            release.wait(timeout=2)         # writeback throttling, a hung NFS mount ...
+            return self.fh.write(text)
+
+        def flush(self):
+            self.fh.flush()
+
+        def close(self):
+            self.fh.close()
+
+    def stalled_open(self, mode="r", *args, **kwargs):
+        fh = real_open(self, mode, *args, **kwargs)
+        return StalledFile(fh) if "w" in mode and self.name.endswith(".part") else fh
+
+    monkeypatch.setattr(Path, "open", stalled_open)
+    trace = Trace("adaptive_mod", DT, spool=tmp_path / "adaptive_mod.csv.part")
+    for k in range(90):                       # 3 s of flight while the disk is stuck
+        trace.append(k * DT, np.zeros(4), np.zeros(4), step, None, 1.0)
+    assert len(trace) == 90 and not release.is_set()      # all appended, none written yet
+    release.set()
+    trace.close()
+    assert trace.spool_error is None
+    assert trace.array("t")[-1] == pytest.approx(89 * DT, abs=1e-3) and len(trace.rows["t"]) == 90
+    assert writers == {"trace-spool"}                     # never the thread that flies

@@ -151,6 +151,7 @@ def test_trace_spool_on_a_full_disk_keeps_every_row():
     step = FakeStack().step(0.0, np.zeros(4), np.zeros(4))
     for k in range(100):
         trace.append(k / 30, np.zeros(4), np.zeros(4), step, None, 1.0)
+    trace.close()                                    # the spool's writer thread has met the full disk
     assert trace.spool_error is not None and len(trace) == 100
     assert trace.array("t")[-1] == pytest.approx(99 / 30)
 
