@@ -1,0 +1,59 @@
+"""Issue 13 on a real PX4 (SITL, SIH quadrotor): the opt-in and an error's hold, as the autopilot saw them.
+
+Needs OFFBOARD_PX4_SITL (skipped with the reason otherwise); one PX4 boots for the module. PX4's own
+console log is the judge of what the vehicle was told: without --arm it never reports an arming or
+an OFFBOARD switch; after an exception inside the control step the companion's hold (AUTO.LOITER) is
+confirmed by PX4's heartbeat and the vehicle stays armed in the air."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from tests.conftest import CONFIG
+from tests.integration.autopilots import px4_sih  # noqa: F401  (module fixture)
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+VEHICLE = CONFIG / "vehicles" / "px4-sih.toml"
+ARMED_OR_ENGAGED = r"[Aa]rmed by|Arming denied|Takeoff detected"     # PX4's console when told to arm/fly
+
+
+def _run(px4, spawn, *args, env=None):
+    return spawn("offboard.cli", "run", "--instance", str(px4.instance), "--config", str(VEHICLE),
+                 "--telemetry", "off", "--no-figures", *args, env=env)
+
+
+def _stamps(out: str, pattern: str) -> list[float]:
+    return [float(m.group(1)) for m in re.finditer(r"^\[\s*([\d.]+)\] .*" + pattern, out, re.M)]
+
+
+def test_without_arm_real_px4_is_left_alone(px4_sih, spawn):  # noqa: F811
+    run = _run(px4_sih, spawn, "--duration", "10")
+    rc = run.wait(timeout=90)
+    out = run.output()
+    assert rc == 6, out
+    assert "--arm was not given" in out
+    log = px4_sih.log()
+    assert not re.search(ARMED_OR_ENGAGED, log), log[-2000:]
+
+
+def test_an_exception_in_the_step_holds_real_px4(px4_sih, spawn, tmp_path):  # noqa: F811
+    report = tmp_path / "r"
+    run = _run(px4_sih, spawn, "--arm", "--duration", "20", "--report", str(report),
+               env={"OFFBOARD_TEST_RAISE": "45"})
+    rc = run.wait(timeout=150)
+    out = run.output()
+    assert rc == 8, out + px4_sih.log()[-2000:]
+    assert "InjectedFault" in out and "Traceback" in out
+    (t_err,) = _stamps(out, r"error: InjectedFault")
+    (t_held,) = _stamps(out, r"vehicle in AUTO\.LOITER")
+    print(f"real PX4: error -> AUTO.LOITER shown by the vehicle {t_held - t_err:.3f} s")
+    assert t_held - t_err <= 1.5           # PX4 announces a mode change on CURRENT_MODE / its 1 Hz heartbeat
+    res = json.loads((report / "results.json").read_text())["adaptive_mod"]
+    assert res["stop_reason"] == "internal_error" and res["steps"] == 45
+    log = px4_sih.log()
+    assert re.search(ARMED_OR_ENGAGED, log), log[-2000:]     # what the first test's check would have seen
+    assert "Landing detected" not in log[log.find("Takeoff detected"):]
