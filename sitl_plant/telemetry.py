@@ -19,16 +19,16 @@ ones connect to it.
 
 from __future__ import annotations
 
-import collections
 import json
 import math
 import os
 import re
 import socket
 import sys
-import threading
 import time
 from pathlib import Path
+
+from quadsim.drain import DrainQueue
 
 PREFIX = "sitl"
 SCHEMA_VERSION = 1
@@ -109,19 +109,18 @@ class TruthPublisher:
             raise ValueError(f"vehicle id {vehicle_id!r}: use letters, digits, '_', '-' or '.'")
         self.vehicle_id = vehicle_id
         self._endpoints = (tuple(connect or ()), tuple(listen or ()), config_file)
-        self._q: collections.deque = collections.deque()
-        self._maxlen = queue_size
-        self._cond = threading.Condition()
-        self._stop = False
+        self._queue = DrainQueue(self._send, queue_size, "sitl-truth")
         self._session = None
         self._pubs: dict = {}
         self._token = None
-        self._thread: threading.Thread | None = None
         self.seq = 0
         self.published = 0
-        self.dropped = 0
         self.failed = 0
         self.error: str | None = None
+
+    @property
+    def dropped(self) -> int:
+        return self._queue.dropped
 
     def open(self) -> "TruthPublisher":
         try:
@@ -130,8 +129,7 @@ class TruthPublisher:
         except Exception as exc:   # truth telemetry is optional: the plant flies on
             self.error = str(exc)
             print(f"sitl-plant: zenoh truth telemetry off: {exc}", file=sys.stderr, flush=True)
-        self._thread = threading.Thread(target=self._drain, name="sitl-truth", daemon=True)
-        self._thread.start()
+        self._queue.start()
         return self
 
     # the transport: a subclass (sitl_plant/ros2.py) replaces these three
@@ -164,36 +162,20 @@ class TruthPublisher:
     def publish(self, t_s: float, eta, nu, d, t_dist_s, mode: str, armed: bool) -> None:
         item = (self.seq, t_s, time.time(), tuple(eta), tuple(nu), tuple(d), t_dist_s, mode, armed)
         self.seq += 1
-        with self._cond:
-            if len(self._q) >= self._maxlen:
-                self._q.popleft()
-                self.dropped += 1
-            self._q.append(item)
-            self._cond.notify()
+        self._queue.put(item)
 
-    def _drain(self) -> None:
-        while True:
-            with self._cond:
-                while not self._q and not self._stop:
-                    self._cond.wait(0.5)
-                if not self._q:
-                    return
-                item = self._q.popleft()
-            if not self._pubs:
-                self.failed += 1
-                continue
-            try:
-                self._emit(item)
-                self.published += 1
-            except Exception:
-                self.failed += 1
+    def _send(self, item) -> None:
+        if not self._pubs:
+            self.failed += 1
+            return
+        try:
+            self._emit(item)
+            self.published += 1
+        except Exception:
+            self.failed += 1
 
     def close(self) -> None:
-        with self._cond:
-            self._stop = True
-            self._cond.notify()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
+        self._queue.close()
         self._release()
 
     def summary(self) -> dict:

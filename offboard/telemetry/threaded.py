@@ -2,7 +2,8 @@
 
     loop --publish(sample)--> bounded deque (drop oldest, counted) --> one thread --> _emit(sample)
 
-`publish()` only appends under a lock the thread holds for a pop. A transport subclasses it
+The queue and its thread are quadsim.drain.DrainQueue (sitl_plant's truth publisher uses the same).
+A transport subclasses it
 with `_start()` (open sockets/sessions, declare; may raise: the sink then warns once and
 counts every step as not published), `_ready()`, `_emit(sample)` (may raise: counted) and
 `_stop_transport()`. Used by ZenohSink, Ros2Sink and FoxgloveSink.
@@ -10,11 +11,10 @@ counts every step as not published), `_ready()`, `_emit(sample)` (may raise: cou
 
 from __future__ import annotations
 
-import collections
 import logging
-import threading
 
 from offboard.telemetry.sink import StepSample
+from quadsim.drain import DrainQueue
 
 
 class ThreadedSink:
@@ -23,21 +23,18 @@ class ThreadedSink:
     transport = "telemetry"
 
     def __init__(self, name: str, queue_size: int = 64):
-        if queue_size < 1:
-            raise ValueError("queue_size must be >= 1")
         self._name = name
-        self._queue: collections.deque[StepSample] = collections.deque()
-        self._maxlen = queue_size
-        self._cond = threading.Condition()
-        self._stop = False
-        self._thread: threading.Thread | None = None
+        self._queue = DrainQueue(self._send, queue_size, f"{self.transport}-{name}")
         self._last: StepSample | None = None
         self._warned = False
         self.unavailable: str | None = None
         self.queued = 0
-        self.dropped_queue_full = 0
         self.published = 0
         self.publish_failed = 0
+
+    @property
+    def dropped_queue_full(self) -> int:
+        return self._queue.dropped
 
     # -- to implement ------------------------------------------------------------------
     def _start(self) -> None:
@@ -60,16 +57,11 @@ class ThreadedSink:
             self.unavailable = str(exc)
             self._warn(f"{self.transport} off: {exc}")
             self._stop_transport()
-        self._thread = threading.Thread(target=self._drain, name=f"{self.transport}-{self._name}", daemon=True)
-        self._thread.start()
+        self._queue.start()
         return self
 
     def close(self) -> None:
-        with self._cond:
-            self._stop = True
-            self._cond.notify()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
+        self._queue.close()
         self._stop_transport()
         self._logger().info("%s %s: %s", self.transport, self._name, self.summary())
 
@@ -82,25 +74,10 @@ class ThreadedSink:
     # -- the loop's side ---------------------------------------------------------------
     def publish(self, sample: StepSample) -> None:
         """Hand one step over; O(1), never waits on the network (drops the oldest when full)."""
-        with self._cond:
-            if len(self._queue) >= self._maxlen:
-                self._queue.popleft()
-                self.dropped_queue_full += 1
-            self._queue.append(sample)
-            self.queued += 1
-            self._cond.notify()
+        self._queue.put(sample)
+        self.queued += 1
 
     # -- the thread ----------------------------------------------------------------------
-    def _drain(self) -> None:
-        while True:
-            with self._cond:
-                while not self._queue and not self._stop:
-                    self._cond.wait(timeout=0.5)
-                if not self._queue and self._stop:
-                    return
-                sample = self._queue.popleft()
-            self._send(sample)
-
     def _send(self, sample: StepSample) -> None:
         self._last = sample
         if not self._ready():
@@ -125,7 +102,7 @@ class ThreadedSink:
     def counters(self) -> dict:
         return {"queued": self.queued, "published": self.published, "dropped_queue_full": self.dropped_queue_full,
                 "publish_failed": self.publish_failed, "queue_depth": len(self._queue),
-                "queue_size": self._maxlen, "available": self.unavailable is None}
+                "queue_size": self._queue.maxlen, "available": self.unavailable is None}
 
     def summary(self) -> str:
         c = self.counters()

@@ -91,16 +91,20 @@ def test_csv_trajectory_flown_two_process_seen_over_ros2_foxglove_and_mcap(spawn
     key = f"0/{vid}/odom/nav_msgs::msg::dds_::Odometry_/{ODOM_HASH}"
     odom = [(t, p, a) for k, t, p, a in ros if k == key]
     assert len(odom) >= 0.95 * len(states) > 500, (len(odom), len(states))
-    by_eta = {tuple(s["eta"]): s for s in states if None not in s["eta"]}
+    by_position: dict[tuple, list] = {}       # a vehicle standing still repeats its position, not its yaw
+    for s in states:
+        if None not in s["eta"]:
+            by_position.setdefault(tuple(s["eta"][:3]), []).append(s)
     matched = 0
     for _t, payload, _a in odom:
         o = cdr_reader.odometry(payload)
         assert o["header"]["frame_id"] == "odom" and o["child_frame_id"] == "base_link"
-        s = by_eta.get((*o["pose"]["position"], None)) or next(
-            (v for k, v in by_eta.items() if k[:3] == o["pose"]["position"]), None)
-        if s is not None:
+        same_place = by_position.get(tuple(o["pose"]["position"]), [])
+        if same_place:
             matched += 1
-            assert cdr_reader.yaw_of(o["pose"]["orientation"]) == pytest.approx(s["eta"][3], abs=1e-9)
+            yaw = cdr_reader.yaw_of(o["pose"]["orientation"])
+            s = next((v for v in same_place if v["eta"][3] == pytest.approx(yaw, abs=1e-9)), None)
+            assert s is not None, (yaw, [v["eta"][3] for v in same_place])
             assert list(o["linear"]) == s["nu"][:3] and o["angular"][2] == s["nu"][3]
     assert matched >= 0.95 * len(odom), (matched, len(odom))
     z = [cdr_reader.odometry(p)["pose"]["position"][2] for _t, p, _a in odom]
@@ -146,7 +150,7 @@ def test_csv_trajectory_flown_two_process_seen_over_ros2_foxglove_and_mcap(spawn
     assert rate >= 25.0
     m = track[len(track) // 2][1]
     assert (m.parent_frame_id, m.child_frame_id) == ("odom", "base_link")
-    assert any(k[:3] == (m.translation.x, m.translation.y, m.translation.z) for k in by_eta)
+    assert (m.translation.x, m.translation.y, m.translation.z) in by_position
     assert len(timing) > 500 and all(tm["solve_ms"] is None or tm["solve_ms"] >= 0 for _t, tm in timing)
 
     # --- offboard record: ROS 2 well-known schemas in the MCAP ----------------------------------------

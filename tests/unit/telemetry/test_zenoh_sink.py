@@ -64,7 +64,7 @@ def test_publish_drops_oldest_when_the_publisher_is_stalled():
         sink.publish(sample(seq=seq))      # must all return although the network is stuck
     assert sink.queued == 100
     assert sink.dropped_queue_full == 99 - 8
-    assert [s.seq for s in sink._queue] == list(range(92, 100))   # newest kept
+    assert [s.seq for s in sink._queue.items()] == list(range(92, 100))   # newest kept
     assert sink.counters()["queue_depth"] == 8
     fake.gate.set()
     assert wait_for(lambda: sink.published == 9, 5.0)
