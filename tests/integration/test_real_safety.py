@@ -1,19 +1,23 @@
-"""Issue 13 on a real PX4 (SITL, SIH quadrotor): the opt-in and an error's hold, as the autopilot saw them.
+"""Issue 13 on real autopilots: the opt-in and an error's hold, as the autopilot saw them.
 
-Needs OFFBOARD_PX4_SITL (skipped with the reason otherwise); one PX4 boots for the module. PX4's own
-console log is the judge of what the vehicle was told: without --arm it never reports an arming or
-an OFFBOARD switch; after an exception inside the control step the companion's hold (AUTO.LOITER) is
-confirmed by PX4's heartbeat and the vehicle stays armed in the air."""
+PX4 (SITL, SIH quadrotor; OFFBOARD_PX4_SITL, one boot for the module): PX4's own console log is the
+judge of what the vehicle was told: without --arm it never reports an arming or a take-off; after an
+exception inside the control step the companion's hold (AUTO.LOITER) is confirmed by PX4's heartbeat
+and the vehicle stays in the air. ArduPilot (ArduCopter SITL at 4x; OFFBOARD_ARDUPILOT_SITL): without
+--arm the companion leaves once the vehicle is seen, and the vehicle's own heartbeat, read afterwards
+on the same link, shows it disarmed in the mode it booted in. Each skips with the reason when unset."""
 
 from __future__ import annotations
 
 import json
 import re
+import time
 
 import pytest
 
 from tests.conftest import CONFIG
-from tests.integration.autopilots import px4_sih  # noqa: F401  (module fixture)
+from tests.integration.autopilots import claim_ardupilot, px4_sih  # noqa: F401  (module fixture)
+from tests.integration.mavclient import Client
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -57,3 +61,31 @@ def test_an_exception_in_the_step_holds_real_px4(px4_sih, spawn, tmp_path):  # n
     log = px4_sih.log()
     assert re.search(ARMED_OR_ENGAGED, log), log[-2000:]     # what the first test's check would have seen
     assert "Landing detected" not in log[log.find("Takeoff detected"):]
+
+
+def test_without_arm_real_ardupilot_is_left_alone(spawn, tmp_path):
+    sitl = claim_ardupilot(tmp_path, speedup=4.0)
+    sitl.tcp = True                         # its own TCP server: the companion, then the judge, connect
+    try:
+        sitl.start()
+        for _ in range(8):                  # no LOCAL_POSITION_NED before its EKF has an origin: exit 3, again
+            run = spawn("offboard.cli", "run", "--connect", sitl.companion_url, "--speedup", "4",
+                        "--config", str(CONFIG / "vehicles" / "arducopter-sitl.toml"), "--duration", "10",
+                        "--connect-timeout", "30", "--telemetry", "off", "--no-figures")
+            rc, out = run.wait(timeout=120), run.output()
+            if not (rc == 3 and "telemetry did not arrive" in out):
+                break
+            time.sleep(2.0)
+        assert rc == 6, out + sitl.log()[-2000:]
+        assert "--arm was not given" in out
+        judge = Client(sitl.companion_url, sysid=255, compid=190)
+        try:
+            hb = judge.wait_heartbeat(20)
+            assert hb is not None
+            assert not hb.base_mode & 128, "MAV_MODE_FLAG_SAFETY_ARMED: the vehicle was armed"
+            assert hb.custom_mode == 0, f"left STABILIZE (custom mode {hb.custom_mode})"
+        finally:
+            judge.close()
+        assert sitl.running()
+    finally:
+        sitl.stop()
