@@ -149,12 +149,13 @@ def _row(loop: ClosedLoop, config: OffboardConfig, build: dict) -> dict:
     }
 
 
-PARTS = ("estimators", "reference", "nmpc", "qp_assembly", "qp_solve", "limits")
+PARTS = ("prepare", "estimators", "reference", "nmpc", "qp_assembly", "qp_solve", "limits")
 
 
 def step_parts(parts: list[dict]) -> dict:
     """Percentiles of each part of the control step over a flight (ms): observer, predictor and
-    adaptive law; reference over the horizon and feed-forward; the NMPC call, and within it the
+    adaptive law; reference over the horizon and feed-forward (both in "prepare" when they run as
+    one compiled call, controllers/step_function.py); the NMPC call, and within it the
     QP data (linearisation) and the QP solves (RTI only); the command limits."""
     keys = [k for k in PARTS if any(k in p for p in parts)]
     return {k: percentiles([p.get(k, np.nan) for p in parts]) for k in keys}

@@ -24,7 +24,7 @@ import numpy as np
 from offboard.config import ControllerConfig
 from offboard.controllers.delay import DelayCompensator, belief_of, command_rate_limit, observer_gain
 from offboard.controllers.nmpc import Fallback, Nmpc
-from offboard.controllers.ocp import OcpParams, OcpSpec
+from offboard.controllers.ocp import NX, OcpParams, OcpSpec
 from offboard.controllers.solvers import make_solver
 from offboard.estimators import AdaptiveLaw, MomentumObserver
 from offboard.frames import wrap_pi
@@ -74,7 +74,11 @@ class ControlStep:
 
 class ControlStack:
     def __init__(self, kind: ControllerKind, vehicle: VehicleSpec, config: ControllerConfig,
-                 reference: Reference, oracle_disturbance: Callable | None = None, solver=None):
+                 reference: Reference, oracle_disturbance: Callable | None = None, solver=None,
+                 compiled_step: bool | None = None):
+        """compiled_step: the period's arithmetic around the solve as one CasADi Function
+        (controllers/step_function.py); default: with a compiled solver (rti-jit), so the
+        other backends keep the numpy path, the reference it is tested against."""
         self.kind = kind
         self.config = config
         self.reference = reference
@@ -102,7 +106,18 @@ class ControlStack:
         self._mu_max = np.asarray(config.mu_max, float)
         self._mu_rate = command_rate_limit(vehicle.xi, vehicle.response, config.mu_rate_max)
         self._offsets = np.arange(self.N + 1) * self.dt
+        if compiled_step is None:
+            compiled_step = bool(getattr(self.nmpc.solver, "build_info", {}).get("jit"))
+        self.step_function = (self._step_function(config) if compiled_step and kind is not ControllerKind.ORACLE
+                              else None)
         self.reset()
+
+    def _step_function(self, config: ControllerConfig):
+        from offboard.controllers.step_function import StepFunction
+        return StepFunction(self.nmpc.spec, self._xi, self._offset_ab,
+                            self.observer.alpha if self.observer else np.zeros(4), self.adaptive,
+                            self.reference, self.delay.max_steps if self.delay.active else 0,
+                            config.cost == "feedforward")
 
     def reset(self) -> None:
         self.nmpc.reset()
@@ -142,35 +157,45 @@ class ControlStack:
         self._flush_sent()
         clock = time.perf_counter
         mu_acted = self.delay.applied(t) if self.delay.active else self._mu_last
-        d_obs = self.observer.step(nu, mu_acted) if self.observer else np.zeros(4)
         # plan from where the vehicle will be when this command starts to act
         t0 = t + self.delay.horizon_shift_s
-        x0 = np.concatenate([eta, nu])
-        if self.delay.active:
-            planned = self.nmpc.planned_inputs()
-            x0 = self.delay.predict(x0, t, d_obs, planned)
-        t_est = clock()
-        ref = self.reference.sample(t0 + self._offsets)
-        t_ref = clock()
-        if self.adaptive:
-            # on the predicted state: its sigma feedback then acts when it is due, not tau late
-            ad = self.adaptive.step(x0[:4], x0[4:], ref.eta[0], ref.eta_dot[0], ref.eta_ddot[0],
-                                    unapplied=self._unapplied, saturated=self._nmpc_saturated)
-            mu_adapt, d_adapt, xi_hat = ad.mu_hat_u, ad.d_hat, ad.xi_hat
-            self.at_limit = ad.at_limit
+        if self.step_function is not None and np.isfinite(eta).all() and np.isfinite(nu).all():
+            x0, d_obs, mu_adapt, d_adapt, xi_hat, params, eta_now = self._prepare_compiled(
+                t0, t0, eta, nu, mu_acted)
+            t_ff = clock()
+            parts = {"prepare": (t_ff - start) * 1e3}
         else:
-            mu_adapt, d_adapt, xi_hat = np.zeros(4), np.zeros(4), np.zeros(0)
-        t_adapt = clock()
-        if self._oracle is not None and self.kind is ControllerKind.ORACLE:
-            d_pred = np.atleast_2d(self._oracle(t0 + self._offsets[:-1]))
-        else:
-            d_pred = np.tile(d_obs, (self.N, 1))
-        eta_ref = ref.eta.copy()
-        eta_ref[:, 3] = x0[3] + np.unwrap(wrap_pi(ref.eta[:, 3] - x0[3]))
-        mu_ff = (self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1]) - d_pred
-                 if self.config.cost == "feedforward" else np.zeros((self.N, 4)))
-        t_ff = clock()
-        out = self.nmpc.step(OcpParams(x0, eta_ref, mu_ff, d_pred, self._mu_last))
+            d_obs = self.observer.step(nu, mu_acted) if self.observer else np.zeros(4)
+            x0 = np.concatenate([eta, nu])
+            if self.delay.active:
+                planned = self.nmpc.planned_inputs()
+                x0 = self.delay.predict(x0, t, d_obs, planned)
+            t_est = clock()
+            ref = self.reference.sample(t0 + self._offsets)
+            t_ref = clock()
+            if self.adaptive:
+                # on the predicted state: its sigma feedback then acts when it is due, not tau late
+                ad = self.adaptive.step(x0[:4], x0[4:], ref.eta[0], ref.eta_dot[0], ref.eta_ddot[0],
+                                        unapplied=self._unapplied, saturated=self._nmpc_saturated)
+                mu_adapt, d_adapt, xi_hat = ad.mu_hat_u, ad.d_hat, ad.xi_hat
+                self.at_limit = ad.at_limit
+            else:
+                mu_adapt, d_adapt, xi_hat = np.zeros(4), np.zeros(4), np.zeros(0)
+            t_adapt = clock()
+            if self._oracle is not None and self.kind is ControllerKind.ORACLE:
+                d_pred = np.atleast_2d(self._oracle(t0 + self._offsets[:-1]))
+            else:
+                d_pred = np.tile(d_obs, (self.N, 1))
+            eta_ref = ref.eta.copy()
+            eta_ref[:, 3] = x0[3] + np.unwrap(wrap_pi(ref.eta[:, 3] - x0[3]))
+            mu_ff = (self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1]) - d_pred
+                     if self.config.cost == "feedforward" else np.zeros((self.N, 4)))
+            params = OcpParams(x0, eta_ref, mu_ff, d_pred, self._mu_last)
+            eta_now = ref.eta[0]
+            t_ff = clock()
+            parts = {"estimators": (t_est - start + t_adapt - t_ref) * 1e3,
+                     "reference": (t_ref - t_est + t_ff - t_adapt) * 1e3}
+        out = self.nmpc.step(params)
         t_nmpc = clock()
         added = mu_adapt if out.fallback is Fallback.NONE else np.zeros(4)
         wanted = np.nan_to_num(out.mu + added, nan=0.0, posinf=0.0, neginf=0.0)
@@ -184,12 +209,56 @@ class ControlStack:
         self._pending = (float(t), self._mu_last)
         end = clock()
         compute_ms = (end - start) * 1e3
-        self.parts_ms = {"estimators": (t_est - start + t_adapt - t_ref) * 1e3,
-                         "reference": (t_ref - t_est + t_ff - t_adapt) * 1e3,
-                         "nmpc": (t_nmpc - t_ff) * 1e3, "limits": (end - t_nmpc) * 1e3,
+        self.parts_ms = {**parts, "nmpc": (t_nmpc - t_ff) * 1e3, "limits": (end - t_nmpc) * 1e3,
                          **getattr(self.nmpc.solver, "parts_ms", {})}
-        return ControlStep(mu, out.mu, mu_adapt, d_obs, d_adapt, xi_hat, ref.eta[0], out.ok, out.fallback,
+        return ControlStep(mu, out.mu, mu_adapt, d_obs, d_adapt, xi_hat, eta_now, out.ok, out.fallback,
                            out.status, out.iterations, out.solve_ms, compute_ms)
+
+    def _prepare_compiled(self, t0: float, t_now: float, eta, nu, mu_acted):
+        """The numpy branch of `step` before the solve, by one call of the StepFunction: the
+        estimators' state goes in from their objects and comes back into them."""
+        fn = self.step_function
+        q, r = fn.views_in, fn.views_out
+        q["t0"][0], q["t_now"][0] = t0, t_now
+        q["x_meas"][:4], q["x_meas"][4:] = eta, nu
+        q["mu_acted"][:] = mu_acted
+        q["mu_last"][:] = self._mu_last
+        obs = self.observer
+        if obs is not None:
+            has_prev = obs._p_prev is not None and bool(np.isfinite(obs._p_prev).all())
+            if has_prev:
+                q["obs_p_prev"][:], q["obs_cnu_prev"][:] = obs._p_prev, obs._cnu_prev
+            q["obs_has_prev"][0], q["obs_d_hat"][:], q["obs_on"][0] = has_prev, obs.d_hat, 1.0
+        else:
+            q["obs_on"][0] = 0.0
+        if fn.shape.delay_steps:
+            planned = self.nmpc.planned_inputs()
+            acting = q["acting"].reshape(fn.shape.delay_steps, 4)
+            for j in range(fn.shape.delay_steps):
+                acting[j] = self.delay.acting_input(j, planned)
+        law = self.adaptive
+        if law is not None:
+            q["xi_hat"][:], q["weight"][:] = law.xi_hat, law._feedback_weight
+            q["unapplied"][:], q["saturated"][:] = self._unapplied, self._nmpc_saturated
+        q["ad_on"][0] = law is not None
+        if not fn.shape.symbolic_ref:
+            ref = self.reference.sample(np.concatenate([[t_now], t0 + self._offsets]))
+            q["ref"].reshape(self.N + 2, 12)[:] = np.hstack([ref.eta, ref.eta_dot, ref.eta_ddot])
+        fn.evaluate()
+        if obs is not None:
+            obs.d_hat, obs._p_prev, obs._cnu_prev = r["d_obs"].copy(), r["obs_p"].copy(), r["obs_cnu"].copy()
+        if law is not None:
+            law.xi_hat, law._feedback_weight = r["xi_hat"].copy(), r["weight"].copy()
+            self.at_limit = bool(r["at_limit"][0])
+            xi_hat = law.xi_hat.copy()
+        else:
+            xi_hat = np.zeros(0)
+        p, N = r["p"], self.N
+        o = NX + 4 * (N + 1)
+        params = OcpParams(p[:NX].copy(), p[NX:o].reshape(N + 1, 4).copy(), p[o:o + 4 * N].reshape(N, 4).copy(),
+                           p[o + 4 * N:o + 8 * N].reshape(N, 4).copy(), self._mu_last)
+        return (params.x0, r["d_obs"].copy(), r["mu_adapt"].copy(), r["d_adapt"].copy(), xi_hat, params,
+                r["eta_ref_now"].copy())
 
     def feedforward(self, psi_d: np.ndarray, eta_d_dot: np.ndarray, eta_d_ddot: np.ndarray) -> np.ndarray:
         """mu_ff = M nu_d_dot + C(nu_d) nu_d: the command that makes the model follow eta_d.
