@@ -58,6 +58,11 @@ HPIPM_OPTIONS = {"mode": "speed", "iter_max": 30, "res_g_max": 1e-9, "res_b_max"
 HPIPM_INF = 1e4
 # What a bounded step must meet to be used: linearised dynamics and bounds (absolute).
 GAP_TOL = 1e-6
+# Active-set iterations on a bounded QP before HPIPM takes it (2-4 are typical here).
+ACTIVE_SET_MAX_ITER = 8
+# A bound multiplier beyond this means the fixed steps leave the dynamics no solution (the
+# dual regularisation then answers with multipliers ~1/KKT_DUAL): the iteration gives up.
+ACTIVE_SET_MAX_MULTIPLIER = 1e5
 BOUND_TOL = 1e-6
 
 
@@ -98,14 +103,15 @@ class RtiSolver:
         started = time.perf_counter()
         lin = self._linearisation(spec)
         kkt = self._kkt_solve(lin)
+        kkt_fixed = self._kkt_fixed_solve(lin)
         self.build_info = {"jit": jit, "cached": None, "compile_s": 0.0, "library": None}
         if jit:
             from offboard.controllers.solvers.codegen import compiled
-            (lin_c, kkt), info = compiled([lin, kkt], "rti_nmpc", cache_dir=cache_dir)
+            (lin_c, kkt, kkt_fixed), info = compiled([lin, kkt, kkt_fixed], "rti_nmpc", cache_dir=cache_dir)
             self.build_info.update(info)
         else:
             lin_c = lin
-        self._fns = (lin_c, kkt)   # keep the Functions alive while their buffers are used
+        self._fns = (lin_c, kkt, kkt_fixed)   # keep the Functions alive while their buffers are used
         H_sp, A_sp = lin.sparsity_out(0), lin.sparsity_out(2)
         self._H_sp, self._A_sp = H_sp, A_sp
         # the bounded QP: H + KKT_PRIMAL I (its pattern has the full diagonal), the same A
@@ -132,6 +138,13 @@ class RtiSolver:
         self._lin_buf, self._lin_eval = self._bind(lin_c, (self._w, self._p),
                                                    (self._H, self._g, self._A, self._c))
         self._kkt_buf, self._kkt_eval = self._bind(kkt, (self._H, self._g, self._A, self._c), (self._dw,))
+        # the active-set iteration's KKT solve: which steps are fixed, and where
+        self._fixed, self._fixed_at = np.zeros(n), np.zeros(n)
+        self._as_x, self._as_z = np.zeros(n), np.zeros(n)
+        self._lam0, self._lam = np.zeros(A_sp.size1()), np.zeros(A_sp.size1())
+        self._fixed_buf, self._fixed_eval = self._bind(
+            kkt_fixed, (self._H, self._g, self._A, self._c, self._fixed, self._fixed_at, self._lam0),
+            (self._as_x, self._as_z, self._lam))
         self._lo, self._hi = np.zeros(n), np.zeros(n)   # bounds of the step dw
         # HPIPM reads H + KKT_PRIMAL I, g, A, -c (both sides of the dynamics) and the step's
         # bounds, cold-started. A buffer evaluated a second time returned steps that break the
@@ -143,6 +156,7 @@ class RtiSolver:
         self._q_res = (self._q_x, np.zeros(1), np.zeros(m), np.zeros(n))
         self._gap = np.zeros(1)
         self._gap_buf, self._gap_eval = self._bind(gap_fn, (self._A, self._c, self._q_x), (self._gap,))
+        self._gap_x_buf, self._gap_x_eval = self._bind(gap_fn, (self._A, self._c, self._as_x), (self._gap,))
         self.hpipm_stats: dict = {}
 
         lbx_s, ubx_s, lbu, ubu = spec.bounds()
@@ -156,7 +170,7 @@ class RtiSolver:
         self._state_bounded = np.isin(np.arange(n), self._z_idx.ravel()) & np.isfinite(ub)
         self._mu_max = np.asarray(spec.mu_max, float)
         # QPs solved with their bounds, HPIPM iterations, and solves with the state bounds relaxed
-        self.qp_stats = {"bounded": 0, "hpipm_iter": 0, "relaxed": 0}
+        self.qp_stats = {"bounded": 0, "hpipm_iter": 0, "relaxed": 0, "active_set_iter": 0, "hpipm": 0}
         self.parts_ms: dict[str, float] = {}   # last solve: linearisation (QP data) and QP solves
 
     @staticmethod
@@ -214,6 +228,69 @@ class RtiSolver:
         dw = ca.solve(K, ca.vertcat(-g, -c), "ldl")[:n]
         return ca.Function("rti_kkt", [H, g, A, c], [dw], ["H", "g", "A", "c"], ["dw"])
 
+    def _kkt_fixed_solve(self, lin: ca.Function) -> ca.Function:
+        """(H, g, A, c, fixed, at, lam0) -> (dw, z, lam): the QP step with the steps where
+        `fixed` is 1 held at `at`, the bounds' multipliers z = -(H dw + g + A' lam) there (0
+        elsewhere) and the dynamics' multipliers lam.
+
+        The fixed steps are eliminated in place (their rows and columns of the KKT matrix
+        replaced by the identity), so the matrix keeps the unbounded step's pattern and its
+        LDL' the same cost; H carries the same proximal term as the unbounded step's. The
+        dual regularisation leaves a dynamics gap KKT_DUAL * lam; given lam0 = the lam of a
+        solve with the same sets, the gap of the next shrinks by KKT_DUAL times (a proximal
+        step on the multipliers: its fixed point meets the dynamics exactly)."""
+        H = ca.MX.sym("H", lin.sparsity_out(0))
+        g = ca.MX.sym("g", lin.sparsity_out(1))
+        A = ca.MX.sym("A", lin.sparsity_out(2))
+        c = ca.MX.sym("c", lin.sparsity_out(3))
+        n, m = H.size1(), A.size1()
+        fixed, at, lam0 = ca.MX.sym("fixed", n), ca.MX.sym("at", n), ca.MX.sym("lam0", m)
+        free = 1 - fixed
+        P = ca.diag(free)
+        Hr = H + KKT_PRIMAL * ca.DM.eye(n)
+        K = ca.blockcat([[ca.mtimes(P, ca.mtimes(Hr, P)) + ca.diag(fixed), ca.mtimes(P, A.T)],
+                         [ca.mtimes(A, P), -KKT_DUAL * ca.DM.eye(m)]])
+        b = fixed * at
+        sol = ca.solve(K, ca.vertcat(-free * (g + ca.mtimes(Hr, b)), -(c + ca.mtimes(A, b)) - KKT_DUAL * lam0),
+                       "ldl")
+        dw, lam = free * sol[:n] + b, sol[n:]
+        z = -fixed * (ca.mtimes(Hr, dw) + g + ca.mtimes(A.T, lam))
+        return ca.Function("rti_kkt_fixed", [H, g, A, c, fixed, at, lam0], [dw, z, lam],
+                           ["H", "g", "A", "c", "fixed", "at", "lam0"], ["dw", "z", "lam"])
+
+    def _active_set(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """The bounded QP by a primal-dual active-set iteration (Hintermueller, Ito and Kunisch's
+        semismooth Newton on box bounds) into self._dw; False if it has not settled within
+        ACTIVE_SET_MAX_ITER (HPIPM then solves it).
+
+        From the unbounded step: the steps beyond a bound are fixed there, the rest solved
+        for; a fixed step whose multiplier pulls it inside is freed, a free one beyond its
+        bound fixed, until the sets repeat. Settled sets satisfy the QP's KKT conditions (the
+        regularised ones of the unbounded step), so this is the QP's solution, not a heuristic."""
+        x, z = self._as_x, self._as_z
+        np.copyto(x, self._dw)
+        z[:] = 0.0
+        self._lam0[:] = 0.0
+        upper, lower = x > hi, x < lo
+        for _ in range(ACTIVE_SET_MAX_ITER):
+            np.logical_or(upper, lower, out=self._fixed, casting="unsafe")
+            self._fixed_at[:] = np.where(upper, hi, np.where(lower, lo, 0.0))
+            self._fixed_eval()
+            self.qp_stats["active_set_iter"] += 1
+            if not np.max(np.abs(z)) < ACTIVE_SET_MAX_MULTIPLIER:
+                return False   # the fixed set over-determines the dynamics (or a NaN): leave it to HPIPM
+            new_upper, new_lower = z + (x - hi) > 0, z + (x - lo) < 0
+            if np.array_equal(new_upper, upper) and np.array_equal(new_lower, lower):
+                self._lam0[:] = self._lam    # settled: one proximal step on the multipliers
+                self._fixed_eval()
+                self._gap_x_eval()
+                if not (np.all(np.isfinite(x)) and self._gap[0] <= GAP_TOL):
+                    return False
+                np.clip(x, lo, hi, out=self._dw)
+                return True
+            upper, lower = new_upper, new_lower
+        return False
+
     def _qp_step(self, w: np.ndarray) -> tuple[bool, str]:
         """Solve the linearised QP at w into self._dw; (ok, status note)."""
         lo, hi = self._lo, self._hi
@@ -227,6 +304,9 @@ class RtiSolver:
         Hq = self._Hq
         np.copyto(Hq, self._diag)
         Hq[self._hq_at] += self._H[self._hq_from]
+        if self._active_set(lo, hi):
+            return True, ""
+        self.qp_stats["hpipm"] += 1
         np.negative(self._c, out=self._neg_c)
         ok, why = self._bounded(lo, hi)
         if ok:

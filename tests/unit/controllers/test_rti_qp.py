@@ -4,6 +4,10 @@ The QPs are the solver's own: its linearisation of the paper's OCP at states nea
 velocity bound (0.95-0.98 of nu_max on one to three axes), with the reference either
 behind (brake) or running away faster than nu_max (the bounds stop the chase), from a
 rolled-out warm start. IPOPT solves each QP to 1e-12 with its bounds unrelaxed.
+
+Both of the solver's bounded paths are held: the active-set iteration (which takes about
+half of these QPs, those with the input bounds binding) and HPIPM (the rest, where the
+velocity bounds make the iteration give up).
 """
 
 from __future__ import annotations
@@ -55,7 +59,7 @@ def test_bounded_qps_match_ipopt_on_the_same_qp():
                           "nlpsol_options": {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                                              "ipopt.tol": 1e-12, "ipopt.bound_relax_factor": 0.0,
                                              "ipopt.max_iter": 500}})
-    worst, active_counts, hpipm_ms = 0.0, [], []
+    worst, active_counts, hpipm_ms, by_active_set = 0.0, [], [], 0
     for seed in range(N_QPS):
         params, guess_x, guess_mu = near_saturation(spec, seed)
         before = dict(solver.qp_stats)
@@ -66,6 +70,7 @@ def test_bounded_qps_match_ipopt_on_the_same_qp():
             continue   # the unbounded step met every bound: nothing bound
         step = solver._dw.copy()
         hpipm_ms.append(solver.parts_ms["qp_solve"])
+        by_active_set += solver.qp_stats["hpipm"] == before["hpipm"]
         ref = reference(h=ca.DM(solver._Hq_sp, solver._Hq), g=solver._g, a=ca.DM(solver._A_sp, solver._A),
                         lba=-solver._c, uba=-solver._c, lbx=solver._lo, ubx=solver._hi)
         assert reference.stats()["success"], reference.stats()["return_status"]
@@ -75,7 +80,8 @@ def test_bounded_qps_match_ipopt_on_the_same_qp():
                                         | np.isclose(step, solver._hi, atol=1e-9, rtol=0))))
     assert len(active_counts) >= 0.7 * N_QPS   # most of them really are bound-active
     assert min(active_counts) >= 1
-    assert worst < 1e-6, worst                 # measured 3.4e-7 worst, 7e-12 median
+    assert worst < 1e-6, worst                 # measured 2.3e-7 worst, 1.4e-8 median
+    assert 15 <= by_active_set < len(active_counts), by_active_set   # measured 36 of 82: both paths ran
     assert np.median(hpipm_ms) < 10.0          # QP solves of the period, measured ~1 ms (a loose ceiling)
 
 
@@ -87,5 +93,7 @@ def test_bounded_step_meets_the_linearised_dynamics_exactly(seed):
     assert solver.solve(params, guess_x, guess_mu).ok
     assert solver.qp_stats["bounded"] == 1
     gap = np.asarray(ca.mtimes(ca.DM(solver._A_sp, solver._A), solver._dw)).ravel() + solver._c
-    assert np.max(np.abs(gap)) < 1e-9   # measured ~4e-15: no dynamics broken at the bounds
+    # no dynamics broken at the bounds: measured 2e-15 (seed 3, HPIPM) and 1.5e-9 (seed 11, the
+    # active set after its one proximal step on the multipliers)
+    assert np.max(np.abs(gap)) < 5e-9
     assert np.all(solver._dw <= solver._hi) and np.all(solver._dw >= solver._lo)
