@@ -8,11 +8,15 @@ Why Gauss-Newton: the cost is a sum of squares 1/2 |r(w)|^2, so J_r' J_r is a po
 semi-definite Hessian that needs no second derivatives.
 
 The QP: bounds rarely bind on the paper's flight, so its step without bounds (one sparse
-LDL' of the KKT matrix, compiled) comes first. When that step leaves a bound, the QP is
-solved with its bounds by HPIPM (a structured interior-point method: one Riccati recursion
-per iteration, through CasADi's conic interface given the stage structure), whose answer is
-checked (linearised dynamics, bounds, finiteness) before it is used; measured against IPOPT
-on the same QPs to ~1e-8 (tests/unit/controllers/test_rti_qp.py).
+LDL' of the KKT matrix, compiled) comes first. When that step leaves a bound, a primal-dual
+active-set iteration fixes the steps at the bounds they cross and solves the rest with the
+same compiled LDL' (the fixed ones eliminated in place), freeing and fixing until the sets
+repeat: on saturated flights ~1.5 solves per bounded QP (~0.1 ms). Where it does not settle
+(velocity bounds that over-determine the dynamics), HPIPM solves the QP with its bounds (a
+structured interior-point method: one Riccati recursion per iteration, through CasADi's
+conic interface given the stage structure; ~1 ms). Both answers are checked (linearised
+dynamics, bounds, finiteness) before use; measured against IPOPT on the same QPs to ~1e-8
+(tests/unit/controllers/test_rti_qp.py).
 
 Only the input bounds are hard. The velocity bounds (eq. 11d) can make a QP infeasible
 when the vehicle already moves faster than nu_max or a disturbance pushes it beyond what
@@ -40,7 +44,6 @@ import casadi as ca
 import numpy as np
 
 from offboard.controllers.ocp import NU, NX, OcpParams, OcpSolution, OcpSpec
-
 
 # Regularisation of the KKT matrix [[H + d_p I, A'], [A, -d_d I]]: quasi-definite, so a
 # sparse LDL' without pivoting exists for any ordering. d_p is a proximal term on the step
