@@ -8,11 +8,18 @@ to (-pi, pi], so when it crosses the wrap the shifted plan is re-wrapped by the 
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from offboard.controllers.ocp import NU, NX, OcpParams, OcpSolver, OcpSpec
+
+
+def _all_finite(*arrays: np.ndarray) -> bool:
+    """No NaN or inf in any: their sum is finite (inf - inf is NaN; only a sum beyond 1e308
+    of finite values would be refused as well, which no command or state reaches)."""
+    return math.isfinite(sum(float(a.sum()) for a in arrays))
 
 
 class Fallback(enum.Enum):
@@ -52,17 +59,19 @@ class Nmpc:
     def _guess(self, x0: np.ndarray):
         if self._plan_x is None:
             return np.tile(x0, (self.N + 1, 1)), np.zeros((self.N, NU))
-        gx = np.vstack([self._plan_x[1:], self._plan_x[-1:]])
-        gu = np.vstack([self._plan_mu[1:], self._plan_mu[-1:]])
-        gx[:, 3] += 2 * np.pi * np.round((x0[3] - gx[0, 3]) / (2 * np.pi))
+        gx, gu = np.empty_like(self._plan_x), np.empty_like(self._plan_mu)
+        gx[:-1], gx[-1] = self._plan_x[1:], self._plan_x[-1]
+        gu[:-1], gu[-1] = self._plan_mu[1:], self._plan_mu[-1]
+        turns = round((float(x0[3]) - float(gx[0, 3])) / (2 * math.pi))   # half to even, as np.round
+        if turns:
+            gx[:, 3] += 2 * math.pi * turns
         gx[0] = x0
         return gx, gu
 
     def step(self, params: OcpParams) -> NmpcOutput:
-        guess_x, guess_mu = self._guess(params.x0)
-        if not np.all(np.isfinite(params.x0)) or not all(
-                np.all(np.isfinite(a)) for a in (params.eta_ref, params.mu_ff, params.d, params.mu_prev)):
+        if not _all_finite(params.x0, params.eta_ref, params.mu_ff, params.d, params.mu_prev):
             return self._fail("non-finite input", 0, 0.0)
+        guess_x, guess_mu = self._guess(params.x0)
         sol = self.solver.solve(params, guess_x, guess_mu)
         if not sol.ok or not np.all(np.isfinite(sol.mu)):
             return self._fail(sol.status or "solver failed", sol.iterations, sol.solve_s * 1e3)

@@ -105,6 +105,7 @@ class ControlStack:
         self._oracle = oracle_disturbance
         self._mu_max = np.asarray(config.mu_max, float)
         self._mu_rate = command_rate_limit(vehicle.xi, vehicle.response, config.mu_rate_max)
+        self._mu_step_max = self._mu_rate * self.dt
         self._offsets = np.arange(self.N + 1) * self.dt
         if compiled_step is None:
             compiled_step = bool(getattr(self.nmpc.solver, "build_info", {}).get("jit"))
@@ -198,12 +199,14 @@ class ControlStack:
         out = self.nmpc.step(params)
         t_nmpc = clock()
         added = mu_adapt if out.fallback is Fallback.NONE else np.zeros(4)
-        wanted = np.nan_to_num(out.mu + added, nan=0.0, posinf=0.0, neginf=0.0)
-        step_max = self._mu_rate * self.dt      # what the autopilot can follow
+        wanted = out.mu + added
+        if not np.isfinite(wanted).all():
+            wanted = np.nan_to_num(wanted, nan=0.0, posinf=0.0, neginf=0.0)
+        step_max = self._mu_step_max      # what the autopilot can follow
         mu = np.clip(wanted, self._mu_last - step_max, self._mu_last + step_max)
         mu = np.clip(mu, -self._mu_max, self._mu_max)
         # what of the adaptive correction the limits took away (for the law's anti-windup)
-        self._unapplied = np.clip(np.nan_to_num(wanted - mu), np.minimum(added, 0.0), np.maximum(added, 0.0))
+        self._unapplied = np.clip(wanted - mu, np.minimum(added, 0.0), np.maximum(added, 0.0))
         self._nmpc_saturated = np.abs(out.mu) >= self._mu_max * (1 - 1e-6)
         self._mu_last = mu.copy()
         self._pending = (float(t), self._mu_last)

@@ -103,6 +103,7 @@ class RtiSolver:
         self._u_idx = np.array([[k * stage + i for i in range(NU)] for k in range(N)])
         self._z_idx = np.array([[k * stage + NU + i for i in range(nz)] for k in range(N)])  # z_1..z_N
 
+        self._n_p = NX + 4 * (N + 1) + 2 * NU * N + NU   # p = [x0, vec(eta_d), vec(mu_ff), vec(d), mu_prev]
         started = time.perf_counter()
         lin = self._linearisation(spec)
         kkt = self._kkt_solve(lin)
@@ -138,6 +139,7 @@ class RtiSolver:
         self._H, self._g = np.zeros(H_sp.nnz()), np.zeros(n)
         self._A, self._c = np.zeros(A_sp.nnz()), np.zeros(m)
         self._dw = np.zeros(n)
+        self._dw_u = self._dw.reshape(N, stage)[:, :NU]   # a view: the steps of the inputs
         self._lin_buf, self._lin_eval = self._bind(lin_c, (self._w, self._p),
                                                    (self._H, self._g, self._A, self._c))
         self._kkt_buf, self._kkt_eval = self._bind(kkt, (self._H, self._g, self._A, self._c), (self._dw,))
@@ -187,37 +189,93 @@ class RtiSolver:
         buf._keep = (args, results)   # the buffer holds raw pointers into these
         return buf, evaluate
 
-    def _linearisation(self, spec: OcpSpec) -> ca.Function:
-        """(w, p) -> (H = J_r' J_r, g = J_r' r, A = dc/dw, c): the Gauss-Newton QP data."""
-        N = self._N
-        F = spec.discrete_dynamics()
-        w = ca.SX.sym("w", self._n)
-        x0 = ca.SX.sym("x0", NX)
-        ref = ca.SX.sym("ref", 4, N + 1)
-        uff = ca.SX.sym("uff", NU, N)
-        dist = ca.SX.sym("d", NU, N)
-        u_prev = ca.SX.sym("u_prev", NU)
+    def _stage_terms(self, spec: OcpSpec, x, u, u_before, z_next, ref, uff, dist):
+        """Stage k's least-squares residuals and its dynamics gap (the OCP of eq. 11, one
+        interval): x = x_k, u = u_k, u_before = u_{k-1} (None without a rate penalty)."""
         Lq, Lr, Lrr = (ca.DM(np.sqrt(np.asarray(v, float))) for v in (spec.Q, spec.R, spec.R_rate))
+        residuals = [Lq * spec.tracking_error(x, ref), Lr * (u - uff)]
+        if self._rate:
+            residuals.append(Lrr * (u - u_before))
+        x_next = spec.discrete_dynamics()(x, u, dist)
+        gap = (ca.vertcat(x_next, u) if self._rate else x_next) - z_next
+        return ca.vertcat(*residuals), gap
+
+    def _terminal_terms(self, spec: OcpSpec, x, ref):
+        return ca.DM(np.sqrt(np.asarray(spec.Q, float))) * spec.tracking_error(x, ref)
+
+    def _linearisation_whole(self, spec: OcpSpec) -> ca.Function:
+        """(w, p) -> (H = J_r' J_r, g = J_r' r, A = dc/dw, c): the Gauss-Newton QP data, as one
+        expression over the whole horizon (the reference that `_linearisation` is tested against)."""
+        N = self._N
+        w, p = ca.SX.sym("w", self._n), ca.SX.sym("p", self._n_p)
+        x0, ref, uff, dist, u_prev = self._split_p(p)
         u = [w[self._u_idx[k].tolist()] for k in range(N)]
         z = [w[self._z_idx[k].tolist()] for k in range(N)]   # z[k] is z_{k+1}
         residuals, gaps = [], []
         x_k, u_before = x0, u_prev
         for k in range(N):
-            residuals.append(Lq * spec.tracking_error(x_k, ref[:, k]))
-            residuals.append(Lr * (u[k] - uff[:, k]))
-            if self._rate:
-                residuals.append(Lrr * (u[k] - u_before))
-            x_next = F(x_k, u[k], dist[:, k])
-            gaps.append((ca.vertcat(x_next, u[k]) if self._rate else x_next) - z[k])
+            r_k, c_k = self._stage_terms(spec, x_k, u[k], u_before, z[k], ref[:, k], uff[:, k], dist[:, k])
+            residuals.append(r_k)
+            gaps.append(c_k)
             x_k, u_before = z[k][:NX], (z[k][NX:] if self._rate else None)
-        residuals.append(Lq * spec.tracking_error(x_k, ref[:, N]))
-        r = ca.vertcat(*residuals)
-        c = ca.vertcat(*gaps)
+        residuals.append(self._terminal_terms(spec, x_k, ref[:, N]))
+        r, c = ca.vertcat(*residuals), ca.vertcat(*gaps)
         J = ca.jacobian(r, w)
-        p = ca.vertcat(x0, ca.vec(ref), ca.vec(uff), ca.vec(dist), u_prev)
-        return ca.Function("rti_linearisation", [w, p],
+        return ca.Function("rti_linearisation_whole", [w, p],
                            # g and c dense: numpy reads them as full vectors through the buffers
                            [ca.mtimes(J.T, J), ca.densify(ca.mtimes(J.T, r)), ca.jacobian(c, w), ca.densify(c)],
+                           ["w", "p"], ["H", "g", "A", "c"])
+
+    def _split_p(self, p):
+        N, o = self._N, 0
+        parts = []
+        for rows, cols in ((NX, 1), (4, N + 1), (NU, N), (NU, N), (NU, 1)):
+            parts.append(ca.reshape(p[o:o + rows * cols], rows, cols))
+            o += rows * cols
+        return parts
+
+    def _linearisation(self, spec: OcpSpec) -> ca.Function:
+        """(w, p) -> (H, g, A, c), the same as `_linearisation_whole`, as one stage's Function
+        called N times in a loop (a map): a few kB of code instead of ~0.5 MB of straight-line
+        code, which costs 0.1-0.2 ms to fetch when the period starts with cold caches.
+
+        Stage k's own variables y_k = [z_k; u_k] (z_0 = [x0; u_prev] is a parameter) are
+        contiguous in w, and every residual and gap of stage k depends on y_k and z_{k+1}
+        only, so H is block-diagonal in the y_k and A's rows of stage k are [dc_k/dy_k, -I]."""
+        N, nz, NUk = self._N, self._nz, NU
+        y = ca.SX.sym("y", nz + NUk)
+        z_next = ca.SX.sym("z_next", nz)
+        ref, uff, dist = ca.SX.sym("ref", 4), ca.SX.sym("uff", NUk), ca.SX.sym("d", NUk)
+        zk, uk = y[:nz], y[nz:]
+        r_k, c_k = self._stage_terms(spec, zk[:NX], uk, zk[NX:] if self._rate else None, z_next, ref, uff, dist)
+        Jr = ca.jacobian(r_k, y)
+        stage = ca.Function("rti_stage", [y, z_next, ref, uff, dist],
+                            [ca.mtimes(Jr.T, Jr), ca.densify(ca.mtimes(Jr.T, r_k)), ca.jacobian(c_k, y), ca.densify(c_k)])
+        zN, refN = ca.SX.sym("zN", nz), ca.SX.sym("refN", 4)
+        rN = self._terminal_terms(spec, zN[:NX], refN)
+        JN = ca.jacobian(rN, zN)
+        terminal = ca.Function("rti_terminal", [zN, refN], [ca.mtimes(JN.T, JN), ca.densify(ca.mtimes(JN.T, rN))])
+
+        w, p = ca.MX.sym("w", self._n), ca.MX.sym("p", self._n_p)
+        x0, ref_all, uff_all, dist_all, u_prev = self._split_p(p)
+        st = NUk + nz
+        W = ca.reshape(w, st, N)                      # column k: [u_k; z_{k+1}]
+        U, Z = W[:NUk, :], W[NUk:, :]
+        z0 = ca.vertcat(x0, u_prev) if self._rate else x0
+        Zk = ca.horzcat(z0, Z[:, :N - 1])             # z_k for k = 0..N-1
+        H_all, g_all, A_all, c_all = stage.map(N, "serial")(ca.vertcat(Zk, U), Z, ref_all[:, :N], uff_all, dist_all)
+        HN, gN = terminal(Z[:, N - 1], ref_all[:, N])
+        s = nz + NUk
+        blocks = [H_all[nz:, nz:s]] + [H_all[:, k * s:(k + 1) * s] for k in range(1, N)] + [HN]
+        grads = [g_all[nz:, 0]] + [g_all[:, k] for k in range(1, N)] + [gN]
+        rows = []
+        for k in range(N):   # the columns of y_k, then -I on z_{k+1}
+            first = 0 if k == 0 else (k - 1) * st + NUk
+            jac = A_all[:, nz:s] if k == 0 else A_all[:, k * s:(k + 1) * s]
+            last = (k + 1) * st
+            rows.append(ca.horzcat(ca.MX(nz, first), jac, -ca.MX.eye(nz), ca.MX(nz, self._n - last)))
+        return ca.Function("rti_linearisation", [w, p],
+                           [ca.diagcat(*blocks), ca.vertcat(*grads), ca.vertcat(*rows), ca.vec(c_all)],
                            ["w", "p"], ["H", "g", "A", "c"])
 
     def _kkt_solve(self, lin: ca.Function) -> ca.Function:
@@ -280,14 +338,14 @@ class RtiSolver:
             self._fixed_at[:] = np.where(upper, hi, np.where(lower, lo, 0.0))
             self._fixed_eval()
             self.qp_stats["active_set_iter"] += 1
-            if not np.max(np.abs(z)) < ACTIVE_SET_MAX_MULTIPLIER:
+            if not np.abs(z).max() < ACTIVE_SET_MAX_MULTIPLIER:
                 return False   # the fixed set over-determines the dynamics (or a NaN): leave it to HPIPM
             new_upper, new_lower = z + (x - hi) > 0, z + (x - lo) < 0
             if np.array_equal(new_upper, upper) and np.array_equal(new_lower, lower):
                 self._lam0[:] = self._lam    # settled: one proximal step on the multipliers
                 self._fixed_eval()
                 self._gap_x_eval()
-                if not (np.all(np.isfinite(x)) and self._gap[0] <= GAP_TOL):
+                if not (np.isfinite(x).all() and self._gap[0] <= GAP_TOL):
                     return False
                 np.clip(x, lo, hi, out=self._dw)
                 return True
@@ -301,15 +359,15 @@ class RtiSolver:
         np.subtract(self._ub, w, out=hi)
         self._kkt_eval()
         dw = self._dw
-        if np.all(dw <= hi) and np.all(dw >= lo):
+        if (dw <= hi).all() and (dw >= lo).all():
             return True, ""
         self.qp_stats["bounded"] += 1
-        Hq = self._Hq
-        np.copyto(Hq, self._diag)
-        Hq[self._hq_at] += self._H[self._hq_from]
         if self._active_set(lo, hi):
             return True, ""
         self.qp_stats["hpipm"] += 1
+        Hq = self._Hq
+        np.copyto(Hq, self._diag)
+        Hq[self._hq_at] += self._H[self._hq_from]
         np.negative(self._c, out=self._neg_c)
         ok, why = self._bounded(lo, hi)
         if ok:
@@ -370,12 +428,12 @@ class RtiSolver:
             t_lin, t_qp = t_lin + t1 - t0, t_qp + clock() - t1
             if ok and status:
                 notes = status
-            if ok and not np.all(np.isfinite(dw)):
+            if ok and not np.isfinite(dw).all():
                 ok, status = False, "non-finite step"
             if not ok:
                 break
             w += dw
-            if np.max(np.abs(dw.reshape(self._N, NU + self._nz)[:, :NU])) < self.step_tol:
+            if np.abs(self._dw_u).max() < self.step_tol:
                 break
             if self.qp_stats["bounded"] > bounded_before and sqp >= self.max_bounded_sqp_iter:
                 break

@@ -140,3 +140,19 @@ def test_jit_build_is_cached_and_gives_the_same_step(tmp_path):
     np.testing.assert_allclose(compiled.mu, plain.mu, atol=1e-12)   # the same arithmetic, compiled
     other = RtiSolver(paper_spec(horizon_steps=4, Q=(2.0, 2.0, 2.0, 2.0)), jit=True, cache_dir=tmp_path)
     assert other.build_info["key"] != first.build_info["key"]   # another problem, another library
+
+
+@pytest.mark.parametrize("R_rate", [None, (0.0,) * 4])
+def test_staged_linearisation_equals_the_whole_horizon_expression(R_rate):
+    """The looped stage Function (what runs) against one symbolic expression over the horizon,
+    with and without the rate penalty's augmented state: same patterns, same values."""
+    spec = paper_spec() if R_rate is None else paper_spec(R_rate=R_rate)
+    solver = RtiSolver(spec)
+    staged, whole = solver._fns[0], solver._linearisation_whole(spec)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        w, p = rng.normal(size=staged.nnz_in(0)), rng.normal(size=staged.nnz_in(1))
+        for i, (a, b) in enumerate(zip(staged(w, p), whole(w, p))):
+            assert staged.sparsity_out(i) == whole.sparsity_out(i)
+            # the same operations in the same order per stage: rounding only
+            np.testing.assert_allclose(np.asarray(a.nonzeros()), np.asarray(b.nonzeros()), rtol=0, atol=1e-12)

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from offboard.controllers.ocp import OcpParams
-from offboard.controllers.solvers.rti import RtiSolver
+from offboard.controllers.solvers.rti import KKT_PRIMAL, RtiSolver
 from tests.unit.controllers.test_rti import paper_spec
 
 N_QPS = 100
@@ -71,7 +71,8 @@ def test_bounded_qps_match_ipopt_on_the_same_qp():
         step = solver._dw.copy()
         hpipm_ms.append(solver.parts_ms["qp_solve"])
         by_active_set += solver.qp_stats["hpipm"] == before["hpipm"]
-        ref = reference(h=ca.DM(solver._Hq_sp, solver._Hq), g=solver._g, a=ca.DM(solver._A_sp, solver._A),
+        h = ca.project(ca.DM(solver._H_sp, solver._H) + KKT_PRIMAL * ca.DM.eye(solver._n), solver._Hq_sp)
+        ref = reference(h=h, g=solver._g, a=ca.DM(solver._A_sp, solver._A),
                         lba=-solver._c, uba=-solver._c, lbx=solver._lo, ubx=solver._hi)
         assert reference.stats()["success"], reference.stats()["return_status"]
         ref_step = np.asarray(ref["x"]).ravel()
