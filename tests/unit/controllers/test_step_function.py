@@ -31,7 +31,7 @@ OUTPUTS = ("mu_adaptive", "d_hat_observer", "d_hat_adaptive", "xi_hat", "eta_ref
 TOL_PARAMS, TOL_ESTIMATES, TOL_MU = 1e-9, 1e-9, 1e-8
 
 
-def _fly_twins(kind: str, vehicle_file: str, scenario_file: str, seconds: float) -> dict:
+def _fly_twins(kind: str, vehicle_file: str, scenario_file: str, seconds: float, state_age_s: float = 0.0) -> dict:
     cfg = load_config(CONFIG / vehicle_file)
     cfg = replace(cfg, controller=replace(cfg.controller, solver="rti"))   # interpreted: no compile
     scenario = load_scenario(CONFIG / "scenarios" / scenario_file)
@@ -48,8 +48,8 @@ def _fly_twins(kind: str, vehicle_file: str, scenario_file: str, seconds: float)
     flying = loop.stack.step
 
     def both(t, eta, nu):
-        a = flying(t, eta, nu)
-        b = twin.step(t, eta, nu)
+        a = flying(t, eta, nu, state_age_s)
+        b = twin.step(t, eta, nu, state_age_s)
         for f in PARAMS:
             worst[f] = max(worst[f], float(np.max(np.abs(getattr(seen["numpy"], f) - getattr(seen["compiled"], f)))))
         for f in OUTPUTS + ("mu",):
@@ -82,8 +82,11 @@ def test_compiled_period_equals_numpy_saturated_and_with_a_numpy_reference(scena
     _check(_fly_twins("adaptive_mod", "m100.toml", scenario_file, 10.0))
 
 
-def test_compiled_period_equals_numpy_with_dead_time():
-    _check(_fly_twins("adaptive_mod", "vehicles/arducopter-like.toml", "paper.toml", 8.0))
+@pytest.mark.parametrize("state_age_s", [0.0, 0.045])
+def test_compiled_period_equals_numpy_with_dead_time(state_age_s):
+    """The rollout over the dead time, and (with an age) the plan's reference sampled apart
+    from the measurement's own instant."""
+    _check(_fly_twins("adaptive_mod", "vehicles/arducopter-like.toml", "paper.toml", 8.0, state_age_s))
 
 
 def test_non_finite_measurement_falls_back_to_numpy_and_recovers():
