@@ -34,7 +34,6 @@ notify_sent, the guard applied to every command.
 
 from __future__ import annotations
 
-import collections
 import enum
 from dataclasses import dataclass, field, replace
 
@@ -100,9 +99,14 @@ class LimitCycleGuard:
     def reset(self) -> None:
         self._slow = None
         self._axes = [_Axis() for _ in AXES]
+        # the windows as ring buffers (a deque of arrays made into one array every period cost
+        # more than the control step): at bound per axis, + and - side, with running counts
         n = max(1, int(round(self.s.saturation_window_s / self.dt)))
-        self._saturated = collections.deque(maxlen=n)
-        self._errors = collections.deque(maxlen=max(1, int(round(self.s.error_window_s / self.dt))))
+        self._saturated = np.zeros((n, 2, len(AXES)), bool)
+        self._sat_count = np.zeros((2, len(AXES)), int)
+        self._sat_seen = 0
+        self._errors = np.zeros((max(1, int(round(self.s.error_window_s / self.dt))), len(AXES)))
+        self._err_seen = 0
         self.level = GuardLevel.NORMAL
         self.gain = 1.0
         self.axis_gain = np.ones(len(AXES))
@@ -153,14 +157,20 @@ class LimitCycleGuard:
             self._forget_swings()
         osc = self._oscillating(t, fast)
         if error is not None:
-            self._errors.append(np.abs(np.asarray(error, float)))
-            rms = np.sqrt(np.mean(np.square(self._errors), axis=0))
+            errors = self._errors
+            errors[self._err_seen % len(errors)] = np.abs(np.asarray(error, float))
+            self._err_seen += 1
+            rms = np.sqrt(np.mean(np.square(errors[:min(self._err_seen, len(errors))]), axis=0))
             osc &= rms >= np.asarray(self.s.error_floor, float)
-        self._saturated.append((mu >= self.mu_max * (1 - 1e-6), mu <= -self.mu_max * (1 - 1e-6)))
-        full = len(self._saturated) == self._saturated.maxlen
-        hist = np.asarray(self._saturated)
-        sat = ((np.mean(hist[:, 0], axis=0) >= self.s.saturation_fraction)
-               & (np.mean(hist[:, 1], axis=0) >= self.s.saturation_fraction)) if full else np.zeros(len(AXES), bool)
+        n = len(self._saturated)
+        row = self._saturated[self._sat_seen % n]
+        self._sat_count -= row                 # the period leaving the window (zeros until it is full)
+        row[0], row[1] = mu >= self.mu_max * (1 - 1e-6), mu <= -self.mu_max * (1 - 1e-6)
+        self._sat_count += row
+        self._sat_seen += 1
+        share = self._sat_count / n            # np.mean over the window's periods
+        sat = ((share[0] >= self.s.saturation_fraction) & (share[1] >= self.s.saturation_fraction)
+               if self._sat_seen >= n else np.zeros(len(AXES), bool))
         cycling = (osc | sat) & (t >= self.s.start_after_s)
         self.cycling_s += cycling * self.dt
         if cycling.any():

@@ -550,7 +550,14 @@ class VehicleSession:
     def vehicle_state(self) -> VehicleState | None:
         if self.position is None or self.attitude is None:
             return None
-        return vehicle_state(self.position, self.attitude)
+        cached = self._state_cache
+        if cached is not None and cached[0] is self.position and cached[1] is self.attitude:
+            return cached[2]   # the loop asks more than once a period; the messages are immutable
+        state = vehicle_state(self.position, self.attitude)
+        self._state_cache = (self.position, self.attitude, state)
+        return state
+
+    _state_cache: tuple | None = None
 
     def pop_status_texts(self) -> list[StatusText]:
         out, self.status_texts = self.status_texts, []
