@@ -3,8 +3,9 @@
 Each pair gets its own PX4 instance number (ports 14540+I, 14580+I, 18570+I, checked free),
 flies the paper scenario at 30 Hz for --fleet-duration seconds and writes its own
 `--report` results.json; the figures per pair (deadline misses, loop p99, telemetry age
-p99) come from there. CPU time is each process's utime + stime from /proc; peak memory is
-its VmHWM (peak resident set), sampled until it exits.
+p99) come from there. CPU time is each process's utime + stime from /proc, in total and as
+its share of a core while flying (the last half of the flight, start-up left out: what one
+more pair costs); peak memory is its VmHWM (peak resident set), sampled until it exits.
 """
 
 from __future__ import annotations
@@ -42,11 +43,20 @@ class Proc:
             stat = Path(f"/proc/{pid}/stat").read_text()
             fields = stat[stat.rindex(")") + 2:].split()
             self.cpu_s = (int(fields[11]) + int(fields[12])) / CLK_TCK   # utime, stime
+            self.samples.append((time.monotonic(), self.cpu_s))
             for line in Path(f"/proc/{pid}/status").read_text().splitlines():
                 if line.startswith("VmHWM:"):
                     self.peak_rss_mb = max(self.peak_rss_mb, int(line.split()[1]) / 1024.0)
         except (OSError, ValueError, IndexError):
             pass   # exited between samples: keep the last values
+
+    def steady_share(self, t_from: float, t_to: float) -> float | None:
+        """CPU share of one core between two instants (monotonic s), from the samples around them:
+        the flying part of the run, without the start-up (imports, solver build, take-off)."""
+        inside = [(t, c) for t, c in self.samples if t_from <= t <= t_to]
+        if len(inside) < 2 or inside[-1][0] - inside[0][0] < 1.0:
+            return None
+        return (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0])
 
 
 def _exe(name: str) -> list[str]:
@@ -103,6 +113,9 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
                 p.popen.kill()
                 p.popen.wait()
     wall_s = time.perf_counter() - started
+    # steady state: the last duration_s / 2 before the first run ended (every pair is tracking then)
+    ends = [p.samples[-1][0] for p in procs if p.kind == "offboard run" and p.samples]
+    window = (min(ends) - duration_s / 2, min(ends) - 0.5) if ends else (0.0, 0.0)
     pairs = []
     for inst in instances:
         run = next(p for p in procs if p.kind == "offboard run" and p.instance == inst)
@@ -110,7 +123,10 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
     kinds = {}
     for kind in ("offboard run", "sitl-plant"):
         group = [p for p in procs if p.kind == kind]
+        shares = [x for x in (p.steady_share(*window) for p in group) if x is not None]
         kinds[kind] = {"count": len(group), "cpu_s": round(sum(p.cpu_s for p in group), 2),
+                       "steady_core_share_each_mean": round(sum(shares) / len(shares), 4) if shares else None,
+                       "steady_core_share_sum": round(sum(shares), 3) if shares else None,
                        "peak_rss_mb_max": round(max(p.peak_rss_mb for p in group), 1),
                        "peak_rss_mb_each": [round(p.peak_rss_mb, 1) for p in group]}
     total_cpu = sum(k["cpu_s"] for k in kinds.values())
@@ -141,8 +157,8 @@ def _pair_row(inst: int, results_json: Path, run: Proc) -> dict:
 
 
 def format_fleet(res: dict) -> str:
-    lines = [f"{'inst':>5} {'steps':>6} {'misses':>7} {'miss %':>7} {'loop p99 ms':>12} {'tel age p99 ms':>15} "
-             f"{'solve med':>9} {'rmse m':>7}  stop"]
+    lines = [(f"{'inst':>5} {'steps':>6} {'misses':>7} {'miss %':>7} {'loop p99 ms':>12} {'tel age p99 ms':>15} "
+             f"{'solve med':>9} {'rmse m':>7}  stop")]
     for r in res["pairs"]:
         if "error" in r:
             lines.append(f"{r['instance']:>5}  {r['error']} (exit {r['exit_code']}, log {r['log']})")
@@ -155,7 +171,10 @@ def format_fleet(res: dict) -> str:
                      f"{f(r['telemetry_age_p99_ms'], '>15.1f')} {f(r['solve_median_ms'], '>9.3f')} "
                      f"{f(r['pos_rmse_m'], '>7.3f')}  {r.get('stop_reason')}")
     for kind, k in res["processes"].items():
-        lines.append(f"{kind}: {k['count']} processes, CPU {k['cpu_s']:.1f} s, peak RSS max {k['peak_rss_mb_max']:.1f} MB")
+        steady = (f", flying {100 * k['steady_core_share_each_mean']:.1f} % of a core each"
+                  if k.get("steady_core_share_each_mean") is not None else "")
+        lines.append(f"{kind}: {k['count']} processes, CPU {k['cpu_s']:.1f} s{steady}, "
+                     f"peak RSS max {k['peak_rss_mb_max']:.1f} MB")
     lines.append(f"total CPU {res['total_cpu_s']:.1f} s over {res['wall_s']:.1f} s wall = "
                  f"{res['cpu_cores_busy']:.2f} of {res['cpus']} cores")
     return "\n".join(lines)
