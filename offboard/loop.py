@@ -128,6 +128,7 @@ class LoopSettings:
     takeover: bool = False                         # ... and engage one already armed / in OFFBOARD/GUIDED
     ready_timeout_s: float = 90.0                  # wait this long for the vehicle to become ready to arm
     stream_rate_hz: float = 50.0                   # requested LOCAL_POSITION_NED / ATTITUDE rate
+    quiet_streams: tuple[int, ...] = ()            # message ids the vehicle is asked to stop on our link
     vehicle_id: str = "1"
     trace_spool: str | None = None                  # stream the flight's rows to this CSV (long flights)
     telemetry_latency_s: float = 0.0               # one way, vehicle -> us (half the measured round trip)
@@ -238,6 +239,8 @@ class FlightLoop:
             self._log(f"--takeover: engaging a vehicle {'armed' if ses.armed else 'disarmed'} in {ses.mode}")
         for msg_id in (codec.MSG_ID_LOCAL_POSITION_NED, codec.MSG_ID_ATTITUDE):
             ses.request_message_interval(msg_id, s.stream_rate_hz)
+        for msg_id in s.quiet_streams:
+            ses.stop_message(msg_id)
         self._t_ready0 = self.clock.now()
         self._enter(Phase.PREFLIGHT)
         period = s.period_s

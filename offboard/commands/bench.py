@@ -65,6 +65,8 @@ def register(sub) -> None:
                    help="--fleet: scenario seconds each pair flies (%(default)s)")
     p.add_argument("--fleet-solver", choices=SOLVERS, default=None,
                    help="--fleet: solver of every offboard run (default: the config's)")
+    p.add_argument("--fleet-quiet-streams", action="store_true",
+                   help="--fleet: every offboard run with --quiet-streams (the plant stops the streams it does not read)")
     p.add_argument("--fleet-dir", type=Path, default=None, metavar="DIR",
                    help="--fleet: logs and reports here (default: a new temporary directory)")
     p.set_defaults(func=main)

@@ -70,7 +70,9 @@ def _exe(name: str) -> list[str]:
 
 
 def run_fleet(count: int, duration_s: float, controller: str, solver: str | None, realtime: int | None,
-              workdir: Path, scenario: Path | None = None, config: Path | None = None) -> dict:
+              workdir: Path, scenario: Path | None = None, config: Path | None = None,
+              quiet_streams: bool = False) -> dict:
+    load_at_start = round(os.getloadavg()[0], 2)
     instances = free_instances(count)
     procs: list[Proc] = []
     env = dict(os.environ, MAVLINK20="1")
@@ -92,6 +94,8 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
                 cmd += ["--solver", solver]
             if realtime is not None:
                 cmd += ["--realtime", str(realtime)]
+            if quiet_streams:
+                cmd += ["--quiet-streams"]
             procs.append(Proc("offboard run", inst, subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT,
                                                                    env=env, start_new_session=True), log))
         runs = [p for p in procs if p.kind == "offboard run"]
@@ -133,7 +137,8 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
     return {"pairs": pairs, "processes": kinds, "wall_s": round(wall_s, 1), "duration_s": duration_s,
             "total_cpu_s": round(total_cpu, 2), "cpu_cores_busy": round(total_cpu / wall_s, 3),
             "count": count, "controller": controller, "solver": solver or "config default",
-            "realtime": realtime, "cpus": os.cpu_count()}
+            "realtime": realtime, "quiet_streams": quiet_streams, "cpus": os.cpu_count(),
+            "load_avg_1m_at_start": load_at_start}
 
 
 def _pair_row(inst: int, results_json: Path, run: Proc) -> dict:
@@ -176,7 +181,8 @@ def format_fleet(res: dict) -> str:
         lines.append(f"{kind}: {k['count']} processes, CPU {k['cpu_s']:.1f} s{steady}, "
                      f"peak RSS max {k['peak_rss_mb_max']:.1f} MB")
     lines.append(f"total CPU {res['total_cpu_s']:.1f} s over {res['wall_s']:.1f} s wall = "
-                 f"{res['cpu_cores_busy']:.2f} of {res['cpus']} cores")
+                 f"{res['cpu_cores_busy']:.2f} of {res['cpus']} cores (1-min load at the start "
+                 f"{res.get('load_avg_1m_at_start')})")
     return "\n".join(lines)
 
 
@@ -190,7 +196,8 @@ def run_fleet_command(args: argparse.Namespace) -> int:
     print(f"fleet: {args.fleet} x (sitl-plant + offboard run), {args.fleet_duration:.0f} s each, "
           f"controller {args.controller}, solver {solver or 'config default'}, logs in {workdir}", flush=True)
     res = run_fleet(args.fleet, args.fleet_duration, args.controller, solver, args.realtime, workdir,
-                    scenario=args.scenario, config=args.config)
+                    scenario=args.scenario, config=args.config,
+                    quiet_streams=bool(getattr(args, "fleet_quiet_streams", False)))
     print(format_fleet(res))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

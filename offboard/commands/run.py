@@ -31,6 +31,7 @@ from offboard.controllers.approach import ApproachLaw
 from offboard.controllers.guard import GuardedStack
 from offboard.faults import install_from_env, wrap_stack_from_env
 from offboard.flight.safety import SafetyLimits, SafetyMonitor
+from offboard.link import codec
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
 from offboard.link.session import Autopilot, LinkSetupError, VehicleSession
 from offboard.link.setup import LinkLock, establish, link_summary, with_link_delay
@@ -99,6 +100,11 @@ def register(sub) -> None:
                    help="steps buffered for the publisher thread; the oldest is dropped when full")
     p.add_argument("--speedup", type=float, default=1.0, metavar="S",
                    help="match `sitl-plant --speedup S`: periods and timeouts run S times faster")
+    p.add_argument("--quiet-streams", action="store_true",
+                   help="ask the vehicle to stop, on this link, the streams the companion does not read "
+                        "(ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, ODOMETRY, ALTITUDE, VFR_HUD, "
+                        "POSITION_TARGET_LOCAL_NED): less to parse here and to send there. Not when a "
+                        "ground station shares this link through a router: it would lose them too")
     p.add_argument("--stale-after", type=float, default=0.3, metavar="S",
                    help="telemetry older than this -> zero velocity (default 0.3 s)")
     p.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="S",
@@ -181,6 +187,7 @@ def main(args: argparse.Namespace) -> int:
         takeoff_alt_m=takeoff_alt, stale_after_s=args.stale_after, heartbeat_timeout_s=args.heartbeat_timeout,
         land=args.land, arm=args.arm, takeover=args.takeover, ready_timeout_s=args.ready_timeout,
         vehicle_id=str(args.vehicle_id),
+        quiet_streams=codec.UNREAD_STREAMS if args.quiet_streams else (),
         # with a report, the rows go to disk as they come: O(1) memory however long the flight
         trace_spool=(str(Path(args.report) / f"{kind.value}.csv.part") if args.report is not None else None))
     expected = None if args.autopilot == "auto" else Autopilot(args.autopilot)

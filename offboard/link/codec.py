@@ -43,6 +43,12 @@ MAV_CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE            # 512
 MSG_ID_LOCAL_POSITION_NED = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED  # 32
 MSG_ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE                      # 30
 MSG_ID_TIMESYNC = mavlink.MAVLINK_MSG_ID_TIMESYNC                      # 111
+# Streams a PX4 sends on the onboard link that the companion does not read (decode() returns
+# None for them): `offboard run --quiet-streams` stops them on its link, ~170 of ~300 messages/s
+# fewer to parse here and to build at a simulated vehicle.
+UNREAD_STREAMS = (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                  mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_ALTITUDE, mavlink.MAVLINK_MSG_ID_VFR_HUD,
+                  mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED)
 
 # ArduPilot's legacy stream groups (REQUEST_DATA_STREAM), for when SET_MESSAGE_INTERVAL is refused:
 # the group that carries each message the controller needs (ArduPilot's GCS_MAVLink stream tables)

@@ -608,6 +608,11 @@ class VehicleSession:
         return self.command(codec.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), 1e6 / rate_hz, 0.0),
                             f"stream {codec.message_name(msg_id)} at {rate_hz:g} Hz")
 
+    def stop_message(self, msg_id: int) -> CommandRequest:
+        """SET_MESSAGE_INTERVAL -1: the vehicle stops sending msg_id on the requester's link."""
+        return self.command(codec.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), -1.0, 0.0),
+                            f"stop {codec.message_name(msg_id)}")
+
     def send_scenario_time(self, t_s: float) -> None:
         """NAMED_VALUE_FLOAT "scn_t" = the scenario time now: a simulated vehicle starts its disturbance
         clock from it (sitl-plant --disturbance-clock scenario); a real autopilot ignores it."""

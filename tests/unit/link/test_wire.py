@@ -229,3 +229,19 @@ def test_session_uses_the_heartbeats_sysid():
     session.start_streams({LPN: 50.0})
     assert all(m.target_system == 4 for _, m in vehicle.commands)
     assert PX4_OFFBOARD != PX4_LOITER
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_stop_message_asks_for_interval_minus_one_on_our_link(flavour):
+    """--quiet-streams: SET_MESSAGE_INTERVAL(msg, -1, 0) per unread stream (-1 stops it; param3 0:
+    the requester's link only), finite params for both autopilots."""
+    clock, vehicle, session = make(flavour)
+    session.wait_for_vehicle(3.0)
+    for msg_id in codec.UNREAD_STREAMS:
+        session.stop_message(msg_id)
+    run_for(session, clock, 0.3)
+    stops = [m for _, m in vehicle.commands if m.command == 511]
+    assert sorted(m.param1 for m in stops) == sorted(float(i) for i in codec.UNREAD_STREAMS)
+    assert all((m.param2, m.param3) == (-1.0, 0.0) for m in stops)
+    # none of them is a message the companion reads
+    assert not {codec.MSG_ID_LOCAL_POSITION_NED, codec.MSG_ID_ATTITUDE, codec.MSG_ID_TIMESYNC} & set(codec.UNREAD_STREAMS)
