@@ -104,3 +104,18 @@ def test_non_finite_measurement_falls_back_to_numpy_and_recovers():
         assert out[0].fallback == out[1].fallback
         np.testing.assert_allclose(out[1].mu, out[0].mu, atol=TOL_MU)
         np.testing.assert_allclose(out[1].d_hat_observer, out[0].d_hat_observer, atol=TOL_ESTIMATES)
+
+
+def test_compiled_period_reports_its_parts_for_the_bench():
+    """`offboard bench` shows "prepare" (the one call) where the numpy path shows estimators and
+    reference; the parts never exceed the step they are part of."""
+    cfg = load_config(CONFIG / "m100.toml")
+    cfg = replace(cfg, controller=replace(cfg.controller, solver="rti"))
+    scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
+    stack = ControlStack(ControllerKind.ADAPTIVE_MOD, cfg.vehicle, cfg.controller, scenario.reference,
+                         compiled_step=True)
+    out = stack.step(0.0, np.asarray(scenario.eta0, float), np.asarray(scenario.nu0, float))
+    parts = stack.parts_ms
+    assert {"prepare", "nmpc", "limits", "qp_assembly", "qp_solve"} <= set(parts)
+    assert "estimators" not in parts and "reference" not in parts
+    assert sum(parts[k] for k in ("prepare", "nmpc", "limits")) <= out.compute_ms * 1.001
