@@ -108,7 +108,9 @@ def _signal_derivatives(signal, t, count: int):
 
 def symbolic_reference(reference: Reference, t):
     """(eta_d, eta_d_dot, eta_d_ddot) at SX time t, as Reference.sample; None if a signal has
-    no symbolic form here."""
+    no symbolic form here (or the reference is not a `Reference`: then it is sampled in numpy)."""
+    if not isinstance(reference, Reference):
+        return None
     tangent = isinstance(reference.yaw, TangentYaw)
     pos = [_signal_derivatives(axis, t, 4 if tangent and i < 2 else 3)
            for i, axis in enumerate((reference.x, reference.y, reference.z))]

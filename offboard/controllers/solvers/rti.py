@@ -63,6 +63,9 @@ HPIPM_INF = 1e4
 GAP_TOL = 1e-6
 # Active-set iterations on a bounded QP before HPIPM takes it (2-4 are typical here).
 ACTIVE_SET_MAX_ITER = 8
+# Settled sets are solved once more from their own multipliers until the dynamics gap is below
+# this (a tighter target than GAP_TOL: as exact as HPIPM's answers, ~1e-8 against IPOPT's).
+ACTIVE_SET_GAP_TOL = 1e-8
 # A bound multiplier beyond this means the fixed steps leave the dynamics no solution (the
 # dual regularisation then answers with multipliers ~1/KKT_DUAL): the iteration gives up.
 ACTIVE_SET_MAX_MULTIPLIER = 1e5
@@ -163,6 +166,8 @@ class RtiSolver:
         self._gap_buf, self._gap_eval = self._bind(gap_fn, (self._A, self._c, self._q_x), (self._gap,))
         self._gap_x_buf, self._gap_x_eval = self._bind(gap_fn, (self._A, self._c, self._as_x), (self._gap,))
         self.hpipm_stats: dict = {}
+        self._settled: tuple[np.ndarray, np.ndarray] | None = None   # the last bounded QP's sets
+        self._guess: list | None = None                                  # ... as this QP's first guess
 
         lbx_s, ubx_s, lbu, ubu = spec.bounds()
         lb, ub = np.empty(n), np.empty(n)
@@ -319,51 +324,78 @@ class RtiSolver:
         return ca.Function("rti_kkt_fixed", [H, g, A, c, fixed, at, lam0], [dw, z, lam],
                            ["H", "g", "A", "c", "fixed", "at", "lam0"], ["dw", "z", "lam"])
 
-    def _active_set(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+    def _active_set(self, lo: np.ndarray, hi: np.ndarray, upper: np.ndarray, lower: np.ndarray) -> bool:
         """The bounded QP by a primal-dual active-set iteration (Hintermueller, Ito and Kunisch's
-        semismooth Newton on box bounds) into self._dw; False if it has not settled within
-        ACTIVE_SET_MAX_ITER (HPIPM then solves it).
+        semismooth Newton on box bounds) into self._dw, from the guessed sets `upper` / `lower`
+        of steps at their bounds; False if it has not settled within ACTIVE_SET_MAX_ITER
+        (HPIPM then solves it).
 
-        From the unbounded step: the steps beyond a bound are fixed there, the rest solved
-        for; a fixed step whose multiplier pulls it inside is freed, a free one beyond its
-        bound fixed, until the sets repeat. Settled sets satisfy the QP's KKT conditions (the
-        regularised ones of the unbounded step), so this is the QP's solution, not a heuristic."""
+        The steps of the sets are fixed at their bounds, the rest solved for; then a fixed step
+        whose multiplier pulls it inside is freed and a free one beyond its bound fixed, until
+        the sets repeat. Settled sets satisfy the QP's KKT conditions, so this is the QP's
+        solution, not a heuristic. Each solve is given the dynamics' multipliers of the one
+        before (a proximal step: the dual regularisation's gap KKT_DUAL * lambda shrinks to
+        KKT_DUAL times the change of lambda), so settled sets also meet the dynamics to ~1e-9;
+        where they do not yet, one more solve with the same sets does."""
         x, z = self._as_x, self._as_z
-        np.copyto(x, self._dw)
-        z[:] = 0.0
-        self._lam0[:] = 0.0
-        upper, lower = x > hi, x < lo
-        for _ in range(ACTIVE_SET_MAX_ITER):
+        for it in range(ACTIVE_SET_MAX_ITER + 1):
             np.logical_or(upper, lower, out=self._fixed, casting="unsafe")
             self._fixed_at[:] = np.where(upper, hi, np.where(lower, lo, 0.0))
             self._fixed_eval()
             self.qp_stats["active_set_iter"] += 1
+            np.copyto(self._lam0, self._lam)
             if not np.abs(z).max() < ACTIVE_SET_MAX_MULTIPLIER:
                 return False   # the fixed set over-determines the dynamics (or a NaN): leave it to HPIPM
             new_upper, new_lower = z + (x - hi) > 0, z + (x - lo) < 0
             if np.array_equal(new_upper, upper) and np.array_equal(new_lower, lower):
-                self._lam0[:] = self._lam    # settled: one proximal step on the multipliers
-                self._fixed_eval()
                 self._gap_x_eval()
+                if self._gap[0] > ACTIVE_SET_GAP_TOL and it < ACTIVE_SET_MAX_ITER:
+                    continue   # the same sets once more, from these multipliers
                 if not (np.isfinite(x).all() and self._gap[0] <= GAP_TOL):
                     return False
                 np.clip(x, lo, hi, out=self._dw)
+                self._settled = (upper, lower)
                 return True
             upper, lower = new_upper, new_lower
         return False
+
+    def _shifted_sets(self):
+        """The last settled sets and multipliers one stage on (the warm start shifts the plan
+        so): the guess for this period's bounded QP, or None when the last QP had no bound."""
+        if self._settled is None:
+            return None
+        st, nz = NU + self._nz, self._nz
+        out = []
+        for flags in self._settled:
+            shifted = np.empty_like(flags)
+            shifted[:-st], shifted[-st:] = flags[st:], flags[-st:]
+            out.append(shifted)
+        lam = self._lam0
+        lam[:-nz], lam[-nz:] = lam[nz:].copy(), lam[-nz:].copy()
+        return out
 
     def _qp_step(self, w: np.ndarray) -> tuple[bool, str]:
         """Solve the linearised QP at w into self._dw; (ok, status note)."""
         lo, hi = self._lo, self._hi
         np.subtract(self._lb, w, out=lo)
         np.subtract(self._ub, w, out=hi)
+        guess, self._settled = self._guess, None
+        if guess is not None and self._active_set(lo, hi, *guess):
+            # bounds were active in the last QP: its sets, shifted, are the first guess (no unbounded step)
+            if self._fixed.any():
+                self.qp_stats["bounded"] += 1
+            else:
+                self._settled = None
+            return True, ""
         self._kkt_eval()
         dw = self._dw
         if (dw <= hi).all() and (dw >= lo).all():
             return True, ""
         self.qp_stats["bounded"] += 1
-        if self._active_set(lo, hi):
+        self._lam0[:] = 0.0
+        if self._active_set(lo, hi, dw > hi, dw < lo):
             return True, ""
+        self._settled = None
         self.qp_stats["hpipm"] += 1
         Hq = self._Hq
         np.copyto(Hq, self._diag)
@@ -415,6 +447,7 @@ class RtiSolver:
             p[o:o + part.size] = part.ravel()
             o += part.size
         self._pack(guess_x, guess_mu, params.mu_prev)
+        self._guess = self._shifted_sets()   # the last period's bounds, one stage on
         w, dw = self._w, self._dw
         ok, status, sqp, notes = True, "", 0, ""
         bounded_before = self.qp_stats["bounded"]
@@ -425,6 +458,7 @@ class RtiSolver:
             self._lin_eval()
             t1 = clock()
             ok, status = self._qp_step(w)
+            self._guess = self._settled          # the next SQP step's QP: the same plan, its sets as they are
             t_lin, t_qp = t_lin + t1 - t0, t_qp + clock() - t1
             if ok and status:
                 notes = status
