@@ -82,7 +82,7 @@ class Progress:
 QUIET = Progress(enabled=False)
 
 
-JIT_COMPILE_ESTIMATE_S = 20.0   # gcc -O2 of the generated C: ~17 s on an idle 2-core machine
+JIT_COMPILE_ESTIMATE_S = 5.0   # gcc -O2 of the generated C: 2.2 s here under load 8 (the linearisation is a loop)
 
 
 @contextlib.contextmanager

@@ -228,7 +228,7 @@ def main(args: argparse.Namespace) -> int:
           f"({'sequential' if args.sequential else 'lockstep'})", flush=True)
     results = run_bench(config, scenario, solvers, args.controller, args.steps, paced=args.realtime is not None,
                         sequential=args.sequential)
-    results["sched"] = "SCHED_FIFO %d" % args.realtime if args.realtime is not None else "SCHED_OTHER"
+    results["sched"] = f"SCHED_FIFO {args.realtime}" if args.realtime is not None else "SCHED_OTHER"
     m = results["machine"]
     print(f"{results['steps']} steps each, {m['cpus']} CPUs ({m['cpu_model']}), {results['sched']}, "
           f"load {m['load_avg_1m_at_start']}, wall {results['wall_s']} s\n")

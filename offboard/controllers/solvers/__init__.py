@@ -3,7 +3,7 @@
     ipopt    the paper's configuration: IPOPT on the multiple-shooting NLP, to convergence
     rti      real-time iteration: Gauss-Newton SQP (usually one step per period), sparse LDL'
     rti-jit  the same, its linearisation and KKT solve compiled to C once and cached per
-             problem hash (the default: fastest; the first start compiles for ~20-40 s)
+             problem hash (the default: fastest; the first start compiles for a few seconds)
 """
 
 from __future__ import annotations
