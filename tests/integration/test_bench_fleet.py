@@ -27,4 +27,7 @@ def test_fleet_of_one_reports_timing_and_memory(tmp_path, capsys):
     for kind in ("offboard run", "sitl-plant"):
         proc = res["processes"][kind]
         assert proc["count"] == 1 and proc["cpu_s"] > 0 and proc["peak_rss_mb_max"] > 10
+        # its share of a core while flying (measured 4-6 %): start-up excluded, so below the total's
+        share = proc["steady_core_share_each_mean"]
+        assert share is None or 0.0 < share < 0.5, share
     assert "peak RSS" in capsys.readouterr().out
