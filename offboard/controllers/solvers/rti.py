@@ -108,7 +108,9 @@ class RtiSolver:
 
         self._n_p = NX + 4 * (N + 1) + 2 * NU * N + NU   # p = [x0, vec(eta_d), vec(mu_ff), vec(d), mu_prev]
         started = time.perf_counter()
-        lin = self._linearisation(spec)
+        # compiled: the staged form (small code); interpreted: the whole-horizon SX expression,
+        # which CasADi's SX machine runs faster than the MX map (the same values, tested)
+        lin = self._linearisation(spec) if jit else self._linearisation_whole(spec)
         kkt = self._kkt_solve(lin)
         kkt_fixed = self._kkt_fixed_solve(lin)
         self.build_info = {"jit": jit, "cached": None, "compile_s": 0.0, "library": None}
@@ -210,7 +212,7 @@ class RtiSolver:
 
     def _linearisation_whole(self, spec: OcpSpec) -> ca.Function:
         """(w, p) -> (H = J_r' J_r, g = J_r' r, A = dc/dw, c): the Gauss-Newton QP data, as one
-        expression over the whole horizon (the reference that `_linearisation` is tested against)."""
+        expression over the whole horizon (what `rti` runs; `_linearisation` is tested against it)."""
         N = self._N
         w, p = ca.SX.sym("w", self._n), ca.SX.sym("p", self._n_p)
         x0, ref, uff, dist, u_prev = self._split_p(p)

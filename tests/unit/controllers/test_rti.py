@@ -148,7 +148,7 @@ def test_staged_linearisation_equals_the_whole_horizon_expression(R_rate):
     with and without the rate penalty's augmented state: same patterns, same values."""
     spec = paper_spec() if R_rate is None else paper_spec(R_rate=R_rate)
     solver = RtiSolver(spec)
-    staged, whole = solver._fns[0], solver._linearisation_whole(spec)
+    staged, whole = solver._linearisation(spec), solver._linearisation_whole(spec)
     rng = np.random.default_rng(5)
     for _ in range(3):
         w, p = rng.normal(size=staged.nnz_in(0)), rng.normal(size=staged.nnz_in(1))
