@@ -65,6 +65,8 @@ def register(sub) -> None:
                    help="--fleet: scenario seconds each pair flies (%(default)s)")
     p.add_argument("--fleet-solver", choices=SOLVERS, default=None,
                    help="--fleet: solver of every offboard run (default: the config's)")
+    p.add_argument("--fleet-quiet-streams", action="store_true",
+                   help="--fleet: every offboard run with --quiet-streams (the plant stops the streams it does not read)")
     p.add_argument("--fleet-dir", type=Path, default=None, metavar="DIR",
                    help="--fleet: logs and reports here (default: a new temporary directory)")
     p.set_defaults(func=main)
@@ -149,12 +151,13 @@ def _row(loop: ClosedLoop, config: OffboardConfig, build: dict) -> dict:
     }
 
 
-PARTS = ("estimators", "reference", "nmpc", "qp_assembly", "qp_solve", "limits")
+PARTS = ("prepare", "estimators", "reference", "nmpc", "qp_assembly", "qp_solve", "limits")
 
 
 def step_parts(parts: list[dict]) -> dict:
     """Percentiles of each part of the control step over a flight (ms): observer, predictor and
-    adaptive law; reference over the horizon and feed-forward; the NMPC call, and within it the
+    adaptive law; reference over the horizon and feed-forward (both in "prepare" when they run as
+    one compiled call, controllers/step_function.py); the NMPC call, and within it the
     QP data (linearisation) and the QP solves (RTI only); the command limits."""
     keys = [k for k in PARTS if any(k in p for p in parts)]
     return {k: percentiles([p.get(k, np.nan) for p in parts]) for k in keys}
@@ -225,7 +228,7 @@ def main(args: argparse.Namespace) -> int:
           f"({'sequential' if args.sequential else 'lockstep'})", flush=True)
     results = run_bench(config, scenario, solvers, args.controller, args.steps, paced=args.realtime is not None,
                         sequential=args.sequential)
-    results["sched"] = "SCHED_FIFO %d" % args.realtime if args.realtime is not None else "SCHED_OTHER"
+    results["sched"] = f"SCHED_FIFO {args.realtime}" if args.realtime is not None else "SCHED_OTHER"
     m = results["machine"]
     print(f"{results['steps']} steps each, {m['cpus']} CPUs ({m['cpu_model']}), {results['sched']}, "
           f"load {m['load_avg_1m_at_start']}, wall {results['wall_s']} s\n")

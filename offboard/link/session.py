@@ -550,7 +550,14 @@ class VehicleSession:
     def vehicle_state(self) -> VehicleState | None:
         if self.position is None or self.attitude is None:
             return None
-        return vehicle_state(self.position, self.attitude)
+        cached = self._state_cache
+        if cached is not None and cached[0] is self.position and cached[1] is self.attitude:
+            return cached[2]   # the loop asks more than once a period; the messages are immutable
+        state = vehicle_state(self.position, self.attitude)
+        self._state_cache = (self.position, self.attitude, state)
+        return state
+
+    _state_cache: tuple | None = None
 
     def pop_status_texts(self) -> list[StatusText]:
         out, self.status_texts = self.status_texts, []
@@ -600,6 +607,11 @@ class VehicleSession:
         # param3 = 0: "send to the requester's link" (ArduPilot tests it; NaN aborts its SITL)
         return self.command(codec.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), 1e6 / rate_hz, 0.0),
                             f"stream {codec.message_name(msg_id)} at {rate_hz:g} Hz")
+
+    def stop_message(self, msg_id: int) -> CommandRequest:
+        """SET_MESSAGE_INTERVAL -1: the vehicle stops sending msg_id on the requester's link."""
+        return self.command(codec.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), -1.0, 0.0),
+                            f"stop {codec.message_name(msg_id)}")
 
     def send_scenario_time(self, t_s: float) -> None:
         """NAMED_VALUE_FLOAT "scn_t" = the scenario time now: a simulated vehicle starts its disturbance
