@@ -41,17 +41,17 @@ CONDITIONS = {"calm": (), "wind": ("--wind-mean", "3,1,0", "--wind-turbulence", 
 WIND = {"calm": ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), "wind": ((3.0, 1.0, 0.0), (0.8, 0.8, 0.8))}
 
 
-def fly_lockstep(controller: str, condition: str, args: argparse.Namespace) -> dict:
-    """Controller and plant in one process, in lockstep (no link, no clock)."""
-    from offboard.config import load_config
+def lockstep_flight(controller: str, condition: str, duration_s: float, config, probe=None):
+    """Controller and plant in one process, in lockstep (no link, no clock): the Trace, or a
+    string saying why the flight stopped. config: an OffboardConfig (load_config of a vehicle
+    file, possibly with its controller settings replaced). probe(t, stack, out, plant), if
+    given, is called after every control step with the plant before its substeps (diagnostics)."""
     from offboard.controllers import ControllerKind, ControlStack
-    from offboard.experiment.metrics import summarize
     from offboard.experiment.trace import Trace
     from quadsim.spec import load_scenario
     from sitl_plant.rigid_body import RigidBodyPlant
     from sitl_plant.rigid_body_wind import WindSpec
 
-    config = load_config(args.config)
     scenario = load_scenario(PAPER)
     ctrl = config.controller
     mean, sigma = WIND[condition]
@@ -59,20 +59,33 @@ def fly_lockstep(controller: str, condition: str, args: argparse.Namespace) -> d
     plant.start_hovering()
     stack = ControlStack(ControllerKind(controller), config.vehicle, ctrl, scenario.reference)
     trace = Trace(controller, ctrl.dt)
-    substeps = int(round(ctrl.dt / plant.h))
+    substeps = round(ctrl.dt / plant.h)
     zero = (0.0, 0.0, 0.0, 0.0)
-    for k in range(int(round(args.duration / ctrl.dt))):
+    for k in range(round(duration_s / ctrl.dt)):
         t = k * ctrl.dt
         eta, nu = np.array(plant.eta), np.array(plant.nu)
         start = time.perf_counter()
         out = stack.step(t, eta, nu)
         trace.append(t, eta, nu, out, zero, (time.perf_counter() - start) * 1e3)
+        if probe is not None:
+            probe(t, stack, out, plant)
         mu = tuple(float(v) for v in out.mu)
         for _ in range(substeps):
             plant.step(mu, None)
         if not plant.is_finite():
-            return {"controller": controller, "condition": condition, "stop_reason": f"plant not finite at {t:.2f} s"}
-    r = summarize(trace, ctrl.mu_max)
+            return f"plant not finite at {t:.2f} s"
+    return trace
+
+
+def fly_lockstep(controller: str, condition: str, args: argparse.Namespace) -> dict:
+    from offboard.config import load_config
+    from offboard.experiment.metrics import summarize
+
+    config = load_config(args.config)
+    trace = lockstep_flight(controller, condition, args.duration, config)
+    if isinstance(trace, str):
+        return {"controller": controller, "condition": condition, "stop_reason": trace}
+    r = summarize(trace, config.controller.mu_max)
     return {"controller": controller, "condition": condition, "stop_reason": "completed", "steps": r["steps"],
             "rmse_after_10s_m": r["pos_rmse_after_10s_m"],
             "at_bound_pct": [100 * v for v in r["chatter"]["at_bound_fraction"]],

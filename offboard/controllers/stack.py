@@ -114,6 +114,7 @@ class ControlStack:
         self._mu_last = np.zeros(4)
         self._pending: tuple[float, np.ndarray] | None = None   # last sent, not yet in the delay history
         self._unapplied = np.zeros(4)   # the adaptive correction's part the limits took away
+        self._added = np.zeros(4)       # the adaptive correction added to last period's command
         self._nmpc_saturated = np.zeros(4, bool)   # the NMPC's command at its bound, per axis
         self.at_limit = False           # the adaptive estimate at a projection bound (last step)
         self.parts_ms: dict[str, float] = {}   # last step's time per part (offboard bench)
@@ -155,6 +156,11 @@ class ControlStack:
         x0 = np.concatenate([eta, nu])
         if self.delay.active:
             planned = self.nmpc.planned_inputs()
+            if planned is not None:
+                # what will be sent is the plan plus the adaptive correction (held): without it an
+                # axis whose dead time is shorter than the roll is predicted off by that correction,
+                # which the law then sees as error and integrates against itself
+                planned = planned + self._added
             oracle = self._oracle if self.kind is ControllerKind.ORACLE else None
             x0 = self.delay.predict(x0, t_meas, oracle or d_obs, planned)
         t_est = clock()
@@ -190,6 +196,7 @@ class ControlStack:
         # what of the adaptive correction the limits took away (for the law's anti-windup)
         self._unapplied = np.clip(np.nan_to_num(wanted - mu), np.minimum(added, 0.0), np.maximum(added, 0.0))
         self._nmpc_saturated = np.abs(out.mu) >= self._mu_max * (1 - 1e-6)
+        self._added = added
         self._mu_last = mu.copy()
         self._pending = (float(t), self._mu_last)
         end = clock()

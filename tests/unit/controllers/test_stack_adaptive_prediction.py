@@ -1,0 +1,47 @@
+"""Behind a dead time the prediction rolls the commands that will be sent, the adaptive part included.
+
+An axis whose dead time is shorter than the roll (z and yaw behind the 6-DoF plant's 0.3 s horizontal
+dead time) is predicted partly with the NMPC's plan. What is sent is that plan plus the adaptive
+correction; rolling the plan alone put the predicted state off by the correction, the law read that as
+tracking error and integrated against itself (measured on the 6-DoF plant: the z bias drifting without
+bound, a steady 0.1-0.23 m z error; docs/physics-rigid-body.md)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from offboard.config import load_config
+from offboard.controllers import ControllerKind, ControlStack
+from quadsim.spec import load_scenario
+from tests.conftest import CONFIG
+
+
+def test_the_planned_inputs_of_the_prediction_carry_the_adaptive_correction():
+    config = load_config(CONFIG / "vehicles" / "rigid-body-prior.toml")
+    scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
+    stack = ControlStack(ControllerKind.ADAPTIVE_MOD, config.vehicle, config.controller, scenario.reference)
+    assert stack.delay.delay_steps[2] < stack.delay.max_steps       # z is rolled partly on the plan
+    seen = []
+    predict = stack.delay.predict
+    stack.delay.predict = lambda x, t, d, planned: seen.append(planned) or predict(x, t, d, planned)
+    t = 12.0
+    off = scenario.reference.sample(t).eta + np.array([0.3, -0.2, 0.4, 0.0])   # off the reference: sigma != 0
+    first = stack.step(t, off, np.zeros(4))
+    plan = stack.nmpc.planned_inputs()
+    assert np.abs(first.mu_adaptive[2]) > 1e-3
+    stack.step(t + stack.dt, off, np.zeros(4))
+    np.testing.assert_allclose(seen[-1], plan + first.mu_adaptive, atol=1e-12)
+
+
+def test_without_the_adaptive_law_the_plan_is_rolled_as_it_is():
+    config = load_config(CONFIG / "vehicles" / "rigid-body-prior.toml")
+    scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
+    stack = ControlStack(ControllerKind.MOD, config.vehicle, config.controller, scenario.reference)
+    seen = []
+    predict = stack.delay.predict
+    stack.delay.predict = lambda x, t, d, planned: seen.append(planned) or predict(x, t, d, planned)
+    eta = scenario.reference.sample(12.0).eta
+    stack.step(12.0, eta, np.zeros(4))
+    plan = stack.nmpc.planned_inputs()
+    stack.step(12.0 + stack.dt, eta, np.zeros(4))
+    np.testing.assert_allclose(seen[-1], plan, atol=1e-12)
