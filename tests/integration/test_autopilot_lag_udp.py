@@ -1,6 +1,22 @@
 """Issue 9 over the wire: `sitl-plant` with an ArduPilot-like velocity loop (dead time,
 acceleration and jerk limits), flown by `offboard run` as two processes: the observer-based
-controllers stay stable (few steps at a bound, no limit cycle) and beat nominal."""
+controllers stay stable (few steps at a bound, the in-flight limit-cycle guard never steps in)
+and beat nominal.
+
+What is not asserted, and why (measured):
+- The chatter metric's spectral flag (`limit_cycle_hz`). The paper's x disturbance (steps every
+  5 s) is inside this 30 s window since the disturbance runs on the scenario clock; the command
+  that only cancels it, -d_x, has its largest peak above the metric's 0.2 Hz floor at 0.27 Hz
+  with an amplitude of 0.39 m/s, the flag's threshold being 0.40 (0.1 mu_max). adaptive_mod's
+  command peaks at 0.23 Hz with 0.38 in-process and 0.38-0.40 over UDP: the metric flags the
+  disturbance rejection itself, on either side of its threshold. The guard (controllers/guard.py)
+  also asks for the swing to cost tracking error and to repeat; it is the detector held here.
+- The failsafes: a 2-core machine shared with the suite stalls a process for 0.2-1 s now and then
+  (telemetry age p99 0.3-2 s measured at a 1-min load of 5-8). With the defaults each stall
+  became a zero-velocity command under the paper's 3 m/s disturbance, whose recovery swing the
+  guard then took for a limit cycle (every guard event in 6 flights came 0.1-3 s after a stale
+  episode), or the plant's offboard-loss RTL ended the flight. Here they are widened as in the
+  rigid-body tests: staleness 1 s, heartbeat 6 s, offboard loss 3 s."""
 
 from __future__ import annotations
 
@@ -13,19 +29,18 @@ pytestmark = pytest.mark.integration
 
 VEHICLE = CONFIG / "vehicles" / "arducopter-like.toml"
 DURATION_S = 30.0
+ROBUST_TO_STALLS = ("--stale-after", "1.0", "--heartbeat-timeout", "6")
 
 
 def _start_pair(spawn, free_instance, tmp_path, controller):
     inst = free_instance()
-    plant = start_plant(spawn, inst, "--config", str(VEHICLE))
+    plant = start_plant(spawn, inst, "--config", str(VEHICLE), "--offboard-timeout", "3")
     run = start_run(spawn, inst, "--config", str(VEHICLE), "--controller", controller,
-                    "--scenario", str(PAPER), "--duration", str(DURATION_S), "--report", str(tmp_path / controller))
+                    "--scenario", str(PAPER), "--duration", str(DURATION_S), "--report", str(tmp_path / controller),
+                    *ROBUST_TO_STALLS)
     return plant, run
 
 
-@pytest.mark.xfail(reason="since the disturbance runs on the scenario clock (its steps now fall inside the "
-                          "tracked window) adaptive_mod shows a 0.23 Hz swing on x in the chatter metric over UDP "
-                          "(0 % at bounds; none in-process): not yet explained", strict=False)
 def test_arducopter_like_plant_over_udp(spawn, free_instance, tmp_path):
     # both pairs fly at once (distinct instances): half the wall time
     pairs = {c: _start_pair(spawn, free_instance, tmp_path, c) for c in ("nominal", "adaptive_mod")}
@@ -35,7 +50,9 @@ def test_arducopter_like_plant_over_udp(spawn, free_instance, tmp_path):
         assert rc == 0, run.output()[-3000:] + plant.output()[-2000:]
         flown[controller] = results(tmp_path / controller)[1]
     am = flown["adaptive_mod"]
+    assert am["stop_reason"] == "completed", am.get("stop_message")
     assert max(am["chatter"]["at_bound_fraction"]) <= 0.05, am["chatter"]
-    assert all(f is None for f in am["chatter"]["limit_cycle_hz"]), am["chatter"]
+    assert am["guard"]["events"] == [], am["guard"]
+    # measured 1.15-1.55 m (adaptive_mod) vs 7.6-7.8 m (nominal); in-process 1.15 vs 6.92
     assert flown["nominal"]["pos_rmse_after_10s_m"] >= 2 * am["pos_rmse_after_10s_m"], \
         {k: v["pos_rmse_after_10s_m"] for k, v in flown.items()}
