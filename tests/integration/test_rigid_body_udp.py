@@ -23,7 +23,8 @@ from pymavlink import mavutil  # noqa: E402
 pytestmark = pytest.mark.integration
 
 # measured: rmse after 10 s 0.40 m over this 15 s window (nominal, calm, 1x) at a 1-min load of 3,
-# 1.20 m at a load of 9 (the link and both loops run late): the bound is ~2x the loaded figure
+# 1.20 m at a load of 9 (the link and both loops run late); 0.17 m at a load of 3.6 since the error is
+# taken at the state's own instant (not the dead-time look-ahead): the bound is ~2x the loaded figure
 RMSE_AFTER_10S_MAX_M = 2.5
 
 
