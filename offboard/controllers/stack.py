@@ -130,6 +130,7 @@ class ControlStack:
         self._mu_last = np.zeros(4)
         self._pending: tuple[float, np.ndarray] | None = None   # last sent, not yet in the delay history
         self._unapplied = np.zeros(4)   # the adaptive correction's part the limits took away
+        self._added = np.zeros(4)       # the adaptive correction added to last period's command
         self._nmpc_saturated = np.zeros(4, bool)   # the NMPC's command at its bound, per axis
         self.at_limit = False           # the adaptive estimate at a projection bound (last step)
         self.parts_ms: dict[str, float] = {}   # last step's time per part (offboard bench)
@@ -176,9 +177,8 @@ class ControlStack:
             d_obs = self.observer.step(nu, mu_acted) if self.observer else np.zeros(4)
             x0 = np.concatenate([eta, nu])
             if self.delay.active:
-                planned = self.nmpc.planned_inputs()
                 oracle = self._oracle if self.kind is ControllerKind.ORACLE else None
-                x0 = self.delay.predict(x0, t_meas, oracle or d_obs, planned)
+                x0 = self.delay.predict(x0, t_meas, oracle or d_obs, self._planned_commands())
             t_est = clock()
             both = self.reference.sample(np.concatenate(([t_meas], t0 + self._offsets)))
             eta_now = both.eta[0]
@@ -217,6 +217,7 @@ class ControlStack:
         # what of the adaptive correction the limits took away (for the law's anti-windup)
         self._unapplied = np.clip(wanted - mu, np.minimum(added, 0.0), np.maximum(added, 0.0))
         self._nmpc_saturated = np.abs(out.mu) >= self._mu_max * (1 - 1e-6)
+        self._added = added
         self._mu_last = mu.copy()
         self._pending = (float(t), self._mu_last)
         end = clock()
@@ -225,6 +226,13 @@ class ControlStack:
                          **getattr(self.nmpc.solver, "parts_ms", {})}
         return ControlStep(mu, out.mu, mu_adapt, d_obs, d_adapt, xi_hat, eta_now, out.ok, out.fallback,
                            out.status, out.iterations, out.solve_ms, compute_ms)
+
+    def _planned_commands(self) -> np.ndarray | None:
+        """What will be sent over the prediction's roll: the last plan plus the adaptive correction
+        (held). Without the correction an axis whose dead time is shorter than the roll is predicted
+        off by it, which the law then sees as error and integrates against itself."""
+        planned = self.nmpc.planned_inputs()
+        return None if planned is None else planned + self._added
 
     def _prepare_compiled(self, t0: float, t_now: float, eta, nu, mu_acted):
         """The numpy branch of `step` before the solve, by one call of the StepFunction: the
@@ -244,7 +252,7 @@ class ControlStack:
         else:
             q["obs_on"][0] = 0.0
         if fn.shape.delay_steps:
-            planned = self.nmpc.planned_inputs()
+            planned = self._planned_commands()
             acting = q["acting"].reshape(fn.shape.delay_steps, 4)
             for j in range(fn.shape.delay_steps):
                 acting[j] = self.delay.acting_input(j, planned)
