@@ -41,6 +41,10 @@ def test_spooled_trace_keeps_no_rows_in_memory_and_reads_back_the_same(tmp_path)
         for tr in (spooled, plain):
             tr.append(k * DT, np.full(4, k), np.full(4, -k), step(k), None, 1.0)
     assert len(spooled) == 100 and spooled._rows["t"] == []          # nothing held while flying
+    import time
+    deadline = time.monotonic() + 10.0                                # the spool's thread writes it
+    while not (tmp_path / "r" / "adaptive_mod.csv.part").exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
     assert (tmp_path / "r" / "adaptive_mod.csv.part").exists()
     np.testing.assert_allclose(spooled.array("eta"), plain.array("eta"), rtol=1e-5)
     np.testing.assert_allclose(spooled.array("xi_hat"), plain.array("xi_hat"), rtol=1e-5)
