@@ -6,8 +6,10 @@ command slamming between its bounds (measured on PX4 SIH with the M100 model). T
 watches the commands sent, per axis, and steps in:
 
 Detect (LimitCycleGuard.update, pure: commands in, verdict out)
-- oscillation: the command's fast part f = mu - s (s: its moving average over `slow_tau_s`;
-  the mission's own reference, 0.02-0.04 Hz, passes into s) swings across +-h
+- oscillation: the fast part f = m - s of what the command does beyond the reference's own
+  feed-forward (m = mu - mu_ff: an excitation flight's multisine swings mu at 0.05-0.6 Hz by
+  design and is no cycle; s: the moving average of m over `slow_tau_s`, into which the mission's
+  own 0.02-0.04 Hz passes) swings across +-h
   (h = `swing_fraction` x mu_max) `min_swings` times in a row, each half-period within
   [min_half_period_s, max_half_period_s] (0.08-1.7 Hz: limit cycles were measured at 0.3-0.6 Hz,
   an observer winding up against an autopilot's speed limit at 0.1 Hz), while the tracking error
@@ -126,13 +128,17 @@ class LimitCycleGuard:
             out[i] = ax.swings >= s.min_swings
         return out
 
-    def update(self, t: float, mu, error=None) -> GuardVerdict:
+    def update(self, t: float, mu, error=None, expected=None) -> GuardVerdict:
         """error: per command axis, the tracking error it answers for (x and y: the horizontal
-        distance, z, yaw), or None to judge the command alone."""
+        distance, z, yaw), or None to judge the command alone. expected: the command the
+        reference itself asks for (the model's feed-forward), or None: only what the command does
+        beyond it can be a limit cycle (an excitation flight's multisine swings the command fast
+        by design). Saturation is judged on mu itself."""
         mu = np.asarray(mu, float)
+        own = mu if expected is None else mu - np.asarray(expected, float)
         a = self.dt / (self.s.slow_tau_s + self.dt)
-        self._slow = mu.copy() if self._slow is None else self._slow + a * (mu - self._slow)
-        fast = mu - self._slow
+        self._slow = own.copy() if self._slow is None else self._slow + a * (own - self._slow)
+        fast = own - self._slow
         osc = self._oscillating(t, fast)
         if error is not None:
             self._errors.append(np.abs(np.asarray(error, float)))
@@ -220,7 +226,7 @@ class GuardedStack:
         e = np.asarray(out.eta_ref, float) - np.asarray(eta, float)
         horizontal = float(np.hypot(e[0], e[1]))
         yaw = float(np.angle(np.exp(1j * e[3])))
-        verdict = self.guard.update(t, out.mu, (horizontal, horizontal, e[2], yaw))
+        verdict = self.guard.update(t, out.mu, (horizontal, horizontal, e[2], yaw), self.expected(t, state_age_s))
         if verdict.message:
             self._log(verdict.message)
             if verdict.level is GuardLevel.DROP_ESTIMATES:
@@ -230,6 +236,14 @@ class GuardedStack:
             self.inner.notify_sent(mu)
             out = replace(out, mu=mu)
         return out
+
+    def expected(self, t: float, state_age_s: float = 0.0) -> np.ndarray:
+        """The model's feed-forward for the reference when the command sent now acts: what the
+        reference asks of this command, whatever the controller adds to it."""
+        inner = self.inner
+        t_act = t - state_age_s + inner.delay.horizon_shift_s
+        ref = inner.reference.sample(np.array([t_act]))
+        return inner.feedforward(ref.eta[:, 3], ref.eta_dot, ref.eta_ddot)[0]
 
     def report(self) -> dict:
         return self.guard.report()

@@ -124,3 +124,37 @@ def test_a_swing_that_keeps_the_error_small_is_the_controller_working():
 
     assert not fly(0.05)
     assert fly(0.8)
+
+
+def test_an_oscillation_the_reference_asks_for_is_no_limit_cycle():
+    """An excitation flight (identify.toml's multisine, 0.05-0.6 Hz) swings the command fast by
+    design: measured on PX4 SIH, the guard halved a nominal identification flight's x/y commands
+    at 12 s. Judged on what the command adds to the reference's feed-forward, it is left alone; a
+    cycle on top of that feed-forward is still caught."""
+    def excitation(t):
+        return np.array([1.5 * np.sin(1.152 * t) + 1.0 * np.sin(2.409 * t), 1.5 * np.sin(1.361 * t), 0.0, 0.0])
+
+    def fly(expected, extra):
+        guard = LimitCycleGuard(DT, MU_MAX)
+        for k in range(int(30 / DT)):
+            t = k * DT
+            guard.update(t, excitation(t) + extra(t), (0.8, 0.8, 0.0, 0.0), excitation(t) if expected else None)
+        return guard
+
+    assert fly(False, lambda t: 0.0).events                     # the command alone looks like a cycle
+    assert not fly(True, lambda t: 0.0).events                   # the reference asked for it
+    cycle = lambda t: np.array([1.5 * np.sign(np.sin(2 * np.pi * 0.45 * t)), 0.0, 0.0, 0.0])  # noqa: E731
+    caught = fly(True, cycle)
+    assert caught.events and "limit cycle on x" in caught.events[0]
+
+
+def test_guarded_stack_expects_the_models_feed_forward_when_the_command_acts():
+    config = load_config(CONFIG / "vehicles" / "px4-sih.toml")
+    scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
+    inner = ControlStack(ControllerKind.NOMINAL, config.vehicle, config.controller, scenario.reference)
+    stack = GuardedStack(inner)
+    t_act = 20.0 - 0.05 + inner.delay.horizon_shift_s
+    ref = scenario.reference.sample(np.array([t_act]))
+    want = inner.feedforward(ref.eta[:, 3], ref.eta_dot, ref.eta_ddot)[0]
+    np.testing.assert_allclose(stack.expected(20.0, 0.05), want)
+    assert inner.delay.horizon_shift_s > 0.2 and np.all(np.isfinite(want)) and abs(want[0]) > 0.1
