@@ -143,7 +143,7 @@ def test_an_oscillation_the_reference_asks_for_is_no_limit_cycle():
 
     assert fly(False, lambda t: 0.0).events                     # the command alone looks like a cycle
     assert not fly(True, lambda t: 0.0).events                   # the reference asked for it
-    cycle = lambda t: np.array([1.5 * np.sign(np.sin(2 * np.pi * 0.45 * t)), 0.0, 0.0, 0.0])  # noqa: E731
+    cycle = lambda t: np.array([1.5 * np.sign(np.sin(2 * np.pi * 0.45 * t)), 0.0, 0.0, 0.0])
     caught = fly(True, cycle)
     assert caught.events and "limit cycle on x" in caught.events[0]
 
