@@ -38,6 +38,9 @@ class ControllerConfig:
     link_round_trip_s: float = 0.0
     # |d mu / dt| per axis; None: derived from the autopilot's acceleration limit (inf if none)
     mu_rate_max: tuple[float, ...] | None = None
+    # > 0: the reported velocity's drift against the reported position is estimated with this time
+    # constant and taken out of the state the controller sees (offboard/controllers/velocity_bias.py)
+    velocity_bias_tau_s: float = 0.0
 
     @property
     def dt(self) -> float:
@@ -73,6 +76,7 @@ def parse_controller(sec: Section) -> ControllerConfig:
         solver=sec.string("solver", d.solver, choices=_solver_names()),
         K_o=d.K_o, adaptive=d.adaptive,
         mu_rate_max=sec.vector("mu_rate_max", 4, positive=True) if sec.has("mu_rate_max") else None,
+        velocity_bias_tau_s=sec.number("velocity_bias_tau_s", d.velocity_bias_tau_s, min=0, max=60),
     )
     obs = sec.section("observer", optional=True)
     if obs is not None:

@@ -29,6 +29,7 @@ from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
 from offboard.controllers.approach import ApproachLaw
 from offboard.controllers.guard import GuardedStack
+from offboard.controllers.velocity_bias import BiasCorrectedStack
 from offboard.faults import install_from_env, wrap_stack_from_env
 from offboard.flight.safety import SafetyLimits, SafetyMonitor
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
@@ -275,6 +276,8 @@ def _build_stack(kind, config, scenario, log, progress):
     try:
         injected = install_from_env(stack, log)     # test-only (offboard/faults.py); None in normal use
         guarded = GuardedStack(stack, log=log)      # never keep limit-cycling (controllers/guard.py)
+        if config.controller.velocity_bias_tau_s > 0:   # the velocity the position moves with (velocity_bias.py)
+            guarded = BiasCorrectedStack(guarded, config.controller.velocity_bias_tau_s)
         return wrap_stack_from_env(guarded, log), injected   # test-only: OFFBOARD_TEST_RAISE
     except ValueError as exc:
         raise SpecError(str(exc)) from None

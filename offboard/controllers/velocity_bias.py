@@ -1,0 +1,96 @@
+"""The reported velocity made consistent with the reported position.
+
+The paper's kinematics eta_dot = J(psi) nu take nu to be the velocity the position moves with.
+An autopilot's estimator need not deliver that: on PX4 SIH the LOCAL_POSITION_NED velocity
+drifts 0.1-0.2 m/s away from the derivative of the position it reports next to it (measured in
+paper flights: the world velocity explains d(position)/dt with a gain of 0.67-0.90 and 0.15-0.28
+m/s RMS left over; on ArduCopter SITL 1.00-1.02 and 0.04-0.10 m/s). PX4's velocity loop holds
+its own velocity estimate at the setpoint, so the vehicle then drifts by that bias, and nothing
+in the model sees it: the momentum observer is fed the very velocity the loop already holds,
+and only the NMPC's position feedback is left to fight a drift that moves with the flight.
+
+VelocityBias estimates the bias w per world axis (east, north, up) from the positions, with a
+second-order complementary filter (natural frequency 1 / tau, damping 1/sqrt(2)):
+
+    p_hat' = v + w_hat + 2 zeta omega (p - p_hat),    w_hat' = omega^2 (p - p_hat)
+
+which needs no differentiation of the position. BiasCorrectedStack hands the controller
+nu + R(psi)^T w_hat: the state then moves as its position does, and what the autopilot's loop
+makes of the bias appears to the model as a slow disturbance on the velocity dynamics, which
+the observer and the adaptive law estimate (nominal has only its position feedback, as before).
+Where the two agree (ArduPilot, sitl-plant) w_hat stays near zero.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+ZETA = 1.0 / np.sqrt(2.0)
+
+
+class VelocityBias:
+    """Pure: update(t, position_enu, velocity_enu) per new measurement -> w_hat (3,)."""
+
+    def __init__(self, tau_s: float):
+        if not tau_s > 0:
+            raise ValueError(f"velocity bias time constant must be > 0, got {tau_s}")
+        self.omega = 1.0 / float(tau_s)
+        self.reset()
+
+    def reset(self) -> None:
+        self._t = None
+        self._p = np.zeros(3)
+        self.w = np.zeros(3)
+
+    def update(self, t: float, position, velocity) -> np.ndarray:
+        p = np.asarray(position, float)
+        v = np.asarray(velocity, float)
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+            return self.w.copy()
+        if self._t is None:
+            self._t, self._p = float(t), p.copy()
+            return self.w.copy()
+        dt = float(t) - self._t
+        if dt <= 0.0:                  # the same measurement again (no new position since)
+            return self.w.copy()
+        dt = min(dt, 0.5)              # a gap in the stream: never one long open-loop step
+        # semi-implicit Euler: exact enough at dt * omega << 1, stable for dt * omega < 1
+        self._p = self._p + (v + self.w) * dt
+        e = p - self._p
+        self._p = self._p + 2 * ZETA * self.omega * dt * e
+        self.w = self.w + self.omega ** 2 * dt * e
+        self._t = float(t)
+        return self.w.copy()
+
+
+class BiasCorrectedStack:
+    """A (guarded) ControlStack fed nu + R(psi)^T w_hat instead of the reported nu."""
+
+    def __init__(self, stack, tau_s: float):
+        self.inner = stack
+        self.bias = VelocityBias(tau_s)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.bias.reset()
+
+    def corrected(self, t_meas: float, eta, nu) -> np.ndarray:
+        eta = np.asarray(eta, float)
+        nu = np.asarray(nu, float)
+        c, s = np.cos(eta[3]), np.sin(eta[3])
+        v_world = np.array([c * nu[0] - s * nu[1], s * nu[0] + c * nu[1], nu[2]])
+        w = self.bias.update(t_meas, eta[:3], v_world)
+        out = nu.copy()
+        out[0] += c * w[0] + s * w[1]
+        out[1] += -s * w[0] + c * w[1]
+        out[2] += w[2]
+        return out
+
+    def step(self, t: float, eta, nu, state_age_s: float = 0.0):
+        return self.inner.step(t, eta, self.corrected(t - state_age_s, eta, nu), state_age_s)
+
+    def report(self) -> dict:
+        return self.inner.report()
