@@ -226,7 +226,11 @@ class GuardedStack:
         e = np.asarray(out.eta_ref, float) - np.asarray(eta, float)
         horizontal = float(np.hypot(e[0], e[1]))
         yaw = float(np.angle(np.exp(1j * e[3])))
-        verdict = self.guard.update(t, out.mu, (horizontal, horizontal, e[2], yaw), self.expected(t, state_age_s))
+        # judged: what the controller asks beyond the reference (NMPC plus adaptive part, before the rate
+        # limit: that limit only shapes it, and lags a fast excitation's command behind its feed-forward)
+        shaping = np.nan_to_num(np.asarray(out.mu) - np.asarray(out.mu_nmpc) - np.asarray(out.mu_adaptive))
+        verdict = self.guard.update(t, out.mu, (horizontal, horizontal, e[2], yaw),
+                                    self.expected(t, state_age_s) + shaping)
         if verdict.message:
             self._log(verdict.message)
             if verdict.level is GuardLevel.DROP_ESTIMATES:

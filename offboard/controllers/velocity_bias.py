@@ -40,6 +40,7 @@ class VelocityBias:
     def reset(self) -> None:
         self._t = None
         self._p = np.zeros(3)
+        self._last = np.zeros(3)
         self.w = np.zeros(3)
 
     def update(self, t: float, position, velocity) -> np.ndarray:
@@ -48,18 +49,25 @@ class VelocityBias:
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
             return self.w.copy()
         if self._t is None:
-            self._t, self._p = float(t), p.copy()
+            self._t, self._p, self._last = float(t), p.copy(), p.copy()
             return self.w.copy()
         dt = float(t) - self._t
         if dt <= 0.0:                  # the same measurement again (no new position since)
             return self.w.copy()
-        dt = min(dt, 0.5)              # a gap in the stream: never one long open-loop step
-        # semi-implicit Euler: exact enough at dt * omega << 1, stable for dt * omega < 1
-        self._p = self._p + (v + self.w) * dt
-        e = p - self._p
-        self._p = self._p + 2 * ZETA * self.omega * dt * e
-        self.w = self.w + self.omega ** 2 * dt * e
-        self._t = float(t)
+        if dt > 0.5:                   # a gap in the stream: start again from here, keeping w_hat
+            self._t, self._p, self._last = float(t), p.copy(), p.copy()
+            return self.w.copy()
+        # semi-implicit Euler in sub-steps of omega * h <= 0.1 (a loaded host delivers gaps of 0.1-0.5 s;
+        # one step of omega * dt near 1 would ring or diverge)
+        # (the position between two measurements taken on the line joining them)
+        n = int(np.ceil(dt * self.omega / 0.1))
+        h = dt / n
+        for j in range(n):
+            self._p = self._p + (v + self.w) * h
+            e = self._last + (p - self._last) * ((j + 1) / n) - self._p
+            self._p = self._p + 2 * ZETA * self.omega * h * e
+            self.w = self.w + self.omega ** 2 * h * e
+        self._t, self._last = float(t), p.copy()
         return self.w.copy()
 
 

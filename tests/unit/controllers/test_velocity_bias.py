@@ -52,15 +52,29 @@ def test_the_same_measurement_twice_and_a_non_finite_one_change_nothing():
 
 def test_the_stack_sees_the_velocity_rotated_into_the_body_frame():
     config = load_config(CONFIG / "vehicles" / "px4-sih.toml")
-    assert config.controller.velocity_bias_tau_s == 1.0
+    assert config.controller.velocity_bias_tau_s == 0.5
     scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
     stack = BiasCorrectedStack(ControlStack(ControllerKind.NOMINAL, config.vehicle, config.controller,
                                             scenario.reference), 1.0)
     stack.bias.w = np.array([0.0, 0.2, 0.0])          # 0.2 m/s north
     stack.bias._t = 0.0
     stack.bias._p = np.zeros(3)
+    stack.bias._last = np.zeros(3)
     psi = np.pi / 2                                     # heading north: north is the body's forward
     nu = stack.corrected(0.0, np.array([0.0, 0.0, 5.0, psi]), np.zeros(4))
     np.testing.assert_allclose(nu, [0.2, 0.0, 0.0, 0.0], atol=1e-12)
     out = stack.step(DT, np.array([0.0, 0.0, 5.0, psi]), np.zeros(4))
     assert np.all(np.isfinite(out.mu))
+
+
+def test_gaps_of_a_loaded_host_neither_ring_nor_diverge():
+    # measured: 0.1-0.5 s between two control steps under load; one Euler step of omega * dt ~ 1 diverged
+    rng = np.random.default_rng(1)
+    est = VelocityBias(0.25)
+    t, p = 0.0, np.zeros(3)
+    for _ in range(400):
+        dt = rng.choice([1 / 30, 0.2, 0.5])
+        t += dt
+        p = p + np.array([0.1, 0.0, 0.0]) * dt          # drifts 0.1 m/s east while reporting 0
+        w = est.update(t, p, np.zeros(3))
+    np.testing.assert_allclose(w, [0.1, 0.0, 0.0], atol=0.01)
