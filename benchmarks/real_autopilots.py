@@ -13,8 +13,9 @@ rmse after 10 s, its residual split (mean bias; the part explained by a pure lag
 reference, with that lag), the worst axis' share of steps at a bound, limit cycle (metrics' dominant
 frequency; the guard's longest cycling stretch), solver failures, loop p99 and the exit code.
 `--extra` passes arguments to every `offboard run` (`--arm` is always given: these flights arm the SITL).
-`python benchmarks/real_autopilots.py --markdown OUT1/table.json OUT2/table.json ...` prints the merged
-table (docs/autopilots.md section 4).
+`python benchmarks/real_autopilots.py --markdown OUT1/table.json OUT2/table.json ... [--save FILE]` prints the
+merged table (docs/autopilots.md section 4); --save writes the merged rows too (docs/results/real/, which the
+README's real-autopilot table is generated from by scripts/readme_tables.py).
 """
 
 from __future__ import annotations
@@ -204,13 +205,24 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main() -> int:
-    if len(sys.argv) > 1 and sys.argv[1] == "--markdown":   # --markdown TABLE.json ...: merge and print
+    if len(sys.argv) > 1 and sys.argv[1] == "--markdown":   # --markdown TABLE.json ... [--save FILE]
+        argv = sys.argv[2:]
+        save = None
+        if "--save" in argv:
+            k = argv.index("--save")
+            save, argv = Path(argv[k + 1]), argv[:k] + argv[k + 2:]
         rows = []
-        for path in map(Path, sys.argv[2:]):
+        for path in map(Path, argv):
             for r in json.loads(path.read_text()):   # re-read each flight's report: the same figures, newest analysis
-                fresh = row(path.parent / r["flight"], r["exit"], r.get("wall_s", 0.0))
+                flight = path.parent / r["flight"]
+                fresh = row(flight, r["exit"], r.get("wall_s", 0.0)) if flight.is_dir() else {}
                 rows.append({**r, **fresh})
         print(markdown(rows))
+        if save is not None:   # the merged rows, for the README's table (scripts/readme_tables.py, kind `real`)
+            slim = [{k: v for k, v in r.items() if k != "guard_events"} for r in rows]
+            meta = {"command_line": "python benchmarks/real_autopilots.py --out DIR ... (docs/autopilots.md section 4)",
+                    "flights": len(rows)}
+            save.write_text(json.dumps({"_meta": meta, "flights": slim}, indent=1, default=float) + "\n")
         return 0
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, required=True)

@@ -13,7 +13,8 @@ command and copy its results.json over the file, then `--write`.
 
 Kinds: `experiment` (the table `offboard experiment` prints, without the solver-time column:
 that depends on the machine and its load; `offboard bench` measures it), `autopilot` (rmse after 10 s,
-time at a bound per axis and limit cycles, one row per plant and controller, from several files).
+time at a bound per axis and limit cycles, one row per plant and controller, from several files), `real`
+(flights on real autopilots: the rows `benchmarks/real_autopilots.py --markdown ... --save` merged).
 """
 
 from __future__ import annotations
@@ -68,7 +69,37 @@ def _autopilot(args: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-KINDS = {"experiment": _experiment, "autopilot": _autopilot}
+def _real(args: str) -> str:
+    """args: a merged flight table (benchmarks/real_autopilots.py --markdown ... --save FILE): one row per
+    autopilot, config and controller, the median and range of rmse after 10 s over its completed flights."""
+    flights = _load(args.strip())["flights"]
+    cells: dict = {}
+    for r in flights:
+        cells.setdefault((r["autopilot"], r["config"], r["controller"]), []).append(r)
+
+    def median(values):
+        v = sorted(values)
+        n = len(v)
+        return (v[n // 2] + v[(n - 1) // 2]) / 2 if n else float("nan")
+
+    done = {key: [r for r in rs if r.get("rmse_after_10s_m") is not None and r["exit"] == 0] for key, rs in cells.items()}
+    nominal = {(a, c): median([r["rmse_after_10s_m"] for r in rs]) for (a, c, k), rs in done.items() if k == "nominal"}
+    head = ("| autopilot | config | controller | flights (exit 0) | rmse after 10 s [m], median (range) | vs nominal "
+            "| at bound after 10 s, worst % | limit cycle | solver failures |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|"]
+    for (ap, cfg, ctl), rs in cells.items():
+        ok = done[(ap, cfg, ctl)]
+        rmse = [r["rmse_after_10s_m"] for r in ok]
+        ratio = median(rmse) / nominal[(ap, cfg)] if rmse and (ap, cfg) in nominal else float("nan")
+        bound = max((100 * r["residual"]["at_bound_after_10s"] for r in ok if r.get("residual")), default=0.0)
+        cycles = sorted({f"{v:.2f} Hz" for r in ok for v in (r.get("limit_cycle_hz") or []) if v}) or ["none"]
+        span = f"{median(rmse):.3f} ({min(rmse):.3f}-{max(rmse):.3f})" if rmse else "-"
+        lines.append(f"| {ap} | {cfg} | {ctl} | {len(rs)} ({len(ok)}) | {span} | {ratio:.2f} | {bound:.1f} | "
+                     f"{', '.join(cycles)} | {sum(r.get('solver_failures') or 0 for r in ok)} |")
+    return "\n".join(lines) + "\n"
+
+
+KINDS = {"experiment": _experiment, "autopilot": _autopilot, "real": _real}
 
 
 def regenerate(text: str) -> str:
