@@ -5,9 +5,10 @@ the module (~5 s); the flight is the paper reference, shortened to 25 s, with th
 gets by default (adaptive_mod) and the vehicle file identified on this autopilot. Real time only
 (SIH has no lockstep): about 50 s in all.
 
-Tolerances: measured 0.84 m (adaptive_mod) / 0.66 m (nominal) after 10 s on 60 s flights under a
-loaded 2-core host (0.65-0.95 m on four 25 s test flights; 1.21 m on a 20 s one, whose 10 s window
-is the steepest part of the reference: hence 25 s), so the bound is ~1.7-2.5x that.
+Tolerances: measured 0.295 m (adaptive_mod) after 10 s on a 25 s test flight, with the velocity bias
+of px4-sih.toml taken out (docs/autopilots.md section 5; 60 s flights: 0.23-0.37 m); before that
+0.65-0.95 m on four 25 s test flights. The bound is ~2.4x the measured figure: the 10 s window of a
+25 s flight is the steepest part of the reference.
 """
 
 from __future__ import annotations
@@ -37,4 +38,4 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_px4(px4_sih, spawn, tmp_
     order = [out.index(s) for s in (f"vehicle {px4_sih.sysid}/1: px4", "vehicle in OFFBOARD", "] armed",
                                     "at the start", "scenario done", "vehicle in AUTO.LOITER")]
     assert order == sorted(order), out
-    check_flight(report, "adaptive_mod", DURATION_S, 1.6, "real PX4", load_config(VEHICLE).controller.mu_max)
+    check_flight(report, "adaptive_mod", DURATION_S, 0.7, "real PX4", load_config(VEHICLE).controller.mu_max)
