@@ -229,8 +229,10 @@ class GuardedStack:
         # judged: what the controller asks beyond the reference (NMPC plus adaptive part, before the rate
         # limit: that limit only shapes it, and lags a fast excitation's command behind its feed-forward)
         shaping = np.nan_to_num(np.asarray(out.mu) - np.asarray(out.mu_nmpc) - np.asarray(out.mu_adaptive))
-        verdict = self.guard.update(t, out.mu, (horizontal, horizontal, e[2], yaw),
-                                    self.expected(t, state_age_s) + shaping)
+        expected = getattr(self.inner, "reference_ff", None)   # set by the step just taken (free)
+        if expected is None:
+            expected = self.expected(t, state_age_s)
+        verdict = self.guard.update(t, out.mu, (horizontal, horizontal, e[2], yaw), expected + shaping)
         if verdict.message:
             self._log(verdict.message)
             if verdict.level is GuardLevel.DROP_ESTIMATES:
@@ -243,7 +245,9 @@ class GuardedStack:
 
     def expected(self, t: float, state_age_s: float = 0.0) -> np.ndarray:
         """The model's feed-forward for the reference when the command sent now acts: what the
-        reference asks of this command, whatever the controller adds to it."""
+        reference asks of this command, whatever the controller adds to it. (ControlStack keeps it
+        from its own step as `reference_ff`; sampling the reference again costs ~3 ms for a
+        multisine.)"""
         inner = self.inner
         t_act = t - state_age_s + inner.delay.horizon_shift_s
         ref = inner.reference.sample(np.array([t_act]))

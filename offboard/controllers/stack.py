@@ -177,8 +177,9 @@ class ControlStack:
             d_pred = np.tile(d_obs, (self.N, 1))
         eta_ref = ref.eta.copy()
         eta_ref[:, 3] = x0[3] + np.unwrap(wrap_pi(ref.eta[:, 3] - x0[3]))
-        mu_ff = (self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1]) - d_pred
-                 if self.config.cost == "feedforward" else np.zeros((self.N, 4)))
+        ff = self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1])
+        self.reference_ff = ff[0]   # what the reference alone asks of this command (guard.py judges the rest)
+        mu_ff = ff - d_pred if self.config.cost == "feedforward" else np.zeros((self.N, 4))
         t_ff = clock()
         out = self.nmpc.step(OcpParams(x0, eta_ref, mu_ff, d_pred, self._mu_last))
         t_nmpc = clock()
