@@ -6,8 +6,9 @@ product deals with all three). The GUIDED flow: arm, NAV_TAKEOFF, velocity setpo
 in GUIDED. Paper reference, 20 s, the default controller (adaptive_mod), the identified vehicle file.
 Real time: about 70-90 s (~30 s of them the EKF settling).
 
-Tolerances: measured 0.23-0.25 m after 10 s on 25 s test flights (0.13-0.19 m for mod and under wind on
-60 s flights, docs/autopilots.md); the bound is 2x that.
+Tolerances: measured 0.055 m after 10 s on a 20 s test flight with the identified file's adaptive law
+engaging at 0.5 m (60 s flights: 0.054-0.059 m; docs/autopilots.md section 4); before that and with
+the error judged against the reference ahead of the state, 0.23-0.25 m. The bound is ~2.7x.
 """
 
 from __future__ import annotations
@@ -51,4 +52,4 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_ardupilot(arducopter, sp
     order = [out.index(s) for s in ("ardupilot", "vehicle in GUIDED", "] armed", "takeoff to", "at the start",
                                     "scenario done", "holding in GUIDED at zero velocity")]
     assert order == sorted(order), out
-    check_flight(report, "adaptive_mod", DURATION_S, 0.5, "real ArduPilot", load_config(VEHICLE).controller.mu_max)
+    check_flight(report, "adaptive_mod", DURATION_S, 0.15, "real ArduPilot", load_config(VEHICLE).controller.mu_max)
