@@ -5,9 +5,9 @@ the module (~5 s); the flight is the paper reference, shortened to 25 s, with th
 gets by default (adaptive_mod) and the vehicle file identified on this autopilot. Real time only
 (SIH has no lockstep): about 50 s in all.
 
-Tolerances: measured 0.295 and 0.334 m (adaptive_mod) after 10 s on 25 s test flights, with the velocity bias
+Tolerances: measured 0.295, 0.334 and 0.385 m (adaptive_mod) after 10 s on 25 s test flights, with the velocity bias
 of px4-sih.toml taken out (docs/autopilots.md section 5; 60 s flights: 0.23-0.37 m); before that
-0.65-0.95 m on four 25 s test flights. The bound is ~2.1-2.4x the measured figures: the 10 s window of a
+0.65-0.95 m on four 25 s test flights. The bound is ~2.1-2.7x the measured figures: the 10 s window of a
 25 s flight is the steepest part of the reference.
 """
 
@@ -38,4 +38,4 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_px4(px4_sih, spawn, tmp_
     order = [out.index(s) for s in (f"vehicle {px4_sih.sysid}/1: px4", "vehicle in OFFBOARD", "] armed",
                                     "at the start", "scenario done", "vehicle in AUTO.LOITER")]
     assert order == sorted(order), out
-    check_flight(report, "adaptive_mod", DURATION_S, 0.7, "real PX4", load_config(VEHICLE).controller.mu_max)
+    check_flight(report, "adaptive_mod", DURATION_S, 0.8, "real PX4", load_config(VEHICLE).controller.mu_max)
