@@ -171,6 +171,11 @@ class ControlStack:
         if self.step_function is not None and np.isfinite(eta).all() and np.isfinite(nu).all():
             x0, d_obs, mu_adapt, d_adapt, xi_hat, params, eta_now = self._prepare_compiled(
                 t0, t_meas, eta, nu, mu_acted)
+            if self.config.cost == "feedforward":     # mu_ff = ff - d_pred: the reference's part back out
+                self.reference_ff = params.mu_ff[0] + params.d_pred[0]
+            else:
+                r0 = self.reference.sample(np.array([t0]))
+                self.reference_ff = self.feedforward(r0.eta[:, 3], r0.eta_dot, r0.eta_ddot)[0]
             t_ff = clock()
             parts = {"prepare": (t_ff - start) * 1e3}
         else:
@@ -199,8 +204,9 @@ class ControlStack:
                 d_pred = np.tile(d_obs, (self.N, 1))
             eta_ref = ref.eta.copy()
             eta_ref[:, 3] = x0[3] + np.unwrap(wrap_pi(ref.eta[:, 3] - x0[3]))
-            mu_ff = (self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1]) - d_pred
-                     if self.config.cost == "feedforward" else np.zeros((self.N, 4)))
+            ff = self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1])
+            self.reference_ff = ff[0]   # what the reference alone asks of this command (guard.py judges the rest)
+            mu_ff = ff - d_pred if self.config.cost == "feedforward" else np.zeros((self.N, 4))
             params = OcpParams(x0, eta_ref, mu_ff, d_pred, self._mu_last)
             t_ff = clock()
             parts = {"estimators": (t_est - start + t_adapt - t_ref) * 1e3,
