@@ -172,7 +172,7 @@ class ControlStack:
             x0, d_obs, mu_adapt, d_adapt, xi_hat, params, eta_now = self._prepare_compiled(
                 t0, t_meas, eta, nu, mu_acted)
             if self.config.cost == "feedforward":     # mu_ff = ff - d_pred: the reference's part back out
-                self.reference_ff = params.mu_ff[0] + params.d_pred[0]
+                self.reference_ff = params.mu_ff[0] + params.d[0]
             else:
                 r0 = self.reference.sample(np.array([t0]))
                 self.reference_ff = self.feedforward(r0.eta[:, 3], r0.eta_dot, r0.eta_ddot)[0]
