@@ -311,6 +311,7 @@ class SimLoop:
         while not self._stop:
             self.step_once()
             if until_s is not None and self.clock.now() >= until_s:
+                self.advance(until_s + 1e-9)     # the physics to the end too (the step began before it)
                 break
             nxt = min([s.next_due() for s in self.schedulers.values()] + [self.clock.now() + MIN_WAKE_S])
             socks = [s for link in self.links for s in link.fileno_list()]

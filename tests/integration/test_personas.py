@@ -277,7 +277,11 @@ def test_ardupilot_streams_on_request(ardupilot):
     t0 = time.monotonic()
     time.sleep(2.5)
     t1 = time.monotonic()
-    att, sys_status = _rate(c, "ATTITUDE", t0, t1), _rate(c, "SYS_STATUS", t0, t1)
+    # ATTITUDE's rate on the autopilot's own clock (time_boot_ms): a loaded host delivers in bursts
+    # (29 frames in a 2.5 s window once: "11.6 Hz" counted on arrival)
+    stamps = [m.time_boot_ms for t, m in c.since(t0, "ATTITUDE") if t <= t1]
+    att = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e3) if len(stamps) > 2 else 0.0
+    sys_status = _rate(c, "SYS_STATUS", t0, t1)
     print(f"{ardupilot.kind} ArduPilot on request: ATTITUDE {att:.1f} Hz, SYS_STATUS {sys_status:.1f} Hz")
     assert 8.5 <= att <= 11.5 and 3.0 <= sys_status <= 5.0
 
