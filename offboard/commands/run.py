@@ -43,6 +43,7 @@ from offboard.telemetry.live import LiveOutputs, add_live_args
 from offboard.telemetry.session import ZenohOptions, add_zenoh_args, describe
 from offboard.telemetry.sink import NullSink
 from offboard.telemetry.zenoh_sink import ZenohSink
+from quadsim.drain import DrainQueue
 from quadsim.signing import load_signing_key
 from quadsim.spec import SpecError, load_scenario
 
@@ -178,8 +179,10 @@ def main(args: argparse.Namespace) -> int:
     takeoff_alt = args.takeoff_alt if args.takeoff_alt is not None else max(scenario.eta0[2], limits.safe_altitude_m)
     clock = MonotonicClock(args.speedup)
 
+    lines = LogLines()
+
     def log(text: str) -> None:
-        _print_line(f"[{clock.now():8.2f}] {text}")
+        lines(f"[{clock.now():8.2f}] {text}")
 
     progress = Progress()
     stack, injected = _build_stack(kind, config, scenario, log, progress)
@@ -239,9 +242,11 @@ def main(args: argparse.Namespace) -> int:
             _realtime(args.realtime, log)
         previous = _install_signals(loop, log)
         started = time.monotonic()
+        lines.start_thread()        # while it flies, no print may hold a control period
         try:
             result = loop.run()
         finally:
+            lines.stop_thread()
             _restore_signals(previous)
     finally:
         session.close()
@@ -322,6 +327,36 @@ def _safety_limits(args, config, scenario) -> SafetyLimits:
                         f"{config.source} ({fence.describe()})")
     return SafetyLimits(min_altitude_m=floor, safe_altitude_m=max(spec.safe_altitude_m, floor), geofence=fence,
                         max_start_distance_m=args.max_start_distance, stale_limit_s=args.stale_limit)
+
+
+class LogLines:
+    """The log's lines: printed at once, or, while the flight loop runs, by their own thread (order
+    kept), so a stdout that blocks (a file under disk writeback, a slow terminal or pipe) never holds
+    a control period. Outside the loop every line is printed before the call returns, so the
+    errors printed to stderr afterwards still come after them."""
+
+    def __init__(self, write=None):
+        self._write = write or _print_line
+        self._queue: DrainQueue | None = None
+
+    def __call__(self, line: str) -> None:
+        queue = self._queue
+        if queue is None:
+            self._write(line)
+        else:
+            queue.put(line)
+
+    def start_thread(self) -> None:
+        self._queue = DrainQueue(self._write, 100_000, "offboard-log")
+        self._queue.start()
+
+    def stop_thread(self, timeout_s: float = 10.0) -> None:
+        queue, self._queue = self._queue, None
+        if queue is None:
+            return
+        queue.close(timeout_s)
+        for line in queue.items():      # put after its thread had finished (a signal handler's line)
+            self._write(line)
 
 
 def _print_line(text: str) -> None:
