@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from offboard.frames import vel_body_flu_to_world_enu_m_s, vel_world_enu_to_body_flu_m_s
+
 ZETA = 1.0 / np.sqrt(2.0)
 
 
@@ -88,13 +90,9 @@ class BiasCorrectedStack:
     def corrected(self, t_meas: float, eta, nu) -> np.ndarray:
         eta = np.asarray(eta, float)
         nu = np.asarray(nu, float)
-        c, s = np.cos(eta[3]), np.sin(eta[3])
-        v_world = np.array([c * nu[0] - s * nu[1], s * nu[0] + c * nu[1], nu[2]])
-        w = self.bias.update(t_meas, eta[:3], v_world)
+        w = self.bias.update(t_meas, eta[:3], vel_body_flu_to_world_enu_m_s(nu[:3], eta[3]))
         out = nu.copy()
-        out[0] += c * w[0] + s * w[1]
-        out[1] += -s * w[0] + c * w[1]
-        out[2] += w[2]
+        out[:3] += vel_world_enu_to_body_flu_m_s(w, eta[3])
         return out
 
     def step(self, t: float, eta, nu, state_age_s: float = 0.0):
