@@ -257,9 +257,9 @@ class GuardedStack:
         # judged: what the controller asks beyond the reference (NMPC plus adaptive part, before the rate
         # limit: that limit only shapes it, and lags a fast excitation's command behind its feed-forward)
         shaping = np.nan_to_num(np.asarray(out.mu) - np.asarray(out.mu_nmpc) - np.asarray(out.mu_adaptive))
-        expected = getattr(self.inner, "reference_ff", None)   # set by the step just taken (free)
-        if expected is None:
-            expected = self.expected(t, state_age_s)
+        # the reference's own feed-forward for this command, kept by the step just taken (sampling the
+        # reference again would cost ~3 ms for a multisine)
+        expected = self.inner.reference_ff
         verdict = self.guard.update(t, out.mu, (horizontal, horizontal, e[2], yaw), expected + shaping)
         if verdict.message:
             self._log(verdict.message)
@@ -270,16 +270,6 @@ class GuardedStack:
             self.inner.notify_sent(mu)
             out = replace(out, mu=mu)
         return out
-
-    def expected(self, t: float, state_age_s: float = 0.0) -> np.ndarray:
-        """The model's feed-forward for the reference when the command sent now acts: what the
-        reference asks of this command, whatever the controller adds to it. (ControlStack keeps it
-        from its own step as `reference_ff`; sampling the reference again costs ~3 ms for a
-        multisine.)"""
-        inner = self.inner
-        t_act = t - state_age_s + inner.delay.horizon_shift_s
-        ref = inner.reference.sample(np.array([t_act]))
-        return inner.feedforward(ref.eta[:, 3], ref.eta_dot, ref.eta_ddot)[0]
 
     def report(self) -> dict:
         return self.guard.report()

@@ -131,6 +131,7 @@ class ControlStack:
         self._pending: tuple[float, np.ndarray] | None = None   # last sent, not yet in the delay history
         self._unapplied = np.zeros(4)   # the adaptive correction's part the limits took away
         self._added = np.zeros(4)       # the adaptive correction added to last period's command
+        self.reference_ff = np.zeros(4)  # the last step's feed-forward for the reference alone (guard.py)
         self._nmpc_saturated = np.zeros(4, bool)   # the NMPC's command at its bound, per axis
         self.at_limit = False           # the adaptive estimate at a projection bound (last step)
         self.parts_ms: dict[str, float] = {}   # last step's time per part (offboard bench)
