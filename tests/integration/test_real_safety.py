@@ -18,6 +18,7 @@ import pytest
 from tests.conftest import CONFIG
 from tests.integration.autopilots import claim_ardupilot, px4_sih  # noqa: F401  (module fixture)
 from tests.integration.mavclient import Client
+from tests.integration.test_flight_safety import stamps
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -28,10 +29,6 @@ ARMED_OR_ENGAGED = r"[Aa]rmed by|Arming denied|Takeoff detected"     # PX4's con
 def _run(px4, spawn, *args, env=None):
     return spawn("offboard.cli", "run", "--instance", str(px4.instance), "--config", str(VEHICLE),
                  "--telemetry", "off", "--no-figures", *args, env=env)
-
-
-def _stamps(out: str, pattern: str) -> list[float]:
-    return [float(m.group(1)) for m in re.finditer(r"^\[\s*([\d.]+)\] .*" + pattern, out, re.M)]
 
 
 def test_without_arm_real_px4_is_left_alone(px4_sih, spawn):  # noqa: F811
@@ -52,8 +49,8 @@ def test_an_exception_in_the_step_holds_real_px4(px4_sih, spawn, tmp_path):  # n
     out = run.output()
     assert rc == 8, out + px4_sih.log()[-2000:]
     assert "InjectedFault" in out and "Traceback" in out
-    (t_err,) = _stamps(out, r"error: InjectedFault")
-    (t_held,) = _stamps(out, r"vehicle in AUTO\.LOITER")
+    (t_err,) = stamps(out, r"error: InjectedFault")
+    (t_held,) = stamps(out, r"vehicle in AUTO\.LOITER")
     print(f"real PX4: error -> AUTO.LOITER shown by the vehicle {t_held - t_err:.3f} s")
     assert t_held - t_err <= 1.5           # PX4 announces a mode change on CURRENT_MODE / its 1 Hz heartbeat
     res = json.loads((report / "results.json").read_text())["adaptive_mod"]
