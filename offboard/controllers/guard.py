@@ -25,10 +25,13 @@ Detect (LimitCycleGuard.update, pure: commands in, verdict out)
 Respond in stages (each reported once, never undone within the flight):
   1. DROP_ESTIMATES: the observer and the adaptive law are taken out, the NMPC predicts with
      d = 0 (nominal: what the model alone can do is never worse than the estimates cycling);
-  2. REDUCE_GAIN: if still cycling `escalate_after_s` later, the command of each cycling axis is
-     scaled by k (a pure loop-gain reduction, no added lag), k halved each further
-     `escalate_after_s` down to `min_gain`. (A blend toward the command's moving average was tried
-     and made things worse: its lag turned a saturated start into a slow 0.04 Hz swing.)
+  2. REDUCE_GAIN: if still cycling `escalate_after_s` later, what the command of each cycling axis
+     adds beyond the reference's feed-forward is scaled by k (a pure loop-gain reduction, no added
+     lag), k halved each further `escalate_after_s` down to `min_gain`. The feed-forward passes
+     whole: scaling it too (as this stage first did) made the vehicle lag the moving reference by
+     2-4 s and doubled the error of a flight that had settled once its estimates were out (m100 on
+     PX4). (A blend toward the command's moving average was tried and made things worse: its lag
+     turned a saturated start into a slow 0.04 Hz swing.)
 
 GuardedStack wraps a ControlStack so the flight loop needs no change: same step/reset/
 notify_sent, the guard applied to every command.
@@ -64,8 +67,13 @@ class GuardSettings:
     escalate_after_s: float = 8.0        # still cycling this long after a response: the next stage (the
                                          # nominal NMPC needs a few seconds to settle once estimates are out)
     min_gain: float = 0.5
-    start_after_s: float = 0.0           # scenario time before which nothing is flagged (the catch-up of a
-                                         # start away from the reference swings the command by design)
+    start_after_s: float = 0.0           # scenario time before which no oscillation is flagged (the catch-up
+                                         # of a start away from the reference swings the command by design)
+    saturation_start_after_s: float = 0.0   # ... and no bang-bang: the catch-up saturates one side only, so
+                                         # from bound to bound is a cycle from the first second (m100 on PX4:
+                                         # both x bounds 32 % each of the first 4 s)
+    wide_swing_fraction: float = 0.7     # swings across +-this x mu_max (bound to nearly the other bound:
+                                         # 4 to -3.4 m/s on PX4) count from saturation_start_after_s too
     error_window_s: float = 4.0          # a swing counts as a limit cycle only if it costs tracking:
     error_floor: tuple = (0.3, 0.3, 0.3, 0.2)   # RMS error over the window at least this (m, m, m, rad)
 
@@ -101,6 +109,7 @@ class LimitCycleGuard:
     def reset(self) -> None:
         self._slow = None
         self._axes = [_Axis() for _ in AXES]
+        self._wide_axes = [_Axis() for _ in AXES]      # the same swings counted across the wide band
         # the windows as ring buffers (a deque of arrays made into one array every period cost
         # more than the control step): at bound per axis, + and - side, with running counts
         n = max(1, int(round(self.s.saturation_window_s / self.dt)))
@@ -121,12 +130,12 @@ class LimitCycleGuard:
     def slow_part(self) -> np.ndarray:
         return self._slow.copy() if self._slow is not None else np.zeros(len(AXES))
 
-    def _oscillating(self, t: float, fast: np.ndarray) -> np.ndarray:
+    def _oscillating(self, t: float, fast: np.ndarray, band_fraction: float, axes: list[_Axis]) -> np.ndarray:
         s = self.s
         out = np.zeros(len(AXES), bool)
         n = s.min_swings - 1                   # half-periods between min_swings crossings
-        for i, ax in enumerate(self._axes):
-            h = s.swing_fraction * self.mu_max[i]
+        for i, ax in enumerate(axes):
+            h = band_fraction * self.mu_max[i]
             side = 1 if fast[i] > h else (-1 if fast[i] < -h else 0)
             ax.peak = max(ax.peak, abs(float(fast[i])))
             if side and side != ax.sign:
@@ -144,8 +153,8 @@ class LimitCycleGuard:
                       and ax.peaks[-1] >= s.sustain_fraction * max(ax.peaks))
         return out
 
-    def _forget_swings(self) -> None:
-        for ax in self._axes:
+    def _forget_swings(self, axes: list[_Axis]) -> None:
+        for ax in axes:
             ax.swings, ax.half_periods, ax.peaks = 0, [], []
 
     def update(self, t: float, mu, error=None, expected=None) -> GuardVerdict:
@@ -160,14 +169,19 @@ class LimitCycleGuard:
         self._slow = own.copy() if self._slow is None else self._slow + a * (own - self._slow)
         fast = own - self._slow
         if t < self.s.start_after_s:           # the catch-up's swings are not evidence of a cycle later
-            self._forget_swings()
-        osc = self._oscillating(t, fast)
+            self._forget_swings(self._axes)
+        if t < self.s.saturation_start_after_s:
+            self._forget_swings(self._wide_axes)
+        osc = self._oscillating(t, fast, self.s.swing_fraction, self._axes)
+        wide = self._oscillating(t, fast, self.s.wide_swing_fraction, self._wide_axes)
         if error is not None:
             errors = self._errors
             errors[self._err_seen % len(errors)] = np.abs(np.asarray(error, float))
             self._err_seen += 1
             rms = np.sqrt(np.mean(np.square(errors[:min(self._err_seen, len(errors))]), axis=0))
-            osc &= rms >= np.asarray(self.s.error_floor, float)
+            costly = rms >= np.asarray(self.s.error_floor, float)
+            osc &= costly
+            wide &= costly
         n = len(self._saturated)
         row = self._saturated[self._sat_seen % n]
         self._sat_count -= row                 # the period leaving the window (zeros until it is full)
@@ -177,7 +191,10 @@ class LimitCycleGuard:
         share = self._sat_count / n            # np.mean over the window's periods
         sat = ((share[0] >= self.s.saturation_fraction) & (share[1] >= self.s.saturation_fraction)
                if self._sat_seen >= n else np.zeros(len(AXES), bool))
-        cycling = (osc | sat) & (t >= self.s.start_after_s)
+        # from bound to bound (or nearly) is watched from saturation_start_after_s: no catch-up does that
+        osc = (osc & (t >= self.s.start_after_s)) | (wide & (t >= self.s.saturation_start_after_s))
+        sat &= t >= self.s.saturation_start_after_s
+        cycling = osc | sat
         self.cycling_s += cycling * self.dt
         if cycling.any():
             self._cycling_since = t if self._cycling_since is None else self._cycling_since
@@ -211,9 +228,12 @@ class LimitCycleGuard:
         self.events.append(message)
         return message
 
-    def shape(self, mu) -> np.ndarray:
-        """The command with each axis' gain applied."""
-        return np.asarray(mu, float) * self.axis_gain
+    def shape(self, mu, expected=None) -> np.ndarray:
+        """The command with each axis' gain applied to what it adds beyond `expected` (the
+        feed-forward given to update; None: to the whole command)."""
+        mu = np.asarray(mu, float)
+        base = np.zeros_like(mu) if expected is None else np.asarray(expected, float)
+        return base + (mu - base) * self.axis_gain
 
     def report(self) -> dict:
         return {"level": self.level.name.lower(), "gain": [float(g) for g in self.axis_gain], "events": list(self.events),
@@ -221,9 +241,12 @@ class LimitCycleGuard:
                 "longest_cycle_s": round(self.longest_cycle_s, 2)}
 
 
-# In flight: the first 12 s of a scenario are left to the controller (the paper's start is 5 m below and
-# 3 m behind the reference; closing that gap under the disturbance steps swings the command for ~10 s).
+# In flight: the first 12 s of a scenario are left to the controller's swings (the paper's start is 5 m
+# below and 3 m behind the reference; closing that gap under the disturbance steps swings the command for
+# ~10 s), not its bang-bang: that is watched from the start (saturation_start_after_s = 0).
 FLIGHT_SETTINGS = GuardSettings(start_after_s=12.0)
+# The approach to the start (controllers/approach.py): only from bound to bound, from its first second.
+BANG_BANG_ONLY = GuardSettings(start_after_s=float("inf"))
 
 
 class GuardedStack:
@@ -260,13 +283,14 @@ class GuardedStack:
         # the reference's own feed-forward for this command, kept by the step just taken (sampling the
         # reference again would cost ~3 ms for a multisine)
         expected = self.inner.reference_ff
-        verdict = self.guard.update(t, out.mu, (horizontal, horizontal, e[2], yaw), expected + shaping)
+        own_base = expected + shaping
+        verdict = self.guard.update(t, out.mu, (horizontal, horizontal, e[2], yaw), own_base)
         if verdict.message:
             self._log(verdict.message)
             if verdict.level is GuardLevel.DROP_ESTIMATES:
                 self.drop_estimates()
         if verdict.gain < 1.0:
-            mu = np.clip(self.guard.shape(out.mu), -self._mu_max, self._mu_max)
+            mu = np.clip(self.guard.shape(out.mu, own_base), -self._mu_max, self._mu_max)
             self.inner.notify_sent(mu)
             out = replace(out, mu=mu)
         return out

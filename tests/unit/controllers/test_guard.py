@@ -5,7 +5,7 @@ import pytest
 
 from offboard.config import load_config
 from offboard.controllers import ControllerKind, ControlStack
-from offboard.controllers.guard import GuardedStack, GuardLevel, GuardSettings, LimitCycleGuard
+from offboard.controllers.guard import FLIGHT_SETTINGS, GuardedStack, GuardLevel, GuardSettings, LimitCycleGuard
 from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
 
@@ -49,6 +49,10 @@ def test_a_bang_bang_cycle_drops_the_estimates_within_5_s_then_reduces_the_gain(
     assert "x (oscillating and at its bound)" in guard.events[1]
     # only the cycling axis is scaled, by a pure gain
     np.testing.assert_array_equal(guard.shape(np.array([4.0, 1.0, 1.0, 1.0])), [2.0, 1.0, 1.0, 1.0])
+    # ... on what it adds beyond the feed-forward: the reference's own command passes whole (scaled
+    # with the rest, it lagged the vehicle 2-4 s behind the reference on PX4)
+    ff = np.array([1.5, 0.5, 0.0, 0.0])
+    np.testing.assert_array_equal(guard.shape(np.array([3.5, 1.0, 1.0, 1.0]), ff), [2.5, 1.0, 1.0, 1.0])
 
 
 def test_bang_bang_saturation_triggers_it_a_one_sided_one_does_not():
@@ -148,8 +152,28 @@ def test_the_ringing_after_disturbance_steps_is_no_limit_cycle():
 def test_swings_before_start_after_are_not_counted_later():
     # the catch-up to the reference swings the command by design; at start_after the guard starts afresh
     guard = LimitCycleGuard(DT, MU_MAX, GuardSettings(start_after_s=12.0))
-    swing = lambda t: np.array([3.0 * np.sin(2 * np.pi * 0.45 * t) if t < 12.5 else 0.0, 0, 0, 0])  # noqa: E731
+    swing = lambda t: np.array([2.0 * np.sin(2 * np.pi * 0.45 * t) if t < 12.5 else 0.0, 0, 0, 0])  # noqa: E731
     assert _first(_feed(guard, swing, 20), GuardLevel.DROP_ESTIMATES) is None
+
+
+def test_bang_bang_from_the_start_is_caught_within_5_s_in_flight():
+    # m100 on PX4 (0.22 s dead time the file does not declare): x from bound to bound at 0.35 Hz from
+    # the scenario's first second; waiting for start_after_s (12 s) let it cycle for 12 s
+    guard = LimitCycleGuard(DT, MU_MAX, FLIGHT_SETTINGS)
+    bang = lambda t: np.array([4.0 * np.sign(np.sin(2 * np.pi * 0.35 * t)), 0.0, 0.0, 0.0])  # noqa: E731
+    t_drop = _first(_feed(guard, bang, 8), GuardLevel.DROP_ESTIMATES)
+    assert t_drop is not None and t_drop <= 5.0
+    # ... and so is one from +4 to -3.4 m/s (adaptive_mod there: caught at 4.7 s, not 11.6 s)
+    near = LimitCycleGuard(DT, MU_MAX, FLIGHT_SETTINGS)
+    swing = lambda t: np.array([0.3 + 3.7 * np.sign(np.sin(2 * np.pi * 0.35 * t)), 0.0, 0.0, 0.0])  # noqa: E731
+    t_near = _first(_feed(near, swing, 8), GuardLevel.DROP_ESTIMATES)
+    assert t_near is not None and t_near <= 6.0
+    # the catch-up climbing at one bound is no cycle, nor is a swing over half the bound before 12 s
+    climb = LimitCycleGuard(DT, MU_MAX, FLIGHT_SETTINGS)
+    assert _first(_feed(climb, lambda t: np.array([0.0, 0.0, 5.0, 0.0]), 11), GuardLevel.DROP_ESTIMATES) is None
+    half = LimitCycleGuard(DT, MU_MAX, FLIGHT_SETTINGS)
+    inside = lambda t: np.array([2.0 * np.sin(2 * np.pi * 0.45 * t), 0.0, 0.0, 0.0])  # noqa: E731
+    assert _first(_feed(half, inside, 11), GuardLevel.DROP_ESTIMATES) is None
 
 
 def test_an_oscillation_the_reference_asks_for_is_no_limit_cycle():
