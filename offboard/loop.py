@@ -488,6 +488,8 @@ class FlightLoop:
         target = self._climb_target(eta)
         airborne = eta[2] > 0.3
         mu = self.approach.step(eta, nu, target, self._last_mu, estimate=airborne)
+        while self.approach.events:
+            self._log(self.approach.events.pop(0))
         if not airborne:
             mu[[0, 1, 3]] = 0.0   # straight up off the ground
         ms = self._command(mu, state, float(self.approach.observer.d_hat[2]) if airborne else 0.0)
@@ -675,7 +677,7 @@ class FlightLoop:
         and the flight ends in a hold."""
         mu = np.asarray(mu, float)
         mu = np.clip(np.where(np.isfinite(mu), mu, 0.0), -self.mu_max, self.mu_max)
-        mu = self.safety.clamp_floor(mu, state.eta, d_hat_z, self._damping_z)
+        mu = self.safety.clamp_floor(mu, state.eta, d_hat_z, self._damping_z, float(state.nu[2]))
         mu = np.clip(mu, -self.mu_max, self.mu_max)
         breach = self.safety.fence_breach(mu, state.eta, state.nu)
         if breach is not None:

@@ -5,6 +5,15 @@ the command that gives that velocity on the model is its steady state C(nu_d) nu
 the momentum observer's estimate d_hat (section VI), so a constant push (the SITL plant
 applies the scenario's disturbance from lift-off) leaves no offset. A plain P law
 would hover metres from the start under the paper's disturbance (|d| up to ~2 m/s).
+
+The vehicle file may not declare the autopilot's dead time, or not be its model at all: with
+m100.toml on ArduCopter (0.12 s dead time, a faster response) the observer at the NMPC's
+6 rad/s drove this law from bound to bound at 0.25 Hz for 45 s, and on that vehicle's identified
+model it flies into the ground. So the commands are watched for that bang-bang (the limit-cycle
+guard's bound-to-bound tests, controllers/guard.py) and on it the observer is slowed to
+`slow_gain_1_s`: getting to the start is not time-critical, and at 1 rad/s the law is stable
+there, while the default gain is kept where it works (the paper's disturbance from lift-off
+leaves 0.1 m at 6 rad/s, 0.5-1 m at 1 rad/s).
 """
 
 from __future__ import annotations
@@ -12,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from offboard.controllers.delay import DelayCompensator, observer_gain
+from offboard.controllers.guard import AXES, BANG_BANG_ONLY, LimitCycleGuard
 from offboard.estimators import MomentumObserver
 from offboard.frames import vel_world_enu_to_body_flu_m_s, wrap_pi
 from offboard.model.forms import coriolis_C
@@ -21,7 +31,8 @@ from quadsim.autopilot import ResponseSpec
 class ApproachLaw:
     def __init__(self, xi, offset_ab, K_o, dt: float, mu_max, kp_1_s: float = 0.8,
                  speed_max_m_s: float = 1.0, yaw_rate_max_rad_s: float = 0.8,
-                 belief: ResponseSpec | None = None, delay_margin: float = 1.0, link_s: float = 0.0):
+                 belief: ResponseSpec | None = None, delay_margin: float = 1.0, link_s: float = 0.0,
+                 slow_gain_1_s: float = 1.0):
         self.xi = np.asarray(xi, float)
         self.offset_ab = tuple(offset_ab)
         belief = belief if belief is not None else ResponseSpec()
@@ -34,6 +45,9 @@ class ApproachLaw:
         if self.delay.active:   # no prediction here, unlike the NMPC: a slower P loop
             kp_1_s = min(kp_1_s, 0.25 / max(self.delay.horizon_shift_s, dt))
         self.observer = MomentumObserver(xi, offset_ab, observer_gain(K_o, belief, delay_margin), dt)
+        self.slow_gain_1_s = slow_gain_1_s
+        self.guard = LimitCycleGuard(dt, mu_max, BANG_BANG_ONLY, can_drop_estimates=False)
+        self.events: list[str] = []       # what the watch did, for the flight log
         self.mu_max = np.asarray(mu_max, float)
         self.kp = kp_1_s
         self.speed_max = speed_max_m_s
@@ -42,6 +56,7 @@ class ApproachLaw:
     def reset(self) -> None:
         self.observer.reset()
         self.delay.reset()
+        self.guard.reset()
         self._t = 0.0
 
     def desired_nu(self, eta, target) -> np.ndarray:
@@ -68,4 +83,18 @@ class ApproachLaw:
             d_hat = np.zeros(4)
         nu_d = self.desired_nu(eta, target)
         mu = coriolis_C(self.xi, nu_d, self.offset_ab) @ nu_d - d_hat
-        return np.clip(np.nan_to_num(mu), -self.mu_max, self.mu_max)
+        mu = np.clip(np.nan_to_num(mu), -self.mu_max, self.mu_max)
+        if estimate:
+            self._watch(eta, target, mu)
+        return mu
+
+    def _watch(self, eta, target, mu) -> None:
+        e = np.asarray(target, float) - np.asarray(eta, float)
+        horizontal = float(np.hypot(e[0], e[1]))
+        verdict = self.guard.update(self._t, mu, (horizontal, horizontal, e[2], wrap_pi(e[3])))
+        if verdict.message and np.any(self.observer.K_o > self.slow_gain_1_s):
+            axes = ", ".join(a for a, c in zip(AXES, verdict.cycling) if c)
+            self.observer.retune(np.minimum(self.observer.K_o, self.slow_gain_1_s))
+            self.observer.reset()      # what it estimated came from the cycle: it starts afresh
+            self.events.append(f"approach: commands from bound to bound on {axes} at t = {self._t:.1f} s: "
+                               f"observer restarted at {self.slow_gain_1_s:g} rad/s")

@@ -42,6 +42,11 @@ class MomentumObserver:
         self._p_prev = None
         self._cnu_prev = None
 
+    def retune(self, K_o) -> None:
+        """A new gain from the next step on; the estimate and the last sample are kept."""
+        self.K_o = np.asarray(K_o, float)
+        self.alpha = 1.0 - np.exp(-self.K_o * self.dt)
+
     def step(self, nu: np.ndarray, mu_applied: np.ndarray) -> np.ndarray:
         """Fold in the velocity measured now and the command that acted since the last call."""
         nu = np.asarray(nu, float)

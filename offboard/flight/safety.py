@@ -76,18 +76,31 @@ class SafetyMonitor:
         return None
 
     # -- on every setpoint --
-    def clamp_floor(self, mu_flu, eta, d_hat_z: float = 0.0, damping_z: float = 1.0) -> np.ndarray:
+    def clamp_floor(self, mu_flu, eta, d_hat_z: float = 0.0, damping_z: float = 1.0,
+                    vz_measured_m_s: float | None = None) -> np.ndarray:
         """Limit the descent so that height + vz x lookahead stays at the floor (below it: no descent).
 
         vz is the vertical velocity the command makes in steady state on the controller's model,
         (mu_z + d_hat_z) / damping_z (eq. (4): xi16 nu_z = mu_z + d_z): a controller that cancels
         an upward push with a downward command is not descending, and must not be clamped into
-        a climb."""
+        a climb. That credit needs the push to be real: while the vehicle is measured descending
+        faster than the floor allows (`vz_measured_m_s`), an estimated upward push buys nothing
+        (an observer chasing an autopilot its model does not hold, m100.toml on ArduCopter,
+        estimated one while the vehicle fell from 2.5 m to 0.33 m). And when the measured descent
+        would cross the floor within half the look-ahead (twice the rate allowed), the command
+        pulls up as fast as the vehicle falls: a vehicle whose response lags the model (dead time,
+        acceleration limits) keeps falling after its command stopped descending."""
         mu = np.array(mu_flu, float)
         height_above_m = float(eta[2]) - self.limits.min_altitude_m
         vz_min_m_s = -max(height_above_m, 0.0) / self.limits.floor_lookahead_s
         d_hat_z = float(d_hat_z) if math.isfinite(d_hat_z) else 0.0
+        measured = vz_measured_m_s is not None and math.isfinite(vz_measured_m_s)
+        if measured and vz_measured_m_s < vz_min_m_s:
+            d_hat_z = min(d_hat_z, 0.0)
         mu_z_min = vz_min_m_s * damping_z - d_hat_z
+        crossing_soon = measured and height_above_m + vz_measured_m_s * self.limits.floor_lookahead_s / 2 < 0
+        if crossing_soon and vz_measured_m_s < 0:
+            mu_z_min = max(mu_z_min, -vz_measured_m_s * damping_z - d_hat_z)
         if mu[2] < mu_z_min:
             mu[2] = mu_z_min
         return mu

@@ -2,7 +2,9 @@
 
 import numpy as np
 
+from offboard.config import load_config
 from offboard.controllers.approach import ApproachLaw
+from offboard.flight.safety import SafetyLimits, SafetyMonitor
 from offboard.model import DisturbedPlant
 from quadsim.spec import load_scenario
 from quadsim.spec.vehicle import M100_XI
@@ -12,16 +14,20 @@ DT = 1 / 30
 MU_MAX = np.array([4.0, 4.0, 5.0, 3.0])
 
 
-def fly(disturbance, seconds=20.0, target=(0.0, 0.0, 1.0, 0.0), x0=None):
-    law = ApproachLaw(M100_XI, (0.0, 0.0), (6.0,) * 4, DT, MU_MAX)
-    plant = DisturbedPlant(M100_XI, (0.0, 0.0))
+def fly(disturbance, seconds=20.0, target=(0.0, 0.0, 1.0, 0.0), x0=None, plant=None, floor=None, law=None):
+    law = law or ApproachLaw(M100_XI, (0.0, 0.0), (6.0,) * 4, DT, MU_MAX)
+    plant = plant or DisturbedPlant(M100_XI, (0.0, 0.0))
     x = np.zeros(8) if x0 is None else np.asarray(x0, float)
     mu = np.zeros(4)
-    mus = []
+    mus, zs = [], []
     for k in range(int(seconds / DT)):
         mu = law.step(x[:4], x[4:], target, mu)
+        if floor is not None:          # as the flight loop sends it
+            mu = floor.clamp_floor(mu, x[:4], law.observer.d_hat[2], M100_XI[15], x[6])
         mus.append(mu)
         x = plant.step(x, mu, k * DT, DT, disturbance, 10)
+        zs.append(x[2])
+    fly.min_z = min(zs)
     return x, np.array(mus)
 
 
@@ -32,6 +38,26 @@ def test_paper_disturbance_from_lift_off_leaves_no_offset():
     np.testing.assert_allclose(x[:3], [0.0, 0.0, 1.0], atol=0.2)
     assert abs(x[3]) < 0.1
     assert np.all(np.abs(mus) <= MU_MAX + 1e-12)
+
+
+def test_bang_bang_against_a_vehicle_it_does_not_model_restarts_a_slow_observer():
+    # m100.toml's law on ArduCopter's identified response (0.06-0.12 s dead time, 2.5 m/s^2, a faster
+    # vertical response): at 6 rad/s the observer drives z from bound to bound and, without the
+    # watch, the vehicle into the ground (z -0.7 m); with it the law settles above the floor
+    ap = load_config(CONFIG / "vehicles" / "arducopter-sitl.toml").vehicle
+    calm = lambda t: np.zeros(4)  # noqa: E731
+    law = ApproachLaw(M100_XI, (0.0, 0.0), (6.0,) * 4, DT, MU_MAX)
+    x, _ = fly(calm, 30.0, x0=[0, 0, 2.5, 0, 0, 0, 0, 0], plant=DisturbedPlant(ap.xi, (0.0, 0.0), ap.response),
+               floor=SafetyMonitor(SafetyLimits()), law=law)
+    assert len(law.events) == 1 and "bound to bound on z" in law.events[0] and "1 rad/s" in law.events[0]
+    assert np.all(law.observer.K_o == 1.0)
+    np.testing.assert_allclose(x[:3], [0.0, 0.0, 1.0], atol=0.05)
+    assert fly.min_z > 0.3                     # measured 0.43 (the floor is 0.5 m)
+    # on the vehicle it models, under the paper's disturbance from lift-off, it never fires
+    law = ApproachLaw(M100_XI, (0.0, 0.0), (6.0,) * 4, DT, MU_MAX)
+    d = load_scenario(CONFIG / "scenarios" / "paper.toml").disturbance.value
+    fly(d, x0=[0, 0, 2.5, 0, 0, 0, 0, 0], law=law)
+    assert not law.events
 
 
 def test_speed_is_bounded_without_disturbance():

@@ -43,6 +43,13 @@ def test_floor_limits_the_modelled_descent_only():
     # cancelling an upward push of 2 (d_hat_z) with mu_z = -2.5 is a 0.5 m/s descent: allowed
     assert mon.clamp_floor([0, 0, -2.5, 0], eta, d_hat_z=2.0)[2] == -2.5
     assert mon.clamp_floor([0, 0, -3.5, 0], eta, d_hat_z=2.0)[2] == pytest.approx(-3.0)
+    # ... unless the vehicle is measured falling faster than allowed: then the push is not believed
+    assert mon.clamp_floor([0, 0, -2.5, 0], eta, d_hat_z=2.0, vz_measured_m_s=-0.5)[2] == -2.5
+    assert mon.clamp_floor([0, 0, -2.5, 0], eta, d_hat_z=2.0, vz_measured_m_s=-1.6)[2] == pytest.approx(-1.0)
+    assert mon.clamp_floor([0, 0, -2.5, 0], eta, d_hat_z=-0.5, vz_measured_m_s=-1.6)[2] == pytest.approx(-0.5)
+    # falling at twice the rate allowed (it would cross the floor in half the look-ahead): pull up
+    assert mon.clamp_floor([0, 0, -2.5, 0], eta, d_hat_z=2.0, vz_measured_m_s=-2.2)[2] == pytest.approx(2.2)
+    assert mon.clamp_floor([0, 0, 3.0, 0], eta, vz_measured_m_s=-2.2)[2] == 3.0
     # damping xi16: the steady descent is (mu + d) / xi16
     assert mon.clamp_floor([0, 0, -3, 0], eta, damping_z=0.5)[2] == pytest.approx(-0.5)
     # below the floor: no descent at all, climbs pass
