@@ -106,6 +106,17 @@ class Client:
     def wait_heartbeat(self, timeout: float = 10.0):
         return self.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, timeout, since=0.0)
 
+    def announce(self, timeout: float = 10.0):
+        """As a GCS does: its HEARTBEAT every 0.5 s until the vehicle's is heard (a link that learns
+        its peer from the first datagram loses one sent before its socket was bound), -> that heartbeat."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.conn.mav.heartbeat_send(6, 8, 0, 0, 0)          # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+            heard = self.wait_heartbeat(min(0.5, max(0.0, deadline - time.monotonic())))
+            if heard is not None:
+                return heard
+        return None
+
 
 def free_port(kind=None) -> int:
     """A currently free loopback port (UDP by default, TCP with kind='tcp')."""

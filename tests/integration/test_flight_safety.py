@@ -63,8 +63,7 @@ def test_refusals_leave_the_vehicle_untouched(spawn, free_instance, tmp_path):
     gcs = Client(f"udpout:127.0.0.1:{18570 + insts[1]}", sysid=255, compid=190)
     try:
         assert wait_for(lambda: "listening" in plants[1][0].output(), 20)
-        gcs.conn.mav.heartbeat_send(6, 8, 0, 0, 0)          # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
-        assert gcs.wait_heartbeat(10) is not None
+        assert gcs.announce(10) is not None
         ack = gcs.command(400, 1.0)                       # someone else arms vehicle 2 (on the ground)
         assert ack is not None and ack.result == 0
     finally:
