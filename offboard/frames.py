@@ -112,12 +112,15 @@ def model_state_from_ned(pos_ned_m, vel_ned_m_s, yaw_ned_rad: float, yaw_rate_ne
     """LOCAL_POSITION_NED + ATTITUDE -> (eta, nu) in model frames.
 
     eta = [x_east_m, y_north_m, z_up_m, psi_enu_rad] (eq. 1), nu = [u_l, u_m, u_n, omega] (eq. 2);
-    nu's linear part is the world velocity rotated by yaw into FLU."""
-    pos_enu = vec_ned_to_enu(pos_ned_m)
+    nu's linear part is the world velocity rotated by yaw into FLU. Written on scalars (it runs
+    every control period; an array per component costs more than the arithmetic), with the same
+    float operations as vec_ned_to_enu and vel_world_enu_to_body_flu_m_s, so the same bits."""
+    north, east, down = (float(v) for v in pos_ned_m)
+    v_north, v_east, v_down = (float(v) for v in vel_ned_m_s)
     psi_enu = yaw_ned_to_enu_rad(yaw_ned_rad)
-    vel_flu = vel_world_enu_to_body_flu_m_s(vec_ned_to_enu(vel_ned_m_s), psi_enu)
-    eta = np.array([pos_enu[0], pos_enu[1], pos_enu[2], psi_enu])
-    nu = np.array([vel_flu[0], vel_flu[1], vel_flu[2], yaw_rate_frd_to_flu_rad_s(yaw_rate_ned_rad_s)])
+    c, s = float(np.cos(psi_enu)), float(np.sin(psi_enu))
+    eta = np.array([east, north, -down, psi_enu])
+    nu = np.array([c * v_east + s * v_north, -s * v_east + c * v_north, -v_down, -float(yaw_rate_ned_rad_s)])
     return eta, nu
 
 

@@ -56,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
     ap.add_argument("--bind", default="0.0.0.0", help="address the UDP/TCP sockets bind to")
     ap.add_argument("--gcs-target", type=_hostport, default=("127.0.0.1", 14550), help="GCS link target HOST:PORT")
+    ap.add_argument("--no-gcs", action="store_true",
+                    help="no GCS link (port 18570+I): nothing streamed to a ground station, e.g. a fleet's plants")
     ap.add_argument("--offboard-target", type=_hostport, default=None,
                     help="offboard link target before a peer speaks (default 127.0.0.1:14540+I)")
     ap.add_argument("--tcp-port", type=int, default=None,
@@ -137,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl-plant: --sysid {sysid} must be in 1..255", file=sys.stderr)
         return 2
     onboard = [UdpLink("onboard", (args.bind, 14580 + i), args.offboard_target or ("127.0.0.1", 14540 + i), sysid)]
-    gcs = [UdpLink("gcs", (args.bind, 18570 + i), args.gcs_target, sysid)]
+    gcs = [] if args.no_gcs else [UdpLink("gcs", (args.bind, 18570 + i), args.gcs_target, sysid)]
     tcp_port = args.tcp_port if args.tcp_port is not None else 5760 + 10 * i
     if persona is Persona.ARDUPILOT and tcp_port:
         onboard.append(TcpServerLink("tcp", (args.bind, tcp_port), sysid))

@@ -50,6 +50,7 @@ MAX_SCENARIO_TIME_S = 1e6
 TRUTH_ID = -1              # pseudo message id of the ground-truth bundle (GCS link)
 RESPONSE_PUSH_HZ = 30.0    # re-send rate of a state-dependent command into the response model
 MIN_WAKE_S = 0.02          # wake at least every 20 ms of sim time (timers, even with streams off)
+PREFETCH_S = 0.25          # simulation time of d(t) evaluated per vectorised call
 
 CURRENT_MODE_ID = px4_messages.MAVLINK_MSG_ID_CURRENT_MODE
 EVENT_SEQUENCE_ID = px4_messages.MAVLINK_MSG_ID_CURRENT_EVENT_SEQUENCE
@@ -206,6 +207,8 @@ class SimLoop:
         self._truth_file = truth_log
         self._truth_next = 0.0
         self._dcache: dict[float, Vec4] = {}
+        self._dcache_origin: float | None = None   # the clock origin and the end (t_phys) of what
+        self._dcache_until = -math.inf             # _prefetch_disturbance evaluated
         self.disturbance_batch = disturbance_batch
         if self._truth_writer is not None:
             self._truth_writer.writerow(["t_s", "t_dist_s", "x_m", "y_m", "z_m", "psi_rad", "u_l_m_s", "u_m_m_s",
@@ -230,26 +233,31 @@ class SimLoop:
         return d   # type: ignore[return-value]
 
     def _prefetch_disturbance(self, n_steps: int) -> None:
-        """Evaluate d(.) once, vectorised, at every time the next n RK4 steps will ask for.
+        """Evaluate d(.) once, vectorised, at every time the next RK4 steps will ask for.
 
-        The times are computed with the same float operations as advance()/rk4_step, so the
-        lookups hit exactly; a step whose time was not foreseen evaluates d(t) itself."""
-        self._dcache = {}
+        At least n steps and PREFETCH_S of simulation time are evaluated in one call, kept across
+        wakes until the steps run past them or the disturbance clock's origin moves (one numpy call
+        per ~100 steps instead of one per wake). The times are computed with the same float
+        operations as advance()/rk4_step, so the lookups hit exactly; a step whose time was not
+        foreseen evaluates d(t) itself (the same value: d is a function of t alone)."""
         if self.disturbance_batch is None or n_steps <= 0:
             return
         t0 = self._clock_origin()
         if t0 is None:
             return
         h = self.plant.h
+        if t0 == self._dcache_origin and self.t_phys + n_steps * h < self._dcache_until:
+            return
         times = []
         tp = self.t_phys
-        for _ in range(n_steps):
+        for _ in range(max(n_steps, int(PREFETCH_S / h))):
             t = tp - t0
             times.extend((t, t + h / 2, t + h))
             tp += h
         values = self.disturbance_batch(times)
         rows = values.tolist() if hasattr(values, "tolist") else values
         self._dcache = {t: tuple(row) for t, row in zip(times, rows)}
+        self._dcache_origin, self._dcache_until = t0, tp
 
     def _clock_origin(self) -> float | None:
         """t_phys at which the disturbance clock reads 0, or None before it started."""

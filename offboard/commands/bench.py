@@ -67,6 +67,8 @@ def register(sub) -> None:
                    help="--fleet: solver of every offboard run (default: the config's)")
     p.add_argument("--fleet-quiet-streams", action="store_true",
                    help="--fleet: every offboard run with --quiet-streams (the plant stops the streams it does not read)")
+    p.add_argument("--fleet-gcs", action="store_true",
+                   help="--fleet: every sitl-plant with its GCS link (default --no-gcs: no ground station listens)")
     p.add_argument("--fleet-dir", type=Path, default=None, metavar="DIR",
                    help="--fleet: logs and reports here (default: a new temporary directory)")
     p.set_defaults(func=main)

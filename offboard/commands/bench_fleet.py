@@ -6,6 +6,8 @@ flies the paper scenario at 30 Hz for --fleet-duration seconds and writes its ow
 p99) come from there. CPU time is each process's utime + stime from /proc, in total and as
 its share of a core while flying (the last half of the flight, start-up left out: what one
 more pair costs); peak memory is its VmHWM (peak resident set), sampled until it exits.
+No ground station listens in a fleet, so each plant runs without its GCS link (`--no-gcs`)
+unless --fleet-gcs asks for it.
 """
 
 from __future__ import annotations
@@ -71,7 +73,7 @@ def _exe(name: str) -> list[str]:
 
 def run_fleet(count: int, duration_s: float, controller: str, solver: str | None, realtime: int | None,
               workdir: Path, scenario: Path | None = None, config: Path | None = None,
-              quiet_streams: bool = False) -> dict:
+              quiet_streams: bool = False, no_gcs: bool = True) -> dict:
     load_at_start = round(os.getloadavg()[0], 2)
     instances = free_instances(count)
     procs: list[Proc] = []
@@ -81,8 +83,9 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
     try:
         for inst in instances:
             log = workdir / f"plant-{inst}.log"
-            cmd = _exe("sitl-plant") + ["--instance", str(inst), "--bind", "127.0.0.1",
-                                        "--gcs-target", f"127.0.0.1:{free_port()}", "--tcp-port", "0", *common]
+            cmd = _exe("sitl-plant") + ["--instance", str(inst), "--bind", "127.0.0.1", "--tcp-port", "0",
+                                        *(["--no-gcs"] if no_gcs else ["--gcs-target", f"127.0.0.1:{free_port()}"]),
+                                        *common]
             procs.append(Proc("sitl-plant", inst, subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT,
                                                                  env=env, start_new_session=True), log))
         for inst in instances:
@@ -137,7 +140,7 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
     return {"pairs": pairs, "processes": kinds, "wall_s": round(wall_s, 1), "duration_s": duration_s,
             "total_cpu_s": round(total_cpu, 2), "cpu_cores_busy": round(total_cpu / wall_s, 3),
             "count": count, "controller": controller, "solver": solver or "config default",
-            "realtime": realtime, "quiet_streams": quiet_streams, "cpus": os.cpu_count(),
+            "realtime": realtime, "quiet_streams": quiet_streams, "gcs_link": not no_gcs, "cpus": os.cpu_count(),
             "load_avg_1m_at_start": load_at_start}
 
 
@@ -197,7 +200,8 @@ def run_fleet_command(args: argparse.Namespace) -> int:
           f"controller {args.controller}, solver {solver or 'config default'}, logs in {workdir}", flush=True)
     res = run_fleet(args.fleet, args.fleet_duration, args.controller, solver, args.realtime, workdir,
                     scenario=args.scenario, config=args.config,
-                    quiet_streams=bool(getattr(args, "fleet_quiet_streams", False)))
+                    quiet_streams=bool(getattr(args, "fleet_quiet_streams", False)),
+                    no_gcs=not getattr(args, "fleet_gcs", False))
     print(format_fleet(res))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

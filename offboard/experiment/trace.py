@@ -40,7 +40,9 @@ class Trace:
 
     The spool is written by its own thread: a disk that stalls (writeback throttling held one
     control period for ~1 s once, long enough for PX4 to leave OFFBOARD) or fills up never holds
-    the control loop. A failure is seen in `spool_error` once the writer met it (`close()` waits)."""
+    the control loop. A failure is seen in `spool_error` once the writer met it (`close()` waits).
+    Rows go to the writer FLUSH_EVERY at a time, the batch it writes and flushes: one thread
+    wake-up per second of flight instead of one per row (each costs the flying thread the GIL)."""
 
     FLUSH_EVERY = 30   # rows
 
@@ -52,6 +54,7 @@ class Trace:
         self._writer: _SpoolWriter | None = None
         self._lock = threading.Lock()
         self._count = 0
+        self._batch: list[dict] = []   # rows not yet handed to the writer
         self._loaded = False
         self.spool_error: OSError | None = None   # the spool failed (full disk): rows kept in memory since
 
@@ -84,9 +87,16 @@ class Trace:
                 for key, value in row.items():
                     self._rows[key].append(value)
                 return
-            if self._writer is None:
-                self._writer = _SpoolWriter(self, self._spool)
-            self._writer.queue.put(row)
+            self._batch.append(row)
+            if len(self._batch) >= self.FLUSH_EVERY:
+                self._hand_over()
+
+    def _hand_over(self) -> None:
+        """(Holding the lock.) The pending rows to the writer thread, started with the first."""
+        if self._writer is None:
+            self._writer = _SpoolWriter(self, self._spool)
+        self._writer.queue.put(self._batch)
+        self._batch = []
 
     def _spool_failed(self, exc: OSError, flushed: int, unflushed: list[dict]) -> None:
         """(The writer thread, holding the lock.) Keep flying on a full or vanished disk: the rows
@@ -99,13 +109,17 @@ class Trace:
             rows = _empty_rows()
         self._rows = {k: v[:flushed] for k, v in rows.items()}
         self._loaded = True
-        for row in unflushed:
+        for row in unflushed + self._batch:
             for key, value in row.items():
                 self._rows[key].append(value)
+        self._batch = []
         self._count = len(self._rows["t"])
 
     def close(self) -> None:
         """Flush and close the spool file, waiting for its writer (rows stay readable)."""
+        with self._lock:
+            if self._batch and not self._loaded:
+                self._hand_over()
         writer, self._writer = self._writer, None
         if writer is not None:
             writer.queue.put(_CLOSE)
@@ -135,7 +149,7 @@ _CLOSE = object()
 
 
 class _SpoolWriter(threading.Thread):
-    """Writes a Trace's queued rows to its spool CSV, flushing every FLUSH_EVERY rows."""
+    """Writes a Trace's queued batches of rows to its spool CSV, flushing after each batch."""
 
     def __init__(self, trace: Trace, path: Path):
         super().__init__(name="trace-spool", daemon=True)
@@ -148,17 +162,16 @@ class _SpoolWriter(threading.Thread):
         fh = writer = None
         flushed, unflushed = 0, []
         try:
-            while (row := self.queue.get()) is not _CLOSE:
-                unflushed.append(row)
+            while (batch := self.queue.get()) is not _CLOSE:
+                unflushed.extend(batch)
                 if fh is None:
                     self.path.parent.mkdir(parents=True, exist_ok=True)
                     fh = self.path.open("w", newline="")
                     writer = csv.writer(fh)
                     writer.writerow(HEADER)
-                writer.writerow(_format(row))
-                if len(unflushed) >= Trace.FLUSH_EVERY:
-                    fh.flush()
-                    flushed, unflushed = flushed + len(unflushed), []
+                writer.writerows(_format(row) for row in batch)
+                fh.flush()
+                flushed, unflushed = flushed + len(unflushed), []
             if fh is not None:
                 fh.close()
         except OSError as exc:
@@ -175,7 +188,7 @@ class _SpoolWriter(threading.Thread):
                     except queue.Empty:
                         break
                     if item is not _CLOSE:
-                        rest.append(item)
+                        rest.extend(item)
                 self.trace._spool_failed(exc, flushed, unflushed + rest)
 
 

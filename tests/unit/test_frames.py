@@ -96,6 +96,16 @@ def test_model_state_round_trip(p, v, psi, w):
     np.testing.assert_allclose(nu2, nu, atol=1e-9)
 
 
+@given(vec3, vec3, angle, finite)
+def test_model_state_from_ned_is_the_array_functions_composed(p, v, yaw_ned, rate_ned):
+    """The scalar version gives the same bits as the frame functions it stands for."""
+    psi_enu = fr.yaw_ned_to_enu_rad(yaw_ned)
+    vel_flu = fr.vel_world_enu_to_body_flu_m_s(fr.vec_ned_to_enu(v), psi_enu)
+    eta, nu = fr.model_state_from_ned(p, v, yaw_ned, rate_ned)
+    assert eta.tolist() == [*fr.vec_ned_to_enu(p).tolist(), psi_enu]
+    assert nu.tolist() == [*vel_flu.tolist(), fr.yaw_rate_frd_to_flu_rad_s(rate_ned)]
+
+
 @given(vec3, st.floats(-3, 3), angle)
 def test_setpoint_round_trip(v, w, psi):
     mu = np.array([*v, w])
