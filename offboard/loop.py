@@ -66,7 +66,7 @@ from offboard.flight.stats import FlightStats
 from offboard.frames import setpoint_body_ned_from_mu, setpoint_local_ned_from_mu, wrap_pi
 from offboard.link import codec
 from offboard.link.session import Autopilot, RequestState, VehicleSession
-from offboard.telemetry.sink import StepSample
+from offboard.telemetry.sink import NullSink, StepSample
 
 
 PREARM_GRACE_S = 15.0    # wait this long for SYS_STATUS pre-arm health before letting the autopilot judge
@@ -213,7 +213,7 @@ class FlightLoop:
                                  log=self._log)
         self._faults = 0
         self._degraded = False         # after an exception: only the minimal hold cycle runs
-        self._sink_ok = True
+        self._sink_ok = not isinstance(sink, NullSink)   # telemetry off: no sample is built either
         self._spool_warned = False
         self._next_progress_s = 0.0
         self._seq = 0

@@ -82,7 +82,7 @@ def derivative(p: Params, s: State, mu: Vec4, d: Vec4) -> State:
 
 
 def _axpy(s: State, h: float, k: State) -> State:
-    return tuple(si + h * ki for si, ki in zip(s, k))   # type: ignore[return-value]
+    return tuple([si + h * ki for si, ki in zip(s, k)])   # type: ignore[return-value]   (a list: faster than a generator)
 
 
 def rk4_step(p: Params, s: State, mu: Vec4, t: float, h: float,
@@ -93,8 +93,8 @@ def rk4_step(p: Params, s: State, mu: Vec4, t: float, h: float,
     k2 = derivative(p, _axpy(s, h / 2, k1), mu, dm)
     k3 = derivative(p, _axpy(s, h / 2, k2), mu, dm)
     k4 = derivative(p, _axpy(s, h, k3), mu, d1)
-    return tuple(si + h / 6 * (a + 2 * b + 2 * c + e)   # type: ignore[return-value]
-                 for si, a, b, c, e in zip(s, k1, k2, k3, k4))
+    return tuple([si + h / 6 * (a + 2 * b + 2 * c + e)   # type: ignore[return-value]
+                  for si, a, b, c, e in zip(s, k1, k2, k3, k4)])
 
 
 def no_disturbance(_t: float) -> Vec4:

@@ -264,7 +264,7 @@ class VehicleState:
 
     @property
     def finite(self) -> bool:
-        return bool(np.all(np.isfinite(self.eta)) and np.all(np.isfinite(self.nu)))
+        return bool(np.isfinite(self.eta).all() and np.isfinite(self.nu).all())
 
 
 def vehicle_state(position: LocalPositionNed, attitude: Attitude) -> VehicleState:

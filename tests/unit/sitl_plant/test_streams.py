@@ -34,3 +34,18 @@ def test_late_loop_skips_ahead_instead_of_bursting():
     s = RateScheduler({1: 50.0})
     s.due(0.0)
     assert s.due(10.0) == [1] and s.due(10.0) == []
+
+
+def test_streams_started_apart_share_their_instants_on_one_grid():
+    s = RateScheduler({1: 10.0, 2: 5.0})
+    s.set_rate(3, 50.0, 3.2371)               # started later, at an odd time: due at once, then on the grid
+    s.set_rate(4, 50.0, 4.0123)
+    instants: dict[int, set] = {}
+    t = 0.0
+    while t < 10.0:
+        for m in s.due(t):
+            instants.setdefault(m, set()).add(round(t, 9))
+        t = s.next_due()
+    on_grid = {m: {x for x in v if x > 5.0} for m, v in instants.items()}
+    assert on_grid[1] <= on_grid[3] and on_grid[2] <= on_grid[3] and on_grid[3] == on_grid[4]
+    assert len(on_grid[3]) == pytest.approx(250, abs=1) and len(on_grid[1]) == pytest.approx(50, abs=1)
