@@ -41,6 +41,14 @@ def test_runs_for_a_duration_and_prints_counters(capsys, free_instance):
     assert '"state_finite": true' in err and '"sim_time_s": 2.0' in err
 
 
+def test_no_gcs_runs_without_the_gcs_link(capsys, free_instance):
+    assert cli.main(["--instance", str(free_instance()), "--bind", "127.0.0.1", "--no-gcs",
+                     "--speedup", "10", "--duration", "1"]) == 0
+    out, err = capsys.readouterr()
+    assert "listening on onboard" in out and "gcs" not in out.split("listening on")[1]
+    assert '"sent": {"onboard":' in err and '"gcs"' not in err
+
+
 def test_sitl_plant_never_imports_offboard():
     import subprocess
     import sys

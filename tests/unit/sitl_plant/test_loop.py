@@ -8,7 +8,7 @@ import pytest
 
 from quadsim.spec import load_scenario, load_vehicle
 from sitl_plant.endpoint import Link, Received, mavlink
-from sitl_plant.loop import LoopConfig, SimLoop, WallClock
+from sitl_plant.loop import PREFETCH_S, LoopConfig, SimLoop, WallClock
 from sitl_plant.modes import Options, Persona, Vehicle
 from sitl_plant.physics import Params, Plant
 from tests.conftest import CONFIG
@@ -216,6 +216,15 @@ def test_vectorised_disturbance_prefetch_changes_nothing():
     _climb(a, link_a, 4.0)
     _climb(b, link_b, 4.0)
     assert a.plant.state == b.plant.state      # bit-identical: the prefetch hits the same times
+
+
+def test_disturbance_evaluated_once_per_quarter_second_not_per_wake():
+    loop, link, _ = _loop()
+    calls = []
+    loop.disturbance_batch = lambda ts: (calls.append(len(ts)), DIST.value(ts))[1]
+    _climb(loop, link, 4.0)                    # ~3 s airborne, one wake every ~20 ms of sim time
+    # measured 13 calls of 225 times (75 steps of 1/300 s); one per wake would be ~150
+    assert 0 < len(calls) <= 26 and min(calls) >= 3 * int(PREFETCH_S * 300)
 
 
 def test_sensor_noise_seeded_and_global_position_from_home():
