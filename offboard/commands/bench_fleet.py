@@ -61,6 +61,42 @@ class Proc:
         return (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0])
 
 
+def machine_cpu_ticks() -> dict[str, int] | None:
+    """The machine's CPU time by kind since boot (/proc/stat, Linux; clock ticks), or None."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
+    except OSError:
+        return None
+    names = ("user", "nice", "system", "idle", "iowait", "irq", "softirq", "steal")
+    return dict(zip(names, map(int, fields)))
+
+
+def machine_shares(before: dict | None, after: dict | None) -> dict | None:
+    """Idle and steal (time the hypervisor gave another guest) as % of the machine between two samples."""
+    if not before or not after:
+        return None
+    total = sum(after.values()) - sum(before.values())
+    if total <= 0:
+        return None
+    return {k: round(100.0 * (after[k] - before[k]) / total, 1) for k in ("idle", "steal")}
+
+
+def limit_verdict(res: dict) -> str:
+    """Which resource ran out, from the machine's idle share and the pairs' telemetry ages."""
+    machine = res.get("machine_pct")
+    ages = [r.get("telemetry_age_p99_ms") for r in res["pairs"] if r.get("telemetry_age_p99_ms") is not None]
+    lost = sum(1 for r in res["pairs"] if "error" in r or r.get("stop_reason") != "completed")
+    if machine is None:
+        return "limit: unknown (no /proc/stat)"
+    cpu_bound = machine["idle"] < 5.0
+    starved = bool(ages) and max(ages) > 250.0       # several periods old: a plant was not run in time
+    what = ("CPU: the machine had no idle time left" if cpu_bound
+            else "not CPU: the machine had idle time left")
+    return (f"limit: {what} (idle {machine['idle']:.1f} %, steal {machine['steal']:.1f} % over the run; "
+            f"telemetry age p99 up to {max(ages) if ages else float('nan'):.0f} ms"
+            f"{', plants starved' if starved else ''}; {lost} of {len(res['pairs'])} pairs did not complete)")
+
+
 def _exe(name: str) -> list[str]:
     here = Path(sys.executable).parent / name
     if here.exists():
@@ -75,6 +111,7 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
               workdir: Path, scenario: Path | None = None, config: Path | None = None,
               quiet_streams: bool = False, no_gcs: bool = True) -> dict:
     load_at_start = round(os.getloadavg()[0], 2)
+    ticks_at_start = machine_cpu_ticks()
     instances = free_instances(count)
     procs: list[Proc] = []
     env = dict(os.environ, MAVLINK20="1")
@@ -120,6 +157,7 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
                 p.popen.kill()
                 p.popen.wait()
     wall_s = time.perf_counter() - started
+    machine = machine_shares(ticks_at_start, machine_cpu_ticks())
     # steady state: the last duration_s / 2 before the first run ended (every pair is tracking then)
     ends = [p.samples[-1][0] for p in procs if p.kind == "offboard run" and p.samples]
     window = (min(ends) - duration_s / 2, min(ends) - 0.5) if ends else (0.0, 0.0)
@@ -141,7 +179,7 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
             "total_cpu_s": round(total_cpu, 2), "cpu_cores_busy": round(total_cpu / wall_s, 3),
             "count": count, "controller": controller, "solver": solver or "config default",
             "realtime": realtime, "quiet_streams": quiet_streams, "gcs_link": not no_gcs, "cpus": os.cpu_count(),
-            "load_avg_1m_at_start": load_at_start}
+            "load_avg_1m_at_start": load_at_start, "machine_pct": machine}
 
 
 def _pair_row(inst: int, results_json: Path, run: Proc) -> dict:
@@ -186,6 +224,7 @@ def format_fleet(res: dict) -> str:
     lines.append(f"total CPU {res['total_cpu_s']:.1f} s over {res['wall_s']:.1f} s wall = "
                  f"{res['cpu_cores_busy']:.2f} of {res['cpus']} cores (1-min load at the start "
                  f"{res.get('load_avg_1m_at_start')})")
+    lines.append(limit_verdict(res))
     return "\n".join(lines)
 
 
