@@ -78,26 +78,31 @@ class RtiSolver:
     max_sqp_iter: SQP steps per solve at most. One is Diehl's real-time iteration; on the
     paper's flight it tracks 1.3% (adaptive) to 2.6% (nominal) worse than IPOPT, because
     after a fast change one Gauss-Newton step from the shifted plan is not yet converged.
-    Up to 3, stopping once the plan's inputs move by less than step_tol, stays within 0.3%
-    for all four controllers at about 1.1 steps per period on average (README, Benchmarks).
+    Where the command bounds bind (saturation-paper-x1.5) one step is further off (4.7%
+    behind IPOPT for adaptive_mod): the plan at the bound is curved by the yaw and the
+    velocity bounds, and Gauss-Newton needs several steps to settle there after a change.
+    Up to 4, stopping once the plan's inputs move by less than step_tol, stays within 0.4%
+    of IPOPT for all four controllers on both flights (README, Benchmarks) at 1.1-2.7 steps
+    per period on average.
     step_tol: stop iterating when the largest change of a planned input falls below it
     (rad/s or m/s of command).
-    max_bounded_sqp_iter: SQP steps at most once a step's QP needed its bounds (HPIPM costs
-    ~1 ms where the unbounded step costs ~0.05 ms): 1 keeps a saturated period at one
-    bounded QP, the real-time iteration proper.
+    max_hpipm_sqp_iter: SQP steps at most once a step's QP needed HPIPM (~1 ms, where an
+    unbounded step or an active-set QP costs ~0.05-0.1 ms): 1 keeps such a period at one
+    HPIPM solve, the real-time iteration proper; QPs the active-set iteration settles count
+    as any other step.
     jit: compile the linearisation and the KKT solve to C (cached; see `build_info`).
     """
 
     name = "rti"
 
-    def __init__(self, spec: OcpSpec, max_sqp_iter: int = 3, step_tol: float = 0.1,
-                 jit: bool = False, cache_dir=None, max_bounded_sqp_iter: int = 1):
+    def __init__(self, spec: OcpSpec, max_sqp_iter: int = 4, step_tol: float = 0.03,
+                 jit: bool = False, cache_dir=None, max_hpipm_sqp_iter: int = 1):
         if max_sqp_iter < 1:
             raise ValueError("max_sqp_iter must be >= 1")
         self.spec = spec
         self.max_sqp_iter = max_sqp_iter
         self.step_tol = step_tol
-        self.max_bounded_sqp_iter = max_bounded_sqp_iter
+        self.max_hpipm_sqp_iter = max_hpipm_sqp_iter
         N = self._N = spec.horizon_steps
         self._rate = bool(np.any(np.asarray(spec.R_rate, float) > 0))
         nz = self._nz = NX + (NU if self._rate else 0)
@@ -452,7 +457,7 @@ class RtiSolver:
         self._guess = self._shifted_sets()   # the last period's bounds, one stage on
         w, dw = self._w, self._dw
         ok, status, sqp, notes = True, "", 0, ""
-        bounded_before = self.qp_stats["bounded"]
+        hpipm_before = self.qp_stats["hpipm"]
         clock = time.perf_counter
         t_lin = t_qp = 0.0
         for sqp in range(1, self.max_sqp_iter + 1):
@@ -471,7 +476,7 @@ class RtiSolver:
             w += dw
             if np.abs(self._dw_u).max() < self.step_tol:
                 break
-            if self.qp_stats["bounded"] > bounded_before and sqp >= self.max_bounded_sqp_iter:
+            if self.qp_stats["hpipm"] > hpipm_before and sqp >= self.max_hpipm_sqp_iter:
                 break
         W = w.reshape(self._N, NU + self._nz)
         x = np.empty((self._N + 1, NX))
