@@ -2,8 +2,9 @@
 
 The first 5 s of the paper scenario (the start, 5 m below and 3 m behind the reference, is
 where one Gauss-Newton step per period lags a converged solve most). Measured here (CasADi
-3.8.2): nominal 1.00137, adaptive 1.00228, mod 0.99999, adaptive_mod 0.99999. Each bound is
-~2x the measured departure from 1, with a floor of 5e-4 for the two that agree to 1e-5."""
+3.8.2, up to 4 SQP steps to step_tol 0.03): nominal 1.00017, adaptive 0.99994, mod 1.00005,
+adaptive_mod 1.00014 (with up to 3 steps to 0.1: 1.00137, 1.00228, 0.99999, 0.99999). Each
+bound is ~2x the measured departure from 1, with a floor of 5e-4."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
 
 SECONDS = 5.0
-MEASURED = {"nominal": 1.00137, "adaptive": 1.00228, "mod": 0.99999, "adaptive_mod": 0.99999}
+MEASURED = {"nominal": 1.00017, "adaptive": 0.99994, "mod": 1.00005, "adaptive_mod": 1.00014}
 
 
 def _rmse(kind: str, solver: str) -> float:
