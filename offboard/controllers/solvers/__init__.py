@@ -1,7 +1,7 @@
 """Solver backends behind `OcpSolver`; `make_solver(name, spec)` picks one.
 
     ipopt    the paper's configuration: IPOPT on the multiple-shooting NLP, to convergence
-    rti      real-time iteration: Gauss-Newton SQP (usually one step per period), sparse LDL'
+    rti      real-time iteration: Gauss-Newton SQP (1-4 steps per period), sparse LDL'
     rti-jit  the same, its linearisation and KKT solve compiled to C once and cached per
              problem hash (the default: fastest; the first start compiles for a few seconds)
 """

@@ -1,4 +1,4 @@
-"""Real-time iteration: Gauss-Newton SQP steps per period on the paper's OCP (usually one).
+"""Real-time iteration: Gauss-Newton SQP steps per period on the paper's OCP (one to four).
 
 The same multiple-shooting problem as `IpoptSolver` (same cost, same RK4 step, same
 yaw wrap, same bounds), linearised at the warm start (the shifted previous plan) and
@@ -82,8 +82,9 @@ class RtiSolver:
     behind IPOPT for adaptive_mod): the plan at the bound is curved by the yaw and the
     velocity bounds, and Gauss-Newton needs several steps to settle there after a change.
     Up to 4, stopping once the plan's inputs move by less than step_tol, stays within 0.4%
-    of IPOPT for all four controllers on both flights (README, Benchmarks) at 1.1-2.7 steps
-    per period on average.
+    of IPOPT on both flights at 1.0-2.7 steps per period on average (README, Benchmarks;
+    adaptive on the saturated one excepted, where IPOPT's own tolerance moves the RMSE by
+    3%: docs/derivation.md section 7).
     step_tol: stop iterating when the largest change of a planned input falls below it
     (rad/s or m/s of command).
     max_hpipm_sqp_iter: SQP steps at most once a step's QP needed HPIPM (~1 ms, where an
