@@ -1,4 +1,4 @@
-"""Real-time iteration: Gauss-Newton SQP steps per period on the paper's OCP (usually one).
+"""Real-time iteration: Gauss-Newton SQP steps per period on the paper's OCP (one to four).
 
 The same multiple-shooting problem as `IpoptSolver` (same cost, same RK4 step, same
 yaw wrap, same bounds), linearised at the warm start (the shifted previous plan) and
@@ -78,26 +78,32 @@ class RtiSolver:
     max_sqp_iter: SQP steps per solve at most. One is Diehl's real-time iteration; on the
     paper's flight it tracks 1.3% (adaptive) to 2.6% (nominal) worse than IPOPT, because
     after a fast change one Gauss-Newton step from the shifted plan is not yet converged.
-    Up to 3, stopping once the plan's inputs move by less than step_tol, stays within 0.3%
-    for all four controllers at about 1.1 steps per period on average (README, Benchmarks).
+    Where the command bounds bind (saturation-paper-x1.5) one step is further off (4.7%
+    behind IPOPT for adaptive_mod): the plan at the bound is curved by the yaw and the
+    velocity bounds, and Gauss-Newton needs several steps to settle there after a change.
+    Up to 4, stopping once the plan's inputs move by less than step_tol, stays within 0.4%
+    of IPOPT on both flights at 1.0-2.7 steps per period on average (README, Benchmarks;
+    adaptive on the saturated one excepted, where IPOPT's own tolerance moves the RMSE by
+    3%: docs/derivation.md section 7).
     step_tol: stop iterating when the largest change of a planned input falls below it
     (rad/s or m/s of command).
-    max_bounded_sqp_iter: SQP steps at most once a step's QP needed its bounds (HPIPM costs
-    ~1 ms where the unbounded step costs ~0.05 ms): 1 keeps a saturated period at one
-    bounded QP, the real-time iteration proper.
+    max_hpipm_sqp_iter: SQP steps at most once a step's QP needed HPIPM (~1 ms, where an
+    unbounded step or an active-set QP costs ~0.05-0.1 ms): 1 keeps such a period at one
+    HPIPM solve, the real-time iteration proper; QPs the active-set iteration settles count
+    as any other step.
     jit: compile the linearisation and the KKT solve to C (cached; see `build_info`).
     """
 
     name = "rti"
 
-    def __init__(self, spec: OcpSpec, max_sqp_iter: int = 3, step_tol: float = 0.1,
-                 jit: bool = False, cache_dir=None, max_bounded_sqp_iter: int = 1):
+    def __init__(self, spec: OcpSpec, max_sqp_iter: int = 4, step_tol: float = 0.03,
+                 jit: bool = False, cache_dir=None, max_hpipm_sqp_iter: int = 1):
         if max_sqp_iter < 1:
             raise ValueError("max_sqp_iter must be >= 1")
         self.spec = spec
         self.max_sqp_iter = max_sqp_iter
         self.step_tol = step_tol
-        self.max_bounded_sqp_iter = max_bounded_sqp_iter
+        self.max_hpipm_sqp_iter = max_hpipm_sqp_iter
         N = self._N = spec.horizon_steps
         self._rate = bool(np.any(np.asarray(spec.R_rate, float) > 0))
         nz = self._nz = NX + (NU if self._rate else 0)
@@ -151,6 +157,8 @@ class RtiSolver:
         # the active-set iteration's KKT solve: which steps are fixed, and where
         self._fixed, self._fixed_at = np.zeros(n), np.zeros(n)
         self._as_x, self._as_z = np.zeros(n), np.zeros(n)
+        self._as_x_u = self._as_x.reshape(N, stage)[:, :NU]   # a view: its steps of the inputs
+        self._step_follows = False   # this QP's step is not the period's last if it is large
         self._lam0, self._lam = np.zeros(A_sp.size1()), np.zeros(A_sp.size1())
         self._fixed_buf, self._fixed_eval = self._bind(
             kkt_fixed, (self._H, self._g, self._A, self._c, self._fixed, self._fixed_at, self._lam0),
@@ -338,7 +346,11 @@ class RtiSolver:
         solution, not a heuristic. Each solve is given the dynamics' multipliers of the one
         before (a proximal step: the dual regularisation's gap KKT_DUAL * lambda shrinks to
         KKT_DUAL times the change of lambda), so settled sets also meet the dynamics to ~1e-9;
-        where they do not yet, one more solve with the same sets does."""
+        where they do not yet, one more solve with the same sets does. Not when another SQP
+        step follows this one (its inputs move by step_tol or more, and steps are left): the
+        next linearisation takes up a gap within GAP_TOL, so only the period's last QP is
+        solved to ACTIVE_SET_GAP_TOL (an inexact SQP; it saves ~13 % of the solves when
+        saturated, with the same tracking to 4 digits)."""
         x, z = self._as_x, self._as_z
         for it in range(ACTIVE_SET_MAX_ITER + 1):
             np.logical_or(upper, lower, out=self._fixed, casting="unsafe")
@@ -351,7 +363,9 @@ class RtiSolver:
             new_upper, new_lower = z + (x - hi) > 0, z + (x - lo) < 0
             if np.array_equal(new_upper, upper) and np.array_equal(new_lower, lower):
                 self._gap_x_eval()
-                if self._gap[0] > ACTIVE_SET_GAP_TOL and it < ACTIVE_SET_MAX_ITER:
+                if (self._gap[0] > ACTIVE_SET_GAP_TOL and it < ACTIVE_SET_MAX_ITER
+                        and not (self._step_follows and self._gap[0] <= GAP_TOL
+                                 and np.abs(self._as_x_u).max() >= self.step_tol)):
                     continue   # the same sets once more, from these multipliers
                 if not (np.isfinite(x).all() and self._gap[0] <= GAP_TOL):
                     return False
@@ -452,13 +466,14 @@ class RtiSolver:
         self._guess = self._shifted_sets()   # the last period's bounds, one stage on
         w, dw = self._w, self._dw
         ok, status, sqp, notes = True, "", 0, ""
-        bounded_before = self.qp_stats["bounded"]
+        hpipm_before = self.qp_stats["hpipm"]
         clock = time.perf_counter
         t_lin = t_qp = 0.0
         for sqp in range(1, self.max_sqp_iter + 1):
             t0 = clock()
             self._lin_eval()
             t1 = clock()
+            self._step_follows = sqp < self.max_sqp_iter   # a large step here is followed by another
             ok, status = self._qp_step(w)
             self._guess = self._settled          # the next SQP step's QP: the same plan, its sets as they are
             t_lin, t_qp = t_lin + t1 - t0, t_qp + clock() - t1
@@ -471,7 +486,7 @@ class RtiSolver:
             w += dw
             if np.abs(self._dw_u).max() < self.step_tol:
                 break
-            if self.qp_stats["bounded"] > bounded_before and sqp >= self.max_bounded_sqp_iter:
+            if self.qp_stats["hpipm"] > hpipm_before and sqp >= self.max_hpipm_sqp_iter:
                 break
         W = w.reshape(self._N, NU + self._nz)
         x = np.empty((self._N + 1, NX))
