@@ -35,7 +35,7 @@ from offboard.flight.safety import SafetyLimits, SafetyMonitor
 from offboard.link import codec
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
 from offboard.link.session import Autopilot, LinkSetupError, VehicleSession
-from offboard.link.setup import LinkLock, establish, link_summary, with_link_delay
+from offboard.link.setup import LinkLock, Refused, establish, link_summary, with_link_delay
 from offboard.loop import FlightLoop, LoopSettings, StopReason
 from offboard.progress import Progress, build_note, solver_step
 from offboard.telemetry import schema as telemetry_schema
@@ -218,7 +218,13 @@ def main(args: argparse.Namespace) -> int:
                                detail=f"up to {args.connect_timeout:g} s, --connect-timeout"):
                 link = establish(session, lock, connect_timeout_s=args.connect_timeout * args.speedup,
                                  stream_rate_hz=settings.stream_rate_hz,
-                                 stream_timeout_s=args.stream_timeout * args.speedup, log=log)
+                                 stream_timeout_s=args.stream_timeout * args.speedup, log=log,
+                                 refuse=lambda ses: SafetyMonitor.engage_refusal(
+                                     ses.armed, ses.mode, ses.autopilot.tracking_mode, settings.arm, settings.takeover))
+        except Refused as exc:      # decided on the heartbeat: nothing was requested or sent
+            log(f"refused to start: {exc}")
+            print(f"offboard: not engaged: refused to start: {exc}", file=sys.stderr, flush=True)
+            return StopReason.NOT_ENGAGED.value
         except LinkSetupError as exc:
             print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
             return EXIT_NO_VEHICLE

@@ -123,9 +123,19 @@ class LinkReport:
                 "rtt_ms_preflight": self.rtt_ms, "signed": self.signed, "locks": self.locks}
 
 
+class Refused(Exception):
+    """The vehicle's heartbeat alone decides that the companion must not fly it (exit 6)."""
+
+
 def establish(session: VehicleSession, lock: LinkLock, *, connect_timeout_s: float, stream_rate_hz: float,
-              listen_s: float = 1.2, stream_timeout_s: float = 60.0, log=lambda text: None) -> LinkReport:
-    """Find the vehicle, make sure no other companion is on it, get its streams, measure the round trip."""
+              listen_s: float = 1.2, stream_timeout_s: float = 60.0, log=lambda text: None,
+              refuse=None) -> LinkReport:
+    """Find the vehicle, make sure no other companion is on it, get its streams, measure the round trip.
+
+    `refuse(session) -> reason | None` is asked once the heartbeat is known, before any stream is
+    requested: a refusal that needs only the heartbeat (disarmed without --arm, someone else's
+    vehicle) comes at once, not after the autopilot's position stream (ArduPilot: 20-40 s after
+    boot, once its EKF has an origin), and raises Refused."""
     hb = session.wait_for_vehicle(connect_timeout_s)
     key = vehicle_lock_key(session.vehicle_address)
     if key is not None:
@@ -133,6 +143,9 @@ def establish(session: VehicleSession, lock: LinkLock, *, connect_timeout_s: flo
     session.listen_for_companions(listen_s)
     log(f"vehicle {hb.sysid}/{hb.compid} ({session.autopilot.value}, mode {session.mode}) on {session.url}"
         + (", signed link" if session.signed_link else ""))
+    reason = refuse(session) if refuse is not None else None
+    if reason:
+        raise Refused(reason)
     checks = session.start_streams({codec.MSG_ID_LOCAL_POSITION_NED: stream_rate_hz,
                                     codec.MSG_ID_ATTITUDE: stream_rate_hz}, timeout_s=stream_timeout_s)
     report = LinkReport(vehicle=f"{hb.sysid}/{hb.compid}", autopilot=session.autopilot.value,

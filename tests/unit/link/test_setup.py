@@ -43,3 +43,37 @@ def test_round_trip_joins_the_dead_time_only_when_it_matters():
     assert out.dead_time_s == pytest.approx((0.5, 0.5, 0.35, 0.36)) and out.accel_max == response.accel_max
     assert with_link_delay(response, 0.01, 1 / 30) is None     # under half a period: no step of prediction
     assert with_link_delay(response, None, 1 / 30) is None     # no TIMESYNC answer
+
+
+class _Heartbeat:
+    sysid, compid = 1, 1
+
+
+class _FakeSession:
+    """Enough of VehicleSession for establish(): a disarmed ArduCopter that streams nothing yet."""
+
+    url, signed_link, vehicle_address, mode, armed = "tcp:127.0.0.1:5760", False, None, "STABILIZE", False
+
+    def __init__(self):
+        self.autopilot = type("Ap", (), {"value": "ardupilot", "tracking_mode": "GUIDED"})()
+        self.streams_requested = False
+
+    def wait_for_vehicle(self, timeout_s):
+        return _Heartbeat()
+
+    def listen_for_companions(self, seconds):
+        pass
+
+    def start_streams(self, rates, timeout_s):
+        self.streams_requested = True
+        raise AssertionError("a refusal decided on the heartbeat must not wait for the streams")
+
+
+def test_a_refusal_on_the_heartbeat_comes_before_any_stream_is_requested(tmp_path):
+    from offboard.flight.safety import SafetyMonitor
+    from offboard.link.setup import Refused, establish
+    ses = _FakeSession()
+    refuse = lambda s: SafetyMonitor.engage_refusal(s.armed, s.mode, s.autopilot.tracking_mode, False, False)  # noqa: E731
+    with pytest.raises(Refused, match="--arm was not given"):
+        establish(ses, LinkLock(tmp_path), connect_timeout_s=1.0, stream_rate_hz=50.0, refuse=refuse)
+    assert not ses.streams_requested
