@@ -21,7 +21,10 @@ Detect (LimitCycleGuard.update, pure: commands in, verdict out)
   the controller working, not cycling;
 - bang-bang saturation: at least `saturation_fraction` of the last `saturation_window_s` at
   +mu_max AND as much at -mu_max (one-sided saturation is the controller closing a large gap,
-  e.g. the paper's start 5 m below the reference, and is left alone).
+  e.g. the paper's start 5 m below the reference, and is left alone);
+- bound-to-bound swings: the oscillation test across the wide band +-`wide_swing_fraction` x
+  mu_max. This and the bang-bang test count from `saturation_start_after_s` (the first second in
+  flight), the narrow oscillation test only from `start_after_s`.
 Respond in stages (each reported once, never undone within the flight):
   1. DROP_ESTIMATES: the observer and the adaptive law are taken out, the NMPC predicts with
      d = 0 (nominal: what the model alone can do is never worse than the estimates cycling);
