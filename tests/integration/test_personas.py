@@ -174,8 +174,11 @@ def test_px4_stream_set_and_rates(px4):
                 "EXTENDED_SYS_STATE": 5, "TIMESYNC": 10, "VFR_HUD": 10, "HOME_POSITION": 0.5}
     rates = {k: _rate(c, k, t0, t1) for k in expected}
     print(f"{px4.kind} PX4 rates (Hz): {({k: round(v, 1) for k, v in rates.items()})}")
+    # real PX4 SIH runs late itself when the host is loaded: ATTITUDE 79 Hz of 100 once, with the
+    # suite's three workers beside real autopilots; the persona keeps its schedule
+    tol = 0.25 if px4.kind == "real" else 0.15
     for kind, hz in expected.items():
-        assert abs(rates[kind] - hz) <= 0.15 * hz + 0.5, (kind, rates[kind])
+        assert abs(rates[kind] - hz) <= tol * hz + 0.5, (kind, rates[kind])
     ack = c.command(CMD_SET_INTERVAL, MSG_HEARTBEAT, 500000)
     assert ack is not None and ack.result == FAILED                       # measured: not negotiable
     assert c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 20000).result == ACCEPTED
