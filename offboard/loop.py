@@ -270,6 +270,8 @@ class FlightLoop:
         return self._result()
 
     def _result(self) -> FlightResult:
+        self.trace.close()      # its writer thread is done: a spool failure it met is known now
+        self._check_spool()
         return FlightResult(self._reason or StopReason.COMPLETED, self._message, self.trace, self.timing(),
                             self.events)
 
@@ -713,6 +715,10 @@ class FlightLoop:
     def _append_trace(self, t, state, step, step_ms) -> None:
         """A trace row; a failing spool (full disk) is warned about once and flown through."""
         self.trace.append(t, state.eta, state.nu, step, None, step_ms)
+        self._check_spool()
+
+    def _check_spool(self) -> None:
+        # the writer thread meets a full disk when it gets a batch, maybe only after the flight
         if self.trace.spool_error is not None and not self._spool_warned:
             self._spool_warned = True
             self._log(f"warning: cannot write the trace to disk ({self.trace.spool_error}); "
