@@ -17,13 +17,21 @@ round-trip them.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 
 def wrap_pi(angle):
-    """Wrap an angle (rad) to (-pi, pi]; works on scalars and arrays."""
+    """Wrap an angle (rad) to (-pi, pi]; works on scalars and arrays.
+
+    A Python or numpy float takes a path without arrays (it runs several times per control
+    period; a 0-d array costs ~10 us, the arithmetic ~0.2): Python's float % is numpy's mod
+    (fmod, then the divisor's sign), so both paths give the same bits."""
+    if isinstance(angle, float):
+        w = (angle + math.pi) % (2 * math.pi) - math.pi
+        return math.pi if w == -math.pi else float(w)
     wrapped = np.mod(np.asarray(angle, float) + np.pi, 2 * np.pi) - np.pi
     out = np.where(wrapped == -np.pi, np.pi, wrapped)
     return float(out) if np.ndim(out) == 0 else out
@@ -49,11 +57,15 @@ position_ned_to_enu_m = velocity_ned_to_enu_m_s = vec_ned_to_enu
 
 def yaw_enu_to_ned_rad(psi_enu_rad):
     """Heading CCW from east -> heading CW from north, wrapped to (-pi, pi]."""
+    if isinstance(psi_enu_rad, float):
+        return wrap_pi(math.pi / 2 - psi_enu_rad)
     return wrap_pi(np.pi / 2 - np.asarray(psi_enu_rad, float))
 
 
 def yaw_ned_to_enu_rad(psi_ned_rad):
     """Heading CW from north -> heading CCW from east, wrapped to (-pi, pi]."""
+    if isinstance(psi_ned_rad, float):
+        return wrap_pi(math.pi / 2 - psi_ned_rad)
     return wrap_pi(np.pi / 2 - np.asarray(psi_ned_rad, float))
 
 
@@ -117,8 +129,8 @@ def model_state_from_ned(pos_ned_m, vel_ned_m_s, yaw_ned_rad: float, yaw_rate_ne
     float operations as vec_ned_to_enu and vel_world_enu_to_body_flu_m_s, so the same bits."""
     north, east, down = (float(v) for v in pos_ned_m)
     v_north, v_east, v_down = (float(v) for v in vel_ned_m_s)
-    psi_enu = yaw_ned_to_enu_rad(yaw_ned_rad)
-    c, s = float(np.cos(psi_enu)), float(np.sin(psi_enu))
+    psi_enu = yaw_ned_to_enu_rad(float(yaw_ned_rad))
+    c, s = math.cos(psi_enu), math.sin(psi_enu)
     eta = np.array([east, north, -down, psi_enu])
     nu = np.array([c * v_east + s * v_north, -s * v_east + c * v_north, -v_down, -float(yaw_rate_ned_rad_s)])
     return eta, nu

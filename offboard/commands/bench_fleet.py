@@ -8,6 +8,10 @@ its share of a core while flying (the last half of the flight, start-up left out
 more pair costs); peak memory is its VmHWM (peak resident set), sampled until it exits.
 No ground station listens in a fleet, so each plant runs without its GCS link (`--no-gcs`)
 unless --fleet-gcs asks for it.
+
+Beside the pairs runs a bare 30 Hz timer with the controllers' scheduling (offboard/commands/
+wake_probe.py), counted over the same window as the flights: the misses this host gives any 30 Hz
+loop at that moment, the baseline a pair's misses are read against.
 """
 
 from __future__ import annotations
@@ -92,9 +96,15 @@ def limit_verdict(res: dict) -> str:
     starved = bool(ages) and max(ages) > 250.0       # several periods old: a plant was not run in time
     what = ("CPU: the machine had no idle time left" if cpu_bound
             else "not CPU: the machine had idle time left")
+    misses = sorted(r["deadline_miss_pct"] for r in res["pairs"] if r.get("deadline_miss_pct") is not None)
+    host = res.get("host_baseline") or {}
+    versus = ""
+    if misses and host.get("miss_pct") is not None:
+        versus = (f"; misses per pair median {misses[len(misses) // 2]:.2f} % against the bare timer's "
+                  f"{host['miss_pct']:.2f} %")
     return (f"limit: {what} (idle {machine['idle']:.1f} %, steal {machine['steal']:.1f} % over the run; "
             f"telemetry age p99 up to {max(ages) if ages else float('nan'):.0f} ms"
-            f"{', plants starved' if starved else ''}; {lost} of {len(res['pairs'])} pairs did not complete)")
+            f"{', plants starved' if starved else ''}; {lost} of {len(res['pairs'])} pairs did not complete{versus})")
 
 
 def _exe(name: str) -> list[str]:
@@ -117,6 +127,11 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
     env = dict(os.environ, MAVLINK20="1")
     common = (["--config", str(config)] if config else []) + (["--scenario", str(scenario)] if scenario else [])
     started = time.perf_counter()
+    probe_json = workdir / "wake-probe.json"
+    sched = ["--realtime", str(realtime)] if realtime is not None else []
+    probe = subprocess.Popen([sys.executable, "-m", "offboard.commands.wake_probe", "--duration", "100000",
+                              "--json", str(probe_json), *sched],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         for inst in instances:
             log = workdir / f"plant-{inst}.log"
@@ -146,6 +161,7 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
                     p.sample()
             time.sleep(0.5)
     finally:
+        probe.send_signal(signal.SIGINT)
         for p in procs:
             if p.popen.poll() is None:
                 p.sample()
@@ -156,6 +172,10 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
             except subprocess.TimeoutExpired:
                 p.popen.kill()
                 p.popen.wait()
+    try:
+        probe.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        probe.kill()
     wall_s = time.perf_counter() - started
     machine = machine_shares(ticks_at_start, machine_cpu_ticks())
     # steady state: the last duration_s / 2 before the first run ended (every pair is tracking then)
@@ -175,11 +195,23 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
                        "peak_rss_mb_max": round(max(p.peak_rss_mb for p in group), 1),
                        "peak_rss_mb_each": [round(p.peak_rss_mb, 1) for p in group]}
     total_cpu = sum(k["cpu_s"] for k in kinds.values())
-    return {"pairs": pairs, "processes": kinds, "wall_s": round(wall_s, 1), "duration_s": duration_s,
+    host = _probe_baseline(probe_json, min(ends) - duration_s if ends else 0.0, min(ends) if ends else 0.0)
+    return {"host_baseline": host,
+            "pairs": pairs, "processes": kinds, "wall_s": round(wall_s, 1), "duration_s": duration_s,
             "total_cpu_s": round(total_cpu, 2), "cpu_cores_busy": round(total_cpu / wall_s, 3),
             "count": count, "controller": controller, "solver": solver or "config default",
             "realtime": realtime, "quiet_streams": quiet_streams, "gcs_link": not no_gcs, "cpus": os.cpu_count(),
             "load_avg_1m_at_start": load_at_start, "machine_pct": machine}
+
+
+def _probe_baseline(path: Path, t_from: float, t_to: float) -> dict | None:
+    """The bare timer's misses over the flights' window (all pairs tracking), or None if it wrote nothing."""
+    from offboard.commands.wake_probe import summarize
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return dict(summarize(data["wakes"], t_from, t_to), sched=data.get("sched"))
 
 
 def _pair_row(inst: int, results_json: Path, run: Proc) -> dict:
@@ -224,6 +256,12 @@ def format_fleet(res: dict) -> str:
     lines.append(f"total CPU {res['total_cpu_s']:.1f} s over {res['wall_s']:.1f} s wall = "
                  f"{res['cpu_cores_busy']:.2f} of {res['cpus']} cores (1-min load at the start "
                  f"{res.get('load_avg_1m_at_start')})")
+    host = res.get("host_baseline")
+    if host and host.get("periods"):
+        lines.append(f"host baseline (a bare 30 Hz timer beside the pairs, {host['sched']}, the flights' last "
+                     f"{res['duration_s']:.0f} s): {host['misses']} misses of {host['periods']} "
+                     f"({host['miss_pct']:.2f} %), wake-up late p99 {host['late_ms']['p99']:.2f} ms, "
+                     f"max {host['late_ms']['max']:.1f} ms")
     lines.append(limit_verdict(res))
     return "\n".join(lines)
 

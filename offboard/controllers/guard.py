@@ -43,6 +43,7 @@ notify_sent, the guard applied to every command.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -278,8 +279,8 @@ class GuardedStack:
     def step(self, t: float, eta, nu, state_age_s: float = 0.0):
         out = self.inner.step(t, eta, nu, state_age_s)
         e = np.asarray(out.eta_ref, float) - np.asarray(eta, float)
-        horizontal = float(np.hypot(e[0], e[1]))
-        yaw = float(np.angle(np.exp(1j * e[3])))
+        horizontal = math.hypot(e[0], e[1])
+        yaw = math.atan2(math.sin(e[3]), math.cos(e[3]))      # the yaw error, wrapped
         # judged: what the controller asks beyond the reference (NMPC plus adaptive part, before the rate
         # limit: that limit only shapes it, and lags a fast excitation's command behind its feed-forward)
         shaping = np.nan_to_num(np.asarray(out.mu) - np.asarray(out.mu_nmpc) - np.asarray(out.mu_adaptive))

@@ -30,4 +30,8 @@ def test_fleet_of_one_reports_timing_and_memory(tmp_path, capsys):
         # its share of a core while flying (measured 4-6 %): start-up excluded, so below the total's
         share = proc["steady_core_share_each_mean"]
         assert share is None or 0.0 < share < 0.5, share
-    assert "peak RSS" in capsys.readouterr().out
+    # the bare 30 Hz timer ran beside the pair over the flight's window (3 s: ~90 wake-ups)
+    host = res["host_baseline"]
+    assert 60 <= host["periods"] <= 120 and host["misses"] <= 8, host
+    printed = capsys.readouterr().out
+    assert "peak RSS" in printed and "host baseline (a bare 30 Hz timer" in printed
