@@ -13,7 +13,11 @@ Encoding uses one pymavlink MAVLink object per link (own sequence numbers).
 from __future__ import annotations
 
 import os
+import platform
 import socket
+import struct
+import sys
+import time
 from dataclasses import dataclass
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -21,6 +25,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 MAX_PEERS = 16           # parsers kept per link (a fuzzer must not grow memory without bound)
 MAX_DATAGRAM = 65535
+# The kernel's arrival time of each datagram (SO_TIMESTAMPNS: a struct timespec, CLOCK_REALTIME, in
+# the ancillary data). Python names neither constant; 35 is Linux's asm-generic value (x86_64, arm64),
+# elsewhere the link goes without arrival times (a message then counts as arrived when it is read).
+SO_TIMESTAMPNS = 35 if sys.platform == "linux" and platform.machine() in ("x86_64", "aarch64", "arm64") else None
+TIMESPEC = struct.Struct("@qq")
 
 
 class _Collect:
@@ -58,6 +67,7 @@ class Received:
     link: "Link"
     addr: object          # (host, port) for UDP, the socket for TCP
     msg: object           # a pymavlink message (may be BAD_DATA / UNKNOWN_n)
+    arrived_mono_s: float | None = None   # the kernel's arrival time on time.monotonic()'s base, if known
 
 
 class Link:
@@ -126,14 +136,33 @@ class UdpLink(Link):
         self.target = target
         self.peer: tuple[str, int] | None = None
         self.sock: socket.socket | None = None
+        self.stamped = False      # the kernel stamps each datagram's arrival (SO_TIMESTAMPNS)
 
     def open(self) -> "UdpLink":
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         sock.bind(self.bind_addr)
         sock.setblocking(False)
+        if SO_TIMESTAMPNS is not None:
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+                self.stamped = True
+            except OSError:
+                pass
         self.sock = sock
         return self
+
+    def _recv(self) -> tuple[bytes, object, float | None]:
+        """One datagram, its sender and its arrival time (monotonic s) when the kernel stamped it."""
+        if not self.stamped:
+            data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+            return data, addr, None
+        data, ancillary, _, addr = self.sock.recvmsg(MAX_DATAGRAM, socket.CMSG_SPACE(TIMESPEC.size))
+        for level, kind, payload in ancillary:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= TIMESPEC.size:
+                sec, nsec = TIMESPEC.unpack_from(payload)
+                return data, addr, sec + nsec * 1e-9 - (time.time() - time.monotonic())
+        return data, addr, None
 
     def fileno_list(self):
         return [self.sock] if self.sock is not None else []
@@ -144,7 +173,7 @@ class UdpLink(Link):
             return out
         for _ in range(256):      # drain, bounded per wake
             try:
-                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+                data, addr, arrived = self._recv()
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:       # e.g. ICMP port unreachable surfaced as ECONNREFUSED
@@ -153,7 +182,7 @@ class UdpLink(Link):
             valid = [m for m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN_")]
             if valid and (self._signing is None or any(m.get_signed() for m in valid)):
                 self.peer = addr      # only a peer that speaks MAVLink (signed, with a key) takes the stream over
-            out.extend(Received(self, addr, m) for m in msgs)
+            out.extend(Received(self, addr, m, arrived) for m in msgs)
         return out
 
     def send(self, msg, addr=None) -> None:

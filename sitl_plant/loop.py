@@ -135,6 +135,10 @@ class WallClock:
     def now(self) -> float:
         return (time.monotonic() - self._t0) * self.speedup
 
+    def at_monotonic(self, t_mono_s: float) -> float:
+        """The simulation time at an instant of time.monotonic() (a datagram's arrival)."""
+        return (t_mono_s - self._t0) * self.speedup
+
     def wait(self, socks: list, timeout_sim_s: float) -> list:
         timeout = max(0.0, timeout_sim_s / self.speedup)
         if not socks:
@@ -330,15 +334,20 @@ class SimLoop:
 
     def step_once(self) -> None:
         now = self.clock.now()
-        self.advance(now)
-        for link in self.links:
-            for rec in link.receive(self._ready):
-                self.received += 1
-                try:
-                    self.handle(rec, now)
-                except Exception as exc:   # a message must never take the plant down
-                    self._fault("handler_error", f"{rec.msg.get_type()} {type(exc).__name__}")
+        received = [rec for link in self.links for rec in link.receive(self._ready)]
         self._ready = []
+        # Each message acts at its arrival: the physics runs up to it, then it is handled. A plant
+        # woken late (a loaded host) so sees a setpoint stream as the vehicle would have, instead of
+        # a gap in it as long as the delay (whose offboard-loss timer then fires, wrongly).
+        when = self._arrival(now)
+        for t, _, rec in sorted((when(rec), k, rec) for k, rec in enumerate(received)):
+            self.advance(t)
+            self.received += 1
+            try:
+                self.handle(rec, t)
+            except Exception as exc:   # a message must never take the plant down
+                self._fault("handler_error", f"{rec.msg.get_type()} {type(exc).__name__}")
+        self.advance(now)
         self._announce()
         for link in self.links:
             sched = self.schedulers[id(link)]
@@ -351,6 +360,18 @@ class SimLoop:
             self._truth_sink.publish(now, self.plant.eta, self.plant.nu, self.plant.last_d, self.disturbance_time(),
                                      self.vehicle.mode_name(), self.vehicle.armed)
             self._sink_next = now + 1.0 / self.cfg.truth_rate_hz
+
+    def _arrival(self, now: float):
+        """rec -> the simulation time it arrived at: the kernel's stamp, within [physics time, now];
+        now where the link does not stamp or the clock does not say (a test's clock)."""
+        at = getattr(self.clock, "at_monotonic", None)
+        lo = self.t_phys
+
+        def when(rec: Received) -> float:
+            if at is None or rec.arrived_mono_s is None:
+                return now
+            return min(now, max(lo, at(rec.arrived_mono_s)))
+        return when
 
     def _announce(self) -> None:
         """ArduPilot: a mode or arming change is announced by a HEARTBEAT at once, events by STATUSTEXT.
