@@ -46,7 +46,7 @@ class Params:
     def _det4(self) -> float:
         x, a, b = self.xi, self.a, self.b
         m44 = x[7] * (a * a + b * b) + x[8]
-        return m44 - b * x[5] * x[1] / x[0] - a * x[6] * x[3] / x[2]
+        return m44 - b * x[5] * b * x[1] / x[0] - a * x[6] * a * x[3] / x[2]
 
     @property
     def steady_gain(self) -> Vec4:
@@ -63,12 +63,14 @@ def derivative(p: Params, s: State, mu: Vec4, d: Vec4) -> State:
     r2 = mu[1] + d[1] - (w * xi[12] * u_l + xi[13] * u_m + b * w * xi[14] * w)
     r3 = mu[2] + d[2] - xi[15] * u_n
     r4 = mu[3] + d[3] - (a * w * xi[16] * u_l + b * w * xi[17] * u_m + xi[18] * w)
-    # M nu_dot = r, M = [[xi1,0,0,xi2],[0,xi3,0,xi4],[0,0,xi5,0],[b xi6, a xi7, 0, xi8(a^2+b^2)+xi9]]
+    # M nu_dot = r, M = [[xi1,0,0,b xi2],[0,xi3,0,a xi4],[0,0,xi5,0],[b xi6, a xi7, 0, xi8(a^2+b^2)+xi9]]
+    # (offboard/model/forms.py inertia_M: the yaw column is bound to the offset as the yaw row is)
+    m14, m24 = b * xi[1], a * xi[3]
     m44 = xi[7] * (a * a + b * b) + xi[8]
     w_dot = ((r4 - b * xi[5] * r1 / xi[0] - a * xi[6] * r2 / xi[2])
-             / (m44 - b * xi[5] * xi[1] / xi[0] - a * xi[6] * xi[3] / xi[2]))
-    ul_dot = (r1 - xi[1] * w_dot) / xi[0]
-    um_dot = (r2 - xi[3] * w_dot) / xi[2]
+             / (m44 - b * xi[5] * m14 / xi[0] - a * xi[6] * m24 / xi[2]))
+    ul_dot = (r1 - m14 * w_dot) / xi[0]
+    um_dot = (r2 - m24 * w_dot) / xi[2]
     un_dot = r3 / xi[4]
     # J(psi) of eq. (2)
     c, sn = math.cos(psi), math.sin(psi)

@@ -28,7 +28,7 @@ that no command can remove, and the estimate winds up. Three guards, all per axi
   the correction settles where the command fits inside what the vehicle can do;
 - projection without pinning: in the outer PROJECTION_BAND of each box a leakage ramping up
   to projection_leakage pulls an estimate off the edge once nothing pushes it there. (The box
-  is not shrunk to the command range: through M's yaw column, xi2 = 1, a large x bias can be
+  is not shrunk to the command range: through M's yaw column, b xi2 and a xi4 with an offset, a large x bias can be
   what cancels the yaw bias's share of the x command.)
 The engagement gate compares the error in the body frame, the axes the law acts on.
 """

@@ -50,9 +50,9 @@ class Column:
 # Y of eq. (6) (offboard/model/forms.py regressor_Y), one entry per parameter
 COLUMNS = (
     Column(0, 0, "d1", "1", "forward inertia"),
-    Column(1, 0, "d4", "1", "yaw acceleration into forward"),
+    Column(1, 0, "d4", "b", "yaw acceleration into forward (x b)"),
     Column(2, 1, "d2", "1", "lateral inertia"),
-    Column(3, 1, "d4", "1", "yaw acceleration into lateral"),
+    Column(3, 1, "d4", "a", "yaw acceleration into lateral (x a)"),
     Column(4, 2, "d3", "1", "vertical inertia"),
     Column(5, 3, "d1", "b", "forward acceleration into yaw (x b)"),
     Column(6, 3, "d2", "a", "lateral acceleration into yaw (x a)"),

@@ -63,12 +63,19 @@ def kinematics_J_dpsi(psi, offset_ab=(0.0, 0.0)):
 
 
 def inertia_M(xi, offset_ab=(0.0, 0.0)):
-    """M(xi, a, b) of eq. (4)."""
+    """M(xi, a, b) of eq. (4), with its yaw column bound to the offset as its yaw row is.
+
+    Printed, (4) has xi2 and xi4 alone in the yaw column: a yaw acceleration would then push a
+    vehicle whose point of interest is its centre (a = b = 0) forward and sideways. Table 1 gives
+    xi2 = xi4 = 1.0000, exactly the value of the seven parameters (4) does multiply by a or b and
+    that a = b = 0 leaves out of the fit: so xi2, xi4 were not identified either, and belong to the
+    offset too. Here M_14 = b xi2 and M_24 = a xi4, mirroring M_41 = b xi6 and M_42 = a xi7
+    (docs/derivation.md section 1 has the derivation and what the printed form did in flight)."""
     ops = _ops(xi)
     a, b = offset_ab
     return ops.matrix([
-        [xi[0], 0, 0, xi[1]],
-        [0, xi[2], 0, xi[3]],
+        [xi[0], 0, 0, b * xi[1]],
+        [0, xi[2], 0, a * xi[3]],
         [0, 0, xi[4], 0],
         [b * xi[5], a * xi[6], 0, xi[7] * (a * a + b * b) + xi[8]],
     ])
@@ -96,8 +103,8 @@ def regressor_Y(nu_dot, nu, offset_ab=(0.0, 0.0)):
     z = 0
     return ops.matrix([
         # xi1 xi2 xi3 xi4 xi5 xi6 xi7 xi8 xi9 | xi10 xi11 xi12 xi13 xi14 xi15 xi16 xi17 xi18 xi19
-        [d1, d4, z, z, z, z, z, z, z, v1, w * v2, a * w * w, z, z, z, z, z, z, z],
-        [z, z, d2, d4, z, z, z, z, z, z, z, z, w * v1, v2, b * w * w, z, z, z, z],
+        [d1, b * d4, z, z, z, z, z, z, z, v1, w * v2, a * w * w, z, z, z, z, z, z, z],
+        [z, z, d2, a * d4, z, z, z, z, z, z, z, z, w * v1, v2, b * w * w, z, z, z, z],
         [z, z, z, z, d3, z, z, z, z, z, z, z, z, z, z, v3, z, z, z],
         [z, z, z, z, z, b * d1, a * d2, (a * a + b * b) * d4, d4, z, z, z, z, z, z, z,
          a * w * v1, b * w * v2, w],
