@@ -53,7 +53,7 @@ def test_yaw_wrap_warm_start_keeps_one_sqp_step_and_a_smooth_command():
     rate = 0.6   # rad/s
     x = np.array([0.0, 0.0, 5.0, np.pi - 40 * DT * rate, 0, 0, 0, rate])
     iters, mus, crossed = [], [], None
-    for k in range(90):
+    for k in range(150):   # without feed-forward the NMPC settles at ~0.26 rad/s: the wrap comes at ~83
         measured = x.copy()
         measured[3] = wrap_pi(x[3])
         t = np.arange(N + 1) * DT
@@ -66,7 +66,7 @@ def test_yaw_wrap_warm_start_keeps_one_sqp_step_and_a_smooth_command():
         if crossed is None and measured[3] < 0:
             crossed = k
         x = np.asarray(F(x, out.mu, np.zeros(4))).ravel()
-    assert crossed is not None and 20 < crossed < 70
+    assert crossed is not None and 20 < crossed < 130
     after = slice(10, None)   # past the cold start
     assert max(iters[after]) == 1, iters                     # measured: 3 steps at the wrap without it
     jumps = np.abs(np.diff(np.array(mus)[:, 3]))[10:]

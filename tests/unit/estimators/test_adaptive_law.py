@@ -11,7 +11,8 @@ DT = 1 / 30
 
 def test_lyapunov_condition_holds_for_table_1_over_the_yaw_rate_range():
     """V = 1/2 sigma' P sigma + ...: V_dot = -sigma' P (M^-1 C + K_sigma) sigma needs the symmetric
-    part positive definite for some diagonal P (docs/derivation.md); P = I alone is not enough."""
+    part positive definite for some diagonal P (docs/derivation.md). With the yaw column bound to the
+    offset (a = b = 0 here) P = I is enough; with the printed one (xi2 = xi4 = 1 acting) it was not."""
     gains = AdaptiveGains()
     M_inv = np.linalg.inv(inertia_M(np.asarray(M100_XI)))
     P = np.diag([1.0, 1.0, 1.0, 10.0])
@@ -20,8 +21,13 @@ def test_lyapunov_condition_holds_for_table_1_over_the_yaw_rate_range():
         A = P @ (M_inv @ coriolis_C(np.asarray(M100_XI), np.array([0, 0, 0, omega])) + np.diag(gains.K_sigma))
         return np.linalg.eigvalsh(0.5 * (A + A.T)).min()
 
-    assert min_eig(np.eye(4), 0.0) < 0          # the xi2/xi4 coupling of yaw into x and y
+    printed = inertia_M(np.asarray(M100_XI))
+    printed[0, 3], printed[1, 3] = M100_XI[1], M100_XI[3]   # eq. (4) as printed: yaw pushes x and y
+    M_inv_printed = np.linalg.inv(printed)
+    A = M_inv_printed @ coriolis_C(np.asarray(M100_XI), np.zeros(4)) + np.diag(gains.K_sigma)
+    assert np.linalg.eigvalsh(0.5 * (A + A.T)).min() < 0     # indefinite with P = I
     for omega in np.linspace(-3.0, 3.0, 61):     # the configured yaw-rate bound
+        assert min_eig(np.eye(4), omega) > 0.5, omega       # measured 1.13 at least
         assert min_eig(P, omega) > 0.5, omega
 
 

@@ -38,7 +38,7 @@ def test_dead_time_is_written_into_a_file_without_the_table(tmp_path, capsys):
     assert not np.isfinite(cfg.vehicle.response.accel_max).any()      # never reached, none in the input
     assert "[autopilot_response] written:" in text and "dead_time_s" in text and "from the log" in text
     assert "accel_max" in text and "not written" in text
-    assert "kept from" in text and "xi6, xi7, xi8, xi12, xi15, xi17, xi18" in text
+    assert "kept from" in text and "xi2, xi4, xi6, xi7, xi8, xi12, xi15, xi17, xi18" in text
     assert cfg.controller == load_config(CONFIG / "m100.toml").controller   # everything else kept
 
 

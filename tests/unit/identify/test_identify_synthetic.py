@@ -15,7 +15,8 @@ from tests.conftest import CONFIG
 from tests.unit.identify.synth import synthetic_log
 
 TRUTH = np.array(M100_XI) * np.random.default_rng(11).uniform(0.7, 1.3, 19)
-ZERO_OFFSET_UNIDENTIFIABLE = [5, 6, 7, 11, 14, 16, 17]   # xi6, xi7, xi8, xi12, xi15, xi17, xi18
+# xi2, xi4, xi6, xi7, xi8, xi12, xi15, xi17, xi18: the nine Table 1 gives as 1.0000 (docs/derivation.md 1b)
+ZERO_OFFSET_UNIDENTIFIABLE = [1, 3, 5, 6, 7, 11, 14, 16, 17]
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +59,7 @@ def test_pure_dead_time_is_used_in_the_fit():
 def test_unexcited_yaw_names_its_parameters():
     log = synthetic_log(TRUTH, amplitude=(0.4, 0.4, 0.4, 0.0), duration_s=30.0)
     r = identify(log, M100_XI, options=IdentifyOptions(max_lag_s=0.0))
-    yaw_terms = [1, 3, 8, 10, 12, 18]    # xi2, xi4, xi9, xi11, xi13, xi19: need yaw rate / acceleration
+    yaw_terms = [8, 10, 12, 18]          # xi9, xi11, xi13, xi19: need yaw rate / acceleration
     for j in yaw_terms:
         assert not r.fit.identifiable[j] and "not excited in this log" in r.fit.reasons[j], j
         assert r.fit.xi[j] == M100_XI[j]
@@ -98,13 +99,13 @@ def test_cli_writes_a_loadable_config_report_and_figure(tmp_path, capsys):
     rc = cli_main(["identify", str(csv), "--out", str(out), "--validate", str(csv), "--delay", "0"])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "not identifiable from this log (prior kept): xi6, xi7, xi8, xi12, xi15, xi17, xi18" in text
+    assert "not identifiable from this log (prior kept): xi2, xi4, xi6, xi7, xi8, xi12, xi15, xi17, xi18" in text
     cfg = load_config(out)
     ok = [j for j in range(19) if j not in ZERO_OFFSET_UNIDENTIFIABLE]
     np.testing.assert_allclose(np.array(cfg.vehicle.xi)[ok], TRUTH[ok], rtol=1e-2)
     assert cfg.controller == load_config(CONFIG / "m100.toml").controller   # everything else kept
     report = json.loads(out.with_suffix(".fit.json").read_text())
-    assert report["not_identifiable"] == ["xi6", "xi7", "xi8", "xi12", "xi15", "xi17", "xi18"]
+    assert report["not_identifiable"] == ["xi2", "xi4", "xi6", "xi7", "xi8", "xi12", "xi15", "xi17", "xi18"]
     assert all(a["validation_accel_r2"] > 0.99 for a in report["axes"])
     assert out.with_suffix(".fit.png").stat().st_size > 10_000
 

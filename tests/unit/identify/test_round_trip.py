@@ -68,7 +68,7 @@ def test_round_trip_without_noise(setup):
     r = identify(_log(trace), prior)
     _table("noise off", truth, prior, r)
     ok = r.fit.identifiable
-    assert sorted(np.flatnonzero(~ok)) == [5, 6, 7, 11, 14, 16, 17]
+    assert sorted(np.flatnonzero(~ok)) == [1, 3, 5, 6, 7, 11, 14, 16, 17]
     # README: within 0.25 % (measured 0.23 % worst, xi2); 2x that
     np.testing.assert_allclose(r.fit.xi[ok], truth[ok], rtol=0.005)
     np.testing.assert_allclose(r.timing.delay_s, 0.0, atol=0.01)   # the in-process plant has none
@@ -80,7 +80,7 @@ def test_round_trip_with_measurement_noise(setup):
     r = identify(_log(trace, NOISE), prior, options=IdentifyOptions(delay_s=None))
     _table("noise on", truth, prior, r)
     ok = r.fit.identifiable
-    assert sorted(np.flatnonzero(~ok)) == [5, 6, 7, 11, 14, 16, 17]
+    assert sorted(np.flatnonzero(~ok)) == [1, 3, 5, 6, 7, 11, 14, 16, 17]
     # README: within 3 % (measured 2.8 % worst, xi13); 2x that
     np.testing.assert_allclose(r.fit.xi[ok], truth[ok], rtol=0.06)
     np.testing.assert_allclose(r.noise_std, NOISE, rtol=0.15)

@@ -72,3 +72,17 @@ def test_plant_disturbance_adds_to_command():
     a = plant.derivative(x, np.zeros(4), d)
     b = plant.derivative(x, d, np.zeros(4))
     np.testing.assert_allclose(a, b, atol=1e-14)
+
+
+def test_yaw_acceleration_pushes_only_an_offset_point():
+    """M's yaw column is bound to the offset as its yaw row is (docs/derivation.md, departure 1b):
+    about its own centre (a = b = 0) a turn does not push the vehicle; with an offset it does."""
+    xi = np.asarray(M100_XI)
+    turn = np.array([0.0, 0.0, 0.0, 1.0])                 # 1 rad/s^2 of yaw acceleration
+    centred = np.linalg.solve(inertia_M(xi), inertia_M(xi) @ turn)
+    assert np.allclose(inertia_M(xi) @ turn, [0, 0, 0, xi[8]]) and np.allclose(centred, turn)
+    a, b = 0.12, -0.07
+    np.testing.assert_allclose((inertia_M(xi, (a, b)) @ turn)[:2], [b * xi[1], a * xi[3]])
+    # and the regressor's xi2 / xi4 columns vanish with the offset: not identifiable at a = b = 0
+    Y = regressor_Y(np.array([0.3, -0.2, 0.1, 2.0]), np.zeros(4))
+    assert Y[0, 1] == 0 and Y[1, 3] == 0
