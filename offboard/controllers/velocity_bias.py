@@ -18,7 +18,9 @@ which needs no differentiation of the position. BiasCorrectedStack hands the con
 nu + R(psi)^T w_hat: the state then moves as its position does, and what the autopilot's loop
 makes of the bias appears to the model as a slow disturbance on the velocity dynamics, which
 the observer and the adaptive law estimate (nominal has only its position feedback, as before).
-Where the two agree (ArduPilot, sitl-plant) w_hat stays near zero.
+Where the two agree (sitl-plant) w_hat stays near zero. ArduCopter SITL's pair is off by ~0.01 m/s
+on average (0.02 m/s in 5 m/s wind): ten times less than PX4's, yet it is what mod's last few cm of
+error and the adaptive law's offset (the bias over Lambda) were made of (docs/autopilots.md, section 5).
 """
 
 from __future__ import annotations

@@ -53,6 +53,8 @@ def test_the_same_measurement_twice_and_a_non_finite_one_change_nothing():
 def test_the_stack_sees_the_velocity_rotated_into_the_body_frame():
     config = load_config(CONFIG / "vehicles" / "px4-sih.toml")
     assert config.controller.velocity_bias_tau_s == 0.5
+    # ArduCopter's drift is ~0.01 m/s, yet it held mod's and adaptive_mod's offsets (docs/autopilots.md, 5)
+    assert load_config(CONFIG / "vehicles" / "arducopter-sitl.toml").controller.velocity_bias_tau_s == 0.5
     scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
     stack = BiasCorrectedStack(ControlStack(ControllerKind.NOMINAL, config.vehicle, config.controller,
                                             scenario.reference), 1.0)
