@@ -6,9 +6,9 @@ product deals with all three). The GUIDED flow: arm, NAV_TAKEOFF, velocity setpo
 in GUIDED. Paper reference, 20 s, the default controller (adaptive_mod), the identified vehicle file.
 Real time: about 70-90 s (~30 s of them the EKF settling).
 
-Tolerances: measured 0.055 m after 10 s on a 20 s test flight with the identified file's adaptive law
-engaging at 0.5 m (60 s flights: 0.054-0.059 m; docs/autopilots.md section 4); before that and with
-the error judged against the reference ahead of the state, 0.23-0.25 m. The bound is ~2.7x.
+Tolerances: measured 0.014 m after 10 s on a 20 s test flight with the file's velocity bias estimate
+and adaptive Lambda 0.5 (60 s flights: 0.012 m; docs/autopilots.md section 4); before them 0.055 m,
+and with the error judged against the reference ahead of the state, 0.23-0.25 m. The bound is ~2.5x.
 """
 
 from __future__ import annotations
@@ -52,4 +52,4 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_ardupilot(arducopter, sp
     order = [out.index(s) for s in ("ardupilot", "vehicle in GUIDED", "] armed", "takeoff to", "at the start",
                                     "scenario done", "holding in GUIDED at zero velocity")]
     assert order == sorted(order), out
-    check_flight(report, "adaptive_mod", DURATION_S, 0.15, "real ArduPilot", load_config(VEHICLE).controller.mu_max)
+    check_flight(report, "adaptive_mod", DURATION_S, 0.035, "real ArduPilot", load_config(VEHICLE).controller.mu_max)
