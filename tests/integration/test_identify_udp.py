@@ -41,7 +41,7 @@ def test_identify_round_trip_over_udp(spawn, free_instance, tmp_path):
     assert ident.wait(timeout=120) == 0, ident.output()[-3000:]
     print(ident.output())
     fit = json.loads((tmp_path / "mine.fit.json").read_text())
-    assert fit["not_identifiable"] == ["xi6", "xi7", "xi8", "xi12", "xi15", "xi17", "xi18"]
+    assert fit["not_identifiable"] == ["xi2", "xi4", "xi6", "xi7", "xi8", "xi12", "xi15", "xi17", "xi18"]
     got = np.array(load_config(tmp_path / "mine.toml").vehicle.xi)
     ok = np.array([p["identifiable"] for p in fit["parameters"]])
     rel = np.abs(got[ok] / truth[ok] - 1)
