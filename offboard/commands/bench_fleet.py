@@ -9,9 +9,10 @@ more pair costs); peak memory is its VmHWM (peak resident set), sampled until it
 No ground station listens in a fleet, so each plant runs without its GCS link (`--no-gcs`)
 unless --fleet-gcs asks for it.
 
-Beside the pairs runs a bare 30 Hz timer with the controllers' scheduling (offboard/commands/
-wake_probe.py), counted over the same window as the flights: the misses this host gives any 30 Hz
-loop at that moment, the baseline a pair's misses are read against.
+Beside the pairs runs a bare 30 Hz timer (offboard/commands/wake_probe.py), counted over the same
+window as the flights, under --realtime one SCHED_FIFO priority above the controllers: no pair can
+delay it, so its misses are what the machine itself took (the hypervisor, other sessions' kernel
+work), the baseline a pair's misses are read against; a pair's misses above it are the fleet's.
 """
 
 from __future__ import annotations
@@ -128,7 +129,8 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
     common = (["--config", str(config)] if config else []) + (["--scenario", str(scenario)] if scenario else [])
     started = time.perf_counter()
     probe_json = workdir / "wake-probe.json"
-    sched = ["--realtime", str(realtime)] if realtime is not None else []
+    # one priority above the controllers: no pair can delay it, so what it misses the machine took
+    sched = ["--realtime", str(realtime + 1)] if realtime is not None else []
     probe = subprocess.Popen([sys.executable, "-m", "offboard.commands.wake_probe", "--duration", "100000",
                               "--json", str(probe_json), *sched],
                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)

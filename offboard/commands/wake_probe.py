@@ -1,11 +1,11 @@
 """A bare 30 Hz timer: what the host alone does to a periodic loop, measured beside a fleet.
 
-`offboard bench --fleet` starts one of these next to its pairs, with the same scheduling as
-their `offboard run` (SCHED_FIFO under --realtime). It does no work: it sleeps to the next
+`offboard bench --fleet` starts one of these next to its pairs (under --realtime at one SCHED_FIFO
+priority above their `offboard run`, so none of them can delay it). It does no work: it sleeps to the next
 period's start with the loop's own clock and rule (a wake-up counts as a miss when it comes
 after the following period's start, and the grid is then re-anchored, as FlightLoop.run does).
 So its miss rate is the floor any 30 Hz loop meets on this machine at that moment (VM steal,
-other sessions): a pair's misses above it are the fleet's, those at it are the host's.
+other sessions' kernel work): a pair's misses above it are the fleet's, those at it are the host's.
 
     python -m offboard.commands.wake_probe --duration 30 [--realtime 10] [--json FILE]
 
