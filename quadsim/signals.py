@@ -150,3 +150,24 @@ class Tapered:
         out = sum(math.comb(order, k) * self._window(t, k) * osc.derivative(t, order - k)
                   for k in range(order + 1))
         return out + (self.inner.offset if order == 0 else 0.0)
+
+
+@dataclass(frozen=True)
+class Raised:
+    """signal(t) + by: a signal moved by a constant (its derivatives unchanged)."""
+
+    signal: object
+    by: float
+
+    def derivative(self, t, order: int = 0):
+        out = np.asarray(self.signal.derivative(t, order), float)
+        return out + self.by if order == 0 else out
+
+
+def raised(signal, by: float):
+    """signal + by, keeping a SineSum a SineSum (the compiled controller step has its symbolic form)."""
+    if isinstance(signal, SineSum):
+        return SineSum(signal.offset + by, signal.terms)
+    if isinstance(signal, Sine):
+        return SineSum(by, (signal,))
+    return Raised(signal, by)

@@ -46,6 +46,7 @@ from offboard.telemetry.zenoh_sink import ZenohSink
 from quadsim.drain import DrainQueue
 from quadsim.signing import load_signing_key
 from quadsim.spec import SpecError, load_scenario
+from quadsim.spec.scenario import lifted
 
 DEFAULT_SCENARIO = DEFAULT_CONFIG.parent / "scenarios" / "paper.toml"
 COMPANION_PORT_BASE = 14540   # PX4 SITL: the vehicle of instance I sends its offboard link to 14540+I
@@ -88,6 +89,9 @@ def register(sub) -> None:
     p.add_argument("--min-altitude", type=float, default=None, metavar="M",
                    help="no command descends below this height (default: the vehicle file's "
                         "[safety] min_altitude_m, 0.5 m)")
+    p.add_argument("--no-lift", action="store_true",
+                   help="fly a scenario whose start is below the safe altitude ([safety] safe_altitude_m, 2.5 m) "
+                        "where it is, instead of lifting it, reference and all, to that altitude")
     p.add_argument("--stale-limit", type=float, default=2.0, metavar="S",
                    help="telemetry stale this long while heartbeats arrive -> stop and hold (default 2 s)")
     p.add_argument("--ready-timeout", type=float, default=90.0, metavar="S",
@@ -175,14 +179,25 @@ def main(args: argparse.Namespace) -> int:
     kind = ControllerKind(args.controller)
     duration = args.duration if args.duration is not None else scenario.duration_s
     limits = _safety_limits(args, config, scenario)
-    # a start lower than the safe altitude is reached from above: up, across, then down to it
-    takeoff_alt = args.takeoff_alt if args.takeoff_alt is not None else max(scenario.eta0[2], limits.safe_altitude_m)
     clock = MonotonicClock(args.speedup)
 
     lines = LogLines()
 
     def log(text: str) -> None:
         lines(f"[{clock.now():8.2f}] {text}")
+
+    start_z = scenario.eta0[2]
+    if start_z < limits.safe_altitude_m and not args.no_lift:
+        # every height here is the autopilot's estimate: PX4 SIH's was 1.1 m above the truth once, and
+        # the paper's 1 m start put the vehicle on the ground (docs/autopilots.md, section 4)
+        scenario = lifted(scenario, limits.safe_altitude_m - start_z)
+        log(f"the scenario starts at {start_z:g} m, below the safe altitude {limits.safe_altitude_m:g} m: lifted by "
+            f"{limits.safe_altitude_m - start_z:g} m, reference and all (--no-lift keeps it)")
+        if limits.geofence is not None and not limits.geofence.contains(scenario.eta0[:3]):
+            raise SpecError(f"{args.scenario}: the start lifted to {scenario.eta0[2]:g} m is outside the geofence "
+                            f"({limits.geofence.describe()}); --no-lift flies it where it is")
+    # a start lower than the safe altitude is reached from above: up, across, then down to it
+    takeoff_alt = args.takeoff_alt if args.takeoff_alt is not None else max(scenario.eta0[2], limits.safe_altitude_m)
 
     progress = Progress()
     stack, injected = _build_stack(kind, config, scenario, log, progress)

@@ -12,7 +12,7 @@ import numpy as np
 from quadsim.autopilot import ResponseSpec
 from quadsim.disturbance import AXES, Disturbance
 from quadsim.reference import Reference, TangentYaw
-from quadsim.signals import MinJerkPath, Piecewise, Sine, SineSum, SignOf, Tapered
+from quadsim.signals import MinJerkPath, Piecewise, Sine, SineSum, SignOf, Tapered, raised
 from quadsim.spec.reader import Section, SpecError, load_toml
 from quadsim.spec.trajectory import load_csv_trajectory, with_trajectory
 from quadsim.spec.vehicle import N_XI, SensorNoise, parse_noise, parse_response
@@ -273,3 +273,11 @@ def load_scenario(path: str | Path, trajectory: str | Path | None = None) -> Sce
 
 
 __all__ = ["ScenarioSpec", "PlantOverride", "load_scenario", "SpecError"]
+
+
+def lifted(scenario: ScenarioSpec, by_m: float) -> ScenarioSpec:
+    """The scenario moved up by by_m: its start and its reference's z alike (the model, the disturbance
+    and so the tracking do not depend on the height; only the clearance from the ground does)."""
+    x, y, z, psi = scenario.eta0
+    ref = replace(scenario.reference, z=raised(scenario.reference.z, by_m))
+    return replace(scenario, eta0=(x, y, z + by_m, psi), reference=ref)
