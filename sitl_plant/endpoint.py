@@ -152,7 +152,7 @@ class UdpLink(Link):
         self.sock = sock
         return self
 
-    def _recv(self) -> tuple[bytes, object, float | None]:
+    def _recv(self, realtime_to_mono_s: float) -> tuple[bytes, object, float | None]:
         """One datagram, its sender and its arrival time (monotonic s) when the kernel stamped it."""
         if not self.stamped:
             data, addr = self.sock.recvfrom(MAX_DATAGRAM)
@@ -161,7 +161,7 @@ class UdpLink(Link):
         for level, kind, payload in ancillary:
             if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= TIMESPEC.size:
                 sec, nsec = TIMESPEC.unpack_from(payload)
-                return data, addr, sec + nsec * 1e-9 - (time.time() - time.monotonic())
+                return data, addr, sec + nsec * 1e-9 + realtime_to_mono_s
         return data, addr, None
 
     def fileno_list(self):
@@ -171,9 +171,10 @@ class UdpLink(Link):
         out: list[Received] = []
         if self.sock is None or self.sock not in ready:
             return out
+        realtime_to_mono_s = time.monotonic() - time.time()   # the stamps are CLOCK_REALTIME: once per wake
         for _ in range(256):      # drain, bounded per wake
             try:
-                data, addr, arrived = self._recv()
+                data, addr, arrived = self._recv(realtime_to_mono_s)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:       # e.g. ICMP port unreachable surfaced as ECONNREFUSED

@@ -29,6 +29,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from offboard.commands.wake_probe import summarize
 from offboard.ports import free_instances, free_port
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -208,7 +209,6 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
 
 def _probe_baseline(path: Path, t_from: float, t_to: float) -> dict | None:
     """The bare timer's misses over the flights' window (all pairs tracking), or None if it wrote nothing."""
-    from offboard.commands.wake_probe import summarize
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError):

@@ -187,15 +187,14 @@ def main(args: argparse.Namespace) -> int:
         lines(f"[{clock.now():8.2f}] {text}")
 
     start_z = scenario.eta0[2]
-    if start_z < limits.safe_altitude_m and not args.no_lift:
+    lift_m = 0.0 if args.no_lift else max(0.0, limits.safe_altitude_m - start_z)
+    if lift_m:
         # every height here is the autopilot's estimate: PX4 SIH's was 1.1 m above the truth once, and
         # the paper's 1 m start put the vehicle on the ground (docs/autopilots.md, section 4)
-        scenario = lifted(scenario, limits.safe_altitude_m - start_z)
+        scenario = lifted(scenario, lift_m)
         log(f"the scenario starts at {start_z:g} m, below the safe altitude {limits.safe_altitude_m:g} m: lifted by "
-            f"{limits.safe_altitude_m - start_z:g} m, reference and all (--no-lift keeps it)")
-        if limits.geofence is not None and not limits.geofence.contains(scenario.eta0[:3]):
-            raise SpecError(f"{args.scenario}: the start lifted to {scenario.eta0[2]:g} m is outside the geofence "
-                            f"({limits.geofence.describe()}); --no-lift flies it where it is")
+            f"{lift_m:g} m, reference and all (--no-lift keeps it)")
+    _check_start_in_fence(args, config, scenario, limits, lift_m)
     # a start lower than the safe altitude is reached from above: up, across, then down to it
     takeoff_alt = args.takeoff_alt if args.takeoff_alt is not None else max(scenario.eta0[2], limits.safe_altitude_m)
 
@@ -342,12 +341,17 @@ def _safety_limits(args, config, scenario) -> SafetyLimits:
                         f"altitude {floor:g} m ({where}); raise the start or lower the floor")
     if args.takeoff_alt is not None and args.takeoff_alt < floor:
         raise SpecError(f"--takeoff-alt: {args.takeoff_alt:g} m is below the minimum altitude {floor:g} m ({where})")
-    fence = spec.geofence
-    if fence is not None and not fence.contains(scenario.eta0[:3]):
-        raise SpecError(f"{args.scenario}: initial.eta {list(scenario.eta0[:3])} is outside the geofence of "
-                        f"{config.source} ({fence.describe()})")
-    return SafetyLimits(min_altitude_m=floor, safe_altitude_m=max(spec.safe_altitude_m, floor), geofence=fence,
+    return SafetyLimits(min_altitude_m=floor, safe_altitude_m=max(spec.safe_altitude_m, floor), geofence=spec.geofence,
                         max_start_distance_m=args.max_start_distance, stale_limit_s=args.stale_limit)
+
+
+def _check_start_in_fence(args, config, scenario, limits: SafetyLimits, lifted_by_m: float) -> None:
+    """The start (lifted or not) inside the vehicle file's geofence, checked before any socket opens."""
+    fence = limits.geofence
+    if fence is not None and not fence.contains(scenario.eta0[:3]):
+        lift = f", lifted by {lifted_by_m:g} m (--no-lift flies it where it is)," if lifted_by_m else ""
+        raise SpecError(f"{args.scenario}: initial.eta {list(scenario.eta0[:3])}{lift} is outside the geofence of "
+                        f"{config.source} ({fence.describe()})")
 
 
 class LogLines:

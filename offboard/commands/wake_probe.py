@@ -59,18 +59,6 @@ def summarize(wakes, t_from: float = float("-inf"), t_to: float = float("inf")) 
             "late_ms": {"median": q(0.5), "p99": q(0.99), "max": round(late[-1], 1)}}
 
 
-class _Monotonic(MonotonicClock):
-    """The loop's clock, read as the system's monotonic seconds (comparable across processes)."""
-
-    def now(self) -> float:
-        return time.monotonic()
-
-    def sleep_until(self, t: float) -> None:
-        wait = t - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m offboard.commands.wake_probe", description=__doc__.split("\n")[0])
     p.add_argument("--duration", type=float, default=30.0, metavar="S", help="seconds to run (%(default)s)")
@@ -91,7 +79,10 @@ def main(argv: list[str] | None = None) -> int:
         stopped["now"] = True
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    wakes = probe(args.duration, args.rate, _Monotonic(), stop=lambda: stopped["now"])
+    clock = MonotonicClock()
+    origin_s = time.monotonic() - clock.now()      # the loop's clock on the system's base (other processes')
+    wakes = [(t + origin_s, m, late) for t, m, late in
+             probe(args.duration, args.rate, clock, stop=lambda: stopped["now"])]
     summary = dict(summarize(wakes), sched=sched, rate_hz=args.rate)
     if args.json:
         args.json.write_text(json.dumps(dict(summary, wakes=[[round(t, 4), m, round(x, 3)] for t, m, x in wakes])))

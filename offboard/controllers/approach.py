@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from offboard.controllers.delay import DelayCompensator, observer_gain
-from offboard.controllers.guard import AXES, BANG_BANG_ONLY, LimitCycleGuard
+from offboard.controllers.guard import AXES, BANG_BANG_ONLY, LimitCycleGuard, tracking_error
 from offboard.estimators import MomentumObserver
 from offboard.frames import vel_world_enu_to_body_flu_m_s, wrap_pi
 from offboard.model.forms import coriolis_C
@@ -89,9 +89,7 @@ class ApproachLaw:
         return mu
 
     def _watch(self, eta, target, mu) -> None:
-        e = np.asarray(target, float) - np.asarray(eta, float)
-        horizontal = float(np.hypot(e[0], e[1]))
-        verdict = self.guard.update(self._t, mu, (horizontal, horizontal, e[2], wrap_pi(e[3])))
+        verdict = self.guard.update(self._t, mu, tracking_error(target, eta))
         if verdict.message and np.any(self.observer.K_o > self.slow_gain_1_s):
             axes = ", ".join(a for a, c in zip(AXES, verdict.cycling) if c)
             self.observer.retune(np.minimum(self.observer.K_o, self.slow_gain_1_s))

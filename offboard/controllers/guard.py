@@ -82,6 +82,14 @@ class GuardSettings:
     error_floor: tuple = (0.3, 0.3, 0.3, 0.2)   # RMS error over the window at least this (m, m, m, rad)
 
 
+def tracking_error(target_eta, eta) -> tuple[float, float, float, float]:
+    """The error each command axis answers for, as `LimitCycleGuard.update` takes it: the horizontal
+    distance for x and y, then z, then the yaw error wrapped to (-pi, pi]."""
+    e = np.asarray(target_eta, float) - np.asarray(eta, float)
+    horizontal = math.hypot(e[0], e[1])
+    return horizontal, horizontal, float(e[2]), math.atan2(math.sin(e[3]), math.cos(e[3]))
+
+
 @dataclass(frozen=True)
 class GuardVerdict:
     level: GuardLevel
@@ -278,9 +286,6 @@ class GuardedStack:
 
     def step(self, t: float, eta, nu, state_age_s: float = 0.0):
         out = self.inner.step(t, eta, nu, state_age_s)
-        e = np.asarray(out.eta_ref, float) - np.asarray(eta, float)
-        horizontal = math.hypot(e[0], e[1])
-        yaw = math.atan2(math.sin(e[3]), math.cos(e[3]))      # the yaw error, wrapped
         # judged: what the controller asks beyond the reference (NMPC plus adaptive part, before the rate
         # limit: that limit only shapes it, and lags a fast excitation's command behind its feed-forward)
         shaping = np.nan_to_num(np.asarray(out.mu) - np.asarray(out.mu_nmpc) - np.asarray(out.mu_adaptive))
@@ -288,7 +293,7 @@ class GuardedStack:
         # reference again would cost ~3 ms for a multisine)
         expected = self.inner.reference_ff
         own_base = expected + shaping
-        verdict = self.guard.update(t, out.mu, (horizontal, horizontal, e[2], yaw), own_base)
+        verdict = self.guard.update(t, out.mu, tracking_error(out.eta_ref, eta), own_base)
         if verdict.message:
             self._log(verdict.message)
             if verdict.level is GuardLevel.DROP_ESTIMATES:
