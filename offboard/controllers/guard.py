@@ -13,7 +13,8 @@ Detect (LimitCycleGuard.update, pure: commands in, verdict out)
   (h = `swing_fraction` x mu_max) `min_swings` times in a row, each half-period within
   [min_half_period_s, max_half_period_s] (0.08-1.7 Hz: limit cycles were measured at 0.3-0.6 Hz,
   an observer winding up against an autopilot's speed limit at 0.1 Hz), as a cycle does: at a steady
-  pace (the last half-periods within `regularity` of each other) and not dying out (the last swing's
+  pace (the last half-periods within `regularity` of each other; the run is over once the next crossing
+  is later than that, so a flag ends with the cycle) and not dying out (the last swing's
   peak at least `sustain_fraction` of the largest; the ringing after a disturbance step decays, and
   behind a 0.3 s loop delay it rang at 0.8 Hz for two periods after the paper's steps), while the tracking error
   on that axis stays above `error_floor` (RMS over `error_window_s`): a command that swings to
@@ -159,11 +160,21 @@ class LimitCycleGuard:
                 else:
                     ax.swings, ax.half_periods, ax.peaks = 1, [], []
                 ax.sign, ax.last_cross_s, ax.peak = side, t, abs(float(fast[i]))
-            if ax.last_cross_s is not None and t - ax.last_cross_s > s.max_half_period_s:
+            if ax.last_cross_s is not None and t - ax.last_cross_s > self._overdue_s(ax):
                 ax.swings = 0                  # it stopped swinging
             out[i] = (ax.swings >= s.min_swings and max(ax.half_periods) <= s.regularity * min(ax.half_periods)
                       and ax.peaks[-1] >= s.sustain_fraction * max(ax.peaks))
         return out
+
+    def _overdue_s(self, ax: _Axis) -> float:
+        """How long after its last crossing a run of swings is over. A cycle keeps its pace: once the
+        next crossing is later than `regularity` x the longest recent half-period, the regularity test
+        would fail on it anyway, so the cycle has ended now, not when that crossing (or
+        max_half_period_s) comes. Waiting for max_half_period_s flagged every cycle for 6 s after it
+        had stopped (m100 on PX4: the command settled 0.2 s after the estimates were dropped)."""
+        if not ax.half_periods:
+            return self.s.max_half_period_s
+        return min(self.s.max_half_period_s, self.s.regularity * max(ax.half_periods))
 
     def _forget_swings(self, axes: list[_Axis]) -> None:
         for ax in axes:

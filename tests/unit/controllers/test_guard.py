@@ -209,3 +209,15 @@ def test_guarded_stack_expects_the_models_feed_forward_when_the_command_acts():
     stack.step(20.0, np.array(scenario.eta0, float), np.zeros(4), 0.05)   # the stack keeps that figure
     np.testing.assert_allclose(inner.reference_ff, want, atol=1e-9)
     assert inner.delay.horizon_shift_s > 0.2 and np.all(np.isfinite(want)) and abs(want[0]) > 0.1
+
+
+def test_a_cycle_is_over_when_its_next_swing_is_overdue():
+    # a 0.45 Hz bang-bang cycle for 10 s, then the command settles (m100 on PX4: it settled 0.2 s after
+    # the estimates were dropped). Flagged until the next crossing is regularity (2) x the half-period
+    # (1.1 s) late: ~2.2 s, not max_half_period_s (6 s, which the old rule waited for in every flight)
+    guard = LimitCycleGuard(DT, MU_MAX)
+    cycle = lambda t: np.array([4.0 * np.sign(np.sin(2 * np.pi * 0.45 * t)) if t < 10 else 0.0, 0, 0, 0])  # noqa: E731
+    verdicts = _feed(guard, cycle, 20)
+    flagged = [t for t, v in verdicts if v.cycling[0]]
+    assert flagged and 10.0 < flagged[-1] <= 10.0 + 2 * 1 / 0.9 + 0.1
+    assert flagged[-1] - flagged[0] == pytest.approx(guard.longest_cycle_s, abs=2 * DT)
