@@ -86,9 +86,9 @@ class GuardSettings:
 def tracking_error(target_eta, eta) -> tuple[float, float, float, float]:
     """The error each command axis answers for, as `LimitCycleGuard.update` takes it: the horizontal
     distance for x and y, then z, then the yaw error wrapped to (-pi, pi]."""
-    e = np.asarray(target_eta, float) - np.asarray(eta, float)
-    horizontal = math.hypot(e[0], e[1])
-    return horizontal, horizontal, float(e[2]), math.atan2(math.sin(e[3]), math.cos(e[3]))
+    ex, ey, ez, epsi = (float(r) - float(v) for r, v in zip(target_eta, eta))
+    horizontal = math.hypot(ex, ey)
+    return horizontal, horizontal, ez, math.atan2(math.sin(epsi), math.cos(epsi))
 
 
 @dataclass(frozen=True)
@@ -123,14 +123,17 @@ class LimitCycleGuard:
         self._slow = None
         self._axes = [_Axis() for _ in AXES]
         self._wide_axes = [_Axis() for _ in AXES]      # the same swings counted across the wide band
-        # the windows as ring buffers (a deque of arrays made into one array every period cost
-        # more than the control step): at bound per axis, + and - side, with running counts
-        n = max(1, int(round(self.s.saturation_window_s / self.dt)))
-        self._saturated = np.zeros((n, 2, len(AXES)), bool)
-        self._sat_count = np.zeros((2, len(AXES)), int)
+        # Per period this runs on plain floats, four axes: numpy's per-call cost on 4-vectors made the
+        # guard ~40 us of every flight period, as much as the compiled NMPC's setup. The windows are
+        # ring buffers with running sums: at a bound (+ and - side, per axis), and the squared error.
+        self._mu_max = [float(m) for m in self.mu_max]
+        self._sat_ring = [None] * max(1, int(round(self.s.saturation_window_s / self.dt)))
+        self._sat_count = [0] * (2 * len(AXES))         # +side per axis, then -side per axis
         self._sat_seen = 0
-        self._errors = np.zeros((max(1, int(round(self.s.error_window_s / self.dt))), len(AXES)))
+        self._err_ring = [None] * max(1, int(round(self.s.error_window_s / self.dt)))
+        self._err_sum = [0.0] * len(AXES)              # of the squares in the window
         self._err_seen = 0
+        self._error_floor = [float(f) for f in self.s.error_floor]
         self.level = GuardLevel.NORMAL
         self.gain = 1.0
         self.axis_gain = np.ones(len(AXES))
@@ -141,16 +144,17 @@ class LimitCycleGuard:
         self.longest_cycle_s = 0.0
 
     def slow_part(self) -> np.ndarray:
-        return self._slow.copy() if self._slow is not None else np.zeros(len(AXES))
+        return np.array(self._slow) if self._slow is not None else np.zeros(len(AXES))
 
-    def _oscillating(self, t: float, fast: np.ndarray, band_fraction: float, axes: list[_Axis]) -> np.ndarray:
+    def _oscillating(self, t: float, fast: list, band_fraction: float, axes: list[_Axis]) -> list:
         s = self.s
-        out = np.zeros(len(AXES), bool)
+        out = [False] * len(AXES)
         n = s.min_swings - 1                   # half-periods between min_swings crossings
         for i, ax in enumerate(axes):
-            h = band_fraction * self.mu_max[i]
-            side = 1 if fast[i] > h else (-1 if fast[i] < -h else 0)
-            ax.peak = max(ax.peak, abs(float(fast[i])))
+            h = band_fraction * self._mu_max[i]
+            f = fast[i]
+            side = 1 if f > h else (-1 if f < -h else 0)
+            ax.peak = max(ax.peak, abs(f))
             if side and side != ax.sign:
                 half = t - ax.last_cross_s if ax.last_cross_s is not None and ax.sign else None
                 if half is not None and s.min_half_period_s <= half <= s.max_half_period_s:
@@ -159,7 +163,7 @@ class LimitCycleGuard:
                     ax.peaks = (ax.peaks + [ax.peak])[-n:]
                 else:
                     ax.swings, ax.half_periods, ax.peaks = 1, [], []
-                ax.sign, ax.last_cross_s, ax.peak = side, t, abs(float(fast[i]))
+                ax.sign, ax.last_cross_s, ax.peak = side, t, abs(f)
             if ax.last_cross_s is not None and t - ax.last_cross_s > self._overdue_s(ax):
                 ax.swings = 0                  # it stopped swinging
             out[i] = (ax.swings >= s.min_swings and max(ax.half_periods) <= s.regularity * min(ax.half_periods)
@@ -180,17 +184,54 @@ class LimitCycleGuard:
         for ax in axes:
             ax.swings, ax.half_periods, ax.peaks = 0, [], []
 
+    def _costly(self, error) -> list:
+        """Per axis: the RMS of the error over the last error_window_s is at least its floor."""
+        ring, sums = self._err_ring, self._err_sum
+        k = self._err_seen % len(ring)
+        squares = [float(e) * float(e) for e in error]
+        leaving = ring[k]
+        ring[k] = squares
+        self._err_seen += 1
+        if k == len(ring) - 1:                 # once per window: exact sums again (no drift of +- updates)
+            sums[:] = [math.fsum(col) for col in zip(*ring)]
+        else:
+            for i, sq in enumerate(squares):
+                sums[i] += sq - (leaving[i] if leaving else 0.0)
+        n = min(self._err_seen, len(ring))
+        floor = self._error_floor
+        return [max(sums[i], 0.0) >= floor[i] * floor[i] * n for i in range(len(AXES))]
+
+    def _bang_bang(self, mu: list) -> list:
+        """Per axis: at least saturation_fraction of the last saturation_window_s at each bound."""
+        ring, count = self._sat_ring, self._sat_count
+        k = self._sat_seen % len(ring)
+        row = [m >= top * (1 - 1e-6) for m, top in zip(mu, self._mu_max)] + \
+              [m <= -top * (1 - 1e-6) for m, top in zip(mu, self._mu_max)]
+        leaving = ring[k]
+        if leaving:
+            for i, was in enumerate(leaving):
+                count[i] -= was
+        for i, now in enumerate(row):
+            count[i] += now
+        ring[k] = row
+        self._sat_seen += 1
+        if self._sat_seen < len(ring):
+            return [False] * len(AXES)
+        need = self.s.saturation_fraction * len(ring)
+        m = len(AXES)
+        return [count[i] >= need and count[m + i] >= need for i in range(m)]
+
     def update(self, t: float, mu, error=None, expected=None) -> GuardVerdict:
         """error: per command axis, the tracking error it answers for (x and y: the horizontal
         distance, z, yaw), or None to judge the command alone. expected: the command the
         reference itself asks for (the model's feed-forward), or None: only what the command does
         beyond it can be a limit cycle (an excitation flight's multisine swings the command fast
         by design). Saturation is judged on mu itself."""
-        mu = np.asarray(mu, float)
-        own = mu if expected is None else mu - np.asarray(expected, float)
+        mu = [float(m) for m in mu]
+        own = mu if expected is None else [m - float(e) for m, e in zip(mu, expected)]
         a = self.dt / (self.s.slow_tau_s + self.dt)
-        self._slow = own.copy() if self._slow is None else self._slow + a * (own - self._slow)
-        fast = own - self._slow
+        slow = self._slow = own if self._slow is None else [s + a * (o - s) for s, o in zip(self._slow, own)]
+        fast = [o - s for o, s in zip(own, slow)]
         if t < self.s.start_after_s:           # the catch-up's swings are not evidence of a cycle later
             self._forget_swings(self._axes)
         if t < self.s.saturation_start_after_s:
@@ -198,36 +239,24 @@ class LimitCycleGuard:
         osc = self._oscillating(t, fast, self.s.swing_fraction, self._axes)
         wide = self._oscillating(t, fast, self.s.wide_swing_fraction, self._wide_axes)
         if error is not None:
-            errors = self._errors
-            errors[self._err_seen % len(errors)] = np.abs(np.asarray(error, float))
-            self._err_seen += 1
-            rms = np.sqrt(np.mean(np.square(errors[:min(self._err_seen, len(errors))]), axis=0))
-            costly = rms >= np.asarray(self.s.error_floor, float)
-            osc &= costly
-            wide &= costly
-        n = len(self._saturated)
-        row = self._saturated[self._sat_seen % n]
-        self._sat_count -= row                 # the period leaving the window (zeros until it is full)
-        row[0], row[1] = mu >= self.mu_max * (1 - 1e-6), mu <= -self.mu_max * (1 - 1e-6)
-        self._sat_count += row
-        self._sat_seen += 1
-        share = self._sat_count / n            # np.mean over the window's periods
-        sat = ((share[0] >= self.s.saturation_fraction) & (share[1] >= self.s.saturation_fraction)
-               if self._sat_seen >= n else np.zeros(len(AXES), bool))
+            costly = self._costly(error)
+            osc = [o and c for o, c in zip(osc, costly)]
+            wide = [w and c for w, c in zip(wide, costly)]
+        sat = self._bang_bang(mu)
         # from bound to bound (or nearly) is watched from saturation_start_after_s: no catch-up does that
-        osc = (osc & (t >= self.s.start_after_s)) | (wide & (t >= self.s.saturation_start_after_s))
-        sat &= t >= self.s.saturation_start_after_s
-        cycling = osc | sat
-        self.cycling_s += cycling * self.dt
-        if cycling.any():
+        narrow_on, wide_on = t >= self.s.start_after_s, t >= self.s.saturation_start_after_s
+        osc = [(o and narrow_on) or (w and wide_on) for o, w in zip(osc, wide)]
+        sat = [b and wide_on for b in sat]
+        cycling = tuple(o or b for o, b in zip(osc, sat))
+        message = None
+        if any(cycling):
+            self.cycling_s += np.array(cycling) * self.dt
             self._cycling_since = t if self._cycling_since is None else self._cycling_since
             self.longest_cycle_s = max(self.longest_cycle_s, t - self._cycling_since + self.dt)
+            message = self._respond(t, np.array(cycling), np.array(osc), np.array(sat))
         else:
             self._cycling_since = None
-        message = None
-        if cycling.any():
-            message = self._respond(t, cycling, osc, sat)
-        return GuardVerdict(self.level, self.gain, tuple(bool(c) for c in cycling), message)
+        return GuardVerdict(self.level, self.gain, cycling, message)
 
     def _respond(self, t, cycling, osc, sat) -> str | None:
         s = self.s
@@ -259,8 +288,8 @@ class LimitCycleGuard:
         return base + (mu - base) * self.axis_gain
 
     def report(self) -> dict:
-        return {"level": self.level.name.lower(), "gain": [float(g) for g in self.axis_gain], "events": list(self.events),
-                "cycling_s": {a: round(float(v), 2) for a, v in zip(AXES, self.cycling_s)},
+        return {"level": self.level.name.lower(), "gain": [float(g) for g in self.axis_gain],
+                "events": list(self.events), "cycling_s": {a: round(float(v), 2) for a, v in zip(AXES, self.cycling_s)},
                 "longest_cycle_s": round(self.longest_cycle_s, 2)}
 
 
@@ -298,12 +327,11 @@ class GuardedStack:
     def step(self, t: float, eta, nu, state_age_s: float = 0.0):
         out = self.inner.step(t, eta, nu, state_age_s)
         # judged: what the controller asks beyond the reference (NMPC plus adaptive part, before the rate
-        # limit: that limit only shapes it, and lags a fast excitation's command behind its feed-forward)
-        shaping = np.nan_to_num(np.asarray(out.mu) - np.asarray(out.mu_nmpc) - np.asarray(out.mu_adaptive))
+        # limit: that limit only shapes it, and lags a fast excitation's command behind its feed-forward);
         # the reference's own feed-forward for this command, kept by the step just taken (sampling the
         # reference again would cost ~3 ms for a multisine)
-        expected = self.inner.reference_ff
-        own_base = expected + shaping
+        shaping = (float(m) - float(n) - float(a) for m, n, a in zip(out.mu, out.mu_nmpc, out.mu_adaptive))
+        own_base = [float(ff) + (d if math.isfinite(d) else 0.0) for ff, d in zip(self.inner.reference_ff, shaping)]
         verdict = self.guard.update(t, out.mu, tracking_error(out.eta_ref, eta), own_base)
         if verdict.message:
             self._log(verdict.message)

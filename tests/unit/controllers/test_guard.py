@@ -221,3 +221,22 @@ def test_a_cycle_is_over_when_its_next_swing_is_overdue():
     flagged = [t for t, v in verdicts if v.cycling[0]]
     assert flagged and 10.0 < flagged[-1] <= 10.0 + 2 * 1 / 0.9 + 0.1
     assert flagged[-1] - flagged[0] == pytest.approx(guard.longest_cycle_s, abs=2 * DT)
+
+
+def test_the_running_windows_equal_their_direct_sums():
+    # the guard keeps its error and saturation windows as running sums (plain floats: numpy's per-call
+    # cost on 4-vectors was half the guard's time); against the windows computed whole, every period
+    rng = np.random.default_rng(7)
+    guard = LimitCycleGuard(DT, MU_MAX)
+    s = guard.s
+    n_err, n_sat = int(round(s.error_window_s / DT)), int(round(s.saturation_window_s / DT))
+    errors = rng.choice([0.0, 0.25, 0.35, 1.0], size=(1000, 4)) * rng.uniform(0.5, 1.5, (1000, 4))
+    mus = rng.choice([-1.0, 0.0, 1.0], size=(1000, 4)) * MU_MAX
+    for k in range(1000):
+        window = errors[max(0, k + 1 - n_err):k + 1]
+        rms = np.sqrt(np.mean(window ** 2, axis=0))
+        assert guard._costly(errors[k]) == [bool(r >= f) for r, f in zip(rms, s.error_floor)]
+        sat = mus[max(0, k + 1 - n_sat):k + 1]
+        both = (np.mean(sat >= MU_MAX, axis=0) >= s.saturation_fraction) & \
+               (np.mean(sat <= -MU_MAX, axis=0) >= s.saturation_fraction)
+        assert guard._bang_bang(mus[k]) == (both.tolist() if k + 1 >= n_sat else [False] * 4)
