@@ -3,6 +3,7 @@
     python benchmarks/step_replay.py                                   # adaptive_mod, paper, rti-jit
     python benchmarks/step_replay.py --scenario config/scenarios/saturation-paper-x1.5.toml
     python benchmarks/step_replay.py --controller nominal --repeats 5 --realtime
+    python benchmarks/step_replay.py --realtime --pace sleep      # one period every 1/30 s, as in flight
 
 One closed-loop flight records what the stack was given each period (t, eta, nu); the stack is
 then reset and fed the same sequence --repeats times. Being deterministic it does the same work
@@ -29,8 +30,19 @@ from offboard.experiment.runner import ClosedLoop, RunSettings
 from quadsim.spec import load_scenario
 
 
+def _wait_for(due: float, pace: str, clock) -> None:
+    """Until the period's start: `sleep` as the flight loop does; `spin` sleeps to 1 ms before it and
+    busy-waits the rest (the CPU cannot drop into an idle state just before the step)."""
+    early = 1e-3 if pace == "spin" else 0.0
+    delay = due - early - clock()
+    if delay > 0:
+        time.sleep(delay)
+    while pace == "spin" and clock() < due:
+        pass
+
+
 def record_and_replay(kind: str, config_path: Path, scenario_path: Path, solver: str, seconds: float | None,
-                      repeats: int) -> tuple[np.ndarray, dict]:
+                      repeats: int, pace: str = "none", rate_hz: float = 30.0) -> tuple[np.ndarray, dict]:
     cfg = load_config(config_path)
     cfg = replace(cfg, controller=replace(cfg.controller, solver=solver))
     loop = ClosedLoop(ControllerKind(kind), cfg, load_scenario(scenario_path), RunSettings(seconds))
@@ -51,7 +63,10 @@ def record_and_replay(kind: str, config_path: Path, scenario_path: Path, solver:
     for r in range(repeats):
         before = dict(getattr(solver, "qp_stats", {}))
         stack.reset()
+        t0 = clock()
         for k, args in enumerate(given):
+            if pace != "none":
+                _wait_for(t0 + k / rate_hz, pace, clock)
             start = clock()
             stack.step(*args)
             times[r, k] = (clock() - start) * 1e3
@@ -69,20 +84,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
                     help="SCHED_FIFO at PRIO (default 10) while replaying")
+    ap.add_argument("--pace", choices=("none", "sleep", "spin"), default="none",
+                    help="none: the periods back to back (warm caches); sleep: one every 1/30 s, idle between, as "
+                         "in flight; spin: the same, busy-waiting the last 1 ms before each")
     args = ap.parse_args(argv)
     if args.realtime is not None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))
     load = os.getloadavg()[0]
     times, qp = record_and_replay(args.controller, args.config, args.scenario, args.solver, args.seconds,
-                                  args.repeats)
+                                  args.repeats, args.pace)
 
     def row(name, ms):
         q = np.percentile(ms, [50, 90, 99])
         return f"{name:<24} {q[0]:7.3f} {q[1]:7.3f} {q[2]:7.3f} {np.max(ms):8.3f}"
 
+    sched = f"SCHED_FIFO {args.realtime}" if args.realtime is not None else "SCHED_OTHER"
     print(f"step replay: {args.controller} on {args.scenario.stem}, {args.solver}, {times.shape[1]} periods x "
-          f"{args.repeats}, {f'SCHED_FIFO {args.realtime}' if args.realtime is not None else 'SCHED_OTHER'}, "
-          f"1-min load {load:.2f}")
+          f"{args.repeats}, pace {args.pace}, {sched}, 1-min load {load:.2f}")
     print(f"{'ms':<24} {'median':>7} {'p90':>7} {'p99':>7} {'max':>8}")
     print(row("fastest of the repeats", times.min(axis=0)))
     for r in range(args.repeats):
