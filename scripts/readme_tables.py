@@ -85,8 +85,8 @@ def _real(args: str) -> str:
     done = {key: [r for r in rs if r.get("rmse_after_10s_m") is not None and r["exit"] == 0] for key, rs in cells.items()}
     nominal = {(a, c): median([r["rmse_after_10s_m"] for r in rs]) for (a, c, k), rs in done.items() if k == "nominal"}
     head = ("| autopilot | config | controller | flights (exit 0) | rmse after 10 s [m], median (range) | vs nominal "
-            "| at bound after 10 s, worst % | limit cycle | solver failures |")
-    lines = [head, "|---|---|---|---|---|---|---|---|---|"]
+            "| at bound after 10 s, worst % | limit cycle | guard flagged, longest s | solver failures |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|"]
     for (ap, cfg, ctl), rs in cells.items():
         ok = done[(ap, cfg, ctl)]
         rmse = [r["rmse_after_10s_m"] for r in ok]
@@ -94,8 +94,9 @@ def _real(args: str) -> str:
         bound = max((100 * r["residual"]["at_bound_after_10s"] for r in ok if r.get("residual")), default=0.0)
         cycles = sorted({f"{v:.2f} Hz" for r in ok for v in (r.get("limit_cycle_hz") or []) if v}) or ["none"]
         span = f"{median(rmse):.3f} ({min(rmse):.3f}-{max(rmse):.3f})" if rmse else "-"
+        flagged = max((r.get("guard_longest_cycle_s") or 0.0 for r in ok), default=0.0)
         lines.append(f"| {ap} | {cfg} | {ctl} | {len(rs)} ({len(ok)}) | {span} | {ratio:.2f} | {bound:.1f} | "
-                     f"{', '.join(cycles)} | {sum(r.get('solver_failures') or 0 for r in ok)} |")
+                     f"{', '.join(cycles)} | {flagged:.1f} | {sum(r.get('solver_failures') or 0 for r in ok)} |")
     return "\n".join(lines) + "\n"
 
 
