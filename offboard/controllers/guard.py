@@ -192,8 +192,10 @@ class LimitCycleGuard:
         leaving = ring[k]
         ring[k] = squares
         self._err_seen += 1
-        if k == len(ring) - 1:                 # once per window: exact sums again (no drift of +- updates)
-            sums[:] = [math.fsum(col) for col in zip(*ring)]
+        finite = all(map(math.isfinite, squares)) and (leaving is None or all(map(math.isfinite, leaving)))
+        if k == len(ring) - 1 or not finite:   # exact sums again: once per window (no drift of the +- updates),
+            filled = [row for row in ring if row is not None]    # and where a NaN enters or leaves the window
+            sums[:] = [math.fsum(row[i] for row in filled) for i in range(len(AXES))]
         else:
             for i, sq in enumerate(squares):
                 sums[i] += sq - (leaving[i] if leaving else 0.0)

@@ -231,6 +231,7 @@ def test_the_running_windows_equal_their_direct_sums():
     s = guard.s
     n_err, n_sat = int(round(s.error_window_s / DT)), int(round(s.saturation_window_s / DT))
     errors = rng.choice([0.0, 0.25, 0.35, 1.0], size=(1000, 4)) * rng.uniform(0.5, 1.5, (1000, 4))
+    errors[[150, 400, 401, 700], [0, 1, 1, 3]] = np.nan     # a NaN costs nothing while it is in the window
     mus = rng.choice([-1.0, 0.0, 1.0], size=(1000, 4)) * MU_MAX
     for k in range(1000):
         window = errors[max(0, k + 1 - n_err):k + 1]
