@@ -32,12 +32,13 @@ from quadsim.spec import load_scenario
 
 def _wait_for(due: float, pace: str, clock) -> None:
     """Until the period's start: `sleep` as the flight loop does; `spin` sleeps to 1 ms before it and
-    busy-waits the rest (the CPU cannot drop into an idle state just before the step)."""
-    early = 1e-3 if pace == "spin" else 0.0
+    busy-waits the rest (the CPU cannot drop into an idle state just before the step); `busy`
+    busy-waits the whole period (the core is never given up, so nothing else runs on it)."""
+    early = {"spin": 1e-3, "busy": float("inf")}.get(pace, 0.0)
     delay = due - early - clock()
     if delay > 0:
         time.sleep(delay)
-    while pace == "spin" and clock() < due:
+    while pace in ("spin", "busy") and clock() < due:
         pass
 
 
@@ -84,9 +85,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
                     help="SCHED_FIFO at PRIO (default 10) while replaying")
-    ap.add_argument("--pace", choices=("none", "sleep", "spin"), default="none",
+    ap.add_argument("--pace", choices=("none", "sleep", "spin", "busy"), default="none",
                     help="none: the periods back to back (warm caches); sleep: one every 1/30 s, idle between, as "
-                         "in flight; spin: the same, busy-waiting the last 1 ms before each")
+                         "in flight; spin: the same, busy-waiting the last 1 ms before each; busy: busy-waiting "
+                         "all of the time between (a core of CPU)")
     args = ap.parse_args(argv)
     if args.realtime is not None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))
