@@ -49,6 +49,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from offboard.frames import wrap_pi
+
 AXES = ("x", "y", "z", "yaw")
 
 
@@ -88,7 +90,7 @@ def tracking_error(target_eta, eta) -> tuple[float, float, float, float]:
     distance for x and y, then z, then the yaw error wrapped to (-pi, pi]."""
     ex, ey, ez, epsi = (float(r) - float(v) for r, v in zip(target_eta, eta))
     horizontal = math.hypot(ex, ey)
-    return horizontal, horizontal, ez, math.atan2(math.sin(epsi), math.cos(epsi))
+    return horizontal, horizontal, ez, wrap_pi(epsi)
 
 
 @dataclass(frozen=True)
