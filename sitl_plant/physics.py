@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable, Protocol
 
 State = tuple[float, float, float, float, float, float, float, float]   # eta (4), nu (4)
@@ -40,13 +41,17 @@ class Params:
     def __post_init__(self):
         if len(self.xi) != 19:
             raise ValueError(f"xi needs 19 entries, got {len(self.xi)}")
-        if self._det4() == 0.0 or min(self.xi[0], self.xi[2], self.xi[4]) <= 0.0:
+        if self.yaw_inertia[2] == 0.0 or min(self.xi[0], self.xi[2], self.xi[4]) <= 0.0:
             raise ValueError("M(xi) is singular")
 
-    def _det4(self) -> float:
-        x, a, b = self.xi, self.a, self.b
-        m44 = x[7] * (a * a + b * b) + x[8]
-        return m44 - b * x[5] * b * x[1] / x[0] - a * x[6] * a * x[3] / x[2]
+    @cached_property
+    def yaw_inertia(self) -> tuple[float, float, float]:
+        """(M_14, M_24, M_44 less the rows' coupling): the yaw column bound to the offset
+        (offboard/model/forms.py inertia_M) and the pivot of M's elimination in `derivative`."""
+        xi, a, b = self.xi, self.a, self.b
+        m14, m24 = b * xi[1], a * xi[3]
+        m44 = xi[7] * (a * a + b * b) + xi[8]
+        return m14, m24, m44 - b * xi[5] * m14 / xi[0] - a * xi[6] * m24 / xi[2]
 
     @property
     def steady_gain(self) -> Vec4:
@@ -65,10 +70,8 @@ def derivative(p: Params, s: State, mu: Vec4, d: Vec4) -> State:
     r4 = mu[3] + d[3] - (a * w * xi[16] * u_l + b * w * xi[17] * u_m + xi[18] * w)
     # M nu_dot = r, M = [[xi1,0,0,b xi2],[0,xi3,0,a xi4],[0,0,xi5,0],[b xi6, a xi7, 0, xi8(a^2+b^2)+xi9]]
     # (offboard/model/forms.py inertia_M: the yaw column is bound to the offset as the yaw row is)
-    m14, m24 = b * xi[1], a * xi[3]
-    m44 = xi[7] * (a * a + b * b) + xi[8]
-    w_dot = ((r4 - b * xi[5] * r1 / xi[0] - a * xi[6] * r2 / xi[2])
-             / (m44 - b * xi[5] * m14 / xi[0] - a * xi[6] * m24 / xi[2]))
+    m14, m24, pivot = p.yaw_inertia
+    w_dot = (r4 - b * xi[5] * r1 / xi[0] - a * xi[6] * r2 / xi[2]) / pivot
     ul_dot = (r1 - m14 * w_dot) / xi[0]
     um_dot = (r2 - m24 * w_dot) / xi[2]
     un_dot = r3 / xi[4]
