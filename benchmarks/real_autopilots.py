@@ -54,7 +54,7 @@ def _script(env: str, name: str) -> Path:
 
 
 def px4_instance(first: int) -> int:
-    for inst in range(first, 10):      # PX4 sends to 14549 for every instance above 9
+    for inst in range(first, 10):  # PX4 sends to 14549 for every instance above 9
         if all(port_free(p) for p in instance_ports(inst)):
             return inst
     raise SystemExit("no free PX4 instance")
@@ -63,17 +63,36 @@ def px4_instance(first: int) -> int:
 def _script_run(args, env, timeout, out_path=None) -> None:
     """A start/stop script with its output in a file (never a pipe: the autopilot it leaves
     running would hold the pipe open and the call would wait for it)."""
-    with (out_path.open("w") if out_path else open(os.devnull, "w")) as fh:
-        subprocess.run(args, env=env, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, check=True,
-                       timeout=timeout)
+    with out_path.open("w") if out_path else open(os.devnull, "w") as fh:
+        subprocess.run(
+            args, env=env, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, check=True, timeout=timeout
+        )
 
 
 def fly(autopilot: str, config: Path, controller: str, out: Path, args) -> dict:
     """One flight on a freshly started autopilot; -> the row of the table."""
     run_dir = out.parent / "run-dirs" / out.name
-    cmd = [sys.executable, "-m", "offboard.cli", "run", "--arm", "--controller", controller, "--config", str(config),
-           "--scenario", str(args.scenario), "--duration", str(args.duration), "--telemetry", "off",
-           "--no-figures", "--report", str(out), *args.extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "offboard.cli",
+        "run",
+        "--arm",
+        "--controller",
+        controller,
+        "--config",
+        str(config),
+        "--scenario",
+        str(args.scenario),
+        "--duration",
+        str(args.duration),
+        "--telemetry",
+        "off",
+        "--no-figures",
+        "--report",
+        str(out),
+        *args.extra,
+    ]
     log = out.with_suffix(".log")
     out.parent.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
@@ -84,8 +103,13 @@ def fly(autopilot: str, config: Path, controller: str, out: Path, args) -> dict:
         _script_run([str(script), "start", str(run_dir)], env, 120, out.parent / f"{out.name}.start")
         try:
             with log.open("w") as fh:
-                rc = subprocess.run(cmd + ["--instance", str(inst)], stdout=fh, stderr=subprocess.STDOUT,
-                                    cwd=REPO, timeout=args.duration + 240).returncode
+                rc = subprocess.run(
+                    cmd + ["--instance", str(inst)],
+                    stdout=fh,
+                    stderr=subprocess.STDOUT,
+                    cwd=REPO,
+                    timeout=args.duration + 240,
+                ).returncode
         finally:
             _script_run([str(script), "stop", str(run_dir)], env, 30)
     else:
@@ -103,8 +127,13 @@ def fly(autopilot: str, config: Path, controller: str, out: Path, args) -> dict:
             time.sleep(args.ardupilot_settle)
             for _ in range(8):
                 with log.open("w") as fh:
-                    rc = subprocess.run(cmd + ["--connect", f"tcp:127.0.0.1:{5760 + 10 * inst}"], stdout=fh,
-                                        stderr=subprocess.STDOUT, cwd=REPO, timeout=args.duration + 240).returncode
+                    rc = subprocess.run(
+                        cmd + ["--connect", f"tcp:127.0.0.1:{5760 + 10 * inst}"],
+                        stdout=fh,
+                        stderr=subprocess.STDOUT,
+                        cwd=REPO,
+                        timeout=args.duration + 240,
+                    ).returncode
                 text = log.read_text()
                 # no LOCAL_POSITION_NED before the EKF has an origin; "Need Position Estimate": try again
                 if not ("refused to arm" in text or "telemetry did not arrive: LOCAL_POSITION_NED" in text):
@@ -128,7 +157,7 @@ def residual(csv_path: Path, mu_max=None) -> dict:
     # the longest time between two control steps: a starved companion (a loaded host) leaves the
     # autopilot flying its last setpoint meanwhile
     out = {"rmse": [], "bias": [], "lag_s": [], "lag_share": [], "max_gap_s": float(np.max(np.diff(t)))}
-    if mu_max is not None:   # after 10 s, as the rmse (the paper's start is 5 m below its reference)
+    if mu_max is not None:  # after 10 s, as the rmse (the paper's start is 5 m below its reference)
         mu = np.array([[float(r[f"mu_mu_{a}"]) for a in "xyz"] for r in rows])[keep]
         out["at_bound_after_10s"] = float(np.max(np.mean(np.abs(mu) >= np.asarray(mu_max[:3]) * (1 - 1e-6), axis=0)))
     for i in range(3):
@@ -140,7 +169,7 @@ def residual(csv_path: Path, mu_max=None) -> dict:
         out["rmse"].append(float(np.sqrt(total)))
         out["bias"].append(float(e[:, i].mean()))
         out["lag_s"].append(lag)
-        out["lag_share"].append(1 - float(np.mean(rest ** 2) + e[:, i].mean() ** 2) / total if total > 0 else 0.0)
+        out["lag_share"].append(1 - float(np.mean(rest**2) + e[:, i].mean() ** 2) / total if total > 0 else 0.0)
     return out
 
 
@@ -154,14 +183,24 @@ def row(out: Path, rc: int, wall_s: float) -> dict:
     chatter = r.get("chatter", {})
     guard = r.get("guard", {})
     mu_max = load_config(data["_meta"]["config"]).controller.mu_max if "config" in data.get("_meta", {}) else None
-    resid = (residual(out / f"{name}.csv", mu_max) if (out / f"{name}.csv").is_file() and r.get("steps", 0) > 400
-             else None)
-    return {"flight": out.name, "exit": rc, "rmse_after_10s_m": r.get("pos_rmse_after_10s_m"),
-            "at_bound_max": max(chatter.get("at_bound_fraction", [0.0])[:3]),
-            "limit_cycle_hz": chatter.get("limit_cycle_hz"), "guard_level": guard.get("level"),
-            "guard_longest_cycle_s": guard.get("longest_cycle_s"), "guard_events": guard.get("events"),
-            "solver_failures": r.get("solver_failures"), "loop_p99_ms": r.get("loop_ms", {}).get("p99"),
-            "deadline_misses": r.get("deadline_misses"), "residual": resid, "wall_s": round(wall_s, 1)}
+    resid = (
+        residual(out / f"{name}.csv", mu_max) if (out / f"{name}.csv").is_file() and r.get("steps", 0) > 400 else None
+    )
+    return {
+        "flight": out.name,
+        "exit": rc,
+        "rmse_after_10s_m": r.get("pos_rmse_after_10s_m"),
+        "at_bound_max": max(chatter.get("at_bound_fraction", [0.0])[:3]),
+        "limit_cycle_hz": chatter.get("limit_cycle_hz"),
+        "guard_level": guard.get("level"),
+        "guard_longest_cycle_s": guard.get("longest_cycle_s"),
+        "guard_events": guard.get("events"),
+        "solver_failures": r.get("solver_failures"),
+        "loop_p99_ms": r.get("loop_ms", {}).get("p99"),
+        "deadline_misses": r.get("deadline_misses"),
+        "residual": resid,
+        "wall_s": round(wall_s, 1),
+    }
 
 
 def fmt(r: dict) -> str:
@@ -169,11 +208,20 @@ def fmt(r: dict) -> str:
         return f"{r['flight']:<44} exit {r['exit']} (no trace)"
     lc = [f"{v:.2f}" for v in (r["limit_cycle_hz"] or []) if v]
     res = r["residual"]
-    split = (f" bias {np.round(res['bias'], 2).tolist()} lag {np.round(np.array(res['lag_s']) * 1e3).astype(int).tolist()}"
-             f" ms ({np.round(100 * np.array(res['lag_share'])).astype(int).tolist()} %)") if res else ""
-    return (f"{r['flight']:<44} {r['rmse_after_10s_m']:6.3f} m  bound {100 * r['at_bound_max']:4.1f} %  "
-            f"cycle {','.join(lc) or '-':<9} guard {r['guard_level'] or '-'}/{r['guard_longest_cycle_s'] or 0:.1f} s  "
-            f"fail {r['solver_failures']}  p99 {r['loop_p99_ms']:.1f} ms  exit {r['exit']}{split}")
+    split = (
+        (
+            f" bias {np.round(res['bias'], 2).tolist()}"
+            f" lag {np.round(np.array(res['lag_s']) * 1e3).astype(int).tolist()}"
+            f" ms ({np.round(100 * np.array(res['lag_share'])).astype(int).tolist()} %)"
+        )
+        if res
+        else ""
+    )
+    return (
+        f"{r['flight']:<44} {r['rmse_after_10s_m']:6.3f} m  bound {100 * r['at_bound_max']:4.1f} %  "
+        f"cycle {','.join(lc) or '-':<9} guard {r['guard_level'] or '-'}/{r['guard_longest_cycle_s'] or 0:.1f} s  "
+        f"fail {r['solver_failures']}  p99 {r['loop_p99_ms']:.1f} ms  exit {r['exit']}{split}"
+    )
 
 
 def markdown(rows: list[dict]) -> str:
@@ -182,46 +230,63 @@ def markdown(rows: list[dict]) -> str:
     cells: dict = {}
     for r in rows:
         cells.setdefault((r["autopilot"], r["config"], r["controller"]), []).append(r)
-    nominal = {(a, c): np.median([r["rmse_after_10s_m"] for r in rs if r.get("rmse_after_10s_m") is not None
-                                  and r["exit"] == 0]) for (a, c, k), rs in cells.items() if k == "nominal"}
-    lines = ["| autopilot | config | controller | flights | rmse after 10 s [m] | vs nominal | at bound, worst axis % (after 10 s) "
-             "| limit cycle | guard (longest flagged s) | solver failures | loop p99 [ms] | longest step gap [s] | exit |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    nominal = {
+        (a, c): np.median(
+            [r["rmse_after_10s_m"] for r in rs if r.get("rmse_after_10s_m") is not None and r["exit"] == 0]
+        )
+        for (a, c, k), rs in cells.items()
+        if k == "nominal"
+    }
+    lines = [
+        "| autopilot | config | controller | flights | rmse after 10 s [m] | vs nominal "
+        "| at bound, worst axis % (after 10 s) "
+        "| limit cycle | guard (longest flagged s) | solver failures | loop p99 [ms] | longest step gap [s] | exit |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for (ap, cfg, ctl), rs in cells.items():
-        ok = [r for r in rs if r.get("rmse_after_10s_m") is not None and r["exit"] == 0]   # a cut-short flight: exit only
+        ok = [
+            r for r in rs if r.get("rmse_after_10s_m") is not None and r["exit"] == 0
+        ]  # a cut-short flight: exit only
         rmse = [r["rmse_after_10s_m"] for r in ok]
         ratio = np.median(rmse) / nominal[(ap, cfg)] if ok and (ap, cfg) in nominal else float("nan")
         cyc = sorted({f"{v:.2f} Hz" for r in ok for v in (r["limit_cycle_hz"] or []) if v}) or ["none"]
         guard = ", ".join(f"{r['guard_level']} ({r['guard_longest_cycle_s']:.1f})" for r in ok)
         rmse_s = " / ".join(f"{v:.3f}" for v in rmse)
-        bound_s = " / ".join(f"{100 * r['at_bound_max']:.1f} ({100 * r['residual'].get('at_bound_after_10s', np.nan):.1f})"
-                             for r in ok if r.get("residual"))
+        bound_s = " / ".join(
+            f"{100 * r['at_bound_max']:.1f} ({100 * r['residual'].get('at_bound_after_10s', np.nan):.1f})"
+            for r in ok
+            if r.get("residual")
+        )
         p99_s = " / ".join(f"{r['loop_p99_ms']:.0f}" for r in ok)
         exits = " ".join(str(r["exit"]) for r in rs)
         gap_s = " / ".join(f"{r['residual']['max_gap_s']:.2f}" for r in ok if r.get("residual"))
-        lines.append(f"| {ap} | {cfg} | {ctl} | {len(rs)} | {rmse_s} | {ratio:.2f} | {bound_s} | {', '.join(cyc)} | "
-                     f"{guard} | {sum(r['solver_failures'] for r in ok)} | {p99_s} | {gap_s} | {exits} |")
+        lines.append(
+            f"| {ap} | {cfg} | {ctl} | {len(rs)} | {rmse_s} | {ratio:.2f} | {bound_s} | {', '.join(cyc)} | "
+            f"{guard} | {sum(r['solver_failures'] for r in ok)} | {p99_s} | {gap_s} | {exits} |"
+        )
     return "\n".join(lines)
 
 
 def main() -> int:
-    if len(sys.argv) > 1 and sys.argv[1] == "--markdown":   # --markdown TABLE.json ... [--save FILE]
+    if len(sys.argv) > 1 and sys.argv[1] == "--markdown":  # --markdown TABLE.json ... [--save FILE]
         argv = sys.argv[2:]
         save = None
         if "--save" in argv:
             k = argv.index("--save")
-            save, argv = Path(argv[k + 1]), argv[:k] + argv[k + 2:]
+            save, argv = Path(argv[k + 1]), argv[:k] + argv[k + 2 :]
         rows = []
         for path in map(Path, argv):
-            for r in json.loads(path.read_text()):   # re-read each flight's report: the same figures, newest analysis
+            for r in json.loads(path.read_text()):  # re-read each flight's report: the same figures, newest analysis
                 flight = path.parent / r["flight"]
                 fresh = row(flight, r["exit"], r.get("wall_s", 0.0)) if flight.is_dir() else {}
                 rows.append({**r, **fresh})
         print(markdown(rows))
-        if save is not None:   # the merged rows, for the README's table (scripts/readme_tables.py, kind `real`)
+        if save is not None:  # the merged rows, for the README's table (scripts/readme_tables.py, kind `real`)
             slim = [{k: v for k, v in r.items() if k != "guard_events"} for r in rows]
-            meta = {"command_line": "python benchmarks/real_autopilots.py --out DIR ... (docs/autopilots.md section 4)",
-                    "flights": len(rows)}
+            meta = {
+                "command_line": "python benchmarks/real_autopilots.py --out DIR ... (docs/autopilots.md section 4)",
+                "flights": len(rows),
+            }
             save.write_text(json.dumps({"_meta": meta, "flights": slim}, indent=1, default=float) + "\n")
         return 0
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -233,8 +298,14 @@ def main() -> int:
     p.add_argument("--px4-instance", type=int, default=5, help="first PX4 instance to try (default 5)")
     p.add_argument("--ardupilot-instance", type=int, default=6)
     p.add_argument("--ardupilot-settle", type=float, default=30.0, help="wall s before connecting (EKF, GPS)")
-    p.add_argument("--ardupilot-param", nargs="*", default=[], metavar="NAME=VALUE", type=lambda s: s.split("=", 1),
-                   help="extra ArduPilot parameters for every flight")
+    p.add_argument(
+        "--ardupilot-param",
+        nargs="*",
+        default=[],
+        metavar="NAME=VALUE",
+        type=lambda s: s.split("=", 1),
+        help="extra ArduPilot parameters for every flight",
+    )
     p.add_argument("--extra", action="append", default=[], help="one more `offboard run` argument (repeat)")
     args = p.parse_args()
     rows = []

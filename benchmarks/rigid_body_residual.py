@@ -31,17 +31,23 @@ from rigid_body_table import CONDITIONS, VEHICLE, lockstep_flight
 FREQUENCIES_HZ = (0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
 AMPLITUDE_M_S = 0.5
 # (controller, [controller] overrides, [controller.adaptive] overrides)
-CELLS = (("mod", {}, {}), ("adaptive_mod", {}, {}),
-         ("adaptive_mod", {}, {"K_sigma": (0.0,) * 4}), ("adaptive_mod", {}, {"gamma_bias": (0.0,) * 4}),
-         ("mod", {"observer_delay_margin": 0.2}, {}), ("adaptive_mod", {"observer_delay_margin": 0.2}, {}),
-         ("mod", {"observer_delay_margin": 0.1}, {}), ("adaptive_mod", {"observer_delay_margin": 0.1}, {}))
+CELLS = (
+    ("mod", {}, {}),
+    ("adaptive_mod", {}, {}),
+    ("adaptive_mod", {}, {"K_sigma": (0.0,) * 4}),
+    ("adaptive_mod", {}, {"gamma_bias": (0.0,) * 4}),
+    ("mod", {"observer_delay_margin": 0.2}, {}),
+    ("adaptive_mod", {"observer_delay_margin": 0.2}, {}),
+    ("mod", {"observer_delay_margin": 0.1}, {}),
+    ("adaptive_mod", {"observer_delay_margin": 0.1}, {}),
+)
 
 
 def mismatch(config, axis: int, f_hz: float) -> complex:
     """G_r at f_hz on one axis: the residual's Fourier coefficient over the command's (steady part)."""
+    from flightspec.autopilot import ResponseSpec, VelocityLoop
     from offboard.controllers.delay import belief_of
     from offboard.estimators import MomentumObserver
-    from quadsim.autopilot import ResponseSpec, VelocityLoop
     from sitl_plant.rigid_body import RigidBodyPlant
 
     belief = belief_of(config.vehicle, config.controller)
@@ -49,7 +55,7 @@ def mismatch(config, axis: int, f_hz: float) -> complex:
     plant = RigidBodyPlant((0.0, 0.0, 5.0, 0.0), h=1.0 / 200.0)
     plant.start_hovering()
     loop = VelocityLoop(ResponseSpec(belief.dead_time_s, belief.lag_s))
-    raw = MomentumObserver(config.vehicle.xi, config.vehicle.offset_m[:2], np.full(4, 1e9), dt)   # d_hat = r
+    raw = MomentumObserver(config.vehicle.xi, config.vehicle.offset_m[:2], np.full(4, 1e9), dt)  # d_hat = r
     n = int(max(20.0, 6.0 / f_hz) / dt)
     residual, command = np.zeros(n), np.zeros(n)
     for k in range(n):
@@ -78,8 +84,10 @@ def run_mismatch(config, axis: int) -> None:
     for f in FREQUENCIES_HZ:
         g = mismatch(config, axis, f)
         w = 2 * np.pi * f
-        print(f"| {f:.2f} | {abs(g):.2f} | {np.degrees(np.angle(g)):.0f} | {abs(g * K_o / (1j * w + K_o)):.2f} |",
-              flush=True)
+        print(
+            f"| {f:.2f} | {abs(g):.2f} | {np.degrees(np.angle(g)):.0f} | {abs(g * K_o / (1j * w + K_o)):.2f} |",
+            flush=True,
+        )
 
 
 def run_ablation(config, condition: str, duration_s: float) -> None:
@@ -97,10 +105,15 @@ def run_ablation(config, condition: str, duration_s: float) -> None:
         r = summarize(trace, c.mu_max)
         e = tracking_error(trace)[trace.array("t") >= 10.0]
         rms = np.sqrt(np.mean(e[:, :3] ** 2, axis=0))
-        change = ", ".join(f"{k} {v[0] if isinstance(v, tuple) else v}" for k, v in {**ctrl_over, **adaptive_over}.items())
+        change = ", ".join(
+            f"{k} {v[0] if isinstance(v, tuple) else v}" for k, v in {**ctrl_over, **adaptive_over}.items()
+        )
         cycles = [f"{'xyzψ'[i]} {f:.2f} Hz" for i, f in enumerate(r["chatter"]["limit_cycle_hz"]) if f is not None]
-        print(f"| {controller} | {change or 'as in the file'} | {r['pos_rmse_after_10s_m']:.3f} | "
-              f"{' / '.join(f'{v:.3f}' for v in rms)} | {e[:, 2].mean():.3f} | {', '.join(cycles) or 'none'} |", flush=True)
+        print(
+            f"| {controller} | {change or 'as in the file'} | {r['pos_rmse_after_10s_m']:.3f} | "
+            f"{' / '.join(f'{v:.3f}' for v in rms)} | {e[:, 2].mean():.3f} | {', '.join(cycles) or 'none'} |",
+            flush=True,
+        )
 
 
 def main(argv: list[str] | None = None) -> int:

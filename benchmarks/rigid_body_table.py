@@ -46,9 +46,9 @@ def lockstep_flight(controller: str, condition: str, duration_s: float, config, 
     string saying why the flight stopped. config: an OffboardConfig (load_config of a vehicle
     file, possibly with its controller settings replaced). probe(t, stack, out, plant), if
     given, is called after every control step with the plant before its substeps (diagnostics)."""
+    from flightspec import load_scenario
     from offboard.controllers import ControllerKind, ControlStack
     from offboard.experiment.trace import Trace
-    from quadsim.spec import load_scenario
     from sitl_plant.rigid_body import RigidBodyPlant
     from sitl_plant.rigid_body_wind import WindSpec
 
@@ -86,10 +86,16 @@ def fly_lockstep(controller: str, condition: str, args: argparse.Namespace) -> d
     if isinstance(trace, str):
         return {"controller": controller, "condition": condition, "stop_reason": trace}
     r = summarize(trace, config.controller.mu_max)
-    return {"controller": controller, "condition": condition, "stop_reason": "completed", "steps": r["steps"],
-            "rmse_after_10s_m": r["pos_rmse_after_10s_m"],
-            "at_bound_pct": [100 * v for v in r["chatter"]["at_bound_fraction"]],
-            "limit_cycle_hz": r["chatter"]["limit_cycle_hz"], "solver_failures": r["solver_failures"]}
+    return {
+        "controller": controller,
+        "condition": condition,
+        "stop_reason": "completed",
+        "steps": r["steps"],
+        "rmse_after_10s_m": r["pos_rmse_after_10s_m"],
+        "at_bound_pct": [100 * v for v in r["chatter"]["at_bound_fraction"]],
+        "limit_cycle_hz": r["chatter"]["limit_cycle_hz"],
+        "solver_failures": r["solver_failures"],
+    }
 
 
 def fly(controller: str, condition: str, args: argparse.Namespace, out: Path) -> dict:
@@ -107,14 +113,54 @@ def fly(controller: str, condition: str, args: argparse.Namespace, out: Path) ->
         return proc
 
     try:
-        start("plant", "sitl_plant.cli", "--physics", "rigid-body", "--instance", str(inst), "--bind", "127.0.0.1",
-              "--speedup", speed, "--gcs-target", f"127.0.0.1:{free_port()}", "--no-disturbance",
-              "--offboard-timeout", "3", *CONDITIONS[condition])
+        start(
+            "plant",
+            "sitl_plant.cli",
+            "--physics",
+            "rigid-body",
+            "--instance",
+            str(inst),
+            "--bind",
+            "127.0.0.1",
+            "--speedup",
+            speed,
+            "--gcs-target",
+            f"127.0.0.1:{free_port()}",
+            "--no-disturbance",
+            "--offboard-timeout",
+            "3",
+            *CONDITIONS[condition],
+        )
         time.sleep(1.0)
-        run = start("run", "offboard.cli", "run", "--arm", "--instance", str(inst), "--speedup", speed,
-                    "--controller", controller, "--scenario", str(PAPER), "--config", str(args.config),
-                    "--duration", str(args.duration), "--connect-timeout", "60", "--report", str(out / "report"),
-                    "--no-figures", "--telemetry", "off", "--stale-after", "1.0", "--heartbeat-timeout", "6")
+        run = start(
+            "run",
+            "offboard.cli",
+            "run",
+            "--arm",
+            "--instance",
+            str(inst),
+            "--speedup",
+            speed,
+            "--controller",
+            controller,
+            "--scenario",
+            str(PAPER),
+            "--config",
+            str(args.config),
+            "--duration",
+            str(args.duration),
+            "--connect-timeout",
+            "60",
+            "--report",
+            str(out / "report"),
+            "--no-figures",
+            "--telemetry",
+            "off",
+            "--stale-after",
+            "1.0",
+            "--heartbeat-timeout",
+            "6",
+        )
         rc = run.wait(timeout=(args.duration + 60) / args.speedup + 120)
     finally:
         for proc in reversed(procs):
@@ -135,9 +181,15 @@ def fly(controller: str, condition: str, args: argparse.Namespace, out: Path) ->
     chatter = r.get("chatter", {})
     at_bound = chatter.get("at_bound_fraction", [float("nan")] * 4)
     cycles = chatter.get("limit_cycle_hz", [None] * 4)
-    return {**row, "stop_reason": r.get("stop_reason"), "steps": r.get("steps"),
-            "rmse_after_10s_m": r.get("pos_rmse_after_10s_m"), "at_bound_pct": [100 * v for v in at_bound],
-            "limit_cycle_hz": cycles, "deadline_misses": r.get("deadline_misses")}
+    return {
+        **row,
+        "stop_reason": r.get("stop_reason"),
+        "steps": r.get("steps"),
+        "rmse_after_10s_m": r.get("pos_rmse_after_10s_m"),
+        "at_bound_pct": [100 * v for v in at_bound],
+        "limit_cycle_hz": cycles,
+        "deadline_misses": r.get("deadline_misses"),
+    }
 
 
 def _fmt(row: dict) -> str:
@@ -145,8 +197,10 @@ def _fmt(row: dict) -> str:
         return f"| {row['condition']} | {row['controller']} | - | - | - | {row.get('stop_reason')} |"
     bound = " / ".join(f"{v:.0f}" for v in row["at_bound_pct"])
     cycles = [f"{'xyzψ'[i]} {f:.2f} Hz" for i, f in enumerate(row["limit_cycle_hz"]) if f is not None]
-    return (f"| {row['condition']} | {row['controller']} | {row['rmse_after_10s_m']:.3f} | {bound} | "
-            f"{', '.join(cycles) or 'none'} | {row['stop_reason']} |")
+    return (
+        f"| {row['condition']} | {row['controller']} | {row['rmse_after_10s_m']:.3f} | {bound} | "
+        f"{', '.join(cycles) or 'none'} | {row['stop_reason']} |"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -167,15 +221,28 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|", flush=True)
     for condition in args.conditions:
         for controller in args.controllers:
-            row = (fly(controller, condition, args, args.out / f"{condition}-{controller}") if args.udp
-                   else fly_lockstep(controller, condition, args))
+            row = (
+                fly(controller, condition, args, args.out / f"{condition}-{controller}")
+                if args.udp
+                else fly_lockstep(controller, condition, args)
+            )
             rows.append(row)
             print(_fmt(row), flush=True)
     print(f"load {open('/proc/loadavg').read().split()[0]}")
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "table.json").write_text(json.dumps({"mode": "udp" if args.udp else "lockstep", "speedup": args.speedup, "duration_s": args.duration,
-                                                     "config": str(args.config), "wind": CONDITIONS["wind"],
-                                                     "rows": rows}, indent=2))
+    (args.out / "table.json").write_text(
+        json.dumps(
+            {
+                "mode": "udp" if args.udp else "lockstep",
+                "speedup": args.speedup,
+                "duration_s": args.duration,
+                "config": str(args.config),
+                "wind": CONDITIONS["wind"],
+                "rows": rows,
+            },
+            indent=2,
+        )
+    )
     return 0
 
 

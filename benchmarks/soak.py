@@ -58,8 +58,9 @@ def main() -> int:
 
     def start(name, *argv):
         logs[name] = (out / f"{name}.log").open("wb")
-        procs[name] = subprocess.Popen([py, "-m", *argv], cwd=REPO, env=env, stdout=logs[name],
-                                       stderr=subprocess.STDOUT)
+        procs[name] = subprocess.Popen(
+            [py, "-m", *argv], cwd=REPO, env=env, stdout=logs[name], stderr=subprocess.STDOUT
+        )
         return procs[name]
 
     def log_text(name):
@@ -80,22 +81,68 @@ def main() -> int:
     try:
         start("router", "offboard.cli", "router", "--listen", ep)
         wait_text("router", "listening")
-        start("plant", "sitl_plant.cli", "--instance", str(inst), "--bind", "127.0.0.1", "--scenario", str(LEMNISCATE),
-              "--gcs-target", f"127.0.0.1:{free_port()}")
-        start("impair", "offboard.cli", "impair", "--listen", f"127.0.0.1:{relay_port}",
-              "--forward", f"127.0.0.1:{14580 + inst}", "--loss", str(args.loss), "--seed", "1",
-              "--stats", str(out / "impair.json"))
+        start(
+            "plant",
+            "sitl_plant.cli",
+            "--instance",
+            str(inst),
+            "--bind",
+            "127.0.0.1",
+            "--scenario",
+            str(LEMNISCATE),
+            "--gcs-target",
+            f"127.0.0.1:{free_port()}",
+        )
+        start(
+            "impair",
+            "offboard.cli",
+            "impair",
+            "--listen",
+            f"127.0.0.1:{relay_port}",
+            "--forward",
+            f"127.0.0.1:{14580 + inst}",
+            "--loss",
+            str(args.loss),
+            "--seed",
+            "1",
+            "--stats",
+            str(out / "impair.json"),
+        )
         wait_text("impair", "impair:")
         start("record", "offboard.cli", "record", "--out", str(out / "soak.mcap"), "--force", *zenoh)
         wait_text("record", "recording to")
         watch_out = (out / "watch.jsonl").open("wb")
-        procs["watch"] = subprocess.Popen([py, "-m", "offboard.cli", "watch", "--json", *zenoh], cwd=REPO, env=env,
-                                          stdout=watch_out, stderr=subprocess.DEVNULL)
-        run = start("run", "offboard.cli", "run", "--arm", "--connect", f"udpout:127.0.0.1:{relay_port}", "--solver", "rti",
-                    "--controller", args.controller, "--scenario", str(LEMNISCATE), "--duration", str(args.duration),
-                    "--report", str(out / "report"), "--force", "--no-figures", "--realtime", *zenoh)
+        procs["watch"] = subprocess.Popen(
+            [py, "-m", "offboard.cli", "watch", "--json", *zenoh],
+            cwd=REPO,
+            env=env,
+            stdout=watch_out,
+            stderr=subprocess.DEVNULL,
+        )
+        run = start(
+            "run",
+            "offboard.cli",
+            "run",
+            "--arm",
+            "--connect",
+            f"udpout:127.0.0.1:{relay_port}",
+            "--solver",
+            "rti",
+            "--controller",
+            args.controller,
+            "--scenario",
+            str(LEMNISCATE),
+            "--duration",
+            str(args.duration),
+            "--report",
+            str(out / "report"),
+            "--force",
+            "--no-figures",
+            "--realtime",
+            *zenoh,
+        )
         t0 = time.monotonic()
-        flight_over_s = None      # when the loop stopped: after it comes the report (rows read back, figures)
+        flight_over_s = None  # when the loop stopped: after it comes the report (rows read back, figures)
         run_log = out / "run.log"
         while run.poll() is None:
             kib = rss_kib(run.pid)
@@ -130,30 +177,46 @@ def main() -> int:
     t = np.array([float(x["t"]) for x in rows])
     step_ms = np.array([float(x["step_ms"]) for x in rows])
     minutes = int(t[-1] // 60) + 1 if len(t) else 0
-    per_minute = [float(np.median(step_ms[(t >= 60 * m) & (t < 60 * (m + 1))])) for m in range(minutes)
-                  if np.any((t >= 60 * m) & (t < 60 * (m + 1)))]
+    per_minute = [
+        float(np.median(step_ms[(t >= 60 * m) & (t < 60 * (m + 1))]))
+        for m in range(minutes)
+        if np.any((t >= 60 * m) & (t < 60 * (m + 1)))
+    ]
     flight = [(s, k) for s, k in samples if flight_over_s is None or s < flight_over_s]
     report_peak = max((k for s, k in samples if flight_over_s is not None and s >= flight_over_s), default=None)
     ref_kib = next((k for s, k in flight if s >= 60.0), None)
     later = [k for s, k in flight if s >= 60.0]
     growth = (max(later) - ref_kib) / ref_kib if ref_kib else float("nan")
     from mcap.reader import make_reader
+
     with (out / "soak.mcap").open("rb") as fh:
         mcap_messages = make_reader(fh).get_summary().statistics.message_count
     watch_lines = sum(1 for _ in (out / "watch.jsonl").open("rb"))
     impair = json.loads((out / "impair.json").read_text())
     summary = {
-        "duration_s": args.duration, "wall_s": round(wall, 1), "run_exit": rc, "stop_reason": r.get("stop_reason"),
-        "steps": r["steps"], "expected_steps": int(args.duration * 30),
-        "csv_rows": len(rows), "rss_kib_at_60s": ref_kib, "rss_kib_max_after_60s": max(later) if later else None,
-        "rss_kib_final": flight[-1][1] if flight else None, "memory_growth_after_60s": round(growth, 4),
-        "rss_kib_report_peak": report_peak,   # after the flight: the report reads the rows back once
+        "duration_s": args.duration,
+        "wall_s": round(wall, 1),
+        "run_exit": rc,
+        "stop_reason": r.get("stop_reason"),
+        "steps": r["steps"],
+        "expected_steps": int(args.duration * 30),
+        "csv_rows": len(rows),
+        "rss_kib_at_60s": ref_kib,
+        "rss_kib_max_after_60s": max(later) if later else None,
+        "rss_kib_final": flight[-1][1] if flight else None,
+        "memory_growth_after_60s": round(growth, 4),
+        "rss_kib_report_peak": report_peak,  # after the flight: the report reads the rows back once
         "step_ms_median_per_minute": [round(v, 3) for v in per_minute],
-        "loop_ms": r.get("loop_ms"), "deadline_misses": r.get("deadline_misses"), "stale_steps": r.get("stale_steps"),
-        "pos_rmse_m": r.get("pos_rmse_m"), "pos_rmse_after_10s_m": r.get("pos_rmse_after_10s_m"),
-        "telemetry": r.get("telemetry"), "mcap_messages": mcap_messages, "watch_lines": watch_lines,
+        "loop_ms": r.get("loop_ms"),
+        "deadline_misses": r.get("deadline_misses"),
+        "stale_steps": r.get("stale_steps"),
+        "pos_rmse_m": r.get("pos_rmse_m"),
+        "pos_rmse_after_10s_m": r.get("pos_rmse_after_10s_m"),
+        "telemetry": r.get("telemetry"),
+        "mcap_messages": mcap_messages,
+        "watch_lines": watch_lines,
         "impair": {k: impair[k] for k in ("controller->plant", "plant->controller")},
-        "rss_kib_samples": flight[::15],          # every 30 s
+        "rss_kib_samples": flight[::15],  # every 30 s
     }
     (out / "soak.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))

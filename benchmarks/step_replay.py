@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+from flightspec import load_scenario
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import ALL_CONTROLLERS, ControllerKind
 from offboard.experiment.runner import ClosedLoop, RunSettings
-from quadsim.spec import load_scenario
 
 
 def _wait_for(due: float, pace: str, clock) -> None:
@@ -42,8 +42,16 @@ def _wait_for(due: float, pace: str, clock) -> None:
         pass
 
 
-def record_and_replay(kind: str, config_path: Path, scenario_path: Path, solver: str, seconds: float | None,
-                      repeats: int, pace: str = "none", rate_hz: float = 30.0) -> tuple[np.ndarray, dict]:
+def record_and_replay(
+    kind: str,
+    config_path: Path,
+    scenario_path: Path,
+    solver: str,
+    seconds: float | None,
+    repeats: int,
+    pace: str = "none",
+    rate_hz: float = 30.0,
+) -> tuple[np.ndarray, dict]:
     cfg = load_config(config_path)
     cfg = replace(cfg, controller=replace(cfg.controller, solver=solver))
     loop = ClosedLoop(ControllerKind(kind), cfg, load_scenario(scenario_path), RunSettings(seconds))
@@ -72,7 +80,7 @@ def record_and_replay(kind: str, config_path: Path, scenario_path: Path, solver:
             stack.step(*args)
             times[r, k] = (clock() - start) * 1e3
     after = getattr(solver, "qp_stats", {})
-    return times, {k: after[k] - before.get(k, 0) for k in after}   # one replay's QPs
+    return times, {k: after[k] - before.get(k, 0) for k in after}  # one replay's QPs
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,26 +91,40 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--solver", default="rti-jit")
     ap.add_argument("--seconds", type=float, default=None, help="scenario seconds (default: all of it)")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
-                    help="SCHED_FIFO at PRIO (default 10) while replaying")
-    ap.add_argument("--pace", choices=("none", "sleep", "spin", "busy"), default="none",
-                    help="none: the periods back to back (warm caches); sleep: one every 1/30 s, idle between, as "
-                         "in flight; spin: the same, busy-waiting the last 1 ms before each; busy: busy-waiting "
-                         "all of the time between (a core of CPU)")
+    ap.add_argument(
+        "--realtime",
+        type=int,
+        nargs="?",
+        const=10,
+        default=None,
+        metavar="PRIO",
+        help="SCHED_FIFO at PRIO (default 10) while replaying",
+    )
+    ap.add_argument(
+        "--pace",
+        choices=("none", "sleep", "spin", "busy"),
+        default="none",
+        help="none: the periods back to back (warm caches); sleep: one every 1/30 s, idle between, as "
+        "in flight; spin: the same, busy-waiting the last 1 ms before each; busy: busy-waiting "
+        "all of the time between (a core of CPU)",
+    )
     args = ap.parse_args(argv)
     if args.realtime is not None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))
     load = os.getloadavg()[0]
-    times, qp = record_and_replay(args.controller, args.config, args.scenario, args.solver, args.seconds,
-                                  args.repeats, args.pace)
+    times, qp = record_and_replay(
+        args.controller, args.config, args.scenario, args.solver, args.seconds, args.repeats, args.pace
+    )
 
     def row(name, ms):
         q = np.percentile(ms, [50, 90, 99])
         return f"{name:<24} {q[0]:7.3f} {q[1]:7.3f} {q[2]:7.3f} {np.max(ms):8.3f}"
 
     sched = f"SCHED_FIFO {args.realtime}" if args.realtime is not None else "SCHED_OTHER"
-    print(f"step replay: {args.controller} on {args.scenario.stem}, {args.solver}, {times.shape[1]} periods x "
-          f"{args.repeats}, pace {args.pace}, {sched}, 1-min load {load:.2f}")
+    print(
+        f"step replay: {args.controller} on {args.scenario.stem}, {args.solver}, {times.shape[1]} periods x "
+        f"{args.repeats}, pace {args.pace}, {sched}, 1-min load {load:.2f}"
+    )
     print(f"{'ms':<24} {'median':>7} {'p90':>7} {'p99':>7} {'max':>8}")
     print(row("fastest of the repeats", times.min(axis=0)))
     for r in range(args.repeats):

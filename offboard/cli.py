@@ -10,14 +10,14 @@ import argparse
 import importlib
 import sys
 
-from quadsim.cli_help import HelpFormatter, add_version
-from quadsim.spec import SpecError
+from flightspec import SpecError
+from flightspec.cli_help import HelpFormatter, add_version
 
 SUBCOMMANDS = ("experiment", "run", "bench", "identify", "watch", "record", "plot", "router", "impair")
 
 
 class _Parser(argparse.ArgumentParser):
-    """Every subcommand's parser: its help shows each option's default (quadsim.cli_help)."""
+    """Every subcommand's parser: its help shows each option's default (flightspec.cli_help)."""
 
     def __init__(self, *args, formatter_class=HelpFormatter, **kwargs):
         if formatter_class in (argparse.HelpFormatter, argparse.RawDescriptionHelpFormatter):

@@ -6,9 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from flightspec import Section, SpecError, VehicleSpec, load_toml, parse_vehicle
+from flightspec.autopilot import ResponseSpec
 from offboard.estimators.adaptive_law import AdaptiveGains
-from quadsim.autopilot import ResponseSpec
-from quadsim.spec import Section, SpecError, VehicleSpec, load_toml, parse_vehicle
 
 COSTS = ("feedforward", "paper")
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "m100.toml"
@@ -24,7 +24,7 @@ class ControllerConfig:
     R_rate: tuple[float, ...] = (0.0,) * 4
     mu_max: tuple[float, ...] = (4.0, 4.0, 5.0, 3.0)
     nu_max: tuple[float, ...] = (5.0, 5.0, 5.0, 3.0)
-    solver: str = "rti-jit"   # offboard.controllers.solvers.DEFAULT_SOLVER; "ipopt" is the paper's
+    solver: str = "rti-jit"  # offboard.controllers.solvers.DEFAULT_SOLVER; "ipopt" is the paper's
     K_o: tuple[float, ...] = (6.0,) * 4
     # the observer's bandwidth is capped at observer_delay_margin / dead time per axis
     observer_delay_margin: float = 0.35
@@ -55,7 +55,8 @@ class OffboardConfig:
 
 
 def _solver_names() -> tuple[str, ...]:
-    from offboard.controllers.solvers import SOLVERS   # late: controllers import this module
+    from offboard.controllers.solvers import SOLVERS  # late: controllers import this module
+
     return SOLVERS
 
 
@@ -69,40 +70,55 @@ def parse_controller(sec: Section) -> ControllerConfig:
         rate_hz=sec.number("rate_hz", d.rate_hz, positive=True, max=1000),
         horizon_steps=sec.integer("horizon_steps", d.horizon_steps, min=2, max=400),
         cost=sec.string("cost", d.cost, choices=COSTS),
-        Q=_vec4(sec, "Q", d.Q, min=0), R=_vec4(sec, "R", d.R, positive=True),
+        Q=_vec4(sec, "Q", d.Q, min=0),
+        R=_vec4(sec, "R", d.R, positive=True),
         R_rate=_vec4(sec, "R_rate", d.R_rate, min=0),
         mu_max=_vec4(sec, "mu_max", d.mu_max, positive=True),
         nu_max=_vec4(sec, "nu_max", d.nu_max, positive=True),
         solver=sec.string("solver", d.solver, choices=_solver_names()),
-        K_o=d.K_o, adaptive=d.adaptive,
+        K_o=d.K_o,
+        adaptive=d.adaptive,
         mu_rate_max=sec.vector("mu_rate_max", 4, positive=True) if sec.has("mu_rate_max") else None,
         velocity_bias_tau_s=sec.number("velocity_bias_tau_s", d.velocity_bias_tau_s, min=0, max=60),
     )
     obs = sec.section("observer", optional=True)
     if obs is not None:
-        cfg = replace(cfg, K_o=_vec4(obs, "K_o", d.K_o, positive=True),
-                      observer_delay_margin=obs.number("delay_margin", d.observer_delay_margin, positive=True))
+        cfg = replace(
+            cfg,
+            K_o=_vec4(obs, "K_o", d.K_o, positive=True),
+            observer_delay_margin=obs.number("delay_margin", d.observer_delay_margin, positive=True),
+        )
         obs.finish()
     pred = sec.section("prediction", optional=True)
     if pred is not None:
-        cfg = replace(cfg, prediction=ResponseSpec(dead_time_s=_vec4(pred, "dead_time_s", (0.0,) * 4, min=0, max=5),
-                                                   lag_s=_vec4(pred, "lag_s", (0.0,) * 4, min=0, max=10)))
+        cfg = replace(
+            cfg,
+            prediction=ResponseSpec(
+                dead_time_s=_vec4(pred, "dead_time_s", (0.0,) * 4, min=0, max=5),
+                lag_s=_vec4(pred, "lag_s", (0.0,) * 4, min=0, max=10),
+            ),
+        )
         pred.finish()
     ad = sec.section("adaptive", optional=True)
     if ad is not None:
         g = AdaptiveGains()
-        cfg = replace(cfg, adaptive=AdaptiveGains(
-            Lambda=_vec4(ad, "Lambda", g.Lambda, min=0), K_sigma=_vec4(ad, "K_sigma", g.K_sigma, min=0),
-            gamma_inertia=_vec4(ad, "gamma_inertia", g.gamma_inertia, min=0),
-            gamma_damping=_vec4(ad, "gamma_damping", g.gamma_damping, min=0),
-            gamma_bias=_vec4(ad, "gamma_bias", g.gamma_bias, min=0),
-            bound_inertia=ad.number("bound_inertia", g.bound_inertia, min=0),
-            bound_damping=ad.number("bound_damping", g.bound_damping, min=0),
-            bound_bias=ad.number("bound_bias", g.bound_bias, min=0),
-            leakage=ad.number("leakage", g.leakage, min=0),
-            antiwindup_rate=ad.number("antiwindup_rate", g.antiwindup_rate, min=0),
-            projection_leakage=ad.number("projection_leakage", g.projection_leakage, min=0),
-            engage_error=_vec4(ad, "engage_error", g.engage_error, positive=True)))
+        cfg = replace(
+            cfg,
+            adaptive=AdaptiveGains(
+                Lambda=_vec4(ad, "Lambda", g.Lambda, min=0),
+                K_sigma=_vec4(ad, "K_sigma", g.K_sigma, min=0),
+                gamma_inertia=_vec4(ad, "gamma_inertia", g.gamma_inertia, min=0),
+                gamma_damping=_vec4(ad, "gamma_damping", g.gamma_damping, min=0),
+                gamma_bias=_vec4(ad, "gamma_bias", g.gamma_bias, min=0),
+                bound_inertia=ad.number("bound_inertia", g.bound_inertia, min=0),
+                bound_damping=ad.number("bound_damping", g.bound_damping, min=0),
+                bound_bias=ad.number("bound_bias", g.bound_bias, min=0),
+                leakage=ad.number("leakage", g.leakage, min=0),
+                antiwindup_rate=ad.number("antiwindup_rate", g.antiwindup_rate, min=0),
+                projection_leakage=ad.number("projection_leakage", g.projection_leakage, min=0),
+                engage_error=_vec4(ad, "engage_error", g.engage_error, positive=True),
+            ),
+        )
         ad.finish()
     sec.finish()
     return cfg

@@ -38,7 +38,7 @@ class RaisingStack:
             raise InjectedFault(f"injected fault (test) at tracking step {k} ({RAISE_ENV})")
         return self.inner.step(t, eta, nu, state_age_s)
 
-    def __getattr__(self, name):          # kind, reset, notify_sent, reference, observer ...
+    def __getattr__(self, name):  # kind, reset, notify_sent, reference, observer ...
         return getattr(self.inner, name)
 
 
@@ -62,7 +62,7 @@ class FailingSolver:
             return replace(sol, ok=False, status="injected failure (test)", mu=sol.mu * float("nan"))
         return sol
 
-    def __getattr__(self, name):          # anything else (stats, names) from the real solver
+    def __getattr__(self, name):  # anything else (stats, names) from the real solver
         return getattr(self.inner, name)
 
 

@@ -39,6 +39,7 @@ def wrap_pi(angle):
 
 # --- inertial frame: ENU <-> NED -----------------------------------------------------------
 
+
 def vec_enu_to_ned(vec_enu) -> np.ndarray:
     """Position or velocity [east, north, up] -> [north, east, down] (same units)."""
     v = np.asarray(vec_enu, float)
@@ -80,6 +81,7 @@ yaw_rate_frd_to_flu_rad_s = yaw_rate_flu_to_frd_rad_s
 
 # --- body frame: FLU <-> FRD ---------------------------------------------------------------
 
+
 def vel_body_flu_to_frd_m_s(vel_flu) -> np.ndarray:
     """[forward, left, up] -> [forward, right, down]."""
     v = np.asarray(vel_flu, float)
@@ -90,6 +92,7 @@ vel_body_frd_to_flu_m_s = vel_body_flu_to_frd_m_s
 
 
 # --- world <-> yaw-rotated body ------------------------------------------------------------
+
 
 def vel_world_ned_to_body_frd_m_s(vel_ned, psi_ned_rad) -> np.ndarray:
     """World NED velocity -> BODY_NED (yaw-rotated) FRD velocity; vz stays world-down."""
@@ -119,6 +122,7 @@ def vel_body_flu_to_world_enu_m_s(vel_flu, psi_enu_rad) -> np.ndarray:
 
 
 # --- whole model state <-> MAVLink telemetry --------------------------------------------------
+
 
 def model_state_from_ned(pos_ned_m, vel_ned_m_s, yaw_ned_rad: float, yaw_rate_ned_rad_s: float):
     """LOCAL_POSITION_NED + ATTITUDE -> (eta, nu) in model frames.
@@ -176,8 +180,14 @@ def setpoint_body_ned_from_mu(mu_flu) -> VelocitySetpoint:
     PX4 rotates BODY_NED x/y by yaw only, which is exactly the model's body frame."""
     mu = np.asarray(mu_flu, float)
     v = vel_body_flu_to_frd_m_s(mu[:3])
-    return VelocitySetpoint(MAV_FRAME_BODY_NED, TYPE_MASK_VELOCITY_YAW_RATE,
-                            float(v[0]), float(v[1]), float(v[2]), float(yaw_rate_flu_to_frd_rad_s(mu[3])))
+    return VelocitySetpoint(
+        MAV_FRAME_BODY_NED,
+        TYPE_MASK_VELOCITY_YAW_RATE,
+        float(v[0]),
+        float(v[1]),
+        float(v[2]),
+        float(yaw_rate_flu_to_frd_rad_s(mu[3])),
+    )
 
 
 def setpoint_local_ned_from_mu(mu_flu, psi_enu_rad: float) -> VelocitySetpoint:
@@ -187,8 +197,14 @@ def setpoint_local_ned_from_mu(mu_flu, psi_enu_rad: float) -> VelocitySetpoint:
     the meaning of BODY_NED changed between releases (3.x treated it as LOCAL_NED)."""
     mu = np.asarray(mu_flu, float)
     v = vec_enu_to_ned(vel_body_flu_to_world_enu_m_s(mu[:3], psi_enu_rad))
-    return VelocitySetpoint(MAV_FRAME_LOCAL_NED, TYPE_MASK_VELOCITY_YAW_RATE,
-                            float(v[0]), float(v[1]), float(v[2]), float(yaw_rate_flu_to_frd_rad_s(mu[3])))
+    return VelocitySetpoint(
+        MAV_FRAME_LOCAL_NED,
+        TYPE_MASK_VELOCITY_YAW_RATE,
+        float(v[0]),
+        float(v[1]),
+        float(v[2]),
+        float(yaw_rate_flu_to_frd_rad_s(mu[3])),
+    )
 
 
 def mu_from_setpoint(sp: VelocitySetpoint, psi_enu_rad: float = 0.0) -> np.ndarray:

@@ -59,8 +59,8 @@ import numpy as np
 from offboard.controllers.approach import ApproachLaw
 from offboard.controllers.stack import ControlStack
 from offboard.experiment.trace import Trace
-from offboard.flight.safety import SafetyLimits, SafetyMonitor
 from offboard.flight.handback import HandBack
+from offboard.flight.safety import SafetyLimits, SafetyMonitor
 from offboard.flight.sample import step_sample
 from offboard.flight.stats import FlightStats
 from offboard.frames import setpoint_body_ned_from_mu, setpoint_local_ned_from_mu, wrap_pi
@@ -68,8 +68,7 @@ from offboard.link import codec
 from offboard.link.session import Autopilot, RequestState, VehicleSession
 from offboard.telemetry.sink import NullSink, StepSample
 
-
-PREARM_GRACE_S = 15.0    # wait this long for SYS_STATUS pre-arm health before letting the autopilot judge
+PREARM_GRACE_S = 15.0  # wait this long for SYS_STATUS pre-arm health before letting the autopilot judge
 
 
 class Phase(enum.Enum):
@@ -90,10 +89,10 @@ class StopReason(enum.Enum):
     COMPLETED = 0
     LINK_LOST = 3
     PILOT_TAKEOVER = 4
-    REFUSED = 5          # the vehicle refused or never confirmed a step of the sequence
-    NOT_ENGAGED = 6      # the companion refused to start (arming/takeover not allowed, start checks): untouched
-    SAFETY_STOP = 7      # geofence or stale-telemetry limit: stopped and handed back in a hold
-    INTERNAL_ERROR = 8   # an exception in the loop: logged, the vehicle told to hold
+    REFUSED = 5  # the vehicle refused or never confirmed a step of the sequence
+    NOT_ENGAGED = 6  # the companion refused to start (arming/takeover not allowed, start checks): untouched
+    SAFETY_STOP = 7  # geofence or stale-telemetry limit: stopped and handed back in a hold
+    INTERNAL_ERROR = 8  # an exception in the loop: logged, the vehicle told to hold
     INTERRUPTED = 130
 
     @property
@@ -102,36 +101,36 @@ class StopReason(enum.Enum):
 
 
 # the autopilot refuses for now (booting, pre-arm checks) or did not answer: worth another try
-RETRYABLE_RESULTS = (None, 1, 4)    # no ACK, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_FAILED
+RETRYABLE_RESULTS = (None, 1, 4)  # no ACK, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_FAILED
 
 
 @dataclass(frozen=True)
 class LoopSettings:
     rate_hz: float = 30.0
-    duration_s: float = 60.0                       # scenario seconds to fly
-    start_eta: tuple[float, ...] = (0.0, 0.0, 1.0, 0.0)   # eta0 [x_m, y_m, z_m, psi_rad] (ENU)
-    takeoff_alt_m: float = 2.5                     # straight up to this height first, then across
+    duration_s: float = 60.0  # scenario seconds to fly
+    start_eta: tuple[float, ...] = (0.0, 0.0, 1.0, 0.0)  # eta0 [x_m, y_m, z_m, psi_rad] (ENU)
+    takeoff_alt_m: float = 2.5  # straight up to this height first, then across
     stale_after_s: float = 0.3
     heartbeat_timeout_s: float = 3.0
-    stream_before_engage_s: float = 1.2            # PX4 wants > 1 s of setpoints before OFFBOARD
-    arm_confirm_s: float = 3.0                     # heartbeat must show armed this long after the ACK
+    stream_before_engage_s: float = 1.2  # PX4 wants > 1 s of setpoints before OFFBOARD
+    arm_confirm_s: float = 3.0  # heartbeat must show armed this long after the ACK
     start_tolerance_m: float = 0.25
     start_tolerance_rad: float = 0.15
     start_speed_m_s: float = 0.3
     start_dwell_s: float = 0.3
-    start_timeout_s: float = 45.0                  # climb + fly to start; then start anyway if within 1 m
+    start_timeout_s: float = 45.0  # climb + fly to start; then start anyway if within 1 m
     takeoff_timeout_s: float = 30.0
     land: bool = False
-    land_timeout_s: float = 60.0                   # with land: the heartbeat must show disarmed by then
-    hold_settle_s: float = 0.5                     # zero velocity streamed once the hold mode shows
-    arm: bool = False                              # the companion may arm the vehicle (--arm)
-    takeover: bool = False                         # ... and engage one already armed / in OFFBOARD/GUIDED
-    ready_timeout_s: float = 90.0                  # wait this long for the vehicle to become ready to arm
-    stream_rate_hz: float = 50.0                   # requested LOCAL_POSITION_NED / ATTITUDE rate
-    quiet_streams: tuple[int, ...] = ()            # message ids the vehicle is asked to stop on our link
+    land_timeout_s: float = 60.0  # with land: the heartbeat must show disarmed by then
+    hold_settle_s: float = 0.5  # zero velocity streamed once the hold mode shows
+    arm: bool = False  # the companion may arm the vehicle (--arm)
+    takeover: bool = False  # ... and engage one already armed / in OFFBOARD/GUIDED
+    ready_timeout_s: float = 90.0  # wait this long for the vehicle to become ready to arm
+    stream_rate_hz: float = 50.0  # requested LOCAL_POSITION_NED / ATTITUDE rate
+    quiet_streams: tuple[int, ...] = ()  # message ids the vehicle is asked to stop on our link
     vehicle_id: str = "1"
-    trace_spool: str | None = None                  # stream the flight's rows to this CSV (long flights)
-    telemetry_latency_s: float = 0.0               # one way, vehicle -> us (half the measured round trip)
+    trace_spool: str | None = None  # stream the flight's rows to this CSV (long flights)
+    telemetry_latency_s: float = 0.0  # one way, vehicle -> us (half the measured round trip)
 
     @property
     def period_s(self) -> float:
@@ -168,11 +167,22 @@ class FlightResult:
 
 
 class FlightLoop:
-    MAX_FAULTS = 5          # exceptions in the minimal hold cycle before the loop gives up
+    MAX_FAULTS = 5  # exceptions in the minimal hold cycle before the loop gives up
 
-    def __init__(self, clock, session: VehicleSession, stack: ControlStack, sink, settings: LoopSettings,
-                 mu_max, approach: ApproachLaw, log=None, perf=time.perf_counter,
-                 safety: SafetyMonitor | None = None, stats: FlightStats | None = None):
+    def __init__(
+        self,
+        clock,
+        session: VehicleSession,
+        stack: ControlStack,
+        sink,
+        settings: LoopSettings,
+        mu_max,
+        approach: ApproachLaw,
+        log=None,
+        perf=time.perf_counter,
+        safety: SafetyMonitor | None = None,
+        stats: FlightStats | None = None,
+    ):
         self.clock = clock
         self.session = session
         self.stack = stack
@@ -180,7 +190,7 @@ class FlightLoop:
         self.s = settings
         self.mu_max = np.asarray(mu_max, float)
         self.approach = approach
-        self._damping_z = float(approach.xi[15])      # xi16: vertical damping of eq. (4)
+        self._damping_z = float(approach.xi[15])  # xi16: vertical damping of eq. (4)
         self.safety = safety or SafetyMonitor(SafetyLimits())
         self.stats = stats or FlightStats(settings.rate_hz, float(getattr(clock, "speedup", 1.0)))
         self._log_fn = log or (lambda text: None)
@@ -193,14 +203,14 @@ class FlightLoop:
         self._reason: StopReason | None = None
         self._message = ""
         self._stop_requested = False
-        self._engaged = False          # heartbeat confirmed the tracking mode
+        self._engaged = False  # heartbeat confirmed the tracking mode
         self._armed_seen = False
-        self._touched = False          # a setpoint or a command that changes the vehicle went out
-        self._request = None           # the pending command or mode request of this phase
-        self._retry_at = None          # ENGAGE/ARM: when to ask again after a temporary refusal
+        self._touched = False  # a setpoint or a command that changes the vehicle went out
+        self._request = None  # the pending command or mode request of this phase
+        self._retry_at = None  # ENGAGE/ARM: when to ask again after a temporary refusal
         self._backoff_s = 1.0
         self._t_ready0 = 0.0
-        self._t_start = None           # clock time of scenario t = 0
+        self._t_start = None  # clock time of scenario t = 0
         self._last_mu = np.zeros(4)
         self._stale_since = None
         self._nonfinite_warned = False
@@ -209,11 +219,12 @@ class FlightLoop:
         self._last_step = None
         self._takeoff_alt_reached = False
         self._at_start_since = None
-        self.handback = HandBack(session, clock, settings.land, settings.hold_settle_s, settings.land_timeout_s,
-                                 log=self._log)
+        self.handback = HandBack(
+            session, clock, settings.land, settings.hold_settle_s, settings.land_timeout_s, log=self._log
+        )
         self._faults = 0
-        self._degraded = False         # after an exception: only the minimal hold cycle runs
-        self._sink_ok = not isinstance(sink, NullSink)   # telemetry off: no sample is built either
+        self._degraded = False  # after an exception: only the minimal hold cycle runs
+        self._sink_ok = not isinstance(sink, NullSink)  # telemetry off: no sample is built either
         self._spool_warned = False
         self._next_progress_s = 0.0
         self._seq = 0
@@ -230,8 +241,10 @@ class FlightLoop:
         autopilot = ses.autopilot
         if autopilot is None:
             raise RuntimeError("session has no vehicle: wait_for_vehicle() first")
-        self._log(f"vehicle {ses.target_system}/{ses.target_component}: {autopilot.value}, "
-                  f"mode {ses.mode}, {'armed' if ses.armed else 'disarmed'}")
+        self._log(
+            f"vehicle {ses.target_system}/{ses.target_component}: {autopilot.value}, "
+            f"mode {ses.mode}, {'armed' if ses.armed else 'disarmed'}"
+        )
         refusal = self.safety.engage_refusal(ses.armed, ses.mode, autopilot.tracking_mode, s.arm, s.takeover)
         if refusal is not None:
             self._stop(StopReason.NOT_ENGAGED, "refused to start: " + refusal, hold=False)
@@ -252,28 +265,27 @@ class FlightLoop:
             in_track = self.phase is Phase.TRACK
             try:
                 if self._degraded:
-                    age, send_ms, compute_ms, stale = self._minimal_cycle()
+                    _age, send_ms, compute_ms, stale = self._minimal_cycle()
                 else:
-                    age, send_ms, compute_ms, stale = self._cycle(w0)
-            except Exception as exc:   # noqa: BLE001 - any fault must end in a hold, never a frozen setpoint
+                    _age, send_ms, compute_ms, stale = self._cycle(w0)
+            except Exception as exc:  # noqa: BLE001 - any fault must end in a hold, never a frozen setpoint
                 self._on_exception(exc)
-                age, send_ms, compute_ms, stale = math.inf, 0.0, None, True
+                _age, send_ms, compute_ms, stale = math.inf, 0.0, None, True
             work_ms = (self.perf() - w0) * 1e3
             deadline += period
             now = self.clock.now()
             missed = now > deadline
             self.stats.record(in_track, missed, work_ms, send_ms, compute_ms, stale, self._sent_age_s)
             if missed:
-                deadline = now          # run the next period at once, re-anchored
+                deadline = now  # run the next period at once, re-anchored
             else:
                 self.clock.sleep_until(deadline)
         return self._result()
 
     def _result(self) -> FlightResult:
-        self.trace.close()      # its writer thread is done: a spool failure it met is known now
+        self.trace.close()  # its writer thread is done: a spool failure it met is known now
         self._check_spool()
-        return FlightResult(self._reason or StopReason.COMPLETED, self._message, self.trace, self.timing(),
-                            self.events)
+        return FlightResult(self._reason or StopReason.COMPLETED, self._message, self.trace, self.timing(), self.events)
 
     def timing(self) -> dict:
         return self.stats.timing()
@@ -325,8 +337,9 @@ class FlightLoop:
         where = self.phase.value
         if self._reason is None or self._faults == 1:
             self._reason = StopReason.INTERNAL_ERROR
-            self._message = (f"internal error in the {where} phase: {type(exc).__name__}: {exc}; "
-                             "the vehicle was told to hold")
+            self._message = (
+                f"internal error in the {where} phase: {type(exc).__name__}: {exc}; the vehicle was told to hold"
+            )
         self._log(f"error: {type(exc).__name__} in the {where} phase: {exc}")
         for line in traceback.format_exc().rstrip().splitlines():
             self._log("  " + line)
@@ -335,7 +348,7 @@ class FlightLoop:
             self._enter(Phase.DONE)
             return
         if self._degraded:
-            return                              # the hold request is already out; keep settling it
+            return  # the hold request is already out; keep settling it
         self._degraded = True
         try:
             if not (self._touched and self.session.armed):
@@ -344,20 +357,25 @@ class FlightLoop:
                 return
             self._send(np.zeros(4), self.session.vehicle_state())
             self._request_hold()
-        except Exception as again:   # noqa: BLE001 - the hold request itself failed
+        except Exception as again:  # noqa: BLE001 - the hold request itself failed
             self._faults += 1
             self.phase = Phase.HOLD
             self.handback.retry_at(self.clock.now() + 0.5)
-            self._log(f"error: could not request the hold ({type(again).__name__}: {again}); "
-                      "streaming zero velocity while retrying")
+            self._log(
+                f"error: could not request the hold ({type(again).__name__}: {again}); "
+                "streaming zero velocity while retrying"
+            )
 
     def _phase_preflight(self, now, state, fresh):
         """Nothing moves: telemetry, the start checks, and the autopilot's own readiness."""
         s = self.s
         waited = now - self._t_ready0
         if waited > s.ready_timeout_s:
-            what = ("no fresh LOCAL_POSITION_NED + ATTITUDE" if not fresh else
-                    "the autopilot still reports its pre-arm checks failing")
+            what = (
+                "no fresh LOCAL_POSITION_NED + ATTITUDE"
+                if not fresh
+                else "the autopilot still reports its pre-arm checks failing"
+            )
             self._stop(StopReason.REFUSED, f"vehicle not ready within {s.ready_timeout_s:g} s: {what}", hold=False)
             return 0.0, None
         if not fresh:
@@ -370,14 +388,19 @@ class FlightLoop:
         prearm = getattr(self.session, "prearm_ok", None)
         if prearm is False and not self.session.armed:
             if waited < PREARM_GRACE_S:
-                self._progress(now, f"waiting for the vehicle's pre-arm checks ({waited:.0f} s of "
-                               f"{PREARM_GRACE_S:g} s, then arming is tried: the autopilot decides)")
+                self._progress(
+                    now,
+                    f"waiting for the vehicle's pre-arm checks ({waited:.0f} s of "
+                    f"{PREARM_GRACE_S:g} s, then arming is tried: the autopilot decides)",
+                )
                 return 0.0, None
             # ArduCopter can keep the SYS_STATUS pre-arm bit unhealthy in a mode it is not armed in
             # (measured: STABILIZE on SITL for > 90 s) while GUIDED arms at once. The autopilot runs
             # its own checks on the arm command, and ENGAGE/ARM retry its refusals until ready_timeout_s.
-            self._log(f"pre-arm checks still reported failing after {waited:.0f} s: asking the autopilot "
-                      "(it refuses an arm that is not safe; refusals are retried)")
+            self._log(
+                f"pre-arm checks still reported failing after {waited:.0f} s: asking the autopilot "
+                "(it refuses an arm that is not safe; refusals are retried)"
+            )
         if waited > 1.0:
             self._log(f"vehicle ready after {waited:.1f} s")
         self._enter(Phase.STREAM if self.session.autopilot is Autopilot.PX4 else Phase.ENGAGE)
@@ -410,8 +433,10 @@ class FlightLoop:
         with a growing pause until the ready timeout; anything else ends the flight."""
         left = self._t_ready0 + self.s.ready_timeout_s - now
         if result in RETRYABLE_RESULTS and left > self._backoff_s:
-            self._log(f"vehicle refused {what} for now ({detail}); retrying in {self._backoff_s:.0f} s "
-                      f"({now - self._t_ready0:.0f} s of {self.s.ready_timeout_s:g} s)")
+            self._log(
+                f"vehicle refused {what} for now ({detail}); retrying in {self._backoff_s:.0f} s "
+                f"({now - self._t_ready0:.0f} s of {self.s.ready_timeout_s:g} s)"
+            )
             self._retry_at = now + self._backoff_s
             self._backoff_s = min(2 * self._backoff_s, 5.0)
             self._request = None
@@ -446,8 +471,7 @@ class FlightLoop:
                 self._enter(Phase.CLIMB)
         elif self._request.state is RequestState.FAILED:
             self._retry_or_stop(now, "to arm", self._request.result, self._request.detail)
-        elif (self._request.state is RequestState.DONE
-              and now - self._request.last_sent_s > self.s.arm_confirm_s):
+        elif self._request.state is RequestState.DONE and now - self._request.last_sent_s > self.s.arm_confirm_s:
             self._stop(StopReason.REFUSED, "arm was acknowledged but the heartbeat never showed armed", hold=False)
         return ms, None
 
@@ -459,8 +483,11 @@ class FlightLoop:
             self._takeoff_alt_reached = True
             self._enter(Phase.CLIMB)
         elif now - self._phase_t0 > self.s.takeoff_timeout_s:
-            self._stop(StopReason.REFUSED, f"takeoff did not reach {self.s.takeoff_alt_m:g} m within "
-                       f"{self.s.takeoff_timeout_s:g} s", hold=True)
+            self._stop(
+                StopReason.REFUSED,
+                f"takeoff did not reach {self.s.takeoff_alt_m:g} m within {self.s.takeoff_timeout_s:g} s",
+                hold=True,
+            )
         return 0.0, None
 
     def _climb_target(self, eta) -> np.ndarray:
@@ -493,15 +520,21 @@ class FlightLoop:
         while self.approach.events:
             self._log(self.approach.events.pop(0))
         if not airborne:
-            mu[[0, 1, 3]] = 0.0   # straight up off the ground
+            mu[[0, 1, 3]] = 0.0  # straight up off the ground
         ms = self._command(mu, state, float(self.approach.observer.d_hat[2]) if airborne else 0.0)
         if self.phase is not Phase.CLIMB:
             return ms, None
-        self._progress(now, f"climb: at {np.round(eta, 2).tolist()} nu {np.round(nu, 2).tolist()}, "
-                       f"target {np.round(target, 2).tolist()}, command {np.round(self._last_mu, 2).tolist()}")
-        near = (self._takeoff_alt_reached and np.linalg.norm(start[:3] - eta[:3]) <= s.start_tolerance_m
-                and abs(wrap_pi(start[3] - eta[3])) <= s.start_tolerance_rad
-                and np.linalg.norm(nu[:3]) <= s.start_speed_m_s)
+        self._progress(
+            now,
+            f"climb: at {np.round(eta, 2).tolist()} nu {np.round(nu, 2).tolist()}, "
+            f"target {np.round(target, 2).tolist()}, command {np.round(self._last_mu, 2).tolist()}",
+        )
+        near = (
+            self._takeoff_alt_reached
+            and np.linalg.norm(start[:3] - eta[:3]) <= s.start_tolerance_m
+            and abs(wrap_pi(start[3] - eta[3])) <= s.start_tolerance_rad
+            and np.linalg.norm(nu[:3]) <= s.start_speed_m_s
+        )
         if near:
             self._at_start_since = self._at_start_since if self._at_start_since is not None else now
             if now - self._at_start_since >= s.start_dwell_s:
@@ -511,12 +544,17 @@ class FlightLoop:
         if self.phase is Phase.CLIMB and now - self._phase_t0 > s.start_timeout_s:
             dist = float(np.linalg.norm(start[:3] - eta[:3]))
             if dist <= 1.0:
-                self._log(f"warning: start not settled within {s.start_timeout_s:g} s ({dist:.2f} m off); "
-                          "starting the scenario anyway")
+                self._log(
+                    f"warning: start not settled within {s.start_timeout_s:g} s ({dist:.2f} m off); "
+                    "starting the scenario anyway"
+                )
                 self._begin_tracking(now)
             else:
-                self._stop(StopReason.REFUSED, f"could not reach the start {start.tolist()} within "
-                           f"{s.start_timeout_s:g} s ({dist:.2f} m off)", hold=True)
+                self._stop(
+                    StopReason.REFUSED,
+                    f"could not reach the start {start.tolist()} within {s.start_timeout_s:g} s ({dist:.2f} m off)",
+                    hold=True,
+                )
         return ms, None
 
     def _begin_tracking(self, now):
@@ -545,7 +583,7 @@ class FlightLoop:
         if not fresh:
             zero = np.zeros(4)
             ms = self._send(zero, state)
-            self.stack.notify_sent(self._last_mu, t)   # the dead-time predictor counts it
+            self.stack.notify_sent(self._last_mu, t)  # the dead-time predictor counts it
             if state is not None and state.finite:
                 ref = self.stack.reference.sample(t - self._state_age_s(now, state))
                 z4 = np.zeros(4)
@@ -619,17 +657,19 @@ class FlightLoop:
     def _link_lost(self, now: float) -> None:
         hb_age = self.session.heartbeat_age_s(now)
         if self.phase is not Phase.DONE and self.session.target_system is not None and self._touched:
-            try:   # best effort: if only the downlink died, the vehicle still hears these
+            try:  # best effort: if only the downlink died, the vehicle still hears these
                 self._send(np.zeros(4), self.session.vehicle_state())
                 self.session.set_mode(self.handback.mode)
-            except Exception:   # noqa: BLE001 - the link is already gone; nothing more to do
+            except Exception:  # noqa: BLE001 - the link is already gone; nothing more to do
                 pass
         self._reason = StopReason.LINK_LOST
-        self._message = (f"vehicle heartbeat lost: nothing from {self.session.target_system}/"
-                         f"{self.session.target_component} on {self.session.url} for {hb_age:.1f} s "
-                         f"(limit {self.s.heartbeat_timeout_s:g} s)"
-                         + ("; the vehicle closed the connection" if getattr(self.session.connection, "peer_closed", False)
-                            else "") + "; stopped commanding")
+        self._message = (
+            f"vehicle heartbeat lost: nothing from {self.session.target_system}/"
+            f"{self.session.target_component} on {self.session.url} for {hb_age:.1f} s "
+            f"(limit {self.s.heartbeat_timeout_s:g} s)"
+            + ("; the vehicle closed the connection" if getattr(self.session.connection, "peer_closed", False) else "")
+            + "; stopped commanding"
+        )
         self._log("error: " + self._message)
         self._enter(Phase.DONE)
 
@@ -655,8 +695,7 @@ class FlightLoop:
         if not fresh and self._stale_since is None and commanding:
             self._stale_since = now
             shown = "none yet" if not math.isfinite(age) else f"{age:.2f} s old"
-            self._log(f"warning: telemetry stale ({shown}, limit {self.s.stale_after_s:g} s): "
-                      "commanding zero velocity")
+            self._log(f"warning: telemetry stale ({shown}, limit {self.s.stale_after_s:g} s): commanding zero velocity")
         elif fresh and self._stale_since is not None:
             self._log(f"telemetry fresh again after {now - self._stale_since:.2f} s: resuming")
             self._stale_since = None
@@ -721,28 +760,37 @@ class FlightLoop:
         # the writer thread meets a full disk when it gets a batch, maybe only after the flight
         if self.trace.spool_error is not None and not self._spool_warned:
             self._spool_warned = True
-            self._log(f"warning: cannot write the trace to disk ({self.trace.spool_error}); "
-                      "the flight goes on, rows kept in memory")
+            self._log(
+                f"warning: cannot write the trace to disk ({self.trace.spool_error}); "
+                "the flight goes on, rows kept in memory"
+            )
 
     def _publish(self, now, state, age, w0) -> None:
         if not self._sink_ok:
             return
         try:
             self.sink.publish(self._sample(now, state, age, w0))
-        except Exception as exc:   # noqa: BLE001 - telemetry is never worth the vehicle
+        except Exception as exc:  # noqa: BLE001 - telemetry is never worth the vehicle
             self._sink_ok = False
-            self._log(f"warning: telemetry publishing failed ({type(exc).__name__}: {exc}); "
-                      "flying on without it")
+            self._log(f"warning: telemetry publishing failed ({type(exc).__name__}: {exc}); flying on without it")
 
     def _sample(self, now, state, age, w0) -> StepSample:
         tracking = self.phase is Phase.TRACK and self._t_start is not None
         sample = step_sample(
-            vehicle_id=self.s.vehicle_id, seq=self._seq,
-            t_s=(now - self._t_start) if self._t_start is not None else 0.0, state=state,
-            step=self._last_step if tracking else None, mu_sent=self._last_mu, start_eta=self.s.start_eta,
-            loop_ms=(self.perf() - w0) * 1e3, age_s=age, controller=self.controller,
+            vehicle_id=self.s.vehicle_id,
+            seq=self._seq,
+            t_s=(now - self._t_start) if self._t_start is not None else 0.0,
+            state=state,
+            step=self._last_step if tracking else None,
+            mu_sent=self._last_mu,
+            start_eta=self.s.start_eta,
+            loop_ms=(self.perf() - w0) * 1e3,
+            age_s=age,
+            controller=self.controller,
             status=self.phase.value if self._stale_since is None else f"{self.phase.value}:stale",
-            mode=self.session.mode, armed=self.session.armed)
+            mode=self.session.mode,
+            armed=self.session.armed,
+        )
         self._seq += 1
         return sample
 
@@ -756,7 +804,7 @@ class FlightLoop:
         self._event(text)
         try:
             self._log_fn(text)
-        except Exception:   # noqa: BLE001 - a closed stdout must not end the flight; the event is kept
+        except Exception:  # noqa: BLE001 - a closed stdout must not end the flight; the event is kept
             pass
 
     def _event(self, text: str) -> None:

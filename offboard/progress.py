@@ -12,7 +12,8 @@ from __future__ import annotations
 import contextlib
 import sys
 import time
-from typing import Iterator, TextIO
+from collections.abc import Iterator
+from typing import TextIO
 
 
 def _fmt_s(seconds: float) -> str:
@@ -41,7 +42,7 @@ class Progress:
             print(f"{self.prog}: {text}", file=self.stream, flush=True)
 
     @contextlib.contextmanager
-    def step(self, what: str, estimate_s: float | None = None, detail: str = "") -> Iterator["StepOutcome"]:
+    def step(self, what: str, estimate_s: float | None = None, detail: str = "") -> Iterator[StepOutcome]:
         """Report `what` (with `estimate_s` when known, `detail` when there is more to say)
         while the block runs, then its duration and the outcome the block set on the yielded
         StepOutcome; a failure is reported as such and re-raised."""
@@ -64,16 +65,25 @@ class Progress:
                 spinner.stop()
             took = _fmt_s(time.monotonic() - started)
             said = f"done in {took}" if ok else f"failed after {took}"
-            print(f"{self.prog}: {what}: {said}{f' ({outcome.text})' if outcome.text else ''}",
-                  file=self.stream, flush=True)
+            print(
+                f"{self.prog}: {what}: {said}{f' ({outcome.text})' if outcome.text else ''}",
+                file=self.stream,
+                flush=True,
+            )
 
     def _spinner(self, what: str, hint: str):
         from rich.console import Console
-        from rich.progress import Progress as RichProgress, SpinnerColumn, TextColumn, TimeElapsedColumn
+        from rich.progress import Progress as RichProgress
+        from rich.progress import SpinnerColumn, TextColumn, TimeElapsedColumn
 
-        bar = RichProgress(SpinnerColumn(), TextColumn(f"{self.prog}: {what}"), TimeElapsedColumn(),
-                           TextColumn(f"({hint})" if hint else ""), transient=True,
-                           console=Console(file=self.stream))
+        bar = RichProgress(
+            SpinnerColumn(),
+            TextColumn(f"{self.prog}: {what}"),
+            TimeElapsedColumn(),
+            TextColumn(f"({hint})" if hint else ""),
+            transient=True,
+            console=Console(file=self.stream),
+        )
         bar.add_task(what, total=None)
         bar.start()
         return bar
@@ -82,7 +92,7 @@ class Progress:
 QUIET = Progress(enabled=False)
 
 
-JIT_COMPILE_ESTIMATE_S = 5.0   # gcc -O2 of the generated C: 2.2 s here under load 8 (the linearisation is a loop)
+JIT_COMPILE_ESTIMATE_S = 5.0  # gcc -O2 of the generated C: 2.2 s here under load 8 (the linearisation is a loop)
 
 
 @contextlib.contextmanager
@@ -91,8 +101,11 @@ def solver_step(progress: Progress, solver: str) -> Iterator[StepOutcome]:
     (cached per problem afterwards), which is the longest silent wait a user meets. The
     block sets `outcome.text = build_note(solver_object)`."""
     jit = solver.endswith("-jit")
-    with progress.step(f"preparing the NMPC solver ({solver})", estimate_s=JIT_COMPILE_ESTIMATE_S if jit else None,
-                       detail="compiled once, then loaded from the cache in < 1 s" if jit else "") as outcome:
+    with progress.step(
+        f"preparing the NMPC solver ({solver})",
+        estimate_s=JIT_COMPILE_ESTIMATE_S if jit else None,
+        detail="compiled once, then loaded from the cache in < 1 s" if jit else "",
+    ) as outcome:
         yield outcome
 
 

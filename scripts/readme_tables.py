@@ -56,16 +56,20 @@ def _cycle(hz) -> str:
 
 def _autopilot(args: str) -> str:
     """args: PLANT=FILE:controller,controller ... (plant names may use '_' for spaces)."""
-    lines = ["| plant | controller | rmse after 10 s [m] | at bound % x/y/z/yaw | limit cycle |",
-             "|---|---|---|---|---|"]
+    lines = [
+        "| plant | controller | rmse after 10 s [m] | at bound % x/y/z/yaw | limit cycle |",
+        "|---|---|---|---|---|",
+    ]
     for item in args.split():
         plant, _, rest = item.partition("=")
         path, _, names = rest.partition(":")
         results = _load(path)
         for name in names.split(","):
             r = results[name]
-            lines.append(f"| {plant.replace('_', ' ')} | {name} | {r['pos_rmse_after_10s_m']:.3f} | "
-                         f"{_pct(r['chatter']['at_bound_fraction'])} | {_cycle(r['chatter']['limit_cycle_hz'])} |")
+            lines.append(
+                f"| {plant.replace('_', ' ')} | {name} | {r['pos_rmse_after_10s_m']:.3f} | "
+                f"{_pct(r['chatter']['at_bound_fraction'])} | {_cycle(r['chatter']['limit_cycle_hz'])} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -82,10 +86,14 @@ def _real(args: str) -> str:
         n = len(v)
         return (v[n // 2] + v[(n - 1) // 2]) / 2 if n else float("nan")
 
-    done = {key: [r for r in rs if r.get("rmse_after_10s_m") is not None and r["exit"] == 0] for key, rs in cells.items()}
+    done = {
+        key: [r for r in rs if r.get("rmse_after_10s_m") is not None and r["exit"] == 0] for key, rs in cells.items()
+    }
     nominal = {(a, c): median([r["rmse_after_10s_m"] for r in rs]) for (a, c, k), rs in done.items() if k == "nominal"}
-    head = ("| autopilot | config | controller | flights (exit 0) | rmse after 10 s [m], median (range) | vs nominal "
-            "| at bound after 10 s, worst % | limit cycle | guard flagged, longest s | solver failures |")
+    head = (
+        "| autopilot | config | controller | flights (exit 0) | rmse after 10 s [m], median (range) | vs nominal "
+        "| at bound after 10 s, worst % | limit cycle | guard flagged, longest s | solver failures |"
+    )
     lines = [head, "|---|---|---|---|---|---|---|---|---|---|"]
     for (ap, cfg, ctl), rs in cells.items():
         ok = done[(ap, cfg, ctl)]
@@ -95,8 +103,10 @@ def _real(args: str) -> str:
         cycles = sorted({f"{v:.2f} Hz" for r in ok for v in (r.get("limit_cycle_hz") or []) if v}) or ["none"]
         span = f"{median(rmse):.3f} ({min(rmse):.3f}-{max(rmse):.3f})" if rmse else "-"
         flagged = max((r.get("guard_longest_cycle_s") or 0.0 for r in ok), default=0.0)
-        lines.append(f"| {ap} | {cfg} | {ctl} | {len(rs)} ({len(ok)}) | {span} | {ratio:.2f} | {bound:.1f} | "
-                     f"{', '.join(cycles)} | {flagged:.1f} | {sum(r.get('solver_failures') or 0 for r in ok)} |")
+        lines.append(
+            f"| {ap} | {cfg} | {ctl} | {len(rs)} ({len(ok)}) | {span} | {ratio:.2f} | {bound:.1f} | "
+            f"{', '.join(cycles)} | {flagged:.1f} | {sum(r.get('solver_failures') or 0 for r in ok)} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -107,6 +117,7 @@ def regenerate(text: str) -> str:
     def block(m: re.Match) -> str:
         head = m.group(0).split("\n", 1)[0]
         return f"{head}\n{KINDS[m.group('kind')](m.group('args'))}<!-- /table -->\n"
+
     return MARKER.sub(block, text)
 
 
@@ -126,8 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{args.readme}: {len(blocks(text))} tables written")
         return 0
     if fresh != text:
-        sys.stdout.writelines(difflib.unified_diff(text.splitlines(True), fresh.splitlines(True),
-                                                   "README.md", "generated"))
+        sys.stdout.writelines(
+            difflib.unified_diff(text.splitlines(True), fresh.splitlines(True), "README.md", "generated")
+        )
         return 1
     print(f"{args.readme}: {len(blocks(text))} tables match their results files")
     return 0

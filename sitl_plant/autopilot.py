@@ -30,12 +30,12 @@ from sitl_plant import frames
 
 Vec4 = tuple[float, float, float, float]
 
-SPOOLUP_S = 1.0            # PX4 MPC_SPOOLUP_TIME
-RAMP_S = 3.0               # PX4 MPC_TKO_RAMP_T
-OMEGA_RAD_S = 4.0          # velocity-loop natural frequency
+SPOOLUP_S = 1.0  # PX4 MPC_SPOOLUP_TIME
+RAMP_S = 3.0  # PX4 MPC_TKO_RAMP_T
+OMEGA_RAD_S = 4.0  # velocity-loop natural frequency
 ZETA = 0.8
-INTEGRATOR_LIMIT = 6.0     # |I| in command units: above the paper's largest disturbance (4)
-ESTIMATE_TAU_S = 0.3       # low-pass of the disturbance estimate
+INTEGRATOR_LIMIT = 6.0  # |I| in command units: above the paper's largest disturbance (4)
+ESTIMATE_TAU_S = 0.3  # low-pass of the disturbance estimate
 
 
 def diagonal_inertia(xi: tuple[float, ...] | None) -> Vec4:
@@ -49,8 +49,8 @@ def diagonal_inertia(xi: tuple[float, ...] | None) -> Vec4:
 class PositionLoop:
     """Position P -> limited velocity demand -> velocity PI -> mu (module docstring)."""
 
-    gain: Vec4                     # C_ii: mu = gain * desired steady velocity
-    inertia: Vec4 = (1.0, 1.0, 1.0, 1.0)   # M_ii
+    gain: Vec4  # C_ii: mu = gain * desired steady velocity
+    inertia: Vec4 = (1.0, 1.0, 1.0, 1.0)  # M_ii
     kp_xy: float = 1.0
     kp_z: float = 1.5
     kp_yaw: float = 1.5
@@ -79,10 +79,18 @@ class PositionLoop:
             if integrate:
                 self.integ[i] = max(-lim, min(lim, self.integ[i] + self.ki[i] * err * h))
             out.append(self.gain[i] * v_body[i] + self.kv[i] * err + self.integ[i])
-        return tuple(out)   # type: ignore[return-value]
+        return tuple(out)  # type: ignore[return-value]
 
-    def mu(self, eta: Vec4, nu: Vec4, target: Vec4, h: float, vz_override: float | None = None,
-           max_up: float | None = None, integrate: bool = True) -> Vec4:
+    def mu(
+        self,
+        eta: Vec4,
+        nu: Vec4,
+        target: Vec4,
+        h: float,
+        vz_override: float | None = None,
+        max_up: float | None = None,
+        integrate: bool = True,
+    ) -> Vec4:
         x, y, z, psi = eta
         ve = self.kp_xy * (target[0] - x)
         vn = self.kp_xy * (target[1] - y)
@@ -90,8 +98,7 @@ class PositionLoop:
         if speed > self.max_xy_m_s:
             ve, vn = ve * self.max_xy_m_s / speed, vn * self.max_xy_m_s / speed
         up = self.max_up_m_s if max_up is None else max_up
-        vz = (vz_override if vz_override is not None
-              else max(-self.max_down_m_s, min(up, self.kp_z * (target[2] - z))))
+        vz = vz_override if vz_override is not None else max(-self.max_down_m_s, min(up, self.kp_z * (target[2] - z)))
         vz = min(vz, up)
         w = max(-self.max_yaw_rate, min(self.max_yaw_rate, self.kp_yaw * frames.wrap_pi(target[3] - psi)))
         u_l, u_m = frames.enu_to_body_flu(ve, vn, psi)
@@ -121,7 +128,7 @@ class DisturbanceEstimate:
 
     @property
     def value(self) -> Vec4:
-        return tuple(self.d_hat)   # type: ignore[return-value]
+        return tuple(self.d_hat)  # type: ignore[return-value]
 
 
 @dataclass
@@ -146,7 +153,7 @@ class TakeoffHandling:
         if self.flying:
             return math.inf
         if self.ramp_t0 is None and not on_ground:
-            self.flying = True               # armed in the air (forced): no take-off to handle
+            self.flying = True  # armed in the air (forced): no take-off to handle
             return math.inf
         if self.armed_at is None or now - self.armed_at < SPOOLUP_S:
             return 0.0

@@ -41,21 +41,40 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sitl_plant.bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=20.0, help="measurement window (wall s)")
     ap.add_argument("--instance", type=int, default=190)
-    ap.add_argument("--physics", choices=("model-form", "rigid-body"), default="model-form",
-                    help="sitl-plant --physics (%(default)s)")
+    ap.add_argument(
+        "--physics",
+        choices=("model-form", "rigid-body"),
+        default="model-form",
+        help="sitl-plant --physics (%(default)s)",
+    )
     ap.add_argument("extra", nargs="*", help="extra sitl-plant arguments (after --)")
     args = ap.parse_args(argv)
     inst = args.instance
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + inst}", source_system=1, source_component=191)
-    plant = subprocess.Popen([sys.executable, "-m", "sitl_plant.cli", "--instance", str(inst), "--bind", "127.0.0.1",
-                              "--gcs-target", f"127.0.0.1:{_free_udp()}", "--physics", args.physics, *args.extra],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    plant = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl_plant.cli",
+            "--instance",
+            str(inst),
+            "--bind",
+            "127.0.0.1",
+            "--gcs-target",
+            f"127.0.0.1:{_free_udp()}",
+            "--physics",
+            args.physics,
+            *args.extra,
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     try:
-        if conn.wait_heartbeat(timeout=30) is None:     # the 6-DoF plant imports scipy first
+        if conn.wait_heartbeat(timeout=30) is None:  # the 6-DoF plant imports scipy first
             print("no HEARTBEAT from sitl-plant", file=sys.stderr)
             return 1
 
-        sysid = conn.target_system                    # PX4: instance + 1
+        sysid = conn.target_system  # PX4: instance + 1
         px4_messages.register(sys.modules[type(conn.mav).__module__])
 
         def setpoint():
@@ -86,11 +105,15 @@ def main(argv: list[str] | None = None) -> int:
             if msg is not None:
                 counts[msg.get_type()] += 1
         span, cpu = time.monotonic() - t0, _cpu_s(plant.pid) - c0
-        print(f"sitl-plant CPU share at 1x, {args.physics} physics (flying OFFBOARD, client at 20 Hz): "
-              f"{100 * cpu / span:.1f}% of one core over {span:.1f} s (1-min load {os.getloadavg()[0]:.2f})")
-        print("stream rates received (Hz): " + ", ".join(
-            f"{k} {v / span:.2f}" for k, v in sorted(counts.items()) if v / span >= 0.3))
-        t_last = last_sent                            # stop streaming: offboard loss
+        print(
+            f"sitl-plant CPU share at 1x, {args.physics} physics (flying OFFBOARD, client at 20 Hz): "
+            f"{100 * cpu / span:.1f}% of one core over {span:.1f} s (1-min load {os.getloadavg()[0]:.2f})"
+        )
+        print(
+            "stream rates received (Hz): "
+            + ", ".join(f"{k} {v / span:.2f}" for k, v in sorted(counts.items()) if v / span >= 0.3)
+        )
+        t_last = last_sent  # stop streaming: offboard loss
         event_seen = False
         while time.monotonic() < t_last + 5:
             msg = conn.recv_match(type=["HEARTBEAT", "EVENT"], blocking=True, timeout=0.1)
@@ -98,9 +121,11 @@ def main(argv: list[str] | None = None) -> int:
                 event_seen = True
                 print(f"failsafe EVENT {time.monotonic() - t_last:.3f} s after the last setpoint (the switch)")
             if msg is not None and msg.get_type() == "HEARTBEAT" and msg.custom_mode != 6 << 16:
-                print(f"failsafe HEARTBEAT {time.monotonic() - t_last:.3f} s after the last setpoint "
-                      f"(custom_mode 0x{msg.custom_mode:08x}, system_status {msg.system_status}; the 1 Hz "
-                      "heartbeat announces it late, as real PX4)")
+                print(
+                    f"failsafe HEARTBEAT {time.monotonic() - t_last:.3f} s after the last setpoint "
+                    f"(custom_mode 0x{msg.custom_mode:08x}, system_status {msg.system_status}; the 1 Hz "
+                    "heartbeat announces it late, as real PX4)"
+                )
                 break
         return 0
     finally:

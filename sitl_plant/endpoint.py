@@ -23,7 +23,7 @@ from dataclasses import dataclass
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-MAX_PEERS = 16           # parsers kept per link (a fuzzer must not grow memory without bound)
+MAX_PEERS = 16  # parsers kept per link (a fuzzer must not grow memory without bound)
 MAX_DATAGRAM = 65535
 # The kernel's arrival time of each datagram (SO_TIMESTAMPNS: a struct timespec, CLOCK_REALTIME, in
 # the ancillary data). Python names neither constant; 35 is Linux's asm-generic value (x86_64, arm64),
@@ -48,13 +48,14 @@ def make_parser(sysid: int = 1, compid: int = 1) -> mavlink.MAVLink:
     return mav
 
 
-SIGNING_EPOCH_S = 1420070400   # MAVLink 2 signing timestamps count 10 us units since 2015-01-01
+SIGNING_EPOCH_S = 1420070400  # MAVLink 2 signing timestamps count 10 us units since 2015-01-01
 
 
 def enable_signing(mav: mavlink.MAVLink, key: bytes, link_id: int, allow_unsigned) -> None:
     """Sign what `mav` encodes and check what it parses; refused frames come back as BAD_DATA
     "Invalid signature" (counted by the loop)."""
     import time
+
     mav.signing.secret_key = key
     mav.signing.sign_outgoing = True
     mav.signing.allow_unsigned_callback = allow_unsigned
@@ -64,10 +65,10 @@ def enable_signing(mav: mavlink.MAVLink, key: bytes, link_id: int, allow_unsigne
 
 @dataclass
 class Received:
-    link: "Link"
-    addr: object          # (host, port) for UDP, the socket for TCP
-    msg: object           # a pymavlink message (may be BAD_DATA / UNKNOWN_n)
-    arrived_mono_s: float | None = None   # the kernel's arrival time on time.monotonic()'s base, if known
+    link: Link
+    addr: object  # (host, port) for UDP, the socket for TCP
+    msg: object  # a pymavlink message (may be BAD_DATA / UNKNOWN_n)
+    arrived_mono_s: float | None = None  # the kernel's arrival time on time.monotonic()'s base, if known
 
 
 class Link:
@@ -79,7 +80,7 @@ class Link:
         self._parsers: dict[object, mavlink.MAVLink] = {}
         self.sent = 0
         self.send_errors = 0
-        self._signing = None      # (key, link_id, allow_unsigned) once set_signing() was called
+        self._signing = None  # (key, link_id, allow_unsigned) once set_signing() was called
 
     def set_signing(self, key: bytes, link_id: int, allow_unsigned) -> None:
         """MAVLink 2 signing on this link: outgoing frames signed, incoming ones checked."""
@@ -93,8 +94,7 @@ class Link:
             return None
         # parsers of the current peers only (an evicted peer's counts go with it)
         keys = ("goodsig_count", "badsig_count", "unsigned_count", "reject_count")
-        return {k: sum(getattr(m.signing, k) for m in self._parsers.values())
-                for k in keys}
+        return {k: sum(getattr(m.signing, k) for m in self._parsers.values()) for k in keys}
 
     def encode(self, msg) -> bytes:
         self._enc.send(msg)
@@ -110,7 +110,7 @@ class Link:
                 enable_signing(mav, *self._signing)
         try:
             return mav.parse_buffer(data) or []
-        except Exception as exc:   # pymavlink raises on some malformed input even when robust
+        except Exception as exc:  # pymavlink raises on some malformed input even when robust
             mav.buf, mav.buf_index = bytearray(), 0
             return [mavlink.MAVLink_bad_data(bytearray(data[:32]), f"parser error: {exc}")]
 
@@ -136,9 +136,9 @@ class UdpLink(Link):
         self.target = target
         self.peer: tuple[str, int] | None = None
         self.sock: socket.socket | None = None
-        self.stamped = False      # the kernel stamps each datagram's arrival (SO_TIMESTAMPNS)
+        self.stamped = False  # the kernel stamps each datagram's arrival (SO_TIMESTAMPNS)
 
-    def open(self) -> "UdpLink":
+    def open(self) -> UdpLink:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         sock.bind(self.bind_addr)
@@ -171,18 +171,18 @@ class UdpLink(Link):
         out: list[Received] = []
         if self.sock is None or self.sock not in ready:
             return out
-        realtime_to_mono_s = time.monotonic() - time.time()   # the stamps are CLOCK_REALTIME: once per wake
-        for _ in range(256):      # drain, bounded per wake
+        realtime_to_mono_s = time.monotonic() - time.time()  # the stamps are CLOCK_REALTIME: once per wake
+        for _ in range(256):  # drain, bounded per wake
             try:
                 data, addr, arrived = self._recv(realtime_to_mono_s)
             except (BlockingIOError, InterruptedError):
                 break
-            except OSError:       # e.g. ICMP port unreachable surfaced as ECONNREFUSED
+            except OSError:  # e.g. ICMP port unreachable surfaced as ECONNREFUSED
                 continue
             msgs = self._parse(addr, data)
             valid = [m for m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN_")]
             if valid and (self._signing is None or any(m.get_signed() for m in valid)):
-                self.peer = addr      # only a peer that speaks MAVLink (signed, with a key) takes the stream over
+                self.peer = addr  # only a peer that speaks MAVLink (signed, with a key) takes the stream over
             out.extend(Received(self, addr, m, arrived) for m in msgs)
         return out
 
@@ -206,7 +206,7 @@ class TcpServerLink(Link):
     """TCP server (ArduPilot SITL SERIAL0 style): every connected client is a peer."""
 
     MAX_CLIENTS = 8
-    MAX_PENDING = 1 << 20     # bytes queued for one client before it is dropped
+    MAX_PENDING = 1 << 20  # bytes queued for one client before it is dropped
 
     def __init__(self, name: str, bind: tuple[str, int], sysid: int = 1, compid: int = 1):
         super().__init__(name, sysid, compid)
@@ -215,7 +215,7 @@ class TcpServerLink(Link):
         self.clients: list[socket.socket] = []
         self._pending: dict[socket.socket, bytearray] = {}
 
-    def open(self) -> "TcpServerLink":
+    def open(self) -> TcpServerLink:
         srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         srv.bind(self.bind_addr)
@@ -277,7 +277,7 @@ class TcpServerLink(Link):
         data = self._pending.get(conn)
         if not data:
             return
-        if len(data) > self.MAX_PENDING:          # a client that stopped reading: let it go
+        if len(data) > self.MAX_PENDING:  # a client that stopped reading: let it go
             self._drop(conn)
             return
         try:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 TWO_PI = 2.0 * math.pi
-EARTH_RADIUS_M = 6378137.0   # WGS-84 equatorial radius; flat-earth offsets from home
+EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius; flat-earth offsets from home
 
 
 def wrap_pi(angle: float) -> float:
@@ -86,5 +86,9 @@ def quaternion_ned_from_euler(roll: float, pitch: float, psi_ned: float) -> tupl
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(psi_ned / 2), math.sin(psi_ned / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )

@@ -30,27 +30,51 @@ import random
 import select
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Protocol
 
 from sitl_plant import frames, px4_messages
 from sitl_plant.endpoint import Link, Received, mavlink
-from sitl_plant.modes import (ACCEPTED, DENIED, FAILED, UNSUPPORTED, CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_LAND,
-                              CMD_NAV_RTL, CMD_NAV_TAKEOFF, FLAG_CUSTOM, SEV_WARNING, Vehicle)
-from sitl_plant.physics import PhysicsModel, Vec4, ZERO4
+from sitl_plant.modes import (
+    ACCEPTED,
+    CMD_ARM_DISARM,
+    CMD_DO_SET_MODE,
+    CMD_NAV_LAND,
+    CMD_NAV_RTL,
+    CMD_NAV_TAKEOFF,
+    DENIED,
+    FAILED,
+    FLAG_CUSTOM,
+    SEV_WARNING,
+    UNSUPPORTED,
+    Vehicle,
+)
+from sitl_plant.physics import ZERO4, PhysicsModel, Vec4
 from sitl_plant.streams import RateScheduler
 
 M = mavlink
 COMPID = 1
-FAULT_KINDS = ("garbage", "bad_crc", "unknown_msg", "wrong_target", "bad_frame", "bad_type_mask",
-               "nan_setpoint", "absurd_setpoint", "bad_command_param", "handler_error", "bad_signature")
+FAULT_KINDS = (
+    "garbage",
+    "bad_crc",
+    "unknown_msg",
+    "wrong_target",
+    "bad_frame",
+    "bad_type_mask",
+    "nan_setpoint",
+    "absurd_setpoint",
+    "bad_command_param",
+    "handler_error",
+    "bad_signature",
+)
 VEHICLE_COMMANDS = (CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_NAV_TAKEOFF, CMD_NAV_LAND, CMD_NAV_RTL)
-SCENARIO_TIME_NAME = "scn_t"   # NAMED_VALUE_FLOAT from the companion: its scenario time (s)
+SCENARIO_TIME_NAME = "scn_t"  # NAMED_VALUE_FLOAT from the companion: its scenario time (s)
 MAX_SCENARIO_TIME_S = 1e6
-TRUTH_ID = -1              # pseudo message id of the ground-truth bundle (GCS link)
-RESPONSE_PUSH_HZ = 30.0    # re-send rate of a state-dependent command into the response model
-MIN_WAKE_S = 0.02          # wake at least every 20 ms of sim time (timers, even with streams off)
-PREFETCH_S = 0.25          # simulation time of d(t) evaluated per vectorised call
+TRUTH_ID = -1  # pseudo message id of the ground-truth bundle (GCS link)
+RESPONSE_PUSH_HZ = 30.0  # re-send rate of a state-dependent command into the response model
+MIN_WAKE_S = 0.02  # wake at least every 20 ms of sim time (timers, even with streams off)
+PREFETCH_S = 0.25  # simulation time of d(t) evaluated per vectorised call
 
 CURRENT_MODE_ID = px4_messages.MAVLINK_MSG_ID_CURRENT_MODE
 EVENT_SEQUENCE_ID = px4_messages.MAVLINK_MSG_ID_CURRENT_EVENT_SEQUENCE
@@ -58,20 +82,32 @@ EVENT_SEQUENCE_ID = px4_messages.MAVLINK_MSG_ID_CURRENT_EVENT_SEQUENCE
 # has something to say in). ArduPilot streams only HEARTBEAT until asked (SET_MESSAGE_INTERVAL,
 # REQUEST_DATA_STREAM); any of these rates is then its default.
 ONBOARD_RATES_HZ = {
-    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0, M.MAVLINK_MSG_ID_ODOMETRY: 30.0,
-    M.MAVLINK_MSG_ID_ATTITUDE: 100.0, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, M.MAVLINK_MSG_ID_ALTITUDE: 10.0,
-    M.MAVLINK_MSG_ID_SYS_STATUS: 5.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
-    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
-    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
-    M.MAVLINK_MSG_ID_VFR_HUD: 10.0, M.MAVLINK_MSG_ID_TIMESYNC: 10.0,
-    CURRENT_MODE_ID: 0.5, EVENT_SEQUENCE_ID: 1.0 / 3.0,
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+    M.MAVLINK_MSG_ID_ODOMETRY: 30.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 100.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+    M.MAVLINK_MSG_ID_ALTITUDE: 10.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 10.0,
+    M.MAVLINK_MSG_ID_TIMESYNC: 10.0,
+    CURRENT_MODE_ID: 0.5,
+    EVENT_SEQUENCE_ID: 1.0 / 3.0,
 }
 PX4_ONLY = (CURRENT_MODE_ID, EVENT_SEQUENCE_ID)
 # REQUEST_DATA_STREAM groups (ArduPilot's assignment of messages to MAV_DATA_STREAM ids)
 DATA_STREAMS = {
-    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-                                        M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED),
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (
+        M.MAVLINK_MSG_ID_SYS_STATUS,
+        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+        M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+    ),
     M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
     M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
     M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
@@ -80,8 +116,12 @@ DATA_STREAMS = {
 # ArduPilot does arithmetic on these COMMAND_LONG params (0-based): a NaN there aborts SITL (floating-point
 # trap); the persona refuses it with DENIED and says why. Commands with a location carry it in p5/p6/p7.
 ARDUPILOT_USED_PARAMS = {
-    CMD_ARM_DISARM: (0, 1), CMD_DO_SET_MODE: (0, 1), CMD_NAV_TAKEOFF: (4, 5, 6), CMD_NAV_LAND: (4, 5, 6),
-    M.MAV_CMD_SET_MESSAGE_INTERVAL: (0, 1, 2), M.MAV_CMD_REQUEST_MESSAGE: (0,),
+    CMD_ARM_DISARM: (0, 1),
+    CMD_DO_SET_MODE: (0, 1),
+    CMD_NAV_TAKEOFF: (4, 5, 6),
+    CMD_NAV_LAND: (4, 5, 6),
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: (0, 1, 2),
+    M.MAV_CMD_REQUEST_MESSAGE: (0,),
 }
 # PX4 events (EVENT.id = namespace 1 << 24 | PX4's hash of the event name, arguments packed little-endian):
 # the persona's text prefix -> (sub-id, argument bytes). The ids are PX4's own (its events metadata; the
@@ -89,33 +129,41 @@ ARDUPILOT_USED_PARAMS = {
 # them against the companion's table, which decodes them (offboard/link/px4_events.py, duplicated on purpose).
 PX4_NAMESPACE = 1
 PX4_EVENTS = (
-    ("Arming denied", 133277, b""),                               # commander_arm_denied_resolve_failures
-    ("Armed", 9489139, bytes([4])),                               # commander_armed_by: external command
-    ("Disarming denied", 9091509, b""),                           # commander_disarm_denied_not_landed
-    ("Disarmed by landing", 16017271, bytes([6])),                # commander_disarmed_by: landing
-    ("Disarmed", 16017271, bytes([4])),                           # commander_disarmed_by: external command
-    ("Failsafe: offboard lost, returning", 14605264, bytes(4) + bytes([6])),   # failsafe_enter_generic: RTL
-    ("Failsafe: offboard lost, landing", 14605264, bytes(4) + bytes([7])),     # ... Land
-    ("Failsafe: offboard lost", 14605264, bytes(4) + bytes([5])),              # ... Hold
-    ("Offboard denied", 3087815, b""),                            # check_modes_offboard_signal
-    ("Landing detected", 9844908, b""),                           # commander_landing_detected
+    ("Arming denied", 133277, b""),  # commander_arm_denied_resolve_failures
+    ("Armed", 9489139, bytes([4])),  # commander_armed_by: external command
+    ("Disarming denied", 9091509, b""),  # commander_disarm_denied_not_landed
+    ("Disarmed by landing", 16017271, bytes([6])),  # commander_disarmed_by: landing
+    ("Disarmed", 16017271, bytes([4])),  # commander_disarmed_by: external command
+    ("Failsafe: offboard lost, returning", 14605264, bytes(4) + bytes([6])),  # failsafe_enter_generic: RTL
+    ("Failsafe: offboard lost, landing", 14605264, bytes(4) + bytes([7])),  # ... Land
+    ("Failsafe: offboard lost", 14605264, bytes(4) + bytes([5])),  # ... Hold
+    ("Offboard denied", 3087815, b""),  # check_modes_offboard_signal
+    ("Landing detected", 9844908, b""),  # commander_landing_detected
 )
-PX4_EVENT_OTHER = 10503063      # commander_modeswitch_not_avail: any other refusal
-PX4_EVENT_LOG_LEVELS = {2: 0x62, 4: 0x64, 5: 0x65, 6: 0x66}   # internal << 4 | external, per MAV_SEVERITY
+PX4_EVENT_OTHER = 10503063  # commander_modeswitch_not_avail: any other refusal
+PX4_EVENT_LOG_LEVELS = {2: 0x62, 4: 0x64, 5: 0x65, 6: 0x66}  # internal << 4 | external, per MAV_SEVERITY
 GCS_RATES_HZ = {
-    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0, M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0, M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5, TRUTH_ID: 10.0,
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    TRUTH_ID: 10.0,
 }
 # SYS_STATUS sensor bits: gyro, accel, mag, abs pressure, GPS, angular rate ctl, attitude,
 # yaw position, z/alt control, xy position control, motor outputs, AHRS, prearm check.
-SENSORS = (1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 2097152
-           | M.MAV_SYS_STATUS_PREARM_CHECK)
-PX4_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255          # 1.14.0 official
-ARDUPILOT_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255     # 4.5.7 official
-CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
+SENSORS = 1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 2097152 | M.MAV_SYS_STATUS_PREARM_CHECK
+PX4_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255  # 1.14.0 official
+ARDUPILOT_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # 4.5.7 official
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+)
 
 
 class Clock(Protocol):
@@ -153,13 +201,13 @@ class WallClock:
 
 @dataclass
 class LoopConfig:
-    disturbance_clock: str = "scenario"      # scenario | airborne | boot (module docstring)
-    home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)   # lat, lon, alt AMSL
+    disturbance_clock: str = "scenario"  # scenario | airborne | boot (module docstring)
+    home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)  # lat, lon, alt AMSL
     noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # pos m, vel m/s, yaw rad, yaw rate rad/s
     seed: int = 0
     truth_rate_hz: float = 30.0
     params: dict[str, float] = field(default_factory=dict)
-    sysid: int = 1                           # PX4: instance + 1 (as PX4's start script sets MAV_SYS_ID)
+    sysid: int = 1  # PX4: instance + 1 (as PX4's start script sets MAV_SYS_ID)
 
 
 @dataclass
@@ -175,10 +223,19 @@ class Measured:
 
 
 class SimLoop:
-    def __init__(self, plant: PhysicsModel, vehicle: Vehicle, disturbance: Callable[[float], Vec4],
-                 onboard_links: list[Link], gcs_links: list[Link], clock: Clock,
-                 config: LoopConfig | None = None, truth_log=None,
-                 disturbance_batch: Callable[[list], object] | None = None, truth_sink=None):
+    def __init__(
+        self,
+        plant: PhysicsModel,
+        vehicle: Vehicle,
+        disturbance: Callable[[float], Vec4],
+        onboard_links: list[Link],
+        gcs_links: list[Link],
+        clock: Clock,
+        config: LoopConfig | None = None,
+        truth_log=None,
+        disturbance_batch: Callable[[list], object] | None = None,
+        truth_sink=None,
+    ):
         self.plant = plant
         self.vehicle = vehicle
         self.disturbance = disturbance
@@ -191,15 +248,14 @@ class SimLoop:
         self.t_phys = 0.0
         self.mu: Vec4 = ZERO4
         self.airborne_t0: float | None = None
-        self.scenario_t0: float | None = None     # t_phys at the companion's scenario t = 0
+        self.scenario_t0: float | None = None  # t_phys at the companion's scenario t = 0
         self.faults = {k: 0 for k in FAULT_KINDS}
         self.ignored: dict[str, int] = {}
         self.received = 0
         self._announced: set[str] = set()
         self.sysid = self.cfg.sysid
         self.schedulers: dict[int, RateScheduler] = {}
-        onboard = ({k: v for k, v in ONBOARD_RATES_HZ.items()} if self.px4
-                   else {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0})
+        onboard = {k: v for k, v in ONBOARD_RATES_HZ.items()} if self.px4 else {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0}
         for link in onboard_links:
             self.schedulers[id(link)] = RateScheduler(onboard)
         for link in gcs_links:
@@ -211,15 +267,36 @@ class SimLoop:
         self._truth_file = truth_log
         self._truth_next = 0.0
         self._dcache: dict[float, Vec4] = {}
-        self._dcache_origin: float | None = None   # the clock origin and the end (t_phys) of what
-        self._dcache_until = -math.inf             # _prefetch_disturbance evaluated
+        self._dcache_origin: float | None = None  # the clock origin and the end (t_phys) of what
+        self._dcache_until = -math.inf  # _prefetch_disturbance evaluated
         self.disturbance_batch = disturbance_batch
         if self._truth_writer is not None:
-            self._truth_writer.writerow(["t_s", "t_dist_s", "x_m", "y_m", "z_m", "psi_rad", "u_l_m_s", "u_m_m_s",
-                                         "u_n_m_s", "omega_rad_s", "mu_x", "mu_y", "mu_z", "mu_yaw",
-                                         "d_x", "d_y", "d_z", "d_yaw", "armed", "mode"])
+            self._truth_writer.writerow(
+                [
+                    "t_s",
+                    "t_dist_s",
+                    "x_m",
+                    "y_m",
+                    "z_m",
+                    "psi_rad",
+                    "u_l_m_s",
+                    "u_m_m_s",
+                    "u_n_m_s",
+                    "omega_rad_s",
+                    "mu_x",
+                    "mu_y",
+                    "mu_z",
+                    "mu_yaw",
+                    "d_x",
+                    "d_y",
+                    "d_z",
+                    "d_yaw",
+                    "armed",
+                    "mode",
+                ]
+            )
         self.params = dict(self.cfg.params)
-        self._truth_sink = truth_sink          # sitl_plant.telemetry.TruthPublisher or None
+        self._truth_sink = truth_sink  # sitl_plant.telemetry.TruthPublisher or None
         self._sink_next = 0.0
 
     @property
@@ -233,8 +310,8 @@ class SimLoop:
     def _dist(self, t: float) -> Vec4:
         d = self._dcache.get(t)
         if d is None:
-            d = self._dcache[t] = tuple(float(v) for v in self.disturbance(t))   # type: ignore[assignment]
-        return d   # type: ignore[return-value]
+            d = self._dcache[t] = tuple(float(v) for v in self.disturbance(t))  # type: ignore[assignment]
+        return d  # type: ignore[return-value]
 
     def _prefetch_disturbance(self, n_steps: int) -> None:
         """Evaluate d(.) once, vectorised, at every time the next RK4 steps will ask for.
@@ -323,7 +400,7 @@ class SimLoop:
         while not self._stop:
             self.step_once()
             if until_s is not None and self.clock.now() >= until_s:
-                self.advance(until_s + 1e-9)     # the physics to the end too (the step began before it)
+                self.advance(until_s + 1e-9)  # the physics to the end too (the step began before it)
                 break
             nxt = min([s.next_due() for s in self.schedulers.values()] + [self.clock.now() + MIN_WAKE_S])
             socks = [s for link in self.links for s in link.fileno_list()]
@@ -345,7 +422,7 @@ class SimLoop:
             self.received += 1
             try:
                 self.handle(rec, t)
-            except Exception as exc:   # a message must never take the plant down
+            except Exception as exc:  # a message must never take the plant down
                 self._fault("handler_error", f"{rec.msg.get_type()} {type(exc).__name__}")
         self.advance(now)
         self._announce()
@@ -357,8 +434,15 @@ class SimLoop:
             self._write_truth(now)
             self._truth_next = now + 1.0 / self.cfg.truth_rate_hz
         if self._truth_sink is not None and now >= self._sink_next:
-            self._truth_sink.publish(now, self.plant.eta, self.plant.nu, self.plant.last_d, self.disturbance_time(),
-                                     self.vehicle.mode_name(), self.vehicle.armed)
+            self._truth_sink.publish(
+                now,
+                self.plant.eta,
+                self.plant.nu,
+                self.plant.last_d,
+                self.disturbance_time(),
+                self.vehicle.mode_name(),
+                self.vehicle.armed,
+            )
             self._sink_next = now + 1.0 / self.cfg.truth_rate_hz
 
     def _arrival(self, now: float):
@@ -371,6 +455,7 @@ class SimLoop:
             if at is None or rec.arrived_mono_s is None:
                 return now
             return min(now, max(lo, at(rec.arrived_mono_s)))
+
         return when
 
     def _announce(self) -> None:
@@ -396,9 +481,15 @@ class SimLoop:
         self._event_seq = (self._event_seq + 1) & 0xFFFF
         ms = int(self.clock.now() * 1000) & 0xFFFFFFFF
         sub_id, args = next(((i, a) for prefix, i, a in PX4_EVENTS if text.startswith(prefix)), (PX4_EVENT_OTHER, b""))
-        msg = px4_messages.EventMessage(0, 0, PX4_NAMESPACE << 24 | sub_id, ms, self._event_seq,
-                                        PX4_EVENT_LOG_LEVELS.get(severity, 0x66),
-                                        list(args.ljust(px4_messages.EVENT_ARGUMENTS, b"\0")))
+        msg = px4_messages.EventMessage(
+            0,
+            0,
+            PX4_NAMESPACE << 24 | sub_id,
+            ms,
+            self._event_seq,
+            PX4_EVENT_LOG_LEVELS.get(severity, 0x66),
+            list(args.ljust(px4_messages.EVENT_ARGUMENTS, b"\0")),
+        )
         for link in self.links:
             link.send(msg)
         print(f"sitl-plant event {self._event_seq}: {text}", flush=True)
@@ -454,8 +545,9 @@ class SimLoop:
         self._command(rec, msg, msg.command, p, now)
 
     def _ack(self, rec, msg, command: int, result: int) -> None:
-        rec.link.send(M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
-                                                    msg.get_srcComponent()), rec.addr)
+        rec.link.send(
+            M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()), rec.addr
+        )
 
     def _command(self, rec, msg, cmd: int, p: tuple, now: float) -> None:
         follow_up = None
@@ -480,7 +572,7 @@ class SimLoop:
             result = UNSUPPORTED
         self._ack(rec, msg, cmd, result)
         if self.px4 and cmd == CMD_DO_SET_MODE:
-            self._ack(rec, msg, cmd, result)      # real PX4 answers DO_SET_MODE twice (measured, < 5 ms apart)
+            self._ack(rec, msg, cmd, result)  # real PX4 answers DO_SET_MODE twice (measured, < 5 ms apart)
         if follow_up is not None:
             rec.link.send(follow_up, rec.addr)
         self._announce()
@@ -494,9 +586,9 @@ class SimLoop:
         if msg_id not in ONBOARD_RATES_HZ or (not self.px4 and msg_id in PX4_ONLY):
             return DENIED
         if self.px4 and msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-            return FAILED     # measured on PX4: the heartbeat rate is not negotiable
+            return FAILED  # measured on PX4: the heartbeat rate is not negotiable
         interval = p[1]
-        if 0 < interval < 1000:   # faster than 1 kHz: refuse rather than flood
+        if 0 < interval < 1000:  # faster than 1 kHz: refuse rather than flood
             return DENIED
         if msg_id not in sched.default_hz:
             sched.default_hz[msg_id] = ONBOARD_RATES_HZ[msg_id]
@@ -511,8 +603,11 @@ class SimLoop:
         sched = self.schedulers.get(id(rec.link))
         if sched is None or not _finite(msg.req_message_rate):
             return
-        groups = (DATA_STREAMS.values() if msg.req_stream_id == M.MAV_DATA_STREAM_ALL
-                  else [DATA_STREAMS.get(msg.req_stream_id, ())])
+        groups = (
+            DATA_STREAMS.values()
+            if msg.req_stream_id == M.MAV_DATA_STREAM_ALL
+            else [DATA_STREAMS.get(msg.req_stream_id, ())]
+        )
         hz = float(msg.req_message_rate) if msg.start_stop else 0.0
         for group in groups:
             for msg_id in group:
@@ -538,8 +633,14 @@ class SimLoop:
             self._fault("wrong_target", "SET_POSITION_TARGET")
             return
         outcome = self.vehicle.setpoint_message(
-            msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
-            msg.yaw, msg.yaw_rate, now)
+            msg.coordinate_frame,
+            msg.type_mask,
+            (msg.x, msg.y, msg.z),
+            (msg.vx, msg.vy, msg.vz),
+            msg.yaw,
+            msg.yaw_rate,
+            now,
+        )
         if outcome is None:
             return
         if outcome in self.faults:
@@ -560,8 +661,9 @@ class SimLoop:
 
     def _on_PING(self, rec, msg, now) -> None:
         if msg.target_system == 0 and msg.target_component == 0:
-            rec.link.send(M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
-                                                 msg.get_srcComponent()), rec.addr)
+            rec.link.send(
+                M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()), rec.addr
+            )
 
     def _on_TIMESYNC(self, rec, msg, now) -> None:
         if msg.tc1 == 0:
@@ -578,7 +680,9 @@ class SimLoop:
         if msg.target_system not in (0, self.sysid):
             return
         names = sorted(self.params)
-        name = msg.param_id if msg.param_index < 0 else (names[msg.param_index] if msg.param_index < len(names) else None)
+        name = (
+            msg.param_id if msg.param_index < 0 else (names[msg.param_index] if msg.param_index < len(names) else None)
+        )
         if name in self.params:
             rec.link.send(self._param_value(name, names.index(name), len(names)), rec.addr)
 
@@ -595,8 +699,10 @@ class SimLoop:
 
     def _on_MISSION_REQUEST_LIST(self, rec, msg, now) -> None:
         if msg.target_system in (0, self.sysid):
-            rec.link.send(M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                          msg.mission_type), rec.addr)
+            rec.link.send(
+                M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type),
+                rec.addr,
+            )
 
     # ------------------------------------------------------------------ output
     def measured(self, now: float) -> Measured:
@@ -622,21 +728,34 @@ class SimLoop:
     def heartbeat(self):
         veh = self.vehicle
         autopilot = M.MAV_AUTOPILOT_PX4 if self.px4 else M.MAV_AUTOPILOT_ARDUPILOTMEGA
-        return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, autopilot, veh.base_mode, veh.custom_mode,
-                                           veh.system_status, 3)
+        return M.MAVLink_heartbeat_message(
+            M.MAV_TYPE_QUADROTOR, autopilot, veh.base_mode, veh.custom_mode, veh.system_status, 3
+        )
 
     def autopilot_version(self):
         version = PX4_VERSION if self.px4 else ARDUPILOT_VERSION
-        return M.MAVLink_autopilot_version_message(CAPABILITIES, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                                   0, 0, 0x5157 + self.sysid, [0] * 18)
+        return M.MAVLink_autopilot_version_message(
+            CAPABILITIES, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5157 + self.sysid, [0] * 18
+        )
 
     def home_position(self, now: float):
         """Home is the spawn point; [home] lat/lon/alt is the local origin (PX4's EKF origin)."""
         lat0, lon0, alt = self.cfg.home
         n, e, _ = frames.enu_to_ned(*self.vehicle.home_xy, 0.0)
         lat, lon = frames.local_to_global(n, e, lat0, lon0)
-        return M.MAVLink_home_position_message(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), n, e, 0.0,
-                                               [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(now * 1e6))
+        return M.MAVLink_home_position_message(
+            int(lat * 1e7),
+            int(lon * 1e7),
+            int(alt * 1000),
+            n,
+            e,
+            0.0,
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            int(now * 1e6),
+        )
 
     def build(self, msg_id: int, now: float):
         """The message with this id as it stands now, or None if the plant does not produce it."""
@@ -654,7 +773,7 @@ class SimLoop:
             return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_MC, self.vehicle.landed_state)
         if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
             return M.MAVLink_system_time_message(int(time.time() * 1e6), ms)
-        if msg_id == M.MAVLINK_MSG_ID_TIMESYNC:       # PX4 starts a time sync itself (a request: tc1 = 0)
+        if msg_id == M.MAVLINK_MSG_ID_TIMESYNC:  # PX4 starts a time sync itself (a request: tc1 = 0)
             return M.MAVLink_timesync_message(0, int(now * 1e9))
         if self.px4 and msg_id == CURRENT_MODE_ID:
             cm = self.vehicle.custom_mode
@@ -662,8 +781,9 @@ class SimLoop:
         if self.px4 and msg_id == EVENT_SEQUENCE_ID:
             return px4_messages.CurrentEventSequenceMessage(self._event_seq, 0)
         if msg_id == M.MAVLINK_MSG_ID_BATTERY_STATUS:
-            return M.MAVLink_battery_status_message(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767,
-                                                    [16200] + [65535] * 9, -1, -1, -1, 100)
+            return M.MAVLink_battery_status_message(
+                0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, [16200] + [65535] * 9, -1, -1, -1, 100
+            )
         m = self.measured(now)
         n, e, d = m.ned
         if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
@@ -673,23 +793,46 @@ class SimLoop:
             return M.MAVLink_attitude_message(ms, roll, pitch, m.yaw_ned, p, q, m.yaw_rate_ned)
         if msg_id == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             roll, pitch, p, q = self._tilt()
-            return M.MAVLink_attitude_quaternion_message(ms, *frames.quaternion_ned_from_euler(roll, pitch, m.yaw_ned),
-                                                         p, q, m.yaw_rate_ned)
+            return M.MAVLink_attitude_quaternion_message(
+                ms, *frames.quaternion_ned_from_euler(roll, pitch, m.yaw_ned), p, q, m.yaw_rate_ned
+            )
         if msg_id == M.MAVLINK_MSG_ID_ODOMETRY:
             nan21 = [math.nan] + [0.0] * 20
             roll, pitch, p, q = self._tilt()
-            return M.MAVLink_odometry_message(us, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, n, e, d,
-                                              list(frames.quaternion_ned_from_euler(roll, pitch, m.yaw_ned)),
-                                              *m.vel_frd, p, q, m.yaw_rate_ned, nan21, nan21, 0,
-                                              M.MAV_ESTIMATOR_TYPE_GPS, 100)
+            return M.MAVLink_odometry_message(
+                us,
+                M.MAV_FRAME_LOCAL_NED,
+                M.MAV_FRAME_BODY_FRD,
+                n,
+                e,
+                d,
+                list(frames.quaternion_ned_from_euler(roll, pitch, m.yaw_ned)),
+                *m.vel_frd,
+                p,
+                q,
+                m.yaw_rate_ned,
+                nan21,
+                nan21,
+                0,
+                M.MAV_ESTIMATOR_TYPE_GPS,
+                100,
+            )
         if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             lat0, lon0, alt0 = self.cfg.home
             lat, lon = frames.local_to_global(n, e, lat0, lon0)
             hdg = int(round(math.degrees(m.yaw_ned) * 100)) % 36000
             vn, ve, vd = (max(-32767, min(32767, int(round(v * 100)))) for v in m.vel_ned)
-            return M.MAVLink_global_position_int_message(ms, int(lat * 1e7), int(lon * 1e7),
-                                                         int(round((alt0 - d) * 1000)), int(round(-d * 1000)),
-                                                         vn, ve, vd, hdg)
+            return M.MAVLink_global_position_int_message(
+                ms,
+                int(lat * 1e7),
+                int(lon * 1e7),
+                int(round((alt0 - d) * 1000)),
+                int(round(-d * 1000)),
+                vn,
+                ve,
+                vd,
+                hdg,
+            )
         if msg_id == M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED:
             return self._position_target(ms)
         if msg_id == M.MAVLINK_MSG_ID_ALTITUDE:
@@ -697,8 +840,9 @@ class SimLoop:
             return M.MAVLink_altitude_message(us, alt0 - d, alt0 - d, -d, -d, math.nan, -d)
         if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
             hdg = int(round(math.degrees(m.yaw_ned))) % 360
-            return M.MAVLink_vfr_hud_message(math.hypot(*m.vel_ned[:2]), math.hypot(*m.vel_ned[:2]), hdg, 0,
-                                             self.cfg.home[2] - d, -m.vel_ned[2])
+            return M.MAVLink_vfr_hud_message(
+                math.hypot(*m.vel_ned[:2]), math.hypot(*m.vel_ned[:2]), hdg, 0, self.cfg.home[2] - d, -m.vel_ned[2]
+            )
         return None
 
     def _tilt(self) -> tuple[float, float, float, float]:
@@ -716,7 +860,7 @@ class SimLoop:
             return None
         yaw_ned = frames.yaw_enu_to_ned(self.plant.eta[3])
         pos = vel = (0.0, 0.0, 0.0)
-        mask = 0x1C0          # accelerations ignored
+        mask = 0x1C0  # accelerations ignored
         if sp.kind == "position":
             pos, mask = sp.xyz_ned, mask | 0x38
         else:
@@ -725,9 +869,10 @@ class SimLoop:
                 vx, vy = frames.body_ned_to_local_ned(vx, vy, yaw_ned)
             vel, mask = (vx, vy, vz), mask | 0x7
         yaw, yaw_rate = (sp.yaw_ned, 0.0) if sp.yaw_mode == "angle" else (0.0, sp.yaw_ned)
-        mask |= 2048 if sp.yaw_mode == "angle" else 1024    # ignore the yaw field not in use
-        return M.MAVLink_position_target_local_ned_message(ms, M.MAV_FRAME_LOCAL_NED, mask, *pos, *vel,
-                                                           0.0, 0.0, 0.0, yaw, yaw_rate)
+        mask |= 2048 if sp.yaw_mode == "angle" else 1024  # ignore the yaw field not in use
+        return M.MAVLink_position_target_local_ned_message(
+            ms, M.MAV_FRAME_LOCAL_NED, mask, *pos, *vel, 0.0, 0.0, 0.0, yaw, yaw_rate
+        )
 
     def send_stream(self, link: Link, msg_id: int, now: float) -> None:
         if msg_id == TRUTH_ID:
@@ -745,28 +890,45 @@ class SimLoop:
         d = self.plant.last_d
         x, y, z, psi = self.plant.eta
         u_l, u_m, u_n, w = self.plant.nu
-        return [M.MAVLink_debug_vect_message(b"DIST_XYZ", us, d[0], d[1], d[2]),
-                M.MAVLink_named_value_float_message(ms, b"dist_yaw", d[3]),
-                M.MAVLink_debug_vect_message(b"TRUE_POS", us, x, y, z),
-                M.MAVLink_named_value_float_message(ms, b"true_yaw", psi),
-                M.MAVLink_debug_vect_message(b"TRUE_VEL", us, u_l, u_m, u_n),
-                M.MAVLink_named_value_float_message(ms, b"true_omega", w)]
+        return [
+            M.MAVLink_debug_vect_message(b"DIST_XYZ", us, d[0], d[1], d[2]),
+            M.MAVLink_named_value_float_message(ms, b"dist_yaw", d[3]),
+            M.MAVLink_debug_vect_message(b"TRUE_POS", us, x, y, z),
+            M.MAVLink_named_value_float_message(ms, b"true_yaw", psi),
+            M.MAVLink_debug_vect_message(b"TRUE_VEL", us, u_l, u_m, u_n),
+            M.MAVLink_named_value_float_message(ms, b"true_omega", w),
+        ]
 
     def _write_truth(self, now: float) -> None:
         t_dist = self.disturbance_time()
-        self._truth_writer.writerow([f"{now:.4f}", "" if t_dist is None else f"{t_dist:.4f}",
-                                     *(f"{v:.6f}" for v in self.plant.state), *(f"{v:.6f}" for v in self.mu),
-                                     *(f"{v:.6f}" for v in self.plant.last_d), int(self.vehicle.armed),
-                                     self.vehicle.mode_name()])
+        self._truth_writer.writerow(
+            [
+                f"{now:.4f}",
+                "" if t_dist is None else f"{t_dist:.4f}",
+                *(f"{v:.6f}" for v in self.plant.state),
+                *(f"{v:.6f}" for v in self.mu),
+                *(f"{v:.6f}" for v in self.plant.last_d),
+                int(self.vehicle.armed),
+                self.vehicle.mode_name(),
+            ]
+        )
         self._truth_file.flush()
 
     # ------------------------------------------------------------------ exit
     def summary(self) -> dict:
-        return {"sim_time_s": round(self.t_phys, 3), "received": self.received, "faults": dict(self.faults),
-                "ignored": dict(self.ignored), "sent": {link.name: link.sent for link in self.links},
-                "state_finite": self.plant.is_finite(),
-                **({"signing": {link.name: link.signing_counters() for link in self.links}}
-                   if any(link.signing_counters() for link in self.links) else {})}
+        return {
+            "sim_time_s": round(self.t_phys, 3),
+            "received": self.received,
+            "faults": dict(self.faults),
+            "ignored": dict(self.ignored),
+            "sent": {link.name: link.sent for link in self.links},
+            "state_finite": self.plant.is_finite(),
+            **(
+                {"signing": {link.name: link.signing_counters() for link in self.links}}
+                if any(link.signing_counters() for link in self.links)
+                else {}
+            ),
+        }
 
     def print_summary(self, stream=None) -> None:
         print("sitl-plant counters: " + json.dumps(self.summary()), file=stream or sys.stderr, flush=True)

@@ -48,11 +48,11 @@ IGNORE_POS, IGNORE_VEL, IGNORE_ACC, IGNORE_YAW, IGNORE_YAW_RATE = 0x7, 0x38, 0x1
 # MAV_SEVERITY
 SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
 
-LAND_DISARM_S = 2.0        # PX4 COM_DISARM_LAND
-AP_DISARM_DELAY_S = 10.0   # ArduPilot DISARM_DELAY: landed in LOITER with no throttle -> disarm
-AP_NO_RC_DESCENT_M_S = 2.5 # ArduPilot LOITER without RC: throttle reads low, descends at PILOT_SPEED_DN (2.5 m/s)
-FALL_SPEED_M_S = 3.0       # motors off in the air: drop (the kinematic model has no gravity)
-MAX_ABS_VEL_M_S = 20.0     # setpoint sanity bounds: beyond these a value is "absurd"
+LAND_DISARM_S = 2.0  # PX4 COM_DISARM_LAND
+AP_DISARM_DELAY_S = 10.0  # ArduPilot DISARM_DELAY: landed in LOITER with no throttle -> disarm
+AP_NO_RC_DESCENT_M_S = 2.5  # ArduPilot LOITER without RC: throttle reads low, descends at PILOT_SPEED_DN (2.5 m/s)
+FALL_SPEED_M_S = 3.0  # motors off in the air: drop (the kinematic model has no gravity)
+MAX_ABS_VEL_M_S = 20.0  # setpoint sanity bounds: beyond these a value is "absurd"
 MAX_ABS_YAW_RATE = 10.0
 MAX_ABS_POS_M = 10000.0
 
@@ -69,7 +69,7 @@ class Mode(enum.Enum):
     TAKEOFF = "AUTO.TAKEOFF"
     LAND = "AUTO.LAND"
     RTL = "AUTO.RTL"
-    STABILIZE = "STABILIZE"      # ArduPilot
+    STABILIZE = "STABILIZE"  # ArduPilot
     GUIDED = "GUIDED"
     AP_LOITER = "LOITER"
     AP_RTL = "RTL"
@@ -77,11 +77,23 @@ class Mode(enum.Enum):
     AP_BRAKE = "BRAKE"
 
 
-PX4_MODES = {Mode.POSCTL: (3, 0), Mode.OFFBOARD: (6, 0), Mode.TAKEOFF: (4, 2), Mode.LOITER: (4, 3),
-             Mode.RTL: (4, 5), Mode.LAND: (4, 6)}
+PX4_MODES = {
+    Mode.POSCTL: (3, 0),
+    Mode.OFFBOARD: (6, 0),
+    Mode.TAKEOFF: (4, 2),
+    Mode.LOITER: (4, 3),
+    Mode.RTL: (4, 5),
+    Mode.LAND: (4, 6),
+}
 PX4_MANUAL_MAINS = {1: "MANUAL", 2: "ALTCTL", 5: "ACRO", 7: "STABILIZED", 8: "RATTITUDE"}
-ARDUPILOT_MODES = {Mode.STABILIZE: 0, Mode.GUIDED: 4, Mode.AP_LOITER: 5, Mode.AP_RTL: 6, Mode.AP_LAND: 9,
-                   Mode.AP_BRAKE: 17}
+ARDUPILOT_MODES = {
+    Mode.STABILIZE: 0,
+    Mode.GUIDED: 4,
+    Mode.AP_LOITER: 5,
+    Mode.AP_RTL: 6,
+    Mode.AP_LAND: 9,
+    Mode.AP_BRAKE: 17,
+}
 
 
 def px4_custom_mode(main: int, sub: int) -> int:
@@ -101,39 +113,40 @@ def _finite(*values: float) -> bool:
 @dataclass(frozen=True)
 class Options:
     persona: Persona = Persona.PX4
-    offboard_timeout_s: float = 1.0      # PX4 COM_OF_LOSS_T
-    failsafe: str = "rtl"                # PX4 without RC: NAV_RCL_ACT RTL (measured); hold | land | rtl
-    guided_timeout_s: float = 3.0        # ArduPilot GUID_TIMEOUT
-    takeoff_alt_m: float = 2.5           # PX4 MIS_TAKEOFF_ALT
-    climb_speed_m_s: float = 1.5         # PX4 MPC_TKO_SPEED
-    land_speed_m_s: float = 0.7          # PX4 MPC_LAND_SPEED
-    home_alt_m: float = 488.0            # NAV_TAKEOFF p7 is AMSL on PX4
+    offboard_timeout_s: float = 1.0  # PX4 COM_OF_LOSS_T
+    failsafe: str = "rtl"  # PX4 without RC: NAV_RCL_ACT RTL (measured); hold | land | rtl
+    guided_timeout_s: float = 3.0  # ArduPilot GUID_TIMEOUT
+    takeoff_alt_m: float = 2.5  # PX4 MIS_TAKEOFF_ALT
+    climb_speed_m_s: float = 1.5  # PX4 MPC_TKO_SPEED
+    land_speed_m_s: float = 0.7  # PX4 MPC_LAND_SPEED
+    home_alt_m: float = 488.0  # NAV_TAKEOFF p7 is AMSL on PX4
 
 
 @dataclass(frozen=True)
 class Setpoint:
     """A validated SET_POSITION_TARGET_LOCAL_NED, kept in MAVLink's frames."""
 
-    kind: str                      # "velocity" | "position" | "stop"
+    kind: str  # "velocity" | "position" | "stop"
     frame: int
-    xyz_ned: tuple[float, float, float]        # velocity (m/s) or position (m)
-    yaw_mode: str                  # "rate" | "angle" | "hold"
-    yaw_ned: float                 # rad/s for rate, rad for angle
+    xyz_ned: tuple[float, float, float]  # velocity (m/s) or position (m)
+    yaw_mode: str  # "rate" | "angle" | "hold"
+    yaw_ned: float  # rad/s for rate, rad for angle
     received_s: float
 
 
 class Vehicle:
     """Arming, modes, setpoints and failsafes of one simulated autopilot."""
 
-    def __init__(self, options: Options, gain: Vec4, eta0: Vec4 = (0.0, 0.0, 0.0, 0.0),
-                 xi: tuple[float, ...] | None = None):
+    def __init__(
+        self, options: Options, gain: Vec4, eta0: Vec4 = (0.0, 0.0, 0.0, 0.0), xi: tuple[float, ...] | None = None
+    ):
         self.opt = options
-        self.xi = xi               # for braking distances (M_ii / C_ii); None: hold where the mode changed
+        self.xi = xi  # for braking distances (M_ii / C_ii); None: hold where the mode changed
         self._nu: Vec4 = (0.0, 0.0, 0.0, 0.0)
         self.px4 = options.persona is Persona.PX4
         inertia = diagonal_inertia(xi)
         self.loop = PositionLoop(gain, inertia)
-        self.estimate = DisturbanceEstimate(gain, inertia)   # what the autopilot's own integrators know
+        self.estimate = DisturbanceEstimate(gain, inertia)  # what the autopilot's own integrators know
         self.takeoff = TakeoffHandling(options.climb_speed_m_s)
         self._now = 0.0
         self.gain = gain
@@ -142,17 +155,17 @@ class Vehicle:
         self.failsafe = False
         self.setpoint: Setpoint | None = None
         self.hold_target: Vec4 = eta0
-        self.home_xy = (eta0[0], eta0[1])   # home = where the vehicle was spawned (ENU, m)
+        self.home_xy = (eta0[0], eta0[1])  # home = where the vehicle was spawned (ENU, m)
         self.takeoff_alt_m = 0.0
-        self.guided_sub = "hold"       # ArduPilot GUIDED: hold | takeoff | setpoint
+        self.guided_sub = "hold"  # ArduPilot GUIDED: hold | takeoff | setpoint
         self.airborne_since_arm = False
         self.ground_since: float | None = None
-        self.events: list[tuple[int, str]] = []   # (severity, text) to announce (STATUSTEXT; PX4: EVENT)
-        self.changed = False           # mode/arming changed: announce a HEARTBEAT now
+        self.events: list[tuple[int, str]] = []  # (severity, text) to announce (STATUSTEXT; PX4: EVENT)
+        self.changed = False  # mode/arming changed: announce a HEARTBEAT now
         self._eta: Vec4 = eta0
         self._on_ground = True
         self._rtl_landing = False
-        self.from_companion = False    # the last mu() followed a companion's setpoint
+        self.from_companion = False  # the last mu() followed a companion's setpoint
 
     # ---------------------------------------------------------------- what the wire sees
     @property
@@ -163,15 +176,24 @@ class Vehicle:
 
     @property
     def base_mode(self) -> int:
-        if self.px4 and self.mode is Mode.OFFBOARD:   # measured on PX4: 145 armed, 1 disarmed
+        if self.px4 and self.mode is Mode.OFFBOARD:  # measured on PX4: 145 armed, 1 disarmed
             return FLAG_CUSTOM | (FLAG_STABILIZE | FLAG_ARMED if self.armed else 0)
         flags = FLAG_CUSTOM | FLAG_STABILIZE
         if self.mode in (Mode.POSCTL, Mode.STABILIZE, Mode.AP_LOITER):
             flags |= FLAG_MANUAL
         if self.mode not in (Mode.STABILIZE,):
             flags |= FLAG_GUIDED
-        if self.mode in (Mode.OFFBOARD, Mode.LOITER, Mode.TAKEOFF, Mode.LAND, Mode.RTL,
-                         Mode.GUIDED, Mode.AP_RTL, Mode.AP_LAND, Mode.AP_BRAKE):
+        if self.mode in (
+            Mode.OFFBOARD,
+            Mode.LOITER,
+            Mode.TAKEOFF,
+            Mode.LAND,
+            Mode.RTL,
+            Mode.GUIDED,
+            Mode.AP_RTL,
+            Mode.AP_LAND,
+            Mode.AP_BRAKE,
+        ):
             flags |= FLAG_AUTO
         if self.armed:
             flags |= FLAG_ARMED
@@ -182,7 +204,7 @@ class Vehicle:
         if self.failsafe:
             return STATE_CRITICAL
         if self.px4 and self.mode is Mode.OFFBOARD and not self.armed:
-            return STATE_UNINIT                 # measured on PX4, disarmed in OFFBOARD
+            return STATE_UNINIT  # measured on PX4, disarmed in OFFBOARD
         return STATE_ACTIVE if (self.armed or not self._on_ground) else STATE_STANDBY
 
     @property
@@ -222,7 +244,7 @@ class Vehicle:
         self.loop.reset(self.estimate.value)
         self.hold_target = self._stopping_point()
         self.guided_sub = "hold"
-        if mode in (Mode.RTL, Mode.AP_RTL):   # to home (the spawn point) at >= 10 m, then land
+        if mode in (Mode.RTL, Mode.AP_RTL):  # to home (the spawn point) at >= 10 m, then land
             _, _, z, psi = self._eta
             self._rtl_landing = self._on_ground
             self.hold_target = (*self.home_xy, max(z, 10.0) if not self._on_ground else 0.0, psi)
@@ -263,7 +285,7 @@ class Vehicle:
                 return DENIED
             if self.px4 and self.mode is Mode.OFFBOARD and not self._fresh_setpoint(now, self.opt.offboard_timeout_s):
                 self._say(SEV_CRITICAL, "Arming denied: no offboard signal")
-                return TEMPORARILY_REJECTED     # measured on PX4 (OFFBOARD itself was accepted disarmed)
+                return TEMPORARILY_REJECTED  # measured on PX4 (OFFBOARD itself was accepted disarmed)
             self.armed = True
             self.changed = True
             self.airborne_since_arm = False
@@ -297,8 +319,14 @@ class Vehicle:
             if main in PX4_MANUAL_MAINS:
                 self._say(SEV_CRITICAL, f"{PX4_MANUAL_MAINS[main]} needs RC: denied")
                 return TEMPORARILY_REJECTED
-            wanted = {(3, None): Mode.POSCTL, (6, None): Mode.OFFBOARD, (4, 2): Mode.TAKEOFF,
-                      (4, 3): Mode.LOITER, (4, 5): Mode.RTL, (4, 6): Mode.LAND}
+            wanted = {
+                (3, None): Mode.POSCTL,
+                (6, None): Mode.OFFBOARD,
+                (4, 2): Mode.TAKEOFF,
+                (4, 3): Mode.LOITER,
+                (4, 5): Mode.RTL,
+                (4, 6): Mode.LAND,
+            }
             mode = wanted.get((main, None)) or wanted.get((main, sub))
         else:
             mode = {v: k for k, v in ARDUPILOT_MODES.items()}.get(main)
@@ -328,9 +356,9 @@ class Vehicle:
             return TEMPORARILY_REJECTED
         alt = self.opt.takeoff_alt_m
         if _finite(p7):
-            if self.px4:   # PX4: AMSL; a value below home is taken as relative (documented)
+            if self.px4:  # PX4: AMSL; a value below home is taken as relative (documented)
                 alt = p7 - self.opt.home_alt_m if p7 >= self.opt.home_alt_m else p7
-            else:          # ArduPilot: relative to home
+            else:  # ArduPilot: relative to home
                 alt = p7
         if not (0.0 < alt <= 1000.0):
             return DENIED
@@ -349,9 +377,16 @@ class Vehicle:
         return ACCEPTED
 
     # ---------------------------------------------------------------- setpoints
-    def setpoint_message(self, frame: int, type_mask: int, pos: tuple[float, float, float],
-                         vel: tuple[float, float, float], yaw: float, yaw_rate: float,
-                         now: float) -> str | None:
+    def setpoint_message(
+        self,
+        frame: int,
+        type_mask: int,
+        pos: tuple[float, float, float],
+        vel: tuple[float, float, float],
+        yaw: float,
+        yaw_rate: float,
+        now: float,
+    ) -> str | None:
         """SET_POSITION_TARGET_LOCAL_NED; returns None if taken, else the fault/ignore kind."""
         if self.px4:
             if frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
@@ -395,9 +430,13 @@ class Vehicle:
             elif frame == FRAME_BODY_OFFSET_NED:
                 frame = FRAME_BODY_NED
         if kind == "position" and frame == FRAME_BODY_NED:
-            return "bad_type_mask"     # PX4: body-frame positions are not supported
-        if (not self.px4 and kind == "velocity" and not any(xyz)
-                and (yaw_mode == "hold" or (yaw_mode == "rate" and yaw_value == 0.0))):
+            return "bad_type_mask"  # PX4: body-frame positions are not supported
+        if (
+            not self.px4
+            and kind == "velocity"
+            and not any(xyz)
+            and (yaw_mode == "hold" or (yaw_mode == "rate" and yaw_value == 0.0))
+        ):
             # ArduPilot GUIDED integrates a velocity target into a position target: zero velocity
             # holds where the vehicle stops, against the disturbance (a hand-back hold)
             if self.setpoint is None or self.setpoint.kind != "stop" or self.guided_sub != "setpoint":
@@ -421,8 +460,9 @@ class Vehicle:
         self.loop.reset(self.estimate.value)
 
     # ---------------------------------------------------------------- time
-    def update(self, now: float, eta: Vec4, on_ground: bool, nu: Vec4 = (0.0, 0.0, 0.0, 0.0),
-               mu: Vec4 | None = None) -> None:
+    def update(
+        self, now: float, eta: Vec4, on_ground: bool, nu: Vec4 = (0.0, 0.0, 0.0, 0.0), mu: Vec4 | None = None
+    ) -> None:
         """Timeouts and landing logic; call after every physics step (mu: the command that drove it)."""
         h = now - self._now
         self._now = now
@@ -435,16 +475,27 @@ class Vehicle:
             self.takeoff.landed()
         if self.armed and not on_ground:
             self.airborne_since_arm = True
-        if (self.px4 and self.armed and self.mode is Mode.OFFBOARD
-                and not self._fresh_setpoint(now, self.opt.offboard_timeout_s)):
+        if (
+            self.px4
+            and self.armed
+            and self.mode is Mode.OFFBOARD
+            and not self._fresh_setpoint(now, self.opt.offboard_timeout_s)
+        ):
             action = self.opt.failsafe
             self._set_mode({"land": Mode.LAND, "rtl": Mode.RTL}.get(action, Mode.LOITER))
             self.failsafe = True
-            self._say(SEV_CRITICAL, "Failsafe: offboard lost, " + {"land": "landing", "rtl": "returning"}.get(
-                action, "holding position"))
-        if (not self.px4 and self.mode is Mode.GUIDED and self.guided_sub == "setpoint"
-                and self.setpoint is not None and self.setpoint.kind == "velocity"
-                and now - self.setpoint.received_s > self.opt.guided_timeout_s):
+            self._say(
+                SEV_CRITICAL,
+                "Failsafe: offboard lost, " + {"land": "landing", "rtl": "returning"}.get(action, "holding position"),
+            )
+        if (
+            not self.px4
+            and self.mode is Mode.GUIDED
+            and self.guided_sub == "setpoint"
+            and self.setpoint is not None
+            and self.setpoint.kind == "velocity"
+            and now - self.setpoint.received_s > self.opt.guided_timeout_s
+        ):
             self._say(SEV_WARNING, "GUIDED: setpoint timeout, stopping")
             self.setpoint = None
             self.guided_sub = "hold"
@@ -453,7 +504,7 @@ class Vehicle:
             self._say(SEV_INFO, "Takeoff complete, holding")
             x, y, _, psi = self.hold_target
             self._set_mode(Mode.LOITER)
-            self.hold_target = (x, y, self.takeoff_alt_m, psi)   # hold the takeoff altitude itself
+            self.hold_target = (x, y, self.takeoff_alt_m, psi)  # hold the takeoff altitude itself
         if self.mode is Mode.GUIDED and self.guided_sub == "takeoff" and eta[2] >= self.takeoff_alt_m - 0.1:
             self.guided_sub = "hold"
             self.hold_target = (self.hold_target[0], self.hold_target[1], self.takeoff_alt_m, self.hold_target[3])
@@ -483,7 +534,7 @@ class Vehicle:
             return (0.0, 0.0, -FALL_SPEED_M_S * g[2], 0.0), False
         mode = self.mode
         up = self.takeoff.up_limit(self._now, self._on_ground, self._wants_up(eta))
-        live = not self._on_ground          # the integrators do not wind up on the ground
+        live = not self._on_ground  # the integrators do not wind up on the ground
         loop = self.loop
         self.from_companion = False
         if mode is Mode.OFFBOARD and self.setpoint is not None:
@@ -491,31 +542,32 @@ class Vehicle:
             return _cap_up(self._setpoint_mu(self.setpoint, eta, h), up), True
         if mode is Mode.GUIDED and self.guided_sub == "setpoint" and self.setpoint is not None:
             if self.setpoint.kind == "stop":
-                return loop.mu(eta, self._nu, self.hold_target, h, max_up=min(loop.max_up_m_s, up),
-                               integrate=live), True
+                return loop.mu(
+                    eta, self._nu, self.hold_target, h, max_up=min(loop.max_up_m_s, up), integrate=live
+                ), True
             self.from_companion = True
             return _cap_up(self._setpoint_mu(self.setpoint, eta, h), up), True
         climb = min(self.opt.climb_speed_m_s, up)
         if mode is Mode.TAKEOFF:
             t = self.hold_target
-            return loop.mu(eta, self._nu, (t[0], t[1], self.takeoff_alt_m, t[3]), h, max_up=climb,
-                           integrate=live), True
+            return loop.mu(eta, self._nu, (t[0], t[1], self.takeoff_alt_m, t[3]), h, max_up=climb, integrate=live), True
         if mode is Mode.GUIDED and self.guided_sub == "takeoff":
             return loop.mu(eta, self._nu, self.hold_target, h, max_up=climb, integrate=live), True
         if mode in (Mode.LAND, Mode.AP_LAND) or (mode in (Mode.RTL, Mode.AP_RTL) and self._rtl_landing):
             t = self.hold_target if mode in (Mode.LAND, Mode.AP_LAND) else (*self.home_xy, 0.0, self.hold_target[3])
             return loop.mu(eta, self._nu, t, h, vz_override=-self.opt.land_speed_m_s, integrate=live), True
-        if mode is Mode.AP_LOITER and not self._on_ground:   # no RC: the throttle stick reads low
-            return loop.mu(eta, self._nu, self.hold_target, h, vz_override=-AP_NO_RC_DESCENT_M_S,
-                           integrate=live), True
+        if mode is Mode.AP_LOITER and not self._on_ground:  # no RC: the throttle stick reads low
+            return loop.mu(eta, self._nu, self.hold_target, h, vz_override=-AP_NO_RC_DESCENT_M_S, integrate=live), True
         if self._on_ground and not (self.hold_target[2] > 0.1 and up > 0.0):
-            return (0.0, 0.0, 0.0, 0.0), True   # idling on the ground: nothing climbs
+            return (0.0, 0.0, 0.0, 0.0), True  # idling on the ground: nothing climbs
         return loop.mu(eta, self._nu, self.hold_target, h, max_up=min(loop.max_up_m_s, up), integrate=live), True
 
     def _wants_up(self, eta: Vec4) -> bool:
         """Does the current mode ask to climb (for the take-off handling)?"""
         mode, sp = self.mode, self.setpoint
-        companion = sp is not None and (mode is Mode.OFFBOARD or (mode is Mode.GUIDED and self.guided_sub == "setpoint"))
+        companion = sp is not None and (
+            mode is Mode.OFFBOARD or (mode is Mode.GUIDED and self.guided_sub == "setpoint")
+        )
         if companion:
             return -sp.xyz_ned[2] > (0.0 if sp.kind == "velocity" else eta[2] + 0.05)
         if mode is Mode.TAKEOFF or (mode is Mode.GUIDED and self.guided_sub == "takeoff"):
@@ -535,7 +587,7 @@ class Vehicle:
             return mu
         vx, vy, vz = sp.xyz_ned
         if sp.frame == FRAME_BODY_NED:
-            u_l, u_m = vx, -vy                        # FRD x/y -> FLU, yaw-only body frame
+            u_l, u_m = vx, -vy  # FRD x/y -> FLU, yaw-only body frame
         else:
             v_e, v_n, _ = frames.ned_to_enu(vx, vy, vz)
             u_l, u_m = frames.enu_to_body_flu(v_e, v_n, psi)

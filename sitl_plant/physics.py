@@ -11,7 +11,7 @@ nu_dot_1..3 from nu_dot_4, and row 4 after substitution gives nu_dot_4.
 Ground contact (not in the paper): z >= 0. On the ground the vehicle does not slide or
 yaw and the disturbance does not act; a climb command (u_n > 0) lifts it off.
 
-Autopilot response (optional, quadsim.autopilot, the vehicle file's [autopilot_response]):
+Autopilot response (optional, flightspec.autopilot, the vehicle file's [autopilot_response]):
 a companion's command reaches eq. (40) through per-axis dead time, lag and
 acceleration/jerk limits. Then a step is semi-implicit Euler (the limits make the
 right-hand side non-smooth), exactly as offboard's in-process plant does it, so both
@@ -21,11 +21,12 @@ plants fly the same vehicle.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable, Protocol
+from typing import Protocol
 
-State = tuple[float, float, float, float, float, float, float, float]   # eta (4), nu (4)
+State = tuple[float, float, float, float, float, float, float, float]  # eta (4), nu (4)
 Vec4 = tuple[float, float, float, float]
 ZERO4: Vec4 = (0.0, 0.0, 0.0, 0.0)
 
@@ -79,27 +80,26 @@ def derivative(p: Params, s: State, mu: Vec4, d: Vec4) -> State:
     c, sn = math.cos(psi), math.sin(psi)
     rho1 = a * sn + b * c
     rho2 = a * c - b * sn
-    return (c * u_l - sn * u_m - rho1 * w,
-            sn * u_l + c * u_m + rho2 * w,
-            u_n,
-            w,
-            ul_dot, um_dot, un_dot, w_dot)
+    return (c * u_l - sn * u_m - rho1 * w, sn * u_l + c * u_m + rho2 * w, u_n, w, ul_dot, um_dot, un_dot, w_dot)
 
 
 def _axpy(s: State, h: float, k: State) -> State:
-    return tuple([si + h * ki for si, ki in zip(s, k)])   # type: ignore[return-value]   (a list: faster than a generator)
+    return tuple([si + h * ki for si, ki in zip(s, k)])  # type: ignore[return-value]   (a list: faster than a generator)
 
 
-def rk4_step(p: Params, s: State, mu: Vec4, t: float, h: float,
-             disturbance: Callable[[float], Vec4]) -> State:
+def rk4_step(p: Params, s: State, mu: Vec4, t: float, h: float, disturbance: Callable[[float], Vec4]) -> State:
     """One RK4 step of length h with mu held; d evaluated at t, t + h/2, t + h."""
     d0, dm, d1 = disturbance(t), disturbance(t + h / 2), disturbance(t + h)
     k1 = derivative(p, s, mu, d0)
     k2 = derivative(p, _axpy(s, h / 2, k1), mu, dm)
     k3 = derivative(p, _axpy(s, h / 2, k2), mu, dm)
     k4 = derivative(p, _axpy(s, h, k3), mu, d1)
-    return tuple([si + h / 6 * (a + 2 * b + 2 * c + e)   # type: ignore[return-value]
-                  for si, a, b, c, e in zip(s, k1, k2, k3, k4)])
+    return tuple(
+        [
+            si + h / 6 * (a + 2 * b + 2 * c + e)  # type: ignore[return-value]
+            for si, a, b, c, e in zip(s, k1, k2, k3, k4)
+        ]
+    )
 
 
 def no_disturbance(_t: float) -> Vec4:
@@ -116,22 +116,28 @@ class PhysicsModel(Protocol):
     and nu (body FLU velocity, yaw rate) as the vehicle reports them.
     """
 
-    h: float                    # fixed integration step (s)
-    response: object            # quadsim.autopilot.VelocityLoop applied to companion commands, or None
-    mu_effective: Vec4          # the command that drove the last step (after the response model)
-    last_d: Vec4                # the disturbance applied in the last step (command units)
+    h: float  # fixed integration step (s)
+    response: object  # flightspec.autopilot.VelocityLoop applied to companion commands, or None
+    mu_effective: Vec4  # the command that drove the last step (after the response model)
+    last_d: Vec4  # the disturbance applied in the last step (command units)
 
     @property
     def eta(self) -> Vec4: ...
     @property
     def nu(self) -> Vec4: ...
     @property
-    def state(self) -> State: ...    # eta + nu (truth log)
+    def state(self) -> State: ...  # eta + nu (truth log)
     @property
     def on_ground(self) -> bool: ...
 
-    def step(self, mu: Vec4, disturbance_t: float | None, disturbance: Callable[[float], Vec4] = no_disturbance,
-             motors_on: bool = True, t: float | None = None) -> None: ...
+    def step(
+        self,
+        mu: Vec4,
+        disturbance_t: float | None,
+        disturbance: Callable[[float], Vec4] = no_disturbance,
+        motors_on: bool = True,
+        t: float | None = None,
+    ) -> None: ...
     def command(self, t: float, mu: Vec4) -> None: ...
     def reset_response(self, mu0: Vec4) -> None: ...
     def is_finite(self) -> bool: ...
@@ -146,34 +152,38 @@ class Plant:
 
     GROUND_EPS_M = 1e-6
 
-    def __init__(self, params: Params, eta0: Vec4 = ZERO4, nu0: Vec4 = ZERO4, h: float = 1.0 / 300.0,
-                 response=None):
+    def __init__(self, params: Params, eta0: Vec4 = ZERO4, nu0: Vec4 = ZERO4, h: float = 1.0 / 300.0, response=None):
         if not (0.0 < h <= 1.0 / 200.0):
             raise ValueError(f"integration step {h} s must be in (0, 1/200] s (>= 200 Hz)")
         self.params = params
         self.h = h
-        self.state: State = (*eta0, *nu0)   # type: ignore[assignment]
+        self.state: State = (*eta0, *nu0)  # type: ignore[assignment]
         if self.state[2] < 0.0:
-            self.state = (self.state[0], self.state[1], 0.0, *self.state[3:])   # type: ignore[assignment]
+            self.state = (self.state[0], self.state[1], 0.0, *self.state[3:])  # type: ignore[assignment]
         self.last_d: Vec4 = ZERO4
-        self.response = response      # a quadsim.autopilot.VelocityLoop, or None
+        self.response = response  # a flightspec.autopilot.VelocityLoop, or None
         self.mu_effective: Vec4 = ZERO4
 
     @property
     def eta(self) -> Vec4:
-        return self.state[:4]   # type: ignore[return-value]
+        return self.state[:4]  # type: ignore[return-value]
 
     @property
     def nu(self) -> Vec4:
-        return self.state[4:]   # type: ignore[return-value]
+        return self.state[4:]  # type: ignore[return-value]
 
     @property
     def on_ground(self) -> bool:
         return self.state[2] <= self.GROUND_EPS_M and self.state[6] <= 0.0
 
-    def step(self, mu: Vec4, disturbance_t: float | None,
-             disturbance: Callable[[float], Vec4] = no_disturbance, motors_on: bool = True,
-             t: float | None = None) -> None:
+    def step(
+        self,
+        mu: Vec4,
+        disturbance_t: float | None,
+        disturbance: Callable[[float], Vec4] = no_disturbance,
+        motors_on: bool = True,
+        t: float | None = None,
+    ) -> None:
         """Advance by h from simulation time t with mu held.
 
         With a response model, mu is the command *sent* (push it with `command(t, mu)`
@@ -182,7 +192,7 @@ class Plant:
         s = self.state
         shaped = self.response is not None and t is not None
         if shaped:
-            mu = tuple(self.response.effective(t, self.h))   # type: ignore[assignment]
+            mu = tuple(self.response.effective(t, self.h))  # type: ignore[assignment]
         self.mu_effective = mu
         if not motors_on and s[2] <= self.GROUND_EPS_M:
             self.state = (s[0], s[1], 0.0, s[3], 0.0, 0.0, 0.0, 0.0)
@@ -203,7 +213,7 @@ class Plant:
         else:
             new = rk4_step(self.params, s, mu, td, self.h, dist)
             self.last_d = dist(td + self.h)
-        if new[2] < 0.0:   # touchdown: stop at the ground
+        if new[2] < 0.0:  # touchdown: stop at the ground
             new = (new[0], new[1], 0.0, new[3], 0.0, 0.0, 0.0, 0.0)
         self.state = new
 
@@ -228,8 +238,16 @@ class Plant:
         c, sn = math.cos(psi), math.sin(psi)
         rho1 = a * sn + b * c
         rho2 = a * c - b * sn
-        return (s[0] + h * (c * u_l - sn * u_m - rho1 * w), s[1] + h * (sn * u_l + c * u_m + rho2 * w),
-                s[2] + h * u_n, s[3] + h * w, u_l, u_m, u_n, w)
+        return (
+            s[0] + h * (c * u_l - sn * u_m - rho1 * w),
+            s[1] + h * (sn * u_l + c * u_m + rho2 * w),
+            s[2] + h * u_n,
+            s[3] + h * w,
+            u_l,
+            u_m,
+            u_n,
+            w,
+        )
 
     def is_finite(self) -> bool:
         return all(math.isfinite(v) for v in self.state)

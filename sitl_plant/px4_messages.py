@@ -68,10 +68,24 @@ class EventMessage(_Message):
 
     id = MAVLINK_MSG_ID_EVENT
     msgname = "EVENT"
-    fieldnames = ["destination_component", "destination_system", "id", "event_time_boot_ms", "sequence",
-                  "log_levels", "arguments"]
-    ordered_fieldnames = ["id", "event_time_boot_ms", "sequence", "destination_component", "destination_system",
-                          "log_levels", "arguments"]
+    fieldnames = [
+        "destination_component",
+        "destination_system",
+        "id",
+        "event_time_boot_ms",
+        "sequence",
+        "log_levels",
+        "arguments",
+    ]
+    ordered_fieldnames = [
+        "id",
+        "event_time_boot_ms",
+        "sequence",
+        "destination_component",
+        "destination_system",
+        "log_levels",
+        "arguments",
+    ]
     fieldtypes = ["uint8_t", "uint8_t", "uint32_t", "uint32_t", "uint16_t", "uint8_t", "uint8_t"]
     orders = [3, 4, 0, 1, 2, 5, 6]
     lengths = [1, 1, 1, 1, 1, 1, EVENT_ARGUMENTS]
@@ -80,19 +94,35 @@ class EventMessage(_Message):
     unpacker = struct.Struct("<IIHBBB40B")
     native_format = bytearray(b"<IIHBBBB")
 
-    def __init__(self, destination_component, destination_system, id, event_time_boot_ms, sequence,  # noqa: A002
-                 log_levels, arguments):
+    def __init__(
+        self,
+        destination_component,
+        destination_system,
+        id,
+        event_time_boot_ms,
+        sequence,  # noqa: A002
+        log_levels,
+        arguments,
+    ):
         # the message id is a class attribute: the event's own id goes in a field of the same name
-        super().__init__(destination_component, destination_system, id, event_time_boot_ms, sequence, log_levels,
-                         list(arguments))
+        super().__init__(
+            destination_component, destination_system, id, event_time_boot_ms, sequence, log_levels, list(arguments)
+        )
         self._event_id = id
 
-    def get_msgId(self) -> int:        # the field "id" shadows the message id pymavlink reads
+    def get_msgId(self) -> int:  # the field "id" shadows the message id pymavlink reads
         return MAVLINK_MSG_ID_EVENT
 
     def _wire_values(self) -> list:
-        return [self._event_id, self.event_time_boot_ms, self.sequence, self.destination_component,
-                self.destination_system, self.log_levels, *self.arguments]
+        return [
+            self._event_id,
+            self.event_time_boot_ms,
+            self.sequence,
+            self.destination_component,
+            self.destination_system,
+            self.log_levels,
+            *self.arguments,
+        ]
 
 
 class CurrentEventSequenceMessage(_Message):

@@ -19,20 +19,20 @@ the vehicle through drag. Ground: z >= 0; resting on it nothing moves.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-from sitl_plant.physics import Params, State, Vec4, ZERO4, no_disturbance
+from sitl_plant.physics import ZERO4, Params, State, Vec4, no_disturbance
 from sitl_plant.rigid_body_cascade import Cascade, Gains, Limits, Mixer, RateLoop, euler_zyx, yaw_rate_of
 from sitl_plant.rigid_body_wind import DrydenWind, WindSpec
 
-RATE_GAIN_1_S = 10.0       # body-rate P gain (1/s): with tau_m = 0.05 s, zeta ~0.7 at 14 rad/s
-RATE_INTEGRAL_1_S2 = 5.0   # body-rate I gain: removes a steady rate error in ~2 s
-ROTOR_DRAG = 1.25e-4       # k_d = k_z, N/(rad/s * m/s): about 0.35 N/(m/s) at hover (4 rotors x 700 rad/s)
+RATE_GAIN_1_S = 10.0  # body-rate P gain (1/s): with tau_m = 0.05 s, zeta ~0.7 at 14 rad/s
+RATE_INTEGRAL_1_S2 = 5.0  # body-rate I gain: removes a steady rate error in ~2 s
+ROTOR_DRAG = 1.25e-4  # k_d = k_z, N/(rad/s * m/s): about 0.35 N/(m/s) at hover (4 rotors x 700 rad/s)
 GROUND_EPS_M = 1e-6
-IDLE_FRACTION = 0.3        # armed on the ground: rotors at 30 % of the hover speed
+IDLE_FRACTION = 0.3  # armed on the ground: rotors at 30 % of the hover speed
 
 # The equivalent eq. (40) form of this vehicle for the autopilot's own modes (hold, land,
 # braking distance): unit steady gain, time constants of the cascade's velocity response.
@@ -50,7 +50,8 @@ def _airframe_module():
     except ImportError as exc:
         raise MissingExtra(
             "--physics rigid-body needs RotorPy: pip install -e '.[sixdof]' "
-            f"(or pip install 'rotorpy==3.0.*'); import failed: {exc}") from None
+            f"(or pip install 'rotorpy==3.0.*'); import failed: {exc}"
+        ) from None
     return multirotor, quad_params
 
 
@@ -75,9 +76,13 @@ _X, _V, _Q, _W, _WIND, _ROT = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 
 
 def _rot_from_quat_xyzw(q: np.ndarray) -> np.ndarray:
     x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _quat_xyzw_from_yaw(yaw: float) -> np.ndarray:
@@ -87,22 +92,26 @@ def _quat_xyzw_from_yaw(yaw: float) -> np.ndarray:
 class RigidBodyPlant:
     """A PhysicsModel: RotorPy airframe + wind + PX4-like cascade, stepped at a fixed h."""
 
-    response = None            # the cascade is the autopilot response; no quadsim response model
+    response = None  # the cascade is the autopilot response; no flightspec response model
 
-    def __init__(self, eta0: Vec4 = ZERO4, h: float = 1.0 / 200.0, wind: WindSpec = WindSpec(),
-                 limits: Limits = Limits(), gains: Gains = Gains()):
+    def __init__(
+        self,
+        eta0: Vec4 = ZERO4,
+        h: float = 1.0 / 200.0,
+        wind: WindSpec = WindSpec(),
+        limits: Limits = Limits(),
+        gains: Gains = Gains(),
+    ):
         if not (0.0 < h <= 1.0 / 200.0):
             raise ValueError(f"integration step {h} s must be in (0, 1/200] s (>= 200 Hz)")
         multirotor, quad_params = _airframe_module()
         params = dict(quad_params)
         params.update(k_d=ROTOR_DRAG, k_z=ROTOR_DRAG)
-        self._mr = multirotor.Multirotor(params, control_abstraction="cmd_motor_speeds", aero=True,
-                                         enable_ground=False)
+        self._mr = multirotor.Multirotor(params, control_abstraction="cmd_motor_speeds", aero=True, enable_ground=False)
         n = params["num_rotors"]
         self._k_eta = params["k_eta"]
         rotor_max_n = self._k_eta * params["rotor_speed_max"] ** 2
-        self.airframe = Airframe(params["mass"], n * rotor_max_n,
-                                 math.sqrt(params["mass"] * 9.81 / (n * self._k_eta)))
+        self.airframe = Airframe(params["mass"], n * rotor_max_n, math.sqrt(params["mass"] * 9.81 / (n * self._k_eta)))
         self.mixer = Mixer(self._mr.f_to_TM, rotor_max_n)
         self.rate_loop = RateLoop(self._mr.inertia, RATE_GAIN_1_S, RATE_INTEGRAL_1_S2)
         self.cascade = Cascade(self.airframe.mass_kg, self.airframe.thrust_max_n, limits, gains)
@@ -116,7 +125,7 @@ class RigidBodyPlant:
         self.cascade.reset(np.zeros(3), psi0)
         self.mu_effective: Vec4 = ZERO4
         self.last_d: Vec4 = ZERO4
-        self.last_command = None      # the cascade's last Command (tests, logs)
+        self.last_command = None  # the cascade's last Command (tests, logs)
 
     def start_hovering(self) -> None:
         """Put the vehicle in hover where it is (rotors at the hover speed), for runs that start airborne."""
@@ -148,7 +157,7 @@ class RigidBodyPlant:
 
     @property
     def state(self) -> State:
-        return (*self.eta, *self.nu)   # type: ignore[return-value]
+        return (*self.eta, *self.nu)  # type: ignore[return-value]
 
     @property
     def velocity_enu(self) -> np.ndarray:
@@ -180,9 +189,14 @@ class RigidBodyPlant:
     def reset_response(self, mu0: Vec4) -> None:
         """No response model (see `command`)."""
 
-    def step(self, mu: Vec4, disturbance_t: float | None,
-             disturbance: Callable[[float], Vec4] = no_disturbance, motors_on: bool = True,
-             t: float | None = None) -> None:
+    def step(
+        self,
+        mu: Vec4,
+        disturbance_t: float | None,
+        disturbance: Callable[[float], Vec4] = no_disturbance,
+        motors_on: bool = True,
+        t: float | None = None,
+    ) -> None:
         h = self.h
         s = self._s
         self.mu_effective = mu
@@ -205,7 +219,7 @@ class RigidBodyPlant:
             rotors = np.zeros(4)
         s[_WIND] = self.wind.sample()
         self._s = self._integrate(s, rotors, h)
-        if self._s[2] < 0.0:          # on or onto the ground: stop there, level, heading kept
+        if self._s[2] < 0.0:  # on or onto the ground: stop there, level, heading kept
             self._ground_contact()
 
     def _ground_contact(self) -> float:
@@ -225,7 +239,7 @@ class RigidBodyPlant:
 
     def _integrate(self, s: np.ndarray, rotors: np.ndarray, h: float) -> np.ndarray:
         """One explicit midpoint (RK2) step of RotorPy's state derivative with the rotor commands held."""
-        f = self._mr._s_dot_fn           # RotorPy's state derivative for fixed rotor commands
+        f = self._mr._s_dot_fn  # RotorPy's state derivative for fixed rotor commands
         k1 = f(0.0, s, rotors)
         k2 = f(0.0, s + h / 2 * k1, rotors)
         new = s + h * k2

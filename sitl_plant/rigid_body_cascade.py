@@ -31,17 +31,17 @@ E_Z = np.array([0.0, 0.0, 1.0])
 class Limits:
     """The autopilot's limits (PX4 parameter in each comment)."""
 
-    tilt_max_rad: float = math.radians(45.0)     # MPC_TILTMAX_AIR
-    acc_hor_max_m_s2: float = 5.0                # MPC_ACC_HOR_MAX
-    acc_up_max_m_s2: float = 4.0                 # MPC_ACC_UP_MAX
-    acc_down_max_m_s2: float = 3.0               # MPC_ACC_DOWN_MAX
-    jerk_max_m_s3: float = 8.0                   # MPC_JERK_MAX
-    vel_hor_max_m_s: float = 12.0                # MPC_XY_VEL_MAX
-    vel_up_max_m_s: float = 3.0                  # MPC_Z_VEL_MAX_UP
-    vel_down_max_m_s: float = 1.5                # MPC_Z_VEL_MAX_DN
-    rate_rp_max_rad_s: float = math.radians(220.0)   # MC_ROLLRATE_MAX / MC_PITCHRATE_MAX
+    tilt_max_rad: float = math.radians(45.0)  # MPC_TILTMAX_AIR
+    acc_hor_max_m_s2: float = 5.0  # MPC_ACC_HOR_MAX
+    acc_up_max_m_s2: float = 4.0  # MPC_ACC_UP_MAX
+    acc_down_max_m_s2: float = 3.0  # MPC_ACC_DOWN_MAX
+    jerk_max_m_s3: float = 8.0  # MPC_JERK_MAX
+    vel_hor_max_m_s: float = 12.0  # MPC_XY_VEL_MAX
+    vel_up_max_m_s: float = 3.0  # MPC_Z_VEL_MAX_UP
+    vel_down_max_m_s: float = 1.5  # MPC_Z_VEL_MAX_DN
+    rate_rp_max_rad_s: float = math.radians(220.0)  # MC_ROLLRATE_MAX / MC_PITCHRATE_MAX
     rate_yaw_max_rad_s: float = math.radians(200.0)  # MC_YAWRATE_MAX
-    thrust_min_frac: float = 0.12                # MPC_THR_MIN (of the maximum thrust)
+    thrust_min_frac: float = 0.12  # MPC_THR_MIN (of the maximum thrust)
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
@@ -57,12 +57,12 @@ class Limits:
 class Gains:
     """Loop gains (PX4 parameter in each comment)."""
 
-    vel_p_xy: float = 1.8        # MPC_XY_VEL_P_ACC, (m/s^2)/(m/s)
-    vel_i_xy: float = 0.4        # MPC_XY_VEL_I_ACC
-    vel_p_z: float = 4.0         # MPC_Z_VEL_P_ACC
-    vel_i_z: float = 2.0         # MPC_Z_VEL_I_ACC
-    att_p_rp: float = 6.5        # MC_ROLL_P / MC_PITCH_P, (rad/s)/rad
-    att_p_yaw: float = 2.8       # MC_YAW_P
+    vel_p_xy: float = 1.8  # MPC_XY_VEL_P_ACC, (m/s^2)/(m/s)
+    vel_i_xy: float = 0.4  # MPC_XY_VEL_I_ACC
+    vel_p_z: float = 4.0  # MPC_Z_VEL_P_ACC
+    vel_i_z: float = 2.0  # MPC_Z_VEL_I_ACC
+    att_p_rp: float = 6.5  # MC_ROLL_P / MC_PITCH_P, (rad/s)/rad
+    att_p_yaw: float = 2.8  # MC_YAW_P
     integ_max_m_s2: float = 3.0  # anti-windup bound of the velocity integrator
 
 
@@ -71,9 +71,9 @@ class Command:
     """What the cascade hands the airframe, and the setpoints it used (for logs and tests)."""
 
     thrust_n: float
-    rates_flu_rad_s: np.ndarray      # body rates setpoint
-    vel_sp_enu_m_s: np.ndarray       # shaped velocity setpoint
-    acc_sp_enu_m_s2: np.ndarray      # acceleration command (after the tilt/thrust limits)
+    rates_flu_rad_s: np.ndarray  # body rates setpoint
+    vel_sp_enu_m_s: np.ndarray  # shaped velocity setpoint
+    acc_sp_enu_m_s2: np.ndarray  # acceleration command (after the tilt/thrust limits)
     yaw_sp_enu_rad: float
 
 
@@ -133,9 +133,9 @@ class Cascade:
         self.thrust_max_n = thrust_max_n
         self.lim = limits
         self.gains = gains
-        self.vel_ref = np.zeros(3)     # shaped velocity setpoint (ENU)
-        self.acc_ref = np.zeros(3)     # its acceleration (feed-forward)
-        self.integ = np.zeros(3)       # velocity-loop integrator (m/s^2)
+        self.vel_ref = np.zeros(3)  # shaped velocity setpoint (ENU)
+        self.acc_ref = np.zeros(3)  # its acceleration (feed-forward)
+        self.integ = np.zeros(3)  # velocity-loop integrator (m/s^2)
         self.yaw_sp = 0.0
 
     def reset(self, vel_enu_m_s: np.ndarray, yaw_rad: float) -> None:
@@ -148,8 +148,13 @@ class Cascade:
     def velocity_setpoint(self, mu: tuple[float, float, float, float], yaw_rad: float) -> np.ndarray:
         """mu's heading-frame velocity in the world, clamped to the speed limits."""
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        v = np.array([c * mu[0] - s * mu[1], s * mu[0] + c * mu[1],
-                      _clamp(mu[2], -self.lim.vel_down_max_m_s, self.lim.vel_up_max_m_s)])
+        v = np.array(
+            [
+                c * mu[0] - s * mu[1],
+                s * mu[0] + c * mu[1],
+                _clamp(mu[2], -self.lim.vel_down_max_m_s, self.lim.vel_up_max_m_s),
+            ]
+        )
         return _limit_norm(v, self.lim.vel_hor_max_m_s)
 
     def _shape(self, vel_sp: np.ndarray, dt: float) -> None:
@@ -164,23 +169,24 @@ class Cascade:
         a_max = ((lim.acc_hor_max_m_s2, lim.acc_hor_max_m_s2), (lim.acc_up_max_m_s2, lim.acc_down_max_m_s2))
         for part, (up, down) in zip((slice(0, 2), slice(2, 3)), a_max):
             err = vel_sp[part] - self.vel_ref[part]
-            size = float(np.sqrt(np.sum(err ** 2)))
-            if size < 1e-12:    # on the setpoint: the feed-forward fades at the jerk limit
+            size = float(np.sqrt(np.sum(err**2)))
+            if size < 1e-12:  # on the setpoint: the feed-forward fades at the jerk limit
                 self.acc_ref[part] -= np.clip(self.acc_ref[part], -step, step)
                 continue
             direction = err / size
             limit = up if (part.start == 0 or direction[0] > 0) else down
             a_des = direction * min(limit, math.sqrt(2.0 * jerk * size))
             change = a_des - self.acc_ref[part]
-            n = float(np.sqrt(np.sum(change ** 2)))
+            n = float(np.sqrt(np.sum(change**2)))
             self.acc_ref[part] += change * (min(1.0, step / n) if n > 0 else 0.0)
             new = self.vel_ref[part] + self.acc_ref[part] * dt
-            if float(np.dot(vel_sp[part] - new, err)) <= 0.0:     # reached or passed: land on it
+            if float(np.dot(vel_sp[part] - new, err)) <= 0.0:  # reached or passed: land on it
                 new = vel_sp[part].copy()
             self.vel_ref[part] = new
 
-    def step(self, mu: tuple[float, float, float, float], rot: np.ndarray, vel_enu_m_s: np.ndarray,
-             dt: float) -> Command:
+    def step(
+        self, mu: tuple[float, float, float, float], rot: np.ndarray, vel_enu_m_s: np.ndarray, dt: float
+    ) -> Command:
         """One control step from the attitude `rot` (body FLU -> world ENU) and the world velocity."""
         lim, k = self.lim, self.gains
         yaw = yaw_of(rot)
@@ -195,13 +201,15 @@ class Cascade:
         thrust = self.mass_kg * (acc + GRAVITY_M_S2 * E_Z)
         t_min = lim.thrust_min_frac * self.thrust_max_n
         thrust[2] = _clamp(thrust[2], t_min, self.thrust_max_n)
-        hor_max = min(thrust[2] * math.tan(lim.tilt_max_rad),
-                      math.sqrt(max(0.0, self.thrust_max_n ** 2 - thrust[2] ** 2)))
-        saturated = bool(thrust[2] != self.mass_kg * (acc[2] + GRAVITY_M_S2)
-                         or math.hypot(thrust[0], thrust[1]) > hor_max)
+        hor_max = min(
+            thrust[2] * math.tan(lim.tilt_max_rad), math.sqrt(max(0.0, self.thrust_max_n**2 - thrust[2] ** 2))
+        )
+        saturated = bool(
+            thrust[2] != self.mass_kg * (acc[2] + GRAVITY_M_S2) or math.hypot(thrust[0], thrust[1]) > hor_max
+        )
         thrust = _limit_norm(thrust, hor_max)
         acc_out = thrust / self.mass_kg - GRAVITY_M_S2 * E_Z
-        if not saturated:   # anti-windup: integrate only while the command is not limited
+        if not saturated:  # anti-windup: integrate only while the command is not limited
             self.integ = np.clip(self.integ + ki * err * dt, -k.integ_max_m_s2, k.integ_max_m_s2)
         # attitude: thrust direction + the yaw one step ahead at the commanded rate (PX4 with a yaw-rate
         # setpoint and no yaw: the heading is not held, the rate is fed forward, nothing winds up)
@@ -209,12 +217,12 @@ class Cascade:
         self.yaw_sp = wrap_pi(yaw + yaw_rate_sp * dt)
         rot_sp = attitude_from_thrust_yaw(thrust, self.yaw_sp)
         e = 0.5 * (rot_sp.T @ rot - rot.T @ rot_sp)
-        att_err = np.array([e[2, 1], e[0, 2], e[1, 0]])      # vee map of the skew part
+        att_err = np.array([e[2, 1], e[0, 2], e[1, 0]])  # vee map of the skew part
         kp_att = np.array([k.att_p_rp, k.att_p_rp, k.att_p_yaw])
         rates = -kp_att * att_err + yaw_rate_sp * (rot.T @ E_Z)
         rates[:2] = np.clip(rates[:2], -lim.rate_rp_max_rad_s, lim.rate_rp_max_rad_s)
         rates[2] = _clamp(rates[2], -lim.rate_yaw_max_rad_s, lim.rate_yaw_max_rad_s)
-        collective = float(thrust @ rot[:, 2])    # the part of the thrust vector the body can give now
+        collective = float(thrust @ rot[:, 2])  # the part of the thrust vector the body can give now
         collective = _clamp(collective, t_min, self.thrust_max_n)
         return Command(collective, rates, self.vel_ref.copy(), acc_out, self.yaw_sp)
 
@@ -240,7 +248,7 @@ class RateLoop:
         self.integ = np.clip(self.integ + err * dt, -self.integ_max, self.integ_max)
         jx, jy, jz = self.inertia @ rates
         wx, wy, wz = rates
-        gyro = np.array([wy * jz - wz * jy, wz * jx - wx * jz, wx * jy - wy * jx])    # omega x J omega
+        gyro = np.array([wy * jz - wz * jy, wz * jx - wx * jz, wx * jy - wy * jx])  # omega x J omega
         return self.inertia @ (self.k * err + self.ki * self.integ) + gyro
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 FT_PER_M = 1.0 / 0.3048
 V_MIN_M_S = 2.0
-ALT_MIN_M = 3.0          # the low-altitude model's lower end (10 ft)
+ALT_MIN_M = 3.0  # the low-altitude model's lower end (10 ft)
 
 
 @dataclass(frozen=True)
@@ -30,8 +30,8 @@ class WindSpec:
     """Mean wind (ENU, m/s; the velocity of the air) and turbulence intensities sigma (m/s)."""
 
     mean_enu_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    sigma_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)    # u (along), v (across), w (vertical)
-    altitude_m: float = 5.0                                    # for the Dryden length scales
+    sigma_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)  # u (along), v (across), w (vertical)
+    altitude_m: float = 5.0  # for the Dryden length scales
     seed: int = 0
 
     def __post_init__(self):
@@ -66,7 +66,7 @@ def _zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarra
     big = np.zeros((n + 1, n + 1))
     big[:n, :n], big[:n, n] = a * dt, b * dt
     k = max(0, int(math.ceil(math.log2(max(np.abs(big).max(), 1e-12)))) + 1)
-    m = big / 2 ** k
+    m = big / 2**k
     term, out = np.eye(n + 1), np.eye(n + 1)
     for i in range(1, 14):
         term = term @ m / i
@@ -102,11 +102,11 @@ class DrydenWind:
         self._filters = []
         for axis, (length, sigma) in enumerate(zip(length_scales_m(spec.altitude_m), spec.sigma_m_s)):
             t = length / self.airspeed_m_s
-            if axis == 0:     # first order
+            if axis == 0:  # first order
                 a, b, c = np.array([[-1.0 / t]]), np.array([1.0 / t]), np.array([1.0])
-            else:             # (1 + sqrt3 T s) / (1 + T s)^2 in controllable form
-                a = np.array([[0.0, 1.0], [-1.0 / t ** 2, -2.0 / t]])
-                b = np.array([0.0, 1.0 / t ** 2])
+            else:  # (1 + sqrt3 T s) / (1 + T s)^2 in controllable form
+                a = np.array([[0.0, 1.0], [-1.0 / t**2, -2.0 / t]])
+                b = np.array([0.0, 1.0 / t**2])
                 c = np.array([1.0, math.sqrt(3.0) * t])
             ad, bd = _zoh(a, b, dt)
             cov = _stationary_cov(ad, bd)
@@ -148,4 +148,4 @@ def parse_vector(text: str, name: str, allow_scalar: bool = False) -> tuple[floa
         values = values * 3
     if len(values) != 3:
         raise ValueError(f"{name}: expected 3 components{' (or one)' if allow_scalar else ''}, got {text!r}")
-    return tuple(values)   # type: ignore[return-value]
+    return tuple(values)  # type: ignore[return-value]

@@ -6,7 +6,7 @@
     /<id>/truth/disturbance   geometry_msgs/TwistStamped applied d (eq. 40), command units, frame truth/base_link
 
 The child frame is `truth/base_link` so the truth never fights the controller's `base_link`
-on a shared TF tree. Wire conventions and message builders are quadsim/ros2 (shared with the
+on a shared TF tree. Wire conventions and message builders are flightspec/ros2 (shared with the
 companion on purpose: the packages never import each other). The queue and thread are
 TruthPublisher's; with --zenoh too, both share one zenoh session.
 """
@@ -16,8 +16,8 @@ from __future__ import annotations
 import os
 import sys
 
-from quadsim.ros2 import messages as msgs
-from quadsim.ros2.rmw_zenoh import Ros2Node, check_domain_id, check_name
+from flightspec.ros2 import messages as msgs
+from flightspec.ros2.rmw_zenoh import Ros2Node, check_domain_id, check_name
 from sitl_plant.telemetry import TruthPublisher, default_vehicle_id
 
 NODE_NAME = "sitl_plant"
@@ -26,14 +26,18 @@ TRUTH_BASE_FRAME = "truth/base_link"
 
 def add_args(ap) -> None:
     g = ap.add_argument_group("ROS 2 truth (rmw_zenoh-compatible, no ROS install)")
-    g.add_argument("--ros2", action="store_true", help="publish the truth as nav_msgs/Odometry under /<vehicle-id>/truth/")
-    g.add_argument("--ros-domain-id", type=int, default=None, metavar="N",
-                   help="ROS domain id (default $ROS_DOMAIN_ID, else 0)")
+    g.add_argument(
+        "--ros2", action="store_true", help="publish the truth as nav_msgs/Odometry under /<vehicle-id>/truth/"
+    )
+    g.add_argument(
+        "--ros-domain-id", type=int, default=None, metavar="N", help="ROS domain id (default $ROS_DOMAIN_ID, else 0)"
+    )
 
 
 class Ros2Truth(TruthPublisher):
-    def __init__(self, vehicle_id: str, connect=(), listen=(), config_file=None, *, domain_id: int | None = None,
-                 session=None):
+    def __init__(
+        self, vehicle_id: str, connect=(), listen=(), config_file=None, *, domain_id: int | None = None, session=None
+    ):
         super().__init__(vehicle_id, connect, listen, config_file)
         msgs.typestore()
         self.namespace = check_name(f"/{vehicle_id}", "--vehicle-id (the ROS 2 namespace)")
@@ -53,10 +57,12 @@ class Ros2Truth(TruthPublisher):
     def _emit(self, item) -> None:
         _seq, _t_s, stamp_s, eta, nu, d, _t_dist, _mode, _armed = item
         stamp_ns = int(stamp_s * 1e9)
-        self._pubs["truth/odom"].put(msgs.serialize(msgs.odometry(stamp_ns, eta, nu, child_frame_id=TRUTH_BASE_FRAME),
-                                                    msgs.ODOMETRY), stamp_ns)
-        self._pubs["truth/disturbance"].put(msgs.serialize(msgs.twist_stamped(stamp_ns, d, TRUTH_BASE_FRAME),
-                                                           msgs.TWIST_STAMPED), stamp_ns)
+        self._pubs["truth/odom"].put(
+            msgs.serialize(msgs.odometry(stamp_ns, eta, nu, child_frame_id=TRUTH_BASE_FRAME), msgs.ODOMETRY), stamp_ns
+        )
+        self._pubs["truth/disturbance"].put(
+            msgs.serialize(msgs.twist_stamped(stamp_ns, d, TRUTH_BASE_FRAME), msgs.TWIST_STAMPED), stamp_ns
+        )
 
     def _release(self) -> None:
         if self._node is not None:
@@ -94,8 +100,14 @@ def attach(args, truth_pub: TruthPublisher | None):
         return truth_pub
     vid = args.vehicle_id or default_vehicle_id(args.instance)
     try:
-        ros2 = Ros2Truth(vid, args.zenoh_connect, args.zenoh_listen, args.zenoh_config, domain_id=args.ros_domain_id,
-                         session=getattr(truth_pub, "_session", None))
+        ros2 = Ros2Truth(
+            vid,
+            args.zenoh_connect,
+            args.zenoh_listen,
+            args.zenoh_config,
+            domain_id=args.ros_domain_id,
+            session=getattr(truth_pub, "_session", None),
+        )
     except (ValueError, RuntimeError) as exc:
         print(f"sitl-plant: --ros2: {exc}", file=sys.stderr)
         raise SystemExit(2) from None

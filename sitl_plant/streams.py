@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import math
 
-GRID_TOL_S = 1e-6    # slots this close count as the same instant (k x interval is rounded per stream)
+GRID_TOL_S = 1e-6  # slots this close count as the same instant (k x interval is rounded per stream)
 
 
 class RateScheduler:
     def __init__(self, rates_hz: dict[int, float], start_s: float = 0.0):
         self.default_hz = dict(rates_hz)
         self._interval: dict[int, float] = {}
-        self._slot: dict[int, int] = {}      # k of the last slot booked
+        self._slot: dict[int, int] = {}  # k of the last slot booked
         self._next: dict[int, float] = {}
         for msg_id, hz in rates_hz.items():
             self.set_rate(msg_id, hz, start_s)
@@ -59,7 +59,7 @@ class RateScheduler:
                 out.append(msg_id)
                 iv = self._interval[msg_id]
                 k = self._slot[msg_id] + 1
-                if k * iv <= now - iv:          # more than one interval behind: skip ahead
+                if k * iv <= now - iv:  # more than one interval behind: skip ahead
                     k = math.floor(now / iv) + 1
                 self._slot[msg_id] = k
                 self._next[msg_id] = k * iv

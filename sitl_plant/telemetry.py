@@ -28,7 +28,7 @@ import sys
 import time
 from pathlib import Path
 
-from quadsim.drain import DrainQueue
+from flightspec.drain import DrainQueue
 
 PREFIX = "sitl"
 SCHEMA_VERSION = 1
@@ -48,21 +48,32 @@ def _vec(values) -> list:
     return [float(v) if math.isfinite(float(v)) else None for v in values]
 
 
-def truth_payloads(vehicle_id: str, seq: int, t_s: float, stamp_s: float, eta, nu, d, t_dist_s, mode: str,
-                   armed: bool) -> dict[str, dict]:
+def truth_payloads(
+    vehicle_id: str, seq: int, t_s: float, stamp_s: float, eta, nu, d, t_dist_s, mode: str, armed: bool
+) -> dict[str, dict]:
     head = {"vehicle_id": vehicle_id, "seq": int(seq), "t_s": float(t_s), "stamp_s": float(stamp_s)}
-    return {"state": {**head, "eta": _vec(eta), "nu": _vec(nu), "mode": str(mode), "armed": bool(armed)},
-            "disturbance": {**head, "d": _vec(d), "t_dist_s": None if t_dist_s is None else float(t_dist_s)}}
+    return {
+        "state": {**head, "eta": _vec(eta), "nu": _vec(nu), "mode": str(mode), "armed": bool(armed)},
+        "disturbance": {**head, "d": _vec(d), "t_dist_s": None if t_dist_s is None else float(t_dist_s)},
+    }
 
 
 def add_args(ap) -> None:
     g = ap.add_argument_group("zenoh truth telemetry (off unless --zenoh or an endpoint is given)")
     g.add_argument("--zenoh", action="store_true", help="publish ground truth under sitl/<vehicle-id>/")
     g.add_argument("--vehicle-id", default=None, help="key chunk for this vehicle (default v<instance>)")
-    g.add_argument("--zenoh-connect", action="append", metavar="EP",
-                   help="endpoint to dial (repeatable; default: join or start the loopback hub tcp/127.0.0.1:7447)")
-    g.add_argument("--zenoh-listen", action="append", metavar="EP",
-                   help="endpoint to listen on (repeatable; default: the loopback hub, if no one holds it)")
+    g.add_argument(
+        "--zenoh-connect",
+        action="append",
+        metavar="EP",
+        help="endpoint to dial (repeatable; default: join or start the loopback hub tcp/127.0.0.1:7447)",
+    )
+    g.add_argument(
+        "--zenoh-listen",
+        action="append",
+        metavar="EP",
+        help="endpoint to listen on (repeatable; default: the loopback hub, if no one holds it)",
+    )
     g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file (default: none)")
 
 
@@ -86,7 +97,9 @@ def _open_session(connect, listen, config_file):
     if not config_file:
         conf.insert_json5("mode", '"peer"')
         conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("connect/retry", '{"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}')
+        conf.insert_json5(
+            "connect/retry", '{"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}'
+        )
     connect, listen = list(connect or ()), list(listen or ())
     if not connect and not listen and not config_file:
         port = int(os.environ.get("OFFBOARD_ZENOH_RENDEZVOUS_PORT") or 7447)
@@ -122,11 +135,11 @@ class TruthPublisher:
     def dropped(self) -> int:
         return self._queue.dropped
 
-    def open(self) -> "TruthPublisher":
+    def open(self) -> TruthPublisher:
         try:
             self._session = self._connect()
             self._declare()
-        except Exception as exc:   # truth telemetry is optional: the plant flies on
+        except Exception as exc:  # truth telemetry is optional: the plant flies on
             self.error = str(exc)
             print(f"sitl-plant: zenoh truth telemetry off: {exc}", file=sys.stderr, flush=True)
         self._queue.start()
@@ -142,13 +155,13 @@ class TruthPublisher:
         for topic in ("state", "disturbance"):
             enc = zenoh.Encoding.APPLICATION_JSON.with_schema(f"sitl.truth.{topic}/{SCHEMA_VERSION}")
             self._pubs[topic] = self._session.declare_publisher(
-                f"{PREFIX}/{self.vehicle_id}/{topic}", encoding=enc, congestion_control=zenoh.CongestionControl.DROP)
+                f"{PREFIX}/{self.vehicle_id}/{topic}", encoding=enc, congestion_control=zenoh.CongestionControl.DROP
+            )
         self._token = self._session.liveliness().declare_token(f"{PREFIX}/{self.vehicle_id}/alive")
 
     def _emit(self, item) -> None:
         seq, t_s, stamp, eta, nu, d, t_dist, mode, armed = item
-        for topic, payload in truth_payloads(self.vehicle_id, seq, t_s, stamp, eta, nu, d, t_dist,
-                                             mode, armed).items():
+        for topic, payload in truth_payloads(self.vehicle_id, seq, t_s, stamp, eta, nu, d, t_dist, mode, armed).items():
             self._pubs[topic].put(json.dumps(payload, allow_nan=False, separators=(",", ":")))
 
     def _release(self) -> None:
@@ -179,5 +192,10 @@ class TruthPublisher:
         self._release()
 
     def summary(self) -> dict:
-        return {"vehicle_id": self.vehicle_id, "published": self.published, "dropped": self.dropped,
-                "failed": self.failed, "error": self.error}
+        return {
+            "vehicle_id": self.vehicle_id,
+            "published": self.published,
+            "dropped": self.dropped,
+            "failed": self.failed,
+            "error": self.error,
+        }

@@ -36,7 +36,7 @@ class CdrReader:
 
     def string(self) -> str:
         n = self.u32()
-        text = bytes(self.buf[self.pos:self.pos + n - 1]).decode()
+        text = bytes(self.buf[self.pos : self.pos + n - 1]).decode()
         if self.buf[self.pos + n - 1] != 0:
             raise ValueError("string without NUL")
         self.pos += n
@@ -100,5 +100,6 @@ def tf_message(data: bytes) -> list[dict]:
 
 def yaw_of(q) -> float:
     import math
+
     x, y, z, w = q
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))

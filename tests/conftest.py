@@ -28,9 +28,9 @@ settings.load_profile("ci")
 # so concurrent test runs neither clash nor hear each other. Children inherit os.environ.
 # Each pytest-xdist worker is a session of its own: it gets its own port too.
 if os.environ.get("PYTEST_XDIST_WORKER"):
-    os.environ["OFFBOARD_ZENOH_RENDEZVOUS_PORT"] = str(free_port('tcp'))
+    os.environ["OFFBOARD_ZENOH_RENDEZVOUS_PORT"] = str(free_port("tcp"))
 else:
-    os.environ.setdefault("OFFBOARD_ZENOH_RENDEZVOUS_PORT", str(free_port('tcp')))
+    os.environ.setdefault("OFFBOARD_ZENOH_RENDEZVOUS_PORT", str(free_port("tcp")))
 
 
 def _worker_group(path: str) -> str:
@@ -50,25 +50,25 @@ def pytest_collection_modifyitems(config, items):
         item.add_marker(pytest.mark.xdist_group(_worker_group(str(item.path))))
 
 
-
-_handed_out: set[int] = set()   # ports already given to a test in this session
+_handed_out: set[int] = set()  # ports already given to a test in this session
 
 
 @pytest.fixture
 def free_instance():
     """A PX4 instance number whose three UDP ports are free (distinct per call and per process)."""
-    start = (os.getpid() % 180) * 5   # spread concurrent sessions; instances stay within 10..989
+    start = (os.getpid() % 180) * 5  # spread concurrent sessions; instances stay within 10..989
 
     def pick() -> int:
         for off in range(980):
             inst = 10 + (start + off) % 980
             ports = set(instance_ports(inst))
-            if ports & _handed_out:      # 14540+I of one instance is 14580+(I-40) of another
+            if ports & _handed_out:  # 14540+I of one instance is 14580+(I-40) of another
                 continue
             if all(port_free(p) for p in ports):
                 _handed_out.update(ports)
                 return inst
         raise RuntimeError("no free instance")
+
     return pick
 
 

@@ -47,16 +47,16 @@ class FakeVehicle:
         self.yaw_rate = 0.0
         self.armed = False
         self.custom_mode = PX4_POSCTL if self.px4 else APM_STABILIZE
-        self.setpoints: list = []     # (t, message)
-        self.commands: list = []      # (t, COMMAND_LONG message)
+        self.setpoints: list = []  # (t, message)
+        self.commands: list = []  # (t, COMMAND_LONG message)
         self.heartbeats_from_companion: list = []
         self.refuse: set[int] = set()
-        self.reject_next: dict[int, list] = {}   # command -> [MAV_RESULT, times]: refused that often first
-        self.prearm_ok: bool | None = None        # None: no SYS_STATUS at all
-        self.silent = False           # nothing at all is sent (link dead)
+        self.reject_next: dict[int, list] = {}  # command -> [MAV_RESULT, times]: refused that often first
+        self.prearm_ok: bool | None = None  # None: no SYS_STATUS at all
+        self.silent = False  # nothing at all is sent (link dead)
         self.telemetry_paused = False  # heartbeats only
         self.no_ack: set[int] = set()
-        self.ignore_modes = False      # ACK mode changes but do not make them
+        self.ignore_modes = False  # ACK mode changes but do not make them
         self._t = clock.now()
         self._next_hb = self._t
         self._next_tel = self._t
@@ -64,9 +64,9 @@ class FakeVehicle:
         self.takeoff_alt = None
         # ArduPilot Copter: no telemetry on a new link until asked (stream rates default to 0)
         self.streams_need_request = False
-        self.intervals_set: set[int] = set()     # message ids SET_MESSAGE_INTERVAL enabled
-        self.data_streams: dict[int, int] = {}   # REQUEST_DATA_STREAM group -> rate
-        self.aborted = False                     # ArduPilot SITL: a NaN it computes with traps and aborts
+        self.intervals_set: set[int] = set()  # message ids SET_MESSAGE_INTERVAL enabled
+        self.data_streams: dict[int, int] = {}  # REQUEST_DATA_STREAM group -> rate
+        self.aborted = False  # ArduPilot SITL: a NaN it computes with traps and aborts
         self._injected: list = []
 
     # -- companion -> vehicle --
@@ -163,7 +163,7 @@ class FakeVehicle:
         elif not self.px4 and self.armed and self.takeoff_alt is not None and self.custom_mode == APM_GUIDED:
             want = np.array([0.0, 0.0, -1.0 if -self.pos_ned[2] < self.takeoff_alt else 0.0])
         if self.armed and self.custom_mode == (PX4_LAND if self.px4 else APM_LAND):
-            want = np.array([0.0, 0.0, 1.0])          # descend at 1 m/s, disarm on the ground
+            want = np.array([0.0, 0.0, 1.0])  # descend at 1 m/s, disarm on the ground
             if -self.pos_ned[2] < 0.02:
                 self.armed = False
         if not self.armed:
@@ -172,7 +172,7 @@ class FakeVehicle:
         self.vel_ned = self.vel_ned + a * dt
         self.yaw_rate = self.yaw_rate + (want_rate - self.yaw_rate) / 0.15 * dt
         self.pos_ned = self.pos_ned + self.vel_ned * dt
-        if self.pos_ned[2] > 0:   # the ground
+        if self.pos_ned[2] > 0:  # the ground
             self.pos_ned[2] = 0.0
             self.vel_ned[2] = min(self.vel_ned[2], 0.0)
         self.yaw_ned = math.remainder(self.yaw_ned + self.yaw_rate * dt, 2 * math.pi)
@@ -180,8 +180,9 @@ class FakeVehicle:
     def _heartbeat(self):
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
         ap = mavlink.MAV_AUTOPILOT_PX4 if self.px4 else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-        return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, ap, base, self.custom_mode,
-                                                 mavlink.MAV_STATE_ACTIVE, 3)
+        return mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_QUADROTOR, ap, base, self.custom_mode, mavlink.MAV_STATE_ACTIVE, 3
+        )
 
     def _streaming(self, msg_id: int, group: int) -> bool:
         return not self.streams_need_request or msg_id in self.intervals_set or self.data_streams.get(group, 0) > 0
@@ -192,8 +193,11 @@ class FakeVehicle:
         out = []
         if self.prearm_ok is not None:
             bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
-            out.append(mavlink.MAVLink_sys_status_message(bit, bit, bit if self.prearm_ok else 0,
-                                                          100, 16200, -1, 100, 0, 0, 0, 0, 0, 0))
+            out.append(
+                mavlink.MAVLink_sys_status_message(
+                    bit, bit, bit if self.prearm_ok else 0, 100, 16200, -1, 100, 0, 0, 0, 0, 0, 0
+                )
+            )
         if self._streaming(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAV_DATA_STREAM_POSITION):
             out.append(mavlink.MAVLink_local_position_ned_message(ms, p[0], p[1], p[2], v[0], v[1], v[2]))
         if self._streaming(mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAV_DATA_STREAM_EXTRA1):
@@ -228,6 +232,7 @@ class FakeLink:
 
     def tick(self, now_s):
         from offboard.link.codec import build_heartbeat
+
         if self._next_hb is None or now_s >= self._next_hb:
             self.send(build_heartbeat())
             self._next_hb = now_s + 1.0

@@ -13,21 +13,45 @@ from hypothesis import strategies as st
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-INT_RANGES = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535), "int16_t": (-32768, 32767),
-              "uint32_t": (0, 2**32 - 1), "int32_t": (-2**31, 2**31 - 1), "uint64_t": (0, 2**64 - 1),
-              "int64_t": (-2**63, 2**63 - 1)}
+INT_RANGES = {
+    "uint8_t": (0, 255),
+    "int8_t": (-128, 127),
+    "uint16_t": (0, 65535),
+    "int16_t": (-32768, 32767),
+    "uint32_t": (0, 2**32 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint64_t": (0, 2**64 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+}
 FLOATS = st.one_of(st.floats(width=32), st.sampled_from([0.0, 1.0, -1.0, math.nan, math.inf, -math.inf, 1e30]))
-SPECIAL = {"command": [400, 176, 22, 21, 20, 511, 512, 520, 410], "target_system": [0, 1],
-           "target_component": [0, 1], "coordinate_frame": [1, 7, 8, 9], "type_mask": [1479, 2503, 3527, 4088],
-           "base_mode": [1, 129, 0], "custom_mode": [6 << 16, (4 << 16) | (3 << 24), 4, 5], "type": [2, 18],
-           "autopilot": [12, 3, 8]}
+SPECIAL = {
+    "command": [400, 176, 22, 21, 20, 511, 512, 520, 410],
+    "target_system": [0, 1],
+    "target_component": [0, 1],
+    "coordinate_frame": [1, 7, 8, 9],
+    "type_mask": [1479, 2503, 3527, 4088],
+    "base_mode": [1, 129, 0],
+    "custom_mode": [6 << 16, (4 << 16) | (3 << 24), 4, 5],
+    "type": [2, 18],
+    "autopilot": [12, 3, 8],
+}
 # what the plant and the companion actually handle, drawn more often than the rest of the dialect
-FOCUS = [mavlink.MAVLink_command_long_message, mavlink.MAVLink_command_int_message,
-         mavlink.MAVLink_set_position_target_local_ned_message, mavlink.MAVLink_set_mode_message,
-         mavlink.MAVLink_heartbeat_message, mavlink.MAVLink_local_position_ned_message,
-         mavlink.MAVLink_attitude_message, mavlink.MAVLink_command_ack_message, mavlink.MAVLink_statustext_message,
-         mavlink.MAVLink_ping_message, mavlink.MAVLink_timesync_message, mavlink.MAVLink_param_set_message,
-         mavlink.MAVLink_param_request_read_message, mavlink.MAVLink_mission_request_list_message]
+FOCUS = [
+    mavlink.MAVLink_command_long_message,
+    mavlink.MAVLink_command_int_message,
+    mavlink.MAVLink_set_position_target_local_ned_message,
+    mavlink.MAVLink_set_mode_message,
+    mavlink.MAVLink_heartbeat_message,
+    mavlink.MAVLink_local_position_ned_message,
+    mavlink.MAVLink_attitude_message,
+    mavlink.MAVLink_command_ack_message,
+    mavlink.MAVLink_statustext_message,
+    mavlink.MAVLink_ping_message,
+    mavlink.MAVLink_timesync_message,
+    mavlink.MAVLink_param_set_message,
+    mavlink.MAVLink_param_request_read_message,
+    mavlink.MAVLink_mission_request_list_message,
+]
 ALL = sorted(mavlink.mavlink_map.values(), key=lambda c: c.msgname)
 
 
@@ -61,14 +85,27 @@ def packed(msg, sysid: int = 1, compid: int = 1) -> bytes | None:
 
 
 # -- TOML --
-SCALARS = st.one_of(st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True), st.booleans(),
-                    st.text(max_size=12), st.sampled_from(["sinusoid", "hover", "constant", "sine", "tangent",
-                                                           "piecewise", "sign", "lemniscate", "waypoints"]))
-VALUES = st.recursive(SCALARS, lambda inner: st.one_of(st.lists(inner, max_size=5),
-                                                       st.dictionaries(st.sampled_from(list("abxyz")) | st.text(
-                                                           "abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=8),
-                                                           inner, max_size=4)),
-                      max_leaves=12)
+SCALARS = st.one_of(
+    st.integers(-(10**6), 10**6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.booleans(),
+    st.text(max_size=12),
+    st.sampled_from(
+        ["sinusoid", "hover", "constant", "sine", "tangent", "piecewise", "sign", "lemniscate", "waypoints"]
+    ),
+)
+VALUES = st.recursive(
+    SCALARS,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=5),
+        st.dictionaries(
+            st.sampled_from(list("abxyz")) | st.text("abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=8),
+            inner,
+            max_size=4,
+        ),
+    ),
+    max_leaves=12,
+)
 
 
 def _toml_value(v) -> str:
@@ -107,6 +144,7 @@ def _paths(doc, prefix=()):
 def mutated(draw, base: dict, n_max: int = 3):
     """`base` with up to n_max edits: a value replaced, a key removed or an unknown key added."""
     import copy
+
     doc = copy.deepcopy(base)
     paths = list(_paths(doc))
     for _ in range(draw(st.integers(1, n_max))):

@@ -37,7 +37,7 @@ CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 @dataclass
 class Proc:
-    kind: str              # "sitl-plant" or "offboard run"
+    kind: str  # "sitl-plant" or "offboard run"
     instance: int
     popen: subprocess.Popen
     log: Path
@@ -49,14 +49,14 @@ class Proc:
         pid = self.popen.pid
         try:
             stat = Path(f"/proc/{pid}/stat").read_text()
-            fields = stat[stat.rindex(")") + 2:].split()
-            self.cpu_s = (int(fields[11]) + int(fields[12])) / CLK_TCK   # utime, stime
+            fields = stat[stat.rindex(")") + 2 :].split()
+            self.cpu_s = (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime, stime
             self.samples.append((time.monotonic(), self.cpu_s))
             for line in Path(f"/proc/{pid}/status").read_text().splitlines():
                 if line.startswith("VmHWM:"):
                     self.peak_rss_mb = max(self.peak_rss_mb, int(line.split()[1]) / 1024.0)
         except (OSError, ValueError, IndexError):
-            pass   # exited between samples: keep the last values
+            pass  # exited between samples: keep the last values
 
     def steady_share(self, t_from: float, t_to: float) -> float | None:
         """CPU share of one core between two instants (monotonic s), from the samples around them:
@@ -95,18 +95,21 @@ def limit_verdict(res: dict) -> str:
     if machine is None:
         return "limit: unknown (no /proc/stat)"
     cpu_bound = machine["idle"] < 5.0
-    starved = bool(ages) and max(ages) > 250.0       # several periods old: a plant was not run in time
-    what = ("CPU: the machine had no idle time left" if cpu_bound
-            else "not CPU: the machine had idle time left")
+    starved = bool(ages) and max(ages) > 250.0  # several periods old: a plant was not run in time
+    what = "CPU: the machine had no idle time left" if cpu_bound else "not CPU: the machine had idle time left"
     misses = sorted(r["deadline_miss_pct"] for r in res["pairs"] if r.get("deadline_miss_pct") is not None)
     host = res.get("host_baseline") or {}
     versus = ""
     if misses and host.get("miss_pct") is not None:
-        versus = (f"; misses per pair median {misses[len(misses) // 2]:.2f} % against the bare timer's "
-                  f"{host['miss_pct']:.2f} %")
-    return (f"limit: {what} (idle {machine['idle']:.1f} %, steal {machine['steal']:.1f} % over the run; "
-            f"telemetry age p99 up to {max(ages) if ages else float('nan'):.0f} ms"
-            f"{', plants starved' if starved else ''}; {lost} of {len(res['pairs'])} pairs did not complete{versus})")
+        versus = (
+            f"; misses per pair median {misses[len(misses) // 2]:.2f} % against the bare timer's "
+            f"{host['miss_pct']:.2f} %"
+        )
+    return (
+        f"limit: {what} (idle {machine['idle']:.1f} %, steal {machine['steal']:.1f} % over the run; "
+        f"telemetry age p99 up to {max(ages) if ages else float('nan'):.0f} ms"
+        f"{', plants starved' if starved else ''}; {lost} of {len(res['pairs'])} pairs did not complete{versus})"
+    )
 
 
 def _exe(name: str) -> list[str]:
@@ -119,9 +122,18 @@ def _exe(name: str) -> list[str]:
     return [found]
 
 
-def run_fleet(count: int, duration_s: float, controller: str, solver: str | None, realtime: int | None,
-              workdir: Path, scenario: Path | None = None, config: Path | None = None,
-              quiet_streams: bool = False, no_gcs: bool = True) -> dict:
+def run_fleet(
+    count: int,
+    duration_s: float,
+    controller: str,
+    solver: str | None,
+    realtime: int | None,
+    workdir: Path,
+    scenario: Path | None = None,
+    config: Path | None = None,
+    quiet_streams: bool = False,
+    no_gcs: bool = True,
+) -> dict:
     load_at_start = round(os.getloadavg()[0], 2)
     ticks_at_start = machine_cpu_ticks()
     instances = free_instances(count)
@@ -132,32 +144,81 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
     probe_json = workdir / "wake-probe.json"
     # one priority above the controllers: no pair can delay it, so what it misses the machine took
     sched = ["--realtime", str(realtime + 1)] if realtime is not None else []
-    probe = subprocess.Popen([sys.executable, "-m", "offboard.commands.wake_probe", "--duration", "100000",
-                              "--json", str(probe_json), *sched],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
+    probe = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "offboard.commands.wake_probe",
+            "--duration",
+            "100000",
+            "--json",
+            str(probe_json),
+            *sched,
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     try:
         for inst in instances:
             log = workdir / f"plant-{inst}.log"
-            cmd = _exe("sitl-plant") + ["--instance", str(inst), "--bind", "127.0.0.1", "--tcp-port", "0",
-                                        *(["--no-gcs"] if no_gcs else ["--gcs-target", f"127.0.0.1:{free_port()}"]),
-                                        *common]
-            procs.append(Proc("sitl-plant", inst, subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT,
-                                                                 env=env, start_new_session=True), log))
+            cmd = _exe("sitl-plant") + [
+                "--instance",
+                str(inst),
+                "--bind",
+                "127.0.0.1",
+                "--tcp-port",
+                "0",
+                *(["--no-gcs"] if no_gcs else ["--gcs-target", f"127.0.0.1:{free_port()}"]),
+                *common,
+            ]
+            procs.append(
+                Proc(
+                    "sitl-plant",
+                    inst,
+                    subprocess.Popen(
+                        cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, env=env, start_new_session=True
+                    ),
+                    log,
+                )
+            )
         for inst in instances:
             log = workdir / f"run-{inst}.log"
-            cmd = _exe("offboard") + ["run", "--arm", "--instance", str(inst), "--duration", str(duration_s),
-                                      "--controller", controller, "--telemetry", "off", "--no-figures",
-                                      "--report", str(workdir / f"report-{inst}"), "--force", *common]
+            cmd = _exe("offboard") + [
+                "run",
+                "--arm",
+                "--instance",
+                str(inst),
+                "--duration",
+                str(duration_s),
+                "--controller",
+                controller,
+                "--telemetry",
+                "off",
+                "--no-figures",
+                "--report",
+                str(workdir / f"report-{inst}"),
+                "--force",
+                *common,
+            ]
             if solver:
                 cmd += ["--solver", solver]
             if realtime is not None:
                 cmd += ["--realtime", str(realtime)]
             if quiet_streams:
                 cmd += ["--quiet-streams"]
-            procs.append(Proc("offboard run", inst, subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT,
-                                                                   env=env, start_new_session=True), log))
+            procs.append(
+                Proc(
+                    "offboard run",
+                    inst,
+                    subprocess.Popen(
+                        cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, env=env, start_new_session=True
+                    ),
+                    log,
+                )
+            )
         runs = [p for p in procs if p.kind == "offboard run"]
-        deadline = time.monotonic() + duration_s + 180.0   # take-off, approach and a cold compile
+        deadline = time.monotonic() + duration_s + 180.0  # take-off, approach and a cold compile
         while any(p.popen.poll() is None for p in runs) and time.monotonic() < deadline:
             for p in procs:
                 if p.popen.poll() is None:
@@ -192,19 +253,34 @@ def run_fleet(count: int, duration_s: float, controller: str, solver: str | None
     for kind in ("offboard run", "sitl-plant"):
         group = [p for p in procs if p.kind == kind]
         shares = [x for x in (p.steady_share(*window) for p in group) if x is not None]
-        kinds[kind] = {"count": len(group), "cpu_s": round(sum(p.cpu_s for p in group), 2),
-                       "steady_core_share_each_mean": round(sum(shares) / len(shares), 4) if shares else None,
-                       "steady_core_share_sum": round(sum(shares), 3) if shares else None,
-                       "peak_rss_mb_max": round(max(p.peak_rss_mb for p in group), 1),
-                       "peak_rss_mb_each": [round(p.peak_rss_mb, 1) for p in group]}
+        kinds[kind] = {
+            "count": len(group),
+            "cpu_s": round(sum(p.cpu_s for p in group), 2),
+            "steady_core_share_each_mean": round(sum(shares) / len(shares), 4) if shares else None,
+            "steady_core_share_sum": round(sum(shares), 3) if shares else None,
+            "peak_rss_mb_max": round(max(p.peak_rss_mb for p in group), 1),
+            "peak_rss_mb_each": [round(p.peak_rss_mb, 1) for p in group],
+        }
     total_cpu = sum(k["cpu_s"] for k in kinds.values())
     host = _probe_baseline(probe_json, min(ends) - duration_s if ends else 0.0, min(ends) if ends else 0.0)
-    return {"host_baseline": host,
-            "pairs": pairs, "processes": kinds, "wall_s": round(wall_s, 1), "duration_s": duration_s,
-            "total_cpu_s": round(total_cpu, 2), "cpu_cores_busy": round(total_cpu / wall_s, 3),
-            "count": count, "controller": controller, "solver": solver or "config default",
-            "realtime": realtime, "quiet_streams": quiet_streams, "gcs_link": not no_gcs, "cpus": os.cpu_count(),
-            "load_avg_1m_at_start": load_at_start, "machine_pct": machine}
+    return {
+        "host_baseline": host,
+        "pairs": pairs,
+        "processes": kinds,
+        "wall_s": round(wall_s, 1),
+        "duration_s": duration_s,
+        "total_cpu_s": round(total_cpu, 2),
+        "cpu_cores_busy": round(total_cpu / wall_s, 3),
+        "count": count,
+        "controller": controller,
+        "solver": solver or "config default",
+        "realtime": realtime,
+        "quiet_streams": quiet_streams,
+        "gcs_link": not no_gcs,
+        "cpus": os.cpu_count(),
+        "load_avg_1m_at_start": load_at_start,
+        "machine_pct": machine,
+    }
 
 
 def _probe_baseline(path: Path, t_from: float, t_to: float) -> dict | None:
@@ -227,18 +303,28 @@ def _pair_row(inst: int, results_json: Path, run: Proc) -> dict:
     r = results[name]
     steps = r.get("track_steps") or r.get("steps") or 0
     misses = r.get("deadline_misses")
-    row.update({"track_steps": steps, "deadline_misses": misses,
-                "deadline_miss_pct": (100.0 * misses / steps) if steps and misses is not None else None,
-                "loop_p99_ms": (r.get("loop_ms") or {}).get("p99"),
-                "telemetry_age_p99_ms": (r.get("telemetry_age_ms") or {}).get("p99"),
-                "solve_median_ms": (r.get("solve_ms") or {}).get("median"),
-                "pos_rmse_m": r.get("pos_rmse_m"), "stop_reason": r.get("stop_reason")})
+    row.update(
+        {
+            "track_steps": steps,
+            "deadline_misses": misses,
+            "deadline_miss_pct": (100.0 * misses / steps) if steps and misses is not None else None,
+            "loop_p99_ms": (r.get("loop_ms") or {}).get("p99"),
+            "telemetry_age_p99_ms": (r.get("telemetry_age_ms") or {}).get("p99"),
+            "solve_median_ms": (r.get("solve_ms") or {}).get("median"),
+            "pos_rmse_m": r.get("pos_rmse_m"),
+            "stop_reason": r.get("stop_reason"),
+        }
+    )
     return row
 
 
 def format_fleet(res: dict) -> str:
-    lines = [(f"{'inst':>5} {'steps':>6} {'misses':>7} {'miss %':>7} {'loop p99 ms':>12} {'tel age p99 ms':>15} "
-             f"{'solve med':>9} {'rmse m':>7}  stop")]
+    lines = [
+        (
+            f"{'inst':>5} {'steps':>6} {'misses':>7} {'miss %':>7} {'loop p99 ms':>12} {'tel age p99 ms':>15} "
+            f"{'solve med':>9} {'rmse m':>7}  stop"
+        )
+    ]
     for r in res["pairs"]:
         if "error" in r:
             lines.append(f"{r['instance']:>5}  {r['error']} (exit {r['exit_code']}, log {r['log']})")
@@ -246,41 +332,65 @@ def format_fleet(res: dict) -> str:
 
         def f(v, fmt):
             return format(v, fmt) if isinstance(v, (int, float)) else "-"
-        lines.append(f"{r['instance']:>5} {f(r['track_steps'], '>6d')} {f(r['deadline_misses'], '>7d')} "
-                     f"{f(r['deadline_miss_pct'], '>7.2f')} {f(r['loop_p99_ms'], '>12.2f')} "
-                     f"{f(r['telemetry_age_p99_ms'], '>15.1f')} {f(r['solve_median_ms'], '>9.3f')} "
-                     f"{f(r['pos_rmse_m'], '>7.3f')}  {r.get('stop_reason')}")
+
+        lines.append(
+            f"{r['instance']:>5} {f(r['track_steps'], '>6d')} {f(r['deadline_misses'], '>7d')} "
+            f"{f(r['deadline_miss_pct'], '>7.2f')} {f(r['loop_p99_ms'], '>12.2f')} "
+            f"{f(r['telemetry_age_p99_ms'], '>15.1f')} {f(r['solve_median_ms'], '>9.3f')} "
+            f"{f(r['pos_rmse_m'], '>7.3f')}  {r.get('stop_reason')}"
+        )
     for kind, k in res["processes"].items():
-        steady = (f", flying {100 * k['steady_core_share_each_mean']:.1f} % of a core each"
-                  if k.get("steady_core_share_each_mean") is not None else "")
-        lines.append(f"{kind}: {k['count']} processes, CPU {k['cpu_s']:.1f} s{steady}, "
-                     f"peak RSS max {k['peak_rss_mb_max']:.1f} MB")
-    lines.append(f"total CPU {res['total_cpu_s']:.1f} s over {res['wall_s']:.1f} s wall = "
-                 f"{res['cpu_cores_busy']:.2f} of {res['cpus']} cores (1-min load at the start "
-                 f"{res.get('load_avg_1m_at_start')})")
+        steady = (
+            f", flying {100 * k['steady_core_share_each_mean']:.1f} % of a core each"
+            if k.get("steady_core_share_each_mean") is not None
+            else ""
+        )
+        lines.append(
+            f"{kind}: {k['count']} processes, CPU {k['cpu_s']:.1f} s{steady}, "
+            f"peak RSS max {k['peak_rss_mb_max']:.1f} MB"
+        )
+    lines.append(
+        f"total CPU {res['total_cpu_s']:.1f} s over {res['wall_s']:.1f} s wall = "
+        f"{res['cpu_cores_busy']:.2f} of {res['cpus']} cores (1-min load at the start "
+        f"{res.get('load_avg_1m_at_start')})"
+    )
     host = res.get("host_baseline")
     if host and host.get("periods"):
-        lines.append(f"host baseline (a bare 30 Hz timer beside the pairs, {host['sched']}, the flights' last "
-                     f"{res['duration_s']:.0f} s): {host['misses']} misses of {host['periods']} "
-                     f"({host['miss_pct']:.2f} %), wake-up late p99 {host['late_ms']['p99']:.2f} ms, "
-                     f"max {host['late_ms']['max']:.1f} ms")
+        lines.append(
+            f"host baseline (a bare 30 Hz timer beside the pairs, {host['sched']}, the flights' last "
+            f"{res['duration_s']:.0f} s): {host['misses']} misses of {host['periods']} "
+            f"({host['miss_pct']:.2f} %), wake-up late p99 {host['late_ms']['p99']:.2f} ms, "
+            f"max {host['late_ms']['max']:.1f} ms"
+        )
     lines.append(limit_verdict(res))
     return "\n".join(lines)
 
 
 def run_fleet_command(args: argparse.Namespace) -> int:
-    from quadsim.spec import SpecError
+    from flightspec import SpecError
+
     if args.fleet < 1:
         raise SpecError("--fleet: must be >= 1")
     workdir = Path(args.fleet_dir) if args.fleet_dir else Path(tempfile.mkdtemp(prefix="offboard-fleet-"))
     workdir.mkdir(parents=True, exist_ok=True)
     solver = getattr(args, "fleet_solver", None)
-    print(f"fleet: {args.fleet} x (sitl-plant + offboard run), {args.fleet_duration:.0f} s each, "
-          f"controller {args.controller}, solver {solver or 'config default'}, logs in {workdir}", flush=True)
-    res = run_fleet(args.fleet, args.fleet_duration, args.controller, solver, args.realtime, workdir,
-                    scenario=args.scenario, config=args.config,
-                    quiet_streams=bool(getattr(args, "fleet_quiet_streams", False)),
-                    no_gcs=not getattr(args, "fleet_gcs", False))
+    print(
+        f"fleet: {args.fleet} x (sitl-plant + offboard run), {args.fleet_duration:.0f} s each, "
+        f"controller {args.controller}, solver {solver or 'config default'}, logs in {workdir}",
+        flush=True,
+    )
+    res = run_fleet(
+        args.fleet,
+        args.fleet_duration,
+        args.controller,
+        solver,
+        args.realtime,
+        workdir,
+        scenario=args.scenario,
+        config=args.config,
+        quiet_streams=bool(getattr(args, "fleet_quiet_streams", False)),
+        no_gcs=not getattr(args, "fleet_gcs", False),
+    )
     print(format_fleet(res))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -13,11 +13,11 @@ import argparse
 import math
 from pathlib import Path
 
+from flightspec import SpecError
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.identify import FitOptions, IdentifyOptions, identify, load_flight_log, validate
 from offboard.identify.report import format_table, write_outputs
 from offboard.progress import Progress
-from quadsim.spec import SpecError
 
 
 def _pair(text: str, name: str) -> tuple[float, float]:
@@ -32,27 +32,62 @@ def _pair(text: str, name: str) -> tuple[float, float]:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("identify", help="identify xi (eq. 4-6) from a flight log", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("log", type=Path, help="flight CSV (`offboard run --report` / `offboard experiment --out`) "
-                                          "or an `offboard record` .mcap")
-    p.add_argument("--trace", default=None, metavar="NAME",
-                   help="MCAP with several flights: which one ('<vehicle> <controller>'); default: the only one")
-    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
-                   help="vehicle file: prior xi, offsets; copied to --out with xi replaced (%(default)s)")
+    p = sub.add_parser(
+        "identify",
+        help="identify xi (eq. 4-6) from a flight log",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "log",
+        type=Path,
+        help="flight CSV (`offboard run --report` / `offboard experiment --out`) or an `offboard record` .mcap",
+    )
+    p.add_argument(
+        "--trace",
+        default=None,
+        metavar="NAME",
+        help="MCAP with several flights: which one ('<vehicle> <controller>'); default: the only one",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=DEFAULT_CONFIG,
+        help="vehicle file: prior xi, offsets; copied to --out with xi replaced (%(default)s)",
+    )
     p.add_argument("--out", type=Path, default=Path("identified.toml"), help="config to write (%(default)s)")
-    p.add_argument("--validate", type=Path, default=None, metavar="LOG2",
-                   help="a second log to check the model on (default: none)")
-    p.add_argument("--offsets", default=None, metavar="A,B",
-                   help="point-of-interest offset (a, b) in m; default: the config's offset_m")
-    p.add_argument("--window", default=None, metavar="T0,T1",
-                   help="use only t0 <= t <= t1 (s) of LOG (default: all of it)")
-    p.add_argument("--cutoff", type=float, default=IdentifyOptions.cutoff_hz, metavar="HZ",
-                   help="filter half-power frequency (default %(default)s Hz): above the excitation")
-    p.add_argument("--delay", type=float, default=None, metavar="S",
-                   help="input dead time to assume (s); default: estimated per axis")
-    p.add_argument("--ridge", type=float, default=FitOptions.ridge,
-                   help="pull toward the prior, relative to one excited column (default %(default)g)")
+    p.add_argument(
+        "--validate", type=Path, default=None, metavar="LOG2", help="a second log to check the model on (default: none)"
+    )
+    p.add_argument(
+        "--offsets",
+        default=None,
+        metavar="A,B",
+        help="point-of-interest offset (a, b) in m; default: the config's offset_m",
+    )
+    p.add_argument(
+        "--window", default=None, metavar="T0,T1", help="use only t0 <= t <= t1 (s) of LOG (default: all of it)"
+    )
+    p.add_argument(
+        "--cutoff",
+        type=float,
+        default=IdentifyOptions.cutoff_hz,
+        metavar="HZ",
+        help="filter half-power frequency (default %(default)s Hz): above the excitation",
+    )
+    p.add_argument(
+        "--delay",
+        type=float,
+        default=None,
+        metavar="S",
+        help="input dead time to assume (s); default: estimated per axis",
+    )
+    p.add_argument(
+        "--ridge",
+        type=float,
+        default=FitOptions.ridge,
+        help="pull toward the prior, relative to one excited column (default %(default)g)",
+    )
     p.add_argument("--no-figure", action="store_true", help="skip the PNG")
     p.add_argument("--force", action="store_true", help="replace an existing --out file and its fit report")
     p.set_defaults(func=main)
@@ -69,15 +104,17 @@ def main(args: argparse.Namespace) -> int:
     offset_ab = _pair(args.offsets, "offsets") if args.offsets else tuple(config.vehicle.offset_m[:2])
     window = _pair(args.window, "window") if args.window else None
     if args.out.exists() and not args.force:
-        raise SpecError(f"--out {args.out}: exists; pick another name or add --force to replace it "
-                        "(and its .fit.json / .fit.png)")
+        raise SpecError(
+            f"--out {args.out}: exists; pick another name or add --force to replace it (and its .fit.json / .fit.png)"
+        )
     log = load_flight_log(args.log, window, args.trace)
     if args.cutoff >= 0.5 / log.dt_s:
         raise SpecError(f"--cutoff: {args.cutoff:g} Hz is above the log's Nyquist frequency {0.5 / log.dt_s:g} Hz")
     options = IdentifyOptions(cutoff_hz=args.cutoff, delay_s=args.delay, fit=FitOptions(ridge=args.ridge))
     progress = Progress()
-    with progress.step(f"identifying xi from {log.samples} samples",
-                       detail="dead time searched per axis" if args.delay is None else ""):
+    with progress.step(
+        f"identifying xi from {log.samples} samples", detail="dead time searched per axis" if args.delay is None else ""
+    ):
         ident = identify(log, config.vehicle.xi, offset_ab, options)
     validation = validate(load_flight_log(args.validate, trace=args.trace), ident, options) if args.validate else None
     meta = {"command": "offboard identify", "config_in": str(args.config), "ridge": args.ridge}
@@ -85,22 +122,37 @@ def main(args: argparse.Namespace) -> int:
     if args.offsets and tuple(offset_ab) != tuple(config.vehicle.offset_m[:2]):
         offset_m = (*offset_ab, config.vehicle.offset_m[2])
     try:
-        report = write_outputs(args.out, Path(args.config).read_text(), ident, validation, meta,
-                               figure=not args.no_figure, offset_m=offset_m, prior_response=config.vehicle.response)
+        report = write_outputs(
+            args.out,
+            Path(args.config).read_text(),
+            ident,
+            validation,
+            meta,
+            figure=not args.no_figure,
+            offset_m=offset_m,
+            prior_response=config.vehicle.response,
+        )
     except ValueError as exc:
         raise SpecError(f"{args.config}: cannot write xi into it: {exc}") from None
-    written = load_config(args.out)   # what we hand over must load
-    if any(abs(a - b) > 1e-5 * max(1.0, abs(b)) for a, b in zip(written.vehicle.xi, ident.fit.xi)) or \
-            tuple(written.vehicle.offset_m[:2]) != tuple(offset_ab):
+    written = load_config(args.out)  # what we hand over must load
+    if any(abs(a - b) > 1e-5 * max(1.0, abs(b)) for a, b in zip(written.vehicle.xi, ident.fit.xi)) or tuple(
+        written.vehicle.offset_m[:2]
+    ) != tuple(offset_ab):
         raise SpecError(f"{args.out}: written xi does not read back; the input config's layout is unusual")
-    print(f"log {log.source}: {log.samples} samples at {1 / log.dt_s:.1f} Hz, {log.duration_s:.1f} s; "
-          f"fit on {ident.signals.n} filtered samples, condition number {report['condition_number']:.3g}")
+    print(
+        f"log {log.source}: {log.samples} samples at {1 / log.dt_s:.1f} Hz, {log.duration_s:.1f} s; "
+        f"fit on {ident.signals.n} filtered samples, condition number {report['condition_number']:.3g}"
+    )
     for note in log.notes:
         print(f"note: {note}")
     print(format_table(report))
     fitted = [f"xi{j + 1}" for j in range(len(ident.fit.xi)) if ident.fit.identifiable[j]]
-    print(f"\nwritten to {args.out}: xi from the log for {', '.join(fitted) or 'none'}; "
-          f"kept from {args.config}: {', '.join(report['not_identifiable']) or 'none'}")
-    print(f"\nconfig: {args.out}\nreport: {report['outputs']['report']}"
-          + (f" (+ {report['outputs']['figure']})" if "figure" in report["outputs"] else ""))
+    print(
+        f"\nwritten to {args.out}: xi from the log for {', '.join(fitted) or 'none'}; "
+        f"kept from {args.config}: {', '.join(report['not_identifiable']) or 'none'}"
+    )
+    print(
+        f"\nconfig: {args.out}\nreport: {report['outputs']['report']}"
+        + (f" (+ {report['outputs']['figure']})" if "figure" in report["outputs"] else "")
+    )
     return 0

@@ -9,15 +9,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from quadsim.spec import SpecError
+from flightspec import SpecError
 
 REPORT_FILES = ("results.json", "*.csv", "*.csv.part", "*.png")
 FIGURE_FILES = ("*.png",)
 
 
 def add_force_argument(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--force", action="store_true",
-                        help="replace the files of an earlier run in the output directory")
+    parser.add_argument(
+        "--force", action="store_true", help="replace the files of an earlier run in the output directory"
+    )
 
 
 def check_writable(out: Path, option: str, force: bool, patterns=REPORT_FILES) -> None:
@@ -31,5 +32,7 @@ def check_writable(out: Path, option: str, force: bool, patterns=REPORT_FILES) -
     found = sorted({p.name for pattern in patterns for p in out.glob(pattern)})
     if found:
         shown = ", ".join(found[:4]) + (f" and {len(found) - 4} more" if len(found) > 4 else "")
-        raise SpecError(f"{option} {out}: already holds {shown} from an earlier run; "
-                        f"pick another directory or add --force to replace them")
+        raise SpecError(
+            f"{option} {out}: already holds {shown} from an earlier run; "
+            f"pick another directory or add --force to replace them"
+        )

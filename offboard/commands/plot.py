@@ -26,12 +26,14 @@ DEFAULT_ROOT = Path("results/plot")
 def register(sub) -> None:
     p = sub.add_parser("plot", help="figures from a recording (MCAP) or a report directory", description=__doc__)
     p.add_argument("file", type=Path, help="recording .mcap or report directory")
-    p.add_argument("--out", type=Path, default=None,
-                   help=f"figure directory (default: {DEFAULT_ROOT}/<name of FILE>)")
+    p.add_argument("--out", type=Path, default=None, help=f"figure directory (default: {DEFAULT_ROOT}/<name of FILE>)")
     add_force_argument(p)
     p.add_argument("--prefix", default=schema.DEFAULT_PREFIX, help="controller key prefix (%(default)s)")
-    p.add_argument("--all-phases", action="store_true",
-                   help="recording: keep take-off, climb and hold steps too (default: the tracked scenario)")
+    p.add_argument(
+        "--all-phases",
+        action="store_true",
+        help="recording: keep take-off, climb and hold steps too (default: the tracked scenario)",
+    )
     p.set_defaults(func=main)
 
 
@@ -47,18 +49,21 @@ def report_traces(src: Path) -> tuple[dict, list[str]]:
     for part in sorted(src.glob("*.csv.part")):
         files.setdefault(part.name.removesuffix(".csv.part"), part)
     order = []
-    try:      # the report's own controller order (results.json), then the rest by name
+    try:  # the report's own controller order (results.json), then the rest by name
         order = [k for k in json.loads((src / "results.json").read_text()) if not k.startswith("_")]
     except (OSError, ValueError):
         pass
     traces, notes = {}, []
-    for name, path in sorted(files.items(), key=lambda kv: (order.index(kv[0]) if kv[0] in order else len(order),
-                                                           kv[0])):
+    for name, path in sorted(
+        files.items(), key=lambda kv: (order.index(kv[0]) if kv[0] in order else len(order), kv[0])
+    ):
         recovery = {}
         traces[name] = trace_from_csv(path, recovery)
         if recovery:
-            notes.append(f"recovered {recovery['rows']} rows from {path.name}, left by a flight that did not finish"
-                         + ("; its last row, cut short, was dropped" if recovery["cut_row"] else ""))
+            notes.append(
+                f"recovered {recovery['rows']} rows from {path.name}, left by a flight that did not finish"
+                + ("; its last row, cut short, was dropped" if recovery["cut_row"] else "")
+            )
     return traces, notes
 
 
@@ -68,7 +73,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"offboard plot: {src}: no such file or directory", file=sys.stderr)
         return 2
     out = args.out if args.out is not None else default_out(src)
-    check_writable(out, "--out", args.force, FIGURE_FILES)     # before reading anything
+    check_writable(out, "--out", args.force, FIGURE_FILES)  # before reading anything
     if src.is_dir():
         traces, notes = report_traces(src)
         if not traces:
@@ -77,14 +82,20 @@ def main(args: argparse.Namespace) -> int:
     else:
         recovery: dict = {}
         try:
-            traces = traces_from_recording(src, args.prefix, phases=None if args.all_phases else ("track",),
-                                           recovery=recovery)
-        except Exception as exc:   # mcap raises its own errors for foreign files
-            print(f"offboard plot: {src}: not a readable MCAP recording ({type(exc).__name__}: {exc})",
-                  file=sys.stderr)
+            traces = traces_from_recording(
+                src, args.prefix, phases=None if args.all_phases else ("track",), recovery=recovery
+            )
+        except Exception as exc:  # mcap raises its own errors for foreign files
+            print(f"offboard plot: {src}: not a readable MCAP recording ({type(exc).__name__}: {exc})", file=sys.stderr)
             return 2
-        notes = ([f"recovered {recovery['messages']} messages from a recording without its footer (the recorder "
-                  f"did not finish it: {recovery['stopped']})"] if recovery else [])
+        notes = (
+            [
+                f"recovered {recovery['messages']} messages from a recording without its footer (the recorder "
+                f"did not finish it: {recovery['stopped']})"
+            ]
+            if recovery
+            else []
+        )
         if not traces:
             for note in notes:
                 print(f"offboard plot: {src}: {note}", file=sys.stderr)

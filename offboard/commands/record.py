@@ -37,8 +37,10 @@ def register(sub) -> None:
 
 def main(args: argparse.Namespace) -> int:
     if args.out.exists() and not args.force:
-        print(f"offboard record: --out {args.out}: exists; pick another name or add --force to replace it",
-              file=sys.stderr)
+        print(
+            f"offboard record: --out {args.out}: exists; pick another name or add --force to replace it",
+            file=sys.stderr,
+        )
         return 2
     stop = {"flag": False}
 
@@ -69,7 +71,7 @@ def main(args: argparse.Namespace) -> int:
                     pass
         finally:
             listener.stop()
-            while True:    # what already arrived still goes in
+            while True:  # what already arrived still goes in
                 try:
                     rec.write(listener.events.get_nowait())
                 except queue.Empty:

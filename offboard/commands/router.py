@@ -16,17 +16,26 @@ from offboard.telemetry.session import ZenohOptions, ZenohSetupError, open_sessi
 
 def register(sub) -> None:
     p = sub.add_parser("router", help="run a Zenoh router in-process", description=__doc__)
-    p.add_argument("--listen", action="append", metavar="EP",
-                   help="endpoint to listen on (repeatable; default tcp/0.0.0.0:7447)")
+    p.add_argument(
+        "--listen", action="append", metavar="EP", help="endpoint to listen on (repeatable; default tcp/0.0.0.0:7447)"
+    )
     p.add_argument("--connect", action="append", metavar="EP", help="other router to join (repeatable; default: none)")
-    p.add_argument("--zenoh-config", type=Path, metavar="FILE",
-                   help="Zenoh JSON5 config file (the flags override it; default: none)")
+    p.add_argument(
+        "--zenoh-config",
+        type=Path,
+        metavar="FILE",
+        help="Zenoh JSON5 config file (the flags override it; default: none)",
+    )
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
-    opts = ZenohOptions(mode="router", listen=tuple(args.listen or ["tcp/0.0.0.0:7447"]),
-                        connect=tuple(args.connect or ()), config_file=args.zenoh_config)
+    opts = ZenohOptions(
+        mode="router",
+        listen=tuple(args.listen or ["tcp/0.0.0.0:7447"]),
+        connect=tuple(args.connect or ()),
+        config_file=args.zenoh_config,
+    )
     try:
         session = open_session(opts)
     except ZenohSetupError as exc:
@@ -35,8 +44,11 @@ def main(args: argparse.Namespace) -> int:
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     signal.signal(signal.SIGINT, lambda *_: done.set())
-    print(f"router {session.zid()} listening on {', '.join(opts.listen)}"
-          + (f", connected to {', '.join(opts.connect)}" if opts.connect else ""), flush=True)
+    print(
+        f"router {session.zid()} listening on {', '.join(opts.listen)}"
+        + (f", connected to {', '.join(opts.connect)}" if opts.connect else ""),
+        flush=True,
+    )
     while not done.wait(5.0):
         pass
     session.close()

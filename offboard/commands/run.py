@@ -4,7 +4,8 @@ Two terminals:  `sitl-plant`  then  `offboard run --arm --controller adaptive_mo
 The companion arms only with --arm and engages a vehicle already armed or in OFFBOARD/GUIDED only with
 --takeover; before anything moves it checks the start (--max-start-distance, the floor, the geofence).
 Exit status: 0 flown and handed back, 2 bad input file or argument (URL included), 3 no vehicle, no telemetry
-stream, another companion on the link, or vehicle heartbeat lost, 4 pilot/failsafe took over, 5 the vehicle refused a step, 6 refused to start (no --arm,
+stream, another companion on the link, or vehicle heartbeat lost, 4 pilot/failsafe took over, 5 the vehicle
+refused a step, 6 refused to start (no --arm,
 no --takeover, start checks; the vehicle untouched), 7 safety stop (geofence, --stale-limit) ended in a
 hold, 8 internal error ended in a hold, 130 interrupted.
 """
@@ -22,6 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from flightspec import SpecError, load_scenario
+from flightspec.drain import DrainQueue
+from flightspec.scenario import lifted
+from flightspec.signing import load_signing_key
 from offboard.clock import MonotonicClock
 from offboard.commands.output_dir import add_force_argument, check_writable
 from offboard.commands.solver_option import add_solver_argument, apply_solver
@@ -43,91 +48,200 @@ from offboard.telemetry.live import LiveOutputs, add_live_args
 from offboard.telemetry.session import ZenohOptions, add_zenoh_args, describe
 from offboard.telemetry.sink import NullSink
 from offboard.telemetry.zenoh_sink import ZenohSink
-from quadsim.drain import DrainQueue
-from quadsim.signing import load_signing_key
-from quadsim.spec import SpecError, load_scenario
-from quadsim.spec.scenario import lifted
 
 DEFAULT_SCENARIO = DEFAULT_CONFIG.parent / "scenarios" / "paper.toml"
-COMPANION_PORT_BASE = 14540   # PX4 SITL: the vehicle of instance I sends its offboard link to 14540+I
+COMPANION_PORT_BASE = 14540  # PX4 SITL: the vehicle of instance I sends its offboard link to 14540+I
 EXIT_NO_VEHICLE = 3
 
 
 def register(sub) -> None:
-    p = sub.add_parser("run", help="fly a scenario on a vehicle over MAVLink", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--connect", metavar="URL", default=None,
-                   help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or serial:DEV[:BAUD] "
-                        "(default udpin:0.0.0.0:14540+INSTANCE)")
+    p = sub.add_parser(
+        "run",
+        help="fly a scenario on a vehicle over MAVLink",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--connect",
+        metavar="URL",
+        default=None,
+        help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or serial:DEV[:BAUD] "
+        "(default udpin:0.0.0.0:14540+INSTANCE)",
+    )
     p.add_argument("--instance", type=int, default=0, metavar="I", help="PX4 SITL instance number (default 0)")
-    p.add_argument("--autopilot", choices=("auto", "px4", "ardupilot"), default="auto",
-                   help="expected autopilot; auto takes it from the heartbeat")
-    p.add_argument("--controller", choices=FLIGHT_CONTROLLERS, default="adaptive_mod",
-                   help="what flies: the NMPC alone (nominal), with the adaptive law, with the momentum "
-                        "observer (mod), or both (adaptive_mod, the paper's final controller)")
+    p.add_argument(
+        "--autopilot",
+        choices=("auto", "px4", "ardupilot"),
+        default="auto",
+        help="expected autopilot; auto takes it from the heartbeat",
+    )
+    p.add_argument(
+        "--controller",
+        choices=FLIGHT_CONTROLLERS,
+        default="adaptive_mod",
+        help="what flies: the NMPC alone (nominal), with the adaptive law, with the momentum "
+        "observer (mod), or both (adaptive_mod, the paper's final controller)",
+    )
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: paper)")
-    p.add_argument("--trajectory", type=Path, default=None, metavar="CSV",
-                   help="fly this CSV of t_s,x_m,y_m,z_m,yaw_rad (ENU) instead of the scenario's reference "
-                        "(default: the scenario's own reference)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="scenario seconds to fly (default: the scenario's duration)")
-    p.add_argument("--takeoff-alt", type=float, default=None, metavar="M",
-                   help="climb to this height above home first (default: the start's height)")
-    p.add_argument("--report", type=Path, default=None, metavar="DIR",
-                   help="write results.json, CSV, PNGs there (default: no report); refused if DIR holds an "
-                        "earlier report, unless --force")
+    p.add_argument(
+        "--trajectory",
+        type=Path,
+        default=None,
+        metavar="CSV",
+        help="fly this CSV of t_s,x_m,y_m,z_m,yaw_rad (ENU) instead of the scenario's reference "
+        "(default: the scenario's own reference)",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="scenario seconds to fly (default: the scenario's duration)",
+    )
+    p.add_argument(
+        "--takeoff-alt",
+        type=float,
+        default=None,
+        metavar="M",
+        help="climb to this height above home first (default: the start's height)",
+    )
+    p.add_argument(
+        "--report",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write results.json, CSV, PNGs there (default: no report); refused if DIR holds an "
+        "earlier report, unless --force",
+    )
     add_force_argument(p)
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vehicle/controller TOML")
-    p.add_argument("--land", action="store_true",
-                   help="land at the end (and on a stop) instead of holding; waits for the disarm")
-    p.add_argument("--arm", action="store_true",
-                   help="let the companion arm the vehicle (it never arms without this flag)")
-    p.add_argument("--takeover", action="store_true",
-                   help="engage a vehicle that is already armed or in OFFBOARD/GUIDED (refused otherwise)")
-    p.add_argument("--max-start-distance", type=float, default=10.0, metavar="M",
-                   help="refuse when the scenario's start is farther than this from the vehicle (default 10 m)")
-    p.add_argument("--min-altitude", type=float, default=None, metavar="M",
-                   help="no command descends below this height (default: the vehicle file's "
-                        "[safety] min_altitude_m, 0.5 m)")
-    p.add_argument("--no-lift", action="store_true",
-                   help="fly a scenario whose start is below the safe altitude ([safety] safe_altitude_m, 2.5 m) "
-                        "where it is, instead of lifting it, reference and all, to that altitude")
-    p.add_argument("--stale-limit", type=float, default=2.0, metavar="S",
-                   help="telemetry stale this long while heartbeats arrive -> stop and hold (default 2 s)")
-    p.add_argument("--ready-timeout", type=float, default=90.0, metavar="S",
-                   help="wait this long for a booting autopilot to be ready to arm (default 90 s)")
-    p.add_argument("--vehicle-id", default=None,
-                   help="telemetry key chunk for this vehicle (default v<INSTANCE>, as sitl-plant)")
-    p.add_argument("--telemetry", choices=("zenoh", "off"), default="zenoh",
-                   help="publish every control step over Zenoh (default) or not")
-    p.add_argument("--telemetry-prefix", default=telemetry_schema.DEFAULT_PREFIX,
-                   help="telemetry key prefix (default %(default)s)")
-    p.add_argument("--telemetry-queue", type=int, default=64, metavar="N",
-                   help="steps buffered for the publisher thread; the oldest is dropped when full")
-    p.add_argument("--speedup", type=float, default=1.0, metavar="S",
-                   help="match `sitl-plant --speedup S`: periods and timeouts run S times faster")
-    p.add_argument("--quiet-streams", action="store_true",
-                   help="ask the vehicle to stop, on this link, the streams the companion does not read "
-                        "(ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, ODOMETRY, ALTITUDE, VFR_HUD, "
-                        "POSITION_TARGET_LOCAL_NED): less to parse here and to send there. Not when a "
-                        "ground station shares this link through a router: it would lose them too")
-    p.add_argument("--stale-after", type=float, default=0.3, metavar="S",
-                   help="telemetry older than this -> zero velocity (default 0.3 s)")
-    p.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="S",
-                   help="vehicle heartbeat silent this long -> stop (default 3 s)")
-    p.add_argument("--connect-timeout", type=float, default=15.0, metavar="S",
-                   help="wait this long (wall seconds) for the vehicle's first heartbeat (default 15 s)")
-    p.add_argument("--stream-timeout", type=float, default=60.0, metavar="S",
-                   help="wait this long (wall seconds) for the position and attitude streams (default 60 s: "
-                        "ArduPilot sends position only once its EKF has an origin)")
+    p.add_argument(
+        "--land", action="store_true", help="land at the end (and on a stop) instead of holding; waits for the disarm"
+    )
+    p.add_argument(
+        "--arm", action="store_true", help="let the companion arm the vehicle (it never arms without this flag)"
+    )
+    p.add_argument(
+        "--takeover",
+        action="store_true",
+        help="engage a vehicle that is already armed or in OFFBOARD/GUIDED (refused otherwise)",
+    )
+    p.add_argument(
+        "--max-start-distance",
+        type=float,
+        default=10.0,
+        metavar="M",
+        help="refuse when the scenario's start is farther than this from the vehicle (default 10 m)",
+    )
+    p.add_argument(
+        "--min-altitude",
+        type=float,
+        default=None,
+        metavar="M",
+        help="no command descends below this height (default: the vehicle file's [safety] min_altitude_m, 0.5 m)",
+    )
+    p.add_argument(
+        "--no-lift",
+        action="store_true",
+        help="fly a scenario whose start is below the safe altitude ([safety] safe_altitude_m, 2.5 m) "
+        "where it is, instead of lifting it, reference and all, to that altitude",
+    )
+    p.add_argument(
+        "--stale-limit",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="telemetry stale this long while heartbeats arrive -> stop and hold (default 2 s)",
+    )
+    p.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=90.0,
+        metavar="S",
+        help="wait this long for a booting autopilot to be ready to arm (default 90 s)",
+    )
+    p.add_argument(
+        "--vehicle-id", default=None, help="telemetry key chunk for this vehicle (default v<INSTANCE>, as sitl-plant)"
+    )
+    p.add_argument(
+        "--telemetry",
+        choices=("zenoh", "off"),
+        default="zenoh",
+        help="publish every control step over Zenoh (default) or not",
+    )
+    p.add_argument(
+        "--telemetry-prefix", default=telemetry_schema.DEFAULT_PREFIX, help="telemetry key prefix (default %(default)s)"
+    )
+    p.add_argument(
+        "--telemetry-queue",
+        type=int,
+        default=64,
+        metavar="N",
+        help="steps buffered for the publisher thread; the oldest is dropped when full",
+    )
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="match `sitl-plant --speedup S`: periods and timeouts run S times faster",
+    )
+    p.add_argument(
+        "--quiet-streams",
+        action="store_true",
+        help="ask the vehicle to stop, on this link, the streams the companion does not read "
+        "(ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, ODOMETRY, ALTITUDE, VFR_HUD, "
+        "POSITION_TARGET_LOCAL_NED): less to parse here and to send there. Not when a "
+        "ground station shares this link through a router: it would lose them too",
+    )
+    p.add_argument(
+        "--stale-after",
+        type=float,
+        default=0.3,
+        metavar="S",
+        help="telemetry older than this -> zero velocity (default 0.3 s)",
+    )
+    p.add_argument(
+        "--heartbeat-timeout",
+        type=float,
+        default=3.0,
+        metavar="S",
+        help="vehicle heartbeat silent this long -> stop (default 3 s)",
+    )
+    p.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=15.0,
+        metavar="S",
+        help="wait this long (wall seconds) for the vehicle's first heartbeat (default 15 s)",
+    )
+    p.add_argument(
+        "--stream-timeout",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="wait this long (wall seconds) for the position and attitude streams (default 60 s: "
+        "ArduPilot sends position only once its EKF has an origin)",
+    )
     p.add_argument("--sysid", type=int, default=1, help="companion MAVLink system id (default 1)")
-    p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
-                   help="MAVLink 2 signing key (64 hex chars or 32 raw bytes), as given to the vehicle "
-                        "(default: unsigned)")
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing key (64 hex chars or 32 raw bytes), as given to the vehicle (default: unsigned)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures of the report")
-    p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
-                   help="run the loop under SCHED_FIFO at PRIO (default 10), as a companion computer "
-                        "would; needs CAP_SYS_NICE, otherwise a warning and normal scheduling")
+    p.add_argument(
+        "--realtime",
+        type=int,
+        nargs="?",
+        const=10,
+        default=None,
+        metavar="PRIO",
+        help="run the loop under SCHED_FIFO at PRIO (default 10), as a companion computer "
+        "would; needs CAP_SYS_NICE, otherwise a warning and normal scheduling",
+    )
     add_solver_argument(p)
     add_zenoh_args(p)
     add_live_args(p)
@@ -138,6 +252,7 @@ def _check(args) -> None:
     def positive(name, value):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise SpecError(f"--{name}: must be a positive number, got {value}")
+
     positive("duration", args.duration)
     positive("speedup", args.speedup)
     positive("stale-after", args.stale_after)
@@ -192,8 +307,10 @@ def main(args: argparse.Namespace) -> int:
         # every height here is the autopilot's estimate: PX4 SIH's was 1.1 m above the truth once, and
         # the paper's 1 m start put the vehicle on the ground (docs/autopilots.md, section 4)
         scenario = lifted(scenario, lift_m)
-        log(f"the scenario starts at {start_z:g} m, below the safe altitude {limits.safe_altitude_m:g} m: lifted by "
-            f"{lift_m:g} m, reference and all (--no-lift keeps it)")
+        log(
+            f"the scenario starts at {start_z:g} m, below the safe altitude {limits.safe_altitude_m:g} m: lifted by "
+            f"{lift_m:g} m, reference and all (--no-lift keeps it)"
+        )
     _check_start_in_fence(args, config, scenario, limits, lift_m)
     # a start lower than the safe altitude is reached from above: up, across, then down to it
     takeoff_alt = args.takeoff_alt if args.takeoff_alt is not None else max(scenario.eta0[2], limits.safe_altitude_m)
@@ -201,24 +318,34 @@ def main(args: argparse.Namespace) -> int:
     progress = Progress()
     stack, injected = _build_stack(kind, config, scenario, log, progress)
     settings = LoopSettings(
-        rate_hz=config.controller.rate_hz, duration_s=duration, start_eta=tuple(scenario.eta0),
-        takeoff_alt_m=takeoff_alt, stale_after_s=args.stale_after, heartbeat_timeout_s=args.heartbeat_timeout,
-        land=args.land, arm=args.arm, takeover=args.takeover, ready_timeout_s=args.ready_timeout,
+        rate_hz=config.controller.rate_hz,
+        duration_s=duration,
+        start_eta=tuple(scenario.eta0),
+        takeoff_alt_m=takeoff_alt,
+        stale_after_s=args.stale_after,
+        heartbeat_timeout_s=args.heartbeat_timeout,
+        land=args.land,
+        arm=args.arm,
+        takeover=args.takeover,
+        ready_timeout_s=args.ready_timeout,
         vehicle_id=str(args.vehicle_id),
         quiet_streams=codec.UNREAD_STREAMS if args.quiet_streams else (),
         # with a report, the rows go to disk as they come: O(1) memory however long the flight
-        trace_spool=(str(Path(args.report) / f"{kind.value}.csv.part") if args.report is not None else None))
+        trace_spool=(str(Path(args.report) / f"{kind.value}.csv.part") if args.report is not None else None),
+    )
     expected = None if args.autopilot == "auto" else Autopilot(args.autopilot)
     signing_key = load_signing_key(args.signing_key) if args.signing_key is not None else None
     connection = MavlinkConnection(url, source_system=args.sysid, signing_key=signing_key)
     session = VehicleSession(connection, clock, autopilot=expected, log=log)
     sink = _make_sink(args, config, scenario, url, duration, log)
     live = LiveOutputs.open(args, scenario, duration, config.controller.rate_hz, log, zenoh_sink=sink)
-    log(f"offboard run: {kind.value} on {scenario.name} for {duration:g} s, link {url}"
-        + (f", speedup {args.speedup:g}" if args.speedup != 1 else ""))
+    log(
+        f"offboard run: {kind.value} on {scenario.name} for {duration:g} s, link {url}"
+        + (f", speedup {args.speedup:g}" if args.speedup != 1 else "")
+    )
     lock = LinkLock()
     try:
-        lock.claim_url(url)          # before opening: a second listener on the port would take the telemetry
+        lock.claim_url(url)  # before opening: a second listener on the port would take the telemetry
         session.open()
     except (LinkError, LinkSetupError) as exc:
         print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
@@ -228,41 +355,65 @@ def main(args: argparse.Namespace) -> int:
     applied = None
     try:
         try:
-            with progress.step(f"waiting for the vehicle's heartbeat and streams on {url}",
-                               detail=f"up to {args.connect_timeout:g} s, --connect-timeout"):
-                link = establish(session, lock, connect_timeout_s=args.connect_timeout * args.speedup,
-                                 stream_rate_hz=settings.stream_rate_hz,
-                                 stream_timeout_s=args.stream_timeout * args.speedup, log=log,
-                                 refuse=lambda ses: SafetyMonitor.engage_refusal(
-                                     ses.armed, ses.mode, ses.autopilot.tracking_mode, settings.arm, settings.takeover))
-        except Refused as exc:      # decided on the heartbeat: nothing was requested or sent
+            with progress.step(
+                f"waiting for the vehicle's heartbeat and streams on {url}",
+                detail=f"up to {args.connect_timeout:g} s, --connect-timeout",
+            ):
+                link = establish(
+                    session,
+                    lock,
+                    connect_timeout_s=args.connect_timeout * args.speedup,
+                    stream_rate_hz=settings.stream_rate_hz,
+                    stream_timeout_s=args.stream_timeout * args.speedup,
+                    log=log,
+                    refuse=lambda ses: SafetyMonitor.engage_refusal(
+                        ses.armed, ses.mode, ses.autopilot.tracking_mode, settings.arm, settings.takeover
+                    ),
+                )
+        except Refused as exc:  # decided on the heartbeat: nothing was requested or sent
             log(f"refused to start: {exc}")
             print(f"offboard: not engaged: refused to start: {exc}", file=sys.stderr, flush=True)
             return StopReason.NOT_ENGAGED.value
         except LinkSetupError as exc:
             print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
             return EXIT_NO_VEHICLE
-        rtt_s = None if link.rtt_ms is None else link.rtt_ms / 1e3       # the set-up's own TIMESYNC median
+        rtt_s = None if link.rtt_ms is None else link.rtt_ms / 1e3  # the set-up's own TIMESYNC median
         config, changed = _account_for_link(config, rtt_s, log)
         if changed:
             stack, injected = _build_stack(kind, config, scenario, log, progress)
         ctrl = config.controller
-        approach = ApproachLaw(config.vehicle.xi, config.vehicle.offset_m[:2], ctrl.K_o, ctrl.dt, ctrl.mu_max,
-                               # the vehicle file's autopilot, not [controller.prediction]: that tunes the
-                               # NMPC's prediction, while this simple law is only slowed for a vehicle that
-                               # is itself slow to answer; a measured link round trip is known exactly
-                               belief=config.vehicle.response, delay_margin=ctrl.observer_delay_margin,
-                               link_s=ctrl.link_round_trip_s)
-        if rtt_s is not None:   # a state is half a round trip old when it arrives (TIMESYNC cannot split it)
+        approach = ApproachLaw(
+            config.vehicle.xi,
+            config.vehicle.offset_m[:2],
+            ctrl.K_o,
+            ctrl.dt,
+            ctrl.mu_max,
+            # the vehicle file's autopilot, not [controller.prediction]: that tunes the
+            # NMPC's prediction, while this simple law is only slowed for a vehicle that
+            # is itself slow to answer; a measured link round trip is known exactly
+            belief=config.vehicle.response,
+            delay_margin=ctrl.observer_delay_margin,
+            link_s=ctrl.link_round_trip_s,
+        )
+        if rtt_s is not None:  # a state is half a round trip old when it arrives (TIMESYNC cannot split it)
             settings = replace(settings, telemetry_latency_s=rtt_s / 2)
-        loop = FlightLoop(clock, session, stack, live.tee(sink), settings, ctrl.mu_max, approach, log=log,
-                          safety=SafetyMonitor(limits))
+        loop = FlightLoop(
+            clock,
+            session,
+            stack,
+            live.tee(sink),
+            settings,
+            ctrl.mu_max,
+            approach,
+            log=log,
+            safety=SafetyMonitor(limits),
+        )
         applied = _follow_applied_disturbance(args, sink, log)
         if args.realtime is not None:
             _realtime(args.realtime, log)
         previous = _install_signals(loop, log)
         started = time.monotonic()
-        lines.start_thread()        # while it flies, no print may hold a control period
+        lines.start_thread()  # while it flies, no print may hold a control period
         try:
             result = loop.run()
         finally:
@@ -277,40 +428,41 @@ def main(args: argparse.Namespace) -> int:
             log(f"telemetry: {sink.summary()}")
     wall_s = time.monotonic() - started
     if isinstance(sink, ZenohSink):
-        result.timing["telemetry"] = sink.counters()     # -> results.json with --report
+        result.timing["telemetry"] = sink.counters()  # -> results.json with --report
     if injected is not None:
         result.timing["injected_solver_failures"] = injected.failed
     result.timing["guard"] = stack.report()
-    result.timing["link"] = link_summary(link, session)       # -> results.json with --report
+    result.timing["link"] = link_summary(link, session)  # -> results.json with --report
     _summary(result, connection, log)
     if args.report is not None:
         heard = applied is not None and len(applied) > 0
-        if heard:   # every sample has arrived now: d_true at each row's t on the shared scenario clock
+        if heard:  # every sample has arrived now: d_true at each row's t on the shared scenario clock
             rows = result.trace.rows
             rows["d_true"] = [np.asarray(applied.at(t) or [math.nan] * 4, float) for t in rows["t"]]
         try:
             with progress.step("writing the report" + ("" if args.no_figures else " and figures")):
                 _write_report(args, result, config, scenario, url, session, wall_s, log, heard)
-        except OSError as exc:      # a full disk costs the report, never the exit status of the flight
+        except OSError as exc:  # a full disk costs the report, never the exit status of the flight
             print(f"offboard: error: cannot write the report to {args.report}: {exc}", file=sys.stderr, flush=True)
     if result.exit_code:
-        print(f"offboard: {result.reason.name.lower().replace('_', ' ')}: {result.message}", file=sys.stderr,
-              flush=True)
+        print(
+            f"offboard: {result.reason.name.lower().replace('_', ' ')}: {result.message}", file=sys.stderr, flush=True
+        )
     return result.exit_code
 
 
 def _build_stack(kind, config, scenario, log, progress):
     with solver_step(progress, config.controller.solver) as outcome:
         stack = ControlStack(kind, config.vehicle, config.controller, scenario.reference)
-        stack.step(0.0, np.asarray(scenario.eta0, float), np.zeros(4))   # warm the solver before the clock matters
+        stack.step(0.0, np.asarray(scenario.eta0, float), np.zeros(4))  # warm the solver before the clock matters
         stack.reset()
         outcome.text = build_note(stack.nmpc.solver)
     try:
-        injected = install_from_env(stack, log)     # test-only (offboard/faults.py); None in normal use
-        guarded = GuardedStack(stack, log=log)      # never keep limit-cycling (controllers/guard.py)
-        if config.controller.velocity_bias_tau_s > 0:   # the velocity the position moves with (velocity_bias.py)
+        injected = install_from_env(stack, log)  # test-only (offboard/faults.py); None in normal use
+        guarded = GuardedStack(stack, log=log)  # never keep limit-cycling (controllers/guard.py)
+        if config.controller.velocity_bias_tau_s > 0:  # the velocity the position moves with (velocity_bias.py)
             guarded = BiasCorrectedStack(guarded, config.controller.velocity_bias_tau_s)
-        return wrap_stack_from_env(guarded, log), injected   # test-only: OFFBOARD_TEST_RAISE
+        return wrap_stack_from_env(guarded, log), injected  # test-only: OFFBOARD_TEST_RAISE
     except ValueError as exc:
         raise SpecError(str(exc)) from None
 
@@ -322,11 +474,15 @@ def _account_for_link(config, rtt_s, log):
     if response is None:
         return config, False
     if config.controller.prediction is not None:
-        log(f"link round trip {rtt_s * 1e3:.0f} ms measured; [controller.prediction] in the config fixes the "
-            "dead time, so it is not added")
+        log(
+            f"link round trip {rtt_s * 1e3:.0f} ms measured; [controller.prediction] in the config fixes the "
+            "dead time, so it is not added"
+        )
         return config, False
-    log(f"link round trip {rtt_s * 1e3:.0f} ms added to the dead time the controller predicts over: "
-        f"{[round(d, 3) for d in response.dead_time_s]} s")
+    log(
+        f"link round trip {rtt_s * 1e3:.0f} ms added to the dead time the controller predicts over: "
+        f"{[round(d, 3) for d in response.dead_time_s]} s"
+    )
     return replace(config, controller=replace(config.controller, link_round_trip_s=rtt_s)), True
 
 
@@ -337,12 +493,19 @@ def _safety_limits(args, config, scenario) -> SafetyLimits:
     floor = args.min_altitude if args.min_altitude is not None else spec.min_altitude_m
     where = "--min-altitude" if args.min_altitude is not None else f"{config.source}: [safety] min_altitude_m"
     if scenario.eta0[2] < floor:
-        raise SpecError(f"{args.scenario}: initial.eta: the start is at {scenario.eta0[2]:g} m, below the minimum "
-                        f"altitude {floor:g} m ({where}); raise the start or lower the floor")
+        raise SpecError(
+            f"{args.scenario}: initial.eta: the start is at {scenario.eta0[2]:g} m, below the minimum "
+            f"altitude {floor:g} m ({where}); raise the start or lower the floor"
+        )
     if args.takeoff_alt is not None and args.takeoff_alt < floor:
         raise SpecError(f"--takeoff-alt: {args.takeoff_alt:g} m is below the minimum altitude {floor:g} m ({where})")
-    return SafetyLimits(min_altitude_m=floor, safe_altitude_m=max(spec.safe_altitude_m, floor), geofence=spec.geofence,
-                        max_start_distance_m=args.max_start_distance, stale_limit_s=args.stale_limit)
+    return SafetyLimits(
+        min_altitude_m=floor,
+        safe_altitude_m=max(spec.safe_altitude_m, floor),
+        geofence=spec.geofence,
+        max_start_distance_m=args.max_start_distance,
+        stale_limit_s=args.stale_limit,
+    )
 
 
 def _check_start_in_fence(args, config, scenario, limits: SafetyLimits, lifted_by_m: float) -> None:
@@ -350,8 +513,10 @@ def _check_start_in_fence(args, config, scenario, limits: SafetyLimits, lifted_b
     fence = limits.geofence
     if fence is not None and not fence.contains(scenario.eta0[:3]):
         lift = f", lifted by {lifted_by_m:g} m (--no-lift flies it where it is)," if lifted_by_m else ""
-        raise SpecError(f"{args.scenario}: initial.eta {list(scenario.eta0[:3])}{lift} is outside the geofence of "
-                        f"{config.source} ({fence.describe()})")
+        raise SpecError(
+            f"{args.scenario}: initial.eta {list(scenario.eta0[:3])}{lift} is outside the geofence of "
+            f"{config.source} ({fence.describe()})"
+        )
 
 
 class LogLines:
@@ -380,7 +545,7 @@ class LogLines:
         if queue is None:
             return
         queue.close(timeout_s)
-        for line in queue.items():      # put after its thread had finished (a signal handler's line)
+        for line in queue.items():  # put after its thread had finished (a signal handler's line)
             self._write(line)
 
 
@@ -389,7 +554,7 @@ def _print_line(text: str) -> None:
     try:
         print(text, flush=True)
     except (BrokenPipeError, ValueError, OSError):
-        try:   # point fd 1 at /dev/null so the interpreter's exit flush does not fail either
+        try:  # point fd 1 at /dev/null so the interpreter's exit flush does not fail either
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, sys.stdout.fileno())
             os.close(devnull)
@@ -402,13 +567,27 @@ def _make_sink(args, config, scenario, url, duration, log):
     if args.telemetry == "off":
         return NullSink()
     c = config.controller
-    running = {"vehicle_id": args.vehicle_id, "controller": args.controller, "scenario": str(args.scenario),
-               "scenario_name": scenario.name, "config": str(args.config), "link": url, "instance": args.instance,
-               "duration_s": duration, "speedup": args.speedup, "rate_hz": c.rate_hz, "horizon_steps": c.horizon_steps,
-               "cost": c.cost, "solver": c.solver, "mu_max": list(c.mu_max), "xi": list(config.vehicle.xi)}
+    running = {
+        "vehicle_id": args.vehicle_id,
+        "controller": args.controller,
+        "scenario": str(args.scenario),
+        "scenario_name": scenario.name,
+        "config": str(args.config),
+        "link": url,
+        "instance": args.instance,
+        "duration_s": duration,
+        "speedup": args.speedup,
+        "rate_hz": c.rate_hz,
+        "horizon_steps": c.horizon_steps,
+        "cost": c.cost,
+        "solver": c.solver,
+        "mu_max": list(c.mu_max),
+        "xi": list(config.vehicle.xi),
+    }
     opts = ZenohOptions.from_args(args)
-    sink = ZenohSink(args.vehicle_id, opts, prefix=args.telemetry_prefix, queue_size=args.telemetry_queue,
-                     running_config=running).open()
+    sink = ZenohSink(
+        args.vehicle_id, opts, prefix=args.telemetry_prefix, queue_size=args.telemetry_queue, running_config=running
+    ).open()
     if sink.unavailable is None:
         log(f"telemetry: zenoh {args.telemetry_prefix}/{args.vehicle_id}/** ({describe(opts)})")
     return sink
@@ -430,7 +609,7 @@ def _install_signals(loop: FlightLoop, log):
     def handler(signum, frame):
         count["n"] += 1
         if count["n"] > 1:
-            raise KeyboardInterrupt   # second signal: give up on the orderly stop
+            raise KeyboardInterrupt  # second signal: give up on the orderly stop
         log(f"{signal.Signals(signum).name}: stopping (zero velocity, hold); again to abort")
         loop.request_stop()
 
@@ -446,27 +625,34 @@ def _summary(result, connection, log) -> None:
     t = result.timing
     stats = connection.stats
     log(f"stopped: {result.reason.name.lower()} - {result.message}")
-    log(f"track steps {t['track_steps']}, loop median {t['loop_ms']['median']:.2f} ms p99 {t['loop_ms']['p99']:.2f} ms, "
+    log(
+        f"track steps {t['track_steps']}, "
+        f"loop median {t['loop_ms']['median']:.2f} ms p99 {t['loop_ms']['p99']:.2f} ms, "
         f"deadline misses {t['deadline_misses']}, telemetry age p99 {t['telemetry_age_ms']['p99']:.1f} ms, "
         f"stale steps {t['stale_steps']}; link: {stats.received} received, {stats.garbage} garbage, "
-        f"{stats.sent} sent")
+        f"{stats.sent} sent"
+    )
     if len(result.trace):
         from offboard.experiment.metrics import summarize
+
         m = summarize(result.trace, (np.inf,) * 4)
         after = m["pos_rmse_after_10s_m"]
-        log(f"position RMSE {m['pos_rmse_m']:.3f} m, "
-            + (f"after 10 s {after:.3f} m" if math.isfinite(after) else "no RMSE after 10 s (flight shorter)"))
+        log(
+            f"position RMSE {m['pos_rmse_m']:.3f} m, "
+            + (f"after 10 s {after:.3f} m" if math.isfinite(after) else "no RMSE after 10 s (flight shorter)")
+        )
 
 
 def _follow_applied_disturbance(args, sink, log):
     """With a report and Zenoh telemetry: hear the plant's applied d (sitl/<id>/disturbance, on the scenario
     clock) so the report plots it against the estimates. A real vehicle publishes nothing: d stays NaN."""
     from offboard.telemetry.truth import AppliedDisturbance
+
     if args.report is None or not isinstance(sink, ZenohSink) or sink.session is None:
         return None
     try:
         applied = AppliedDisturbance(str(args.vehicle_id)).start(sink.session)
-    except Exception as exc:   # noqa: BLE001 - never fails the flight
+    except Exception as exc:  # noqa: BLE001 - never fails the flight
         log(f"telemetry: not following the applied disturbance ({exc})")
         return None
     return applied
@@ -474,17 +660,30 @@ def _follow_applied_disturbance(args, sink, log):
 
 def _write_report(args, result, config, scenario, url, session, wall_s, log, heard_d: bool = False) -> None:
     from offboard.experiment.report import write_report
+
     name = result.trace.controller
     extra = dict(result.timing)
     extra["stop_reason"] = result.reason.name.lower()
     extra["stop_message"] = result.message
-    meta = {"command": "offboard run", "scenario": str(args.scenario), "config": str(args.config),
-            "cost": config.controller.cost, "solver": config.controller.solver, "link": url,
-            "autopilot": session.autopilot.value if session.autopilot else None,
-            "speedup": args.speedup, "wall_s": round(wall_s, 2),
-            "d_true": ("applied by the plant (sitl/<id>/disturbance), on the scenario clock" if heard_d
-                       else "unknown to the controller (NaN)"), "events": result.events[-200:]}
+    meta = {
+        "command": "offboard run",
+        "scenario": str(args.scenario),
+        "config": str(args.config),
+        "cost": config.controller.cost,
+        "solver": config.controller.solver,
+        "link": url,
+        "autopilot": session.autopilot.value if session.autopilot else None,
+        "speedup": args.speedup,
+        "wall_s": round(wall_s, 2),
+        "d_true": (
+            "applied by the plant (sitl/<id>/disturbance), on the scenario clock"
+            if heard_d
+            else "unknown to the controller (NaN)"
+        ),
+        "events": result.events[-200:],
+    }
     figures = not args.no_figures and len(result.trace) > 1
-    write_report(args.report, {name: result.trace}, config.controller.mu_max, meta, extra={name: extra},
-                 figures=figures)
+    write_report(
+        args.report, {name: result.trace}, config.controller.mu_max, meta, extra={name: extra}, figures=figures
+    )
     log(f"report: {args.report}/results.json")

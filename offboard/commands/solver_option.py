@@ -11,9 +11,12 @@ from offboard.controllers.solvers import SOLVERS
 
 
 def add_solver_argument(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--solver", choices=SOLVERS, default=None,
-                        help="NMPC solver backend (default: the config's [controller] solver); "
-                             "'ipopt' is the paper's configuration")
+    parser.add_argument(
+        "--solver",
+        choices=SOLVERS,
+        default=None,
+        help="NMPC solver backend (default: the config's [controller] solver); 'ipopt' is the paper's configuration",
+    )
 
 
 def apply_solver(config: OffboardConfig, args: argparse.Namespace) -> OffboardConfig:

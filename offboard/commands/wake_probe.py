@@ -37,7 +37,7 @@ def probe(duration_s: float, rate_hz: float = 30.0, clock=None, stop=lambda: Fal
         deadline += period
         clock.sleep_until(deadline)
         now = clock.now()
-        missed = now > deadline + period     # the loop's rule with no work: the next start is passed
+        missed = now > deadline + period  # the loop's rule with no work: the next start is passed
         wakes.append((now, missed, max(0.0, now - deadline) * 1e3))
         if missed:
             deadline = now
@@ -55,8 +55,13 @@ def summarize(wakes, t_from: float = float("-inf"), t_to: float = float("inf")) 
 
     def q(f: float) -> float:
         return round(late[min(n - 1, int(f * n))], 3)
-    return {"periods": n, "misses": misses, "miss_pct": round(100.0 * misses / n, 2),
-            "late_ms": {"median": q(0.5), "p99": q(0.99), "max": round(late[-1], 1)}}
+
+    return {
+        "periods": n,
+        "misses": misses,
+        "miss_pct": round(100.0 * misses / n, 2),
+        "late_ms": {"median": q(0.5), "p99": q(0.99), "max": round(late[-1], 1)},
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,12 +82,14 @@ def main(argv: list[str] | None = None) -> int:
 
     def on_signal(*_):
         stopped["now"] = True
+
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     clock = MonotonicClock()
-    origin_s = time.monotonic() - clock.now()      # the loop's clock on the system's base (other processes')
-    wakes = [(t + origin_s, m, late) for t, m, late in
-             probe(args.duration, args.rate, clock, stop=lambda: stopped["now"])]
+    origin_s = time.monotonic() - clock.now()  # the loop's clock on the system's base (other processes')
+    wakes = [
+        (t + origin_s, m, late) for t, m, late in probe(args.duration, args.rate, clock, stop=lambda: stopped["now"])
+    ]
     summary = dict(summarize(wakes), sched=sched, rate_hz=args.rate)
     if args.json:
         args.json.write_text(json.dumps(dict(summary, wakes=[[round(t, 4), m, round(x, 3)] for t, m, x in wakes])))

@@ -19,10 +19,10 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+from flightspec import SpecError
 from offboard.telemetry import schema
 from offboard.telemetry.listener import StepAssembler, TelemetryListener, tracking_errors
 from offboard.telemetry.session import ZenohOptions, ZenohSetupError, add_zenoh_args, describe, open_session
-from quadsim.spec import SpecError
 
 
 def register(sub) -> None:
@@ -34,11 +34,16 @@ def register(sub) -> None:
     p.add_argument("--prefix", default=schema.DEFAULT_PREFIX, help="controller key prefix (%(default)s)")
     p.add_argument("--truth-prefix", default=schema.TRUTH_PREFIX, help="plant key prefix (%(default)s)")
     view = p.add_mutually_exclusive_group()
-    view.add_argument("--wide", action="store_true",
-                      help="every column: estimates vs truth, link, drops (about 200 terminal columns)")
-    view.add_argument("--columns", default=None, metavar="LIST",
-                      help=f"comma list of columns to show, from {', '.join(COLUMNS)} "
-                           f"(default: {','.join(COMPACT)}, which fits 80 columns)")
+    view.add_argument(
+        "--wide", action="store_true", help="every column: estimates vs truth, link, drops (about 200 terminal columns)"
+    )
+    view.add_argument(
+        "--columns",
+        default=None,
+        metavar="LIST",
+        help=f"comma list of columns to show, from {', '.join(COLUMNS)} "
+        f"(default: {','.join(COMPACT)}, which fits 80 columns)",
+    )
     add_zenoh_args(p)
     p.set_defaults(func=main)
 
@@ -72,7 +77,7 @@ def _fmt_vec(v, n=4, fmt="{:+.2f}", per_line=4) -> str:
     if not v:
         return "-"
     cells = ["nan" if x is None else fmt.format(x) for x in v[:n]]
-    return "\n".join(" ".join(cells[i:i + per_line]) for i in range(0, len(cells), per_line))
+    return "\n".join(" ".join(cells[i : i + per_line]) for i in range(0, len(cells), per_line))
 
 
 def _vec2(v) -> str:
@@ -103,6 +108,7 @@ def _alive(v: VehicleView, r, now) -> str:
 
 def _vehicle(v: VehicleView, r, now) -> str:
     from rich.markup import escape
+
     name = escape(v.vehicle_id) + (" +truth" if v.truth_alive else "")
     return f"[green]{name}[/]" if v.alive else f"[red]{name} (gone)[/]"
 
@@ -160,9 +166,24 @@ COLUMNS = {
     "link": Column("link", lambda v, r, now: r["status"].get("link", "") or "-", wrap=True, justify="left"),
     "drops": Column("drops", _drops),
 }
-COMPACT = ("vehicle", "rate", "t", "e_pos", "solve", "status")   # fits 80 columns
-WIDE = ("vehicle", "ctrl", "rate", "t", "e_pos", "e_psi", "solve", "status", "d_obs", "d_adapt", "d_true",
-        "d_err", "pos_truth", "link", "drops")
+COMPACT = ("vehicle", "rate", "t", "e_pos", "solve", "status")  # fits 80 columns
+WIDE = (
+    "vehicle",
+    "ctrl",
+    "rate",
+    "t",
+    "e_pos",
+    "e_psi",
+    "solve",
+    "status",
+    "d_obs",
+    "d_adapt",
+    "d_true",
+    "d_err",
+    "pos_truth",
+    "link",
+    "drops",
+)
 
 
 def parse_columns(text: str) -> tuple[str, ...]:
@@ -180,8 +201,13 @@ def build_table(views: dict[str, VehicleView], now: float, link_text: str, colum
     t = Table(title=f"offboard watch — {link_text}", expand=False, title_justify="left")
     for name in columns:
         col = COLUMNS[name]
-        t.add_column(Text(col.header), no_wrap=not col.wrap, overflow="fold", justify=col.justify,
-                     min_width=max(len(w) for w in col.header.split()))
+        t.add_column(
+            Text(col.header),
+            no_wrap=not col.wrap,
+            overflow="fold",
+            justify=col.justify,
+            min_width=max(len(w) for w in col.header.split()),
+        )
     for vid in sorted(views):
         v = views[vid]
         r = v.last
@@ -210,6 +236,7 @@ def main(args: argparse.Namespace) -> int:
     live = None
     if not args.json:
         from rich.live import Live
+
         live = Live(build_table(views, time.time(), describe(opts), columns), refresh_per_second=4)
         live.start()
     last_draw = 0.0

@@ -4,5 +4,17 @@ from offboard.controllers.nmpc import Fallback, Nmpc, NmpcOutput
 from offboard.controllers.ocp import OcpParams, OcpSolution, OcpSolver, OcpSpec
 from offboard.controllers.stack import ALL_CONTROLLERS, FLIGHT_CONTROLLERS, ControllerKind, ControlStack, ControlStep
 
-__all__ = ["Fallback", "Nmpc", "NmpcOutput", "OcpParams", "OcpSolution", "OcpSolver", "OcpSpec",
-           "ALL_CONTROLLERS", "FLIGHT_CONTROLLERS", "ControllerKind", "ControlStack", "ControlStep"]
+__all__ = [
+    "Fallback",
+    "Nmpc",
+    "NmpcOutput",
+    "OcpParams",
+    "OcpSolution",
+    "OcpSolver",
+    "OcpSpec",
+    "ALL_CONTROLLERS",
+    "FLIGHT_CONTROLLERS",
+    "ControllerKind",
+    "ControlStack",
+    "ControlStep",
+]

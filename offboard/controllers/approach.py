@@ -20,19 +20,30 @@ from __future__ import annotations
 
 import numpy as np
 
+from flightspec.autopilot import ResponseSpec
 from offboard.controllers.delay import DelayCompensator, observer_gain
 from offboard.controllers.guard import AXES, BANG_BANG_ONLY, LimitCycleGuard, tracking_error
 from offboard.estimators import MomentumObserver
 from offboard.frames import vel_world_enu_to_body_flu_m_s, wrap_pi
 from offboard.model.forms import coriolis_C
-from quadsim.autopilot import ResponseSpec
 
 
 class ApproachLaw:
-    def __init__(self, xi, offset_ab, K_o, dt: float, mu_max, kp_1_s: float = 0.8,
-                 speed_max_m_s: float = 1.0, yaw_rate_max_rad_s: float = 0.8,
-                 belief: ResponseSpec | None = None, delay_margin: float = 1.0, link_s: float = 0.0,
-                 slow_gain_1_s: float = 1.0):
+    def __init__(
+        self,
+        xi,
+        offset_ab,
+        K_o,
+        dt: float,
+        mu_max,
+        kp_1_s: float = 0.8,
+        speed_max_m_s: float = 1.0,
+        yaw_rate_max_rad_s: float = 0.8,
+        belief: ResponseSpec | None = None,
+        delay_margin: float = 1.0,
+        link_s: float = 0.0,
+        slow_gain_1_s: float = 1.0,
+    ):
         self.xi = np.asarray(xi, float)
         self.offset_ab = tuple(offset_ab)
         belief = belief if belief is not None else ResponseSpec()
@@ -42,12 +53,12 @@ class ApproachLaw:
         self.delay = DelayCompensator(xi, offset_ab, belief, dt, link_s)
         self.dt = dt
         self._t = 0.0
-        if self.delay.active:   # no prediction here, unlike the NMPC: a slower P loop
+        if self.delay.active:  # no prediction here, unlike the NMPC: a slower P loop
             kp_1_s = min(kp_1_s, 0.25 / max(self.delay.horizon_shift_s, dt))
         self.observer = MomentumObserver(xi, offset_ab, observer_gain(K_o, belief, delay_margin), dt)
         self.slow_gain_1_s = slow_gain_1_s
         self.guard = LimitCycleGuard(dt, mu_max, BANG_BANG_ONLY, can_drop_estimates=False)
-        self.events: list[str] = []       # what the watch did, for the flight log
+        self.events: list[str] = []  # what the watch did, for the flight log
         self.mu_max = np.asarray(mu_max, float)
         self.kp = kp_1_s
         self.speed_max = speed_max_m_s
@@ -93,6 +104,8 @@ class ApproachLaw:
         if verdict.message and np.any(self.observer.K_o > self.slow_gain_1_s):
             axes = ", ".join(a for a, c in zip(AXES, verdict.cycling) if c)
             self.observer.retune(np.minimum(self.observer.K_o, self.slow_gain_1_s))
-            self.observer.reset()      # what it estimated came from the cycle: it starts afresh
-            self.events.append(f"approach: commands from bound to bound on {axes} at t = {self._t:.1f} s: "
-                               f"observer restarted at {self.slow_gain_1_s:g} rad/s")
+            self.observer.reset()  # what it estimated came from the cycle: it starts afresh
+            self.events.append(
+                f"approach: commands from bound to bound on {axes} at t = {self._t:.1f} s: "
+                f"observer restarted at {self.slow_gain_1_s:g} rad/s"
+            )

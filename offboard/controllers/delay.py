@@ -14,8 +14,8 @@ import collections
 
 import numpy as np
 
+from flightspec.autopilot import ResponseSpec, VelocityLoop
 from offboard.model.plant import DisturbedPlant
-from quadsim.autopilot import ResponseSpec, VelocityLoop
 
 
 class DelayCompensator:
@@ -26,10 +26,10 @@ class DelayCompensator:
         self.belief = belief
         dead = tuple(float(d) + link_s for d in belief.dead_time_s)
         effective = np.asarray(dead) + np.asarray(belief.lag_s)
-        self.delay_steps = np.rint(effective / dt).astype(int)          # per axis
+        self.delay_steps = np.rint(effective / dt).astype(int)  # per axis
         self.max_steps = int(self.delay_steps.max())
-        self._model = DisturbedPlant(xi, offset_ab)                      # the NMPC's own model
-        self._loop_spec = ResponseSpec(dead, belief.lag_s)               # no limits: what we know
+        self._model = DisturbedPlant(xi, offset_ab)  # the NMPC's own model
+        self._loop_spec = ResponseSpec(dead, belief.lag_s)  # no limits: what we know
         self.reset()
 
     @property
@@ -62,7 +62,7 @@ class DelayCompensator:
         """Command acting during step j ahead (0 = now), per axis: already sent, or planned."""
         out = np.zeros(4)
         for axis, n in enumerate(self.delay_steps):
-            back = n - j                       # how many steps ago it was sent
+            back = n - j  # how many steps ago it was sent
             if back >= 1:
                 out[axis] = self._sent[-back][axis] if back <= len(self._sent) else 0.0
             elif planned is not None:
@@ -76,8 +76,7 @@ class DelayCompensator:
         the state x at t; d_pred: the disturbance held (a 4-vector) or as a function of time."""
         disturbance = d_pred if callable(d_pred) else (lambda _t: d_pred)
         for j in range(self.max_steps):
-            x = self._model.step(x, self.acting_input(j, planned), t + j * self.dt, self.dt,
-                                 disturbance, substeps=1)
+            x = self._model.step(x, self.acting_input(j, planned), t + j * self.dt, self.dt, disturbance, substeps=1)
         return x
 
 

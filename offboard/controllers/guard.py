@@ -62,27 +62,27 @@ class GuardLevel(enum.IntEnum):
 
 @dataclass(frozen=True)
 class GuardSettings:
-    slow_tau_s: float = 1.0              # the command's slow part: first-order average, time constant
-    swing_fraction: float = 0.15         # hysteresis h as a fraction of mu_max
-    min_swings: int = 4                  # alternate crossings of +-h in a row (two full cycles)
+    slow_tau_s: float = 1.0  # the command's slow part: first-order average, time constant
+    swing_fraction: float = 0.15  # hysteresis h as a fraction of mu_max
+    min_swings: int = 4  # alternate crossings of +-h in a row (two full cycles)
     min_half_period_s: float = 0.3
-    max_half_period_s: float = 6.0       # 0.08 Hz: the mission itself is slower (0.02-0.04 Hz)
-    regularity: float = 2.0              # longest / shortest of the last min_swings - 1 half-periods
-    sustain_fraction: float = 0.6        # the last half-swing's peak |f| against the largest of them
+    max_half_period_s: float = 6.0  # 0.08 Hz: the mission itself is slower (0.02-0.04 Hz)
+    regularity: float = 2.0  # longest / shortest of the last min_swings - 1 half-periods
+    sustain_fraction: float = 0.6  # the last half-swing's peak |f| against the largest of them
     saturation_window_s: float = 4.0
-    saturation_fraction: float = 0.15    # of the window at each bound
-    escalate_after_s: float = 8.0        # still cycling this long after a response: the next stage (the
-                                         # nominal NMPC needs a few seconds to settle once estimates are out)
+    saturation_fraction: float = 0.15  # of the window at each bound
+    escalate_after_s: float = 8.0  # still cycling this long after a response: the next stage (the
+    # nominal NMPC needs a few seconds to settle once estimates are out)
     min_gain: float = 0.5
-    start_after_s: float = 0.0           # scenario time before which no oscillation is flagged (the catch-up
-                                         # of a start away from the reference swings the command by design)
-    saturation_start_after_s: float = 0.0   # ... and no bang-bang: the catch-up saturates one side only, so
-                                         # from bound to bound is a cycle from the first second (m100 on PX4:
-                                         # both x bounds 32 % each of the first 4 s)
-    wide_swing_fraction: float = 0.7     # swings across +-this x mu_max (bound to nearly the other bound:
-                                         # 4 to -3.4 m/s on PX4) count from saturation_start_after_s too
-    error_window_s: float = 4.0          # a swing counts as a limit cycle only if it costs tracking:
-    error_floor: tuple = (0.3, 0.3, 0.3, 0.2)   # RMS error over the window at least this (m, m, m, rad)
+    start_after_s: float = 0.0  # scenario time before which no oscillation is flagged (the catch-up
+    # of a start away from the reference swings the command by design)
+    saturation_start_after_s: float = 0.0  # ... and no bang-bang: the catch-up saturates one side only, so
+    # from bound to bound is a cycle from the first second (m100 on PX4:
+    # both x bounds 32 % each of the first 4 s)
+    wide_swing_fraction: float = 0.7  # swings across +-this x mu_max (bound to nearly the other bound:
+    # 4 to -3.4 m/s on PX4) count from saturation_start_after_s too
+    error_window_s: float = 4.0  # a swing counts as a limit cycle only if it costs tracking:
+    error_floor: tuple = (0.3, 0.3, 0.3, 0.2)  # RMS error over the window at least this (m, m, m, rad)
 
 
 def tracking_error(target_eta, eta) -> tuple[float, float, float, float]:
@@ -96,19 +96,19 @@ def tracking_error(target_eta, eta) -> tuple[float, float, float, float]:
 @dataclass(frozen=True)
 class GuardVerdict:
     level: GuardLevel
-    gain: float                          # smallest k applied to an axis' command (1: untouched)
-    cycling: tuple[bool, ...]            # per axis, now
-    message: str | None = None           # set on the step a response starts
+    gain: float  # smallest k applied to an axis' command (1: untouched)
+    cycling: tuple[bool, ...]  # per axis, now
+    message: str | None = None  # set on the step a response starts
 
 
 @dataclass
 class _Axis:
-    sign: int = 0                        # last side of the band crossed (+1, -1, 0 none yet)
+    sign: int = 0  # last side of the band crossed (+1, -1, 0 none yet)
     last_cross_s: float | None = None
     swings: int = 0
-    half_periods: list = field(default_factory=list)   # of the current run of swings, s
-    peaks: list = field(default_factory=list)          # largest |f| of each finished half-swing
-    peak: float = 0.0                                  # ... of the half-swing under way
+    half_periods: list = field(default_factory=list)  # of the current run of swings, s
+    peaks: list = field(default_factory=list)  # largest |f| of each finished half-swing
+    peak: float = 0.0  # ... of the half-swing under way
 
 
 class LimitCycleGuard:
@@ -124,16 +124,16 @@ class LimitCycleGuard:
     def reset(self) -> None:
         self._slow = None
         self._axes = [_Axis() for _ in AXES]
-        self._wide_axes = [_Axis() for _ in AXES]      # the same swings counted across the wide band
+        self._wide_axes = [_Axis() for _ in AXES]  # the same swings counted across the wide band
         # Per period this runs on plain floats, four axes: numpy's per-call cost on 4-vectors made the
         # guard ~40 us of every flight period, as much as the compiled NMPC's setup. The windows are
         # ring buffers with running sums: at a bound (+ and - side, per axis), and the squared error.
         self._mu_max = [float(m) for m in self.mu_max]
         self._sat_ring = [None] * max(1, int(round(self.s.saturation_window_s / self.dt)))
-        self._sat_count = [0] * (2 * len(AXES))         # +side per axis, then -side per axis
+        self._sat_count = [0] * (2 * len(AXES))  # +side per axis, then -side per axis
         self._sat_seen = 0
         self._err_ring = [None] * max(1, int(round(self.s.error_window_s / self.dt)))
-        self._err_sum = [0.0] * len(AXES)              # of the squares in the window
+        self._err_sum = [0.0] * len(AXES)  # of the squares in the window
         self._err_seen = 0
         self._error_floor = [float(f) for f in self.s.error_floor]
         self.level = GuardLevel.NORMAL
@@ -141,7 +141,7 @@ class LimitCycleGuard:
         self.axis_gain = np.ones(len(AXES))
         self._responded_s = None
         self.events: list[str] = []
-        self.cycling_s = np.zeros(len(AXES))     # time each axis was flagged
+        self.cycling_s = np.zeros(len(AXES))  # time each axis was flagged
         self._cycling_since = None
         self.longest_cycle_s = 0.0
 
@@ -151,7 +151,7 @@ class LimitCycleGuard:
     def _oscillating(self, t: float, fast: list, band_fraction: float, axes: list[_Axis]) -> list:
         s = self.s
         out = [False] * len(AXES)
-        n = s.min_swings - 1                   # half-periods between min_swings crossings
+        n = s.min_swings - 1  # half-periods between min_swings crossings
         for i, ax in enumerate(axes):
             h = band_fraction * self._mu_max[i]
             f = fast[i]
@@ -167,9 +167,12 @@ class LimitCycleGuard:
                     ax.swings, ax.half_periods, ax.peaks = 1, [], []
                 ax.sign, ax.last_cross_s, ax.peak = side, t, abs(f)
             if ax.last_cross_s is not None and t - ax.last_cross_s > self._overdue_s(ax):
-                ax.swings = 0                  # it stopped swinging
-            out[i] = (ax.swings >= s.min_swings and max(ax.half_periods) <= s.regularity * min(ax.half_periods)
-                      and ax.peaks[-1] >= s.sustain_fraction * max(ax.peaks))
+                ax.swings = 0  # it stopped swinging
+            out[i] = (
+                ax.swings >= s.min_swings
+                and max(ax.half_periods) <= s.regularity * min(ax.half_periods)
+                and ax.peaks[-1] >= s.sustain_fraction * max(ax.peaks)
+            )
         return out
 
     def _overdue_s(self, ax: _Axis) -> float:
@@ -195,8 +198,8 @@ class LimitCycleGuard:
         ring[k] = squares
         self._err_seen += 1
         finite = all(map(math.isfinite, squares)) and (leaving is None or all(map(math.isfinite, leaving)))
-        if k == len(ring) - 1 or not finite:   # exact sums again: once per window (no drift of the +- updates),
-            filled = [row for row in ring if row is not None]    # and where a NaN enters or leaves the window
+        if k == len(ring) - 1 or not finite:  # exact sums again: once per window (no drift of the +- updates),
+            filled = [row for row in ring if row is not None]  # and where a NaN enters or leaves the window
             sums[:] = [math.fsum(row[i] for row in filled) for i in range(len(AXES))]
         else:
             for i, sq in enumerate(squares):
@@ -209,8 +212,9 @@ class LimitCycleGuard:
         """Per axis: at least saturation_fraction of the last saturation_window_s at each bound."""
         ring, count = self._sat_ring, self._sat_count
         k = self._sat_seen % len(ring)
-        row = [m >= top * (1 - 1e-6) for m, top in zip(mu, self._mu_max)] + \
-              [m <= -top * (1 - 1e-6) for m, top in zip(mu, self._mu_max)]
+        row = [m >= top * (1 - 1e-6) for m, top in zip(mu, self._mu_max)] + [
+            m <= -top * (1 - 1e-6) for m, top in zip(mu, self._mu_max)
+        ]
         leaving = ring[k]
         if leaving:
             for i, was in enumerate(leaving):
@@ -236,7 +240,7 @@ class LimitCycleGuard:
         a = self.dt / (self.s.slow_tau_s + self.dt)
         slow = self._slow = own if self._slow is None else [s + a * (o - s) for s, o in zip(self._slow, own)]
         fast = [o - s for o, s in zip(own, slow)]
-        if t < self.s.start_after_s:           # the catch-up's swings are not evidence of a cycle later
+        if t < self.s.start_after_s:  # the catch-up's swings are not evidence of a cycle later
             self._forget_swings(self._axes)
         if t < self.s.saturation_start_after_s:
             self._forget_swings(self._wide_axes)
@@ -266,8 +270,11 @@ class LimitCycleGuard:
         s = self.s
         if self._responded_s is not None and t - self._responded_s < s.escalate_after_s:
             return None
-        what = ", ".join(f"{AXES[i]} ({'oscillating' if osc[i] else ''}{' and ' if osc[i] and sat[i] else ''}"
-                         f"{'at its bound' if sat[i] else ''})" for i in np.flatnonzero(cycling))
+        what = ", ".join(
+            f"{AXES[i]} ({'oscillating' if osc[i] else ''}{' and ' if osc[i] and sat[i] else ''}"
+            f"{'at its bound' if sat[i] else ''})"
+            for i in np.flatnonzero(cycling)
+        )
         if self.level is GuardLevel.NORMAL and self.can_drop_estimates:
             self.level = GuardLevel.DROP_ESTIMATES
             action = "estimates dropped from the prediction (nominal NMPC from now on)"
@@ -275,8 +282,9 @@ class LimitCycleGuard:
             self.level = GuardLevel.REDUCE_GAIN
             self.axis_gain[cycling] = np.maximum(s.min_gain, self.axis_gain[cycling] / 2)
             self.gain = float(self.axis_gain.min())
-            action = ("command scaled by " + ", ".join(f"{self.axis_gain[i]:g} on {AXES[i]}"
-                                                       for i in np.flatnonzero(cycling)))
+            action = "command scaled by " + ", ".join(
+                f"{self.axis_gain[i]:g} on {AXES[i]}" for i in np.flatnonzero(cycling)
+            )
         else:
             return None
         self._responded_s = t
@@ -292,9 +300,13 @@ class LimitCycleGuard:
         return base + (mu - base) * self.axis_gain
 
     def report(self) -> dict:
-        return {"level": self.level.name.lower(), "gain": [float(g) for g in self.axis_gain],
-                "events": list(self.events), "cycling_s": {a: round(float(v), 2) for a, v in zip(AXES, self.cycling_s)},
-                "longest_cycle_s": round(self.longest_cycle_s, 2)}
+        return {
+            "level": self.level.name.lower(),
+            "gain": [float(g) for g in self.axis_gain],
+            "events": list(self.events),
+            "cycling_s": {a: round(float(v), 2) for a, v in zip(AXES, self.cycling_s)},
+            "longest_cycle_s": round(self.longest_cycle_s, 2),
+        }
 
 
 # In flight: the first 12 s of a scenario are left to the controller's swings (the paper's start is 5 m
@@ -311,8 +323,9 @@ class GuardedStack:
     def __init__(self, stack, guard: LimitCycleGuard | None = None, log=None):
         self.inner = stack
         uses_estimates = stack.observer is not None or stack.adaptive is not None
-        self.guard = guard or LimitCycleGuard(stack.dt, stack.config.mu_max, FLIGHT_SETTINGS,
-                                              can_drop_estimates=uses_estimates)
+        self.guard = guard or LimitCycleGuard(
+            stack.dt, stack.config.mu_max, FLIGHT_SETTINGS, can_drop_estimates=uses_estimates
+        )
         self._log = log or (lambda text: None)
         self._mu_max = np.asarray(stack.config.mu_max, float)
 

@@ -23,15 +23,15 @@ def _all_finite(*arrays: np.ndarray) -> bool:
 
 
 class Fallback(enum.Enum):
-    NONE = "none"          # the fresh solution is used
-    SHIFTED = "shifted"    # solve failed: next input of the previous plan
-    HOLD = "hold"          # failed again (or no plan yet): zero command
+    NONE = "none"  # the fresh solution is used
+    SHIFTED = "shifted"  # solve failed: next input of the previous plan
+    HOLD = "hold"  # failed again (or no plan yet): zero command
 
 
 @dataclass(frozen=True)
 class NmpcOutput:
-    mu: np.ndarray          # first input to apply (4,)
-    plan_x: np.ndarray      # predicted states (N+1, 8)
+    mu: np.ndarray  # first input to apply (4,)
+    plan_x: np.ndarray  # predicted states (N+1, 8)
     ok: bool
     fallback: Fallback
     status: str
@@ -62,7 +62,7 @@ class Nmpc:
         gx, gu = np.empty_like(self._plan_x), np.empty_like(self._plan_mu)
         gx[:-1], gx[-1] = self._plan_x[1:], self._plan_x[-1]
         gu[:-1], gu[-1] = self._plan_mu[1:], self._plan_mu[-1]
-        turns = round((float(x0[3]) - float(gx[0, 3])) / (2 * math.pi))   # half to even, as np.round
+        turns = round((float(x0[3]) - float(gx[0, 3])) / (2 * math.pi))  # half to even, as np.round
         if turns:
             gx[:, 3] += 2 * math.pi * turns
         gx[0] = x0
@@ -88,5 +88,6 @@ class Nmpc:
             self._plan_mu = np.vstack([self._plan_mu[1:], self._plan_mu[-1:]])
             return NmpcOutput(mu, self._plan_x, False, Fallback.SHIFTED, status, iterations, solve_ms)
         self._plan_x = self._plan_mu = None
-        return NmpcOutput(np.zeros(NU), np.full((self.N + 1, NX), np.nan), False, Fallback.HOLD,
-                          status, iterations, solve_ms)
+        return NmpcOutput(
+            np.zeros(NU), np.full((self.N + 1, NX), np.nan), False, Fallback.HOLD, status, iterations, solve_ms
+        )

@@ -53,8 +53,7 @@ class OcpSpec:
         k2 = f(x + h / 2 * k1, mu, d)
         k3 = f(x + h / 2 * k2, mu, d)
         k4 = f(x + h * k3, mu, d)
-        return ca.Function("F", [x, mu, d], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)],
-                           ["x", "mu", "d"], ["x_next"])
+        return ca.Function("F", [x, mu, d], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], ["x", "mu", "d"], ["x_next"])
 
     @staticmethod
     def tracking_error(x, eta_d):
@@ -73,17 +72,17 @@ class OcpSpec:
 class OcpParams:
     """Everything a solve needs besides the warm start; arrays in the model frames."""
 
-    x0: np.ndarray          # (8,)
-    eta_ref: np.ndarray     # (N+1, 4), yaw unwrapped near x0's yaw
-    mu_ff: np.ndarray       # (N, 4), zeros for the paper's cost
-    d: np.ndarray           # (N, 4), disturbance held in the prediction
-    mu_prev: np.ndarray     # (4,), the command sent last period (for the rate penalty)
+    x0: np.ndarray  # (8,)
+    eta_ref: np.ndarray  # (N+1, 4), yaw unwrapped near x0's yaw
+    mu_ff: np.ndarray  # (N, 4), zeros for the paper's cost
+    d: np.ndarray  # (N, 4), disturbance held in the prediction
+    mu_prev: np.ndarray  # (4,), the command sent last period (for the rate penalty)
 
 
 @dataclass
 class OcpSolution:
-    mu: np.ndarray          # (N, 4)
-    x: np.ndarray           # (N+1, 8)
+    mu: np.ndarray  # (N, 4)
+    x: np.ndarray  # (N+1, 8)
     ok: bool
     status: str
     iterations: int

@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import enum
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
+from flightspec import VehicleSpec
+from flightspec.reference import Reference, RefSample
 from offboard.config import ControllerConfig
 from offboard.controllers.delay import DelayCompensator, belief_of, command_rate_limit, observer_gain
 from offboard.controllers.nmpc import Fallback, Nmpc
@@ -29,8 +31,6 @@ from offboard.controllers.solvers import make_solver
 from offboard.estimators import AdaptiveLaw, MomentumObserver
 from offboard.frames import wrap_pi
 from offboard.model.forms import coriolis_C, inertia_M, kinematics_J, kinematics_J_dpsi
-from quadsim.reference import Reference, RefSample
-from quadsim.spec import VehicleSpec
 
 
 class ControllerKind(enum.Enum):
@@ -57,25 +57,32 @@ ALL_CONTROLLERS = FLIGHT_CONTROLLERS + ("oracle",)
 class ControlStep:
     """What one control period decided and why (all model frames)."""
 
-    mu: np.ndarray             # command to send (clamped, finite)
-    mu_nmpc: np.ndarray        # NMPC part mu_c
-    mu_adaptive: np.ndarray    # adaptive part mu_hat_u (zeros if unused)
+    mu: np.ndarray  # command to send (clamped, finite)
+    mu_nmpc: np.ndarray  # NMPC part mu_c
+    mu_adaptive: np.ndarray  # adaptive part mu_hat_u (zeros if unused)
     d_hat_observer: np.ndarray
     d_hat_adaptive: np.ndarray
     xi_hat: np.ndarray
-    eta_ref: np.ndarray        # eta_d at the measurement's time (t - state age): what the state is judged by
+    eta_ref: np.ndarray  # eta_d at the measurement's time (t - state age): what the state is judged by
     ok: bool
     fallback: Fallback
     status: str
     iterations: int
-    solve_ms: float            # solver only
-    compute_ms: float          # estimators + feed-forward + solve
+    solve_ms: float  # solver only
+    compute_ms: float  # estimators + feed-forward + solve
 
 
 class ControlStack:
-    def __init__(self, kind: ControllerKind, vehicle: VehicleSpec, config: ControllerConfig,
-                 reference: Reference, oracle_disturbance: Callable | None = None, solver=None,
-                 compiled_step: bool | None = None):
+    def __init__(
+        self,
+        kind: ControllerKind,
+        vehicle: VehicleSpec,
+        config: ControllerConfig,
+        reference: Reference,
+        oracle_disturbance: Callable | None = None,
+        solver=None,
+        compiled_step: bool | None = None,
+    ):
         """compiled_step: the period's arithmetic around the solve as one CasADi Function
         (controllers/step_function.py); default: with a compiled solver (rti-jit), so the
         other backends keep the numpy path, the reference it is tested against."""
@@ -91,9 +98,17 @@ class ControlStack:
         # C(nu) = C0 + omega C1 (eq. 4 is affine in omega): lets feedforward() run vectorised
         self._C0 = coriolis_C(self._xi, np.zeros(4), offset_ab)
         self._C1 = coriolis_C(self._xi, np.array([0.0, 0.0, 0.0, 1.0]), offset_ab) - self._C0
-        spec = OcpSpec(xi=vehicle.xi, offset_ab=offset_ab, horizon_steps=self.N, dt=self.dt,
-                       Q=config.Q, R=config.R, R_rate=config.R_rate,
-                       mu_max=config.mu_max, nu_max=config.nu_max)
+        spec = OcpSpec(
+            xi=vehicle.xi,
+            offset_ab=offset_ab,
+            horizon_steps=self.N,
+            dt=self.dt,
+            Q=config.Q,
+            R=config.R,
+            R_rate=config.R_rate,
+            mu_max=config.mu_max,
+            nu_max=config.nu_max,
+        )
         self.nmpc = Nmpc(spec, solver if solver is not None else make_solver(config.solver, spec))
         belief = belief_of(vehicle, config)
         self.delay = DelayCompensator(vehicle.xi, offset_ab, belief, self.dt, config.link_round_trip_s)
@@ -109,16 +124,24 @@ class ControlStack:
         self._offsets = np.arange(self.N + 1) * self.dt
         if compiled_step is None:
             compiled_step = bool(getattr(self.nmpc.solver, "build_info", {}).get("jit"))
-        self.step_function = (self._step_function(config) if compiled_step and kind is not ControllerKind.ORACLE
-                              else None)
+        self.step_function = (
+            self._step_function(config) if compiled_step and kind is not ControllerKind.ORACLE else None
+        )
         self.reset()
 
     def _step_function(self, config: ControllerConfig):
         from offboard.controllers.step_function import StepFunction
-        return StepFunction(self.nmpc.spec, self._xi, self._offset_ab,
-                            self.observer.alpha if self.observer else np.zeros(4), self.adaptive,
-                            self.reference, self.delay.max_steps if self.delay.active else 0,
-                            config.cost == "feedforward")
+
+        return StepFunction(
+            self.nmpc.spec,
+            self._xi,
+            self._offset_ab,
+            self.observer.alpha if self.observer else np.zeros(4),
+            self.adaptive,
+            self.reference,
+            self.delay.max_steps if self.delay.active else 0,
+            config.cost == "feedforward",
+        )
 
     def reset(self) -> None:
         self.nmpc.reset()
@@ -128,13 +151,13 @@ class ControlStack:
             self.adaptive.reset()
         self.delay.reset()
         self._mu_last = np.zeros(4)
-        self._pending: tuple[float, np.ndarray] | None = None   # last sent, not yet in the delay history
-        self._unapplied = np.zeros(4)   # the adaptive correction's part the limits took away
-        self._added = np.zeros(4)       # the adaptive correction added to last period's command
+        self._pending: tuple[float, np.ndarray] | None = None  # last sent, not yet in the delay history
+        self._unapplied = np.zeros(4)  # the adaptive correction's part the limits took away
+        self._added = np.zeros(4)  # the adaptive correction added to last period's command
         self.reference_ff = np.zeros(4)  # the last step's feed-forward for the reference alone (guard.py)
-        self._nmpc_saturated = np.zeros(4, bool)   # the NMPC's command at its bound, per axis
-        self.at_limit = False           # the adaptive estimate at a projection bound (last step)
-        self.parts_ms: dict[str, float] = {}   # last step's time per part (offboard bench)
+        self._nmpc_saturated = np.zeros(4, bool)  # the NMPC's command at its bound, per axis
+        self.at_limit = False  # the adaptive estimate at a projection bound (last step)
+        self.parts_ms: dict[str, float] = {}  # last step's time per part (offboard bench)
 
     def notify_sent(self, mu: np.ndarray, t: float | None = None) -> None:
         """Tell the stack what was actually sent: without t, instead of the command of the
@@ -171,8 +194,9 @@ class ControlStack:
         t0 = t_meas + self.delay.horizon_shift_s
         if self.step_function is not None and np.isfinite(eta).all() and np.isfinite(nu).all():
             x0, d_obs, mu_adapt, d_adapt, xi_hat, params, eta_now = self._prepare_compiled(
-                t0, t_meas, eta, nu, mu_acted)
-            if self.config.cost == "feedforward":     # mu_ff = ff - d_pred: the reference's part back out
+                t0, t_meas, eta, nu, mu_acted
+            )
+            if self.config.cost == "feedforward":  # mu_ff = ff - d_pred: the reference's part back out
                 self.reference_ff = params.mu_ff[0] + params.d[0]
             else:
                 r0 = self.reference.sample(np.array([t0]))
@@ -192,8 +216,15 @@ class ControlStack:
             t_ref = clock()
             if self.adaptive:
                 # on the predicted state: its sigma feedback then acts when it is due, not tau late
-                ad = self.adaptive.step(x0[:4], x0[4:], ref.eta[0], ref.eta_dot[0], ref.eta_ddot[0],
-                                        unapplied=self._unapplied, saturated=self._nmpc_saturated)
+                ad = self.adaptive.step(
+                    x0[:4],
+                    x0[4:],
+                    ref.eta[0],
+                    ref.eta_dot[0],
+                    ref.eta_ddot[0],
+                    unapplied=self._unapplied,
+                    saturated=self._nmpc_saturated,
+                )
                 mu_adapt, d_adapt, xi_hat = ad.mu_hat_u, ad.d_hat, ad.xi_hat
                 self.at_limit = ad.at_limit
             else:
@@ -206,19 +237,21 @@ class ControlStack:
             eta_ref = ref.eta.copy()
             eta_ref[:, 3] = x0[3] + np.unwrap(wrap_pi(ref.eta[:, 3] - x0[3]))
             ff = self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1])
-            self.reference_ff = ff[0]   # what the reference alone asks of this command (guard.py judges the rest)
+            self.reference_ff = ff[0]  # what the reference alone asks of this command (guard.py judges the rest)
             mu_ff = ff - d_pred if self.config.cost == "feedforward" else np.zeros((self.N, 4))
             params = OcpParams(x0, eta_ref, mu_ff, d_pred, self._mu_last)
             t_ff = clock()
-            parts = {"estimators": (t_est - start + t_adapt - t_ref) * 1e3,
-                     "reference": (t_ref - t_est + t_ff - t_adapt) * 1e3}
+            parts = {
+                "estimators": (t_est - start + t_adapt - t_ref) * 1e3,
+                "reference": (t_ref - t_est + t_ff - t_adapt) * 1e3,
+            }
         out = self.nmpc.step(params)
         t_nmpc = clock()
         added = mu_adapt if out.fallback is Fallback.NONE else np.zeros(4)
         wanted = out.mu + added
         if not np.isfinite(wanted).all():
             wanted = np.nan_to_num(wanted, nan=0.0, posinf=0.0, neginf=0.0)
-        step_max = self._mu_step_max      # what the autopilot can follow
+        step_max = self._mu_step_max  # what the autopilot can follow
         mu = np.clip(wanted, self._mu_last - step_max, self._mu_last + step_max)
         mu = np.clip(mu, -self._mu_max, self._mu_max)
         # what of the adaptive correction the limits took away (for the law's anti-windup)
@@ -229,10 +262,27 @@ class ControlStack:
         self._pending = (float(t), self._mu_last)
         end = clock()
         compute_ms = (end - start) * 1e3
-        self.parts_ms = {**parts, "nmpc": (t_nmpc - t_ff) * 1e3, "limits": (end - t_nmpc) * 1e3,
-                         **getattr(self.nmpc.solver, "parts_ms", {})}
-        return ControlStep(mu, out.mu, mu_adapt, d_obs, d_adapt, xi_hat, eta_now, out.ok, out.fallback,
-                           out.status, out.iterations, out.solve_ms, compute_ms)
+        self.parts_ms = {
+            **parts,
+            "nmpc": (t_nmpc - t_ff) * 1e3,
+            "limits": (end - t_nmpc) * 1e3,
+            **getattr(self.nmpc.solver, "parts_ms", {}),
+        }
+        return ControlStep(
+            mu,
+            out.mu,
+            mu_adapt,
+            d_obs,
+            d_adapt,
+            xi_hat,
+            eta_now,
+            out.ok,
+            out.fallback,
+            out.status,
+            out.iterations,
+            out.solve_ms,
+            compute_ms,
+        )
 
     def _planned_commands(self) -> np.ndarray | None:
         """What will be sent over the prediction's roll: the last plan plus the adaptive correction
@@ -282,10 +332,22 @@ class ControlStack:
             xi_hat = np.zeros(0)
         p, N = r["p"], self.N
         o = NX + 4 * (N + 1)
-        params = OcpParams(p[:NX].copy(), p[NX:o].reshape(N + 1, 4).copy(), p[o:o + 4 * N].reshape(N, 4).copy(),
-                           p[o + 4 * N:o + 8 * N].reshape(N, 4).copy(), self._mu_last)
-        return (params.x0, r["d_obs"].copy(), r["mu_adapt"].copy(), r["d_adapt"].copy(), xi_hat, params,
-                r["eta_ref_now"].copy())
+        params = OcpParams(
+            p[:NX].copy(),
+            p[NX:o].reshape(N + 1, 4).copy(),
+            p[o : o + 4 * N].reshape(N, 4).copy(),
+            p[o + 4 * N : o + 8 * N].reshape(N, 4).copy(),
+            self._mu_last,
+        )
+        return (
+            params.x0,
+            r["d_obs"].copy(),
+            r["mu_adapt"].copy(),
+            r["d_adapt"].copy(),
+            xi_hat,
+            params,
+            r["eta_ref_now"].copy(),
+        )
 
     def feedforward(self, psi_d: np.ndarray, eta_d_dot: np.ndarray, eta_d_ddot: np.ndarray) -> np.ndarray:
         """mu_ff = M nu_d_dot + C(nu_d) nu_d: the command that makes the model follow eta_d.
@@ -298,8 +360,8 @@ class ControlStack:
         acc = np.asarray(eta_d_ddot, float)
         a, b = self._offset_ab
         c, s = np.cos(psi_d), np.sin(psi_d)
-        rho1, rho2 = a * s + b * c, a * c - b * s        # eq. (3)
-        w, w_dot = v[:, 3], acc[:, 3]                      # J's last row: omega = psi_dot
+        rho1, rho2 = a * s + b * c, a * c - b * s  # eq. (3)
+        w, w_dot = v[:, 3], acc[:, 3]  # J's last row: omega = psi_dot
         # J = [[R(psi), o], [0, I]], o = [-rho1, rho2, 0]: nu_xy = R' (eta_dot_xy - o_xy omega)
         nu = np.empty_like(v)
         px, py = v[:, 0] + rho1 * w, v[:, 1] - rho2 * w
@@ -318,6 +380,8 @@ class ControlStack:
         for k, psi in enumerate(psi_d):
             J = kinematics_J(psi, self._offset_ab)
             nu_d = np.linalg.solve(J, eta_d_dot[k])
-            nu_d_dot = np.linalg.solve(J, eta_d_ddot[k] - kinematics_J_dpsi(psi, self._offset_ab) @ nu_d * eta_d_dot[k, 3])
+            nu_d_dot = np.linalg.solve(
+                J, eta_d_ddot[k] - kinematics_J_dpsi(psi, self._offset_ab) @ nu_d * eta_d_dot[k, 3]
+            )
             out[k] = self._M @ nu_d_dot + coriolis_C(self._xi, nu_d, self._offset_ab) @ nu_d
         return out

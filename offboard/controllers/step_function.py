@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from flightspec.reference import _MIN_SPEED_M_S, Reference, TangentYaw
+from flightspec.signals import Sine, SineSum
 from offboard.controllers.ocp import NU, NX, OcpSpec
 from offboard.estimators.adaptive_law import (
     COUPLED,
@@ -39,13 +41,12 @@ from offboard.estimators.adaptive_law import (
     AdaptiveLaw,
 )
 from offboard.model.forms import coriolis_C, inertia_M
-from quadsim.reference import _MIN_SPEED_M_S, Reference, TangentYaw
-from quadsim.signals import Sine, SineSum
 
 TWO_PI = 2 * np.pi
 
 
 # ---- scalar helpers: numpy's semantics, in SX --------------------------------------------
+
 
 def _mod(x, y):
     """np.mod for floats: the remainder with the divisor's sign."""
@@ -67,7 +68,7 @@ def _rotate_back(psi, offset_ab, v):
     """J(psi)^-1 v in closed form (rotation block transposed, offset column moved across)."""
     a, b = offset_ab
     c, s = ca.cos(psi), ca.sin(psi)
-    rho1, rho2 = a * s + b * c, a * c - b * s        # eq. (3)
+    rho1, rho2 = a * s + b * c, a * c - b * s  # eq. (3)
     px, py = v[0] + rho1 * v[3], v[1] - rho2 * v[3]
     return ca.vertcat(c * px + s * py, c * py - s * px, v[2], v[3])
 
@@ -87,6 +88,7 @@ def _dJ_times(psi, offset_ab, nu):
 
 
 # ---- the reference ---------------------------------------------------------------------
+
 
 def _signal_derivatives(signal, t, count: int):
     """Orders 0..count-1 of a SineSum (or Sine) at SX time t, as SineSum.derivatives; None
@@ -112,8 +114,10 @@ def symbolic_reference(reference: Reference, t):
     if not isinstance(reference, Reference):
         return None
     tangent = isinstance(reference.yaw, TangentYaw)
-    pos = [_signal_derivatives(axis, t, 4 if tangent and i < 2 else 3)
-           for i, axis in enumerate((reference.x, reference.y, reference.z))]
+    pos = [
+        _signal_derivatives(axis, t, 4 if tangent and i < 2 else 3)
+        for i, axis in enumerate((reference.x, reference.y, reference.z))
+    ]
     if any(p is None for p in pos):
         return None
     if tangent:
@@ -140,6 +144,7 @@ def symbolic_reference(reference: Reference, t):
 
 # ---- the layout of the Function's one input and one output vector ----------------------
 
+
 class Layout:
     """Named consecutive slices of one flat vector."""
 
@@ -164,9 +169,9 @@ class StepShape:
 
     N: int
     dt: float
-    delay_steps: int          # RK4 steps of the dead-time rollout (0: no rollout)
-    feedforward: bool         # cost "feedforward" (else mu_ff = 0)
-    symbolic_ref: bool        # the reference inside (else its samples are an input)
+    delay_steps: int  # RK4 steps of the dead-time rollout (0: no rollout)
+    feedforward: bool  # cost "feedforward" (else mu_ff = 0)
+    symbolic_ref: bool  # the reference inside (else its samples are an input)
 
 
 class StepFunction:
@@ -175,21 +180,53 @@ class StepFunction:
     Use: write the inputs into `q` (slices `inputs[name]`), `evaluate()`, read `r`
     (slices `outputs[name]`). `r[outputs["p"]]` is the RTI parameter vector."""
 
-    def __init__(self, spec: OcpSpec, xi, offset_ab, observer_alpha, adaptive: AdaptiveLaw | None,
-                 reference: Reference, delay_steps: int, feedforward: bool):
+    def __init__(
+        self,
+        spec: OcpSpec,
+        xi,
+        offset_ab,
+        observer_alpha,
+        adaptive: AdaptiveLaw | None,
+        reference: Reference,
+        delay_steps: int,
+        feedforward: bool,
+    ):
         N = spec.horizon_steps
         sym_probe = symbolic_reference(reference, ca.SX.sym("t"))
         self.shape = StepShape(N, spec.dt, int(delay_steps), bool(feedforward), sym_probe is not None)
         n_ref = 0 if self.shape.symbolic_ref else 12 * (N + 2)
-        self.inputs = Layout(("t0", 1), ("t_now", 1), ("x_meas", NX), ("mu_acted", NU),
-                             ("obs_p_prev", 4), ("obs_cnu_prev", 4), ("obs_has_prev", 1), ("obs_d_hat", 4),
-                             ("obs_on", 1), ("acting", NU * self.shape.delay_steps),
-                             ("xi_hat", 12), ("weight", 4), ("unapplied", 4), ("saturated", 4), ("ad_on", 1),
-                             ("mu_last", NU), ("ref", n_ref))
-        self.outputs = Layout(("p", NX + 4 * (N + 1) + 2 * NU * N + NU), ("x0", NX),
-                              ("d_obs", 4), ("obs_p", 4), ("obs_cnu", 4),
-                              ("mu_adapt", 4), ("d_adapt", 4), ("xi_hat", 12), ("weight", 4), ("at_limit", 1),
-                              ("eta_ref_now", 4))
+        self.inputs = Layout(
+            ("t0", 1),
+            ("t_now", 1),
+            ("x_meas", NX),
+            ("mu_acted", NU),
+            ("obs_p_prev", 4),
+            ("obs_cnu_prev", 4),
+            ("obs_has_prev", 1),
+            ("obs_d_hat", 4),
+            ("obs_on", 1),
+            ("acting", NU * self.shape.delay_steps),
+            ("xi_hat", 12),
+            ("weight", 4),
+            ("unapplied", 4),
+            ("saturated", 4),
+            ("ad_on", 1),
+            ("mu_last", NU),
+            ("ref", n_ref),
+        )
+        self.outputs = Layout(
+            ("p", NX + 4 * (N + 1) + 2 * NU * N + NU),
+            ("x0", NX),
+            ("d_obs", 4),
+            ("obs_p", 4),
+            ("obs_cnu", 4),
+            ("mu_adapt", 4),
+            ("d_adapt", 4),
+            ("xi_hat", 12),
+            ("weight", 4),
+            ("at_limit", 1),
+            ("eta_ref_now", 4),
+        )
         self._xi = np.asarray(xi, float)
         self._offset = tuple(offset_ab)
         self._alpha = np.asarray(observer_alpha, float)
@@ -212,14 +249,15 @@ class StepFunction:
         q = ca.SX.sym("q", self.inputs.size)
         i = self.inputs.split(q)
         x_meas = i["x_meas"]
-        d_hat, obs_p, obs_cnu = self._observer(x_meas[4:], i["mu_acted"], i["obs_p_prev"], i["obs_cnu_prev"],
-                                               i["obs_has_prev"], i["obs_d_hat"])
+        d_hat, obs_p, obs_cnu = self._observer(
+            x_meas[4:], i["mu_acted"], i["obs_p_prev"], i["obs_cnu_prev"], i["obs_has_prev"], i["obs_d_hat"]
+        )
         d_obs = i["obs_on"] * d_hat
         x0 = x_meas
-        if sh.delay_steps:   # DelayCompensator.predict: RK4 of the NMPC's model with the acting commands
+        if sh.delay_steps:  # DelayCompensator.predict: RK4 of the NMPC's model with the acting commands
             F = self._spec.discrete_dynamics()
             for j in range(sh.delay_steps):
-                x0 = F(x0, i["acting"][NU * j:NU * (j + 1)], d_obs)
+                x0 = F(x0, i["acting"][NU * j : NU * (j + 1)], d_obs)
         times = [i["t_now"]] + [i["t0"] + k * dt for k in range(N + 1)]
         if sh.symbolic_ref:
             samples = [symbolic_reference(self._reference, t) for t in times]
@@ -231,7 +269,8 @@ class StepFunction:
         zero = ca.SX.zeros(4)
         if self._adaptive is not None:
             mu_adapt, d_adapt, xi_new, weight, at_limit = self._adaptive_step(
-                x0[:4], x0[4:], ref[0], i["xi_hat"], i["weight"], i["unapplied"], i["saturated"])
+                x0[:4], x0[4:], ref[0], i["xi_hat"], i["weight"], i["unapplied"], i["saturated"]
+            )
             on = i["ad_on"]
             mu_adapt, d_adapt = on * mu_adapt, on * d_adapt
         else:
@@ -275,12 +314,14 @@ class StepFunction:
         body = ca.fabs(ca.vertcat(c * err[0] + s * err[1], -s * err[0] + c * err[1], err[2], err[3]))
         engage = ca.DM(np.asarray(g.engage_error, float))
         gate = _clip((engage - body) / (0.5 * engage), 0.0, 1.0)
+
         # regressor Y = [diag(nu_r_dot), diag(nu_r), I]: Y a = nu_r_dot*a[:4] + nu_r*a[4:8] + a[8:]
         def Y(a):
             return nu_r_dot * a[0:4] + nu_r * a[4:8] + a[8:12]
 
         def Yt(v):
             return ca.vertcat(nu_r_dot * v, nu_r * v, v)
+
         # saturation fade of the sigma feedback, per coupled group
         group_sat = ca.SX.zeros(4)
         for axes in COUPLED:
@@ -303,8 +344,9 @@ class StepFunction:
         xi_dot = ca.vertcat(*[ca.if_else(frozen[int(a)], 0.0, xi_dot[k]) for k, a in enumerate(axis_of)])
         xi_dot[8:12] = xi_dot[8:12] - g.antiwindup_rate * ca.mtimes(M_inv, unapplied)
         grows = [(xi_dot[k] * xi_hat[k] > 0) + (xi_hat[k] == 0) > 0 for k in range(12)]
-        xi_dot = ca.vertcat(*[ca.if_else(ca.logic_and(at_bound[int(a)], grows[k]), 0.0, xi_dot[k])
-                              for k, a in enumerate(axis_of)])
+        xi_dot = ca.vertcat(
+            *[ca.if_else(ca.logic_and(at_bound[int(a)], grows[k]), 0.0, xi_dot[k]) for k, a in enumerate(axis_of)]
+        )
         bounds = law.bounds
         edge = ca.fabs(xi_hat) / ca.DM(np.where(bounds > 0, bounds, np.inf))
         ramp = _clip((edge - (1 - PROJECTION_BAND)) / PROJECTION_BAND, 0.0, 1.0)

@@ -56,9 +56,9 @@ class VelocityBias:
             self._t, self._p, self._last = float(t), p.copy(), p.copy()
             return self.w.copy()
         dt = float(t) - self._t
-        if dt <= 0.0:                  # the same measurement again (no new position since)
+        if dt <= 0.0:  # the same measurement again (no new position since)
             return self.w.copy()
-        if dt > 0.5:                   # a gap in the stream: start again from here, keeping w_hat
+        if dt > 0.5:  # a gap in the stream: start again from here, keeping w_hat
             self._t, self._p, self._last = float(t), p.copy(), p.copy()
             return self.w.copy()
         # semi-implicit Euler in sub-steps of omega * h <= 0.1 (a loaded host delivers gaps of 0.1-0.5 s;
@@ -70,7 +70,7 @@ class VelocityBias:
             self._p = self._p + (v + self.w) * h
             e = self._last + (p - self._last) * ((j + 1) / n) - self._p
             self._p = self._p + 2 * ZETA * self.omega * h * e
-            self.w = self.w + self.omega ** 2 * h * e
+            self.w = self.w + self.omega**2 * h * e
         self._t, self._last = float(t), p.copy()
         return self.w.copy()
 

@@ -42,10 +42,10 @@ import numpy as np
 from offboard.frames import wrap_pi
 from offboard.model.forms import inertia_M, kinematics_J, kinematics_J_dpsi
 
-N_ADAPTIVE = 12   # [inertia (4), damping (4), bias (4)]
-COUPLED = (np.array([0, 1, 3]), np.array([2]))   # axes coupled through J(psi) and M: x, y, yaw; z
-PROJECTION_BAND = 0.2   # outer fraction of each bound where the projection leakage acts
-SATURATION_FADE_S = 0.1      # time constants of the sigma feedback's weight at / off the bounds
+N_ADAPTIVE = 12  # [inertia (4), damping (4), bias (4)]
+COUPLED = (np.array([0, 1, 3]), np.array([2]))  # axes coupled through J(psi) and M: x, y, yaw; z
+PROJECTION_BAND = 0.2  # outer fraction of each bound where the projection leakage acts
+SATURATION_FADE_S = 0.1  # time constants of the sigma feedback's weight at / off the bounds
 SATURATION_RECOVER_S = 1.0
 
 
@@ -53,15 +53,20 @@ SATURATION_RECOVER_S = 1.0
 class AdaptiveGains:
     Lambda: tuple[float, ...] = (0.2,) * 4
     K_sigma: tuple[float, ...] = (1.0,) * 4
-    gamma_inertia: tuple[float, ...] = (0.0,) * 4   # Gamma^-1 per group (adaptation rates)
+    gamma_inertia: tuple[float, ...] = (0.0,) * 4  # Gamma^-1 per group (adaptation rates)
     gamma_damping: tuple[float, ...] = (0.0,) * 4
     gamma_bias: tuple[float, ...] = (5.0,) * 4
-    bound_inertia: float = 1.0      # |xi_hat| bounds of the projection, per group
+    bound_inertia: float = 1.0  # |xi_hat| bounds of the projection, per group
     bound_damping: float = 2.0
     bound_bias: float = 10.0
-    leakage: float = 0.0            # sigma-modification rate (1/s)
-    engage_error: tuple[float, ...] = (1.5, 1.5, 1.5, 3.2)   # |eta~| (body axes) beyond which the law stands aside (m, rad)
-    antiwindup_rate: float = 2.0    # back-calculation rate (1/s) of the bias on the unapplied correction
+    leakage: float = 0.0  # sigma-modification rate (1/s)
+    engage_error: tuple[float, ...] = (
+        1.5,
+        1.5,
+        1.5,
+        3.2,
+    )  # |eta~| (body axes) beyond which the law stands aside (m, rad)
+    antiwindup_rate: float = 2.0  # back-calculation rate (1/s) of the bias on the unapplied correction
     projection_leakage: float = 1.0  # leakage (1/s) at a bound, ramping from 0 over PROJECTION_BAND
 
     @property
@@ -75,11 +80,11 @@ class AdaptiveGains:
 
 @dataclass(frozen=True)
 class AdaptiveOutput:
-    mu_hat_u: np.ndarray      # command correction (m/s, rad/s)
-    sigma: np.ndarray         # sliding variable nu_r - nu
-    xi_hat: np.ndarray        # parameters after the update
-    d_hat: np.ndarray         # the parametric part expressed as a disturbance estimate (command units)
-    at_limit: bool = False    # some parameter at its projection bound after the update
+    mu_hat_u: np.ndarray  # command correction (m/s, rad/s)
+    sigma: np.ndarray  # sliding variable nu_r - nu
+    xi_hat: np.ndarray  # parameters after the update
+    d_hat: np.ndarray  # the parametric part expressed as a disturbance estimate (command units)
+    at_limit: bool = False  # some parameter at its projection bound after the update
 
 
 class AdaptiveLaw:
@@ -94,12 +99,12 @@ class AdaptiveLaw:
         self._K_sigma = np.asarray(gains.K_sigma, float)
         self._rates = gains.rates
         self.bounds = gains.bounds.astype(float)
-        self._axis_of = np.tile(np.arange(4), 3)   # parameter -> the acceleration axis it acts on
+        self._axis_of = np.tile(np.arange(4), 3)  # parameter -> the acceleration axis it acts on
         self.reset()
 
     def reset(self) -> None:
         self.xi_hat = np.zeros(N_ADAPTIVE)
-        self._feedback_weight = np.ones(4)   # of the sigma feedback, per axis (saturation fade)
+        self._feedback_weight = np.ones(4)  # of the sigma feedback, per axis (saturation fade)
 
     def regressor(self, nu_r_dot: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
         return np.hstack([np.diag(nu_r_dot), np.diag(nu_r), np.eye(4)])

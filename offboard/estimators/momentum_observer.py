@@ -28,11 +28,11 @@ class MomentumObserver:
         self.M = inertia_M(self.xi, self.offset_ab)
         self.K_o = np.asarray(K_o, float)
         self.dt = float(dt)
-        self.alpha = 1.0 - np.exp(-self.K_o * self.dt)   # per-axis discrete gain
+        self.alpha = 1.0 - np.exp(-self.K_o * self.dt)  # per-axis discrete gain
         self.reset()
 
     def reset(self) -> None:
-        self.d_hat = np.zeros(4)      # mu_hat_ext, command units (m/s, rad/s)
+        self.d_hat = np.zeros(4)  # mu_hat_ext, command units (m/s, rad/s)
         self._p_prev: np.ndarray | None = None
         self._cnu_prev: np.ndarray | None = None
 

@@ -26,8 +26,12 @@ def percentiles(values) -> dict[str, float]:
     v = v[np.isfinite(v)]
     if v.size == 0:
         return {"median": float("nan"), "p95": float("nan"), "p99": float("nan"), "max": float("nan")}
-    return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)),
-            "p99": float(np.percentile(v, 99)), "max": float(v.max())}
+    return {
+        "median": float(np.median(v)),
+        "p95": float(np.percentile(v, 95)),
+        "p99": float(np.percentile(v, 99)),
+        "max": float(v.max()),
+    }
 
 
 def tracking_error(trace: Trace) -> np.ndarray:
@@ -62,9 +66,11 @@ def chatter(mu: np.ndarray, mu_max, dt: float) -> dict:
         # a limit cycle: a narrow peak that dominates the band and swings a good part of the range
         ratio = spec[band][peak] / (np.sqrt(np.mean(spec[band] ** 2)) + 1e-12)
         freqs.append(float(f[band][peak]) if ratio > 6.0 and amplitude > 0.1 * mu_max[axis] else None)
-    return {"at_bound_fraction": [float(v) for v in at_bound],
-            "rms_step_change": [float(v) for v in rms_dmu],
-            "limit_cycle_hz": freqs}
+    return {
+        "at_bound_fraction": [float(v) for v in at_bound],
+        "rms_step_change": [float(v) for v in rms_dmu],
+        "limit_cycle_hz": freqs,
+    }
 
 
 def at_bounds(trace: Trace, mu_max) -> dict:
@@ -80,9 +86,11 @@ def at_bounds(trace: Trace, mu_max) -> dict:
         bounds = np.asarray(bounds, float)
         pinned = (bounds > 0) & (np.abs(xi) >= bounds * (1 - 1e-6))
         limit = float(np.mean(np.any(pinned, axis=1)))
-    return {"solver_fallbacks": {"shifted": fallback.count("shifted"), "hold": fallback.count("hold")},
-            "saturated_fraction": float(np.mean(saturated)) if saturated.size else 0.0,
-            "at_projection_limit_fraction": limit}
+    return {
+        "solver_fallbacks": {"shifted": fallback.count("shifted"), "hold": fallback.count("hold")},
+        "saturated_fraction": float(np.mean(saturated)) if saturated.size else 0.0,
+        "at_projection_limit_fraction": limit,
+    }
 
 
 def summarize(trace: Trace, mu_max) -> dict:

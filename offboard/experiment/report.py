@@ -25,9 +25,11 @@ def write_json(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
-TABLE_LEGEND = ("fallbk: periods on a fallback plan; at bound: largest per-axis fraction of periods at mu_max; "
-                "sat: fraction with any command at mu_max; @lim: fraction with an adaptive parameter at its "
-                "projection bound")
+TABLE_LEGEND = (
+    "fallbk: periods on a fallback plan; at bound: largest per-axis fraction of periods at mu_max; "
+    "sat: fraction with any command at mu_max; @lim: fraction with an adaptive parameter at its "
+    "projection bound"
+)
 
 
 def _num(value, width: int, fmt: str = ".3f") -> str:
@@ -40,8 +42,10 @@ def format_table(results: dict[str, dict], timing: bool = True) -> str:
     solver-time column (machine- and load-dependent), e.g. for the README's tables, which are
     regenerated from committed results (scripts/readme_tables.py)."""
     solve_head = f" {'solve med/p99 [ms]':>19}" if timing else ""
-    head = (f"{'controller':<13} {'rmse[m]':>8} {'rmse>10s':>9} {'final |e| x/y/z/psi':>27}{solve_head} "
-            f"{'fail':>5} {'fallbk':>6} {'at bound':>9} {'sat':>5} {'@lim':>5}")
+    head = (
+        f"{'controller':<13} {'rmse[m]':>8} {'rmse>10s':>9} {'final |e| x/y/z/psi':>27}{solve_head} "
+        f"{'fail':>5} {'fallbk':>6} {'at bound':>9} {'sat':>5} {'@lim':>5}"
+    )
     lines = [head, "-" * len(head)]
     for name, r in results.items():
         if "pos_rmse_m" not in r:
@@ -53,14 +57,22 @@ def format_table(results: dict[str, dict], timing: bool = True) -> str:
         fb = sum(r.get("solver_fallbacks", {}).values())
         lim = r.get("at_projection_limit_fraction")
         lim_s = "-" if lim is None else f"{lim:.2f}"
-        lines.append(f"{name:<13} {r['pos_rmse_m']:>8.3f} {_num(r['pos_rmse_after_10s_m'], 9)} {fe:>27}{solve} "
-                     f"{r['solver_failures']:>{6 if timing else 5}d} {fb:>6d} {bound:>9.3f} "
-                     f"{r.get('saturated_fraction', 0.0):>5.2f} {lim_s:>5}")
+        lines.append(
+            f"{name:<13} {r['pos_rmse_m']:>8.3f} {_num(r['pos_rmse_after_10s_m'], 9)} {fe:>27}{solve} "
+            f"{r['solver_failures']:>{6 if timing else 5}d} {fb:>6d} {bound:>9.3f} "
+            f"{r.get('saturated_fraction', 0.0):>5.2f} {lim_s:>5}"
+        )
     return "\n".join(lines)
 
 
-def write_report(out_dir: str | Path, traces: dict[str, Trace], mu_max, meta: dict | None = None,
-                 extra: dict[str, dict] | None = None, figures: bool = True) -> dict:
+def write_report(
+    out_dir: str | Path,
+    traces: dict[str, Trace],
+    mu_max,
+    meta: dict | None = None,
+    extra: dict[str, dict] | None = None,
+    figures: bool = True,
+) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results = {}
@@ -83,11 +95,12 @@ def _colors(names) -> dict[str, str]:
     return {name: f"C{i % 10}" for i, name in enumerate(names)}
 
 
-STYLES = ("-", "--", "-.", ":")   # lines that coincide stay visible: each controller its own dash
+STYLES = ("-", "--", "-.", ":")  # lines that coincide stay visible: each controller its own dash
 
 
 def plot_traces(out: Path, traces: dict[str, Trace]) -> list[Path]:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -115,13 +128,15 @@ def plot_traces(out: Path, traces: dict[str, Trace]) -> list[Path]:
     ax.legend(fontsize=8)
     save(fig, "path_3d.png")
 
-    for title, key, labels, fname in (("tracking error eta_d - eta", None, AXIS_LABELS, "errors.png"),
-                                      ("commands mu", "mu", CMD_LABELS, "commands.png")):
+    for title, key, labels, fname in (
+        ("tracking error eta_d - eta", None, AXIS_LABELS, "errors.png"),
+        ("commands mu", "mu", CMD_LABELS, "commands.png"),
+    ):
         fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
         for name, tr in traces.items():
             data = tracking_error(tr) if key is None else tr.array(key)
             if key is None:
-                data[1:, 3][np.abs(np.diff(data[:, 3])) > np.pi] = np.nan   # no vertical line at a +-pi wrap
+                data[1:, 3][np.abs(np.diff(data[:, 3])) > np.pi] = np.nan  # no vertical line at a +-pi wrap
             for i in range(4):
                 axes[i].plot(tr.array("t"), data[:, i], lw=1, color=color[name], ls=style[name], label=name)
         for i in range(4):
@@ -139,15 +154,19 @@ def plot_traces(out: Path, traces: dict[str, Trace]) -> list[Path]:
     return paths
 
 
-ESTIMATORS = (("d_hat_observer", "d_hat of the momentum observer (eq. 36)"),
-              ("d_hat_adaptive", "d_hat of the adaptive law (eq. 15)\nin adaptive_mod: what the observer leaves (eq. 38)"))
+ESTIMATORS = (
+    ("d_hat_observer", "d_hat of the momentum observer (eq. 36)"),
+    ("d_hat_adaptive", "d_hat of the adaptive law (eq. 15)\nin adaptive_mod: what the observer leaves (eq. 38)"),
+)
 
 
 def _plot_disturbance(plt, traces: dict[str, Trace], color, style):
     """Truth against each estimator's d_hat: one column per estimator, so every legend entry
     names one controller once, and the applied d (the plant's truth) under both."""
-    columns = [(key, title, {n: tr for n, tr in traces.items() if np.any(np.nan_to_num(tr.array(key)))})
-               for key, title in ESTIMATORS]
+    columns = [
+        (key, title, {n: tr for n, tr in traces.items() if np.any(np.nan_to_num(tr.array(key)))})
+        for key, title in ESTIMATORS
+    ]
     columns = [c for c in columns if c[2]]
     if not columns:
         return None
@@ -157,8 +176,14 @@ def _plot_disturbance(plt, traces: dict[str, Trace], color, style):
         for i in range(4):
             ax = axes[i, col]
             if truth_tr is not None:
-                ax.plot(truth_tr.array("t"), truth_tr.array("d_true")[:, i], color="0.2", lw=2.5, alpha=0.45,
-                        label="applied d (truth)")
+                ax.plot(
+                    truth_tr.array("t"),
+                    truth_tr.array("d_true")[:, i],
+                    color="0.2",
+                    lw=2.5,
+                    alpha=0.45,
+                    label="applied d (truth)",
+                )
             for name, tr in estimating.items():
                 ax.plot(tr.array("t"), tr.array(key)[:, i], lw=1.1, color=color[name], ls=style[name], label=name)
             ax.set_ylabel(CMD_LABELS[i].replace("mu", "d"))
@@ -185,14 +210,25 @@ def _plot_solve_time(plt, traces: dict[str, Trace], color):
             patch.set(facecolor=color[n], alpha=0.35)
         box.set_xticks(range(1, len(names) + 1), names, rotation=20, fontsize=8)
         for k, n in enumerate(names, start=1):
-            box.annotate(f"p99 {np.percentile(data[n], 99):.2f}", (k, np.percentile(data[n], 99)),
-                         textcoords="offset points", xytext=(0, 4), ha="center", fontsize=7)
+            box.annotate(
+                f"p99 {np.percentile(data[n], 99):.2f}",
+                (k, np.percentile(data[n], 99)),
+                textcoords="offset points",
+                xytext=(0, 4),
+                ha="center",
+                fontsize=7,
+            )
         box.set_yscale("log")
-        box.set_ylim(top=box.get_ylim()[1] * 2)    # room for the p99 labels
+        box.set_ylim(top=box.get_ylim()[1] * 2)  # room for the p99 labels
         for n in names:
             v = np.sort(data[n])
-            cdf.step(v, np.arange(1, v.size + 1) / v.size, where="post", color=color[n],
-                     label=f"{n}: median {np.median(v):.2f}, max {v[-1]:.2f}")
+            cdf.step(
+                v,
+                np.arange(1, v.size + 1) / v.size,
+                where="post",
+                color=color[n],
+                label=f"{n}: median {np.median(v):.2f}, max {v[-1]:.2f}",
+            )
         cdf.set_xscale("log")
         cdf.legend(fontsize=7, loc="lower right")
     box.set_ylabel("solve time per step [ms]")

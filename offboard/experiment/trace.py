@@ -18,8 +18,15 @@ MU = ("mu_x", "mu_y", "mu_z", "mu_yaw")
 
 # column name -> width; the CSV has one column per component, e.g. eta_x, eta_ref_psi
 COLUMNS = {
-    "eta": AXES, "nu": VEL, "eta_ref": AXES, "mu": MU, "mu_nmpc": MU, "mu_adaptive": MU,
-    "d_true": MU, "d_hat_observer": MU, "d_hat_adaptive": MU,
+    "eta": AXES,
+    "nu": VEL,
+    "eta_ref": AXES,
+    "mu": MU,
+    "mu_nmpc": MU,
+    "mu_adaptive": MU,
+    "d_true": MU,
+    "d_hat_observer": MU,
+    "d_hat_adaptive": MU,
     # adaptive parameters [inertia x y z yaw, damping x y z yaw, bias x y z yaw]; NaN when unused
     "xi_hat": tuple(f"{g}_{a}" for g in ("inertia", "damping", "bias") for a in ("x", "y", "z", "yaw")),
 }
@@ -44,7 +51,7 @@ class Trace:
     Rows go to the writer FLUSH_EVERY at a time, the batch it writes and flushes: one thread
     wake-up per second of flight instead of one per row (each costs the flying thread the GIL)."""
 
-    FLUSH_EVERY = 30   # rows
+    FLUSH_EVERY = 30  # rows
 
     def __init__(self, controller: str, dt: float, spool: str | Path | None = None):
         self.controller = controller
@@ -54,9 +61,9 @@ class Trace:
         self._writer: _SpoolWriter | None = None
         self._lock = threading.Lock()
         self._count = 0
-        self._batch: list[dict] = []   # rows not yet handed to the writer
+        self._batch: list[dict] = []  # rows not yet handed to the writer
         self._loaded = False
-        self.spool_error: OSError | None = None   # the spool failed (full disk): rows kept in memory since
+        self.spool_error: OSError | None = None  # the spool failed (full disk): rows kept in memory since
 
     @property
     def rows(self) -> dict[str, list]:
@@ -71,13 +78,19 @@ class Trace:
         """Append one control period; `step` is a ControlStep (or anything with its fields)."""
         xi_hat = np.asarray(getattr(step, "xi_hat", ()), float)
         row = {
-            "t": float(t), "eta": np.asarray(eta, float).copy(), "nu": np.asarray(nu, float).copy(),
+            "t": float(t),
+            "eta": np.asarray(eta, float).copy(),
+            "nu": np.asarray(nu, float).copy(),
             "eta_ref": np.asarray(step.eta_ref, float).copy(),
-            **{key: np.asarray(getattr(step, key), float).copy()
-               for key in ("mu", "mu_nmpc", "mu_adaptive", "d_hat_observer", "d_hat_adaptive")},
+            **{
+                key: np.asarray(getattr(step, key), float).copy()
+                for key in ("mu", "mu_nmpc", "mu_adaptive", "d_hat_observer", "d_hat_adaptive")
+            },
             "xi_hat": xi_hat.copy() if xi_hat.size == 12 else np.full(12, np.nan),
             "d_true": np.full(4, np.nan) if d_true is None else np.asarray(d_true, float).copy(),
-            "solve_ms": float(step.solve_ms), "step_ms": float(step_ms), "iterations": int(step.iterations),
+            "solve_ms": float(step.solve_ms),
+            "step_ms": float(step_ms),
+            "iterations": int(step.iterations),
             "ok": bool(step.ok),
             "fallback": step.fallback.value if hasattr(step.fallback, "value") else str(step.fallback),
         }
@@ -103,7 +116,7 @@ class Trace:
         flushed to the file are read back, the later ones (written but unflushed, or still queued)
         come from memory, and memory holds the rest."""
         self.spool_error = exc
-        try:   # a regular file only: a device (/dev/full in the tests) would read forever
+        try:  # a regular file only: a device (/dev/full in the tests) would read forever
             rows = read_rows(self._spool) if self._spool.is_file() else _empty_rows()
         except (OSError, ValueError, KeyError):
             rows = _empty_rows()
@@ -180,7 +193,7 @@ class _SpoolWriter(threading.Thread):
                     fh.close()
                 except OSError:
                     pass
-            with self.trace._lock:       # no row can join the queue meanwhile: what is in it is all
+            with self.trace._lock:  # no row can join the queue meanwhile: what is in it is all
                 rest = []
                 while True:
                     try:
@@ -196,8 +209,7 @@ def _format(row: dict) -> list:
     out = [f"{row['t']:.4f}"]
     for k in COLUMNS:
         out += [f"{v:.6g}" for v in row[k]]
-    return out + [f"{row['solve_ms']:.4f}", f"{row['step_ms']:.4f}", row["iterations"], int(row["ok"]),
-                  row["fallback"]]
+    return out + [f"{row['solve_ms']:.4f}", f"{row['step_ms']:.4f}", row["iterations"], int(row["ok"]), row["fallback"]]
 
 
 def read_rows(path: str | Path) -> dict[str, list]:
@@ -220,10 +232,16 @@ def read_rows_checked(path: str | Path) -> tuple[dict[str, list], bool]:
         try:
             if r.get("fallback") is None or None in r.values():
                 raise ValueError("row has too few cells")
-            values = (float(r["t"]), [np.array([float(r[f"{k}_{c}"]) for c in comps]) for k, comps in COLUMNS.items()],
-                      float(r["solve_ms"]), float(r["step_ms"]), int(r["iterations"]), bool(int(r["ok"])))
+            values = (
+                float(r["t"]),
+                [np.array([float(r[f"{k}_{c}"]) for c in comps]) for k, comps in COLUMNS.items()],
+                float(r["solve_ms"]),
+                float(r["step_ms"]),
+                int(r["iterations"]),
+                bool(int(r["ok"])),
+            )
         except (ValueError, TypeError, KeyError):
-            if i == len(parsed) - 1:     # the last row a crash interrupted
+            if i == len(parsed) - 1:  # the last row a crash interrupted
                 return rows, True
             raise
         t, vectors, solve_ms, step_ms, iterations, ok = values

@@ -25,8 +25,9 @@ class Outcome:
 
 
 class HandBack:
-    def __init__(self, session, clock, land: bool = False, settle_s: float = 0.5,
-                 land_timeout_s: float = 60.0, log=None):
+    def __init__(
+        self, session, clock, land: bool = False, settle_s: float = 0.5, land_timeout_s: float = 60.0, log=None
+    ):
         self.session = session
         self.clock = clock
         self.land = land
@@ -35,7 +36,7 @@ class HandBack:
         self._log = log or (lambda text: None)
         self._request = None
         self._retry_at = None
-        self.shown_at: float | None = None      # when the heartbeat first showed the mode
+        self.shown_at: float | None = None  # when the heartbeat first showed the mode
         self._next_progress_s = 0.0
 
     @property
@@ -72,8 +73,9 @@ class HandBack:
                 return None
             if req.state is RequestState.DONE:
                 self.shown_at = now
-                self._log(f"vehicle in {self.session.mode}" + ("; waiting for the landing" if self.land
-                                                               else "; handing back"))
+                self._log(
+                    f"vehicle in {self.session.mode}" + ("; waiting for the landing" if self.land else "; handing back")
+                )
             elif req.state is RequestState.FAILED:
                 self._log(f"warning: {req.detail}; vehicle left in {self.session.mode}")
                 return Outcome(False, f"hold refused ({req.detail})")

@@ -19,19 +19,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flightspec.vehicle import Geofence
 from offboard.frames import vel_body_flu_to_world_enu_m_s
-from quadsim.spec.vehicle import Geofence
 
 
 @dataclass(frozen=True)
 class SafetyLimits:
-    min_altitude_m: float = 0.5          # floor: no command descends below it (a commanded landing excepted)
-    safe_altitude_m: float = 2.5         # climb this high before moving sideways when the start is lower
-    floor_lookahead_s: float = 1.5       # descent allowed: (height above the floor) / this
-    fence_lookahead_s: float = 1.5       # heading out of the fence within this -> hold (braking included)
+    min_altitude_m: float = 0.5  # floor: no command descends below it (a commanded landing excepted)
+    safe_altitude_m: float = 2.5  # climb this high before moving sideways when the start is lower
+    floor_lookahead_s: float = 1.5  # descent allowed: (height above the floor) / this
+    fence_lookahead_s: float = 1.5  # heading out of the fence within this -> hold (braking included)
     geofence: Geofence | None = None
-    max_start_distance_m: float = 10.0   # vehicle -> scenario start, checked before anything moves
-    stale_limit_s: float = 2.0           # telemetry stale this long while heartbeats arrive -> hold
+    max_start_distance_m: float = 10.0  # vehicle -> scenario start, checked before anything moves
+    stale_limit_s: float = 2.0  # telemetry stale this long while heartbeats arrive -> hold
 
 
 class SafetyMonitor:
@@ -45,11 +45,15 @@ class SafetyMonitor:
         `takeover`, and a disarmed one unless `arm`: the companion arms nothing on its own."""
         if (armed or mode == tracking_mode) and not takeover:
             state = "armed" if armed else "disarmed"
-            return (f"the vehicle is already {state} in {mode}: someone else may be flying it; the companion "
-                    f"did not touch it (pass --takeover to fly it from where it is)")
+            return (
+                f"the vehicle is already {state} in {mode}: someone else may be flying it; the companion "
+                f"did not touch it (pass --takeover to fly it from where it is)"
+            )
         if not armed and not arm:
-            return ("the vehicle is disarmed and --arm was not given: the companion never arms a vehicle "
-                    "on its own; the vehicle was not touched (pass --arm to let it arm)")
+            return (
+                "the vehicle is disarmed and --arm was not given: the companion never arms a vehicle "
+                "on its own; the vehicle was not touched (pass --arm to let it arm)"
+            )
         return None
 
     def start_refusal(self, eta_vehicle, start_eta) -> str | None:
@@ -61,12 +65,16 @@ class SafetyMonitor:
             return f"the vehicle's position is not finite ({eta_vehicle.tolist()})"
         distance = float(np.linalg.norm(start[:3] - eta_vehicle[:3]))
         if distance > lim.max_start_distance_m:
-            return (f"the scenario starts {distance:.1f} m from the vehicle (at {np.round(eta_vehicle[:3], 2).tolist()} m, "
-                    f"start {np.round(start[:3], 2).tolist()} m), more than --max-start-distance "
-                    f"{lim.max_start_distance_m:g} m; the vehicle was not moved")
+            return (
+                f"the scenario starts {distance:.1f} m from the vehicle (at {np.round(eta_vehicle[:3], 2).tolist()} m, "
+                f"start {np.round(start[:3], 2).tolist()} m), more than --max-start-distance "
+                f"{lim.max_start_distance_m:g} m; the vehicle was not moved"
+            )
         if start[2] < lim.min_altitude_m:
-            return (f"the scenario starts at {start[2]:g} m, below the minimum altitude {lim.min_altitude_m:g} m "
-                    "([safety] min_altitude_m / --min-altitude)")
+            return (
+                f"the scenario starts at {start[2]:g} m, below the minimum altitude {lim.min_altitude_m:g} m "
+                "([safety] min_altitude_m / --min-altitude)"
+            )
         fence = lim.geofence
         if fence is not None:
             if not fence.contains(eta_vehicle[:3]):
@@ -76,8 +84,9 @@ class SafetyMonitor:
         return None
 
     # -- on every setpoint --
-    def clamp_floor(self, mu_flu, eta, d_hat_z: float = 0.0, damping_z: float = 1.0,
-                    vz_measured_m_s: float | None = None) -> np.ndarray:
+    def clamp_floor(
+        self, mu_flu, eta, d_hat_z: float = 0.0, damping_z: float = 1.0, vz_measured_m_s: float | None = None
+    ) -> np.ndarray:
         """Limit the descent so that height + vz x lookahead stays at the floor (below it: no descent).
 
         vz is the vertical velocity the command makes in steady state on the controller's model,
@@ -121,9 +130,11 @@ class SafetyMonitor:
                 continue
             ahead = eta[:3] + vel_body_flu_to_world_enu_m_s(vel_flu, eta[3]) * t_s
             if not fence.contains(ahead):
-                return (f"the {what} {np.round(vel_flu, 2).tolist()} would take the vehicle from "
-                        f"{np.round(eta[:3], 2).tolist()} m out of the geofence ({fence.describe()}) "
-                        f"within {t_s:g} s")
+                return (
+                    f"the {what} {np.round(vel_flu, 2).tolist()} would take the vehicle from "
+                    f"{np.round(eta[:3], 2).tolist()} m out of the geofence ({fence.describe()}) "
+                    f"within {t_s:g} s"
+                )
         return None
 
     # -- telemetry --
@@ -133,6 +144,8 @@ class SafetyMonitor:
         if stale_since_s is None or not math.isfinite(heartbeat_s):
             return None
         if now_s - stale_since_s > self.limits.stale_limit_s and heartbeat_s > stale_since_s:
-            return (f"telemetry stale for {now_s - stale_since_s:.1f} s (--stale-limit "
-                    f"{self.limits.stale_limit_s:g} s) while heartbeats still arrive")
+            return (
+                f"telemetry stale for {now_s - stale_since_s:.1f} s (--stale-limit "
+                f"{self.limits.stale_limit_s:g} s) while heartbeats still arrive"
+            )
         return None

@@ -21,8 +21,16 @@ class FlightStats:
         self.misses = self.steps = self.stale_steps = 0
         self.all_misses = self.all_steps = 0
 
-    def record(self, in_track: bool, missed: bool, work_ms: float, send_ms: float,
-               compute_ms: float | None, stale: bool, sent_age_s: float) -> None:
+    def record(
+        self,
+        in_track: bool,
+        missed: bool,
+        work_ms: float,
+        send_ms: float,
+        compute_ms: float | None,
+        stale: bool,
+        sent_age_s: float,
+    ) -> None:
         self.all_steps += 1
         self.all_misses += missed
         if not in_track:

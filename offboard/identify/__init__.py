@@ -11,9 +11,19 @@ command actually sent (mu), the output the measured body velocity nu; a calm fli
 assumed (d = 0 in eq. 40).
 """
 
-from offboard.identify.core import IdentifyOptions, Identification, Timing, identify, validate
+from offboard.identify.core import Identification, IdentifyOptions, Timing, identify, validate
 from offboard.identify.log import FlightLog, LogError, flight_log, load_flight_log
 from offboard.identify.regression import FitOptions
 
-__all__ = ["IdentifyOptions", "Identification", "Timing", "identify", "validate", "FlightLog", "LogError",
-           "flight_log", "load_flight_log", "FitOptions"]
+__all__ = [
+    "IdentifyOptions",
+    "Identification",
+    "Timing",
+    "identify",
+    "validate",
+    "FlightLog",
+    "LogError",
+    "flight_log",
+    "load_flight_log",
+    "FitOptions",
+]

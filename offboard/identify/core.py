@@ -8,19 +8,26 @@ import numpy as np
 
 from offboard.identify.filters import ZeroPhaseFilter, first_order_lag, white_noise_std
 from offboard.identify.log import FlightLog, LogError
-from offboard.identify.regression import (Fit, FitOptions, Signals, fit_quality, fit_xi, measured_acceleration,
-                                          predicted_acceleration)
+from offboard.identify.regression import (
+    Fit,
+    FitOptions,
+    Signals,
+    fit_quality,
+    fit_xi,
+    measured_acceleration,
+    predicted_acceleration,
+)
 
 
 @dataclass(frozen=True)
 class IdentifyOptions:
-    cutoff_hz: float = 1.5          # F's half-power frequency: above the excitation, below the noise
-    delay_s: float | None = None    # None: estimate the input dead time per axis; a number: use it
-    max_delay_s: float = 0.6        # dead-time search range [0, max_delay_s] (ArduCopter: up to ~0.3 s)
-    max_lag_s: float = 0.3          # first-order lag search range
-    lag_gain_r2: float = 0.005      # a lag enters the fit of an axis only if it raises that axis' R^2 this much
-    limit_margin: float = 1.25      # an acceleration limit is read from the log only where the model asks
-    limit_fraction: float = 0.02    # for > margin x the measured peak in more than this fraction of samples
+    cutoff_hz: float = 1.5  # F's half-power frequency: above the excitation, below the noise
+    delay_s: float | None = None  # None: estimate the input dead time per axis; a number: use it
+    max_delay_s: float = 0.6  # dead-time search range [0, max_delay_s] (ArduCopter: up to ~0.3 s)
+    max_lag_s: float = 0.3  # first-order lag search range
+    lag_gain_r2: float = 0.005  # a lag enters the fit of an axis only if it raises that axis' R^2 this much
+    limit_margin: float = 1.25  # an acceleration limit is read from the log only where the model asks
+    limit_fraction: float = 0.02  # for > margin x the measured peak in more than this fraction of samples
     fit: FitOptions = FitOptions()
 
 
@@ -49,16 +56,16 @@ class AccelLimits:
 @dataclass(frozen=True)
 class Identification:
     fit: Fit
-    fit_delay_s: tuple[float, ...]   # dead time per axis xi was fitted with
+    fit_delay_s: tuple[float, ...]  # dead time per axis xi was fitted with
     timing: Timing
-    quality: dict          # fit_quality on the fit log (filtered accelerations)
+    quality: dict  # fit_quality on the fit log (filtered accelerations)
     signals: Signals
     predicted: np.ndarray  # (N, 4) filtered acceleration the identified model predicts
-    measured: np.ndarray   # (N, 4) filtered measured acceleration
+    measured: np.ndarray  # (N, 4) filtered measured acceleration
     noise_std: np.ndarray  # (4,) estimated white-noise std of nu per axis
     log: FlightLog
     filter: ZeroPhaseFilter
-    fit_lag_s: tuple[float, ...] = (0.0,) * 4   # first-order lag per axis xi was fitted with (0: none helped)
+    fit_lag_s: tuple[float, ...] = (0.0,) * 4  # first-order lag per axis xi was fitted with (0: none helped)
     limits: AccelLimits | None = None
 
 
@@ -77,7 +84,7 @@ class _Prepared:
     columns: dict
     noise: dict
     t: np.ndarray
-    cuts: tuple          # per segment: (segment, valid slice, skip)
+    cuts: tuple  # per segment: (segment, valid slice, skip)
 
 
 def _prepare(log: FlightLog, filt: ZeroPhaseFilter, max_delay_s: float, skip_s: float, noise_std) -> _Prepared:
@@ -99,8 +106,10 @@ def _prepare(log: FlightLog, filt: ZeroPhaseFilter, max_delay_s: float, skip_s: 
         ts.append(seg.t[valid][skip:])
         cuts.append((seg, valid, skip))
     if not ts:
-        raise LogError(f"{log.source}: no stretch of the log is longer than the filter "
-                       f"({filt.length_s:.2f} s) plus the delay search ({max_delay_s:g} s)")
+        raise LogError(
+            f"{log.source}: no stretch of the log is longer than the filter "
+            f"({filt.length_s:.2f} s) plus the delay search ({max_delay_s:g} s)"
+        )
     sigma = np.asarray(noise_std, float)
     g_s, g_d = filt.noise_gain(), filt.noise_gain(derivative=True)
     ms = np.mean(np.concatenate([s.nu for s in log.segments]) ** 2, axis=0)
@@ -123,8 +132,15 @@ def _with_input(prep: _Prepared, filt: ZeroPhaseFilter, delays_s, lags_s=(0.0,) 
     return Signals(np.concatenate(ys), prep.columns, prep.noise, prep.t)
 
 
-def filtered_signals(log: FlightLog, filt: ZeroPhaseFilter, delays_s, lags_s=(0.0,) * 4,
-                     max_delay_s: float = 0.0, skip_s: float = 0.0, noise_std=None) -> Signals:
+def filtered_signals(
+    log: FlightLog,
+    filt: ZeroPhaseFilter,
+    delays_s,
+    lags_s=(0.0,) * 4,
+    max_delay_s: float = 0.0,
+    skip_s: float = 0.0,
+    noise_std=None,
+) -> Signals:
     """Signals on every segment's valid samples (the kernel and the delayed kernel inside the
     segment, and `skip_s` more for a lag's start-up), concatenated."""
     noise_std = np.zeros(4) if noise_std is None else noise_std
@@ -155,15 +171,16 @@ def _peak(grid: np.ndarray, score: np.ndarray) -> float:
     """Grid argmax refined by a parabola through it and its neighbours."""
     k = int(np.nanargmax(score))
     if 0 < k < len(grid) - 1:
-        a, b, c = score[k - 1:k + 2]
+        a, b, c = score[k - 1 : k + 2]
         den = a - 2 * b + c
         if den < 0:
             return float(grid[k] + 0.5 * (a - c) / den * (grid[1] - grid[0]))
     return float(grid[k])
 
 
-def identify(log: FlightLog, prior, offset_ab=(0.0, 0.0), options: IdentifyOptions = IdentifyOptions()
-             ) -> Identification:
+def identify(
+    log: FlightLog, prior, offset_ab=(0.0, 0.0), options: IdentifyOptions = IdentifyOptions()
+) -> Identification:
     """xi at the dead time that predicts the accelerations best; then the (dead time, lag) pair
     that fits best, and xi refitted with it on the axes where the lag clearly helps."""
     filt = ZeroPhaseFilter(log.dt_s, options.cutoff_hz)
@@ -186,20 +203,34 @@ def identify(log: FlightLog, prior, offset_ab=(0.0, 0.0), options: IdentifyOptio
     timing = _timing(score, delays, r2_base, estimated, filt.dt_s, options)
     # an autopilot's velocity loop is a dead time plus a lag: where the pair predicts clearly better,
     # xi is fitted with it (the controller's prediction takes both from [autopilot_response])
-    use_lag = [timing.lag_s[i] > 0 and timing.r2_with_lag[i] >= timing.r2_no_lag[i] + options.lag_gain_r2
-               for i in range(4)]
+    use_lag = [
+        timing.lag_s[i] > 0 and timing.r2_with_lag[i] >= timing.r2_no_lag[i] + options.lag_gain_r2 for i in range(4)
+    ]
     fit_delays = tuple(timing.delay_s[i] if use_lag[i] else delays[i] for i in range(4))
     fit_lags = tuple(timing.lag_s[i] if use_lag[i] else 0.0 for i in range(4))
     sig = _with_input(prep, filt, fit_delays, fit_lags)
     fit = fit_xi(sig, prior, offset_ab, options.fit)
     measured = measured_acceleration(sig)
     predicted = predicted_acceleration(sig, fit.xi, offset_ab)
-    return Identification(fit, fit_delays, timing, fit_quality(measured, predicted), sig, predicted, measured, noise,
-                          log, filt, fit_lags, accel_limits(measured, predicted, options))
+    return Identification(
+        fit,
+        fit_delays,
+        timing,
+        fit_quality(measured, predicted),
+        sig,
+        predicted,
+        measured,
+        noise,
+        log,
+        filt,
+        fit_lags,
+        accel_limits(measured, predicted, options),
+    )
 
 
-def accel_limits(measured: np.ndarray, predicted: np.ndarray, options: IdentifyOptions = IdentifyOptions()
-                 ) -> AccelLimits:
+def accel_limits(
+    measured: np.ndarray, predicted: np.ndarray, options: IdentifyOptions = IdentifyOptions()
+) -> AccelLimits:
     """The acceleration limit per axis where the log shows one: the measured peak (99.5th
     percentile of |filtered acceleration|), counted as a limit only when the fitted model asked
     for more than `limit_margin` x that peak in more than `limit_fraction` of the samples.
@@ -246,8 +277,13 @@ def _timing(score, delays, r2_base, estimated, dt, options: IdentifyOptions) -> 
         d_grid = np.clip(best_d[:, None] + d_step * steps, 0.0, options.max_delay_s)
         l_grid = np.clip(best_l[:, None] + l_step * steps, 0.0, options.max_lag_s)
         sweep(d_grid, l_grid)
-    return Timing(tuple(float(v) for v in best_d), tuple(float(v) for v in best_l),
-                  tuple(float(v) for v in r2_base), tuple(float(v) for v in best), estimated)
+    return Timing(
+        tuple(float(v) for v in best_d),
+        tuple(float(v) for v in best_l),
+        tuple(float(v) for v in r2_base),
+        tuple(float(v) for v in best),
+        estimated,
+    )
 
 
 @dataclass(frozen=True)
@@ -262,8 +298,9 @@ class Validation:
 def validate(log: FlightLog, ident: Identification, options: IdentifyOptions = IdentifyOptions()) -> Validation:
     """The identified model on another log, with the fit log's dead times and filter cut-off."""
     filt = replace(ident.filter, dt_s=log.dt_s)
-    sig = filtered_signals(log, filt, ident.fit_delay_s, ident.fit_lag_s, max(ident.fit_delay_s),
-                           5 * max(ident.fit_lag_s), _noise_std(log))
+    sig = filtered_signals(
+        log, filt, ident.fit_delay_s, ident.fit_lag_s, max(ident.fit_delay_s), 5 * max(ident.fit_lag_s), _noise_std(log)
+    )
     measured = measured_acceleration(sig)
     predicted = predicted_acceleration(sig, ident.fit.xi, ident.fit.offset_ab)
     return Validation(fit_quality(measured, predicted), measured, predicted, sig.t, log.source)

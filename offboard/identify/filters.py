@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -39,7 +39,7 @@ def _kernel_integral(s, T):
     return 0.5 + 8.0 / (3.0 * math.pi) * (3.0 * x / 8.0 + np.sin(2 * x) / 4.0 + np.sin(4 * x) / 32.0)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _half_power_product() -> float:
     """f_3dB * T for the cos^4 kernel (its frequency response is a function of f T only)."""
     s = np.linspace(-0.5, 0.5, 4001)
@@ -107,9 +107,9 @@ class ZeroPhaseFilter:
             lag = l0 + i
             lo, hi = max(0, lag), min(n, n + lag)
             if hi > lo:
-                out[lo:hi] += w * x[lo - lag:hi - lag]
-        out[:min(n, max(0, l0 + len(taps) - 1))] = np.nan
-        out[max(0, min(n, n + l0)):] = np.nan
+                out[lo:hi] += w * x[lo - lag : hi - lag]
+        out[: min(n, max(0, l0 + len(taps) - 1))] = np.nan
+        out[max(0, min(n, n + l0)) :] = np.nan
         return out
 
     def smooth(self, x: np.ndarray) -> np.ndarray:
@@ -122,8 +122,9 @@ class ZeroPhaseFilter:
         taps, l0 = self.input_taps(delay_s)
         return self._apply_lagged(mu, taps, l0)
 
-    def held_input_at(self, t_eval: np.ndarray, edges_s: np.ndarray, values: np.ndarray,
-                      delay_s: float = 0.0) -> np.ndarray:
+    def held_input_at(
+        self, t_eval: np.ndarray, edges_s: np.ndarray, values: np.ndarray, delay_s: float = 0.0
+    ) -> np.ndarray:
         """F[u](t_eval) for u = values[j] from edges_s[j] + delay_s to the next edge: the exact
         form for irregular command times (a loaded companion's), by summation of the steps,
         F[u](t) = v_(j0-1) + sum_(j in window) (v_j - v_(j-1)) Gc(t - e_j - delay)."""
@@ -135,8 +136,7 @@ class ZeroPhaseFilter:
         hi = np.searchsorted(e, t_eval + T / 2, side="right")
         width = int(np.max(hi - lo)) if len(t_eval) else 0
         dv = np.diff(v, axis=0, prepend=np.zeros((1,) + v.shape[1:]))
-        base = np.where((lo > 0)[:, None] if v.ndim > 1 else lo > 0,
-                        v[np.maximum(lo - 1, 0)], 0.0)
+        base = np.where((lo > 0)[:, None] if v.ndim > 1 else lo > 0, v[np.maximum(lo - 1, 0)], 0.0)
         out = base.astype(float)
         for i in range(width):
             j = lo + i
@@ -170,7 +170,7 @@ def first_order_lag(u: np.ndarray, dt_s: float, tau_s: float) -> np.ndarray:
     h = np.empty(n_taps)
     h[0] = b
     h[1:] = a ** (k - 1) * (1 - a - b + a * b)
-    return np.convolve(u, h)[:len(u)]
+    return np.convolve(u, h)[: len(u)]
 
 
 def white_noise_std(x: np.ndarray) -> np.ndarray:

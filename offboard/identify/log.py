@@ -15,30 +15,40 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from flightspec import SpecError
 from offboard.experiment.trace import AXES, MU, VEL
-from quadsim.spec import SpecError
 
 ETA_COLUMNS = tuple(f"eta_{a}" for a in AXES)
 NU_COLUMNS = tuple(f"nu_{v}" for v in VEL)
 MU_COLUMNS = tuple(f"mu_{m}" for m in MU)
 REQUIRED = ("t", *ETA_COLUMNS, *NU_COLUMNS, *MU_COLUMNS)
-OPTIONAL = ("step_ms",)   # compute time before the command went out (offboard run)
-UNITS = {"t": "s", **dict(zip(ETA_COLUMNS, ("m", "m", "m", "rad"))),
-         **dict(zip(NU_COLUMNS, ("m/s", "m/s", "m/s", "rad/s"))),
-         **dict(zip(MU_COLUMNS, ("m/s", "m/s", "m/s", "rad/s")))}
+OPTIONAL = ("step_ms",)  # compute time before the command went out (offboard run)
+UNITS = {
+    "t": "s",
+    **dict(zip(ETA_COLUMNS, ("m", "m", "m", "rad"))),
+    **dict(zip(NU_COLUMNS, ("m/s", "m/s", "m/s", "rad/s"))),
+    **dict(zip(MU_COLUMNS, ("m/s", "m/s", "m/s", "rad/s"))),
+}
 # a unit written into a column name (eta_psi_deg, t_ms) or into a "# units:" line
 _UNIT_SUFFIX = re.compile(r"^(?P<base>.+?)_(?P<unit>deg|degs|deg_s|ms|us|ns|mm|cm|km|ft|rpm|s|m|rad|m_s|rad_s)$")
-_UNIT_WORDS = {"s": "s", "sec": "s", "m": "m", "rad": "rad", "m/s": "m/s", "m_s": "m/s", "rad/s": "rad/s",
-               "rad_s": "rad/s"}
-GAP_FACTOR = 5.0        # a time step this many times the median splits the log into segments
-JITTER_LIMIT = 0.25     # steps further than this fraction from the median: resampled onto a uniform grid
+_UNIT_WORDS = {
+    "s": "s",
+    "sec": "s",
+    "m": "m",
+    "rad": "rad",
+    "m/s": "m/s",
+    "m_s": "m/s",
+    "rad/s": "rad/s",
+    "rad_s": "rad/s",
+}
+GAP_FACTOR = 5.0  # a time step this many times the median splits the log into segments
+JITTER_LIMIT = 0.25  # steps further than this fraction from the median: resampled onto a uniform grid
 
 
 class LogError(SpecError):
@@ -51,7 +61,7 @@ class FlightLog:
 
     source: str
     dt_s: float
-    segments: tuple["Segment", ...]
+    segments: tuple[Segment, ...]
     notes: tuple[str, ...] = ()
 
     @property
@@ -68,11 +78,11 @@ class Segment:
     """Uniform samples t, eta, nu; the command as sent: mu_values[j] acting from mu_edges_s[j]
     (the log's own, possibly irregular, times) to the next edge."""
 
-    t: np.ndarray           # (n,) s, uniform
-    eta: np.ndarray         # (n, 4) ENU
-    nu: np.ndarray          # (n, 4) body FLU, measured
+    t: np.ndarray  # (n,) s, uniform
+    eta: np.ndarray  # (n, 4) ENU
+    nu: np.ndarray  # (n, 4) body FLU, measured
     mu_edges_s: np.ndarray  # (m,) s, increasing
-    mu_values: np.ndarray   # (m, 4)
+    mu_values: np.ndarray  # (m, 4)
 
 
 def _units_line(path: Path, line: str) -> None:
@@ -91,8 +101,10 @@ def _units_line(path: Path, line: str) -> None:
             if len(wants) == 1:
                 want = wants.pop()
         if want is not None and _UNIT_WORDS.get(unit.strip().lower()) != want:
-            raise LogError(f"{path}: units header: {col} is in {unit!r}, the trace format needs {want}; "
-                           "convert the log (yaw in rad, rates in rad/s, time in s)")
+            raise LogError(
+                f"{path}: units header: {col} is in {unit!r}, the trace format needs {want}; "
+                "convert the log (yaw in rad, rates in rad/s, time in s)"
+            )
 
 
 def _check_header(path: Path, header: list[str]) -> None:
@@ -100,13 +112,17 @@ def _check_header(path: Path, header: list[str]) -> None:
         m = _UNIT_SUFFIX.match(name)
         if m and m.group("base") in UNITS and name not in UNITS:
             want = UNITS[m.group("base")]
-            raise LogError(f"{path}: column {name!r}: carries the unit {m.group('unit')!r}; the trace format has "
-                           f"{m.group('base')!r} in {want}: convert it and name the column {m.group('base')!r}")
+            raise LogError(
+                f"{path}: column {name!r}: carries the unit {m.group('unit')!r}; the trace format has "
+                f"{m.group('base')!r} in {want}: convert it and name the column {m.group('base')!r}"
+            )
     missing = [c for c in REQUIRED if c not in header]
     if missing:
-        raise LogError(f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
-                       f"(need {', '.join(REQUIRED)}; write logs with `offboard run --report` or "
-                       "`offboard experiment --out`)")
+        raise LogError(
+            f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+            f"(need {', '.join(REQUIRED)}; write logs with `offboard run --report` or "
+            "`offboard experiment --out`)"
+        )
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
@@ -120,7 +136,7 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     except (OSError, UnicodeDecodeError) as exc:
         raise LogError(f"{path}: cannot read: {exc}") from None
     if path.name.endswith(".part") and lines and not lines[-1].endswith("\n"):
-        lines = lines[:-1]      # a flight's spool cut by a crash: its last row is incomplete
+        lines = lines[:-1]  # a flight's spool cut by a crash: its last row is incomplete
     comments = [ln for ln in lines if ln.startswith("#")]
     for ln in comments:
         _units_line(path, ln)
@@ -152,8 +168,10 @@ def _nan_rows(path, data: dict[str, np.ndarray]) -> None:
     if bad.any():
         lines = np.flatnonzero(bad) + 2
         shown = ", ".join(str(v) for v in lines[:5]) + (" ..." if len(lines) > 5 else "")
-        raise LogError(f"{path}: {len(lines)} row(s) with NaN/inf in {', '.join(cols)} (lines {shown}); "
-                       "remove them or cut the log: identification needs every sample")
+        raise LogError(
+            f"{path}: {len(lines)} row(s) with NaN/inf in {', '.join(cols)} (lines {shown}); "
+            "remove them or cut the log: identification needs every sample"
+        )
 
 
 def _plausible_units(path, t, eta, nu) -> None:
@@ -161,18 +179,23 @@ def _plausible_units(path, t, eta, nu) -> None:
     may be unwrapped: the in-process experiment does not wrap it); a yaw rate in deg/s as
     values no multirotor reaches in rad/s."""
     if np.nanmax(np.abs(nu[:, 3])) > 20.0:
-        raise LogError(f"{path}: nu_w reaches {np.nanmax(np.abs(nu[:, 3])):.0f}: yaw rate looks like deg/s; "
-                       "the trace format has rad/s")
+        raise LogError(
+            f"{path}: nu_w reaches {np.nanmax(np.abs(nu[:, 3])):.0f}: yaw rate looks like deg/s; "
+            "the trace format has rad/s"
+        )
     dpsi = np.abs(np.diff(eta[:, 3]))
     rate = np.abs(nu[:-1, 3]) * np.diff(t)
     turning = rate > 0.05 * np.diff(t)
     if turning.sum() > 10 and np.median(dpsi[turning]) > 10 * np.median(rate[turning]):
-        raise LogError(f"{path}: eta_psi changes {np.median(dpsi[turning]) / np.median(rate[turning]):.0f}x faster "
-                       "than nu_w says: yaw looks like degrees; the trace format has yaw in rad")
+        raise LogError(
+            f"{path}: eta_psi changes {np.median(dpsi[turning]) / np.median(rate[turning]):.0f}x faster "
+            "than nu_w says: yaw looks like degrees; the trace format has yaw in rad"
+        )
 
 
-def flight_log(source: str, t, eta, nu, mu, min_samples: int = 60, sent_s=None,
-               notes: tuple[str, ...] = ()) -> FlightLog:
+def flight_log(
+    source: str, t, eta, nu, mu, min_samples: int = 60, sent_s=None, notes: tuple[str, ...] = ()
+) -> FlightLog:
     """Validate arrays and cut them into uniformly sampled segments (pure; no file access).
 
     sent_s: when each command went out (default t: the in-process experiment applies it at t)."""
@@ -185,8 +208,10 @@ def flight_log(source: str, t, eta, nu, mu, min_samples: int = 60, sent_s=None,
     back = np.flatnonzero(steps <= 0)
     if back.size:
         i = back[0]
-        raise LogError(f"{source}: time is not strictly increasing: t = {t[i]:.4f} s then {t[i + 1]:.4f} s "
-                       f"(rows {i + 2} and {i + 3}); sort the log or cut it at the jump")
+        raise LogError(
+            f"{source}: time is not strictly increasing: t = {t[i]:.4f} s then {t[i + 1]:.4f} s "
+            f"(rows {i + 2} and {i + 3}); sort the log or cut it at the jump"
+        )
     dt = float(np.median(steps))
     if not (1e-4 <= dt <= 1.0):
         raise LogError(f"{source}: median time step {dt:g}: t must be in seconds at 1 Hz - 10 kHz")
@@ -196,8 +221,10 @@ def flight_log(source: str, t, eta, nu, mu, min_samples: int = 60, sent_s=None,
     # the mean step within segments: t printed to 0.1 ms makes single steps (and their median) off by ~0.1 %
     dt = float(np.mean(steps[steps <= GAP_FACTOR * dt]))
     if cuts.size:
-        notes.append(f"{cuts.size} gap(s) longer than {GAP_FACTOR:g} x {dt * 1e3:.1f} ms: log split into "
-                     f"{cuts.size + 1} segments")
+        notes.append(
+            f"{cuts.size} gap(s) longer than {GAP_FACTOR:g} x {dt * 1e3:.1f} ms: log split into "
+            f"{cuts.size + 1} segments"
+        )
     segments = []
     for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(t)]):
         seg_t = t[lo:hi]
@@ -207,8 +234,10 @@ def flight_log(source: str, t, eta, nu, mu, min_samples: int = 60, sent_s=None,
         jitter = np.max(np.abs(np.diff(seg_t) - dt)) / dt
         if jitter > JITTER_LIMIT:
             seg = _resample(seg, dt)
-            notes.append(f"segment at t = {seg_t[0]:.2f} s: step jitter {jitter * 100:.0f} % of dt, eta and nu "
-                         "resampled onto a uniform grid (linear); the command keeps its own times")
+            notes.append(
+                f"segment at t = {seg_t[0]:.2f} s: step jitter {jitter * 100:.0f} % of dt, eta and nu "
+                "resampled onto a uniform grid (linear); the command keeps its own times"
+            )
         segments.append(seg)
     return FlightLog(str(source), dt, tuple(segments), tuple(notes))
 
@@ -230,11 +259,12 @@ def read_mcap(path: str | Path, trace: str | None = None) -> tuple[dict[str, np.
         raise LogError(f"{path}: file not found")
     try:
         from offboard.telemetry.recording import traces_from_recording
+
         recovery: dict = {}
         traces = traces_from_recording(path, recovery=recovery)
     except ImportError as exc:
         raise LogError(f"{path}: reading MCAP recordings needs the telemetry extras ({exc})") from None
-    except Exception as exc:   # a truncated or foreign file: say so, not a traceback
+    except Exception as exc:  # a truncated or foreign file: say so, not a traceback
         raise LogError(f"{path}: not a readable MCAP recording: {exc}") from None
     if not traces:
         raise LogError(f"{path}: no complete controller steps in this recording")
@@ -251,13 +281,16 @@ def read_mcap(path: str | Path, trace: str | None = None) -> tuple[dict[str, np.
             data[c] = arr[:, i]
     notes = (f"MCAP recording, flight {name!r}: each command taken as acting from its step's time",)
     if recovery:
-        notes += (f"recovered {recovery['messages']} messages from a recording without its footer (the recorder "
-                  f"did not finish it: {recovery['stopped']})",)
+        notes += (
+            f"recovered {recovery['messages']} messages from a recording without its footer (the recorder "
+            f"did not finish it: {recovery['stopped']})",
+        )
     return data, notes
 
 
-def load_flight_log(path: str | Path, window_s: tuple[float, float] | None = None,
-                    trace: str | None = None) -> FlightLog:
+def load_flight_log(
+    path: str | Path, window_s: tuple[float, float] | None = None, trace: str | None = None
+) -> FlightLog:
     """Read and validate a Trace CSV (or an `offboard record` .mcap); `window_s` keeps
     t0 <= t <= t1 only."""
     if Path(path).suffix.lower() == ".mcap":
@@ -269,8 +302,11 @@ def load_flight_log(path: str | Path, window_s: tuple[float, float] | None = Non
         _nan_rows(path, data)
         sent, notes = _send_times(Path(path), data)
         if Path(path).name.endswith(".csv.part"):
-            notes = (*notes, f"recovered {len(data['t'])} complete rows from a flight's spool that a crash left "
-                             "(.csv.part); a last row cut short is dropped")
+            notes = (
+                *notes,
+                f"recovered {len(data['t'])} complete rows from a flight's spool that a crash left "
+                "(.csv.part); a last row cut short is dropped",
+            )
     t = data["t"]
     eta = np.stack([data[c] for c in ETA_COLUMNS], axis=1)
     nu = np.stack([data[c] for c in NU_COLUMNS], axis=1)
@@ -278,8 +314,9 @@ def load_flight_log(path: str | Path, window_s: tuple[float, float] | None = Non
     if window_s is not None:
         keep = (t >= window_s[0]) & (t <= window_s[1])
         if not keep.any():
-            raise LogError(f"{path}: no samples in the window {window_s[0]:g}-{window_s[1]:g} s "
-                           f"(log spans {t[0]:g}-{t[-1]:g} s)")
+            raise LogError(
+                f"{path}: no samples in the window {window_s[0]:g}-{window_s[1]:g} s (log spans {t[0]:g}-{t[-1]:g} s)"
+            )
         t, eta, nu, mu, sent = t[keep], eta[keep], nu[keep], mu[keep], sent[keep]
     return flight_log(str(path), t, eta, nu, mu, sent_s=sent, notes=notes)
 
@@ -298,5 +335,6 @@ def _send_times(path: Path, data: dict) -> tuple[np.ndarray, tuple[str, ...]]:
         return data["t"].copy(), ()
     speedup = float(meta.get("speedup") or 1.0)
     step = np.nan_to_num(data["step_ms"], nan=0.0)
-    return data["t"] + step * speedup / 1e3, (f"offboard run log: each command taken as sent step_ms x "
-                                              f"speedup {speedup:g} after its tick (results.json)",)
+    return data["t"] + step * speedup / 1e3, (
+        f"offboard run log: each command taken as sent step_ms x speedup {speedup:g} after its tick (results.json)",
+    )

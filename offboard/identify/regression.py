@@ -42,8 +42,8 @@ class Column:
 
     index: int
     row: int
-    signal: str        # key into the signal table built by `filtered_signals`
-    factor: str        # "1", "a", "b" or "a2b2"
+    signal: str  # key into the signal table built by `filtered_signals`
+    factor: str  # "1", "a", "b" or "a2b2"
     meaning: str
 
 
@@ -69,12 +69,32 @@ COLUMNS = (
     Column(17, 3, "wv2", "b", "omega u_m into yaw (x b)"),
     Column(18, 3, "v4", "1", "yaw damping"),
 )
-SIGNAL_UNITS = {"d1": "m/s^2", "d2": "m/s^2", "d3": "m/s^2", "d4": "rad/s^2", "v1": "m/s", "v2": "m/s",
-                "v3": "m/s", "v4": "rad/s", "wv1": "rad/s m/s", "wv2": "rad/s m/s", "ww": "rad^2/s^2"}
-SIGNAL_WORDS = {"d1": "forward acceleration", "d2": "lateral acceleration", "d3": "vertical acceleration",
-                "d4": "yaw acceleration", "v1": "forward velocity", "v2": "lateral velocity",
-                "v3": "vertical velocity", "v4": "yaw rate", "wv1": "yaw rate x forward velocity",
-                "wv2": "yaw rate x lateral velocity", "ww": "yaw rate squared"}
+SIGNAL_UNITS = {
+    "d1": "m/s^2",
+    "d2": "m/s^2",
+    "d3": "m/s^2",
+    "d4": "rad/s^2",
+    "v1": "m/s",
+    "v2": "m/s",
+    "v3": "m/s",
+    "v4": "rad/s",
+    "wv1": "rad/s m/s",
+    "wv2": "rad/s m/s",
+    "ww": "rad^2/s^2",
+}
+SIGNAL_WORDS = {
+    "d1": "forward acceleration",
+    "d2": "lateral acceleration",
+    "d3": "vertical acceleration",
+    "d4": "yaw acceleration",
+    "v1": "forward velocity",
+    "v2": "lateral velocity",
+    "v3": "vertical velocity",
+    "v4": "yaw rate",
+    "wv1": "yaw rate x forward velocity",
+    "wv2": "yaw rate x lateral velocity",
+    "ww": "yaw rate squared",
+}
 
 
 def factor_value(factor: str, offset_ab) -> float:
@@ -100,8 +120,19 @@ class Signals:
 def min_excitation_defaults() -> dict[str, float]:
     """Smallest useful RMS per signal (its units): below it a column carries no information
     worth fitting, whatever the noise."""
-    return {"d1": 0.05, "d2": 0.05, "d3": 0.05, "d4": 0.05, "v1": 0.05, "v2": 0.05, "v3": 0.05, "v4": 0.05,
-            "wv1": 0.0025, "wv2": 0.0025, "ww": 0.0025}
+    return {
+        "d1": 0.05,
+        "d2": 0.05,
+        "d3": 0.05,
+        "d4": 0.05,
+        "v1": 0.05,
+        "v2": 0.05,
+        "v3": 0.05,
+        "v4": 0.05,
+        "wv1": 0.0025,
+        "wv2": 0.0025,
+        "ww": 0.0025,
+    }
 
 
 @dataclass(frozen=True)
@@ -110,8 +141,8 @@ class FitOptions:
     max_condition: float = 1e3
     min_snr: float = 3.0
     min_excitation: dict[str, float] = field(default_factory=min_excitation_defaults)
-    poor_relative_se: float = 0.1    # flagged "poorly determined" above this standard error / |xi|
-    compensate_noise: bool = True    # subtract the estimated filtered-noise variance from the Gram
+    poor_relative_se: float = 0.1  # flagged "poorly determined" above this standard error / |xi|
+    compensate_noise: bool = True  # subtract the estimated filtered-noise variance from the Gram
 
 
 @dataclass(frozen=True)
@@ -126,14 +157,14 @@ class AxisFit:
 
 @dataclass(frozen=True)
 class Fit:
-    xi: np.ndarray                 # (19,) identified, prior where not identifiable
+    xi: np.ndarray  # (19,) identified, prior where not identifiable
     prior: np.ndarray
-    std_err: np.ndarray            # NaN where not fitted
-    identifiable: np.ndarray       # (19,) bool
-    reasons: dict[int, str]        # parameter index -> why it kept its prior
+    std_err: np.ndarray  # NaN where not fitted
+    identifiable: np.ndarray  # (19,) bool
+    reasons: dict[int, str]  # parameter index -> why it kept its prior
     warnings: tuple[str, ...]
     axes: tuple[AxisFit, ...]
-    condition: float               # of the whole unit-RMS regressor (block diagonal by axis)
+    condition: float  # of the whole unit-RMS regressor (block diagonal by axis)
     offset_ab: tuple[float, float]
 
 
@@ -142,8 +173,11 @@ def _rms(x: np.ndarray) -> float:
 
 
 def column_matrix(sig: Signals, idx, offset_ab) -> np.ndarray:
-    return np.stack([sig.columns[COLUMNS[j].signal] * factor_value(COLUMNS[j].factor, offset_ab)
-                     for j in idx], axis=1) if len(idx) else np.zeros((sig.n, 0))
+    return (
+        np.stack([sig.columns[COLUMNS[j].signal] * factor_value(COLUMNS[j].factor, offset_ab) for j in idx], axis=1)
+        if len(idx)
+        else np.zeros((sig.n, 0))
+    )
 
 
 def _n_eff(res: np.ndarray) -> float:
@@ -177,21 +211,28 @@ def fit_xi(sig: Signals, prior, offset_ab=(0.0, 0.0), options: FitOptions = FitO
         for col in (c for c in COLUMNS if c.row == row):
             j = col.index
             if factor_value(col.factor, offset_ab) == 0.0:
-                reasons[j] = (f"structurally zero: its column is {SIGNAL_WORDS[col.signal]} x {col.factor} "
-                              f"and the offset is a = {offset_ab[0]:g}, b = {offset_ab[1]:g} m")
+                reasons[j] = (
+                    f"structurally zero: its column is {SIGNAL_WORDS[col.signal]} x {col.factor} "
+                    f"and the offset is a = {offset_ab[0]:g}, b = {offset_ab[1]:g} m"
+                )
                 continue
             if j == 7 and ab2 > 0:
-                reasons[j] = "not separable from xi9 by any flight: both multiply the yaw acceleration, " \
-                             "(xi8 (a^2+b^2) + xi9); xi9 takes the sum"
+                reasons[j] = (
+                    "not separable from xi9 by any flight: both multiply the yaw acceleration, "
+                    "(xi8 (a^2+b^2) + xi9); xi9 takes the sum"
+                )
                 continue
             s = sig.columns[col.signal]
             noise = sig.noise.get(col.signal, 0.0)
-            signal_rms = float(np.sqrt(max(0.0, _rms(s) ** 2 - noise ** 2)))
+            signal_rms = float(np.sqrt(max(0.0, _rms(s) ** 2 - noise**2)))
             floor = options.min_excitation.get(col.signal, 0.0)
             if signal_rms < floor or signal_rms < options.min_snr * noise:
-                reasons[j] = (f"not excited in this log: {SIGNAL_WORDS[col.signal]} RMS {signal_rms:.3g} "
-                              f"{SIGNAL_UNITS[col.signal]} (needs >= {max(floor, options.min_snr * noise):.3g}"
-                              + (f", noise {noise:.2g}" if noise > 0 else "") + ")")
+                reasons[j] = (
+                    f"not excited in this log: {SIGNAL_WORDS[col.signal]} RMS {signal_rms:.3g} "
+                    f"{SIGNAL_UNITS[col.signal]} (needs >= {max(floor, options.min_snr * noise):.3g}"
+                    + (f", noise {noise:.2g}" if noise > 0 else "")
+                    + ")"
+                )
                 continue
             candidates.append(j)
         y = sig.y[:, row].copy()
@@ -207,9 +248,11 @@ def fit_xi(sig: Signals, prior, offset_ab=(0.0, 0.0), options: FitOptions = FitO
             weak = np.abs(vt[-1])
             drop = candidates[int(np.argmax(weak))]
             partners = [f"xi{candidates[i] + 1}" for i in np.flatnonzero(weak > 0.2) if candidates[i] != drop]
-            reasons[drop] = (f"not separable in this log from {', '.join(partners) or 'the other columns'} "
-                             f"(condition {cond:.3g} > {options.max_condition:g}): excite the axes at "
-                             "distinct frequencies")
+            reasons[drop] = (
+                f"not separable in this log from {', '.join(partners) or 'the other columns'} "
+                f"(condition {cond:.3g} > {options.max_condition:g}): excite the axes at "
+                "distinct frequencies"
+            )
             candidates.remove(drop)
             fixed.append(drop)
         phi_fixed = column_matrix(sig, fixed, offset_ab)
@@ -225,16 +268,25 @@ def fit_xi(sig: Signals, prior, offset_ab=(0.0, 0.0), options: FitOptions = FitO
         gram = phin.T @ phin / n
         # errors in variables: measured columns carry filtered noise, which inflates the Gram's
         # diagonal by noise^2 and attenuates every estimate; take it out (bias-compensated LS)
-        noise2 = np.array([(sig.noise.get(COLUMNS[j].signal, 0.0)
-                            * abs(factor_value(COLUMNS[j].factor, offset_ab))) ** 2 for j in candidates]) / scale**2
+        noise2 = (
+            np.array(
+                [
+                    (sig.noise.get(COLUMNS[j].signal, 0.0) * abs(factor_value(COLUMNS[j].factor, offset_ab))) ** 2
+                    for j in candidates
+                ]
+            )
+            / scale**2
+        )
         if options.compensate_noise and np.any(noise2 > 0):
             corrected = gram - np.diag(noise2)
             if np.all(noise2 < 0.5) and np.all(np.linalg.eigvalsh(corrected) > 0):
                 gram = corrected
             else:
-                warnings.append(f"{AXIS_NAMES[row]}: noise too large to compensate (up to "
-                                f"{100 * float(np.sqrt(noise2.max())):.0f} % of a column's RMS); estimates are "
-                                "biased toward zero: fly a stronger excitation or lower --cutoff")
+                warnings.append(
+                    f"{AXIS_NAMES[row]}: noise too large to compensate (up to "
+                    f"{100 * float(np.sqrt(noise2.max())):.0f} % of a column's RMS); estimates are "
+                    "biased toward zero: fly a stronger excitation or lower --cutoff"
+                )
         lhs = gram + options.ridge * np.eye(len(candidates))
         rhs = phin.T @ y_free / n + options.ridge * theta0
         theta = np.linalg.solve(lhs, rhs)
@@ -256,8 +308,10 @@ def fit_xi(sig: Signals, prior, offset_ab=(0.0, 0.0), options: FitOptions = FitO
         axes.append(AxisFit(row, tuple(candidates), cond, r2, float(np.sqrt(np.mean(res * res))), n_eff))
         for j in candidates:
             if abs(se[j]) > options.poor_relative_se * max(abs(xi[j]), 1e-9):
-                warnings.append(f"xi{j + 1} poorly determined: standard error {se[j]:.3g} is "
-                                f"{100 * se[j] / max(abs(xi[j]), 1e-9):.0f} % of its value")
+                warnings.append(
+                    f"xi{j + 1} poorly determined: standard error {se[j]:.3g} is "
+                    f"{100 * se[j] / max(abs(xi[j]), 1e-9):.0f} % of its value"
+                )
     for i in (0, 2, 4, 8):
         if xi[i] <= 0:
             warnings.append(f"xi{i + 1} = {xi[i]:.4g} <= 0 (diagonal of M): the log does not support it; prior kept")

@@ -21,43 +21,58 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402  (comm
 from offboard.frames import VelocitySetpoint, model_state_from_ned  # noqa: E402
 from offboard.link import px4_events  # noqa: E402
 
-MAV_TYPE_ONBOARD_CONTROLLER = mavlink.MAV_TYPE_ONBOARD_CONTROLLER   # 18
-MAV_TYPE_GCS = mavlink.MAV_TYPE_GCS                                 # 6
-MAV_AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID               # 8
-MAV_AUTOPILOT_PX4 = mavlink.MAV_AUTOPILOT_PX4                       # 12
-MAV_AUTOPILOT_ARDUPILOTMEGA = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA   # 3
+MAV_TYPE_ONBOARD_CONTROLLER = mavlink.MAV_TYPE_ONBOARD_CONTROLLER  # 18
+MAV_TYPE_GCS = mavlink.MAV_TYPE_GCS  # 6
+MAV_AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID  # 8
+MAV_AUTOPILOT_PX4 = mavlink.MAV_AUTOPILOT_PX4  # 12
+MAV_AUTOPILOT_ARDUPILOTMEGA = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA  # 3
 MAV_COMP_ID_ONBOARD_COMPUTER = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # 1
-MAV_MODE_FLAG_SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED     # 128
+MAV_MODE_FLAG_SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # 128
 MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 MAV_RESULT_IN_PROGRESS = mavlink.MAV_RESULT_IN_PROGRESS
-MAV_SYS_STATUS_PREARM_CHECK = mavlink.MAV_SYS_STATUS_PREARM_CHECK   # SYS_STATUS sensor bit: pre-arm checks
+MAV_SYS_STATUS_PREARM_CHECK = mavlink.MAV_SYS_STATUS_PREARM_CHECK  # SYS_STATUS sensor bit: pre-arm checks
 
 MAV_CMD_COMPONENT_ARM_DISARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM  # 400
-MAV_CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE                    # 176
-MAV_CMD_NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF                    # 22
-MAV_CMD_NAV_LAND = mavlink.MAV_CMD_NAV_LAND                          # 21
+MAV_CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE  # 176
+MAV_CMD_NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF  # 22
+MAV_CMD_NAV_LAND = mavlink.MAV_CMD_NAV_LAND  # 21
 MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL  # 511
-MAV_CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE            # 512
+MAV_CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE  # 512
 
 MSG_ID_LOCAL_POSITION_NED = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED  # 32
-MSG_ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE                      # 30
-MSG_ID_TIMESYNC = mavlink.MAVLINK_MSG_ID_TIMESYNC                      # 111
+MSG_ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE  # 30
+MSG_ID_TIMESYNC = mavlink.MAVLINK_MSG_ID_TIMESYNC  # 111
 # Streams a PX4 sends on the onboard link that the companion does not read (decode() returns
 # None for them): `offboard run --quiet-streams` stops them on its link, ~170 of ~300 messages/s
 # fewer to parse here and to build at a simulated vehicle.
-UNREAD_STREAMS = (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-                  mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_ALTITUDE, mavlink.MAVLINK_MSG_ID_VFR_HUD,
-                  mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED)
+UNREAD_STREAMS = (
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    mavlink.MAVLINK_MSG_ID_ODOMETRY,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD,
+    mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+)
 
 # ArduPilot's legacy stream groups (REQUEST_DATA_STREAM), for when SET_MESSAGE_INTERVAL is refused:
 # the group that carries each message the controller needs (ArduPilot's GCS_MAVLink stream tables)
-DATA_STREAM_OF_MESSAGE = {MSG_ID_LOCAL_POSITION_NED: mavlink.MAV_DATA_STREAM_POSITION,   # 6
-                          MSG_ID_ATTITUDE: mavlink.MAV_DATA_STREAM_EXTRA1}               # 10
+DATA_STREAM_OF_MESSAGE = {
+    MSG_ID_LOCAL_POSITION_NED: mavlink.MAV_DATA_STREAM_POSITION,  # 6
+    MSG_ID_ATTITUDE: mavlink.MAV_DATA_STREAM_EXTRA1,
+}  # 10
 
 # vehicle types that are not vehicles (their heartbeats are ignored when looking for one)
-NON_VEHICLE_TYPES = frozenset({mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-                               mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_CAMERA})
+NON_VEHICLE_TYPES = frozenset(
+    {
+        mavlink.MAV_TYPE_GCS,
+        mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+        mavlink.MAV_TYPE_GIMBAL,
+        mavlink.MAV_TYPE_ADSB,
+        mavlink.MAV_TYPE_CAMERA,
+    }
+)
+
 
 def result_name(result: int) -> str:
     entry = mavlink.enums["MAV_RESULT"].get(result)
@@ -78,9 +93,10 @@ def command_name(command: int) -> str:
 
 # --- decoded messages ----------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class Heartbeat:
-    t_s: float                 # local receive time (loop clock)
+    t_s: float  # local receive time (loop clock)
     sysid: int
     compid: int
     mav_type: int
@@ -115,7 +131,7 @@ class Attitude:
     roll_rad: float
     pitch_rad: float
     yaw_ned_rad: float
-    yaw_rate_ned_rad_s: float   # ATTITUDE.yawspeed: body z rate, ~ heading rate when level
+    yaw_rate_ned_rad_s: float  # ATTITUDE.yawspeed: body z rate, ~ heading rate when level
 
 
 @dataclass(frozen=True)
@@ -162,11 +178,24 @@ Decoded = Heartbeat | LocalPositionNed | Attitude | CommandAck | StatusText | Cu
 # fields by size), from which the CRC_EXTRA seed is computed as the MAVLink generator does.
 
 _EXTRA_FIELDS = {
-    410: ("EVENT", (("uint32_t", "id", 0), ("uint32_t", "event_time_boot_ms", 0), ("uint16_t", "sequence", 0),
-                    ("uint8_t", "destination_component", 0), ("uint8_t", "destination_system", 0),
-                    ("uint8_t", "log_levels", 0), ("uint8_t", "arguments", 40)), "<IIHBBB40s"),
-    436: ("CURRENT_MODE", (("uint32_t", "custom_mode", 0), ("uint32_t", "intended_custom_mode", 0),
-                           ("uint8_t", "standard_mode", 0)), "<IIB"),
+    410: (
+        "EVENT",
+        (
+            ("uint32_t", "id", 0),
+            ("uint32_t", "event_time_boot_ms", 0),
+            ("uint16_t", "sequence", 0),
+            ("uint8_t", "destination_component", 0),
+            ("uint8_t", "destination_system", 0),
+            ("uint8_t", "log_levels", 0),
+            ("uint8_t", "arguments", 40),
+        ),
+        "<IIHBBB40s",
+    ),
+    436: (
+        "CURRENT_MODE",
+        (("uint32_t", "custom_mode", 0), ("uint32_t", "intended_custom_mode", 0), ("uint8_t", "standard_mode", 0)),
+        "<IIB",
+    ),
 }
 MSG_ID_EVENT, MSG_ID_CURRENT_MODE = 410, 436
 MAVLINK2_MAGIC, MAVLINK2_HEADER_LEN, MAVLINK2_SIGNATURE_LEN = 0xFD, 10, 13
@@ -175,6 +204,7 @@ MAVLINK2_MAGIC, MAVLINK2_HEADER_LEN, MAVLINK2_SIGNATURE_LEN = 0xFD, 10, 13
 def crc_extra(name: str, fields) -> int:
     """The MAVLink CRC_EXTRA seed of a message from its name and (type, name, array length) wire fields."""
     from pymavlink.generator.mavcrc import x25crc
+
     crc = x25crc((name + " ").encode())
     for type_name, field_name, array_len in fields:
         crc.accumulate_str(type_name + " ")
@@ -191,6 +221,7 @@ def parse_extra_frame(frame: bytes) -> tuple[int, tuple] | None:
     """A MAVLink 2 frame of an id in _EXTRA_FIELDS -> (msg id, unpacked fields), or None when it is not
     one, is truncated or fails its CRC."""
     from pymavlink.generator.mavcrc import x25crc
+
     frame = bytes(frame)
     if len(frame) < MAVLINK2_HEADER_LEN + 2 or frame[0] != MAVLINK2_MAGIC:
         return None
@@ -200,10 +231,10 @@ def parse_extra_frame(frame: bytes) -> tuple[int, tuple] | None:
         return None
     end = MAVLINK2_HEADER_LEN + length
     crc = x25crc(frame[1:end] + bytes([EXTRA_CRC[msg_id]]))
-    if crc.crc != int.from_bytes(frame[end:end + 2], "little"):
+    if crc.crc != int.from_bytes(frame[end : end + 2], "little"):
         return None
     layout = _EXTRA_FIELDS[msg_id][2]
-    payload = frame[MAVLINK2_HEADER_LEN:end].ljust(struct.calcsize(layout), b"\0")   # MAVLink 2 trims zeros
+    payload = frame[MAVLINK2_HEADER_LEN:end].ljust(struct.calcsize(layout), b"\0")  # MAVLink 2 trims zeros
     return msg_id, struct.unpack_from(layout, payload)
 
 
@@ -225,8 +256,9 @@ def decode(msg, t_s: float) -> Decoded | None:
     kind = msg.get_type()
     src = msg.get_srcSystem()
     if kind == "HEARTBEAT":
-        return Heartbeat(t_s, src, msg.get_srcComponent(), msg.type, msg.autopilot, msg.base_mode,
-                         msg.custom_mode, msg.system_status)
+        return Heartbeat(
+            t_s, src, msg.get_srcComponent(), msg.type, msg.autopilot, msg.base_mode, msg.custom_mode, msg.system_status
+        )
     if kind == "LOCAL_POSITION_NED":
         return LocalPositionNed(t_s, src, msg.time_boot_ms, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz))
     if kind == "ATTITUDE":
@@ -268,17 +300,20 @@ class VehicleState:
 
 
 def vehicle_state(position: LocalPositionNed, attitude: Attitude) -> VehicleState:
-    eta, nu = model_state_from_ned(position.pos_ned_m, position.vel_ned_m_s,
-                                   attitude.yaw_ned_rad, attitude.yaw_rate_ned_rad_s)
+    eta, nu = model_state_from_ned(
+        position.pos_ned_m, position.vel_ned_m_s, attitude.yaw_ned_rad, attitude.yaw_rate_ned_rad_s
+    )
     return VehicleState(eta, nu, position.t_s, attitude.t_s)
 
 
 # --- messages the companion sends ------------------------------------------------------------
 
+
 def build_heartbeat():
     """The companion's own 1 Hz HEARTBEAT: an onboard controller, not an autopilot."""
-    return mavlink.MAVLink_heartbeat_message(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0,
-                                             mavlink.MAV_STATE_ACTIVE, 3)
+    return mavlink.MAVLink_heartbeat_message(
+        MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3
+    )
 
 
 def build_setpoint(sp: VelocitySetpoint, target_system: int, target_component: int, time_boot_ms: int):
@@ -286,19 +321,35 @@ def build_setpoint(sp: VelocitySetpoint, target_system: int, target_component: i
     if not all(math.isfinite(v) for v in sp.values):
         raise ValueError(f"refusing to build a non-finite setpoint {sp.values}")
     return mavlink.MAVLink_set_position_target_local_ned_message(
-        int(time_boot_ms) & 0xFFFFFFFF, target_system, target_component, sp.coordinate_frame, sp.type_mask,
-        0.0, 0.0, 0.0, sp.vx_m_s, sp.vy_m_s, sp.vz_m_s, 0.0, 0.0, 0.0, 0.0, sp.yaw_rate_rad_s)
+        int(time_boot_ms) & 0xFFFFFFFF,
+        target_system,
+        target_component,
+        sp.coordinate_frame,
+        sp.type_mask,
+        0.0,
+        0.0,
+        0.0,
+        sp.vx_m_s,
+        sp.vy_m_s,
+        sp.vz_m_s,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        sp.yaw_rate_rad_s,
+    )
 
 
-SCENARIO_TIME_NAME = "scn_t"    # must match sitl_plant.loop.SCENARIO_TIME_NAME (tests/unit/link check it)
+SCENARIO_TIME_NAME = "scn_t"  # must match sitl_plant.loop.SCENARIO_TIME_NAME (tests/unit/link check it)
 
 
 def build_scenario_time(t_s: float, time_boot_ms: int):
     """NAMED_VALUE_FLOAT scn_t: the companion's scenario time (s), so a simulated vehicle shares t = 0."""
     if not (math.isfinite(t_s) and t_s >= 0.0):
         raise ValueError(f"scenario time must be finite and >= 0, got {t_s}")
-    return mavlink.MAVLink_named_value_float_message(int(time_boot_ms) & 0xFFFFFFFF, SCENARIO_TIME_NAME.encode(),
-                                                     float(t_s))
+    return mavlink.MAVLink_named_value_float_message(
+        int(time_boot_ms) & 0xFFFFFFFF, SCENARIO_TIME_NAME.encode(), float(t_s)
+    )
 
 
 # COMMAND_LONG params an autopilot reads NaN as "unchanged / default" in (1-based). Everywhere else an
@@ -306,13 +357,14 @@ def build_scenario_time(t_s: float, time_boot_ms: int):
 # param3 is tested with is_zero(); a NaN there aborts its SITL on the floating-point trap), and PX4 reads 0
 # the same as NaN in all of them except a yaw, where 0 would mean "turn north".
 NAN_MEANS_UNCHANGED: dict[tuple[str, int], frozenset[int]] = {
-    ("px4", MAV_CMD_NAV_TAKEOFF): frozenset({4}),     # yaw
-    ("px4", MAV_CMD_NAV_LAND): frozenset({4}),        # yaw
+    ("px4", MAV_CMD_NAV_TAKEOFF): frozenset({4}),  # yaw
+    ("px4", MAV_CMD_NAV_LAND): frozenset({4}),  # yaw
 }
 
 
-def build_command_long(target_system: int, target_component: int, command: int, params, confirmation: int = 0,
-                       autopilot: str | None = None):
+def build_command_long(
+    target_system: int, target_component: int, command: int, params, confirmation: int = 0, autopilot: str | None = None
+):
     """COMMAND_LONG with up to 7 params; unused params are 0.
 
     A NaN is accepted only where `autopilot` ("px4" / "ardupilot") reads it as "unchanged"
@@ -323,8 +375,10 @@ def build_command_long(target_system: int, target_component: int, command: int, 
     allowed = NAN_MEANS_UNCHANGED.get((autopilot, command), frozenset())
     for i, v in enumerate(p, start=1):
         if not math.isfinite(v) and not (math.isnan(v) and i in allowed):
-            raise ValueError(f"{command_name(command)} param{i} = {v}: an autopilot computes with it "
-                             f"({autopilot or 'any autopilot'}); send a finite value")
+            raise ValueError(
+                f"{command_name(command)} param{i} = {v}: an autopilot computes with it "
+                f"({autopilot or 'any autopilot'}); send a finite value"
+            )
     return mavlink.MAVLink_command_long_message(target_system, target_component, command, confirmation, *p)
 
 

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
+from flightspec.signing import allow_unsigned  # noqa: E402
 from offboard.link.codec import MAV_COMP_ID_ONBOARD_COMPUTER, build_heartbeat  # noqa: E402
-from quadsim.signing import allow_unsigned  # noqa: E402
 
 DEFAULT_BAUD = 57600
 URL_PREFIXES = ("udpin:", "udpout:", "tcp:", "serial:")
@@ -35,7 +35,7 @@ class LinkError(RuntimeError):
 @dataclass(frozen=True)
 class LinkStats:
     received: int
-    garbage: int          # BAD_DATA frames (noise, bad CRC, bad signature)
+    garbage: int  # BAD_DATA frames (noise, bad CRC, bad signature)
     sent: int
     send_errors: int
 
@@ -49,38 +49,47 @@ def parse_url(url: str) -> tuple[str, int | None]:
             raise ValueError(f"{url!r}: expected {url.split(':')[0]}:HOST:PORT")
         return url, None
     if url.startswith("serial:") or url.startswith("/") or url.upper().startswith("COM"):
-        dev = url[len("serial:"):] if url.startswith("serial:") else url
+        dev = url[len("serial:") :] if url.startswith("serial:") else url
         head, _, tail = dev.rpartition(":")
         if head and tail.isdigit():
             return head, int(tail)
         if not dev:
             raise ValueError(f"{url!r}: expected serial:DEVICE[:BAUD]")
         return dev, DEFAULT_BAUD
-    raise ValueError(f"{url!r}: unknown link URL; use udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT "
-                     "or serial:DEVICE[:BAUD]")
+    raise ValueError(
+        f"{url!r}: unknown link URL; use udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or serial:DEVICE[:BAUD]"
+    )
 
 
 class MavlinkConnection:
-    def __init__(self, url: str, source_system: int = 1, source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER,
-                 heartbeat_period_s: float = 1.0, max_drain: int = 5000, signing_key: bytes | None = None):
+    def __init__(
+        self,
+        url: str,
+        source_system: int = 1,
+        source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER,
+        heartbeat_period_s: float = 1.0,
+        max_drain: int = 5000,
+        signing_key: bytes | None = None,
+    ):
         self.url = url
         self.device, self.baud = parse_url(url)
         self.source_system = source_system
         self.source_component = source_component
         self.heartbeat_period_s = heartbeat_period_s
         self.max_drain = max_drain
-        self.signing_key = signing_key    # MAVLink 2: sign what we send, refuse unsigned (HEARTBEAT excepted)
+        self.signing_key = signing_key  # MAVLink 2: sign what we send, refuse unsigned (HEARTBEAT excepted)
         self._conn = None
-        self.peer_closed = False          # a stream link (TCP) was closed by the vehicle
+        self.peer_closed = False  # a stream link (TCP) was closed by the vehicle
         self._next_heartbeat_s = None
         self._received = self._garbage = self._sent = self._send_errors = 0
 
     # -- lifetime --
-    def open(self) -> "MavlinkConnection":
+    def open(self) -> MavlinkConnection:
         if self._conn is not None:
             return self
-        kwargs = dict(source_system=self.source_system, source_component=self.source_component,
-                      autoreconnect=False, retries=0)
+        kwargs = dict(
+            source_system=self.source_system, source_component=self.source_component, autoreconnect=False, retries=0
+        )
         if self.baud is not None:
             kwargs["baud"] = self.baud
         try:
@@ -105,7 +114,7 @@ class MavlinkConnection:
             finally:
                 self._conn = None
 
-    def __enter__(self) -> "MavlinkConnection":
+    def __enter__(self) -> MavlinkConnection:
         return self.open()
 
     def __exit__(self, *exc) -> None:
@@ -143,11 +152,11 @@ class MavlinkConnection:
         if self.signing_key is None:
             return True
         frame = bytearray(getattr(msg, "data", b""))
-        if len(frame) < 10 + 2 + 13 or frame[0] != 0xFD or not frame[2] & 0x01:   # MAVLINK_IFLAG_SIGNED
+        if len(frame) < 10 + 2 + 13 or frame[0] != 0xFD or not frame[2] & 0x01:  # MAVLINK_IFLAG_SIGNED
             return False
         try:
             ok = bool(self._conn.mav.check_signature(frame, frame[5], frame[6]))
-        except Exception:   # noqa: BLE001 - a malformed frame is garbage, whatever pymavlink raises
+        except Exception:  # noqa: BLE001 - a malformed frame is garbage, whatever pymavlink raises
             return False
         msg._signed = ok
         return ok
@@ -158,7 +167,7 @@ class MavlinkConnection:
             conn.mav.send(msg)
             self._sent += 1
         except OSError:
-            self._send_errors += 1   # a datagram lost on send is like one lost on the wire
+            self._send_errors += 1  # a datagram lost on send is like one lost on the wire
 
     def tick(self, now_s: float) -> None:
         """Send the companion's HEARTBEAT when due (1 Hz on the loop clock)."""
@@ -169,7 +178,7 @@ class MavlinkConnection:
     def _latest_peer(self) -> tuple[str, int] | None:
         """UDP: the address of the newest datagram (where the message just parsed came from)."""
         conn = self._conn
-        if getattr(conn, "udp_server", False):     # udpin: pymavlink keeps each peer's last-heard time
+        if getattr(conn, "udp_server", False):  # udpin: pymavlink keeps each peer's last-heard time
             alive = getattr(conn, "clients_last_alive", None) or {}
             addr = max(alive, key=alive.get) if alive else None
         else:

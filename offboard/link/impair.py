@@ -37,12 +37,12 @@ MAVLINK_MAGIC = (0xFD, 0xFE)
 
 @dataclass(frozen=True)
 class Impairment:
-    loss: float = 0.0          # probability a datagram is dropped
-    delay_ms: float = 0.0      # fixed one-way delay added
-    jitter_ms: float = 0.0     # +- uniform spread around the delay
-    dup: float = 0.0           # probability a datagram is sent twice
-    reorder: float = 0.0       # probability a datagram is held back so later ones overtake it
-    garbage: float = 0.0       # probability a random datagram is injected before this one
+    loss: float = 0.0  # probability a datagram is dropped
+    delay_ms: float = 0.0  # fixed one-way delay added
+    jitter_ms: float = 0.0  # +- uniform spread around the delay
+    dup: float = 0.0  # probability a datagram is sent twice
+    reorder: float = 0.0  # probability a datagram is held back so later ones overtake it
+    garbage: float = 0.0  # probability a random datagram is injected before this one
     reorder_hold_ms: float = 20.0
 
     def __post_init__(self):
@@ -56,20 +56,22 @@ class Impairment:
                 raise ValueError(f"{name}: milliseconds within 0-60000 are needed, got {v!r}")
 
     def describe(self) -> str:
-        return (f"loss {self.loss:.0%}, delay {self.delay_ms:g} ms +- {self.jitter_ms:g} ms, dup {self.dup:.0%}, "
-                f"reorder {self.reorder:.0%}, garbage {self.garbage:.0%}")
+        return (
+            f"loss {self.loss:.0%}, delay {self.delay_ms:g} ms +- {self.jitter_ms:g} ms, dup {self.dup:.0%}, "
+            f"reorder {self.reorder:.0%}, garbage {self.garbage:.0%}"
+        )
 
 
 @dataclass
 class DirectionCounters:
-    received: int = 0          # datagrams that arrived at the relay
-    forwarded: int = 0         # datagrams sent on (duplicates included, garbage not)
-    lost: int = 0              # dropped on purpose (loss)
+    received: int = 0  # datagrams that arrived at the relay
+    forwarded: int = 0  # datagrams sent on (duplicates included, garbage not)
+    lost: int = 0  # dropped on purpose (loss)
     duplicated: int = 0
     reordered: int = 0
-    garbage: int = 0           # random datagrams injected
-    overflow: int = 0          # dropped because the queue was full
-    no_destination: int = 0    # replies before the controller was known
+    garbage: int = 0  # random datagrams injected
+    overflow: int = 0  # dropped because the queue was full
+    no_destination: int = 0  # replies before the controller was known
     send_errors: int = 0
 
 
@@ -78,7 +80,7 @@ class _Pending:
     due_s: float
     seq: int
     data: bytes = field(compare=False)
-    original: bool = field(compare=False, default=True)   # False for injected garbage
+    original: bool = field(compare=False, default=True)  # False for injected garbage
 
 
 class _Direction:
@@ -93,8 +95,15 @@ class _Direction:
 class ImpairRelay:
     """Relay between `listen` (the controller's side) and `forward` (the plant's side)."""
 
-    def __init__(self, listen: tuple[str, int], forward: tuple[str, int], impairment: Impairment = Impairment(),
-                 seed: int = 0, max_queue: int = 4096, clock=time.monotonic):
+    def __init__(
+        self,
+        listen: tuple[str, int],
+        forward: tuple[str, int],
+        impairment: Impairment = Impairment(),
+        seed: int = 0,
+        max_queue: int = 4096,
+        clock=time.monotonic,
+    ):
         if max_queue < 1:
             raise ValueError(f"max_queue must be >= 1, got {max_queue}")
         self.listen = listen
@@ -110,10 +119,10 @@ class ImpairRelay:
         self._upstream_sock: socket.socket | None = None
         self._seq = 0
         self._stop = threading.Event()
-        self.active = True              # False: relay transparently (toggled by `offboard impair` on SIGUSR1)
+        self.active = True  # False: relay transparently (toggled by `offboard impair` on SIGUSR1)
 
     # -- lifetime --
-    def open(self) -> "ImpairRelay":
+    def open(self) -> ImpairRelay:
         if self._listen_sock is not None:
             return self
         listen = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -137,7 +146,7 @@ class ImpairRelay:
                 s.close()
         self._listen_sock = self._upstream_sock = None
 
-    def __enter__(self) -> "ImpairRelay":
+    def __enter__(self) -> ImpairRelay:
         return self.open()
 
     def __exit__(self, *exc) -> None:
@@ -188,7 +197,7 @@ class ImpairRelay:
                 data, addr = sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
                 return
-            except OSError:          # ICMP port unreachable from a dead peer: keep going
+            except OSError:  # ICMP port unreachable from a dead peer: keep going
                 continue
             if from_controller:
                 self._controller = addr
@@ -227,8 +236,10 @@ class ImpairRelay:
         heapq.heappush(direction.queue, _Pending(due, self._seq, data, original))
 
     def _flush(self, now_s: float) -> None:
-        for direction, sock, dest in ((self._up, self._upstream_sock, self.forward),
-                                      (self._down, self._listen_sock, self._controller)):
+        for direction, sock, dest in (
+            (self._up, self._upstream_sock, self.forward),
+            (self._down, self._listen_sock, self._controller),
+        ):
             q, c = direction.queue, direction.counters
             while q and q[0].due_s <= now_s:
                 item = heapq.heappop(q)
@@ -247,17 +258,23 @@ class ImpairRelay:
 
     # -- what it did --
     def counters(self) -> dict:
-        return {"impairment": asdict(self.impairment), "seed": self.seed,
-                self._up.name: asdict(self._up.counters), self._down.name: asdict(self._down.counters),
-                "queued_at_exit": {self._up.name: len(self._up.queue), self._down.name: len(self._down.queue)}}
+        return {
+            "impairment": asdict(self.impairment),
+            "seed": self.seed,
+            self._up.name: asdict(self._up.counters),
+            self._down.name: asdict(self._down.counters),
+            "queued_at_exit": {self._up.name: len(self._up.queue), self._down.name: len(self._down.queue)},
+        }
 
     def summary(self) -> str:
         lines = [f"impair: {self.impairment.describe()}, seed {self.seed}"]
         for d in (self._up, self._down):
             c = d.counters
-            lines.append(f"  {d.name}: received {c.received}, forwarded {c.forwarded}, lost {c.lost}, "
-                         f"duplicated {c.duplicated}, reordered {c.reordered}, garbage {c.garbage}, "
-                         f"overflow {c.overflow}, no destination {c.no_destination}, send errors {c.send_errors}")
+            lines.append(
+                f"  {d.name}: received {c.received}, forwarded {c.forwarded}, lost {c.lost}, "
+                f"duplicated {c.duplicated}, reordered {c.reordered}, garbage {c.garbage}, "
+                f"overflow {c.overflow}, no destination {c.no_destination}, send errors {c.send_errors}"
+            )
         return "\n".join(lines)
 
     @property
@@ -273,7 +290,7 @@ def _garbage(rng: random.Random) -> bytes:
     n = rng.randint(1, 64)
     data = bytearray(rng.getrandbits(8) for _ in range(n))
     if rng.random() < 0.5:
-        data[0] = rng.choice(MAVLINK_MAGIC)    # a false start byte: the hard case for a parser
+        data[0] = rng.choice(MAVLINK_MAGIC)  # a false start byte: the hard case for a parser
     return bytes(data)
 
 

@@ -20,23 +20,70 @@ from dataclasses import dataclass
 
 PX4_NAMESPACE = 1
 
-_ARM_DISARM_REASON = {1: "stick gesture", 2: "RC switch", 3: "internal command", 4: "external command",
-                      5: "mission start", 6: "landing", 7: "preflight inaction", 8: "kill switch",
-                      13: "RC button", 14: "failsafe"}
-_FAILSAFE_ACTION = {0: "", 1: "warning", 2: "Position mode", 3: "Altitude mode", 4: "Stabilized mode",
-                    5: "Hold", 6: "RTL", 7: "Land", 8: "Descend", 9: "disarm", 10: "terminate"}
-_FAILSAFE_CAUSE = {0: "", 1: "Manual control loss", 2: "GCS connection loss", 3: "Low battery level",
-                   4: "Critical battery level", 5: "Emergency battery level", 6: "Remaining flight time low"}
-_NAVIGATION_MODE = {0: "Manual", 1: "Altitude control", 2: "Position control", 3: "Mission", 4: "Hold",
-                    5: "RTL", 6: "Acro", 7: "Offboard", 8: "Stabilized", 10: "Takeoff", 11: "Land",
-                    12: "Follow Target", 13: "Precision Landing", 14: "Orbit"}
+_ARM_DISARM_REASON = {
+    1: "stick gesture",
+    2: "RC switch",
+    3: "internal command",
+    4: "external command",
+    5: "mission start",
+    6: "landing",
+    7: "preflight inaction",
+    8: "kill switch",
+    13: "RC button",
+    14: "failsafe",
+}
+_FAILSAFE_ACTION = {
+    0: "",
+    1: "warning",
+    2: "Position mode",
+    3: "Altitude mode",
+    4: "Stabilized mode",
+    5: "Hold",
+    6: "RTL",
+    7: "Land",
+    8: "Descend",
+    9: "disarm",
+    10: "terminate",
+}
+_FAILSAFE_CAUSE = {
+    0: "",
+    1: "Manual control loss",
+    2: "GCS connection loss",
+    3: "Low battery level",
+    4: "Critical battery level",
+    5: "Emergency battery level",
+    6: "Remaining flight time low",
+}
+_NAVIGATION_MODE = {
+    0: "Manual",
+    1: "Altitude control",
+    2: "Position control",
+    3: "Mission",
+    4: "Hold",
+    5: "RTL",
+    6: "Acro",
+    7: "Offboard",
+    8: "Stabilized",
+    10: "Takeoff",
+    11: "Land",
+    12: "Follow Target",
+    13: "Precision Landing",
+    14: "Orbit",
+}
 
 # argument type -> (struct code, names for enum values or None)
 _TYPES = {
-    "uint8_t": ("B", None), "int8_t": ("b", None), "uint16_t": ("H", None), "int16_t": ("h", None),
-    "uint32_t": ("I", None), "int32_t": ("i", None), "float": ("f", None),
-    "arm_disarm_reason": ("B", _ARM_DISARM_REASON), "failsafe_action": ("B", _FAILSAFE_ACTION),
-    "failsafe_cause": ("B", _FAILSAFE_CAUSE), "navigation_mode": ("B", _NAVIGATION_MODE),
+    "uint8_t": ("B", None),
+    "int8_t": ("b", None),
+    "uint16_t": ("H", None),
+    "int16_t": ("h", None),
+    "uint32_t": ("I", None),
+    "int32_t": ("i", None),
+    "float": ("f", None),
+    "arm_disarm_reason": ("B", _ARM_DISARM_REASON),
+    "failsafe_action": ("B", _FAILSAFE_ACTION),
+    "failsafe_cause": ("B", _FAILSAFE_CAUSE),
+    "navigation_mode": ("B", _NAVIGATION_MODE),
 }
 
 
@@ -55,15 +102,25 @@ PX4_EVENTS: dict[int, EventKind] = {
     16017271: EventKind("commander_disarmed_by", "Disarmed by {1}", ("arm_disarm_reason",)),
     9091509: EventKind("commander_disarm_denied_not_landed", "Disarming denied: not landed"),
     133277: EventKind("commander_arm_denied_resolve_failures", "Arming denied: Resolve system health failures first"),
-    14605264: EventKind("commander_failsafe_enter_generic", "Failsafe activated: switching to {2}",
-                        ("uint32_t", "failsafe_action")),
-    4502496: EventKind("commander_failsafe_enter_generic_hold", "Failsafe activated: switching to {2} in {3} seconds",
-                       ("uint32_t", "failsafe_action", "uint16_t")),
-    12770418: EventKind("commander_failsafe_enter_autopilot_disengaged",
-                        "Failsafe activated: Autopilot disengaged, switching to {2}", ("uint32_t", "failsafe_action")),
+    14605264: EventKind(
+        "commander_failsafe_enter_generic", "Failsafe activated: switching to {2}", ("uint32_t", "failsafe_action")
+    ),
+    4502496: EventKind(
+        "commander_failsafe_enter_generic_hold",
+        "Failsafe activated: switching to {2} in {3} seconds",
+        ("uint32_t", "failsafe_action", "uint16_t"),
+    ),
+    12770418: EventKind(
+        "commander_failsafe_enter_autopilot_disengaged",
+        "Failsafe activated: Autopilot disengaged, switching to {2}",
+        ("uint32_t", "failsafe_action"),
+    ),
     8557551: EventKind("commander_failsafe_enter_warn", "Failsafe warning: {2}", ("uint32_t", "failsafe_cause")),
-    10503063: EventKind("commander_modeswitch_not_avail", "Switching to mode '{2}' is currently not possible",
-                        ("uint32_t", "navigation_mode")),
+    10503063: EventKind(
+        "commander_modeswitch_not_avail",
+        "Switching to mode '{2}' is currently not possible",
+        ("uint32_t", "navigation_mode"),
+    ),
     2768743: EventKind("commander_unsupported_main_mode", "Unsupported main mode"),
     3092229: EventKind("commander_unsupported_auto_mode", "Unsupported auto mode"),
     10155243: EventKind("commander_unsupported_base_mode", "Unsupported base mode"),
@@ -112,4 +169,5 @@ def event_text(event_id: int, raw_args: bytes) -> str:
     def fill(match):
         i = int(match.group(1)) - 1
         return str(args[i]) if 0 <= i < len(args) else match.group(0)
+
     return _PLACEHOLDER.sub(fill, kind.template)

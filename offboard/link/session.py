@@ -28,8 +28,17 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 
 from offboard.link import codec
-from offboard.link.codec import (Attitude, CommandAck, CurrentMode, Heartbeat, LocalPositionNed, StatusText,
-                                 TimeSync, VehicleState, vehicle_state)
+from offboard.link.codec import (
+    Attitude,
+    CommandAck,
+    CurrentMode,
+    Heartbeat,
+    LocalPositionNed,
+    StatusText,
+    TimeSync,
+    VehicleState,
+    vehicle_state,
+)
 
 
 class LinkSetupError(RuntimeError):
@@ -52,18 +61,44 @@ class LinkConflict(LinkSetupError):
 
 # PX4: custom_mode = main_mode << 16 | sub_mode << 24 (px4_custom_mode.h)
 PX4_MODES: dict[str, tuple[int, int]] = {
-    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0),
-    "AUTO.READY": (4, 1), "AUTO.TAKEOFF": (4, 2), "AUTO.LOITER": (4, 3), "AUTO.MISSION": (4, 4),
-    "AUTO.RTL": (4, 5), "AUTO.LAND": (4, 6), "AUTO.FOLLOW_TARGET": (4, 8), "AUTO.PRECLAND": (4, 9),
-    "ACRO": (5, 0), "OFFBOARD": (6, 0), "STABILIZED": (7, 0),
+    "MANUAL": (1, 0),
+    "ALTCTL": (2, 0),
+    "POSCTL": (3, 0),
+    "AUTO.READY": (4, 1),
+    "AUTO.TAKEOFF": (4, 2),
+    "AUTO.LOITER": (4, 3),
+    "AUTO.MISSION": (4, 4),
+    "AUTO.RTL": (4, 5),
+    "AUTO.LAND": (4, 6),
+    "AUTO.FOLLOW_TARGET": (4, 8),
+    "AUTO.PRECLAND": (4, 9),
+    "ACRO": (5, 0),
+    "OFFBOARD": (6, 0),
+    "STABILIZED": (7, 0),
 }
 PX4_AUTO_MAIN = 4
 
 # ArduPilot Copter: custom_mode is the mode number
 ARDUPILOT_COPTER_MODES: dict[str, int] = {
-    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "CIRCLE": 7,
-    "LAND": 9, "DRIFT": 11, "SPORT": 13, "FLIP": 14, "AUTOTUNE": 15, "POSHOLD": 16, "BRAKE": 17,
-    "THROW": 18, "AVOID_ADSB": 19, "GUIDED_NOGPS": 20, "SMART_RTL": 21,
+    "STABILIZE": 0,
+    "ACRO": 1,
+    "ALT_HOLD": 2,
+    "AUTO": 3,
+    "GUIDED": 4,
+    "LOITER": 5,
+    "RTL": 6,
+    "CIRCLE": 7,
+    "LAND": 9,
+    "DRIFT": 11,
+    "SPORT": 13,
+    "FLIP": 14,
+    "AUTOTUNE": 15,
+    "POSHOLD": 16,
+    "BRAKE": 17,
+    "THROW": 18,
+    "AVOID_ADSB": 19,
+    "GUIDED_NOGPS": 20,
+    "SMART_RTL": 21,
 }
 
 
@@ -76,7 +111,7 @@ class Autopilot(enum.Enum):
     ARDUPILOT = "ardupilot"
 
     @classmethod
-    def from_heartbeat(cls, hb: Heartbeat) -> "Autopilot | None":
+    def from_heartbeat(cls, hb: Heartbeat) -> Autopilot | None:
         return {codec.MAV_AUTOPILOT_PX4: cls.PX4, codec.MAV_AUTOPILOT_ARDUPILOTMEGA: cls.ARDUPILOT}.get(hb.autopilot)
 
     @property
@@ -124,6 +159,7 @@ class Autopilot(enum.Enum):
 # commands that stand apart per message id (param1): one for LOCAL_POSITION_NED does not replace one for ATTITUDE
 _PER_MESSAGE_COMMANDS = frozenset({codec.MAV_CMD_SET_MESSAGE_INTERVAL, codec.MAV_CMD_REQUEST_MESSAGE})
 
+
 class RequestState(enum.Enum):
     PENDING = "pending"
     DONE = "done"
@@ -168,7 +204,7 @@ class ModeRequest:
 class Heard:
     """What arrived on the link, for messages such as "no vehicle heartbeat; heard ..."."""
 
-    by_source: Counter = field(default_factory=Counter)     # (sysid, compid, type) -> count
+    by_source: Counter = field(default_factory=Counter)  # (sysid, compid, type) -> count
 
     def describe(self) -> str:
         if not self.by_source:
@@ -178,9 +214,19 @@ class Heard:
 
 
 class VehicleSession:
-    def __init__(self, connection, clock, *, autopilot: Autopilot | None = None, target_system: int | None = None,
-                 command_timeout_s: float = 0.5, command_tries: int = 3, mode_confirm_s: float = 3.0,
-                 timesync_period_s: float = 1.0, log=None):
+    def __init__(
+        self,
+        connection,
+        clock,
+        *,
+        autopilot: Autopilot | None = None,
+        target_system: int | None = None,
+        command_timeout_s: float = 0.5,
+        command_tries: int = 3,
+        mode_confirm_s: float = 3.0,
+        timesync_period_s: float = 1.0,
+        log=None,
+    ):
         self.connection = connection
         self.clock = clock
         self.expected_autopilot = autopilot
@@ -197,22 +243,22 @@ class VehicleSession:
         self.heard = Heard()
         self.status_texts: list[StatusText] = []
         self.current_mode: CurrentMode | None = None
-        self.vehicle_address = None          # UDP: where the vehicle's first counted heartbeat came from
-        self.other_companions: dict[tuple[int, int], str] = {}   # (sysid, compid) -> what gave it away
+        self.vehicle_address = None  # UDP: where the vehicle's first counted heartbeat came from
+        self.other_companions: dict[tuple[int, int], str] = {}  # (sysid, compid) -> what gave it away
         self.ignored_unsigned_heartbeats = 0
         self.ignored_acks = 0
         self.rtt_samples_s: list[float] = []
         self.timesync_period_s = timesync_period_s
-        self._timesync_sent: dict[int, float] = {}      # ts1 (ns) -> clock time sent
+        self._timesync_sent: dict[int, float] = {}  # ts1 (ns) -> clock time sent
         self._next_timesync_s = None
-        self._arrivals: dict[int, deque] = {}           # msg id -> receive times (vehicle's messages)
-        self.prearm_ok: bool | None = None     # SYS_STATUS pre-arm checks; None until reported
+        self._arrivals: dict[int, deque] = {}  # msg id -> receive times (vehicle's messages)
+        self.prearm_ok: bool | None = None  # SYS_STATUS pre-arm checks; None until reported
         self._commands: list[CommandRequest] = []
         self._modes: list[ModeRequest] = []
         self._t_open = None
 
     # -- lifetime --
-    def open(self) -> "VehicleSession":
+    def open(self) -> VehicleSession:
         self.connection.open()
         self._t_open = self.clock.now()
         return self
@@ -220,7 +266,7 @@ class VehicleSession:
     def close(self) -> None:
         self.connection.close()
 
-    def __enter__(self) -> "VehicleSession":
+    def __enter__(self) -> VehicleSession:
         return self.open()
 
     def __exit__(self, *exc) -> None:
@@ -272,7 +318,7 @@ class VehicleSession:
         if self.target_system is None or value.sysid != self.target_system:
             return
         if self.target_component is not None and comp not in (self.target_component, 0):
-            return       # another component of the vehicle (camera, gimbal): not the autopilot
+            return  # another component of the vehicle (camera, gimbal): not the autopilot
         self._arrivals.setdefault(msg.get_msgId(), deque(maxlen=512)).append(t)
         if isinstance(value, LocalPositionNed):
             self.position = value
@@ -338,9 +384,11 @@ class VehicleSession:
         comp = _source(msg)[1]
         to_system = getattr(msg, "target_system", 0)
         to_component = getattr(msg, "target_component", 0)
-        ours = (comp == self.target_component
-                and to_system in (0, getattr(self.connection, "source_system", to_system))
-                and to_component in (0, self.connection.source_component))
+        ours = (
+            comp == self.target_component
+            and to_system in (0, getattr(self.connection, "source_system", to_system))
+            and to_component in (0, self.connection.source_component)
+        )
         if not ours:
             self.ignored_acks += 1
             return
@@ -348,7 +396,7 @@ class VehicleSession:
             if req.pending and req.command == ack.command:
                 req.result = ack.result
                 if ack.result == codec.MAV_RESULT_IN_PROGRESS:
-                    req.last_sent_s = ack.t_s   # keep waiting, do not resend
+                    req.last_sent_s = ack.t_s  # keep waiting, do not resend
                     continue
                 accepted = ack.result == codec.MAV_RESULT_ACCEPTED
                 req.state = RequestState.DONE if accepted else RequestState.FAILED
@@ -357,21 +405,22 @@ class VehicleSession:
 
     # -- TIMESYNC round trip --
     def _send_timesync(self, now: float) -> None:
-        ts1 = int(now * 1e9) + len(self._timesync_sent)     # unique per request
+        ts1 = int(now * 1e9) + len(self._timesync_sent)  # unique per request
         self._timesync_sent[ts1] = now
-        if len(self._timesync_sent) > 32:                   # unanswered ones: forget the oldest
+        if len(self._timesync_sent) > 32:  # unanswered ones: forget the oldest
             self._timesync_sent.pop(next(iter(self._timesync_sent)))
         self.connection.send(codec.build_timesync(ts1))
 
     def _on_timesync(self, ts: TimeSync) -> None:
         if ts.tc1_ns == 0:
-            return                         # the vehicle's own request, not an answer to ours
+            return  # the vehicle's own request, not an answer to ours
         sent = self._timesync_sent.pop(ts.ts1_ns, None)
         if sent is not None:
             self.rtt_samples_s.append(ts.t_s - sent)
 
-    def measure_round_trip(self, samples: int = 7, timeout_s: float = 3.0, spacing_s: float = 0.1,
-                           poll_s: float = 0.002) -> float | None:
+    def measure_round_trip(
+        self, samples: int = 7, timeout_s: float = 3.0, spacing_s: float = 0.1, poll_s: float = 0.002
+    ) -> float | None:
         """Block until `samples` TIMESYNC answers (or the timeout): -> median round trip, None if unanswered."""
         start = self.clock.now()
         have = len(self.rtt_samples_s)
@@ -422,12 +471,16 @@ class VehicleSession:
                 want = f" {self.expected_autopilot.value}" if self.expected_autopilot else ""
                 stats = getattr(self.connection, "stats", None)
                 garbage = f"; {stats.garbage} garbage frames" if stats and stats.garbage else ""
-                unsigned = (f"; {self.ignored_unsigned_heartbeats} unsigned vehicle heartbeats ignored (signing key "
-                            "given here: is the same key set on the vehicle?)" if self.ignored_unsigned_heartbeats
-                            else "")
+                unsigned = (
+                    f"; {self.ignored_unsigned_heartbeats} unsigned vehicle heartbeats ignored (signing key "
+                    "given here: is the same key set on the vehicle?)"
+                    if self.ignored_unsigned_heartbeats
+                    else ""
+                )
                 raise VehicleNotFound(
                     f"no{want} {'signed ' if self.signed_link else ''}vehicle HEARTBEAT on {self.url} within "
-                    f"{timeout_s:g} s; heard: {self.heard.describe()}{garbage}{unsigned}")
+                    f"{timeout_s:g} s; heard: {self.heard.describe()}{garbage}{unsigned}"
+                )
             self.clock.sleep_until(self.clock.now() + poll_s)
         return self.heartbeat
 
@@ -440,11 +493,19 @@ class VehicleSession:
             self.clock.sleep_until(self.clock.now() + poll_s)
         if self.other_companions:
             who = ", ".join(f"{s}/{c} ({why})" for (s, c), why in self.other_companions.items())
-            raise LinkConflict(f"another companion is already on vehicle {self.target_system} via {self.url}: "
-                               f"{who}; refusing to command it (stop the other one first)")
+            raise LinkConflict(
+                f"another companion is already on vehicle {self.target_system} via {self.url}: "
+                f"{who}; refusing to command it (stop the other one first)"
+            )
 
-    def start_streams(self, rates_hz: dict[int, float], timeout_s: float = 60.0, window_s: float = 1.0,
-                      poll_s: float = 0.005, progress_s: float = 5.0) -> dict[int, "StreamCheck"]:
+    def start_streams(
+        self,
+        rates_hz: dict[int, float],
+        timeout_s: float = 60.0,
+        window_s: float = 1.0,
+        poll_s: float = 0.005,
+        progress_s: float = 5.0,
+    ) -> dict[int, StreamCheck]:
         """Ask for every stream the controller needs and check that each arrives.
 
         SET_MESSAGE_INTERVAL first; when it is refused, unanswered or the stream still does not come
@@ -470,21 +531,29 @@ class VehicleSession:
                 return checks
             if now >= next_progress:
                 next_progress = now + progress_s
-                self.log(f"waiting {now - start:.0f} s of {timeout_s:g} s for telemetry: " + "; ".join(
-                    c.describe() for c in checks.values() if not c.done)
-                    + (" (ArduPilot sends LOCAL_POSITION_NED once its EKF has an origin)"
-                       if self.autopilot is Autopilot.ARDUPILOT else ""))
+                self.log(
+                    f"waiting {now - start:.0f} s of {timeout_s:g} s for telemetry: "
+                    + "; ".join(c.describe() for c in checks.values() if not c.done)
+                    + (
+                        " (ArduPilot sends LOCAL_POSITION_NED once its EKF has an origin)"
+                        if self.autopilot is Autopilot.ARDUPILOT
+                        else ""
+                    )
+                )
             if now - start > timeout_s:
                 missing = [c for c in checks.values() if not c.done]
-                if all(c.measured_hz > 0 for c in missing):   # arriving, only slower than asked
+                if all(c.measured_hz > 0 for c in missing):  # arriving, only slower than asked
                     for c in missing:
                         c.done, c.ok = True, False
                     return checks
-                raise StreamError("telemetry did not arrive: " + "; ".join(
-                    c.describe() for c in missing if c.measured_hz == 0) + f" (within {timeout_s:g} s on {self.url})")
+                raise StreamError(
+                    "telemetry did not arrive: "
+                    + "; ".join(c.describe() for c in missing if c.measured_hz == 0)
+                    + f" (within {timeout_s:g} s on {self.url})"
+                )
             self.clock.sleep_until(self.clock.now() + poll_s)
 
-    def _step_stream_check(self, c: "StreamCheck", now: float, window_s: float) -> None:
+    def _step_stream_check(self, c: StreamCheck, now: float, window_s: float) -> None:
         settle_s = 0.2
         if c.settled_at is None:
             if c.request.state is RequestState.DONE:
@@ -499,17 +568,18 @@ class VehicleSession:
         if now - c.settled_at < settle_s + window_s:
             return
         if c.first_seen_at is not None and now - c.first_seen_at < window_s:
-            return                       # a stream that just began: measure it over a whole window
+            return  # a stream that just began: measure it over a whole window
         if c.measured_hz >= 0.5 * c.requested_hz:
             c.done, c.ok = True, True
         elif c.fallback_sent_at is None:
-            c.interval_result = c.interval_result or f"{codec.result_name(c.request.result or 0)} but " \
-                                                     f"{c.measured_hz:.1f} Hz"
+            c.interval_result = (
+                c.interval_result or f"{codec.result_name(c.request.result or 0)} but {c.measured_hz:.1f} Hz"
+            )
             self._fall_back(c, now)
         elif now - c.fallback_sent_at >= 1.0 and c.measured_hz == 0:
-            self._fall_back(c, now)      # REQUEST_DATA_STREAM has no ACK: repeat it while nothing comes
+            self._fall_back(c, now)  # REQUEST_DATA_STREAM has no ACK: repeat it while nothing comes
 
-    def _fall_back(self, c: "StreamCheck", now: float) -> None:
+    def _fall_back(self, c: StreamCheck, now: float) -> None:
         group = codec.DATA_STREAM_OF_MESSAGE.get(c.msg_id)
         if group is None:
             c.settled_at = now
@@ -552,7 +622,7 @@ class VehicleSession:
             return None
         cached = self._state_cache
         if cached is not None and cached[0] is self.position and cached[1] is self.attitude:
-            return cached[2]   # the loop asks more than once a period; the messages are immutable
+            return cached[2]  # the loop asks more than once a period; the messages are immutable
         state = vehicle_state(self.position, self.attitude)
         self._state_cache = (self.position, self.attitude, state)
         return state
@@ -578,9 +648,12 @@ class VehicleSession:
         """Send a COMMAND_LONG now; update() retries it and records the ACK."""
         now = self.clock.now()
         params = tuple(params)
-        for old in self._commands:          # a newer request of the same command supersedes the old
-            if old.pending and old.command == command and (command not in _PER_MESSAGE_COMMANDS
-                                                           or old.params[:1] == params[:1]):
+        for old in self._commands:  # a newer request of the same command supersedes the old
+            if (
+                old.pending
+                and old.command == command
+                and (command not in _PER_MESSAGE_COMMANDS or old.params[:1] == params[:1])
+            ):
                 old.state, old.detail = RequestState.FAILED, "superseded"
         req = CommandRequest(command, tuple(params), label or codec.command_name(command), now, now)
         self._commands.append(req)
@@ -590,8 +663,9 @@ class VehicleSession:
     def set_mode(self, name: str) -> ModeRequest:
         params = self.autopilot.set_mode_params(name, self.armed)
         cmd = self.command(codec.MAV_CMD_DO_SET_MODE, params, f"set mode {name}")
-        req = ModeRequest(name, cmd, cmd.first_sent_s + self.command_timeout_s * self.command_tries
-                          + self.mode_confirm_s)
+        req = ModeRequest(
+            name, cmd, cmd.first_sent_s + self.command_timeout_s * self.command_tries + self.mode_confirm_s
+        )
         self._modes.append(req)
         return req
 
@@ -605,13 +679,17 @@ class VehicleSession:
 
     def request_message_interval(self, msg_id: int, rate_hz: float) -> CommandRequest:
         # param3 = 0: "send to the requester's link" (ArduPilot tests it; NaN aborts its SITL)
-        return self.command(codec.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), 1e6 / rate_hz, 0.0),
-                            f"stream {codec.message_name(msg_id)} at {rate_hz:g} Hz")
+        return self.command(
+            codec.MAV_CMD_SET_MESSAGE_INTERVAL,
+            (float(msg_id), 1e6 / rate_hz, 0.0),
+            f"stream {codec.message_name(msg_id)} at {rate_hz:g} Hz",
+        )
 
     def stop_message(self, msg_id: int) -> CommandRequest:
         """SET_MESSAGE_INTERVAL -1: the vehicle stops sending msg_id on the requester's link."""
-        return self.command(codec.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), -1.0, 0.0),
-                            f"stop {codec.message_name(msg_id)}")
+        return self.command(
+            codec.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), -1.0, 0.0), f"stop {codec.message_name(msg_id)}"
+        )
 
     def send_scenario_time(self, t_s: float) -> None:
         """NAMED_VALUE_FLOAT "scn_t" = the scenario time now: a simulated vehicle starts its disturbance
@@ -633,7 +711,7 @@ class StreamCheck:
     requested_hz: float
     how: str = ""
     request: CommandRequest | None = None
-    interval_result: str = ""          # why SET_MESSAGE_INTERVAL was not enough, if it was not
+    interval_result: str = ""  # why SET_MESSAGE_INTERVAL was not enough, if it was not
     settled_at: float | None = None
     fallback_sent_at: float | None = None
     first_seen_at: float | None = None

@@ -24,10 +24,10 @@ import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from flightspec.autopilot import ResponseSpec
 from offboard.link import codec
 from offboard.link.connection import parse_url
 from offboard.link.session import LinkConflict, VehicleSession
-from quadsim.autopilot import ResponseSpec
 
 LOCK_DIR_ENV = "OFFBOARD_LOCK_DIR"
 
@@ -49,7 +49,7 @@ def url_lock_key(url: str) -> str:
     """The resource a link URL holds: a local UDP port, a remote vehicle address, a device."""
     kind, _, rest = url.partition(":")
     if kind == "udpin":
-        return f"udp-listen-{rest.rpartition(':')[2]}"     # any local address: the port is what is shared
+        return f"udp-listen-{rest.rpartition(':')[2]}"  # any local address: the port is what is shared
     if kind in ("udpout", "tcp"):
         host, _, port = rest.rpartition(":")
         return f"{'udp' if kind == 'udpout' else 'tcp'}-vehicle-{_host(host)}-{port}"
@@ -85,8 +85,9 @@ class LinkLock:
         except OSError:
             holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
             os.close(fd)
-            raise LinkConflict(f"another companion holds this link ({key}): {holder}; refusing to start "
-                               f"(lock {path})") from None
+            raise LinkConflict(
+                f"another companion holds this link ({key}): {holder}; refusing to start (lock {path})"
+            ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"offboard run, pid {os.getpid()}\n".encode(), 0)
         self._held[key] = fd
@@ -113,23 +114,37 @@ class LinkReport:
 
     vehicle: str = ""
     autopilot: str = ""
-    streams: dict = field(default_factory=dict)     # name -> {requested_hz, measured_hz, how, ok}
-    rtt_ms: float | None = None                     # median TIMESYNC round trip before the flight
+    streams: dict = field(default_factory=dict)  # name -> {requested_hz, measured_hz, how, ok}
+    rtt_ms: float | None = None  # median TIMESYNC round trip before the flight
     signed: bool = False
     locks: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
-        return {"vehicle": self.vehicle, "autopilot": self.autopilot, "streams": self.streams,
-                "rtt_ms_preflight": self.rtt_ms, "signed": self.signed, "locks": self.locks}
+        return {
+            "vehicle": self.vehicle,
+            "autopilot": self.autopilot,
+            "streams": self.streams,
+            "rtt_ms_preflight": self.rtt_ms,
+            "signed": self.signed,
+            "locks": self.locks,
+        }
 
 
 class Refused(Exception):
     """The vehicle's heartbeat alone decides that the companion must not fly it (exit 6)."""
 
 
-def establish(session: VehicleSession, lock: LinkLock, *, connect_timeout_s: float, stream_rate_hz: float,
-              listen_s: float = 1.2, stream_timeout_s: float = 60.0, log=lambda text: None,
-              refuse=None) -> LinkReport:
+def establish(
+    session: VehicleSession,
+    lock: LinkLock,
+    *,
+    connect_timeout_s: float,
+    stream_rate_hz: float,
+    listen_s: float = 1.2,
+    stream_timeout_s: float = 60.0,
+    log=lambda text: None,
+    refuse=None,
+) -> LinkReport:
     """Find the vehicle, make sure no other companion is on it, get its streams, measure the round trip.
 
     `refuse(session) -> reason | None` is asked once the heartbeat is known, before any stream is
@@ -141,18 +156,30 @@ def establish(session: VehicleSession, lock: LinkLock, *, connect_timeout_s: flo
     if key is not None:
         lock.claim(key)
     session.listen_for_companions(listen_s)
-    log(f"vehicle {hb.sysid}/{hb.compid} ({session.autopilot.value}, mode {session.mode}) on {session.url}"
-        + (", signed link" if session.signed_link else ""))
+    log(
+        f"vehicle {hb.sysid}/{hb.compid} ({session.autopilot.value}, mode {session.mode}) on {session.url}"
+        + (", signed link" if session.signed_link else "")
+    )
     reason = refuse(session) if refuse is not None else None
     if reason:
         raise Refused(reason)
-    checks = session.start_streams({codec.MSG_ID_LOCAL_POSITION_NED: stream_rate_hz,
-                                    codec.MSG_ID_ATTITUDE: stream_rate_hz}, timeout_s=stream_timeout_s)
-    report = LinkReport(vehicle=f"{hb.sysid}/{hb.compid}", autopilot=session.autopilot.value,
-                        signed=session.signed_link, locks=lock.keys)
+    checks = session.start_streams(
+        {codec.MSG_ID_LOCAL_POSITION_NED: stream_rate_hz, codec.MSG_ID_ATTITUDE: stream_rate_hz},
+        timeout_s=stream_timeout_s,
+    )
+    report = LinkReport(
+        vehicle=f"{hb.sysid}/{hb.compid}",
+        autopilot=session.autopilot.value,
+        signed=session.signed_link,
+        locks=lock.keys,
+    )
     for c in checks.values():
-        report.streams[c.name] = {"requested_hz": c.requested_hz, "measured_hz": round(c.measured_hz, 1),
-                                  "how": c.how, "ok": c.ok}
+        report.streams[c.name] = {
+            "requested_hz": c.requested_hz,
+            "measured_hz": round(c.measured_hz, 1),
+            "how": c.how,
+            "ok": c.ok,
+        }
         note = "" if c.ok else " - slower than half the rate asked for"
         log(f"stream {c.name}: {c.measured_hz:.1f} Hz ({c.how}){note}")
     rtt = session.measure_round_trip()
@@ -175,10 +202,14 @@ def link_summary(report: LinkReport, session: VehicleSession) -> dict:
     rtts = sorted(session.rtt_samples_s)
     out = report.as_dict()
     if rtts:
-        pick = lambda q: round(rtts[min(len(rtts) - 1, int(q * len(rtts)))] * 1e3, 2)   # noqa: E731
+        pick = lambda q: round(rtts[min(len(rtts) - 1, int(q * len(rtts)))] * 1e3, 2)  # noqa: E731
         # answers are read once per control period, so these include up to one period of waiting
-        out["rtt_ms_in_flight"] = {"median": pick(0.5), "p95": pick(0.95), "max": round(rtts[-1] * 1e3, 2),
-                                   "samples": len(rtts)}
+        out["rtt_ms_in_flight"] = {
+            "median": pick(0.5),
+            "p95": pick(0.95),
+            "max": round(rtts[-1] * 1e3, 2),
+            "samples": len(rtts),
+        }
     out["ignored_unsigned_heartbeats"] = session.ignored_unsigned_heartbeats
     out["ignored_acks"] = session.ignored_acks
     out["other_companions"] = [f"{s}/{c}: {why}" for (s, c), why in session.other_companions.items()]

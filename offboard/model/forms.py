@@ -73,12 +73,14 @@ def inertia_M(xi, offset_ab=(0.0, 0.0)):
     (docs/derivation.md section 1 has the derivation and what the printed form did in flight)."""
     ops = _ops(xi)
     a, b = offset_ab
-    return ops.matrix([
-        [xi[0], 0, 0, b * xi[1]],
-        [0, xi[2], 0, a * xi[3]],
-        [0, 0, xi[4], 0],
-        [b * xi[5], a * xi[6], 0, xi[7] * (a * a + b * b) + xi[8]],
-    ])
+    return ops.matrix(
+        [
+            [xi[0], 0, 0, b * xi[1]],
+            [0, xi[2], 0, a * xi[3]],
+            [0, 0, xi[4], 0],
+            [b * xi[5], a * xi[6], 0, xi[7] * (a * a + b * b) + xi[8]],
+        ]
+    )
 
 
 def coriolis_C(xi, nu, offset_ab=(0.0, 0.0)):
@@ -86,12 +88,14 @@ def coriolis_C(xi, nu, offset_ab=(0.0, 0.0)):
     ops = _ops(xi, nu)
     a, b = offset_ab
     w = nu[3]
-    return ops.matrix([
-        [xi[9], w * xi[10], 0, a * w * xi[11]],
-        [w * xi[12], xi[13], 0, b * w * xi[14]],
-        [0, 0, xi[15], 0],
-        [a * w * xi[16], b * w * xi[17], 0, xi[18]],
-    ])
+    return ops.matrix(
+        [
+            [xi[9], w * xi[10], 0, a * w * xi[11]],
+            [w * xi[12], xi[13], 0, b * w * xi[14]],
+            [0, 0, xi[15], 0],
+            [a * w * xi[16], b * w * xi[17], 0, xi[18]],
+        ]
+    )
 
 
 def regressor_Y(nu_dot, nu, offset_ab=(0.0, 0.0)):
@@ -101,11 +105,12 @@ def regressor_Y(nu_dot, nu, offset_ab=(0.0, 0.0)):
     d1, d2, d3, d4 = (nu_dot[i] for i in range(4))
     v1, v2, v3, w = (nu[i] for i in range(4))
     z = 0
-    return ops.matrix([
-        # xi1 xi2 xi3 xi4 xi5 xi6 xi7 xi8 xi9 | xi10 xi11 xi12 xi13 xi14 xi15 xi16 xi17 xi18 xi19
-        [d1, b * d4, z, z, z, z, z, z, z, v1, w * v2, a * w * w, z, z, z, z, z, z, z],
-        [z, z, d2, a * d4, z, z, z, z, z, z, z, z, w * v1, v2, b * w * w, z, z, z, z],
-        [z, z, z, z, d3, z, z, z, z, z, z, z, z, z, z, v3, z, z, z],
-        [z, z, z, z, z, b * d1, a * d2, (a * a + b * b) * d4, d4, z, z, z, z, z, z, z,
-         a * w * v1, b * w * v2, w],
-    ])
+    return ops.matrix(
+        [
+            # xi1 xi2 xi3 xi4 xi5 xi6 xi7 xi8 xi9 | xi10 xi11 xi12 xi13 xi14 xi15 xi16 xi17 xi18 xi19
+            [d1, b * d4, z, z, z, z, z, z, z, v1, w * v2, a * w * w, z, z, z, z, z, z, z],
+            [z, z, d2, a * d4, z, z, z, z, z, z, z, z, w * v1, v2, b * w * w, z, z, z, z],
+            [z, z, z, z, d3, z, z, z, z, z, z, z, z, z, z, v3, z, z, z],
+            [z, z, z, z, z, b * d1, a * d2, (a * a + b * b) * d4, d4, z, z, z, z, z, z, z, a * w * v1, b * w * v2, w],
+        ]
+    )

@@ -2,18 +2,18 @@
 
 State x = [eta (4), nu (4)]; command mu (4) held over the control period (zero-order
 hold, as an autopilot does); disturbance d(t) added to the command. Optionally an
-autopilot velocity loop (quadsim.autopilot: dead time, lag, acceleration and jerk
+autopilot velocity loop (flightspec.autopilot: dead time, lag, acceleration and jerk
 limits) sits between the command and eq. (40), as on a real autopilot.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
+from flightspec.autopilot import ResponseSpec, VelocityLoop
 from offboard.model.forms import coriolis_C, inertia_M, kinematics_J
-from quadsim.autopilot import ResponseSpec, VelocityLoop
 
 
 class DisturbedPlant:
@@ -30,14 +30,21 @@ class DisturbedPlant:
         nu_dot = self._M_inv @ (mu + d - coriolis_C(self.xi, x[4:], self.offset_ab) @ x[4:])
         return np.concatenate([eta_dot, nu_dot])
 
-    def step(self, x: np.ndarray, mu: np.ndarray, t0: float, dt: float,
-             disturbance: Callable[[float], np.ndarray], substeps: int = 10) -> np.ndarray:
+    def step(
+        self,
+        x: np.ndarray,
+        mu: np.ndarray,
+        t0: float,
+        dt: float,
+        disturbance: Callable[[float], np.ndarray],
+        substeps: int = 10,
+    ) -> np.ndarray:
         """Advance by dt after sending mu at t0; `substeps` internal steps (>= 300 Hz at 30 Hz)."""
         h = dt / substeps
         if self.loop is not None:
             self.loop.push(t0, mu)
             return self._step_through_loop(x, t0, h, substeps, disturbance)
-        for i in range(substeps):   # RK4 with mu held
+        for i in range(substeps):  # RK4 with mu held
             t = t0 + i * h
             d0, dm, d1 = disturbance(t), disturbance(t + h / 2), disturbance(t + h)
             k1 = self.derivative(x, mu, d0)

@@ -10,7 +10,7 @@ Open Foxglove -> "Open connection" -> Foxglove WebSocket -> ws://HOST:PORT. Chan
     /<id>/state, /command, /estimate/observer, /estimate/adaptive, /timing, /status
                               JSON with the JSON Schemas of offboard.telemetry.schema (Plot panel)
 
-Frames are the ROS ones (REP 103/105, quadsim/ros2/messages.py): odom is ENU, base_link FLU
+Frames are the ROS ones (REP 103/105, flightspec/ros2/messages.py): odom is ENU, base_link FLU
 turned by the heading only. The well-known schemas travel protobuf-encoded, as the SDK does.
 Same queue and thread as the other sinks: the loop never waits on a browser.
 """
@@ -20,13 +20,13 @@ from __future__ import annotations
 import json
 import math
 import time
-from typing import Callable
+from collections.abc import Callable
 
+from flightspec.ros2.messages import BASE_FRAME, ODOM_FRAME, quaternion_from_yaw
 from offboard.telemetry import schema
 from offboard.telemetry.ros2_sink import SLOW_EVERY_S, TRAIL_EVERY_STEPS, TRAIL_MAX_POSES, reference_path
 from offboard.telemetry.sink import StepSample
 from offboard.telemetry.threaded import ThreadedSink
-from quadsim.ros2.messages import BASE_FRAME, ODOM_FRAME, quaternion_from_yaw
 
 DEFAULT_PORT = 8765
 JSON_TOPICS = ("state", "command", "estimate/observer", "estimate/adaptive", "timing", "status")
@@ -41,7 +41,9 @@ def _sdk():
         import foxglove
         from foxglove import channels, messages
     except ImportError:
-        raise FoxgloveUnavailable("--foxglove needs the foxglove extra: pip install 'offboard-nmpc[foxglove]'") from None
+        raise FoxgloveUnavailable(
+            "--foxglove needs the foxglove extra: pip install 'offboard-nmpc[foxglove]'"
+        ) from None
     return foxglove, channels, messages
 
 
@@ -50,9 +52,18 @@ class FoxgloveSink(ThreadedSink):
 
     transport = "foxglove"
 
-    def __init__(self, vehicle_id: str, port: int = DEFAULT_PORT, host: str = "127.0.0.1", *, reference=None,
-                 duration_s: float = 0.0, rate_hz: float = 30.0, queue_size: int = 64,
-                 wall_clock: Callable[[], float] = time.time):
+    def __init__(
+        self,
+        vehicle_id: str,
+        port: int = DEFAULT_PORT,
+        host: str = "127.0.0.1",
+        *,
+        reference=None,
+        duration_s: float = 0.0,
+        rate_hz: float = 30.0,
+        queue_size: int = 64,
+        wall_clock: Callable[[], float] = time.time,
+    ):
         super().__init__(schema.check_vehicle_id(vehicle_id), queue_size)
         _sdk()
         if not 0 <= int(port) < 65536:
@@ -79,21 +90,27 @@ class FoxgloveSink(ThreadedSink):
 
     def _start(self) -> None:
         foxglove, channels, _ = _sdk()
-        self._ctx = ctx = foxglove.Context()      # channels close when their context is collected
+        self._ctx = ctx = foxglove.Context()  # channels close when their context is collected
         vid = self.vehicle_id
-        self._ch = {"tf": channels.FrameTransformChannel("/tf", context=ctx),
-                    "pose": channels.PoseInFrameChannel(f"/{vid}/pose", context=ctx),
-                    "reference/pose": channels.PoseInFrameChannel(f"/{vid}/reference/pose", context=ctx),
-                    "path": channels.PosesInFrameChannel(f"/{vid}/path", context=ctx)}
+        self._ch = {
+            "tf": channels.FrameTransformChannel("/tf", context=ctx),
+            "pose": channels.PoseInFrameChannel(f"/{vid}/pose", context=ctx),
+            "reference/pose": channels.PoseInFrameChannel(f"/{vid}/reference/pose", context=ctx),
+            "path": channels.PosesInFrameChannel(f"/{vid}/path", context=ctx),
+        }
         if self._path is not None:
             self._ch["reference/path"] = channels.PosesInFrameChannel(f"/{vid}/reference/path", context=ctx)
         for topic in JSON_TOPICS:
             body = schema.json_schema("controller", topic)
             self._ch[topic] = foxglove.Channel(
-                f"/{vid}/{topic}", message_encoding="json", context=ctx,
-                schema=foxglove.Schema(name=body["title"], encoding="jsonschema", data=json.dumps(body).encode()))
-        self._server = foxglove.start_server(name=f"offboard {vid}", host=self.host, port=self.requested_port,
-                                             context=ctx)
+                f"/{vid}/{topic}",
+                message_encoding="json",
+                context=ctx,
+                schema=foxglove.Schema(name=body["title"], encoding="jsonschema", data=json.dumps(body).encode()),
+            )
+        self._server = foxglove.start_server(
+            name=f"offboard {vid}", host=self.host, port=self.requested_port, context=ctx
+        )
 
     def _ready(self) -> bool:
         return self._server is not None
@@ -120,9 +137,15 @@ class FoxgloveSink(ThreadedSink):
         ts = m.Timestamp(sec=sec, nsec=int((stamp - sec) * 1e9))
         eta = sample.eta
         if all(math.isfinite(v) for v in eta):
-            self._ch["tf"].log(m.FrameTransform(timestamp=ts, parent_frame_id=ODOM_FRAME, child_frame_id=BASE_FRAME,
-                                                translation=m.Vector3(x=eta[0], y=eta[1], z=eta[2]),
-                                                rotation=_quaternion(m, eta[3])))
+            self._ch["tf"].log(
+                m.FrameTransform(
+                    timestamp=ts,
+                    parent_frame_id=ODOM_FRAME,
+                    child_frame_id=BASE_FRAME,
+                    translation=m.Vector3(x=eta[0], y=eta[1], z=eta[2]),
+                    rotation=_quaternion(m, eta[3]),
+                )
+            )
             self._ch["pose"].log(m.PoseInFrame(timestamp=ts, frame_id=ODOM_FRAME, pose=_pose(m, eta)))
             if self._sent % TRAIL_EVERY_STEPS == 0:
                 self._trail.append(_pose(m, eta))
@@ -130,13 +153,13 @@ class FoxgloveSink(ThreadedSink):
         if self._trail and self._sent % self._slow_every == 0:
             self._ch["path"].log(m.PosesInFrame(timestamp=ts, frame_id=ODOM_FRAME, poses=list(self._trail)))
         if all(math.isfinite(v) for v in sample.eta_ref):
-            self._ch["reference/pose"].log(m.PoseInFrame(timestamp=ts, frame_id=ODOM_FRAME,
-                                                         pose=_pose(m, sample.eta_ref)))
+            self._ch["reference/pose"].log(
+                m.PoseInFrame(timestamp=ts, frame_id=ODOM_FRAME, pose=_pose(m, sample.eta_ref))
+            )
         if self._path is not None and self._sent % self._slow_every == 0:
-            if self._path_poses is None:         # built once: the reference does not change
+            if self._path_poses is None:  # built once: the reference does not change
                 self._path_poses = [_pose(m, e) for e in self._path]
-            self._ch["reference/path"].log(m.PosesInFrame(timestamp=ts, frame_id=ODOM_FRAME,
-                                                          poses=self._path_poses))
+            self._ch["reference/path"].log(m.PosesInFrame(timestamp=ts, frame_id=ODOM_FRAME, poses=self._path_poses))
         self._sent += 1
         payloads = schema.encode_step(sample, stamp, self.counters())
         for topic in JSON_TOPICS:
@@ -149,4 +172,6 @@ def _quaternion(m, psi):
 
 
 def _pose(m, eta):
-    return m.Pose(position=m.Vector3(x=float(eta[0]), y=float(eta[1]), z=float(eta[2])), orientation=_quaternion(m, eta[3]))
+    return m.Pose(
+        position=m.Vector3(x=float(eta[0]), y=float(eta[1]), z=float(eta[2])), orientation=_quaternion(m, eta[3])
+    )

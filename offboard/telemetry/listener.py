@@ -17,14 +17,14 @@ from offboard.telemetry import schema
 
 @dataclass(frozen=True)
 class Event:
-    kind: str            # "data" or "alive"
+    kind: str  # "data" or "alive"
     key: str
     prefix: str
     vehicle_id: str
     topic: str
     payload: dict | None  # data: the JSON object; alive: None
-    rx_s: float           # receiver wall clock
-    alive: bool = True    # alive events: token appeared (True) or vanished (False)
+    rx_s: float  # receiver wall clock
+    alive: bool = True  # alive events: token appeared (True) or vanished (False)
     raw: bytes = b""
     encoding: str = ""
 
@@ -32,8 +32,14 @@ class Event:
 class TelemetryListener:
     """Subscribes on an open session; `events` is a queue of Event. Bad payloads are counted."""
 
-    def __init__(self, session, prefix: str = schema.DEFAULT_PREFIX, truth_prefix: str = schema.TRUTH_PREFIX,
-                 vehicle: str = "all", max_events: int = 100_000):
+    def __init__(
+        self,
+        session,
+        prefix: str = schema.DEFAULT_PREFIX,
+        truth_prefix: str = schema.TRUTH_PREFIX,
+        vehicle: str = "all",
+        max_events: int = 100_000,
+    ):
         self.prefix = schema.check_prefix(prefix)
         self.truth_prefix = schema.check_prefix(truth_prefix)
         self.vehicle = "*" if vehicle in ("all", "*") else schema.check_vehicle_id(vehicle)
@@ -43,12 +49,15 @@ class TelemetryListener:
         self._session = session
         self._subs: list = []
 
-    def start(self) -> "TelemetryListener":
+    def start(self) -> TelemetryListener:
         s = self._session
         for prefix in (self.prefix, self.truth_prefix):
             self._subs.append(s.declare_subscriber(f"{prefix}/{self.vehicle}/**", self._on_sample))
-            self._subs.append(s.liveliness().declare_subscriber(f"{prefix}/{self.vehicle}/{schema.ALIVE}",
-                                                                self._on_alive, history=True))
+            self._subs.append(
+                s.liveliness().declare_subscriber(
+                    f"{prefix}/{self.vehicle}/{schema.ALIVE}", self._on_alive, history=True
+                )
+            )
         return self
 
     def stop(self) -> None:
@@ -76,8 +85,19 @@ class TelemetryListener:
         except schema.SchemaError:
             self.bad_payloads += 1
             return
-        self._push(Event("data", key, parsed.prefix, parsed.vehicle_id, parsed.topic, payload, time.time(),
-                         raw=raw, encoding=str(sample.encoding)))
+        self._push(
+            Event(
+                "data",
+                key,
+                parsed.prefix,
+                parsed.vehicle_id,
+                parsed.topic,
+                payload,
+                time.time(),
+                raw=raw,
+                encoding=str(sample.encoding),
+            )
+        )
 
     def _on_alive(self, sample) -> None:
         key = str(sample.key_expr)
@@ -85,8 +105,9 @@ class TelemetryListener:
         if parsed is None:
             return
         appeared = "PUT" in str(sample.kind).upper()
-        self._push(Event("alive", key, parsed.prefix, parsed.vehicle_id, parsed.topic, None, time.time(),
-                         alive=appeared))
+        self._push(
+            Event("alive", key, parsed.prefix, parsed.vehicle_id, parsed.topic, None, time.time(), alive=appeared)
+        )
 
 
 @dataclass
@@ -128,8 +149,13 @@ class StepAssembler:
             return None
         del self._pending[k]
         state = part.topics["state"]
-        record = {"vehicle_id": ev.vehicle_id, "seq": seq, "t_s": state.get("t_s"),
-                  "stamp_s": state.get("stamp_s"), "rx_s": ev.rx_s}
+        record = {
+            "vehicle_id": ev.vehicle_id,
+            "seq": seq,
+            "t_s": state.get("t_s"),
+            "stamp_s": state.get("stamp_s"),
+            "rx_s": ev.rx_s,
+        }
         record.update(part.topics)
         record["truth"] = self.truth.get(ev.vehicle_id)
         return record

@@ -27,8 +27,13 @@ from offboard.experiment.trace import Trace, read_rows_checked
 from offboard.telemetry import schema
 from offboard.telemetry.listener import Event
 
-ALIVE_SCHEMA = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "liveliness", "type": "object",
-                "properties": {"alive": {"type": "boolean"}, "rx_s": {"type": "number"}}, "required": ["alive"]}
+ALIVE_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "liveliness",
+    "type": "object",
+    "properties": {"alive": {"type": "boolean"}, "rx_s": {"type": "number"}},
+    "required": ["alive"],
+}
 
 
 PATH_MAX_POSES = 500
@@ -40,7 +45,8 @@ def _ns(seconds: float) -> int:
 
 def _ros2_available() -> bool:
     try:
-        from quadsim.ros2.messages import typestore
+        from flightspec.ros2.messages import typestore
+
         typestore()
         return True
     except RuntimeError:
@@ -61,11 +67,12 @@ class McapRecorder:
     killed loses only the chunk it was filling (64 KiB: about 2 s of one vehicle at 30 Hz), and
     `read_messages` reads the rest back without the missing footer."""
 
-    def __init__(self, path: str | Path, prefix: str = schema.DEFAULT_PREFIX, chunk_size: int = 64 * 1024,
-                 ros2: bool = True):
+    def __init__(
+        self, path: str | Path, prefix: str = schema.DEFAULT_PREFIX, chunk_size: int = 64 * 1024, ros2: bool = True
+    ):
         self.path = Path(path)
         self.ros2 = ros2 and _ros2_available()
-        self._paths: dict[tuple[str, str], list] = defaultdict(list)     # (vehicle, "path"|"reference/path") -> etas
+        self._paths: dict[tuple[str, str], list] = defaultdict(list)  # (vehicle, "path"|"reference/path") -> etas
         self._path_sent_s: dict[str, float] = {}
         self.ros2_messages = 0
         self.prefix = prefix
@@ -77,7 +84,7 @@ class McapRecorder:
         self._seq: dict[int, int] = defaultdict(int)
         self.messages = 0
 
-    def open(self) -> "McapRecorder":
+    def open(self) -> McapRecorder:
         from mcap.writer import Writer
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -97,8 +104,9 @@ class McapRecorder:
                     name = body["title"]
                 except schema.SchemaError:
                     return 0
-            self._schemas[k] = self._writer.register_schema(name=name, encoding="jsonschema",
-                                                            data=json.dumps(body).encode())
+            self._schemas[k] = self._writer.register_schema(
+                name=name, encoding="jsonschema", data=json.dumps(body).encode()
+            )
         return self._schemas[k]
 
     def write(self, ev: Event) -> None:
@@ -113,26 +121,30 @@ class McapRecorder:
         ch = self._channels.get(ev.key)
         if ch is None:
             ch = self._channels[ev.key] = self._writer.register_channel(
-                topic=ev.key, message_encoding="json", schema_id=sid,
-                metadata={"vehicle_id": ev.vehicle_id, "source": ev.prefix})
+                topic=ev.key,
+                message_encoding="json",
+                schema_id=sid,
+                metadata={"vehicle_id": ev.vehicle_id, "source": ev.prefix},
+            )
         self._seq[ch] += 1
-        self._writer.add_message(channel_id=ch, log_time=_ns(ev.rx_s), data=data,
-                                 publish_time=_ns(float(publish_s)), sequence=self._seq[ch])
+        self._writer.add_message(
+            channel_id=ch, log_time=_ns(ev.rx_s), data=data, publish_time=_ns(float(publish_s)), sequence=self._seq[ch]
+        )
         self.messages += 1
         if self.ros2 and ev.kind != "alive":
             self._write_ros2(ev, "controller" if ev.prefix == self.prefix else "truth", float(publish_s))
 
     # -- the ROS 2 well-known channels ---------------------------------------------------------
     def _write_ros2(self, ev: Event, kind: str, publish_s: float) -> None:
+        from flightspec.ros2 import messages as msgs
         from offboard.telemetry.ros2_sink import step_messages, truth_messages
-        from quadsim.ros2 import messages as msgs
 
         stamp_ns = _ns(publish_s)
         mapping = step_messages if kind == "controller" else truth_messages
         try:
             out = mapping(ev.topic, ev.payload, stamp_ns)
         except (KeyError, TypeError, ValueError):
-            return                                   # a payload this mapping cannot read: JSON only
+            return  # a payload this mapping cannot read: JSON only
         for topic, msgtype, msg in out:
             self._add_ros2(ev, topic, msgtype, msgs.serialize(msg, msgtype), stamp_ns)
         if kind != "controller" or ev.topic not in ("state", "reference"):
@@ -142,7 +154,7 @@ class McapRecorder:
         if len(eta) == 4 and all(isinstance(v, (int, float)) for v in eta):
             rows = self._paths[(ev.vehicle_id, "path" if ev.topic == "state" else "reference/path")]
             rows.append(eta)
-            if len(rows) > 4 * PATH_MAX_POSES:       # bounded memory on long flights: keep every other
+            if len(rows) > 4 * PATH_MAX_POSES:  # bounded memory on long flights: keep every other
                 del rows[1:-1:2]
         last = self._path_sent_s.get(ev.vehicle_id)
         if ev.topic == "state" and (last is None or publish_s - last >= 1.0):
@@ -150,25 +162,29 @@ class McapRecorder:
             for name in ("path", "reference/path"):
                 etas = _decimate(self._paths[(ev.vehicle_id, name)], PATH_MAX_POSES)
                 if etas:
-                    self._add_ros2(ev, name, msgs.PATH, msgs.serialize(msgs.path(stamp_ns, etas), msgs.PATH),
-                                   stamp_ns)
+                    self._add_ros2(ev, name, msgs.PATH, msgs.serialize(msgs.path(stamp_ns, etas), msgs.PATH), stamp_ns)
 
     def _add_ros2(self, ev: Event, topic: str, msgtype: str, cdr: bytes, stamp_ns: int) -> None:
-        from quadsim.ros2 import messages as msgs
+        from flightspec.ros2 import messages as msgs
 
         fq = topic if topic.startswith("/") else f"/{ev.vehicle_id}/{topic}"
         key = ("ros2", msgtype)
         if key not in self._schemas:
-            self._schemas[key] = self._writer.register_schema(name=msgtype, encoding="ros2msg",
-                                                              data=msgs.msgdef(msgtype).encode())
+            self._schemas[key] = self._writer.register_schema(
+                name=msgtype, encoding="ros2msg", data=msgs.msgdef(msgtype).encode()
+            )
         ch = self._channels.get(fq)
         if ch is None:
             ch = self._channels[fq] = self._writer.register_channel(
-                topic=fq, message_encoding="cdr", schema_id=self._schemas[key],
-                metadata={"vehicle_id": ev.vehicle_id, "source": ev.prefix})
+                topic=fq,
+                message_encoding="cdr",
+                schema_id=self._schemas[key],
+                metadata={"vehicle_id": ev.vehicle_id, "source": ev.prefix},
+            )
         self._seq[ch] += 1
-        self._writer.add_message(channel_id=ch, log_time=_ns(ev.rx_s), data=cdr, publish_time=stamp_ns,
-                                 sequence=self._seq[ch])
+        self._writer.add_message(
+            channel_id=ch, log_time=_ns(ev.rx_s), data=cdr, publish_time=stamp_ns, sequence=self._seq[ch]
+        )
         self.ros2_messages += 1
 
     def close(self) -> None:
@@ -179,7 +195,7 @@ class McapRecorder:
             self._fh.close()
             self._fh = None
 
-    def __enter__(self) -> "McapRecorder":
+    def __enter__(self) -> McapRecorder:
         return self.open()
 
     def __exit__(self, *exc) -> None:
@@ -202,8 +218,9 @@ def read_messages(path: str | Path, recovery: dict | None = None):
         except (McapError, EOFError, ValueError, struct.error):
             complete = False
         if complete:
-            messages = ((channel.topic, message.data, message.log_time)
-                        for _schema, channel, message in reader.iter_messages())
+            messages = (
+                (channel.topic, message.data, message.log_time) for _schema, channel, message in reader.iter_messages()
+            )
         else:
             fh.seek(0)
             got, stopped = [], None
@@ -211,7 +228,7 @@ def read_messages(path: str | Path, recovery: dict | None = None):
                 for _schema, channel, message in NonSeekingReader(fh).iter_messages(log_time_order=False):
                     got.append((channel.topic, message.data, message.log_time))
             except (McapError, EOFError, ValueError, struct.error) as exc:
-                if not got and fh.tell() < 64:      # not even the header and a first record: not an MCAP
+                if not got and fh.tell() < 64:  # not even the header and a first record: not an MCAP
                     raise
                 stopped = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
             got.sort(key=lambda m: m[2])
@@ -249,10 +266,13 @@ def _phase(step: dict) -> str:
     return str(step["status"].get("status", "")).split(":", 1)[0]
 
 
-def traces_from_recording(path: str | Path, prefix: str = schema.DEFAULT_PREFIX,
-                          truth_prefix: str = schema.TRUTH_PREFIX,
-                          phases: tuple[str, ...] | None = ("track",),
-                          recovery: dict | None = None) -> dict[str, Trace]:
+def traces_from_recording(
+    path: str | Path,
+    prefix: str = schema.DEFAULT_PREFIX,
+    truth_prefix: str = schema.TRUTH_PREFIX,
+    phases: tuple[str, ...] | None = ("track",),
+    recovery: dict | None = None,
+) -> dict[str, Trace]:
     """One Trace per (vehicle, controller) in the recording, named '<vehicle> <controller>'.
 
     Only steps whose status is one of `phases` are kept (`offboard run` reports its loop

@@ -15,7 +15,7 @@ these topics (`ros2 topic list`, `ros2 topic echo /v0/odom`); no ROS install is 
     /tf                       tf2_msgs/TFMessage         odom -> base_link
 
 Same queue and thread as ZenohSink (publish() never waits); only the declarations and the
-encoding differ. Wire conventions: quadsim/ros2/rmw_zenoh.py; frames: quadsim/ros2/messages.py.
+encoding differ. Wire conventions: flightspec/ros2/rmw_zenoh.py; frames: flightspec/ros2/messages.py.
 """
 
 from __future__ import annotations
@@ -25,17 +25,17 @@ import os
 
 import numpy as np
 
-from quadsim.ros2 import messages as msgs
-from quadsim.ros2.rmw_zenoh import Ros2Node, check_domain_id, check_name
+from flightspec.ros2 import messages as msgs
+from flightspec.ros2.rmw_zenoh import Ros2Node, check_domain_id, check_name
 from offboard.telemetry import schema
 from offboard.telemetry.sink import StepSample
 from offboard.telemetry.zenoh_sink import ZenohSink
 
 NODE_NAME = "offboard"
-SLOW_EVERY_S = 1.0          # path and diagnostics
+SLOW_EVERY_S = 1.0  # path and diagnostics
 PATH_MAX_POSES = 400
-TRAIL_EVERY_STEPS = 3        # the flown path: one pose every 3 steps (10 Hz at 30 Hz) ...
-TRAIL_MAX_POSES = 600        # ... over the last 60 s
+TRAIL_EVERY_STEPS = 3  # the flown path: one pose every 3 steps (10 Hz at 30 Hz) ...
+TRAIL_MAX_POSES = 600  # ... over the last 60 s
 
 # relative names resolve under the node's namespace /<id>
 TOPICS = {
@@ -50,7 +50,7 @@ TOPICS = {
     "/diagnostics": msgs.DIAGNOSTIC_ARRAY,
     "/tf": msgs.TF_MESSAGE,
 }
-TRUTH_BASE_FRAME = "truth/base_link"     # as sitl_plant/ros2.py (duplicated on purpose)
+TRUTH_BASE_FRAME = "truth/base_link"  # as sitl_plant/ros2.py (duplicated on purpose)
 
 
 def _v(values) -> list[float]:
@@ -84,18 +84,38 @@ def step_messages(topic: str, payload: dict, stamp_ns: int) -> list[tuple[str, s
 def truth_messages(topic: str, payload: dict, stamp_ns: int) -> list[tuple[str, str, object]]:
     """The plant's JSON truth -> ROS 2 messages, as `sitl-plant --ros2` publishes them."""
     if topic == "state":
-        return [("truth/odom", msgs.ODOMETRY, msgs.odometry(stamp_ns, _v(payload["eta"]), _v(payload["nu"]),
-                                                          child_frame_id=TRUTH_BASE_FRAME))]
+        return [
+            (
+                "truth/odom",
+                msgs.ODOMETRY,
+                msgs.odometry(stamp_ns, _v(payload["eta"]), _v(payload["nu"]), child_frame_id=TRUTH_BASE_FRAME),
+            )
+        ]
     if topic == "disturbance":
-        return [("truth/disturbance", msgs.TWIST_STAMPED, msgs.twist_stamped(stamp_ns, _v(payload["d"]),
-                                                                              TRUTH_BASE_FRAME))]
+        return [
+            ("truth/disturbance", msgs.TWIST_STAMPED, msgs.twist_stamped(stamp_ns, _v(payload["d"]), TRUTH_BASE_FRAME))
+        ]
     return []
 
 
-_ZERO_SAMPLE = StepSample(vehicle_id="warmup", seq=0, t_s=0.0, eta=(0.0,) * 4, nu=(0.0,) * 4, eta_ref=(0.0,) * 4,
-                          mu=(0.0,) * 4, d_hat_observer=(0.0,) * 4, d_hat_adaptive=(0.0,) * 4, xi_hat=(),
-                          solve_ms=0.0, compute_ms=0.0, loop_ms=0.0, telemetry_age_ms=0.0, controller="",
-                          status="")
+_ZERO_SAMPLE = StepSample(
+    vehicle_id="warmup",
+    seq=0,
+    t_s=0.0,
+    eta=(0.0,) * 4,
+    nu=(0.0,) * 4,
+    eta_ref=(0.0,) * 4,
+    mu=(0.0,) * 4,
+    d_hat_observer=(0.0,) * 4,
+    d_hat_adaptive=(0.0,) * 4,
+    xi_hat=(),
+    solve_ms=0.0,
+    compute_ms=0.0,
+    loop_ms=0.0,
+    telemetry_age_ms=0.0,
+    controller="",
+    status="",
+)
 
 
 def domain_id_from_env(default: int = 0) -> int:
@@ -120,25 +140,36 @@ class Ros2Sink(ZenohSink):
 
     transport = "ROS 2"
 
-    def __init__(self, vehicle_id: str, options=None, *, domain_id: int | None = None, reference=None,
-                 duration_s: float = 0.0, rate_hz: float = 30.0, session=None, **kwargs):
+    def __init__(
+        self,
+        vehicle_id: str,
+        options=None,
+        *,
+        domain_id: int | None = None,
+        reference=None,
+        duration_s: float = 0.0,
+        rate_hz: float = 30.0,
+        session=None,
+        **kwargs,
+    ):
         """`session`: an open zenoh session to share (it stays open at close); otherwise one
         is opened from `options` like ZenohSink's."""
         if session is not None:
             kwargs["session_factory"] = lambda: session
         super().__init__(vehicle_id, options, **kwargs)
         self._owns_session = session is None
-        msgs.typestore()     # fail here, with the install hint, rather than on the thread
+        msgs.typestore()  # fail here, with the install hint, rather than on the thread
         self.domain_id = check_domain_id(domain_id_from_env() if domain_id is None else domain_id)
         self.namespace = check_name(f"/{vehicle_id}", "--vehicle-id (the ROS 2 namespace)")
         # the reference path is built once (5 ms for 250 poses); each send only restamps its header
-        self._path = (msgs.path(0, reference_path(reference, duration_s))
-                      if reference is not None and duration_s > 0 else None)
+        self._path = (
+            msgs.path(0, reference_path(reference, duration_s)) if reference is not None and duration_s > 0 else None
+        )
         self._slow_every = max(1, int(round(SLOW_EVERY_S * rate_hz)))
         self._node: Ros2Node | None = None
         self._sent_slow = 0
         self._trail: list = []
-        self.encode(_ZERO_SAMPLE, 0)     # rosbags builds its serialisers on first use: not mid-flight
+        self.encode(_ZERO_SAMPLE, 0)  # rosbags builds its serialisers on first use: not mid-flight
         self._sent_slow = 0
         self._trail = []
 
@@ -171,18 +202,34 @@ class Ros2Sink(ZenohSink):
             del self._trail[:-TRAIL_MAX_POSES]
         if self._sent_slow % self._slow_every == 0:
             if self._trail:
-                trail = type(self._path or msgs.path(0, []))(header=msgs.header(stamp_ns, msgs.ODOM_FRAME),
-                                                              poses=list(self._trail))
+                trail = type(self._path or msgs.path(0, []))(
+                    header=msgs.header(stamp_ns, msgs.ODOM_FRAME), poses=list(self._trail)
+                )
                 out["path"] = msgs.serialize(trail, msgs.PATH)
             if self._path is not None:
                 restamped = type(self._path)(header=msgs.header(stamp_ns, msgs.ODOM_FRAME), poses=self._path.poses)
                 out["reference/path"] = msgs.serialize(restamped, msgs.PATH)
-            values = {"controller": sample.controller, "status": sample.status, "fallback": sample.fallback,
-                      "link": sample.link, "iterations": sample.iterations, "solve_ms": f"{sample.solve_ms:.3f}",
-                      "t_s": f"{sample.t_s:.3f}", "seq": sample.seq}
-            out["/diagnostics"] = msgs.serialize(msgs.diagnostic_array(
-                stamp_ns, f"{self.namespace}/{NODE_NAME}: controller", diagnostic_level(sample),
-                sample.status, values, hardware_id=self.vehicle_id), msgs.DIAGNOSTIC_ARRAY)
+            values = {
+                "controller": sample.controller,
+                "status": sample.status,
+                "fallback": sample.fallback,
+                "link": sample.link,
+                "iterations": sample.iterations,
+                "solve_ms": f"{sample.solve_ms:.3f}",
+                "t_s": f"{sample.t_s:.3f}",
+                "seq": sample.seq,
+            }
+            out["/diagnostics"] = msgs.serialize(
+                msgs.diagnostic_array(
+                    stamp_ns,
+                    f"{self.namespace}/{NODE_NAME}: controller",
+                    diagnostic_level(sample),
+                    sample.status,
+                    values,
+                    hardware_id=self.vehicle_id,
+                ),
+                msgs.DIAGNOSTIC_ARRAY,
+            )
         self._sent_slow += 1
         return out
 

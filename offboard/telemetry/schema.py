@@ -56,8 +56,9 @@ def default_vehicle_id(instance: int) -> str:
 def check_vehicle_id(vehicle_id: str) -> str:
     """A vehicle id is one key-expression chunk: letters, digits, '_', '-', '.'."""
     if not isinstance(vehicle_id, str) or not _CHUNK.match(vehicle_id):
-        raise SchemaError(f"vehicle id {vehicle_id!r}: use letters, digits, '_', '-' or '.' "
-                          "(no '/', '*', '$', '?', '#', spaces)")
+        raise SchemaError(
+            f"vehicle id {vehicle_id!r}: use letters, digits, '_', '-' or '.' (no '/', '*', '$', '?', '#', spaces)"
+        )
     return vehicle_id
 
 
@@ -83,7 +84,7 @@ def parse_key(key_expr: str, prefixes: tuple[str, ...] = (DEFAULT_PREFIX, TRUTH_
     """'offboard/v3/estimate/observer' -> ParsedKey('offboard', 'v3', 'estimate/observer'); None if foreign."""
     for prefix in sorted(prefixes, key=len, reverse=True):
         if key_expr.startswith(prefix + "/"):
-            rest = key_expr[len(prefix) + 1:].split("/", 1)
+            rest = key_expr[len(prefix) + 1 :].split("/", 1)
             if len(rest) == 2 and rest[0] and rest[1]:
                 return ParsedKey(prefix, rest[0], rest[1])
     return None
@@ -113,21 +114,36 @@ def _unnum(value) -> float:
 
 def encode_step(sample: StepSample, stamp_s: float, counters: dict | None = None) -> dict[str, dict]:
     """One StepSample -> {topic: JSON-ready dict}; `counters` (the sink's) go into status."""
-    head = {"vehicle_id": sample.vehicle_id, "seq": int(sample.seq), "t_s": _num(sample.t_s),
-            "stamp_s": float(stamp_s)}
+    head = {"vehicle_id": sample.vehicle_id, "seq": int(sample.seq), "t_s": _num(sample.t_s), "stamp_s": float(stamp_s)}
     return {
         "state": {**head, "eta": _vec(sample.eta), "nu": _vec(sample.nu)},
         "reference": {**head, "eta_ref": _vec(sample.eta_ref)},
-        "command": {**head, "mu": _vec(sample.mu), "mu_nmpc": _vec(sample.mu_nmpc),
-                    "mu_adaptive": _vec(sample.mu_adaptive)},
+        "command": {
+            **head,
+            "mu": _vec(sample.mu),
+            "mu_nmpc": _vec(sample.mu_nmpc),
+            "mu_adaptive": _vec(sample.mu_adaptive),
+        },
         "estimate/observer": {**head, "d_hat": _vec(sample.d_hat_observer)},
         "estimate/adaptive": {**head, "d_hat": _vec(sample.d_hat_adaptive), "xi_hat": _vec(sample.xi_hat)},
-        "timing": {**head, "solve_ms": _num(sample.solve_ms), "compute_ms": _num(sample.compute_ms),
-                   "loop_ms": _num(sample.loop_ms), "telemetry_age_ms": _num(sample.telemetry_age_ms),
-                   "iterations": int(sample.iterations)},
-        "status": {**head, "controller": sample.controller, "status": sample.status, "ok": bool(sample.ok),
-                   "fallback": sample.fallback, "link": sample.link, "extra": _jsonable(sample.extra),
-                   "publisher": dict(counters or {})},
+        "timing": {
+            **head,
+            "solve_ms": _num(sample.solve_ms),
+            "compute_ms": _num(sample.compute_ms),
+            "loop_ms": _num(sample.loop_ms),
+            "telemetry_age_ms": _num(sample.telemetry_age_ms),
+            "iterations": int(sample.iterations),
+        },
+        "status": {
+            **head,
+            "controller": sample.controller,
+            "status": sample.status,
+            "ok": bool(sample.ok),
+            "fallback": sample.fallback,
+            "link": sample.link,
+            "extra": _jsonable(sample.extra),
+            "publisher": dict(counters or {}),
+        },
     }
 
 
@@ -160,21 +176,43 @@ def decode_step(topics: dict[str, dict]) -> StepSample:
         raise SchemaError(f"step is missing topics {missing}")
     try:
         st, ref, cmd = topics["state"], topics["reference"], topics["command"]
-        obs, ad, tm, stat = (topics["estimate/observer"], topics["estimate/adaptive"], topics["timing"],
-                             topics["status"])
+        obs, ad, tm, stat = (
+            topics["estimate/observer"],
+            topics["estimate/adaptive"],
+            topics["timing"],
+            topics["status"],
+        )
         return StepSample(
-            vehicle_id=st["vehicle_id"], seq=int(st["seq"]), t_s=_unnum(st["t_s"]), eta=_unvec(st["eta"]),
-            nu=_unvec(st["nu"]), eta_ref=_unvec(ref["eta_ref"]), mu=_unvec(cmd["mu"]),
-            d_hat_observer=_unvec(obs["d_hat"]), d_hat_adaptive=_unvec(ad["d_hat"]), xi_hat=_unvec(ad["xi_hat"]),
-            solve_ms=_unnum(tm["solve_ms"]), compute_ms=_unnum(tm["compute_ms"]), loop_ms=_unnum(tm["loop_ms"]),
-            telemetry_age_ms=_unnum(tm["telemetry_age_ms"]), controller=stat["controller"], status=stat["status"],
-            extra=dict(stat["extra"]), mu_nmpc=_unvec(cmd["mu_nmpc"]), mu_adaptive=_unvec(cmd["mu_adaptive"]),
-            iterations=int(tm["iterations"]), ok=bool(stat["ok"]), fallback=stat["fallback"], link=stat["link"])
+            vehicle_id=st["vehicle_id"],
+            seq=int(st["seq"]),
+            t_s=_unnum(st["t_s"]),
+            eta=_unvec(st["eta"]),
+            nu=_unvec(st["nu"]),
+            eta_ref=_unvec(ref["eta_ref"]),
+            mu=_unvec(cmd["mu"]),
+            d_hat_observer=_unvec(obs["d_hat"]),
+            d_hat_adaptive=_unvec(ad["d_hat"]),
+            xi_hat=_unvec(ad["xi_hat"]),
+            solve_ms=_unnum(tm["solve_ms"]),
+            compute_ms=_unnum(tm["compute_ms"]),
+            loop_ms=_unnum(tm["loop_ms"]),
+            telemetry_age_ms=_unnum(tm["telemetry_age_ms"]),
+            controller=stat["controller"],
+            status=stat["status"],
+            extra=dict(stat["extra"]),
+            mu_nmpc=_unvec(cmd["mu_nmpc"]),
+            mu_adaptive=_unvec(cmd["mu_adaptive"]),
+            iterations=int(tm["iterations"]),
+            ok=bool(stat["ok"]),
+            fallback=stat["fallback"],
+            link=stat["link"],
+        )
     except (KeyError, TypeError, ValueError) as exc:
         raise SchemaError(f"bad step payload: {exc!r}") from None
 
 
 # --- JSON Schemas (for MCAP channels, Foxglove, and validation in tests) --------------------
+
 
 def _array(n: int | None, description: str) -> dict:
     s = {"type": "array", "items": {"type": ["number", "null"]}, "description": description}
@@ -197,31 +235,59 @@ _NUM = {"type": ["number", "null"]}
 _BODIES: dict[str, dict] = {
     "state": {"eta": _array(4, _ETA), "nu": _array(4, _NU)},
     "reference": {"eta_ref": _array(4, "eta_d(t) " + _ETA)},
-    "command": {"mu": _array(4, "sent " + _MU), "mu_nmpc": _array(None, "NMPC part mu_c " + _MU + " (empty: unknown)"),
-                "mu_adaptive": _array(None, "adaptive part mu_hat_u " + _MU + " (empty: unused)")},
+    "command": {
+        "mu": _array(4, "sent " + _MU),
+        "mu_nmpc": _array(None, "NMPC part mu_c " + _MU + " (empty: unknown)"),
+        "mu_adaptive": _array(None, "adaptive part mu_hat_u " + _MU + " (empty: unused)"),
+    },
     "estimate/observer": {"d_hat": _array(4, "momentum observer disturbance estimate " + _MU)},
-    "estimate/adaptive": {"d_hat": _array(4, "adaptive law disturbance estimate " + _MU),
-                          "xi_hat": _array(None, "adaptive parameter estimate xi_hat (empty: unused)")},
-    "timing": {"solve_ms": _NUM, "compute_ms": _NUM, "loop_ms": _NUM, "telemetry_age_ms": _NUM,
-               "iterations": {"type": "integer", "description": "-1: unknown"}},
-    "status": {"controller": {"type": "string"}, "status": {"type": "string"}, "ok": {"type": "boolean"},
-               "fallback": {"type": "string", "enum": ["none", "shifted", "hold"]}, "link": {"type": "string"},
-               "extra": {"type": "object"},
-               "publisher": {"type": "object", "description": "sink counters: queued, published, dropped_queue_full, "
-                                                               "publish_failed, queue_depth"}},
+    "estimate/adaptive": {
+        "d_hat": _array(4, "adaptive law disturbance estimate " + _MU),
+        "xi_hat": _array(None, "adaptive parameter estimate xi_hat (empty: unused)"),
+    },
+    "timing": {
+        "solve_ms": _NUM,
+        "compute_ms": _NUM,
+        "loop_ms": _NUM,
+        "telemetry_age_ms": _NUM,
+        "iterations": {"type": "integer", "description": "-1: unknown"},
+    },
+    "status": {
+        "controller": {"type": "string"},
+        "status": {"type": "string"},
+        "ok": {"type": "boolean"},
+        "fallback": {"type": "string", "enum": ["none", "shifted", "hold"]},
+        "link": {"type": "string"},
+        "extra": {"type": "object"},
+        "publisher": {
+            "type": "object",
+            "description": "sink counters: queued, published, dropped_queue_full, publish_failed, queue_depth",
+        },
+    },
 }
 _TRUTH_BODIES: dict[str, dict] = {
-    "state": {"eta": _array(4, "true " + _ETA), "nu": _array(4, "true " + _NU), "mode": {"type": "string"},
-              "armed": {"type": "boolean"}},
-    "disturbance": {"d": _array(4, "applied disturbance d (eq. 40) " + _MU),
-                    "t_dist_s": {"type": ["number", "null"], "description": "time d(t) is evaluated at; null on the ground"}},
+    "state": {
+        "eta": _array(4, "true " + _ETA),
+        "nu": _array(4, "true " + _NU),
+        "mode": {"type": "string"},
+        "armed": {"type": "boolean"},
+    },
+    "disturbance": {
+        "d": _array(4, "applied disturbance d (eq. 40) " + _MU),
+        "t_dist_s": {"type": ["number", "null"], "description": "time d(t) is evaluated at; null on the ground"},
+    },
 }
 
 
 def _schema(title: str, body: dict) -> dict:
     props = {**_HEAD, **body}
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object",
-            "properties": props, "required": list(props)}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "type": "object",
+        "properties": props,
+        "required": list(props),
+    }
 
 
 def json_schema(prefix_kind: str, topic: str) -> dict:

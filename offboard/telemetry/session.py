@@ -2,7 +2,8 @@
 
 Defaults (no flags): peer mode on loopback, multicast scouting off, explicit endpoints.
 With no endpoint given, the first process on the machine listens on the local rendezvous
-`tcp/127.0.0.1:7447` (port from $OFFBOARD_ZENOH_RENDEZVOUS_PORT if set); later ones listen on an ephemeral loopback port and connect to it.
+`tcp/127.0.0.1:7447` (port from $OFFBOARD_ZENOH_RENDEZVOUS_PORT if set); later ones listen on an
+ephemeral loopback port and connect to it.
 Zenoh's gossip then tells every peer the others' locators, so they mesh directly and keep
 talking when the first process exits (peers re-dial their connect endpoints).
 
@@ -25,7 +26,7 @@ from offboard.ports import port_free
 
 LOCAL_RENDEZVOUS_PORT = 7447
 LOCAL_RENDEZVOUS = f"tcp/127.0.0.1:{LOCAL_RENDEZVOUS_PORT}"
-RENDEZVOUS_ENV = "OFFBOARD_ZENOH_RENDEZVOUS_PORT"   # moves the local rendezvous (tests, a second fleet)
+RENDEZVOUS_ENV = "OFFBOARD_ZENOH_RENDEZVOUS_PORT"  # moves the local rendezvous (tests, a second fleet)
 EPHEMERAL_LOOPBACK = "tcp/127.0.0.1:0"
 MODES = ("peer", "client", "router")
 CONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
@@ -43,14 +44,16 @@ class ZenohOptions:
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     config_file: Path | None = None
-    extra: dict = field(default_factory=dict)   # key -> JSON value, inserted last
+    extra: dict = field(default_factory=dict)  # key -> JSON value, inserted last
 
     @classmethod
-    def from_args(cls, args: argparse.Namespace, mode: str | None = None) -> "ZenohOptions":
-        return cls(mode=mode or getattr(args, "zenoh_mode", None) or "peer",
-                   connect=tuple(getattr(args, "zenoh_connect", None) or ()),
-                   listen=tuple(getattr(args, "zenoh_listen", None) or ()),
-                   config_file=getattr(args, "zenoh_config", None))
+    def from_args(cls, args: argparse.Namespace, mode: str | None = None) -> ZenohOptions:
+        return cls(
+            mode=mode or getattr(args, "zenoh_mode", None) or "peer",
+            connect=tuple(getattr(args, "zenoh_connect", None) or ()),
+            listen=tuple(getattr(args, "zenoh_listen", None) or ()),
+            config_file=getattr(args, "zenoh_config", None),
+        )
 
     @property
     def automatic(self) -> bool:
@@ -60,10 +63,18 @@ class ZenohOptions:
 
 def add_zenoh_args(parser: argparse.ArgumentParser, modes: tuple[str, ...] = ("peer", "client")) -> None:
     g = parser.add_argument_group("zenoh", "session setup (default: peer on loopback, no multicast)")
-    g.add_argument("--zenoh-connect", action="append", metavar="EP",
-                   help="endpoint to dial (repeatable; default: join or start the loopback hub tcp/127.0.0.1:7447)")
-    g.add_argument("--zenoh-listen", action="append", metavar="EP",
-                   help="endpoint to listen on (repeatable; default: the loopback hub, if no one holds it)")
+    g.add_argument(
+        "--zenoh-connect",
+        action="append",
+        metavar="EP",
+        help="endpoint to dial (repeatable; default: join or start the loopback hub tcp/127.0.0.1:7447)",
+    )
+    g.add_argument(
+        "--zenoh-listen",
+        action="append",
+        metavar="EP",
+        help="endpoint to listen on (repeatable; default: the loopback hub, if no one holds it)",
+    )
     if len(modes) > 1:
         g.add_argument("--zenoh-mode", choices=modes, default=None, help="session mode (default peer)")
     g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file (default: none)")
@@ -125,7 +136,7 @@ def build_config(opts: ZenohOptions, *, rendezvous_owner: bool | None = None):
             conf.insert_json5(k, json.dumps(v))
     except ZenohSetupError:
         raise
-    except Exception as exc:   # zenoh raises its own ZError for bad JSON5 / keys
+    except Exception as exc:  # zenoh raises its own ZError for bad JSON5 / keys
         raise ZenohSetupError(f"zenoh configuration: {exc}") from None
     return conf
 

@@ -2,7 +2,7 @@
 
     loop --publish(sample)--> bounded deque (drop oldest, counted) --> one thread --> _emit(sample)
 
-The queue and its thread are quadsim.drain.DrainQueue (sitl_plant's truth publisher uses the same).
+The queue and its thread are flightspec.drain.DrainQueue (sitl_plant's truth publisher uses the same).
 A transport subclasses it
 with `_start()` (open sockets/sessions, declare; may raise: the sink then warns once and
 counts every step as not published), `_ready()`, `_emit(sample)` (may raise: counted) and
@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import logging
 
+from flightspec.drain import DrainQueue
 from offboard.telemetry.sink import StepSample
-from quadsim.drain import DrainQueue
 
 
 class ThreadedSink:
@@ -53,7 +53,7 @@ class ThreadedSink:
     def open(self):
         try:
             self._start()
-        except Exception as exc:   # telemetry must never stop a flight
+        except Exception as exc:  # telemetry must never stop a flight
             self.unavailable = str(exc)
             self._warn(f"{self.transport} off: {exc}")
             self._stop_transport()
@@ -100,12 +100,20 @@ class ThreadedSink:
 
     # -- status ------------------------------------------------------------------------
     def counters(self) -> dict:
-        return {"queued": self.queued, "published": self.published, "dropped_queue_full": self.dropped_queue_full,
-                "publish_failed": self.publish_failed, "queue_depth": len(self._queue),
-                "queue_size": self._queue.maxlen, "available": self.unavailable is None}
+        return {
+            "queued": self.queued,
+            "published": self.published,
+            "dropped_queue_full": self.dropped_queue_full,
+            "publish_failed": self.publish_failed,
+            "queue_depth": len(self._queue),
+            "queue_size": self._queue.maxlen,
+            "available": self.unavailable is None,
+        }
 
     def summary(self) -> str:
         c = self.counters()
-        text = (f"{c['published']}/{c['queued']} steps published, {c['dropped_queue_full']} dropped (queue full), "
-                f"{c['publish_failed']} not published")
+        text = (
+            f"{c['published']}/{c['queued']} steps published, {c['dropped_queue_full']} dropped (queue full), "
+            f"{c['publish_failed']} not published"
+        )
         return text + (f" ({self.transport} unavailable: {self.unavailable})" if self.unavailable else "")

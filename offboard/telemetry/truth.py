@@ -17,8 +17,8 @@ import threading
 
 from offboard.telemetry import schema
 
-MAX_SAMPLES = 200_000          # ~1.8 h at the plant's 30 Hz truth rate
-MAX_GAP_S = 0.5                # older than this before t: the vehicle stopped telling, d unknown
+MAX_SAMPLES = 200_000  # ~1.8 h at the plant's 30 Hz truth rate
+MAX_GAP_S = 0.5  # older than this before t: the vehicle stopped telling, d unknown
 
 
 class AppliedDisturbance:
@@ -32,7 +32,7 @@ class AppliedDisturbance:
         self._sub = None
         self.bad = 0
 
-    def start(self, session) -> "AppliedDisturbance":
+    def start(self, session) -> AppliedDisturbance:
         self._sub = session.declare_subscriber(self.key, self._on_sample)
         return self
 
@@ -40,7 +40,7 @@ class AppliedDisturbance:
         if self._sub is not None:
             try:
                 self._sub.undeclare()
-            except Exception:   # noqa: BLE001 - the session may already be closed
+            except Exception:  # noqa: BLE001 - the session may already be closed
                 pass
             self._sub = None
 
@@ -57,7 +57,7 @@ class AppliedDisturbance:
             return
         row = [float("nan") if v is None else float(v) for v in d]
         with self._lock:
-            if self._t and t < self._t[-1]:     # the clock restarted (a new flight): keep the new one
+            if self._t and t < self._t[-1]:  # the clock restarted (a new flight): keep the new one
                 self._t, self._d = [], []
             if len(self._t) < MAX_SAMPLES:
                 self._t.append(float(t))

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from offboard.telemetry import schema
 from offboard.telemetry.session import ZenohOptions, open_session
@@ -54,15 +54,23 @@ class ZenohSink(ThreadedSink):
 
     transport = "telemetry"
 
-    def __init__(self, vehicle_id: str, options: ZenohOptions | None = None, *,
-                 prefix: str = schema.DEFAULT_PREFIX, queue_size: int = 64, running_config: dict | None = None,
-                 session_factory: Callable[[], object] | None = None, wall_clock: Callable[[], float] = time.time):
+    def __init__(
+        self,
+        vehicle_id: str,
+        options: ZenohOptions | None = None,
+        *,
+        prefix: str = schema.DEFAULT_PREFIX,
+        queue_size: int = 64,
+        running_config: dict | None = None,
+        session_factory: Callable[[], object] | None = None,
+        wall_clock: Callable[[], float] = time.time,
+    ):
         self.vehicle_id = schema.check_vehicle_id(vehicle_id)
         self.prefix = schema.check_prefix(prefix)
         super().__init__(self.vehicle_id, queue_size)
         self._options = options or ZenohOptions()
         self._factory = session_factory or (lambda: open_session(self._options))
-        self._owns_session = True      # False: the session is another sink's; it closes it
+        self._owns_session = True  # False: the session is another sink's; it closes it
         self._clock = wall_clock
         self._running = dict(running_config or {})
         self._session = None
@@ -88,11 +96,12 @@ class ZenohSink(ThreadedSink):
         for topic in schema.CONTROLLER_TOPICS:
             enc = zenoh.Encoding.APPLICATION_JSON.with_schema(schema.encoding_schema(topic))
             self._publishers[topic] = s.declare_publisher(
-                schema.key(self.prefix, self.vehicle_id, topic), encoding=enc,
-                congestion_control=zenoh.CongestionControl.DROP)
+                schema.key(self.prefix, self.vehicle_id, topic),
+                encoding=enc,
+                congestion_control=zenoh.CongestionControl.DROP,
+            )
         self._token = s.liveliness().declare_token(schema.key(self.prefix, self.vehicle_id, schema.ALIVE))
-        self._queryable = s.declare_queryable(schema.key(self.prefix, self.vehicle_id, schema.CONFIG),
-                                              self._on_query)
+        self._queryable = s.declare_queryable(schema.key(self.prefix, self.vehicle_id, schema.CONFIG), self._on_query)
 
     def _close_session(self) -> None:
         for obj in (self._queryable, self._token, *self._publishers.values()):
@@ -124,8 +133,14 @@ class ZenohSink(ThreadedSink):
         last = self._last
         out = {"vehicle_id": self.vehicle_id, "publisher": self.counters(), "unavailable": self.unavailable}
         if last is not None:
-            out.update(seq=last.seq, t_s=last.t_s, controller=last.controller, solver_status=last.status,
-                       link=last.link, fallback=last.fallback)
+            out.update(
+                seq=last.seq,
+                t_s=last.t_s,
+                controller=last.controller,
+                solver_status=last.status,
+                link=last.link,
+                fallback=last.fallback,
+            )
         return out
 
     def summary(self) -> str:
@@ -135,11 +150,14 @@ class ZenohSink(ThreadedSink):
         try:
             params = dict(query.parameters) if query.parameters else {}
             reply = answer_config_query(params, self._running, self.status())
-            query.reply(schema.key(self.prefix, self.vehicle_id, schema.CONFIG), schema.dumps(reply),
-                        encoding=_json_encoding("config"))
+            query.reply(
+                schema.key(self.prefix, self.vehicle_id, schema.CONFIG),
+                schema.dumps(reply),
+                encoding=_json_encoding("config"),
+            )
         except QueryError as exc:
             query.reply_err(schema.dumps({"error": str(exc)}), encoding=_json_encoding("error"))
-        except Exception as exc:   # never let a query kill the zenoh callback thread
+        except Exception as exc:  # never let a query kill the zenoh callback thread
             log.debug("config query failed: %r", exc)
             try:
                 query.reply_err(schema.dumps({"error": f"internal: {exc}"}))
@@ -149,4 +167,5 @@ class ZenohSink(ThreadedSink):
 
 def _json_encoding(topic: str):
     import zenoh
+
     return zenoh.Encoding.APPLICATION_JSON.with_schema(schema.encoding_schema(topic))

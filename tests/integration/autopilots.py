@@ -75,7 +75,7 @@ def _claim(kind: str, candidates, usable) -> tuple[int, _InstanceLock]:
             lock = _InstanceLock(kind, inst)
         except OSError:
             continue
-        if usable(inst):      # still free now that we hold the lock
+        if usable(inst):  # still free now that we hold the lock
             return inst, lock
         lock.close()
     raise RuntimeError(f"no free {kind} instance")
@@ -95,8 +95,9 @@ def _console_live(path: Path) -> bool:
 
 def _px4_usable(inst: int) -> bool:
     # PX4 binds 14580+I and 18570+I and sends to 14540+I; its console server is /tmp/px4-sock-I
-    return (all(port_free(p) for p in instance_ports(inst))
-            and not _console_live(Path(tempfile.gettempdir(), f"px4-sock-{inst}")))
+    return all(port_free(p) for p in instance_ports(inst)) and not _console_live(
+        Path(tempfile.gettempdir(), f"px4-sock-{inst}")
+    )
 
 
 def _ardupilot_usable(inst: int) -> bool:
@@ -109,8 +110,9 @@ def _run_script(args: list[str], env: dict, timeout: float, out_path: Path) -> t
     background would hold a pipe open, and a captured run would wait for it to end."""
     out_path.parent.mkdir(parents=True, exist_ok=True)
     with out_path.open("w") as fh:
-        rc = subprocess.run(args, env=env, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                            timeout=timeout).returncode
+        rc = subprocess.run(
+            args, env=env, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, timeout=timeout
+        ).returncode
     return rc, out_path.read_text(errors="replace")
 
 
@@ -121,7 +123,7 @@ class Px4Sitl:
     script: Path
     run_dir: Path
     instance: int
-    params: dict = field(default_factory=dict)   # set over the console after boot
+    params: dict = field(default_factory=dict)  # set over the console after boot
     _lock: _InstanceLock | None = None
 
     @property
@@ -130,7 +132,7 @@ class Px4Sitl:
 
     @property
     def arm_flags(self) -> tuple[str, ...]:
-        return ("--arm",)       # the opt-in: offboard run never arms without it
+        return ("--arm",)  # the opt-in: offboard run never arms without it
 
     @property
     def companion_port(self) -> int:
@@ -147,14 +149,24 @@ class Px4Sitl:
         return env
 
     def start(self) -> None:
-        rc, out = _run_script([str(self.script), "start", str(self.run_dir)], self._env(), PX4_BOOT_TIMEOUT_S,
-                              self.run_dir.parent / f"{self.run_dir.name}-start.out")
+        rc, out = _run_script(
+            [str(self.script), "start", str(self.run_dir)],
+            self._env(),
+            PX4_BOOT_TIMEOUT_S,
+            self.run_dir.parent / f"{self.run_dir.name}-start.out",
+        )
         if rc != 0 or "ready" not in out:
             raise RuntimeError(f"px4-sih did not boot (instance {self.instance}):\n{out}")
 
     def param_set(self, name: str, value) -> None:
-        subprocess.run([str(self.script), "cmd", str(self.run_dir), "param", "set", name, str(value)],
-                       env=self._env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=20, check=True)
+        subprocess.run(
+            [str(self.script), "cmd", str(self.run_dir), "param", "set", name, str(value)],
+            env=self._env(),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            timeout=20,
+            check=True,
+        )
 
     def log(self) -> str:
         path = self.run_dir / "px4.log"
@@ -162,8 +174,13 @@ class Px4Sitl:
 
     def stop(self) -> None:
         if (self.run_dir / "px4.pid").is_file():
-            subprocess.run([str(self.script), "stop", str(self.run_dir)], env=self._env(), stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL, timeout=30)
+            subprocess.run(
+                [str(self.script), "stop", str(self.run_dir)],
+                env=self._env(),
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                timeout=30,
+            )
         if self._lock is not None:
             self._lock.close()
             self._lock = None
@@ -180,16 +197,16 @@ class ArduPilotSitl:
     run_dir: Path
     instance: int
     port: int
-    params: dict = field(default_factory=dict)   # written to a parm file loaded over the defaults
+    params: dict = field(default_factory=dict)  # written to a parm file loaded over the defaults
     speedup: float = 1.0
     _lock: _InstanceLock | None = None
-    tcp: bool = False        # SERIAL0 as a TCP server on 5760+10I instead of a UDP client to `port`
+    tcp: bool = False  # SERIAL0 as a TCP server on 5760+10I instead of a UDP client to `port`
 
-    sysid = 1   # ArduPilot's default SYSID_THISMAV
+    sysid = 1  # ArduPilot's default SYSID_THISMAV
 
     @property
     def arm_flags(self) -> tuple[str, ...]:
-        return ("--arm",)       # the opt-in: offboard run never arms without it
+        return ("--arm",)  # the opt-in: offboard run never arms without it
 
     @property
     def companion_url(self) -> str:
@@ -206,8 +223,12 @@ class ArduPilotSitl:
             env["SERIAL0"] = "tcp:0"
         if self.speedup != 1.0:
             env["AP_SPEEDUP"] = f"{self.speedup:g}"
-        rc, out = _run_script([str(self.script), "start", str(self.run_dir), str(self.port), *extra], env, 30,
-                              self.run_dir.parent / f"{self.run_dir.name}-start.out")
+        rc, out = _run_script(
+            [str(self.script), "start", str(self.run_dir), str(self.port), *extra],
+            env,
+            30,
+            self.run_dir.parent / f"{self.run_dir.name}-start.out",
+        )
         if rc != 0 or "started" not in out:
             raise RuntimeError(f"arducopter-sitl did not start (instance {self.instance}):\n{out}")
 
@@ -227,8 +248,12 @@ class ArduPilotSitl:
 
     def stop(self) -> None:
         if (self.run_dir / "arducopter.pid").is_file():
-            subprocess.run([str(self.script), "stop", str(self.run_dir)], stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL, timeout=30)
+            subprocess.run(
+                [str(self.script), "stop", str(self.run_dir)],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                timeout=30,
+            )
         if self._lock is not None:
             self._lock.close()
             self._lock = None
@@ -242,13 +267,13 @@ def claim_px4(run_root: Path, params: dict | None = None, first: int = 0, last: 
     return Px4Sitl(script, run_root / f"px4-{inst}", inst, dict(params or {}), lock)
 
 
-def claim_ardupilot(run_root: Path, params: dict | None = None, speedup: float = 1.0,
-                    first: int = 20, last: int = 100) -> ArduPilotSitl:
+def claim_ardupilot(
+    run_root: Path, params: dict | None = None, speedup: float = 1.0, first: int = 20, last: int = 100
+) -> ArduPilotSitl:
     """An ArduPilotSitl on a free instance and companion port (not started yet)."""
     script = sitl_script(ENV_ARDUPILOT, "arducopter-sitl")
     inst, lock = _claim("ardupilot", range(first, last), _ardupilot_usable)
-    return ArduPilotSitl(script, run_root / f"arducopter-{inst}", inst, free_port(), dict(params or {}), speedup,
-                         lock)
+    return ArduPilotSitl(script, run_root / f"arducopter-{inst}", inst, free_port(), dict(params or {}), speedup, lock)
 
 
 def check_flight(report: Path, controller: str, duration_s: float, rmse_max_m: float, label: str, mu_max) -> dict:
@@ -260,14 +285,16 @@ def check_flight(report: Path, controller: str, duration_s: float, rmse_max_m: f
     mu = np.array([[float(row[f"mu_mu_{a}"]) for a in "xyz"] for row in rows])
     # after 10 s, as the rmse: the paper's start is 5 m below its reference, closed at the z bound
     at_bound = np.mean(np.abs(mu[t >= 10.0]) >= np.asarray(mu_max[:3]) * (1 - 1e-6), axis=0)
-    print(f"{label}: rmse after 10 s {r['pos_rmse_after_10s_m']:.3f} m, at bound {r['chatter']['at_bound_fraction']} "
-          f"(after 10 s: {at_bound.round(3).tolist()}), loop p99 {r['loop_ms']['p99']:.1f} ms, guard {r['guard']}")
+    print(
+        f"{label}: rmse after 10 s {r['pos_rmse_after_10s_m']:.3f} m, at bound {r['chatter']['at_bound_fraction']} "
+        f"(after 10 s: {at_bound.round(3).tolist()}), loop p99 {r['loop_ms']['p99']:.1f} ms, guard {r['guard']}"
+    )
     # the whole scenario was flown (on a loaded host deadline misses drop periods, not scenario time)
     assert t[-1] >= duration_s - 0.5 and r["steps"] >= 0.3 * duration_s * 30
     assert r["solver_failures"] == 0
     assert r["pos_rmse_after_10s_m"] < rmse_max_m
-    assert at_bound.max() <= 0.05                                      # x, y, z
-    assert r["guard"]["longest_cycle_s"] <= 5.0                       # never cycling for long
+    assert at_bound.max() <= 0.05  # x, y, z
+    assert r["guard"]["longest_cycle_s"] <= 5.0  # never cycling for long
     return r
 
 

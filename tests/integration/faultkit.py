@@ -22,8 +22,20 @@ PX4_OFFBOARD = 6 << 16
 
 def start_plant(spawn, inst, tmp_path, *extra, gcs_port=None, name="truth"):
     truth = tmp_path / f"{name}.csv"
-    proc = spawn("sitl_plant.cli", "--instance", str(inst), "--bind", "127.0.0.1", "--speedup", str(SPEEDUP),
-                 "--gcs-target", f"127.0.0.1:{gcs_port or free_port()}", "--truth-log", str(truth), *extra)
+    proc = spawn(
+        "sitl_plant.cli",
+        "--instance",
+        str(inst),
+        "--bind",
+        "127.0.0.1",
+        "--speedup",
+        str(SPEEDUP),
+        "--gcs-target",
+        f"127.0.0.1:{gcs_port or free_port()}",
+        "--truth-log",
+        str(truth),
+        *extra,
+    )
     return proc, truth
 
 
@@ -32,17 +44,53 @@ def start_relay(spawn, inst, tmp_path, loss=0.0, delay_sim_ms=0.0, seed=1, *extr
     milliseconds and divided by SPEEDUP, so the controller meets the delay the figure names."""
     port = free_port()
     stats = tmp_path / f"impair-{port}.json"
-    proc = spawn("offboard.cli", "impair", "--listen", f"127.0.0.1:{port}", "--forward", f"127.0.0.1:{14580 + inst}",
-                 "--loss", str(loss), "--delay", str(delay_sim_ms / SPEEDUP), "--seed", str(seed),
-                 "--stats", str(stats), *(("--start-paused",) if paused else ()), *extra)
+    proc = spawn(
+        "offboard.cli",
+        "impair",
+        "--listen",
+        f"127.0.0.1:{port}",
+        "--forward",
+        f"127.0.0.1:{14580 + inst}",
+        "--loss",
+        str(loss),
+        "--delay",
+        str(delay_sim_ms / SPEEDUP),
+        "--seed",
+        str(seed),
+        "--stats",
+        str(stats),
+        *(("--start-paused",) if paused else ()),
+        *extra,
+    )
     assert wait_for(lambda: "impair:" in proc.output(), 20), proc.output()
     return proc, port, stats
 
 
 def start_run(spawn, url, report, *extra, controller="adaptive_mod", duration=20.0, env=None):
-    return spawn("offboard.cli", "run", "--arm", "--connect", url, "--speedup", str(SPEEDUP), "--solver", "rti",
-                 "--controller", controller, "--scenario", str(PAPER), "--duration", str(duration),
-                 "--connect-timeout", "20", "--report", str(report), "--no-figures", *extra, env=env)
+    return spawn(
+        "offboard.cli",
+        "run",
+        "--arm",
+        "--connect",
+        url,
+        "--speedup",
+        str(SPEEDUP),
+        "--solver",
+        "rti",
+        "--controller",
+        controller,
+        "--scenario",
+        str(PAPER),
+        "--duration",
+        str(duration),
+        "--connect-timeout",
+        "20",
+        "--report",
+        str(report),
+        "--no-figures",
+        *extra,
+        env=env,
+    )
 
 
 def check_report(report: Path, controller: str = "adaptive_mod") -> tuple[dict, np.ndarray, np.ndarray]:
@@ -54,7 +102,7 @@ def check_report(report: Path, controller: str = "adaptive_mod") -> tuple[dict, 
     with (report / f"{controller}.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == r["steps"], (len(rows), r["steps"])
-    assert all(None not in row.values() and "" not in row.values() for row in rows)   # no torn last line
+    assert all(None not in row.values() and "" not in row.values() for row in rows)  # no torn last line
     t = np.array([float(row["t"]) for row in rows]) if rows else np.zeros(0)
     eta = np.array([[float(row[f"eta_{a}"]) for a in "xyz"] for row in rows]).reshape(-1, 3)
     ref = np.array([[float(row[f"eta_ref_{a}"]) for a in "xyz"] for row in rows]).reshape(-1, 3)

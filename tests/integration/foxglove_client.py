@@ -20,13 +20,13 @@ MESSAGE_DATA = 0x01
 class FoxgloveClient:
     def __init__(self, url: str):
         self.url = url
-        self.channels: dict[int, dict] = {}       # channel id -> advertisement
+        self.channels: dict[int, dict] = {}  # channel id -> advertisement
         self.messages: list[tuple[str, float, bytes]] = []
         self.error: BaseException | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=lambda: asyncio.run(self._run()), daemon=True)
 
-    def start(self) -> "FoxgloveClient":
+    def start(self) -> FoxgloveClient:
         self._thread.start()
         return self
 
@@ -39,7 +39,7 @@ class FoxgloveClient:
 
         subs: dict[int, str] = {}
         try:
-            for attempt in range(50):
+            for _attempt in range(50):
                 try:
                     ws = await websockets.connect(self.url, subprotocols=SUBPROTOCOLS, max_size=None)
                     break
@@ -51,7 +51,7 @@ class FoxgloveClient:
                 while not self._stop.is_set():
                     try:
                         frame = await asyncio.wait_for(ws.recv(), 0.2)
-                    except asyncio.TimeoutError:
+                    except TimeoutError:
                         continue
                     if isinstance(frame, str):
                         msg = json.loads(frame)
@@ -67,8 +67,8 @@ class FoxgloveClient:
                         sid, _log_ns = struct.unpack_from("<IQ", frame, 1)
                         self.messages.append((subs[sid], time.monotonic(), bytes(frame[13:])))
         except websockets.ConnectionClosedOK:
-            pass                          # the server stopped with the flight: a normal end
-        except BaseException as exc:      # surfaced by the test
+            pass  # the server stopped with the flight: a normal end
+        except BaseException as exc:  # surfaced by the test
             self.error = exc
 
     def channel(self, topic: str) -> dict:

@@ -29,11 +29,11 @@ class Client:
     def __init__(self, url: str, sysid: int = 1, compid: int = 191, unused: float = NAN):
         self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid)
         self.sysid, self.compid = sysid, compid
-        self.unused = unused            # unused COMMAND_LONG params: NaN as MAVSDK (PX4), 0.0 for ArduPilot
-        self.vehicle_sysid: int | None = None   # from the first autopilot HEARTBEAT (PX4: instance + 1)
+        self.unused = unused  # unused COMMAND_LONG params: NaN as MAVSDK (PX4), 0.0 for ArduPilot
+        self.vehicle_sysid: int | None = None  # from the first autopilot HEARTBEAT (PX4: instance + 1)
         self.msgs: list[tuple[float, object]] = []
         self.lock = threading.Lock()
-        self.setpoint: tuple | None = None      # (frame, mask, vx, vy, vz, yaw, yaw_rate)
+        self.setpoint: tuple | None = None  # (frame, mask, vx, vy, vz, yaw, yaw_rate)
         self.rate_hz = 20.0
         self.last_setpoint_sent = 0.0
         self._stop = False
@@ -46,8 +46,12 @@ class Client:
             msg = self.conn.recv_match(blocking=True, timeout=0.01)
             now = time.monotonic()
             if msg is not None:
-                if (self.vehicle_sysid is None and msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == 1
-                        and msg.autopilot != 8):
+                if (
+                    self.vehicle_sysid is None
+                    and msg.get_type() == "HEARTBEAT"
+                    and msg.get_srcComponent() == 1
+                    and msg.autopilot != 8
+                ):
                     self.vehicle_sysid = msg.get_srcSystem()
                 with self.lock:
                     self.msgs.append((now, msg))
@@ -70,8 +74,9 @@ class Client:
 
     def send_setpoint(self, frame, mask, vx, vy, vz, yaw=0.0, yaw_rate=0.0, target=None) -> None:
         target = target or self.target
-        self.conn.mav.set_position_target_local_ned_send(0, target[0], target[1], frame, mask, 0, 0, 0,
-                                                         vx, vy, vz, 0, 0, 0, yaw, yaw_rate)
+        self.conn.mav.set_position_target_local_ned_send(
+            0, target[0], target[1], frame, mask, 0, 0, 0, vx, vy, vz, 0, 0, 0, yaw, yaw_rate
+        )
 
     def command(self, cmd: int, *params: float, target=None, timeout: float = 2.0):
         """COMMAND_LONG with unused params `self.unused` (NaN as MAVSDK sends); returns the matching ACK or None."""
@@ -111,7 +116,7 @@ class Client:
         its peer from the first datagram loses one sent before its socket was bound), -> that heartbeat."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            self.conn.mav.heartbeat_send(6, 8, 0, 0, 0)          # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+            self.conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
             heard = self.wait_heartbeat(min(0.5, max(0.0, deadline - time.monotonic())))
             if heard is not None:
                 return heard
@@ -125,5 +130,13 @@ def free_port(kind=None) -> int:
 
 def start_plant(spawn, inst: int, *extra: str, gcs_port: int | None = None):
     """sitl-plant on PX4 instance `inst`, its GCS link aimed at a free (or given) port."""
-    return spawn("sitl_plant.cli", "--instance", str(inst), "--bind", "127.0.0.1",
-                 "--gcs-target", f"127.0.0.1:{gcs_port or free_port()}", *extra)
+    return spawn(
+        "sitl_plant.cli",
+        "--instance",
+        str(inst),
+        "--bind",
+        "127.0.0.1",
+        "--gcs-target",
+        f"127.0.0.1:{gcs_port or free_port()}",
+        *extra,
+    )

@@ -1,6 +1,6 @@
 """A stand-in controller for telemetry tests: feeds StepSamples through ZenohSink at a fixed rate.
 
-    python -m tests.integration.telemetry_driver --vehicle-id v1 --zenoh-connect tcp/127.0.0.1:PORT
+python -m tests.integration.telemetry_driver --vehicle-id v1 --zenoh-connect tcp/127.0.0.1:PORT
 """
 
 from __future__ import annotations
@@ -25,8 +25,11 @@ def main(argv=None) -> int:
     add_zenoh_args(p)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    sink = ZenohSink(args.vehicle_id, ZenohOptions.from_args(args),
-                     running_config={"controller": args.controller, "rate_hz": args.rate}).open()
+    sink = ZenohSink(
+        args.vehicle_id,
+        ZenohOptions.from_args(args),
+        running_config={"controller": args.controller, "rate_hz": args.rate},
+    ).open()
     dt = 1.0 / args.rate
     start = time.monotonic()
     k = 0
@@ -35,9 +38,27 @@ def main(argv=None) -> int:
         t = k * dt
         eta = (math.cos(t), math.sin(t), 1.0, t % math.pi)
         ref = (math.cos(t) + 0.01, math.sin(t), 1.0, t % math.pi)
-        sink.publish(StepSample(args.vehicle_id, k, t, eta, (0.1, 0.0, 0.0, 0.1), ref, (0.2, 0.0, 0.0, 0.0),
-                                (0.01, 0.0, 0.0, 0.0), (0.0,) * 4, (), 5.0, 6.0, 7.0, 8.0, args.controller, "ok",
-                                link="offboard"))
+        sink.publish(
+            StepSample(
+                args.vehicle_id,
+                k,
+                t,
+                eta,
+                (0.1, 0.0, 0.0, 0.1),
+                ref,
+                (0.2, 0.0, 0.0, 0.0),
+                (0.01, 0.0, 0.0, 0.0),
+                (0.0,) * 4,
+                (),
+                5.0,
+                6.0,
+                7.0,
+                8.0,
+                args.controller,
+                "ok",
+                link="offboard",
+            )
+        )
         k += 1
         time.sleep(max(0.0, start + k * dt - time.monotonic()))
     sink.close()

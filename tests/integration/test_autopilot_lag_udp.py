@@ -35,9 +35,21 @@ ROBUST_TO_STALLS = ("--stale-after", "1.0", "--heartbeat-timeout", "6")
 def _start_pair(spawn, free_instance, tmp_path, controller):
     inst = free_instance()
     plant = start_plant(spawn, inst, "--config", str(VEHICLE), "--offboard-timeout", "3")
-    run = start_run(spawn, inst, "--config", str(VEHICLE), "--controller", controller,
-                    "--scenario", str(PAPER), "--duration", str(DURATION_S), "--report", str(tmp_path / controller),
-                    *ROBUST_TO_STALLS)
+    run = start_run(
+        spawn,
+        inst,
+        "--config",
+        str(VEHICLE),
+        "--controller",
+        controller,
+        "--scenario",
+        str(PAPER),
+        "--duration",
+        str(DURATION_S),
+        "--report",
+        str(tmp_path / controller),
+        *ROBUST_TO_STALLS,
+    )
     return plant, run
 
 
@@ -54,5 +66,6 @@ def test_arducopter_like_plant_over_udp(spawn, free_instance, tmp_path):
     assert max(am["chatter"]["at_bound_fraction"]) <= 0.05, am["chatter"]
     assert am["guard"]["events"] == [], am["guard"]
     # measured over 10 runs 1.15-2.24 m (adaptive_mod) vs 7.6-8.1 m (nominal); in-process 1.15 vs 6.92
-    assert flown["nominal"]["pos_rmse_after_10s_m"] >= 2 * am["pos_rmse_after_10s_m"], \
-        {k: v["pos_rmse_after_10s_m"] for k, v in flown.items()}
+    assert flown["nominal"]["pos_rmse_after_10s_m"] >= 2 * am["pos_rmse_after_10s_m"], {
+        k: v["pos_rmse_after_10s_m"] for k, v in flown.items()
+    }

@@ -13,13 +13,26 @@ from offboard.cli import main
 @pytest.mark.integration
 def test_fleet_of_one_reports_timing_and_memory(tmp_path, capsys):
     out = tmp_path / "fleet.json"
-    code = main(["bench", "--fleet", "1", "--fleet-duration", "3", "--fleet-dir", str(tmp_path / "fleet"),
-                 "--fleet-solver", "rti", "--json", str(out)])
+    code = main(
+        [
+            "bench",
+            "--fleet",
+            "1",
+            "--fleet-duration",
+            "3",
+            "--fleet-dir",
+            str(tmp_path / "fleet"),
+            "--fleet-solver",
+            "rti",
+            "--json",
+            str(out),
+        ]
+    )
     res = json.loads(out.read_text())
     assert code == 0, res
     (pair,) = res["pairs"]
     assert pair["stop_reason"] == "completed"
-    assert pair["track_steps"] >= 80   # 3 s at 30 Hz, give or take the start
+    assert pair["track_steps"] >= 80  # 3 s at 30 Hz, give or take the start
     # one pair for 3 s misses none when idle (measured 0); in the suite beside real autopilots,
     # 5 of 81 once (a load spike on the shared CI machine): the bound leaves room for that
     assert pair["deadline_misses"] <= 8, pair

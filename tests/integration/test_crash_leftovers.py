@@ -13,32 +13,40 @@ import sys
 
 import pytest
 
+from flightspec import load_scenario
 from offboard.cli import main
 from offboard.config import load_config
 from offboard.controllers import ControllerKind
 from offboard.experiment.runner import RunSettings, run_closed_loop
 from offboard.experiment.trace import read_rows
-from quadsim.spec import load_scenario
 from tests.conftest import CONFIG, REPO, Proc, wait_for
 
 pytestmark = pytest.mark.integration
 
-SECONDS = 10.0   # 300 steps: enough for identify's 60-sample minimum, with all axes excited
+SECONDS = 10.0  # 300 steps: enough for identify's 60-sample minimum, with all axes excited
 
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
     path = tmp_path_factory.mktemp("flight") / "nominal.csv"
-    run_closed_loop(ControllerKind.NOMINAL, load_config(CONFIG / "m100.toml"),
-                    load_scenario(CONFIG / "scenarios" / "identify.toml"), RunSettings(SECONDS)).write_csv(path)
+    run_closed_loop(
+        ControllerKind.NOMINAL,
+        load_config(CONFIG / "m100.toml"),
+        load_scenario(CONFIG / "scenarios" / "identify.toml"),
+        RunSettings(SECONDS),
+    ).write_csv(path)
     return path
 
 
 @pytest.fixture(scope="module")
 def leftovers(flight, tmp_path_factory):
     out = tmp_path_factory.mktemp("crashed")
-    child = Proc([sys.executable, "-m", "tests.integration.crash_writer", str(flight), str(out)], REPO,
-                 dict(os.environ, PYTHONUNBUFFERED="1"), out.parent / "crash_writer.log")
+    child = Proc(
+        [sys.executable, "-m", "tests.integration.crash_writer", str(flight), str(out)],
+        REPO,
+        dict(os.environ, PYTHONUNBUFFERED="1"),
+        out.parent / "crash_writer.log",
+    )
     assert wait_for(lambda: "written" in child.output(), 60), child.output()
     child.popen.send_signal(signal.SIGKILL)
     child.popen.wait(timeout=10)
@@ -51,8 +59,8 @@ def test_plot_and_identify_recover_a_recording_without_footer(leftovers, tmp_pat
 
     out, steps = leftovers
     mcap = out / "flight.mcap"
-    with mcap.open("rb") as fh, pytest.raises(Exception):
-        make_reader(fh).get_summary()               # no footer: what the killed recorder left
+    with mcap.open("rb") as fh, pytest.raises(Exception):  # noqa: B017 (mcap raises several kinds)
+        make_reader(fh).get_summary()  # no footer: what the killed recorder left
     assert main(["plot", str(mcap), "--out", str(tmp_path / "fig")]) == 0
     cap = capsys.readouterr()
     assert "recovered" in cap.err and "without its footer" in cap.err, cap.err

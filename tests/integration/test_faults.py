@@ -15,8 +15,18 @@ import numpy as np
 import pytest
 
 from tests.conftest import wait_for
-from tests.integration.faultkit import (PX4_AUTO_LOITER, PX4_OFFBOARD, SPEEDUP, check_report, plant_counters,
-                                        read_truth, safe_end, start_plant, start_relay, start_run)
+from tests.integration.faultkit import (
+    PX4_AUTO_LOITER,
+    PX4_OFFBOARD,
+    SPEEDUP,
+    check_report,
+    plant_counters,
+    read_truth,
+    safe_end,
+    start_plant,
+    start_relay,
+    start_run,
+)
 from tests.integration.mavclient import Client, free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.faults]
@@ -28,13 +38,14 @@ def in_process_rmse_after_10s(duration_s: float) -> float:
     """adaptive_mod on the in-process plant (no link at all): the clean yardstick."""
     import argparse
 
+    from flightspec import load_scenario
     from offboard.commands.solver_option import apply_solver
     from offboard.config import load_config
     from offboard.controllers import ControllerKind
     from offboard.experiment.metrics import summarize
     from offboard.experiment.runner import RunSettings, run_closed_loop
-    from quadsim.spec import load_scenario
     from tests.integration.faultkit import PAPER
+
     config = apply_solver(load_config(), argparse.Namespace(solver="rti"))
     trace = run_closed_loop(ControllerKind.ADAPTIVE_MOD, config, load_scenario(PAPER), RunSettings(duration_s))
     return summarize(trace, config.controller.mu_max)["pos_rmse_after_10s_m"]
@@ -45,8 +56,9 @@ def in_process_rmse_after_10s(duration_s: float) -> float:
 # rolls its prediction over it (and judges each state at the instant it was true: half a round trip before
 # it arrived). Before that, behind 2 x 150 ms the approach did not settle and the flight tracked 3.9-20x
 # the clean figure (the look-ahead reference judged as the error, the observer slowed by the link).
-@pytest.mark.parametrize("loss,delay_ms", [pytest.param(0.05, 50.0, id="5pct-50ms"),
-                                           pytest.param(0.0, 150.0, id="150ms-measured")])
+@pytest.mark.parametrize(
+    "loss,delay_ms", [pytest.param(0.05, 50.0, id="5pct-50ms"), pytest.param(0.0, 150.0, id="150ms-measured")]
+)
 def test_flight_through_impaired_link(spawn, free_instance, tmp_path, loss, delay_ms):
     inst = free_instance()
     plant, truth = start_plant(spawn, inst, tmp_path)
@@ -56,14 +68,13 @@ def test_flight_through_impaired_link(spawn, free_instance, tmp_path, loss, dela
     if loss >= 0.2:
         # 3 heartbeats lost in a row (0.8 % per second at 20 % loss) would trip the default 3 s timeout
         extra += ("--heartbeat-timeout", "5")
-    run = start_run(spawn, f"udpout:127.0.0.1:{port}", tmp_path / "r", "--telemetry", "off", *extra,
-                    duration=duration)
+    run = start_run(spawn, f"udpout:127.0.0.1:{port}", tmp_path / "r", "--telemetry", "off", *extra, duration=duration)
     rc = run.wait(timeout=120)
     out = run.output()
     assert rc == 0, out[-3000:] + plant.output()[-2000:]
     r, t, err = check_report(tmp_path / "r")
     print(f"steps {r['steps']}, deadline misses {r['deadline_misses']}, loop p99 {r['loop_ms']['p99']:.2f} ms")
-    assert r["stop_reason"] == "completed" and r["steps"] >= 0.85 * duration * 30   # a loaded host skips periods
+    assert r["stop_reason"] == "completed" and r["steps"] >= 0.85 * duration * 30  # a loaded host skips periods
     relay.stop()
     counts = json.loads(stats.read_text())
     for direction in ("controller->plant", "plant->controller"):
@@ -71,18 +82,20 @@ def test_flight_through_impaired_link(spawn, free_instance, tmp_path, loss, dela
         assert c["received"] > 300 and (loss == 0 or c["lost"] > 0.5 * loss * c["received"]), c
     clean = in_process_rmse_after_10s(duration)
     ratio = r["pos_rmse_after_10s_m"] / clean
-    print(f"loss {loss:.0%} delay {delay_ms:g} ms: rmse>10s {r['pos_rmse_after_10s_m']:.3f} m vs clean {clean:.3f} m "
-          f"(x{ratio:.2f}), max |e| after 10 s {err[t >= 10].max():.2f} m, stale steps {r['stale_steps']}")
+    print(
+        f"loss {loss:.0%} delay {delay_ms:g} ms: rmse>10s {r['pos_rmse_after_10s_m']:.3f} m vs clean {clean:.3f} m "
+        f"(x{ratio:.2f}), max |e| after 10 s {err[t >= 10].max():.2f} m, stale steps {r['stale_steps']}"
+    )
     rtt_ms = r["link"]["rtt_ms_preflight"]
     print(f"round trip measured before the flight {rtt_ms} ms (2 x {delay_ms:g} ms one way)")
     assert 2 * delay_ms <= rtt_ms <= 2 * delay_ms + 60, "TIMESYNC measures the relay's round trip"
-    assert "added to the dead time" in out                 # nothing declared: the measured round trip is used
+    assert "added to the dead time" in out  # nothing declared: the measured round trip is used
     if r["deadline_miss_fraction"] <= 0.05:
         assert ratio <= 2.0, "graceful degradation: within 2x the clean figure"
-    else:   # a host too loaded to keep the 30 Hz loop: the tracking figure says more about the host
+    else:  # a host too loaded to keep the 30 Hz loop: the tracking figure says more about the host
         print(f"loaded host ({r['deadline_miss_fraction']:.0%} deadline misses): ratio not judged")
-        assert np.all(np.isfinite(err)) and err[t >= 10].max() < 3.0   # degraded, but still tracking
-    time.sleep(3.0)          # let the hold settle (6 s simulated) before judging the end state
+        assert np.all(np.isfinite(err)) and err[t >= 10].max() < 3.0  # degraded, but still tracking
+    time.sleep(3.0)  # let the hold settle (6 s simulated) before judging the end state
     plant.stop()
     ok, why = safe_end(read_truth(truth))
     assert ok, why
@@ -92,6 +105,7 @@ def _gcs_with_fast_heartbeat(gcs_port, inst):
     """A GCS client whose link gets CURRENT_MODE at 20 Hz (simulated) so a mode change is timed to 50 ms
     (PX4's HEARTBEAT stays at 1 Hz and announces a change late, as on a real PX4)."""
     from tests.integration.test_personas import _register_px4_messages
+
     gcs = Client(f"udpin:127.0.0.1:{gcs_port}", sysid=255, compid=190)
     _register_px4_messages(gcs)
     assert gcs.wait_heartbeat(20) is not None
@@ -111,16 +125,24 @@ def test_controller_killed_plant_fails_safe_within_timeout(spawn, free_instance,
     inst = free_instance()
     gcs_port = free_port()
     timeout_s = 1.0
-    plant, truth = start_plant(spawn, inst, tmp_path, "--offboard-timeout", str(timeout_s), "--failsafe", "hold",
-                               gcs_port=gcs_port)
+    plant, truth = start_plant(
+        spawn, inst, tmp_path, "--offboard-timeout", str(timeout_s), "--failsafe", "hold", gcs_port=gcs_port
+    )
     gcs = _gcs_with_fast_heartbeat(gcs_port, inst)
     try:
-        run = start_run(spawn, f"udpin:127.0.0.1:{14540 + inst}", tmp_path / "r", "--telemetry", "off",
-                        controller="mod", duration=60)
+        run = start_run(
+            spawn,
+            f"udpin:127.0.0.1:{14540 + inst}",
+            tmp_path / "r",
+            "--telemetry",
+            "off",
+            controller="mod",
+            duration=60,
+        )
         assert wait_for(lambda: "at the start" in run.output(), 60), run.output()
         time.sleep(2.0)
         assert gcs.latest("CURRENT_MODE").custom_mode == PX4_OFFBOARD
-        run.popen.kill()                       # SIGKILL: no goodbye, the stream just stops
+        run.popen.kill()  # SIGKILL: no goodbye, the stream just stops
         killed = time.monotonic()
         run.popen.wait()
         cm = gcs.wait(lambda m: m.get_type() == "CURRENT_MODE" and m.custom_mode == PX4_AUTO_LOITER, 10, since=killed)
@@ -139,21 +161,22 @@ def test_controller_killed_plant_fails_safe_within_timeout(spawn, free_instance,
     rows = read_truth(truth)
     ok, why = safe_end(rows)
     assert ok, why
-    assert not (tmp_path / "r" / "results.json").exists()      # SIGKILL: nothing half-written left behind
+    assert not (tmp_path / "r" / "results.json").exists()  # SIGKILL: nothing half-written left behind
     assert not list((tmp_path).glob("r/*.tmp"))
 
 
 def test_plant_killed_and_restarted_mid_flight(spawn, free_instance, tmp_path):
     inst = free_instance()
     plant, _ = start_plant(spawn, inst, tmp_path)
-    run = start_run(spawn, f"udpin:127.0.0.1:{14540 + inst}", tmp_path / "r", "--telemetry", "off",
-                    controller="mod", duration=60)
+    run = start_run(
+        spawn, f"udpin:127.0.0.1:{14540 + inst}", tmp_path / "r", "--telemetry", "off", controller="mod", duration=60
+    )
     assert wait_for(lambda: "at the start" in run.output(), 60), run.output()
     time.sleep(1.5)
     plant.popen.kill()
     plant.popen.wait()
     time.sleep(0.3)
-    plant2, truth2 = start_plant(spawn, inst, tmp_path, name="truth2")      # same ports, a fresh vehicle on the ground
+    plant2, truth2 = start_plant(spawn, inst, tmp_path, name="truth2")  # same ports, a fresh vehicle on the ground
     rc = run.wait(timeout=30)
     out = run.output()
     print(out[-1500:])
@@ -175,6 +198,7 @@ def test_zenoh_router_killed_mid_flight(spawn, free_instance, tmp_path):
     from mcap.reader import make_reader
 
     from offboard.telemetry.recording import traces_from_recording
+
     inst = free_instance()
     ep = f"tcp/127.0.0.1:{free_port('tcp')}"
     router = spawn("offboard.cli", "router", "--listen", ep)
@@ -183,8 +207,17 @@ def test_zenoh_router_killed_mid_flight(spawn, free_instance, tmp_path):
     rec = spawn("offboard.cli", "record", "--out", str(mcap), "--zenoh-mode", "client", "--zenoh-connect", ep)
     assert wait_for(lambda: "recording to" in rec.output(), 20), rec.output()
     plant, truth = start_plant(spawn, inst, tmp_path)
-    run = start_run(spawn, f"udpin:127.0.0.1:{14540 + inst}", tmp_path / "r", "--realtime",
-                    "--zenoh-mode", "client", "--zenoh-connect", ep, duration=16)
+    run = start_run(
+        spawn,
+        f"udpin:127.0.0.1:{14540 + inst}",
+        tmp_path / "r",
+        "--realtime",
+        "--zenoh-mode",
+        "client",
+        "--zenoh-connect",
+        ep,
+        duration=16,
+    )
     assert wait_for(lambda: "at the start" in run.output(), 60), run.output()
     time.sleep(3.0)
     router.popen.kill()
@@ -193,17 +226,19 @@ def test_zenoh_router_killed_mid_flight(spawn, free_instance, tmp_path):
     out = run.output()
     assert rc == 0, out[-3000:]
     r, t, err = check_report(tmp_path / "r")
-    print(f"router killed: loop p99 {r['loop_ms']['p99']:.2f} ms, misses {r['deadline_misses']}/{r['steps']}, "
-          f"telemetry {r.get('telemetry')}")
+    print(
+        f"router killed: loop p99 {r['loop_ms']['p99']:.2f} ms, misses {r['deadline_misses']}/{r['steps']}, "
+        f"telemetry {r.get('telemetry')}"
+    )
     assert r["stop_reason"] == "completed"
     assert r["loop_ms"]["p99"] < 10.0 and r["deadline_misses"] < 0.01 * r["steps"]
     rec.stop(signal.SIGINT)
     with mcap.open("rb") as fh:
-        summary = make_reader(fh).get_summary()          # a complete file: summary and index written
+        summary = make_reader(fh).get_summary()  # a complete file: summary and index written
     assert summary is not None and summary.statistics.message_count > 30
     traces = traces_from_recording(mcap)
     assert traces and max(len(tr) for tr in traces.values()) > 30
-    time.sleep(3.0)          # let the hold settle (6 s simulated) before judging the end state
+    time.sleep(3.0)  # let the hold settle (6 s simulated) before judging the end state
     plant.stop()
     ok, why = safe_end(read_truth(truth))
     assert ok, why
@@ -215,8 +250,15 @@ def test_solver_forced_to_fail(spawn, free_instance, tmp_path):
     # 10 calls (0.33 s: one shifted-plan step, then zero-velocity hold) 5 s into the scenario; longer runs
     # (1 s, 3 s) and the recovery after them: tests/unit/controllers/test_solver_fault_recovery.py
     fail_from, fail_count = 150, 10
-    run = start_run(spawn, f"udpin:127.0.0.1:{14540 + inst}", tmp_path / "r", "--telemetry", "off", duration=12,
-                    env={"OFFBOARD_TEST_SOLVER_FAIL": f"{fail_from}:{fail_count}"})
+    run = start_run(
+        spawn,
+        f"udpin:127.0.0.1:{14540 + inst}",
+        tmp_path / "r",
+        "--telemetry",
+        "off",
+        duration=12,
+        env={"OFFBOARD_TEST_SOLVER_FAIL": f"{fail_from}:{fail_count}"},
+    )
     rc = run.wait(timeout=90)
     out = run.output()
     assert rc == 0, out[-3000:]
@@ -225,9 +267,12 @@ def test_solver_forced_to_fail(spawn, free_instance, tmp_path):
     assert r["injected_solver_failures"] == fail_count and r["solver_failures"] >= fail_count
     window = (t >= fail_from / 30) & (t < (fail_from + fail_count) / 30 + 2.0)
     after = t >= (fail_from + fail_count) / 30 + 3.0
-    print(f"solver failed {fail_count} calls: max |e| during + 2 s {err[window].max():.2f} m, after recovery {err[after].max():.2f} m")
-    assert err[after].max() < err[window].max() + 0.5      # it recovers once the solver is back
-    time.sleep(3.0)          # let the hold settle (6 s simulated) before judging the end state
+    print(
+        f"solver failed {fail_count} calls: max |e| during + 2 s {err[window].max():.2f} m, "
+        f"after recovery {err[after].max():.2f} m"
+    )
+    assert err[after].max() < err[window].max() + 0.5  # it recovers once the solver is back
+    time.sleep(3.0)  # let the hold settle (6 s simulated) before judging the end state
     plant.stop()
     ok, why = safe_end(read_truth(truth))
     assert ok, why
@@ -236,6 +281,7 @@ def test_solver_forced_to_fail(spawn, free_instance, tmp_path):
 def test_sigterm_mid_flight_leaves_complete_report_and_recording(spawn, free_instance, tmp_path):
     """SIGTERM to the controller (through a 5 % lossy link) and to the recorder: both finish their files."""
     from mcap.reader import make_reader
+
     inst = free_instance()
     ep = f"tcp/127.0.0.1:{free_port('tcp')}"
     mcap = tmp_path / "flight.mcap"

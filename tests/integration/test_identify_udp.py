@@ -13,8 +13,8 @@ import json
 import numpy as np
 import pytest
 
+from flightspec import load_scenario
 from offboard.config import load_config
-from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
 from tests.integration.test_run import free_port
 
@@ -29,12 +29,41 @@ def test_identify_round_trip_over_udp(spawn, free_instance, tmp_path):
     scen = tmp_path / "identify_seeded.toml"
     scen.write_text((CONFIG / "scenarios" / "identify.toml").read_text() + f"\n[plant]\nxi_scale_seed = {SEED}\n")
     truth = np.array(load_scenario(scen).plant.apply(load_config(CONFIG / "m100.toml").vehicle.xi))
-    plant = spawn("sitl_plant.cli", "--instance", str(inst), "--speedup", SPEEDUP, "--scenario", str(scen),
-                  "--no-disturbance", "--gcs-target", f"127.0.0.1:{free_port()}")
+    plant = spawn(
+        "sitl_plant.cli",
+        "--instance",
+        str(inst),
+        "--speedup",
+        SPEEDUP,
+        "--scenario",
+        str(scen),
+        "--no-disturbance",
+        "--gcs-target",
+        f"127.0.0.1:{free_port()}",
+    )
     report = tmp_path / "flight"
-    run = spawn("offboard.cli", "run", "--arm", "--instance", str(inst), "--speedup", SPEEDUP, "--solver", "rti",
-                "--controller", "nominal", "--scenario", str(CONFIG / "scenarios" / "identify.toml"),
-                "--duration", "40", "--connect-timeout", "20", "--report", str(report), "--no-figures")
+    run = spawn(
+        "offboard.cli",
+        "run",
+        "--arm",
+        "--instance",
+        str(inst),
+        "--speedup",
+        SPEEDUP,
+        "--solver",
+        "rti",
+        "--controller",
+        "nominal",
+        "--scenario",
+        str(CONFIG / "scenarios" / "identify.toml"),
+        "--duration",
+        "40",
+        "--connect-timeout",
+        "20",
+        "--report",
+        str(report),
+        "--no-figures",
+    )
     assert run.wait(timeout=120) == 0, run.output()[-3000:]
     plant.stop()
     ident = spawn("offboard.cli", "identify", str(report / "nominal.csv"), "--out", str(tmp_path / "mine.toml"))

@@ -38,7 +38,7 @@ MSG_LOCAL_POSITION_NED, MSG_ATTITUDE, MSG_HEARTBEAT = 32, 30, 0
 class Target:
     """One vehicle under probe: its client, instance, what it is, how to stop it."""
 
-    kind: str                       # "plant" | "real"
+    kind: str  # "plant" | "real"
     client: Client
     instance: int
     stop: object
@@ -52,9 +52,23 @@ def _register_px4_messages(client: Client) -> None:
 def _start_plant(tmp: Path, *args: str) -> subprocess.Popen:
     log = (tmp / "plant.log").open("wb")
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
-    return subprocess.Popen([sys.executable, "-m", "sitl_plant.cli", "--bind", "127.0.0.1", "--no-disturbance",
-                             "--gcs-target", f"127.0.0.1:{free_port()}", *args], cwd=REPO, env=env,
-                            stdout=log, stderr=subprocess.STDOUT)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl_plant.cli",
+            "--bind",
+            "127.0.0.1",
+            "--no-disturbance",
+            "--gcs-target",
+            f"127.0.0.1:{free_port()}",
+            *args,
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
 
 
 def _stop_proc(proc: subprocess.Popen) -> None:
@@ -94,14 +108,18 @@ def px4(request, tmp_path_factory):
         inst = next(i for i in range(40, 250) if all(port_free(p) for p in instance_ports(i)))
         client = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=1, compid=191)
         proc = _start_plant(tmp, "--instance", str(inst))
-        stop = lambda: _stop_proc(proc)   # noqa: E731
+        stop = lambda: _stop_proc(proc)  # noqa: E731
     else:
         script = sitl_script("OFFBOARD_PX4_SITL", "px4-sih")
         inst = _real_px4_instance()
         client = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=1, compid=191)
         env = dict(os.environ, PX4_INSTANCE=str(inst))
-        stop = lambda: (tmp / "run" / "px4.pid").exists() and subprocess.run(   # noqa: E731
-            [str(script), "stop", str(tmp / "run")], env=env, timeout=30)
+        stop = lambda: (
+            (tmp / "run" / "px4.pid").exists()
+            and subprocess.run(  # noqa: E731
+                [str(script), "stop", str(tmp / "run")], env=env, timeout=30
+            )
+        )
         out = _run_start_script([str(script), "start", str(tmp / "run")], env, tmp / "start.out", stop)
         if "ready" not in out:
             stop()
@@ -127,6 +145,7 @@ def _rate(client, kind, t0, t1):
 
 # ---------------------------------------------------------------------------------------------- PX4
 
+
 def test_px4_sysid_is_instance_plus_one(px4):
     hb = px4.client.wait_heartbeat(5)
     assert hb.get_srcSystem() == px4.instance + 1 and hb.get_srcComponent() == 1
@@ -137,7 +156,7 @@ def test_px4_offboard_accepted_disarmed_two_acks_arming_refused_with_an_event(px
     t0 = time.monotonic()
     c.command(CMD_SET_MODE, 1, 6, 0)
     acks = _acks(c, CMD_SET_MODE, t0)
-    assert [a.result for a in acks] == [ACCEPTED, ACCEPTED], acks            # two ACKs, no stream needed
+    assert [a.result for a in acks] == [ACCEPTED, ACCEPTED], acks  # two ACKs, no stream needed
     hb = c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == OFFBOARD, 2.5, since=t0)
     assert hb is not None and hb.base_mode == 1 and hb.system_status == 0  # measured: 1, UNINIT
     t1 = time.monotonic()
@@ -146,7 +165,7 @@ def test_px4_offboard_accepted_disarmed_two_acks_arming_refused_with_an_event(px
     time.sleep(1.0)
     assert c.since(t1, "EVENT"), "a refusal is an EVENT"
     assert not c.since(t1, "STATUSTEXT"), [m.text for _, m in c.since(t1, "STATUSTEXT")]
-    c.command(CMD_SET_MODE, 1, 4, 3)                                         # back to AUTO.LOITER
+    c.command(CMD_SET_MODE, 1, 4, 3)  # back to AUTO.LOITER
     assert c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == LOITER, 2.5, since=t1)
 
 
@@ -160,7 +179,7 @@ def test_px4_heartbeat_stays_1_hz_through_mode_changes_current_mode_at_half_hz(p
     span = time.monotonic() - t0
     beats = [t for t, _ in c.since(t0, "HEARTBEAT")]
     print(f"{px4.kind} PX4: {len(beats)} heartbeats in {span:.2f} s through 4 mode changes")
-    assert len(beats) <= span + 1.2                       # the 1 Hz grid only: no heartbeat on a change
+    assert len(beats) <= span + 1.2  # the 1 Hz grid only: no heartbeat on a change
     assert 0.25 <= _rate(c, "CURRENT_MODE", t0, time.monotonic()) <= 0.9
 
 
@@ -169,25 +188,36 @@ def test_px4_stream_set_and_rates(px4):
     t0 = time.monotonic()
     time.sleep(2.0)
     t1 = time.monotonic()
-    expected = {"HEARTBEAT": 1, "SYS_STATUS": 5, "ATTITUDE": 100, "ATTITUDE_QUATERNION": 50,
-                "LOCAL_POSITION_NED": 30, "GLOBAL_POSITION_INT": 50, "ODOMETRY": 30, "ALTITUDE": 10,
-                "EXTENDED_SYS_STATE": 5, "TIMESYNC": 10, "VFR_HUD": 10, "HOME_POSITION": 0.5}
+    expected = {
+        "HEARTBEAT": 1,
+        "SYS_STATUS": 5,
+        "ATTITUDE": 100,
+        "ATTITUDE_QUATERNION": 50,
+        "LOCAL_POSITION_NED": 30,
+        "GLOBAL_POSITION_INT": 50,
+        "ODOMETRY": 30,
+        "ALTITUDE": 10,
+        "EXTENDED_SYS_STATE": 5,
+        "TIMESYNC": 10,
+        "VFR_HUD": 10,
+        "HOME_POSITION": 0.5,
+    }
     rates = {k: _rate(c, k, t0, t1) for k in expected}
-    print(f"{px4.kind} PX4 rates (Hz): {({k: round(v, 1) for k, v in rates.items()})}")
+    print(f"{px4.kind} PX4 rates (Hz): { ({k: round(v, 1) for k, v in rates.items()}) }")
     # real PX4 SIH runs late itself when the host is loaded: ATTITUDE 79 Hz of 100 once, with the
     # suite's three workers beside real autopilots; the persona keeps its schedule
     tol = 0.25 if px4.kind == "real" else 0.15
     for kind, hz in expected.items():
         assert abs(rates[kind] - hz) <= tol * hz + 0.5, (kind, rates[kind])
     ack = c.command(CMD_SET_INTERVAL, MSG_HEARTBEAT, 500000)
-    assert ack is not None and ack.result == FAILED                       # measured: not negotiable
+    assert ack is not None and ack.result == FAILED  # measured: not negotiable
     assert c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 20000).result == ACCEPTED
     time.sleep(0.3)
     t2 = time.monotonic()
     time.sleep(1.5)
     hz = _rate(c, "LOCAL_POSITION_NED", t2, time.monotonic())
-    c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 0)                # back to the default
-    assert 42 < hz < 53, hz                                               # measured on PX4: 49 Hz
+    c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 0)  # back to the default
+    assert 42 < hz < 53, hz  # measured on PX4: 49 Hz
 
 
 def test_px4_takeoff_spools_and_ramps_base_mode_145_rtl_on_offboard_loss(px4):
@@ -203,26 +233,32 @@ def test_px4_takeoff_spools_and_ramps_base_mode_145_rtl_on_offboard_loss(px4):
     reached = c.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z <= -4.0, 12, since=t_arm)
     assert reached is not None
     t_4m = next(t for t, m in c.since(t_arm, "LOCAL_POSITION_NED") if m is reached) - t_arm
-    hb = c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == OFFBOARD and m.base_mode & 128, 2,
-                since=t_arm)
+    hb = c.wait(
+        lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == OFFBOARD and m.base_mode & 128, 2, since=t_arm
+    )
     c.setpoint = None
     time.sleep(0.06)
     t_last = c.last_setpoint_sent
     rtl = c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == RTL, 4, since=t_last)
     t_rtl = next(t for t, m in c.since(t_last, "HEARTBEAT") if m is rtl) - t_last if rtl else math.nan
-    print(f"{px4.kind} PX4: 4 m after {t_4m:.2f} s from arming; base_mode {hb and hb.base_mode}; "
-          f"RTL heartbeat {t_rtl:.2f} s after the last setpoint")
+    print(
+        f"{px4.kind} PX4: 4 m after {t_4m:.2f} s from arming; base_mode {hb and hb.base_mode}; "
+        f"RTL heartbeat {t_rtl:.2f} s after the last setpoint"
+    )
     assert hb is not None and hb.base_mode == 145
     # the switch ~1.05 s after the last setpoint, seen in the next 1 Hz heartbeat: 1.05-2.1 s, 2.38 s once
     # with the suite's three workers beside real autopilots (PX4 itself runs late at that load)
-    assert 1.0 <= t_rtl <= 2.6     # RTL then flies home, lands, disarms: tests/unit/sitl_plant/test_modes.py
+    assert 1.0 <= t_rtl <= 2.6  # RTL then flies home, lands, disarms: tests/unit/sitl_plant/test_modes.py
     if px4.kind == "real" and abs(t_4m - 5.4) > 0.6:
-        pytest.xfail(f"real PX4 SIH reached 4 m after {t_4m:.2f} s: the profile says 5.4 s, runs here at load "
-                     "3-10 measured 6.2-7.0 s from the ARM ACK; the persona keeps the profile's 5.4")
+        pytest.xfail(
+            f"real PX4 SIH reached 4 m after {t_4m:.2f} s: the profile says 5.4 s, runs here at load "
+            "3-10 measured 6.2-7.0 s from the ARM ACK; the persona keeps the profile's 5.4"
+        )
     assert t_4m == pytest.approx(5.4, abs=0.6)
 
 
 # ---------------------------------------------------------------------------------------------- ArduPilot
+
 
 @pytest.fixture(scope="module", params=["plant", "real"])
 def ardupilot(request, tmp_path_factory):
@@ -235,15 +271,19 @@ def ardupilot(request, tmp_path_factory):
     else:
         script = sitl_script("OFFBOARD_ARDUPILOT_SITL", "arducopter-sitl")
         port = free_port()
-        client = Client(f"udpin:127.0.0.1:{port}", sysid=255, compid=190, unused=0.0)   # bind first
+        client = Client(f"udpin:127.0.0.1:{port}", sysid=255, compid=190, unused=0.0)  # bind first
         first, _, last = os.environ.get("OFFBOARD_ARDUPILOT_INSTANCES", "20-99").partition("-")
         inst = next((i for i in range(int(first), int(last or first) + 1) if _ardupilot_usable(i)), None)
         if inst is None:
             pytest.skip("no free ArduPilot SITL instance")
         env = dict(os.environ, AP_INSTANCE=str(inst))
         pid_file = tmp / "run" / "arducopter.pid"
-        stop = lambda: pid_file.exists() and subprocess.run(   # noqa: E731
-            [str(script), "stop", str(tmp / "run")], env=env, timeout=30)
+        stop = lambda: (
+            pid_file.exists()
+            and subprocess.run(  # noqa: E731
+                [str(script), "stop", str(tmp / "run")], env=env, timeout=30
+            )
+        )
         out = _run_start_script([str(script), "start", str(tmp / "run"), str(port)], env, tmp / "start.out", stop)
 
         def alive():
@@ -252,6 +292,7 @@ def ardupilot(request, tmp_path_factory):
                 return True
             except (OSError, ValueError):
                 return False
+
         if "started" not in out:
             stop()
             pytest.fail(f"arducopter-sitl did not start: {out[-500:]}")
@@ -276,8 +317,8 @@ def test_ardupilot_streams_nothing_but_heartbeat_until_asked(ardupilot):
 def test_ardupilot_streams_on_request(ardupilot):
     """Messages a just-booted ArduPilot has (no position before its EKF settles): ATTITUDE, SYS_STATUS."""
     c = ardupilot.client
-    assert c.command(CMD_SET_INTERVAL, MSG_ATTITUDE, 100000).result == ACCEPTED   # zeros in unused params
-    c.conn.mav.request_data_stream_send(c.target[0], c.target[1], 2, 4, 1)       # EXTENDED_STATUS at 4 Hz
+    assert c.command(CMD_SET_INTERVAL, MSG_ATTITUDE, 100000).result == ACCEPTED  # zeros in unused params
+    c.conn.mav.request_data_stream_send(c.target[0], c.target[1], 2, 4, 1)  # EXTENDED_STATUS at 4 Hz
     time.sleep(0.6)
     t0 = time.monotonic()
     time.sleep(2.5)
@@ -296,8 +337,9 @@ def test_ardupilot_nan_in_a_used_param_is_refused(ardupilot):
     (what NaN-tolerant hardware does). Runs last: it may end the real SITL."""
     c = ardupilot.client
     t0 = time.monotonic()
-    c.conn.mav.command_long_send(c.target[0], c.target[1], CMD_SET_INTERVAL, 0, MSG_ATTITUDE, 100000,
-                                 math.nan, 0, 0, 0, 0)
+    c.conn.mav.command_long_send(
+        c.target[0], c.target[1], CMD_SET_INTERVAL, 0, MSG_ATTITUDE, 100000, math.nan, 0, 0, 0, 0
+    )
     time.sleep(2.0)
     acks = [m.result for m in _acks(c, CMD_SET_INTERVAL, t0, 0.0)]
     died = not ardupilot.alive()

@@ -29,23 +29,23 @@ def test_a_plant_stopped_for_2_s_keeps_offboard_when_the_stream_kept_coming(spaw
     plant = start_plant(spawn, inst, "--no-disturbance", "--tcp-port", "0").popen
     try:
         assert client.wait_heartbeat(20) is not None, "no heartbeat from sitl-plant"
-        client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 0.0, 0.0, -1.0, 0.0, 0.0)   # 1 m/s up
+        client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 0.0, 0.0, -1.0, 0.0, 0.0)  # 1 m/s up
         time.sleep(0.5)
         assert client.command(CMD_SET_MODE, 1, 6, 0).result == 0
         assert client.command(CMD_ARM, 1).result == 0
         up = client.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z <= -2.0, 10)
         assert up is not None, "did not climb to 2 m"
-        client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 0.0, 0.0, 0.0, 0.0, 0.0)    # hover
+        client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 0.0, 0.0, 0.0, 0.0, 0.0)  # hover
         time.sleep(0.5)
         plant.send_signal(signal.SIGSTOP)
-        time.sleep(2.0)                                       # the stream goes on into its socket
+        time.sleep(2.0)  # the stream goes on into its socket
         t_cont = time.monotonic()
         plant.send_signal(signal.SIGCONT)
-        time.sleep(2.5)                                       # >= two 1 Hz heartbeats after catching up
+        time.sleep(2.5)  # >= two 1 Hz heartbeats after catching up
         modes = [m.custom_mode for _, m in client.since(t_cont, "HEARTBEAT") if m.get_srcComponent() == 1]
         assert len(modes) >= 2, modes
         assert all(mode == OFFBOARD for mode in modes), f"left OFFBOARD after the stall: {modes}"
         assert client.latest("HEARTBEAT").base_mode & 128, "disarmed"
     finally:
         client.close()
-        plant.send_signal(signal.SIGCONT)      # the fixture then stops it
+        plant.send_signal(signal.SIGCONT)  # the fixture then stops it

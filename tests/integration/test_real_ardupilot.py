@@ -1,6 +1,7 @@
 """`offboard run` on a real ArduPilot (ArduCopter SITL, its "quad" physics, default parameters), end to end.
 
-Needs OFFBOARD_ARDUPILOT_SITL (the arducopter-sitl folder; skipped with the reason otherwise). Nothing set on the autopilot (its stream rates are 0 until the
+Needs OFFBOARD_ARDUPILOT_SITL (the arducopter-sitl folder; skipped with the reason otherwise).
+Nothing set on the autopilot (its stream rates are 0 until the
 companion asks, unused COMMAND_LONG fields must not be NaN, EKF/GPS settle before it may arm: the
 product deals with all three). The GUIDED flow: arm, NAV_TAKEOFF, velocity setpoints, hand-back held
 in GUIDED. Paper reference, 20 s, the default controller (adaptive_mod), the identified vehicle file.
@@ -28,9 +29,24 @@ DURATION_S = 20.0
 
 
 def _fly(arducopter, spawn, report):  # noqa: F811
-    run = spawn("offboard.cli", "run", "--connect", arducopter.companion_url, "--config", str(VEHICLE),
-                "--duration", str(DURATION_S), "--connect-timeout", "30", "--telemetry", "off", "--no-figures",
-                "--report", str(report), *arducopter.arm_flags)
+    run = spawn(
+        "offboard.cli",
+        "run",
+        "--connect",
+        arducopter.companion_url,
+        "--config",
+        str(VEHICLE),
+        "--duration",
+        str(DURATION_S),
+        "--connect-timeout",
+        "30",
+        "--telemetry",
+        "off",
+        "--no-figures",
+        "--report",
+        str(report),
+        *arducopter.arm_flags,
+    )
     return run.wait(timeout=180), run.output()
 
 
@@ -41,7 +57,7 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_ardupilot(arducopter, sp
     arducopter.tcp = True
     arducopter.start()
     report = tmp_path / "report"
-    for attempt in range(8):
+    for attempt in range(8):  # noqa: B007 (printed after the loop)
         rc, out = _fly(arducopter, spawn, report)
         if not (rc == 3 and "telemetry did not arrive: LOCAL_POSITION_NED" in out):
             break
@@ -49,7 +65,17 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_ardupilot(arducopter, sp
     print(f"flown on attempt {attempt + 1}")
     assert rc == 0, out + arducopter.log()[-3000:]
     assert arducopter.running(), "the autopilot process must survive the flight (no floating-point trap)"
-    order = [out.index(s) for s in ("ardupilot", "vehicle in GUIDED", "] armed", "takeoff to", "at the start",
-                                    "scenario done", "holding in GUIDED at zero velocity")]
+    order = [
+        out.index(s)
+        for s in (
+            "ardupilot",
+            "vehicle in GUIDED",
+            "] armed",
+            "takeoff to",
+            "at the start",
+            "scenario done",
+            "holding in GUIDED at zero velocity",
+        )
+    ]
     assert order == sorted(order), out
     check_flight(report, "adaptive_mod", DURATION_S, 0.035, "real ArduPilot", load_config(VEHICLE).controller.mu_max)

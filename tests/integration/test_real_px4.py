@@ -13,7 +13,6 @@ of px4-sih.toml taken out (docs/autopilots.md section 5; 60 s flights: 0.23-0.37
 
 from __future__ import annotations
 
-
 import pytest
 
 from offboard.config import load_config
@@ -28,14 +27,36 @@ DURATION_S = 25.0
 
 def test_adaptive_mod_flies_the_paper_reference_on_real_px4(px4_sih, spawn, tmp_path):  # noqa: F811
     report = tmp_path / "report"
-    run = spawn("offboard.cli", "run", "--instance", str(px4_sih.instance), "--config", str(VEHICLE),
-                "--duration", str(DURATION_S), "--telemetry", "off", "--no-figures", "--report", str(report),
-                *px4_sih.arm_flags)
+    run = spawn(
+        "offboard.cli",
+        "run",
+        "--instance",
+        str(px4_sih.instance),
+        "--config",
+        str(VEHICLE),
+        "--duration",
+        str(DURATION_S),
+        "--telemetry",
+        "off",
+        "--no-figures",
+        "--report",
+        str(report),
+        *px4_sih.arm_flags,
+    )
     rc = run.wait(timeout=150)
     out = run.output()
     assert rc == 0, out + px4_sih.log()[-3000:]
     # the PX4 flow, in order: sysid from the heartbeat (instance + 1), OFFBOARD, armed, start, hand-back
-    order = [out.index(s) for s in (f"vehicle {px4_sih.sysid}/1: px4", "vehicle in OFFBOARD", "] armed",
-                                    "at the start", "scenario done", "vehicle in AUTO.LOITER")]
+    order = [
+        out.index(s)
+        for s in (
+            f"vehicle {px4_sih.sysid}/1: px4",
+            "vehicle in OFFBOARD",
+            "] armed",
+            "at the start",
+            "scenario done",
+            "vehicle in AUTO.LOITER",
+        )
+    ]
     assert order == sorted(order), out
     check_flight(report, "adaptive_mod", DURATION_S, 0.8, "real PX4", load_config(VEHICLE).controller.mu_max)

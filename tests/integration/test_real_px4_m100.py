@@ -31,13 +31,29 @@ LONGEST_FLAG_S = 2.5
 
 def test_adaptive_mod_with_the_m100_file_never_cycles_long_on_real_px4(px4_sih, spawn, tmp_path):  # noqa: F811
     report = tmp_path / "report"
-    run = spawn("offboard.cli", "run", "--instance", str(px4_sih.instance), "--config", str(VEHICLE),
-                "--controller", "adaptive_mod", "--duration", str(DURATION_S), "--telemetry", "off",
-                "--no-figures", "--report", str(report), *px4_sih.arm_flags)
+    run = spawn(
+        "offboard.cli",
+        "run",
+        "--instance",
+        str(px4_sih.instance),
+        "--config",
+        str(VEHICLE),
+        "--controller",
+        "adaptive_mod",
+        "--duration",
+        str(DURATION_S),
+        "--telemetry",
+        "off",
+        "--no-figures",
+        "--report",
+        str(report),
+        *px4_sih.arm_flags,
+    )
     rc = run.wait(timeout=150)
     out = run.output()
     assert rc == 0, out + px4_sih.log()[-3000:]
-    assert "below the safe altitude 2.5 m: lifted by 1.5 m" in out, out    # the paper's 1 m start, raised
-    r = check_flight(report, "adaptive_mod", DURATION_S, RMSE_MAX_M, "real PX4, m100.toml",
-                     load_config(VEHICLE).controller.mu_max)
+    assert "below the safe altitude 2.5 m: lifted by 1.5 m" in out, out  # the paper's 1 m start, raised
+    r = check_flight(
+        report, "adaptive_mod", DURATION_S, RMSE_MAX_M, "real PX4, m100.toml", load_config(VEHICLE).controller.mu_max
+    )
     assert r["guard"]["longest_cycle_s"] <= LONGEST_FLAG_S, r["guard"]

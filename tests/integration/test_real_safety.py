@@ -23,12 +23,23 @@ from tests.integration.test_flight_safety import stamps
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 VEHICLE = CONFIG / "vehicles" / "px4-sih.toml"
-ARMED_OR_ENGAGED = r"[Aa]rmed by|Arming denied|Takeoff detected"     # PX4's console when told to arm/fly
+ARMED_OR_ENGAGED = r"[Aa]rmed by|Arming denied|Takeoff detected"  # PX4's console when told to arm/fly
 
 
 def _run(px4, spawn, *args, env=None):
-    return spawn("offboard.cli", "run", "--instance", str(px4.instance), "--config", str(VEHICLE),
-                 "--telemetry", "off", "--no-figures", *args, env=env)
+    return spawn(
+        "offboard.cli",
+        "run",
+        "--instance",
+        str(px4.instance),
+        "--config",
+        str(VEHICLE),
+        "--telemetry",
+        "off",
+        "--no-figures",
+        *args,
+        env=env,
+    )
 
 
 def test_without_arm_real_px4_is_left_alone(px4_sih, spawn):  # noqa: F811
@@ -43,8 +54,7 @@ def test_without_arm_real_px4_is_left_alone(px4_sih, spawn):  # noqa: F811
 
 def test_an_exception_in_the_step_holds_real_px4(px4_sih, spawn, tmp_path):  # noqa: F811
     report = tmp_path / "r"
-    run = _run(px4_sih, spawn, "--arm", "--duration", "20", "--report", str(report),
-               env={"OFFBOARD_TEST_RAISE": "45"})
+    run = _run(px4_sih, spawn, "--arm", "--duration", "20", "--report", str(report), env={"OFFBOARD_TEST_RAISE": "45"})
     rc = run.wait(timeout=150)
     out = run.output()
     assert rc == 8, out + px4_sih.log()[-2000:]
@@ -52,23 +62,37 @@ def test_an_exception_in_the_step_holds_real_px4(px4_sih, spawn, tmp_path):  # n
     (t_err,) = stamps(out, r"error: InjectedFault")
     (t_held,) = stamps(out, r"vehicle in AUTO\.LOITER")
     print(f"real PX4: error -> AUTO.LOITER shown by the vehicle {t_held - t_err:.3f} s")
-    assert t_held - t_err <= 1.5           # PX4 announces a mode change on CURRENT_MODE / its 1 Hz heartbeat
+    assert t_held - t_err <= 1.5  # PX4 announces a mode change on CURRENT_MODE / its 1 Hz heartbeat
     res = json.loads((report / "results.json").read_text())["adaptive_mod"]
     assert res["stop_reason"] == "internal_error" and res["steps"] == 45
     log = px4_sih.log()
-    assert re.search(ARMED_OR_ENGAGED, log), log[-2000:]     # what the first test's check would have seen
-    assert "Landing detected" not in log[log.find("Takeoff detected"):]
+    assert re.search(ARMED_OR_ENGAGED, log), log[-2000:]  # what the first test's check would have seen
+    assert "Landing detected" not in log[log.find("Takeoff detected") :]
 
 
 def test_without_arm_real_ardupilot_is_left_alone(spawn, tmp_path):
     sitl = claim_ardupilot(tmp_path, speedup=4.0)
-    sitl.tcp = True                         # its own TCP server: the companion, then the judge, connect
+    sitl.tcp = True  # its own TCP server: the companion, then the judge, connect
     try:
         sitl.start()
-        for _ in range(8):                  # no LOCAL_POSITION_NED before its EKF has an origin: exit 3, again
-            run = spawn("offboard.cli", "run", "--connect", sitl.companion_url, "--speedup", "4",
-                        "--config", str(CONFIG / "vehicles" / "arducopter-sitl.toml"), "--duration", "10",
-                        "--connect-timeout", "30", "--telemetry", "off", "--no-figures")
+        for _ in range(8):  # no LOCAL_POSITION_NED before its EKF has an origin: exit 3, again
+            run = spawn(
+                "offboard.cli",
+                "run",
+                "--connect",
+                sitl.companion_url,
+                "--speedup",
+                "4",
+                "--config",
+                str(CONFIG / "vehicles" / "arducopter-sitl.toml"),
+                "--duration",
+                "10",
+                "--connect-timeout",
+                "30",
+                "--telemetry",
+                "off",
+                "--no-figures",
+            )
             rc, out = run.wait(timeout=120), run.output()
             if not (rc == 3 and "telemetry did not arrive" in out):
                 break

@@ -38,20 +38,52 @@ def _gcs_listener() -> tuple[socket.socket, int]:
 def test_rigid_body_flight_over_udp(spawn, free_instance, tmp_path):
     inst = free_instance()
     gcs, gcs_port = _gcs_listener()
-    plant = spawn("sitl_plant.cli", "--physics", "rigid-body", "--instance", str(inst), "--bind", "127.0.0.1",
-                  "--gcs-target", f"127.0.0.1:{gcs_port}", "--no-disturbance", "--offboard-timeout", "3")
+    plant = spawn(
+        "sitl_plant.cli",
+        "--physics",
+        "rigid-body",
+        "--instance",
+        str(inst),
+        "--bind",
+        "127.0.0.1",
+        "--gcs-target",
+        f"127.0.0.1:{gcs_port}",
+        "--no-disturbance",
+        "--offboard-timeout",
+        "3",
+    )
     report = tmp_path / "flight"
-    run = spawn("offboard.cli", "run", "--arm", "--instance", str(inst), "--controller", "nominal",
-                "--config", str(CONFIG / "vehicles" / "rigid-body-prior.toml"), "--duration", "15",
-                "--connect-timeout", "60", "--report", str(report), "--no-figures", "--telemetry", "off",
-                "--stale-after", "1.0", "--heartbeat-timeout", "6")
+    run = spawn(
+        "offboard.cli",
+        "run",
+        "--arm",
+        "--instance",
+        str(inst),
+        "--controller",
+        "nominal",
+        "--config",
+        str(CONFIG / "vehicles" / "rigid-body-prior.toml"),
+        "--duration",
+        "15",
+        "--connect-timeout",
+        "60",
+        "--report",
+        str(report),
+        "--no-figures",
+        "--telemetry",
+        "off",
+        "--stale-after",
+        "1.0",
+        "--heartbeat-timeout",
+        "6",
+    )
     mav = mavutil.mavlink.MAVLink(None)
     tilts = []
     try:
         while run.popen.poll() is None:
             try:
                 data = gcs.recv(4096)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             for msg in mav.parse_buffer(data) or []:
                 if msg.get_type() == "ATTITUDE":
@@ -66,4 +98,4 @@ def test_rigid_body_flight_over_udp(spawn, free_instance, tmp_path):
     assert result["pos_rmse_after_10s_m"] < RMSE_AFTER_10S_MAX_M
     # the approach accelerates hard: the vehicle tilts (measured 0.45-0.58 rad), never beyond 45 deg (+ overshoot)
     assert 0.1 < max(tilts) < 0.85
-    assert "state_finite\": true" in plant.log_path.read_text()      # the counters printed on exit
+    assert 'state_finite": true' in plant.log_path.read_text()  # the counters printed on exit

@@ -25,13 +25,34 @@ PAPER = CONFIG / "scenarios" / "paper.toml"
 
 
 def start_plant(spawn, inst, *extra):
-    return spawn("sitl_plant.cli", "--instance", str(inst), "--speedup", str(SPEEDUP),
-                 "--gcs-target", f"127.0.0.1:{free_port()}", *extra)
+    return spawn(
+        "sitl_plant.cli",
+        "--instance",
+        str(inst),
+        "--speedup",
+        str(SPEEDUP),
+        "--gcs-target",
+        f"127.0.0.1:{free_port()}",
+        *extra,
+    )
 
 
 def start_run(spawn, inst, *extra):
-    return spawn("offboard.cli", "run", "--arm", "--instance", str(inst), "--speedup", str(SPEEDUP),
-                 "--solver", "rti", "--connect-timeout", "20", "--realtime", *extra)
+    return spawn(
+        "offboard.cli",
+        "run",
+        "--arm",
+        "--instance",
+        str(inst),
+        "--speedup",
+        str(SPEEDUP),
+        "--solver",
+        "rti",
+        "--connect-timeout",
+        "20",
+        "--realtime",
+        *extra,
+    )
 
 
 def results(report_dir):
@@ -42,7 +63,9 @@ def results(report_dir):
 
 def position_errors(csv_path):
     import csv
+
     import numpy as np
+
     with open(csv_path) as fh:
         rows = list(csv.DictReader(fh))
     eta = np.array([[float(r[f"eta_{a}"]) for a in "xyz"] for r in rows])
@@ -51,13 +74,15 @@ def position_errors(csv_path):
 
 
 def in_process_rmse_after_10s(duration_s: float) -> float:
+    import argparse
+
+    from flightspec import load_scenario
+    from offboard.commands.solver_option import apply_solver
     from offboard.config import load_config
     from offboard.controllers import ControllerKind
     from offboard.experiment.metrics import summarize
     from offboard.experiment.runner import RunSettings, run_closed_loop
-    from offboard.commands.solver_option import apply_solver
-    from quadsim.spec import load_scenario
-    import argparse
+
     config = apply_solver(load_config(), argparse.Namespace(solver="rti"))
     trace = run_closed_loop(ControllerKind.ADAPTIVE_MOD, config, load_scenario(PAPER), RunSettings(duration_s))
     return summarize(trace, config.controller.mu_max)["pos_rmse_after_10s_m"]
@@ -67,8 +92,18 @@ def test_two_terminal_flow_paper_adaptive_mod(spawn, free_instance, tmp_path):
     inst = free_instance()
     duration = 20.0
     plant = start_plant(spawn, inst)
-    run = start_run(spawn, inst, "--controller", "adaptive_mod", "--scenario", str(PAPER),
-                    "--duration", str(duration), "--report", str(tmp_path / "report"))
+    run = start_run(
+        spawn,
+        inst,
+        "--controller",
+        "adaptive_mod",
+        "--scenario",
+        str(PAPER),
+        "--duration",
+        str(duration),
+        "--report",
+        str(tmp_path / "report"),
+    )
     rc = run.wait(timeout=90)
     out = run.output()
     assert rc == 0, out + plant.output()
@@ -78,9 +113,11 @@ def test_two_terminal_flow_paper_adaptive_mod(spawn, free_instance, tmp_path):
     assert name == "adaptive_mod" and meta["autopilot"] == "px4" and meta["speedup"] == SPEEDUP
     assert r["steps"] == pytest.approx(duration * 30, rel=0.03)
     reference = in_process_rmse_after_10s(duration)
-    print(f"two-process {r['pos_rmse_after_10s_m']:.3f} m vs in-process {reference:.3f} m; "
-          f"loop p99 {r['loop_ms']['p99']:.2f} ms, misses {r['deadline_misses']}, "
-          f"telemetry age p99 {r['telemetry_age_ms']['p99']:.1f} ms")
+    print(
+        f"two-process {r['pos_rmse_after_10s_m']:.3f} m vs in-process {reference:.3f} m; "
+        f"loop p99 {r['loop_ms']['p99']:.2f} ms, misses {r['deadline_misses']}, "
+        f"telemetry age p99 {r['telemetry_age_ms']['p99']:.1f} ms"
+    )
     assert r["pos_rmse_after_10s_m"] <= 1.5 * reference
     assert r["loop_ms"]["p99"] < 1e3 / (30 * SPEEDUP)
     assert r["deadline_misses"] < 0.01 * r["steps"]
@@ -92,19 +129,43 @@ def test_two_terminal_flow_paper_adaptive_mod(spawn, free_instance, tmp_path):
 
 def test_ardupilot_persona_over_tcp(spawn, free_instance, tmp_path):
     inst = free_instance()
-    tcp = free_port('tcp')
+    tcp = free_port("tcp")
     plant = start_plant(spawn, inst, "--autopilot", "ardupilot", "--tcp-port", str(tcp))
     assert wait_for(lambda: "listening" in plant.output(), 20)
-    run = start_run(spawn, inst, "--connect", f"tcp:127.0.0.1:{tcp}", "--autopilot", "ardupilot",
-                    "--controller", "mod", "--duration", "6", "--takeoff-alt", "2",
-                    "--report", str(tmp_path / "report"), "--no-figures")
+    run = start_run(
+        spawn,
+        inst,
+        "--connect",
+        f"tcp:127.0.0.1:{tcp}",
+        "--autopilot",
+        "ardupilot",
+        "--controller",
+        "mod",
+        "--duration",
+        "6",
+        "--takeoff-alt",
+        "2",
+        "--report",
+        str(tmp_path / "report"),
+        "--no-figures",
+    )
     rc = run.wait(timeout=90)
     out = run.output()
     assert rc == 0, out + plant.output()
-    order = [out.index(s) for s in ("ardupilot", "vehicle in GUIDED", "] armed", "takeoff to 2 m",
-                                    "at the start", "scenario done", "holding in GUIDED at zero velocity")]
+    order = [
+        out.index(s)
+        for s in (
+            "ardupilot",
+            "vehicle in GUIDED",
+            "] armed",
+            "takeoff to 2 m",
+            "at the start",
+            "scenario done",
+            "holding in GUIDED at zero velocity",
+        )
+    ]
     assert order == sorted(order), out
-    assert "LOITER" not in out      # ArduPilot's LOITER descends without a pilot's throttle
+    assert "LOITER" not in out  # ArduPilot's LOITER descends without a pilot's throttle
     name, r, meta = results(tmp_path / "report")
     assert meta["autopilot"] == "ardupilot" and r["steps"] > 150
     # the Table 2 reference starts 5.8 m from eta0: after 6 s the error must have shrunk markedly
@@ -124,12 +185,22 @@ def test_plant_killed_mid_flight(spawn, free_instance, tmp_path, persona):
         plant = start_plant(spawn, inst)
         link = ()
     else:
-        tcp = free_port('tcp')
+        tcp = free_port("tcp")
         plant = start_plant(spawn, inst, "--autopilot", "ardupilot", "--tcp-port", str(tcp))
         assert wait_for(lambda: "listening" in plant.output(), 20)
         link = ("--connect", f"tcp:127.0.0.1:{tcp}")
-    run = start_run(spawn, inst, *link, "--controller", "nominal", "--duration", "60",
-                    "--report", str(tmp_path / "r"), "--no-figures")
+    run = start_run(
+        spawn,
+        inst,
+        *link,
+        "--controller",
+        "nominal",
+        "--duration",
+        "60",
+        "--report",
+        str(tmp_path / "r"),
+        "--no-figures",
+    )
     assert _wait_line(run, "at the start", 60), run.output()
     time.sleep(1.0)
     plant.popen.kill()
@@ -147,15 +218,16 @@ def test_plant_killed_mid_flight(spawn, free_instance, tmp_path, persona):
     if persona == "ardupilot-tcp":
         assert "the vehicle closed the connection" in out
     assert (ended - killed) * SPEEDUP < 3.0 + 1.5
-    name, r, _ = results(tmp_path / "r")     # the report is still written
+    name, r, _ = results(tmp_path / "r")  # the report is still written
     assert r["stop_reason"] == "link_lost" and r["steps"] > 0
 
 
 def test_pilot_takeover_is_honoured(spawn, free_instance):
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
+
     inst = free_instance()
-    plant = start_plant(spawn, inst)
+    start_plant(spawn, inst)
     run = start_run(spawn, inst, "--controller", "nominal", "--duration", "60")
     assert _wait_line(run, "at the start", 60), run.output()
     gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{18570 + inst}", source_system=255, source_component=190)
@@ -163,7 +235,7 @@ def test_pilot_takeover_is_honoured(spawn, free_instance):
         gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
         assert hb is not None
-        sysid = hb.get_srcSystem()                 # PX4: instance + 1
+        sysid = hb.get_srcSystem()  # PX4: instance + 1
         gcs.mav.command_long_send(sysid, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 129, 3, 0, 0, 0, 0, 0)  # POSCTL
         ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
         assert ack is not None and ack.result == 0
@@ -183,9 +255,10 @@ def test_pilot_takeover_is_honoured(spawn, free_instance):
 
 def test_sigterm_holds_and_writes_the_report(spawn, free_instance, tmp_path):
     inst = free_instance()
-    plant = start_plant(spawn, inst)
-    run = start_run(spawn, inst, "--controller", "adaptive", "--duration", "60", "--report", str(tmp_path / "r"),
-                    "--no-figures")
+    start_plant(spawn, inst)
+    run = start_run(
+        spawn, inst, "--controller", "adaptive", "--duration", "60", "--report", str(tmp_path / "r"), "--no-figures"
+    )
     assert _wait_line(run, "at the start", 60), run.output()
     time.sleep(1.0)
     run.popen.send_signal(signal.SIGTERM)
@@ -212,8 +285,22 @@ def test_restarted_plant_is_not_flown_blindly(spawn, free_instance):
     inst = free_instance()
     gcs_port = free_port()
     plant = spawn("sitl_plant.cli", "--instance", str(inst), "--gcs-target", f"127.0.0.1:{gcs_port}")
-    run = spawn("offboard.cli", "run", "--arm", "--instance", str(inst), "--solver", "rti", "--realtime",
-                "--controller", "nominal", "--duration", "60", "--telemetry", "off")
+    run = spawn(
+        "offboard.cli",
+        "run",
+        "--arm",
+        "--instance",
+        str(inst),
+        "--solver",
+        "rti",
+        "--realtime",
+        "--controller",
+        "nominal",
+        "--duration",
+        "60",
+        "--telemetry",
+        "off",
+    )
     assert _wait_line(run, "at the start", 60), run.output()
     plant.popen.kill()
     plant.popen.wait()
@@ -222,12 +309,13 @@ def test_restarted_plant_is_not_flown_blindly(spawn, free_instance):
     out = run.output()
     print("restarted plant: controller exit", rc)
     assert rc in (3, 4), out
-    if rc == 4:    # the new vehicle was heard in time: its mode is not OFFBOARD
+    if rc == 4:  # the new vehicle was heard in time: its mode is not OFFBOARD
         assert "left OFFBOARD" in out or "disarmed" in out
     assert out.count("] armed") == 1 and out.count("vehicle in OFFBOARD") == 1
     # ask the new vehicle itself: still disarmed, not in OFFBOARD
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
+
     gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{18570 + inst}", source_system=255, source_component=190)
     try:
         gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)

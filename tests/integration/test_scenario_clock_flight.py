@@ -20,7 +20,7 @@ from tests.integration.mavclient import Client
 pytestmark = pytest.mark.integration
 
 SPEEDUP = 4.0
-DURATION_S = 27.0          # past the last x step (25 s)
+DURATION_S = 27.0  # past the last x step (25 s)
 STEPS_S = (5.0, 10.0, 15.0, 20.0, 25.0)
 PAPER = CONFIG / "scenarios" / "paper.toml"
 
@@ -43,18 +43,46 @@ def test_report_disturbance_on_the_scenario_clock_and_hold_after_hand_back(spawn
     inst = free_instance()
     gcs_port = free_port()
     gcs = Client(f"udpin:127.0.0.1:{gcs_port}", sysid=255, compid=190)
-    plant = spawn("sitl_plant.cli", "--instance", str(inst), "--bind", "127.0.0.1", "--speedup", str(SPEEDUP),
-                  "--gcs-target", f"127.0.0.1:{gcs_port}", "--zenoh")
+    plant = spawn(
+        "sitl_plant.cli",
+        "--instance",
+        str(inst),
+        "--bind",
+        "127.0.0.1",
+        "--speedup",
+        str(SPEEDUP),
+        "--gcs-target",
+        f"127.0.0.1:{gcs_port}",
+        "--zenoh",
+    )
     report = tmp_path / "report"
-    run = spawn("offboard.cli", "run", "--instance", str(inst), "--speedup", str(SPEEDUP), "--solver", "rti",
-                "--controller", "adaptive_mod", "--scenario", str(PAPER), "--duration", str(DURATION_S),
-                "--connect-timeout", "30", "--report", str(report), "--arm")
+    run = spawn(
+        "offboard.cli",
+        "run",
+        "--instance",
+        str(inst),
+        "--speedup",
+        str(SPEEDUP),
+        "--solver",
+        "rti",
+        "--controller",
+        "adaptive_mod",
+        "--scenario",
+        str(PAPER),
+        "--duration",
+        str(DURATION_S),
+        "--connect-timeout",
+        "30",
+        "--report",
+        str(report),
+        "--arm",
+    )
     try:
         rc = run.wait(timeout=150)
         t_back = time.monotonic()
         assert rc == 0, run.output()[-3000:] + plant.output()[-2000:]
         # -- the plant holds where it was handed back, against the disturbance, for 60 s (15 s at 4x)
-        time.sleep(1.0)                         # the hold settles from the last command
+        time.sleep(1.0)  # the hold settles from the last command
         start = gcs.latest("LOCAL_POSITION_NED")
         worst = 0.0
         while time.monotonic() - t_back < 1.0 + 60.0 / SPEEDUP:
@@ -65,17 +93,19 @@ def test_report_disturbance_on_the_scenario_clock_and_hold_after_hand_back(spawn
     finally:
         gcs.close()
     print(f"hold after hand-back: worst {worst:.3f} m from the hand-back point over 60 s (paper disturbance)")
-    assert hb.custom_mode == (4 << 16 | 3 << 24) and hb.base_mode & 128      # AUTO.LOITER, armed
+    assert hb.custom_mode == (4 << 16 | 3 << 24) and hb.base_mode & 128  # AUTO.LOITER, armed
     assert worst < 0.5
     assert "applied by the plant" in (report / "results.json").read_text()
     assert (report / "disturbance_estimates.png").exists()
     # -- the report's applied d is the in-process experiment's d: same steps, same values
+    import argparse
+
+    from flightspec import load_scenario
     from offboard.commands.solver_option import apply_solver
     from offboard.config import load_config
     from offboard.controllers import ControllerKind
     from offboard.experiment.runner import RunSettings, run_closed_loop
-    from quadsim.spec import load_scenario
-    import argparse
+
     config = apply_solver(load_config(), argparse.Namespace(solver="rti"))
     ref = run_closed_loop(ControllerKind.NOMINAL, config, load_scenario(PAPER), RunSettings(DURATION_S))
     t_ref, d_ref = ref.array("t"), ref.array("d_true")
@@ -84,7 +114,7 @@ def test_report_disturbance_on_the_scenario_clock_and_hold_after_hand_back(spawn
     assert known.mean() > 0.97, f"applied d known in {known.mean():.0%} of the report rows"
     steps_ref, steps_fly = _step_times(t_ref, d_ref[:, 0]), _step_times(t_fly[known], d_fly[known, 0])
     print(f"x steps: in-process {np.round(steps_ref, 3).tolist()}, flight report {np.round(steps_fly, 3).tolist()}")
-    np.testing.assert_allclose(steps_ref, STEPS_S, atol=0.04)       # one 30 Hz period
+    np.testing.assert_allclose(steps_ref, STEPS_S, atol=0.04)  # one 30 Hz period
     # + the one-way latency of scn_t (x4 at --speedup 4) and the plant's 30 Hz truth: worst 0.09 s measured
     np.testing.assert_allclose(steps_fly, STEPS_S, atol=0.15)
     # away from the steps the two agree (y, z, yaw are smooth or slow: the truth's 33 ms age is small)
@@ -93,8 +123,10 @@ def test_report_disturbance_on_the_scenario_clock_and_hold_after_hand_back(spawn
     d_ref_at = np.column_stack([np.interp(t_fly[away], t_ref, d_ref[:, i]) for i in range(4)])
     diff = np.abs(d_fly[away] - d_ref_at)
     err, typical = diff.max(axis=0), np.median(diff, axis=0)
-    print(f"report vs in-process applied d, away from steps: max |diff| per axis {np.round(err, 4).tolist()}, "
-          f"median {np.round(typical, 4).tolist()}")
+    print(
+        f"report vs in-process applied d, away from steps: max |diff| per axis {np.round(err, 4).tolist()}, "
+        f"median {np.round(typical, 4).tolist()}"
+    )
     # x and yaw piecewise constant away from their jumps: exact; y and z change by up to
     # 0.3 /s and a row takes the newest sample at or before its t: measured max 0.05, median 0.002.
     # Under the suite's load (three workers beside real autopilots) a few rows took a truth sample

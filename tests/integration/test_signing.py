@@ -46,15 +46,37 @@ def test_unsigned_injector_cannot_command_a_signed_vehicle(spawn, free_instance,
         assert not hb.base_mode & ARMED_FLAG and hb.custom_mode != OFFBOARD
 
         # the signed controller flies while the injector keeps trying
-        run = spawn("offboard.cli", "run", "--arm", "--connect", f"udpin:127.0.0.1:{14540 + inst}", "--speedup", str(SPEEDUP), "--solver", "rti",
-                    "--signing-key", str(key), "--controller", "adaptive_mod", "--duration", "8",
-                    "--scenario", str(CONFIG / "scenarios" / "paper.toml"), "--telemetry", "off",
-                    "--report", str(tmp_path / "r"), "--no-figures", "--connect-timeout", "20")
+        run = spawn(
+            "offboard.cli",
+            "run",
+            "--arm",
+            "--connect",
+            f"udpin:127.0.0.1:{14540 + inst}",
+            "--speedup",
+            str(SPEEDUP),
+            "--solver",
+            "rti",
+            "--signing-key",
+            str(key),
+            "--controller",
+            "adaptive_mod",
+            "--duration",
+            "8",
+            "--scenario",
+            str(CONFIG / "scenarios" / "paper.toml"),
+            "--telemetry",
+            "off",
+            "--report",
+            str(tmp_path / "r"),
+            "--no-figures",
+            "--connect-timeout",
+            "20",
+        )
         assert wait_for(lambda: "at the start" in run.output() or run.popen.poll() is not None, 60), run.output()
         t_track = time.monotonic()
         while run.popen.poll() is None and time.monotonic() - t_track < 30:
-            injector.command(SET_MODE, 1, 4, 6, timeout=0.2)        # AUTO.LAND
-            injector.command(ARM, 0, 21196, timeout=0.2)            # forced disarm
+            injector.command(SET_MODE, 1, 4, 6, timeout=0.2)  # AUTO.LAND
+            injector.command(ARM, 0, 21196, timeout=0.2)  # forced disarm
         rc = run.wait(timeout=30)
         out = run.output()
         assert rc == 0, out + plant.output()

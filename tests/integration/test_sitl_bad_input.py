@@ -14,7 +14,8 @@ import struct
 import time
 
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from tests.integration.mavclient import FRAME_BODY_NED, MASK_VEL_YAWRATE, Client, start_plant
 
@@ -30,6 +31,7 @@ def _encoder(sysid=7, compid=191):
 
         def write(self, b):
             Sink.data = bytes(b)
+
     mav = mavlink.MAVLink(Sink(), srcSystem=sysid, srcComponent=compid)
     return mav, Sink
 
@@ -63,7 +65,7 @@ def _still_answers(client: Client) -> None:
     t0 = time.monotonic()
     client.conn.mav.ping_send(123456, 77, 0, 0)
     assert client.wait(lambda m: m.get_type() == "PING" and m.seq == 77, 3, since=t0), "no PING reply"
-    ack = client.command(512, 32)        # REQUEST_MESSAGE LOCAL_POSITION_NED
+    ack = client.command(512, 32)  # REQUEST_MESSAGE LOCAL_POSITION_NED
     assert ack is not None and ack.result == 0
     lp = client.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED", 3, since=t0)
     assert lp is not None and all(math.isfinite(v) for v in (lp.x, lp.y, lp.z, lp.vx, lp.vy, lp.vz))
@@ -80,21 +82,20 @@ def test_bad_input_counted_dropped_announced_once(plant):
         sock.sendto(b"hello, not mavlink" * 3, addr)
         sock.sendto(bad_crc, addr)
         sock.sendto(unknown, addr)
-        client.send_setpoint(FRAME_BODY_NED, MASK_VEL_YAWRATE, math.nan, 0, 0)          # NaN
-        client.send_setpoint(FRAME_BODY_NED, MASK_VEL_YAWRATE, 0, math.inf, 0)          # inf
-        client.send_setpoint(FRAME_BODY_NED, MASK_VEL_YAWRATE, 1e6, 0, 0)               # absurd
-        client.send_setpoint(12, MASK_VEL_YAWRATE, 1, 0, 0)                             # frame PX4 refuses
+        client.send_setpoint(FRAME_BODY_NED, MASK_VEL_YAWRATE, math.nan, 0, 0)  # NaN
+        client.send_setpoint(FRAME_BODY_NED, MASK_VEL_YAWRATE, 0, math.inf, 0)  # inf
+        client.send_setpoint(FRAME_BODY_NED, MASK_VEL_YAWRATE, 1e6, 0, 0)  # absurd
+        client.send_setpoint(12, MASK_VEL_YAWRATE, 1, 0, 0)  # frame PX4 refuses
         client.send_setpoint(FRAME_BODY_NED, MASK_VEL_YAWRATE, 1, 0, 0, target=(9, 1))  # not us
-        client.conn.mav.command_long_send(9, 1, 400, 0, 1, *[math.nan] * 6)           # not us
+        client.conn.mav.command_long_send(9, 1, 400, 0, 1, *[math.nan] * 6)  # not us
     time.sleep(0.5)
     # none of those setpoints counts as a stream: OFFBOARD is taken while disarmed (as real PX4), arming is
     # refused; the misaddressed ARM was never answered
     assert not [m for _, m in client.since(t0, "COMMAND_ACK") if m.command == 400]
     assert client.command(176, 1, 6, 0).result == 0
-    assert client.command(400, 1).result == 1                                       # TEMPORARILY_REJECTED
+    assert client.command(400, 1).result == 1  # TEMPORARILY_REJECTED
     texts = [m.text for _, m in client.since(t0, "STATUSTEXT")]
-    for kind in ("garbage", "bad_crc", "unknown_msg", "nan_setpoint", "absurd_setpoint", "bad_frame",
-                 "wrong_target"):
+    for kind in ("garbage", "bad_crc", "unknown_msg", "nan_setpoint", "absurd_setpoint", "bad_frame", "wrong_target"):
         assert sum(t.startswith(f"Dropped {kind}") for t in texts) == 1, (kind, texts)
     _still_answers(client)
     proc.stop()
@@ -106,13 +107,27 @@ def test_bad_input_counted_dropped_announced_once(plant):
 
 
 FLOATS = st.one_of(st.floats(width=32), st.sampled_from([0.0, 1.0, -1.0, 6.0, 21196.0, 129.0, 2.5, 1e9]))
-INT_RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32767), "uint16_t": (0, 65535),
-              "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-2**63, 2**63 - 1),
-              "uint64_t": (0, 2**64 - 1)}
-HANDLED = [mavlink.MAVLink_command_long_message, mavlink.MAVLink_command_int_message,
-           mavlink.MAVLink_set_position_target_local_ned_message, mavlink.MAVLink_set_mode_message,
-           mavlink.MAVLink_ping_message, mavlink.MAVLink_timesync_message, mavlink.MAVLink_param_set_message,
-           mavlink.MAVLink_param_request_read_message, mavlink.MAVLink_mission_request_list_message]
+INT_RANGES = {
+    "int8_t": (-128, 127),
+    "uint8_t": (0, 255),
+    "int16_t": (-32768, 32767),
+    "uint16_t": (0, 65535),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
+HANDLED = [
+    mavlink.MAVLink_command_long_message,
+    mavlink.MAVLink_command_int_message,
+    mavlink.MAVLink_set_position_target_local_ned_message,
+    mavlink.MAVLink_set_mode_message,
+    mavlink.MAVLink_ping_message,
+    mavlink.MAVLink_timesync_message,
+    mavlink.MAVLink_param_set_message,
+    mavlink.MAVLink_param_request_read_message,
+    mavlink.MAVLink_mission_request_list_message,
+]
 ALL = sorted(mavlink.mavlink_map.values(), key=lambda c: c.msgname)
 
 
@@ -123,8 +138,13 @@ def _field(ftype: str, length: int, name: str):
         one = FLOATS if ftype == "float" else st.floats()
     else:
         lo, hi = INT_RANGES[ftype]
-        special = {"command": [400, 176, 22, 21, 20, 511, 512, 520, 410], "target_system": [0, 1],
-                   "target_component": [0, 1], "coordinate_frame": [1, 7, 8, 9], "type_mask": [1479, 2503, 3527, 4088]}
+        special = {
+            "command": [400, 176, 22, 21, 20, 511, 512, 520, 410],
+            "target_system": [0, 1],
+            "target_component": [0, 1],
+            "coordinate_frame": [1, 7, 8, 9],
+            "type_mask": [1479, 2503, 3527, 4088],
+        }
         one = st.one_of(st.integers(lo, hi), st.sampled_from(special[name])) if name in special else st.integers(lo, hi)
     return st.lists(one, min_size=length, max_size=length) if length else one
 
@@ -154,11 +174,11 @@ def test_fuzz_random_bytes_and_messages(plant):
         try:
             mav.send(msg, force_mavlink1=mavlink1 and msg.id < 256)
         except (struct.error, OverflowError, ValueError, TypeError):
-            return                       # not encodable: nothing to send
+            return  # not encodable: nothing to send
         sock.sendto(sink.data, addr)
         sent["msgs"] += 1
         if sent["msgs"] % 50 == 0:
-            time.sleep(0.02)             # let the plant drain its socket
+            time.sleep(0.02)  # let the plant drain its socket
 
     throw_bytes()
     throw_message()
@@ -170,4 +190,4 @@ def test_fuzz_random_bytes_and_messages(plant):
     summary = _summary(proc.log_path.read_text(errors="replace"))
     print("fuzz:", sent, summary["faults"], summary["ignored"])
     assert summary["state_finite"] and summary["received"] >= sent["msgs"] // 2
-    assert summary["faults"]["handler_error"] == 0     # every message was handled or dropped by design
+    assert summary["faults"]["handler_error"] == 0  # every message was handled or dropped by design

@@ -10,8 +10,7 @@ import time
 
 import pytest
 
-from tests.integration.mavclient import (FRAME_BODY_NED, MASK_VEL_YAWRATE, Client,
-                                         px4_mode, start_plant)
+from tests.integration.mavclient import FRAME_BODY_NED, MASK_VEL_YAWRATE, Client, px4_mode, start_plant
 
 pytestmark = pytest.mark.integration
 
@@ -28,6 +27,7 @@ def px4(spawn, free_instance, request):
     client = Client(f"udpin:127.0.0.1:{14540 + inst}", sysid=1, compid=191)
     proc = start_plant(spawn, inst, "--no-disturbance", *extra)
     from tests.integration.test_personas import _register_px4_messages
+
     _register_px4_messages(client)
     try:
         assert client.wait_heartbeat(10) is not None, proc.output()
@@ -37,7 +37,7 @@ def px4(spawn, free_instance, request):
 
 
 def _climb(client: Client, seconds: float) -> None:
-    client.rate_hz = 40.0          # at --speedup 4 the 1 s loss timeout is 0.25 s of wall time
+    client.rate_hz = 40.0  # at --speedup 4 the 1 s loss timeout is 0.25 s of wall time
     client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 0.0, 0.0, -1.0, 0.0, 0.0)
     time.sleep(0.2)
     assert client.command(CMD_ARM, 1).result == 0
@@ -51,7 +51,7 @@ def test_command_ack_addressed_to_the_sender(px4):
     try:
         other.conn.mav.heartbeat_send(6, 8, 0, 0, 0)
         t0 = time.monotonic()
-        ack = other.command(CMD_SET_INTERVAL, 32, 100000)   # LOCAL_POSITION_NED at 10 Hz
+        ack = other.command(CMD_SET_INTERVAL, 32, 100000)  # LOCAL_POSITION_NED at 10 Hz
         assert ack is not None and ack.result == 0
         assert (ack.target_system, ack.target_component) == (42, 190)
         time.sleep(0.3)
@@ -66,10 +66,16 @@ def test_command_ack_addressed_to_the_sender(px4):
         other.close()
 
 
-@pytest.mark.parametrize("px4,timeout_s,action", [((), 1.0, RTL),
-                                                  (("--offboard-timeout", "0.5", "--failsafe", "hold"), 0.5, LOITER),
-                                                  (("--speedup", "4", "--offboard-timeout", "2"), 0.5, RTL)],   # 2 s sim
-                         indirect=["px4"], ids=["default-1s-rtl", "0.5s-hold", "speedup-4"])
+@pytest.mark.parametrize(
+    "px4,timeout_s,action",
+    [
+        ((), 1.0, RTL),
+        (("--offboard-timeout", "0.5", "--failsafe", "hold"), 0.5, LOITER),
+        (("--speedup", "4", "--offboard-timeout", "2"), 0.5, RTL),
+    ],  # 2 s sim
+    indirect=["px4"],
+    ids=["default-1s-rtl", "0.5s-hold", "speedup-4"],
+)
 def test_offboard_loss_failsafe_within_200_ms(px4, timeout_s, action):
     """The failsafe's EVENT marks the switch (PX4 sends no STATUSTEXT); the 1 Hz heartbeat shows it later."""
     proc, client, _ = px4
@@ -88,20 +94,20 @@ def test_offboard_loss_failsafe_within_200_ms(px4, timeout_s, action):
     assert hb.custom_mode == action and hb.system_status == STATE_CRITICAL and hb.base_mode & 128
     assert not client.since(t_last, "STATUSTEXT")
     if action == LOITER:
-        time.sleep(2.0)   # position hold: the climb stops
+        time.sleep(2.0)  # position hold: the climb stops
         assert abs(client.latest("LOCAL_POSITION_NED").vz) < 0.2
 
 
 def test_body_ned_rotated_by_yaw_only(px4, tmp_path):
     proc, client, _ = px4
-    _climb(client, 3.0)                               # 1 s spool-up, then the take-off ramp
+    _climb(client, 3.0)  # 1 s spool-up, then the take-off ramp
     # yaw to about 120 deg NED with a yaw-rate command, then fly body-forward and body-right
     client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 0.0, 0.0, 0.0, 0.0, 0.5)
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline and abs(client.latest("ATTITUDE").yaw - 2.1) > 0.05:
         time.sleep(0.02)
     client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 0.0, 0.0, 0.0, 0.0, 0.0)
-    time.sleep(1.5)                                   # yaw rate decays (M44/C44 = 0.3 s)
+    time.sleep(1.5)  # yaw rate decays (M44/C44 = 0.3 s)
     yaw0 = client.latest("ATTITUDE").yaw
     client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 1.0, 0.5, 0.0, 0.0, 0.0)
     time.sleep(5.0)
@@ -111,10 +117,10 @@ def test_body_ned_rotated_by_yaw_only(px4, tmp_path):
     fwd, right = 1.0 / 0.5941, 0.5 / 0.7040
     exp_n = math.cos(yaw) * fwd - math.sin(yaw) * right
     exp_e = math.sin(yaw) * fwd + math.cos(yaw) * right
-    assert abs(yaw0 - 2.1) < 0.3 and abs(yaw - yaw0) < 0.02   # yaw-rate 0 held the heading
+    assert abs(yaw0 - 2.1) < 0.3 and abs(yaw - yaw0) < 0.02  # yaw-rate 0 held the heading
     # 5 s is ~4.4 time constants of the forward axis (M/C = 1.14 s): within 3% + coupling
     assert math.hypot(lp.vx - exp_n, lp.vy - exp_e) < 0.08 * fwd, (lp, exp_n, exp_e)
-    assert abs(lp.vz) < 0.05                          # vz is world-down: no climb from pitch
+    assert abs(lp.vz) < 0.05  # vz is world-down: no climb from pitch
 
 
 def test_timesync_and_ping_replies(px4):
@@ -122,10 +128,10 @@ def test_timesync_and_ping_replies(px4):
     t0 = time.monotonic()
     client.conn.mav.timesync_send(0, 123456789)
     reply = client.wait(lambda m: m.get_type() == "TIMESYNC" and m.ts1 == 123456789, 2, since=t0)
-    assert reply is not None and reply.tc1 > 0          # the plant's clock in ns
+    assert reply is not None and reply.tc1 > 0  # the plant's clock in ns
     client.conn.mav.ping_send(42, 5, 0, 0)
     ping = client.wait(lambda m: m.get_type() == "PING" and m.seq == 5, 2, since=t0)
-    assert (ping.target_system, ping.target_component, ping.time_usec) == (1, 191, 42)   # our sysid 1, compid 191
+    assert (ping.target_system, ping.target_component, ping.time_usec) == (1, 191, 42)  # our sysid 1, compid 191
 
 
 @pytest.mark.parametrize("px4", [("--config", "config/vehicles/arducopter-like.toml")], indirect=True)
@@ -138,7 +144,7 @@ def test_autopilot_response_dead_time_over_the_wire(px4):
     t0 = time.monotonic()
     client.setpoint = (FRAME_BODY_NED, MASK_VEL_YAWRATE, 1.0, 0.0, 0.0, 0.0, 0.0)
 
-    def forward_speed(m):   # spawn yaw 0 ENU = facing east: forward is NED y
+    def forward_speed(m):  # spawn yaw 0 ENU = facing east: forward is NED y
         return m.vy
 
     moving = client.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and forward_speed(m) > 0.05, 3, since=t0)

@@ -25,8 +25,22 @@ def plant(spawn, instance: int, *zenoh_args: str):
 
 
 def controller(spawn, instance: int, *zenoh_args: str, controller: str = "mod", duration: str = "2"):
-    return spawn("offboard.cli", "run", "--arm", "--instance", str(instance), "--controller", controller,
-                 "--scenario", HOVER, "--duration", duration, "--connect-timeout", "30", *zenoh_args)
+    return spawn(
+        "offboard.cli",
+        "run",
+        "--arm",
+        "--instance",
+        str(instance),
+        "--controller",
+        controller,
+        "--scenario",
+        HOVER,
+        "--duration",
+        duration,
+        "--connect-timeout",
+        "30",
+        *zenoh_args,
+    )
 
 
 def records(proc) -> list[dict]:
@@ -46,7 +60,7 @@ def test_plant_controller_and_watcher_as_three_processes(spawn, free_instance):
     assert watch.wait(timeout=100) == 0, watch.output()[-2000:]
     recs = records(watch)
     assert len(recs) == 60
-    vid = schema.default_vehicle_id(inst)                      # run and plant agree without --vehicle-id
+    vid = schema.default_vehicle_id(inst)  # run and plant agree without --vehicle-id
     assert {r["vehicle_id"] for r in recs} == {vid}
     for r in recs:
         assert set(STEP_FIELDS) <= set(r)
@@ -61,7 +75,7 @@ def test_plant_controller_and_watcher_as_three_processes(spawn, free_instance):
     assert truth is not None and truth["state"]["vehicle_id"] == vid and len(truth["disturbance"]["d"]) == 4
     # the controller's config queryable answers, over a fourth session
     s = open_session(ZenohOptions(connect=(ep,)))
-    try:   # a new session learns the queryable's route a moment after it connects: ask until answered
+    try:  # a new session learns the queryable's route a moment after it connects: ask until answered
         replies = wait_for(lambda: list(s.get(f"offboard/{vid}/config", timeout=1.0)), 10.0, interval=0.2)
     finally:
         s.close()
@@ -82,8 +96,19 @@ def test_samples_cross_two_connected_routers(spawn, free_instance):
     # client mode: they can only talk through their router, as across two machines
     pl = plant(spawn, inst, "--zenoh-connect", ep_a)
     ctl = controller(spawn, inst, "--zenoh-mode", "client", "--zenoh-connect", ep_a)
-    watch = spawn("offboard.cli", "watch", "--json", "--count", "30", "--timeout", "90",
-                  "--zenoh-mode", "client", "--zenoh-connect", ep_b)
+    watch = spawn(
+        "offboard.cli",
+        "watch",
+        "--json",
+        "--count",
+        "30",
+        "--timeout",
+        "90",
+        "--zenoh-mode",
+        "client",
+        "--zenoh-connect",
+        ep_b,
+    )
     assert watch.wait(timeout=100) == 0, watch.output()[-2000:] + ctl.output()[-2000:]
     recs = records(watch)
     assert len(recs) == 30 and {r["vehicle_id"] for r in recs} == {schema.default_vehicle_id(inst)}
@@ -100,8 +125,9 @@ def test_one_watcher_sees_three_vehicles_without_key_clash(spawn, free_instance)
         procs.append(plant(spawn, inst, "--zenoh-connect", ep))
         procs.append(controller(spawn, inst, "--zenoh-connect", ep, controller="nominal", duration="3"))
     controllers = procs[1::2]
-    assert wait_for(lambda: all("telemetry: zenoh" in c.output() for c in controllers), 90), \
-        [c.output()[-500:] for c in controllers]
+    assert wait_for(lambda: all("telemetry: zenoh" in c.output() for c in controllers), 90), [
+        c.output()[-500:] for c in controllers
+    ]
     watch = spawn("offboard.cli", "watch", "--json", "--count", "270", "--timeout", "60", *watch_hub)
     assert watch.wait(timeout=70) == 0, watch.output()[-2000:]
     recs = records(watch)
@@ -111,26 +137,43 @@ def test_one_watcher_sees_three_vehicles_without_key_clash(spawn, free_instance)
         mine = [r for r in recs if r["vehicle_id"] == vid]
         assert len(mine) >= 20, (vid, len(mine))
         seqs = [r["seq"] for r in mine]
-        assert len(set(seqs)) == len(seqs)                     # no other vehicle's steps under this key
+        assert len(set(seqs)) == len(seqs)  # no other vehicle's steps under this key
         assert all(r["state"]["vehicle_id"] == vid and r["status"]["vehicle_id"] == vid for r in mine)
         with_truth = [r for r in mine if r["truth"]]
         assert with_truth, f"no ground truth from plant {vid}"  # plants re-dial the watcher within 1 s
-        assert all(r["truth"]["state"]["vehicle_id"] == vid and r["truth"]["disturbance"]["vehicle_id"] == vid
-                   for r in with_truth)
+        assert all(
+            r["truth"]["state"]["vehicle_id"] == vid and r["truth"]["disturbance"]["vehicle_id"] == vid
+            for r in with_truth
+        )
     for p in procs:
         p.stop()
 
 
 def test_controller_flies_when_zenoh_port_is_in_use(spawn, free_instance):
     inst, port = free_instance(), free_tcp_port()
-    holder = open_session(ZenohOptions(listen=(endpoint(port),)))   # someone already has the port
+    holder = open_session(ZenohOptions(listen=(endpoint(port),)))  # someone already has the port
     try:
         pl = spawn("sitl_plant.cli", "--instance", str(inst), "--scenario", HOVER, "--speedup", "3")
-        ctl = spawn("offboard.cli", "run", "--arm", "--instance", str(inst), "--controller", "nominal", "--scenario", HOVER,
-                    "--duration", "1", "--speedup", "3", "--zenoh-listen", endpoint(port))
+        ctl = spawn(
+            "offboard.cli",
+            "run",
+            "--arm",
+            "--instance",
+            str(inst),
+            "--controller",
+            "nominal",
+            "--scenario",
+            HOVER,
+            "--duration",
+            "1",
+            "--speedup",
+            "3",
+            "--zenoh-listen",
+            endpoint(port),
+        )
         assert ctl.wait(timeout=90) == 0, ctl.output()[-3000:]
         out = ctl.output()
-        assert out.count("telemetry off") == 1                  # warned once
+        assert out.count("telemetry off") == 1  # warned once
         assert "completed" in out
         summary = next(line for line in out.splitlines() if "steps published" in line)
         published, queued = map(int, summary.split("telemetry: ")[1].split(" steps")[0].split("/"))
@@ -146,29 +189,32 @@ def test_record_then_plot_rebuilds_traces(spawn, tmp_path):
     import signal
 
     from mcap.reader import make_reader
+
     from offboard.telemetry.recording import traces_from_recording
 
     ep = endpoint(free_tcp_port())
     out = tmp_path / "flight.mcap"
     rec = spawn("offboard.cli", "record", "--out", str(out), "--zenoh-listen", ep)
     assert wait_for(lambda: "recording to" in rec.output(), 20)
-    drv = spawn("tests.integration.telemetry_driver", "--vehicle-id", "rec1", "--duration", "2",
-                "--zenoh-connect", ep)
+    drv = spawn("tests.integration.telemetry_driver", "--vehicle-id", "rec1", "--duration", "2", "--zenoh-connect", ep)
     assert drv.wait(timeout=30) == 0, drv.output()
     rec.stop(signal.SIGINT)
     assert rec.popen.returncode == 0, rec.output()
     with out.open("rb") as fh:
         reader = make_reader(fh, validate_crcs=True)
         summary = reader.get_summary()
-        n = sum(1 for _ in reader.iter_messages())            # every chunk readable, CRCs valid
+        n = sum(1 for _ in reader.iter_messages())  # every chunk readable, CRCs valid
     assert n == summary.statistics.message_count > 0
     topics = {ch.topic for ch in summary.channels.values()}
     assert {f"offboard/rec1/{t}" for t in schema.CONTROLLER_TOPICS} <= topics
-    assert all(summary.schemas[ch.schema_id].encoding == {"json": "jsonschema", "cdr": "ros2msg"}[ch.message_encoding]
-               for ch in summary.channels.values() if ch.schema_id)       # JSON + the ROS 2 well-known beside
+    assert all(
+        summary.schemas[ch.schema_id].encoding == {"json": "jsonschema", "cdr": "ros2msg"}[ch.message_encoding]
+        for ch in summary.channels.values()
+        if ch.schema_id
+    )  # JSON + the ROS 2 well-known beside
     traces = traces_from_recording(out)
     tr = traces["rec1 mod"]
-    assert len(tr) >= 50                                       # 2 s at 30 Hz, a few lost at start at most
+    assert len(tr) >= 50  # 2 s at 30 Hz, a few lost at start at most
     assert math.isclose(tr.dt, 1 / 30, rel_tol=1e-6)
     plot = spawn("offboard.cli", "plot", str(out), "--out", str(tmp_path / "fig"))
     assert plot.wait(timeout=60) == 0, plot.output()

@@ -5,10 +5,11 @@ Walks every subcommand's parser (so an option added later is held to the same ru
 from __future__ import annotations
 
 import argparse
+
 import pytest
 
+from flightspec.cli_help import mentions_default, version
 from offboard.cli import build_parser as offboard_parser
-from quadsim.cli_help import mentions_default, version
 from sitl_plant.cli import build_parser as plant_parser
 
 
@@ -39,15 +40,16 @@ def test_every_option_has_help_and_its_default(name):
             missing_default.append(label)
     assert not missing_help, f"{name}: options without help text: {missing_help}"
     assert not missing_default, f"{name}: options whose help shows no default: {missing_default}"
-    parser.format_help()    # renders (a stray % in a help string would raise here)
+    parser.format_help()  # renders (a stray % in a help string would raise here)
 
 
 def test_controller_option_is_explained():
     run = PARSERS["offboard run"]
     (action,) = [a for a in run._actions if "--controller" in a.option_strings]
     assert "observer" in action.help and "adaptive" in action.help
-    assert "(default: adaptive_mod)" in run.format_help().replace("\n", " ").replace("  ", " ") or \
-        "adaptive_mod" in run._get_formatter()._expand_help(action)
+    assert "(default: adaptive_mod)" in run.format_help().replace("\n", " ").replace(
+        "  ", " "
+    ) or "adaptive_mod" in run._get_formatter()._expand_help(action)
 
 
 @pytest.mark.parametrize("prog", ["offboard", "sitl-plant"])
@@ -57,4 +59,4 @@ def test_version(prog, capsys):
         parser.parse_args(["--version"])
     assert done.value.code == 0
     assert capsys.readouterr().out.strip() == f"{prog} {version()}"
-    assert version()[0].isdigit()    # installed: the package's version, not "unknown"
+    assert version()[0].isdigit()  # installed: the package's version, not "unknown"

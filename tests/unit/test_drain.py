@@ -1,10 +1,10 @@
-"""quadsim.drain.DrainQueue: never waits, drops the oldest when full, finishes what is queued on close."""
+"""flightspec.drain.DrainQueue: never waits, drops the oldest when full, finishes what is queued on close."""
 
 import threading
 
 import pytest
 
-from quadsim.drain import DrainQueue
+from flightspec.drain import DrainQueue
 
 
 def test_a_stalled_consumer_never_holds_the_producer_and_the_newest_are_kept():
@@ -12,13 +12,13 @@ def test_a_stalled_consumer_never_holds_the_producer_and_the_newest_are_kept():
     q = DrainQueue(lambda item: (entered.set(), release.wait(5), handled.append(item)), maxlen=4, name="test-drain")
     q.start()
     q.put(0)
-    assert entered.wait(5)         # the thread holds item 0 in a handler that stalls; the rest pile up
+    assert entered.wait(5)  # the thread holds item 0 in a handler that stalls; the rest pile up
     for k in range(1, 20):
         q.put(k)
     assert len(q) == 4 and q.dropped == 20 - 1 - 4 and q.items() == [16, 17, 18, 19]
     release.set()
     q.close()
-    assert handled == [0, 16, 17, 18, 19]          # what was queued at close is still handled
+    assert handled == [0, 16, 17, 18, 19]  # what was queued at close is still handled
 
 
 def test_a_queue_needs_room():

@@ -56,8 +56,9 @@ def test_local_ned_setpoint_is_the_same_motion_as_body_ned():
     body = fr.setpoint_body_ned_from_mu(mu)
     local = fr.setpoint_local_ned_from_mu(mu, psi_enu)
     assert local.coordinate_frame == 1
-    np.testing.assert_allclose(fr.vel_body_frd_to_world_ned_m_s(body.values[:3], fr.yaw_enu_to_ned_rad(psi_enu)),
-                               local.values[:3], atol=TOL)
+    np.testing.assert_allclose(
+        fr.vel_body_frd_to_world_ned_m_s(body.values[:3], fr.yaw_enu_to_ned_rad(psi_enu)), local.values[:3], atol=TOL
+    )
 
 
 @given(st.floats(-1e3, 1e3, allow_nan=False))
@@ -76,10 +77,12 @@ def test_yaw_round_trip(psi):
 
 @given(vec3, angle)
 def test_world_body_round_trips(v, psi):
-    np.testing.assert_allclose(fr.vel_body_flu_to_world_enu_m_s(fr.vel_world_enu_to_body_flu_m_s(v, psi), psi), v,
-                               atol=1e-9)
-    np.testing.assert_allclose(fr.vel_body_frd_to_world_ned_m_s(fr.vel_world_ned_to_body_frd_m_s(v, psi), psi), v,
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        fr.vel_body_flu_to_world_enu_m_s(fr.vel_world_enu_to_body_flu_m_s(v, psi), psi), v, atol=1e-9
+    )
+    np.testing.assert_allclose(
+        fr.vel_body_frd_to_world_ned_m_s(fr.vel_world_ned_to_body_frd_m_s(v, psi), psi), v, atol=1e-9
+    )
     np.testing.assert_allclose(fr.vec_ned_to_enu(fr.vec_enu_to_ned(v)), v)
     np.testing.assert_allclose(fr.vel_body_frd_to_flu_m_s(fr.vel_body_flu_to_frd_m_s(v)), v)
 
@@ -116,6 +119,7 @@ def test_setpoint_round_trip(v, w, psi):
 def test_velocity_model_consistent_with_kinematics_J():
     # eta_dot = J(psi) nu with a = b = 0 (eq. 2-3): the world velocity of body nu
     from offboard.model.forms import kinematics_J
+
     psi = 0.8
     nu = np.array([1.0, 0.5, -0.2, 0.3])
     eta_dot = kinematics_J(psi, (0.0, 0.0)) @ nu

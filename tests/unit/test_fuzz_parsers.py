@@ -13,9 +13,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from quadsim.spec import SpecError, load_scenario, load_vehicle
+from flightspec import SpecError, load_scenario, load_vehicle
 from tests.conftest import CONFIG
-from tests.fuzz_strategies import FOCUS, load_base, messages, mavlink, mutated, packed, to_toml
+from tests.fuzz_strategies import FOCUS, load_base, mavlink, messages, mutated, packed, to_toml
 
 FUZZ = settings(max_examples=150, deadline=2000, database=None, suppress_health_check=list(HealthCheck))
 
@@ -23,6 +23,7 @@ FUZZ = settings(max_examples=150, deadline=2000, database=None, suppress_health_
 # ---------------------------------------------------------------- the plant (sitl_plant)
 def _plant():
     from tests.unit.sitl_plant.test_loop import _loop
+
     loop, link, gcs = _loop()
     return loop, link
 
@@ -42,6 +43,7 @@ def test_plant_random_bytes(chunks):
 @given(st.lists(messages(), min_size=1, max_size=12), st.booleans())
 def test_plant_random_messages_while_flying(msgs, airborne):
     from tests.unit.sitl_plant.test_loop import _climb
+
     loop, link = _plant()
     if airborne:
         _climb(loop, link, until=1.0)
@@ -53,14 +55,16 @@ def test_plant_random_messages_while_flying(msgs, airborne):
     assert loop.plant.is_finite()
     assert loop.faults["handler_error"] == 0
     assert np.all(np.isfinite(loop.mu))
-    loop.summary()          # the exit summary is JSON-ready whatever came in
+    loop.summary()  # the exit summary is JSON-ready whatever came in
     import json
+
     json.dumps(loop.summary())
 
 
 def test_plant_signed_link_refuses_every_unsigned_command():
     """With a key, no COMMAND_LONG / SET_MODE / setpoint without the signature reaches a handler."""
-    from quadsim.signing import allow_unsigned
+    from flightspec.signing import allow_unsigned
+
     loop, link = _plant()
     link.set_signing(bytes(range(32)), 0, allow_unsigned)
 
@@ -75,6 +79,7 @@ def test_plant_signed_link_refuses_every_unsigned_command():
                 raise AssertionError(f"unsigned {m.get_type()} accepted")
             link.inbox.append(m)
         loop.run(until_s=loop.clock.now() + 0.02)
+
     throw()
     assert not loop.vehicle.armed and loop.faults["bad_signature"] > 0
 
@@ -113,6 +118,7 @@ def test_companion_decodes_anything(items):
     from offboard.clock import FakeClock
     from offboard.link import codec
     from offboard.link.session import VehicleSession
+
     clock = FakeClock()
     conn = _Conn()
     session = VehicleSession(conn, clock).open()
@@ -127,7 +133,7 @@ def test_companion_decodes_anything(items):
             continue
         msgs = [m for m in (parser.parse_buffer(buf) or []) if m.get_type() != "BAD_DATA"]
         for m in msgs:
-            codec.decode(m, clock.now())                   # the pure decoder alone
+            codec.decode(m, clock.now())  # the pure decoder alone
         conn.inbox.extend(msgs)
         clock.advance(0.01)
         session.update()
@@ -136,11 +142,11 @@ def test_companion_decodes_anything(items):
         # a state the loop would use is finite throughout; a non-finite one is flagged (and the loop
         # treats it as stale: zero velocity)
         assert np.all(np.isfinite(state.eta)) and np.all(np.isfinite(state.nu))
-    session.mode                                           # any custom_mode has a printable name
+    assert isinstance(session.mode, str)  # any custom_mode has a printable name
     session.heartbeat_age_s(clock.now())
 
 
-# ---------------------------------------------------------------- spec loaders (quadsim.spec)
+# ---------------------------------------------------------------- spec loaders (flightspec)
 SCENARIOS = [p for p in sorted((CONFIG / "scenarios").glob("*.toml"))]
 SCENARIO_BASES = [load_base(p) for p in SCENARIOS]
 VEHICLE_BASE = load_base(CONFIG / "m100.toml")
@@ -163,7 +169,7 @@ def test_scenario_loader_mutations(tmp_path_factory, doc):
     try:
         spec = load_scenario(path)
     except SpecError as exc:
-        assert str(path) in str(exc)             # names the file
+        assert str(path) in str(exc)  # names the file
         return
     _check_scenario(spec)
 
@@ -172,6 +178,7 @@ def test_scenario_loader_mutations(tmp_path_factory, doc):
 @given(mutated(VEHICLE_BASE))
 def test_vehicle_and_config_loader_mutations(tmp_path_factory, doc):
     from offboard.config import load_config
+
     path = tmp_path_factory.mktemp("veh") / "v.toml"
     path.write_text(to_toml(doc))
     for loader in (load_vehicle, load_config):
@@ -190,7 +197,7 @@ def test_scenario_loader_random_text(tmp_path_factory, data):
     path = tmp_path_factory.mktemp("raw") / "r.toml"
     path.write_bytes(data)
     with pytest.raises(SpecError):
-        load_scenario(path)                      # nothing random is a complete scenario
+        load_scenario(path)  # nothing random is a complete scenario
 
 
 # ---------------------------------------------------------------- the Zenoh config query
@@ -198,6 +205,7 @@ def test_scenario_loader_random_text(tmp_path_factory, data):
 @given(st.dictionaries(st.text(max_size=10), st.text(max_size=10), max_size=4))
 def test_config_query_answers_or_refuses(params):
     from offboard.telemetry.zenoh_sink import QueryError, answer_config_query
+
     try:
         reply = answer_config_query(params, {"a": 1}, {"b": 2})
     except QueryError:
@@ -209,6 +217,7 @@ def test_config_query_answers_or_refuses(params):
 @given(st.text(max_size=80), st.binary(max_size=200))
 def test_telemetry_key_and_payload_parsers(key, payload):
     from offboard.telemetry import schema
+
     schema.parse_key(key)
     try:
         schema.loads(payload)

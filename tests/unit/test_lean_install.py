@@ -24,7 +24,7 @@ for name in list(sys.modules):
         del sys.modules[name]
 sys.meta_path.insert(0, Block())
 count = 0
-for pkg in ("quadsim", "offboard", "sitl_plant"):
+for pkg in ("flightspec", "offboard", "sitl_plant"):
     root = importlib.import_module(pkg)
     for info in pkgutil.walk_packages(root.__path__, pkg + "."):
         importlib.import_module(info.name)
@@ -49,7 +49,12 @@ def test_runtime_dependencies_hold_no_test_peer():
 
 
 def test_every_module_imports_without_the_test_extra():
-    out = subprocess.run([sys.executable, "-c", PROBE.format(blocked=set(TEST_ONLY))], cwd=REPO,
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE.format(blocked=set(TEST_ONLY))],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
-    assert int(out.stdout.split()[-1]) > 60     # the walk really went through the packages
+    assert int(out.stdout.split()[-1]) > 60  # the walk really went through the packages

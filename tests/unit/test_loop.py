@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from flightspec import load_scenario
 from offboard.clock import FakeClock
 from offboard.config import load_config
 from offboard.controllers.approach import ApproachLaw
@@ -14,7 +15,6 @@ from offboard.flight.safety import SafetyLimits, SafetyMonitor
 from offboard.link.session import VehicleSession
 from offboard.loop import FlightLoop, LoopSettings, Phase, StopReason
 from offboard.telemetry.sink import NullSink
-from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
 from tests.fakes import APM_GUIDED, APM_LAND, PX4_LAND, PX4_LOITER, PX4_POSCTL, FakeLink, FakeVehicle
 
@@ -62,10 +62,23 @@ class FakeStack:
         self.on_step(t)
         self.steps.append(t)
         raw = np.asarray(self.law(t, eta, nu), float)
-        mu = np.clip(np.nan_to_num(raw), -np.asarray(MU_MAX), MU_MAX)   # as ControlStack does
+        mu = np.clip(np.nan_to_num(raw), -np.asarray(MU_MAX), MU_MAX)  # as ControlStack does
         z = np.zeros(4)
-        return ControlStep(raw if np.any(~np.isfinite(raw)) else mu, z, z, z, z, np.zeros(0),
-                           self.reference.sample(t).eta, True, Fallback.NONE, "ok", 1, 1.0, 2.0)
+        return ControlStep(
+            raw if np.any(~np.isfinite(raw)) else mu,
+            z,
+            z,
+            z,
+            z,
+            np.zeros(0),
+            self.reference.sample(t).eta,
+            True,
+            Fallback.NONE,
+            "ok",
+            1,
+            1.0,
+            2.0,
+        )
 
 
 class RecordingSink:
@@ -94,8 +107,17 @@ def fly(flavour="px4", stack=None, duration=3.0, script=None, sink=None, prepare
     settings.setdefault("takeoff_alt_m", 2.0)
     s = LoopSettings(duration_s=duration, **settings)
     approach = ApproachLaw(CFG.vehicle.xi, (0.0, 0.0), CFG.controller.K_o, s.period_s, MU_MAX)
-    loop = FlightLoop(clock, session, stack or FakeStack(), sink or NullSink(), s, MU_MAX, approach, log=log.append,
-                      safety=SafetyMonitor(limits or SafetyLimits()))
+    loop = FlightLoop(
+        clock,
+        session,
+        stack or FakeStack(),
+        sink or NullSink(),
+        s,
+        MU_MAX,
+        approach,
+        log=log.append,
+        safety=SafetyMonitor(limits or SafetyLimits()),
+    )
     if script:
         script(clock, vehicle, loop)
     result = loop.run()
@@ -195,7 +217,7 @@ def test_heartbeat_loss_stops_non_zero_and_warns_fast():
             vehicle_ref[0].silent = True
 
     clock_ref, vehicle_ref = [], []
-    script = lambda c, v, l: (clock_ref.append(c), vehicle_ref.append(v))
+    script = lambda c, v, _log: (clock_ref.append(c), vehicle_ref.append(v))
     result, v, log, clock = fly("px4", stack=FakeStack(on_step=on_step), script=script, duration=30.0)
     assert result.reason is StopReason.LINK_LOST and result.exit_code != 0
     assert "heartbeat lost" in result.message and "fake:vehicle" in result.message
@@ -214,7 +236,7 @@ def test_vehicle_back_before_heartbeat_timeout_resumes():
             clock_ref[0].at(clock_ref[0].now() + 1.5, lambda: setattr(vehicle_ref[0], "silent", False))
 
     done, clock_ref, vehicle_ref = [], [], []
-    script = lambda c, v, l: (clock_ref.append(c), vehicle_ref.append(v))
+    script = lambda c, v, _log: (clock_ref.append(c), vehicle_ref.append(v))
     result, v, log, _ = fly("px4", stack=FakeStack(on_step=on_step), script=script, duration=4.0)
     assert result.reason is StopReason.COMPLETED, log
     assert any("resuming" in line for line in log)
@@ -229,13 +251,13 @@ def test_pilot_takeover_stops_commanding():
             vehicle_ref[0].set_mode_externally(PX4_POSCTL)
 
     clock_ref, vehicle_ref = [], []
-    script = lambda c, v, l: (clock_ref.append(c), vehicle_ref.append(v))
+    script = lambda c, v, _log: (clock_ref.append(c), vehicle_ref.append(v))
     result, v, log, _ = fly("px4", stack=FakeStack(on_step=on_step), script=script, duration=30.0)
     assert result.reason is StopReason.PILOT_TAKEOVER and result.exit_code == 4
     assert "left OFFBOARD (now POSCTL)" in result.message
     last_sp = v.setpoints[-1][0]
-    assert last_sp - marks["switched"] < 1.1        # the next heartbeat shows it, then silence
-    assert v.custom_mode == PX4_POSCTL              # the companion did not fight the pilot
+    assert last_sp - marks["switched"] < 1.1  # the next heartbeat shows it, then silence
+    assert v.custom_mode == PX4_POSCTL  # the companion did not fight the pilot
     assert not any(m.command == 176 for t, m in v.commands if t > marks["switched"])
 
 
@@ -254,7 +276,7 @@ def test_interrupt_holds_and_keeps_the_trace():
             loop_ref[0].request_stop()
 
     loop_ref = []
-    script = lambda c, v, l: loop_ref.append(l)
+    script = lambda c, v, loop: loop_ref.append(loop)
     result, v, log, _ = fly("px4", stack=FakeStack(on_step=on_step), script=script, duration=30.0)
     assert result.reason is StopReason.INTERRUPTED and result.exit_code == 130
     assert v.custom_mode == PX4_LOITER
@@ -276,6 +298,7 @@ def test_real_stack_flies_the_fake_vehicle():
     """The real ControlStack (IPOPT) against the 0.15 s-lag fake: it must hold the hover point."""
     from offboard.config import load_config
     from offboard.controllers import ControlStack
+
     cfg = load_config()
     stack = ControlStack(ControllerKind.ADAPTIVE_MOD, cfg.vehicle, cfg.controller, HOVER.reference)
     result, v, log, _ = fly("px4", stack=stack, duration=3.0)

@@ -39,6 +39,7 @@ def test_disabled_progress_prints_nothing():
 def test_build_note_reads_the_solver_build_info():
     class Solver:
         build_info = {"jit": True, "cached": False, "compile_s": 17.2}
+
     assert build_note(Solver()) == "compiled C in 17.2 s"
     Solver.build_info = {"jit": True, "cached": True}
     assert build_note(Solver()) == "loaded from the cache"

@@ -23,7 +23,7 @@ def test_a_changed_figure_is_caught(tmp_path, capsys):
     text = (REPO / "README.md").read_text()
     row = next(line for line in text.splitlines() if line.startswith("nominal ") and line.count("/") >= 3)
     cells = row.split()
-    edited_row = row.replace(cells[2], "9.999", 1)          # the rmse after 10 s of the first table's nominal row
+    edited_row = row.replace(cells[2], "9.999", 1)  # the rmse after 10 s of the first table's nominal row
     edited = text.replace(row, edited_row, 1)
     assert edited != text
     (tmp_path / "README.md").write_text(edited)
@@ -35,4 +35,4 @@ def test_results_files_name_the_command_that_made_them():
     for path in sorted((REPO / "docs" / "results").glob("*.json")):
         meta = json.loads(path.read_text())["_meta"]
         assert meta["command_line"].startswith("offboard experiment "), path
-        assert "/work/" not in json.dumps(meta), path      # paths relative to the repository
+        assert "/work/" not in json.dumps(meta), path  # paths relative to the repository

@@ -24,11 +24,11 @@ def test_the_companion_announces_t0_when_tracking_starts_then_once_a_second():
     sent = grab["loop"].session.connection.sent
     kinds = [m.get_type() for m in sent]
     announced = [m.value for m in sent if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == "scn_t"]
-    assert announced[0] == 0.0 and len(announced) == 4                 # t = 0, 1, 2, 3 s of a 3.5 s flight
+    assert announced[0] == 0.0 and len(announced) == 4  # t = 0, 1, 2, 3 s of a 3.5 s flight
     assert announced[1:] == pytest.approx([1.0, 2.0, 3.0], abs=0.04)  # the 30 Hz loop's step
     # t = 0 goes out in the period tracking starts, before that period's setpoint
     first = kinds.index("NAMED_VALUE_FLOAT")
-    assert "SET_POSITION_TARGET_LOCAL_NED" in kinds[first:first + 2]
+    assert "SET_POSITION_TARGET_LOCAL_NED" in kinds[first : first + 2]
 
 
 def test_ardupilot_commands_carry_zeros_not_nan():

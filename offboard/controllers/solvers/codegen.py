@@ -37,8 +37,7 @@ def cache_root() -> Path:
     return (Path(base) if base else Path.home() / ".cache") / "offboard-nmpc"
 
 
-def compiled(fns: list[ca.Function], name: str,
-             cache_dir: str | Path | None = None) -> tuple[list[ca.Function], dict]:
+def compiled(fns: list[ca.Function], name: str, cache_dir: str | Path | None = None) -> tuple[list[ca.Function], dict]:
     """Compile `fns` into one library `name`.so; return (the loaded Functions, build info:
     key, library path, cached, generate_s, compile_s)."""
     started = time.perf_counter()
@@ -53,14 +52,19 @@ def compiled(fns: list[ca.Function], name: str,
         key = hashlib.sha256(("|".join(CFLAGS) + ca.__version__ + source).encode()).hexdigest()[:20]
         target_dir = root / key
         library = target_dir / f"{name}.so"
-        info = {"key": key, "library": str(library), "generate_s": round(generate_s, 3),
-                "cached": True, "compile_s": 0.0}
+        info = {
+            "key": key,
+            "library": str(library),
+            "generate_s": round(generate_s, 3),
+            "cached": True,
+            "compile_s": 0.0,
+        }
         if not library.exists():
             target_dir.mkdir(parents=True, exist_ok=True)
             with open(target_dir / ".lock", "w") as lock:
                 fcntl.flock(lock, fcntl.LOCK_EX)
                 try:
-                    if not library.exists():   # another process may have built it meanwhile
+                    if not library.exists():  # another process may have built it meanwhile
                         info["cached"] = False
                         info["compile_s"] = round(_compile(source, c_file, library), 3)
                 finally:
@@ -75,8 +79,7 @@ def _compile(source: str, c_file: Path, library: Path) -> float:
     c_file.write_text(source)
     tmp_lib = library.with_name(f".{library.name}.{os.getpid()}.tmp")
     started = time.perf_counter()
-    proc = subprocess.run([compiler, *CFLAGS, str(c_file), "-o", str(tmp_lib), "-lm"],
-                          capture_output=True, text=True)
+    proc = subprocess.run([compiler, *CFLAGS, str(c_file), "-o", str(tmp_lib), "-lm"], capture_output=True, text=True)
     if proc.returncode != 0:
         tmp_lib.unlink(missing_ok=True)
         raise CodegenError(f"compiling {c_file.name} failed: {proc.stderr.strip()[:2000]}")

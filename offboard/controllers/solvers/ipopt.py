@@ -41,16 +41,21 @@ class IpoptSolver:
         cost += 0.5 * ca.bilin(Q, e_N, e_N)
         w = ca.vertcat(ca.vec(X), ca.vec(U))
         p = ca.vertcat(x0, ca.vec(ref), ca.vec(uff), ca.vec(dist), u_prev)
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                "ipopt.max_iter": max_iter, "ipopt.tol": tol}
+        opts = {
+            "ipopt.print_level": 0,
+            "print_time": False,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": max_iter,
+            "ipopt.tol": tol,
+        }
         self._solver = ca.nlpsol("nmpc", "ipopt", {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}, opts)
         lbx_s, ubx_s, lbu, ubu = spec.bounds()
         lbx = np.tile(lbx_s, (N + 1, 1))
         ubx = np.tile(ubx_s, (N + 1, 1))
-        lbx[0, 4:], ubx[0, 4:] = -np.inf, np.inf   # the measured initial state is what it is
+        lbx[0, 4:], ubx[0, 4:] = -np.inf, np.inf  # the measured initial state is what it is
         self._lbw = np.concatenate([lbx.ravel(), np.tile(lbu, N)])
         self._ubw = np.concatenate([ubx.ravel(), np.tile(ubu, N)])
-        n_x = NX * (N + 1)   # the same without the state bounds
+        n_x = NX * (N + 1)  # the same without the state bounds
         self._lbw_u = np.concatenate([np.full(n_x, -np.inf), self._lbw[n_x:]])
         self._ubw_u = np.concatenate([np.full(n_x, np.inf), self._ubw[n_x:]])
         self._ng = NX * (N + 1)
@@ -58,8 +63,7 @@ class IpoptSolver:
 
     def solve(self, params: OcpParams, guess_x: np.ndarray, guess_mu: np.ndarray) -> OcpSolution:
         N = self._N
-        p = np.concatenate([params.x0, params.eta_ref.ravel(), params.mu_ff.ravel(),
-                            params.d.ravel(), params.mu_prev])
+        p = np.concatenate([params.x0, params.eta_ref.ravel(), params.mu_ff.ravel(), params.d.ravel(), params.mu_prev])
         w0 = np.concatenate([guess_x.ravel(), guess_mu.ravel()])
         start = time.perf_counter()
         sol = self._solver(x0=w0, p=p, lbx=self._lbw, ubx=self._ubw, lbg=0, ubg=0)
@@ -76,5 +80,5 @@ class IpoptSolver:
             iters += int(stats.get("iter_count", -1))
         elapsed = time.perf_counter() - start
         x = w[: NX * (N + 1)].reshape(N + 1, NX)
-        mu = w[NX * (N + 1):].reshape(N, NU)
+        mu = w[NX * (N + 1) :].reshape(N, NU)
         return OcpSolution(mu, x, ok, status, iters, elapsed)

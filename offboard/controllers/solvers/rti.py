@@ -56,8 +56,14 @@ KKT_DUAL = 1e-7
 # HPIPM: "speed" mode, residual tolerances well below what a command needs; 8-15 iterations
 # on bound-active QPs of this problem (~1-2 ms). INF stands for a missing bound (the eta
 # states): a finite stand-in far outside any step keeps its complementarity term harmless.
-HPIPM_OPTIONS = {"mode": "speed", "iter_max": 30, "res_g_max": 1e-9, "res_b_max": 1e-9,
-                 "res_d_max": 1e-9, "res_m_max": 1e-9}
+HPIPM_OPTIONS = {
+    "mode": "speed",
+    "iter_max": 30,
+    "res_g_max": 1e-9,
+    "res_b_max": 1e-9,
+    "res_d_max": 1e-9,
+    "res_m_max": 1e-9,
+}
 HPIPM_INF = 1e4
 # What a bounded step must meet to be used: linearised dynamics and bounds (absolute).
 GAP_TOL = 1e-6
@@ -96,8 +102,15 @@ class RtiSolver:
 
     name = "rti"
 
-    def __init__(self, spec: OcpSpec, max_sqp_iter: int = 4, step_tol: float = 0.03,
-                 jit: bool = False, cache_dir=None, max_hpipm_sqp_iter: int = 1):
+    def __init__(
+        self,
+        spec: OcpSpec,
+        max_sqp_iter: int = 4,
+        step_tol: float = 0.03,
+        jit: bool = False,
+        cache_dir=None,
+        max_hpipm_sqp_iter: int = 1,
+    ):
         if max_sqp_iter < 1:
             raise ValueError("max_sqp_iter must be >= 1")
         self.spec = spec
@@ -112,7 +125,7 @@ class RtiSolver:
         self._u_idx = np.array([[k * stage + i for i in range(NU)] for k in range(N)])
         self._z_idx = np.array([[k * stage + NU + i for i in range(nz)] for k in range(N)])  # z_1..z_N
 
-        self._n_p = NX + 4 * (N + 1) + 2 * NU * N + NU   # p = [x0, vec(eta_d), vec(mu_ff), vec(d), mu_prev]
+        self._n_p = NX + 4 * (N + 1) + 2 * NU * N + NU  # p = [x0, vec(eta_d), vec(mu_ff), vec(d), mu_prev]
         started = time.perf_counter()
         # compiled: the staged form (small code); interpreted: the whole-horizon SX expression,
         # which CasADi's SX machine runs faster than the MX map (the same values, tested)
@@ -122,23 +135,36 @@ class RtiSolver:
         self.build_info = {"jit": jit, "cached": None, "compile_s": 0.0, "library": None}
         if jit:
             from offboard.controllers.solvers.codegen import compiled
+
             (lin_c, kkt, kkt_fixed), info = compiled([lin, kkt, kkt_fixed], "rti_nmpc", cache_dir=cache_dir)
             self.build_info.update(info)
         else:
             lin_c = lin
-        self._fns = (lin_c, kkt, kkt_fixed)   # keep the Functions alive while their buffers are used
+        self._fns = (lin_c, kkt, kkt_fixed)  # keep the Functions alive while their buffers are used
         H_sp, A_sp = lin.sparsity_out(0), lin.sparsity_out(2)
         self._H_sp, self._A_sp = H_sp, A_sp
         # the bounded QP: H + KKT_PRIMAL I (its pattern has the full diagonal), the same A
         self._Hq_sp = H_sp + ca.Sparsity.diag(n)
         self._diag = np.asarray(ca.DM(ca.project(ca.DM.eye(n), self._Hq_sp)).nonzeros()) * KKT_PRIMAL
-        slot = np.asarray(ca.project(ca.DM(H_sp, np.arange(1, H_sp.nnz() + 1)),
-                                     self._Hq_sp).nonzeros(), int) - 1   # each Hq entry's slot in H, or -1
+        slot = (
+            np.asarray(ca.project(ca.DM(H_sp, np.arange(1, H_sp.nnz() + 1)), self._Hq_sp).nonzeros(), int) - 1
+        )  # each Hq entry's slot in H, or -1
         self._hq_at, self._hq_from = np.flatnonzero(slot >= 0), slot[slot >= 0]
         self._Hq = np.zeros(self._Hq_sp.nnz())
-        self._hpipm = ca.conic("rti_qp", "hpipm", {"h": self._Hq_sp, "a": A_sp},
-                               {"N": N, "nx": [0] + [nz] * N, "nu": [NU] * N + [0], "ng": [0] * (N + 1),
-                                "inf": HPIPM_INF, "hpipm": dict(HPIPM_OPTIONS), "error_on_fail": False})
+        self._hpipm = ca.conic(
+            "rti_qp",
+            "hpipm",
+            {"h": self._Hq_sp, "a": A_sp},
+            {
+                "N": N,
+                "nx": [0] + [nz] * N,
+                "nu": [NU] * N + [0],
+                "ng": [0] * (N + 1),
+                "inf": HPIPM_INF,
+                "hpipm": dict(HPIPM_OPTIONS),
+                "error_on_fail": False,
+            },
+        )
         A_sym, c_sym, dw_sym = ca.MX.sym("A", A_sp), ca.MX.sym("c", A_sp.size1()), ca.MX.sym("dw", n)
         gap_fn = ca.Function("rti_gap", [A_sym, c_sym, dw_sym], [ca.norm_inf(ca.mtimes(A_sym, dw_sym) + c_sym)])
         self._qp_fns = (self._hpipm, gap_fn)
@@ -150,34 +176,45 @@ class RtiSolver:
         self._H, self._g = np.zeros(H_sp.nnz()), np.zeros(n)
         self._A, self._c = np.zeros(A_sp.nnz()), np.zeros(m)
         self._dw = np.zeros(n)
-        self._dw_u = self._dw.reshape(N, stage)[:, :NU]   # a view: the steps of the inputs
-        self._lin_buf, self._lin_eval = self._bind(lin_c, (self._w, self._p),
-                                                   (self._H, self._g, self._A, self._c))
+        self._dw_u = self._dw.reshape(N, stage)[:, :NU]  # a view: the steps of the inputs
+        self._lin_buf, self._lin_eval = self._bind(lin_c, (self._w, self._p), (self._H, self._g, self._A, self._c))
         self._kkt_buf, self._kkt_eval = self._bind(kkt, (self._H, self._g, self._A, self._c), (self._dw,))
         # the active-set iteration's KKT solve: which steps are fixed, and where
         self._fixed, self._fixed_at = np.zeros(n), np.zeros(n)
         self._as_x, self._as_z = np.zeros(n), np.zeros(n)
-        self._as_x_u = self._as_x.reshape(N, stage)[:, :NU]   # a view: its steps of the inputs
-        self._step_follows = False   # this QP's step is not the period's last if it is large
+        self._as_x_u = self._as_x.reshape(N, stage)[:, :NU]  # a view: its steps of the inputs
+        self._step_follows = False  # this QP's step is not the period's last if it is large
         self._lam0, self._lam = np.zeros(A_sp.size1()), np.zeros(A_sp.size1())
         self._fixed_buf, self._fixed_eval = self._bind(
-            kkt_fixed, (self._H, self._g, self._A, self._c, self._fixed, self._fixed_at, self._lam0),
-            (self._as_x, self._as_z, self._lam))
-        self._lo, self._hi = np.zeros(n), np.zeros(n)   # bounds of the step dw
+            kkt_fixed,
+            (self._H, self._g, self._A, self._c, self._fixed, self._fixed_at, self._lam0),
+            (self._as_x, self._as_z, self._lam),
+        )
+        self._lo, self._hi = np.zeros(n), np.zeros(n)  # bounds of the step dw
         # HPIPM reads H + KKT_PRIMAL I, g, A, -c (both sides of the dynamics) and the step's
         # bounds, cold-started. A buffer evaluated a second time returned steps that break the
         # linearised dynamics by 0.1-0.3 (CasADi 3.8: its memory keeps state of the first solve),
         # so each bounded QP binds a fresh buffer to these arrays (~0.3 ms cheaper than a call)
         self._neg_c, self._q_lo, self._q_hi, self._q_x = np.zeros(m), np.zeros(n), np.zeros(n), np.zeros(n)
-        self._q_args = (self._Hq, self._g, self._A, self._neg_c, self._neg_c, self._q_lo, self._q_hi,
-                        np.zeros(n), np.zeros(n), np.zeros(m))
+        self._q_args = (
+            self._Hq,
+            self._g,
+            self._A,
+            self._neg_c,
+            self._neg_c,
+            self._q_lo,
+            self._q_hi,
+            np.zeros(n),
+            np.zeros(n),
+            np.zeros(m),
+        )
         self._q_res = (self._q_x, np.zeros(1), np.zeros(m), np.zeros(n))
         self._gap = np.zeros(1)
         self._gap_buf, self._gap_eval = self._bind(gap_fn, (self._A, self._c, self._q_x), (self._gap,))
         self._gap_x_buf, self._gap_x_eval = self._bind(gap_fn, (self._A, self._c, self._as_x), (self._gap,))
         self.hpipm_stats: dict = {}
-        self._settled: tuple[np.ndarray, np.ndarray] | None = None   # the last bounded QP's sets
-        self._guess: list | None = None                                  # ... as this QP's first guess
+        self._settled: tuple[np.ndarray, np.ndarray] | None = None  # the last bounded QP's sets
+        self._guess: list | None = None  # ... as this QP's first guess
 
         lbx_s, ubx_s, lbu, ubu = spec.bounds()
         lb, ub = np.empty(n), np.empty(n)
@@ -191,7 +228,7 @@ class RtiSolver:
         self._mu_max = np.asarray(spec.mu_max, float)
         # QPs solved with their bounds, HPIPM iterations, and solves with the state bounds relaxed
         self.qp_stats = {"bounded": 0, "hpipm_iter": 0, "relaxed": 0, "active_set_iter": 0, "hpipm": 0}
-        self.parts_ms: dict[str, float] = {}   # last solve: linearisation (QP data) and QP solves
+        self.parts_ms: dict[str, float] = {}  # last solve: linearisation (QP data) and QP solves
 
     @staticmethod
     def _bind(fn: ca.Function, args, results):
@@ -201,7 +238,7 @@ class RtiSolver:
             buf.set_arg(i, memoryview(a))
         for i, a in enumerate(results):
             buf.set_res(i, memoryview(a))
-        buf._keep = (args, results)   # the buffer holds raw pointers into these
+        buf._keep = (args, results)  # the buffer holds raw pointers into these
         return buf, evaluate
 
     def _stage_terms(self, spec: OcpSpec, x, u, u_before, z_next, ref, uff, dist):
@@ -225,7 +262,7 @@ class RtiSolver:
         w, p = ca.SX.sym("w", self._n), ca.SX.sym("p", self._n_p)
         x0, ref, uff, dist, u_prev = self._split_p(p)
         u = [w[self._u_idx[k].tolist()] for k in range(N)]
-        z = [w[self._z_idx[k].tolist()] for k in range(N)]   # z[k] is z_{k+1}
+        z = [w[self._z_idx[k].tolist()] for k in range(N)]  # z[k] is z_{k+1}
         residuals, gaps = [], []
         x_k, u_before = x0, u_prev
         for k in range(N):
@@ -236,16 +273,20 @@ class RtiSolver:
         residuals.append(self._terminal_terms(spec, x_k, ref[:, N]))
         r, c = ca.vertcat(*residuals), ca.vertcat(*gaps)
         J = ca.jacobian(r, w)
-        return ca.Function("rti_linearisation_whole", [w, p],
-                           # g and c dense: numpy reads them as full vectors through the buffers
-                           [ca.mtimes(J.T, J), ca.densify(ca.mtimes(J.T, r)), ca.jacobian(c, w), ca.densify(c)],
-                           ["w", "p"], ["H", "g", "A", "c"])
+        return ca.Function(
+            "rti_linearisation_whole",
+            [w, p],
+            # g and c dense: numpy reads them as full vectors through the buffers
+            [ca.mtimes(J.T, J), ca.densify(ca.mtimes(J.T, r)), ca.jacobian(c, w), ca.densify(c)],
+            ["w", "p"],
+            ["H", "g", "A", "c"],
+        )
 
     def _split_p(self, p):
         N, o = self._N, 0
         parts = []
         for rows, cols in ((NX, 1), (4, N + 1), (NU, N), (NU, N), (NU, 1)):
-            parts.append(ca.reshape(p[o:o + rows * cols], rows, cols))
+            parts.append(ca.reshape(p[o : o + rows * cols], rows, cols))
             o += rows * cols
         return parts
 
@@ -264,8 +305,11 @@ class RtiSolver:
         zk, uk = y[:nz], y[nz:]
         r_k, c_k = self._stage_terms(spec, zk[:NX], uk, zk[NX:] if self._rate else None, z_next, ref, uff, dist)
         Jr = ca.jacobian(r_k, y)
-        stage = ca.Function("rti_stage", [y, z_next, ref, uff, dist],
-                            [ca.mtimes(Jr.T, Jr), ca.densify(ca.mtimes(Jr.T, r_k)), ca.jacobian(c_k, y), ca.densify(c_k)])
+        stage = ca.Function(
+            "rti_stage",
+            [y, z_next, ref, uff, dist],
+            [ca.mtimes(Jr.T, Jr), ca.densify(ca.mtimes(Jr.T, r_k)), ca.jacobian(c_k, y), ca.densify(c_k)],
+        )
         zN, refN = ca.SX.sym("zN", nz), ca.SX.sym("refN", 4)
         rN = self._terminal_terms(spec, zN[:NX], refN)
         JN = ca.jacobian(rN, zN)
@@ -274,24 +318,28 @@ class RtiSolver:
         w, p = ca.MX.sym("w", self._n), ca.MX.sym("p", self._n_p)
         x0, ref_all, uff_all, dist_all, u_prev = self._split_p(p)
         st = NUk + nz
-        W = ca.reshape(w, st, N)                      # column k: [u_k; z_{k+1}]
+        W = ca.reshape(w, st, N)  # column k: [u_k; z_{k+1}]
         U, Z = W[:NUk, :], W[NUk:, :]
         z0 = ca.vertcat(x0, u_prev) if self._rate else x0
-        Zk = ca.horzcat(z0, Z[:, :N - 1])             # z_k for k = 0..N-1
+        Zk = ca.horzcat(z0, Z[:, : N - 1])  # z_k for k = 0..N-1
         H_all, g_all, A_all, c_all = stage.map(N, "serial")(ca.vertcat(Zk, U), Z, ref_all[:, :N], uff_all, dist_all)
         HN, gN = terminal(Z[:, N - 1], ref_all[:, N])
         s = nz + NUk
-        blocks = [H_all[nz:, nz:s]] + [H_all[:, k * s:(k + 1) * s] for k in range(1, N)] + [HN]
+        blocks = [H_all[nz:, nz:s]] + [H_all[:, k * s : (k + 1) * s] for k in range(1, N)] + [HN]
         grads = [g_all[nz:, 0]] + [g_all[:, k] for k in range(1, N)] + [gN]
         rows = []
-        for k in range(N):   # the columns of y_k, then -I on z_{k+1}
+        for k in range(N):  # the columns of y_k, then -I on z_{k+1}
             first = 0 if k == 0 else (k - 1) * st + NUk
-            jac = A_all[:, nz:s] if k == 0 else A_all[:, k * s:(k + 1) * s]
+            jac = A_all[:, nz:s] if k == 0 else A_all[:, k * s : (k + 1) * s]
             last = (k + 1) * st
             rows.append(ca.horzcat(ca.MX(nz, first), jac, -ca.MX.eye(nz), ca.MX(nz, self._n - last)))
-        return ca.Function("rti_linearisation", [w, p],
-                           [ca.diagcat(*blocks), ca.vertcat(*grads), ca.vertcat(*rows), ca.vec(c_all)],
-                           ["w", "p"], ["H", "g", "A", "c"])
+        return ca.Function(
+            "rti_linearisation",
+            [w, p],
+            [ca.diagcat(*blocks), ca.vertcat(*grads), ca.vertcat(*rows), ca.vec(c_all)],
+            ["w", "p"],
+            ["H", "g", "A", "c"],
+        )
 
     def _kkt_solve(self, lin: ca.Function) -> ca.Function:
         """(H, g, A, c) -> dw: the QP step without its bounds, from the regularised KKT system."""
@@ -324,15 +372,23 @@ class RtiSolver:
         free = 1 - fixed
         P = ca.diag(free)
         Hr = H + KKT_PRIMAL * ca.DM.eye(n)
-        K = ca.blockcat([[ca.mtimes(P, ca.mtimes(Hr, P)) + ca.diag(fixed), ca.mtimes(P, A.T)],
-                         [ca.mtimes(A, P), -KKT_DUAL * ca.DM.eye(m)]])
+        K = ca.blockcat(
+            [
+                [ca.mtimes(P, ca.mtimes(Hr, P)) + ca.diag(fixed), ca.mtimes(P, A.T)],
+                [ca.mtimes(A, P), -KKT_DUAL * ca.DM.eye(m)],
+            ]
+        )
         b = fixed * at
-        sol = ca.solve(K, ca.vertcat(-free * (g + ca.mtimes(Hr, b)), -(c + ca.mtimes(A, b)) - KKT_DUAL * lam0),
-                       "ldl")
+        sol = ca.solve(K, ca.vertcat(-free * (g + ca.mtimes(Hr, b)), -(c + ca.mtimes(A, b)) - KKT_DUAL * lam0), "ldl")
         dw, lam = free * sol[:n] + b, sol[n:]
         z = -fixed * (ca.mtimes(Hr, dw) + g + ca.mtimes(A.T, lam))
-        return ca.Function("rti_kkt_fixed", [H, g, A, c, fixed, at, lam0], [dw, z, lam],
-                           ["H", "g", "A", "c", "fixed", "at", "lam0"], ["dw", "z", "lam"])
+        return ca.Function(
+            "rti_kkt_fixed",
+            [H, g, A, c, fixed, at, lam0],
+            [dw, z, lam],
+            ["H", "g", "A", "c", "fixed", "at", "lam0"],
+            ["dw", "z", "lam"],
+        )
 
     def _active_set(self, lo: np.ndarray, hi: np.ndarray, upper: np.ndarray, lower: np.ndarray) -> bool:
         """The bounded QP by a primal-dual active-set iteration (Hintermueller, Ito and Kunisch's
@@ -359,14 +415,18 @@ class RtiSolver:
             self.qp_stats["active_set_iter"] += 1
             np.copyto(self._lam0, self._lam)
             if not np.abs(z).max() < ACTIVE_SET_MAX_MULTIPLIER:
-                return False   # the fixed set over-determines the dynamics (or a NaN): leave it to HPIPM
+                return False  # the fixed set over-determines the dynamics (or a NaN): leave it to HPIPM
             new_upper, new_lower = z + (x - hi) > 0, z + (x - lo) < 0
             if np.array_equal(new_upper, upper) and np.array_equal(new_lower, lower):
                 self._gap_x_eval()
-                if (self._gap[0] > ACTIVE_SET_GAP_TOL and it < ACTIVE_SET_MAX_ITER
-                        and not (self._step_follows and self._gap[0] <= GAP_TOL
-                                 and np.abs(self._as_x_u).max() >= self.step_tol)):
-                    continue   # the same sets once more, from these multipliers
+                if (
+                    self._gap[0] > ACTIVE_SET_GAP_TOL
+                    and it < ACTIVE_SET_MAX_ITER
+                    and not (
+                        self._step_follows and self._gap[0] <= GAP_TOL and np.abs(self._as_x_u).max() >= self.step_tol
+                    )
+                ):
+                    continue  # the same sets once more, from these multipliers
                 if not (np.isfinite(x).all() and self._gap[0] <= GAP_TOL):
                     return False
                 np.clip(x, lo, hi, out=self._dw)
@@ -422,8 +482,7 @@ class RtiSolver:
             return True, ""
         # only the input bounds are hard: without the velocity bounds the QP is always feasible
         self.qp_stats["relaxed"] += 1
-        ok, why2 = self._bounded(np.where(self._state_bounded, -np.inf, lo),
-                                 np.where(self._state_bounded, np.inf, hi))
+        ok, why2 = self._bounded(np.where(self._state_bounded, -np.inf, lo), np.where(self._state_bounded, np.inf, hi))
         if ok:
             return True, f"state bounds relaxed ({why})"
         return False, f"bounded QP failed: {why}; with the input bounds only: {why2}"
@@ -442,28 +501,29 @@ class RtiSolver:
         gap = self._gap[0]
         excess = max(np.max(step - hi), np.max(lo - step))
         if gap > GAP_TOL or excess > BOUND_TOL:
-            return False, (f"hpipm status {stats.get('return_status')}: dynamics gap {gap:.2g}, "
-                           f"bound excess {excess:.2g}")
+            return False, (
+                f"hpipm status {stats.get('return_status')}: dynamics gap {gap:.2g}, bound excess {excess:.2g}"
+            )
         np.clip(step, lo, hi, out=self._dw)
         return True, ""
 
     def _pack(self, guess_x: np.ndarray, guess_mu: np.ndarray, mu_prev: np.ndarray) -> None:
-        W = self._w.reshape(self._N, NU + self._nz)   # a view: one row per stage [u_k, z_k+1]
+        W = self._w.reshape(self._N, NU + self._nz)  # a view: one row per stage [u_k, z_k+1]
         W[:, :NU] = guess_mu
-        W[:, NU:NU + NX] = guess_x[1:]
+        W[:, NU : NU + NX] = guess_x[1:]
         if self._rate:
-            W[0, NU + NX:] = mu_prev
-            W[1:, NU + NX:] = guess_mu[:-1]
+            W[0, NU + NX :] = mu_prev
+            W[1:, NU + NX :] = guess_mu[:-1]
 
     def solve(self, params: OcpParams, guess_x: np.ndarray, guess_mu: np.ndarray) -> OcpSolution:
         start = time.perf_counter()
         p = self._p
         o = 0
         for part in (params.x0, params.eta_ref, params.mu_ff, params.d, params.mu_prev):
-            p[o:o + part.size] = part.ravel()
+            p[o : o + part.size] = part.ravel()
             o += part.size
         self._pack(guess_x, guess_mu, params.mu_prev)
-        self._guess = self._shifted_sets()   # the last period's bounds, one stage on
+        self._guess = self._shifted_sets()  # the last period's bounds, one stage on
         w, dw = self._w, self._dw
         ok, status, sqp, notes = True, "", 0, ""
         hpipm_before = self.qp_stats["hpipm"]
@@ -473,9 +533,9 @@ class RtiSolver:
             t0 = clock()
             self._lin_eval()
             t1 = clock()
-            self._step_follows = sqp < self.max_sqp_iter   # a large step here is followed by another
+            self._step_follows = sqp < self.max_sqp_iter  # a large step here is followed by another
             ok, status = self._qp_step(w)
-            self._guess = self._settled          # the next SQP step's QP: the same plan, its sets as they are
+            self._guess = self._settled  # the next SQP step's QP: the same plan, its sets as they are
             t_lin, t_qp = t_lin + t1 - t0, t_qp + clock() - t1
             if ok and status:
                 notes = status
@@ -491,10 +551,9 @@ class RtiSolver:
         W = w.reshape(self._N, NU + self._nz)
         x = np.empty((self._N + 1, NX))
         x[0] = params.x0
-        x[1:] = W[:, NU:NU + NX]
+        x[1:] = W[:, NU : NU + NX]
         mu = np.clip(W[:, :NU], -self._mu_max, self._mu_max)
         if ok:
-            status = ("Solve_Succeeded" + (f" ({sqp} SQP steps)" if sqp > 1 else "")
-                      + (f"; {notes}" if notes else ""))
+            status = "Solve_Succeeded" + (f" ({sqp} SQP steps)" if sqp > 1 else "") + (f"; {notes}" if notes else "")
         self.parts_ms = {"qp_assembly": t_lin * 1e3, "qp_solve": t_qp * 1e3}
         return OcpSolution(mu, x, ok, status, sqp, time.perf_counter() - start)

@@ -7,9 +7,9 @@ import math
 
 import pytest
 
+from flightspec import SpecError
 from offboard.cli import main
 from offboard.commands.bench import parse_solvers
-from quadsim.spec import SpecError
 
 
 def test_ipopt_is_always_the_first_row():
@@ -44,6 +44,7 @@ def test_bench_runs_a_few_steps_and_writes_json(tmp_path, capsys):
 
 def test_config_rejects_an_unknown_solver(tmp_path):
     from offboard.config import DEFAULT_CONFIG, load_config
+
     bad = tmp_path / "bad.toml"
     bad.write_text(DEFAULT_CONFIG.read_text().replace('solver = "rti-jit"', 'solver = "nope"'))
     with pytest.raises(SpecError, match="solver"):
@@ -59,11 +60,13 @@ def test_bench_reports_step_parts_and_a_saturated_scenario(tmp_path, capsys):
     for doc in (res, res["saturated"]):
         rti = doc["solvers"]["rti"]["parts_ms"]
         assert set(rti) == {"estimators", "reference", "nmpc", "qp_assembly", "qp_solve", "limits"}
-        assert "qp_solve" not in doc["solvers"]["ipopt"]["parts_ms"]   # IPOPT is one call
+        assert "qp_solve" not in doc["solvers"]["ipopt"]["parts_ms"]  # IPOPT is one call
         for part in rti.values():
             assert all(math.isfinite(v) and v >= 0 for v in part.values())
         # the parts add up to (at most) the whole step
-        assert sum(rti[k]["median"] for k in ("estimators", "reference", "nmpc", "limits")) <= \
-            1.05 * doc["solvers"]["rti"]["step_ms"]["max"]
+        assert (
+            sum(rti[k]["median"] for k in ("estimators", "reference", "nmpc", "limits"))
+            <= 1.05 * doc["solvers"]["rti"]["step_ms"]["max"]
+        )
     assert res["saturated"]["scenario"] == "saturation-paper-x1.5"
     assert res["saturated"]["forced_failure"] == {}

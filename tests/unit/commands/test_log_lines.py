@@ -10,12 +10,12 @@ def test_a_blocked_stdout_never_holds_the_flying_thread_and_nothing_is_lost_or_r
 
     def write(line):
         writers.add(threading.current_thread().name)
-        release.wait(timeout=5)          # a file under disk writeback, a terminal nobody reads
+        release.wait(timeout=5)  # a file under disk writeback, a terminal nobody reads
         printed.append(line)
 
     lines = LogLines(write)
     lines.start_thread()
-    for k in range(50):                  # returns at once although the writer is stuck on line 0
+    for k in range(50):  # returns at once although the writer is stuck on line 0
         lines(f"line {k}")
     assert len(printed) == 0
     release.set()

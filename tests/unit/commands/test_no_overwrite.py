@@ -35,7 +35,7 @@ def test_experiment_refuses_an_earlier_report_unless_forced(tmp_path, capsys):
     assert main(["experiment", "--duration", "0.2", "--out", str(out), "--force", "--json", *QUICK]) == 0
     cap = capsys.readouterr()
     assert json.loads(cap.out)["nominal"]["steps"] == 6
-    assert "preparing the NMPC solver" not in cap.err      # --json: no progress on stderr
+    assert "preparing the NMPC solver" not in cap.err  # --json: no progress on stderr
     assert json.loads((out / "results.json").read_text())["nominal"]["steps"] == 6
 
 
@@ -44,14 +44,14 @@ def test_experiment_reports_progress_on_stderr(tmp_path, capsys):
     cap = capsys.readouterr()
     assert "preparing the NMPC solver (rti): done in" in cap.err
     assert "flying nominal (1/1, 6 steps): done in" in cap.err
-    assert "preparing" not in cap.out and "nominal" in cap.out      # the table stays on stdout
-    assert "rmse>10s" in cap.out and " nan " not in cap.out         # 0.2 s: no RMSE after 10 s, shown as -
+    assert "preparing" not in cap.out and "nominal" in cap.out  # the table stays on stdout
+    assert "rmse>10s" in cap.out and " nan " not in cap.out  # 0.2 s: no RMSE after 10 s, shown as -
 
 
 def test_run_refuses_an_earlier_report_before_connecting(tmp_path, capsys):
     report = tmp_path / "flight"
     report.mkdir()
-    (report / "adaptive_mod.csv.part").write_text("t\n")      # what a crashed flight left
+    (report / "adaptive_mod.csv.part").write_text("t\n")  # what a crashed flight left
     assert main(["run", "--report", str(report), "--connect-timeout", "0.1", "--telemetry", "off"]) == 2
     assert "already holds adaptive_mod.csv.part" in capsys.readouterr().err
 
@@ -67,7 +67,7 @@ def test_plot_writes_under_results_plot_by_default_and_never_over_earlier_figure
     monkeypatch.chdir(tmp_path)
     drawn = []
 
-    def fake_plot(out, traces):     # where the figures go is the point here, not drawing them
+    def fake_plot(out, traces):  # where the figures go is the point here, not drawing them
         drawn.append((out, sorted(traces)))
         (out / "errors.png").write_bytes(b"png")
         return [out / "errors.png"]
@@ -75,11 +75,12 @@ def test_plot_writes_under_results_plot_by_default_and_never_over_earlier_figure
     monkeypatch.setattr("offboard.commands.plot.plot_traces", fake_plot)
     with McapRecorder(tmp_path / "x.mcap") as rec:
         for seq in range(40):
-            for ev in controller_events(sample(seq=seq, t_s=seq / 30, status="track"), 1.7e9 + seq / 30,
-                                        1.7e9 + seq / 30):
+            for ev in controller_events(
+                sample(seq=seq, t_s=seq / 30, status="track"), 1.7e9 + seq / 30, 1.7e9 + seq / 30
+            ):
                 rec.write(ev)
     assert main(["plot", "x.mcap"]) == 0
-    assert not (tmp_path / "x").exists()                    # the issue: plot x.mcap created x/ here
+    assert not (tmp_path / "x").exists()  # the issue: plot x.mcap created x/ here
     assert drawn == [(Path("results/plot/x"), ["v1 adaptive_mod"])]
     assert (tmp_path / "results" / "plot" / "x" / "errors.png").is_file()
     assert main(["plot", "x.mcap"]) == 2

@@ -12,11 +12,11 @@ import json
 import pytest
 from rich.console import Console
 
+from flightspec import SpecError
 from offboard.commands.watch import COLUMNS, COMPACT, WIDE, VehicleView, build_table, parse_columns
 from offboard.telemetry import schema
 from offboard.telemetry.listener import Event, StepAssembler
 from offboard.telemetry.sink import StepSample
-from quadsim.spec import SpecError
 
 NOW = 1000.0
 
@@ -29,19 +29,42 @@ def _views(n_vehicles: int = 3) -> dict[str, VehicleView]:
         view = views.setdefault(vid, VehicleView(vid, alive=v != 2, truth_alive=True))
         for seq in range(40):
             t = seq / 30
-            sample = StepSample(vid, seq, 12.5 + t, (-1.234, 22.5, 10.75, -3.1), (0.1, -0.2, 0.3, 0.4),
-                                (-1.0, 22.0, 11.0, 3.1), (1.5, -1.5, 0.5, 0.25), (1.93, -2.41, 3.52, -1.5),
-                                (-0.12, 0.0, 0.33, 0.0), tuple(range(12)), 0.25 + 0.01 * seq, 0.9, 33.3, 12.0,
-                                "adaptive_mod", "track:stale" if v == 1 else "track", fallback="shifted",
-                                link="OFFBOARD armed")
+            sample = StepSample(
+                vid,
+                seq,
+                12.5 + t,
+                (-1.234, 22.5, 10.75, -3.1),
+                (0.1, -0.2, 0.3, 0.4),
+                (-1.0, 22.0, 11.0, 3.1),
+                (1.5, -1.5, 0.5, 0.25),
+                (1.93, -2.41, 3.52, -1.5),
+                (-0.12, 0.0, 0.33, 0.0),
+                tuple(range(12)),
+                0.25 + 0.01 * seq,
+                0.9,
+                33.3,
+                12.0,
+                "adaptive_mod",
+                "track:stale" if v == 1 else "track",
+                fallback="shifted",
+                link="OFFBOARD armed",
+            )
             for topic, payload in schema.encode_step(sample, NOW - 1.3 + t).items():
-                ev = Event(kind="data", prefix=schema.DEFAULT_PREFIX, vehicle_id=vid, topic=topic,
-                           key=schema.key(schema.DEFAULT_PREFIX, vid, topic), payload=json.loads(schema.dumps(payload)),
-                           rx_s=NOW - 1.3 + t)
+                ev = Event(
+                    kind="data",
+                    prefix=schema.DEFAULT_PREFIX,
+                    vehicle_id=vid,
+                    topic=topic,
+                    key=schema.key(schema.DEFAULT_PREFIX, vid, topic),
+                    payload=json.loads(schema.dumps(payload)),
+                    rx_s=NOW - 1.3 + t,
+                )
                 record = assembler.feed(ev)
                 if record is not None:
-                    record["truth"] = {"disturbance": {"d": [2.0, -2.5, 3.5, -1.5]},
-                                       "state": {"eta": [-1.2, 22.4, 10.8, -3.1]}}
+                    record["truth"] = {
+                        "disturbance": {"d": [2.0, -2.5, 3.5, -1.5]},
+                        "state": {"eta": [-1.2, 22.4, 10.8, -3.1]},
+                    }
                     view.add(record)
     views["v-waiting"] = VehicleView("v-waiting")
     return views

@@ -2,12 +2,12 @@
 
 import numpy as np
 
+from flightspec import load_scenario
+from flightspec.vehicle import M100_XI
 from offboard.config import load_config
 from offboard.controllers.approach import ApproachLaw
 from offboard.flight.safety import SafetyLimits, SafetyMonitor
 from offboard.model import DisturbedPlant
-from quadsim.spec import load_scenario
-from quadsim.spec.vehicle import M100_XI
 from tests.conftest import CONFIG
 
 DT = 1 / 30
@@ -22,7 +22,7 @@ def fly(disturbance, seconds=20.0, target=(0.0, 0.0, 1.0, 0.0), x0=None, plant=N
     mus, zs = [], []
     for k in range(int(seconds / DT)):
         mu = law.step(x[:4], x[4:], target, mu)
-        if floor is not None:          # as the flight loop sends it
+        if floor is not None:  # as the flight loop sends it
             mu = floor.clamp_floor(mu, x[:4], law.observer.d_hat[2], M100_XI[15], x[6])
         mus.append(mu)
         x = plant.step(x, mu, k * DT, DT, disturbance, 10)
@@ -47,12 +47,18 @@ def test_bang_bang_against_a_vehicle_it_does_not_model_restarts_a_slow_observer(
     ap = load_config(CONFIG / "vehicles" / "arducopter-sitl.toml").vehicle
     calm = lambda t: np.zeros(4)  # noqa: E731
     law = ApproachLaw(M100_XI, (0.0, 0.0), (6.0,) * 4, DT, MU_MAX)
-    x, _ = fly(calm, 30.0, x0=[0, 0, 2.5, 0, 0, 0, 0, 0], plant=DisturbedPlant(ap.xi, (0.0, 0.0), ap.response),
-               floor=SafetyMonitor(SafetyLimits()), law=law)
+    x, _ = fly(
+        calm,
+        30.0,
+        x0=[0, 0, 2.5, 0, 0, 0, 0, 0],
+        plant=DisturbedPlant(ap.xi, (0.0, 0.0), ap.response),
+        floor=SafetyMonitor(SafetyLimits()),
+        law=law,
+    )
     assert len(law.events) == 1 and "bound to bound on z" in law.events[0] and "1 rad/s" in law.events[0]
     assert np.all(law.observer.K_o == 1.0)
     np.testing.assert_allclose(x[:3], [0.0, 0.0, 1.0], atol=0.05)
-    assert fly.min_z > 0.3                     # measured 0.43 (the floor is 0.5 m)
+    assert fly.min_z > 0.3  # measured 0.43 (the floor is 0.5 m)
     # on the vehicle it models, under the paper's disturbance from lift-off, it never fires
     law = ApproachLaw(M100_XI, (0.0, 0.0), (6.0,) * 4, DT, MU_MAX)
     d = load_scenario(CONFIG / "scenarios" / "paper.toml").disturbance.value
@@ -62,7 +68,7 @@ def test_bang_bang_against_a_vehicle_it_does_not_model_restarts_a_slow_observer(
 
 def test_speed_is_bounded_without_disturbance():
     x, mus = fly(lambda t: np.zeros(4), seconds=3.0, target=(30.0, 0.0, 1.0, 0.0), x0=[0, 0, 1, 0, 0, 0, 0, 0])
-    assert 0.8 < x[4] * 1.0 <= 1.05       # forward speed settles at the 1 m/s bound (model gain inverted)
+    assert 0.8 < x[4] * 1.0 <= 1.05  # forward speed settles at the 1 m/s bound (model gain inverted)
 
 
 def test_desired_velocity_is_in_the_body_frame():

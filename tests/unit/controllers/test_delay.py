@@ -2,10 +2,10 @@
 
 import numpy as np
 
+from flightspec.autopilot import ResponseSpec
+from flightspec.vehicle import M100_XI
 from offboard.controllers.delay import DelayCompensator, command_rate_limit
 from offboard.model import DisturbedPlant
-from quadsim.autopilot import ResponseSpec
-from quadsim.spec.vehicle import M100_XI
 
 DT = 1 / 30
 
@@ -29,7 +29,7 @@ def test_prediction_over_the_dead_time_matches_a_delayed_plant():
     comp.reset()
     for j in range(k):
         comp.record_sent(j * DT, commands[j])
-    planned = np.vstack([commands[k - 1:k + 40]])          # index 0 = sent last period
+    planned = np.vstack([commands[k - 1 : k + 40]])  # index 0 = sent last period
     pred = comp.predict(states[k], k * DT, d, planned)
     truth = states[k + comp.max_steps]
     # the predictor uses one RK4 step per period vs 30 sub-steps in the plant: ~1e-4 over 15 steps

@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from flightspec import load_scenario
 from offboard.config import load_config
 from offboard.controllers import ControllerKind, ControlStack
-from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
 
 
@@ -23,5 +23,6 @@ def test_vectorised_feedforward_matches_per_node_solves(offset):
     psi = rng.uniform(-4.0, 4.0, 31)
     eta_dot, eta_ddot = rng.normal(size=(31, 4)), rng.normal(size=(31, 4))
     # both are exact: they differ by rounding only
-    np.testing.assert_allclose(stack.feedforward(psi, eta_dot, eta_ddot),
-                               stack.feedforward_reference(psi, eta_dot, eta_ddot), atol=1e-12)
+    np.testing.assert_allclose(
+        stack.feedforward(psi, eta_dot, eta_ddot), stack.feedforward_reference(psi, eta_dot, eta_ddot), atol=1e-12
+    )

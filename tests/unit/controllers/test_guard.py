@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from flightspec import load_scenario
 from offboard.config import load_config
 from offboard.controllers import ControllerKind, ControlStack
 from offboard.controllers.guard import FLIGHT_SETTINGS, GuardedStack, GuardLevel, GuardSettings, LimitCycleGuard
-from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
 
 DT = 1 / 30
@@ -29,8 +29,14 @@ def test_the_mission_itself_never_triggers_it():
     # the paper reference's commands: slow sines (0.02-0.04 Hz) of up to 3 m/s, plus sensor-like jitter
     rng = np.random.default_rng(0)
     guard = LimitCycleGuard(DT, MU_MAX)
-    verdicts = _feed(guard, lambda t: np.array([3 * np.sin(0.12 * t), 3.5 * np.cos(0.24 * t), 1.0 * np.sin(0.24 * t),
-                                                0.5 * np.sin(0.1 * t)]) + 0.1 * rng.standard_normal(4), 60)
+    verdicts = _feed(
+        guard,
+        lambda t: (
+            np.array([3 * np.sin(0.12 * t), 3.5 * np.cos(0.24 * t), 1.0 * np.sin(0.24 * t), 0.5 * np.sin(0.1 * t)])
+            + 0.1 * rng.standard_normal(4)
+        ),
+        60,
+    )
     assert _first(verdicts, GuardLevel.DROP_ESTIMATES) is None
     assert guard.report()["events"] == [] and guard.longest_cycle_s == 0.0
 
@@ -43,8 +49,8 @@ def test_a_bang_bang_cycle_drops_the_estimates_within_5_s_then_reduces_the_gain(
     t_drop = _first(verdicts, GuardLevel.DROP_ESTIMATES)
     t_gain = _first(verdicts, GuardLevel.REDUCE_GAIN)
     assert t_drop is not None and t_drop <= 5.0
-    assert t_gain is not None and t_drop + 7.9 <= t_gain <= t_drop + 9.0   # escalate_after_s = 8 s
-    assert guard.gain == GuardSettings().min_gain       # halved each 8 s while it kept cycling, then floored
+    assert t_gain is not None and t_drop + 7.9 <= t_gain <= t_drop + 9.0  # escalate_after_s = 8 s
+    assert guard.gain == GuardSettings().min_gain  # halved each 8 s while it kept cycling, then floored
     assert "limit cycle on x (" in guard.events[0] and "estimates dropped" in guard.events[0]
     assert "x (oscillating and at its bound)" in guard.events[1]
     # only the cycling axis is scaled, by a pure gain
@@ -71,8 +77,13 @@ def test_a_slow_or_damped_swing_is_no_limit_cycle():
     guard = LimitCycleGuard(DT, MU_MAX)
     # 0.04 Hz (the mission's own pace, half-period 12.5 s > 6 s) at full amplitude, and a 0.5 Hz swing
     # that decays in 2 s
-    verdicts = _feed(guard, lambda t: np.array([3.5 * np.sin(2 * np.pi * 0.04 * t),
-                                                3.0 * np.exp(-t / 1.0) * np.sin(2 * np.pi * 0.5 * t), 0, 0]), 40)
+    verdicts = _feed(
+        guard,
+        lambda t: np.array(
+            [3.5 * np.sin(2 * np.pi * 0.04 * t), 3.0 * np.exp(-t / 1.0) * np.sin(2 * np.pi * 0.5 * t), 0, 0]
+        ),
+        40,
+    )
     assert _first(verdicts, GuardLevel.DROP_ESTIMATES) is None
 
 
@@ -87,8 +98,9 @@ def test_nominal_has_no_estimates_to_drop_so_it_reduces_the_gain_first():
 def test_guarded_stack_drops_observer_and_adaptive_law_and_still_steps():
     config = load_config(CONFIG / "m100.toml")
     scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
-    stack = GuardedStack(ControlStack(ControllerKind.ADAPTIVE_MOD, config.vehicle, config.controller,
-                                      scenario.reference))
+    stack = GuardedStack(
+        ControlStack(ControllerKind.ADAPTIVE_MOD, config.vehicle, config.controller, scenario.reference)
+    )
     assert stack.guard.can_drop_estimates
     eta, nu = np.array(scenario.eta0, float), np.zeros(4)
     stack.step(0.0, eta, nu)
@@ -136,16 +148,22 @@ def test_the_ringing_after_disturbance_steps_is_no_limit_cycle():
     guard = LimitCycleGuard(DT, MU_MAX)
 
     def ringing(t):
-        x = sum(2.5 * np.exp(-(t - ts) / 0.8) * np.sin(2 * np.pi * 0.8 * (t - ts)) for ts in (5, 10, 15, 20, 25)
-                if t >= ts)
+        x = sum(
+            2.5 * np.exp(-(t - ts) / 0.8) * np.sin(2 * np.pi * 0.8 * (t - ts)) for ts in (5, 10, 15, 20, 25) if t >= ts
+        )
         return np.array([x, 0.0, 0.0, 0.0])
 
     verdicts = [(k * DT, guard.update(k * DT, ringing(k * DT), (0.5, 0.5, 0.0, 0.0))) for k in range(int(30 / DT))]
     assert _first(verdicts, GuardLevel.DROP_ESTIMATES) is None
     # the same pace sustained is one
     guard = LimitCycleGuard(DT, MU_MAX)
-    verdicts = [(k * DT, guard.update(k * DT, np.array([2.5 * np.sin(2 * np.pi * 0.8 * k * DT), 0, 0, 0]),
-                                      (0.5, 0.5, 0.0, 0.0))) for k in range(int(10 / DT))]
+    verdicts = [
+        (
+            k * DT,
+            guard.update(k * DT, np.array([2.5 * np.sin(2 * np.pi * 0.8 * k * DT), 0, 0, 0]), (0.5, 0.5, 0.0, 0.0)),
+        )
+        for k in range(int(10 / DT))
+    ]
     assert _first(verdicts, GuardLevel.DROP_ESTIMATES) <= 3.0
 
 
@@ -181,6 +199,7 @@ def test_an_oscillation_the_reference_asks_for_is_no_limit_cycle():
     design: measured on PX4 SIH, the guard halved a nominal identification flight's x/y commands
     at 12 s. Judged on what the command adds to the reference's feed-forward, it is left alone; a
     cycle on top of that feed-forward is still caught."""
+
     def excitation(t):
         return np.array([1.5 * np.sin(1.152 * t) + 1.0 * np.sin(2.409 * t), 1.5 * np.sin(1.361 * t), 0.0, 0.0])
 
@@ -191,8 +210,8 @@ def test_an_oscillation_the_reference_asks_for_is_no_limit_cycle():
             guard.update(t, excitation(t) + extra(t), (0.8, 0.8, 0.0, 0.0), excitation(t) if expected else None)
         return guard
 
-    assert fly(False, lambda t: 0.0).events                     # the command alone looks like a cycle
-    assert not fly(True, lambda t: 0.0).events                   # the reference asked for it
+    assert fly(False, lambda t: 0.0).events  # the command alone looks like a cycle
+    assert not fly(True, lambda t: 0.0).events  # the reference asked for it
     cycle = lambda t: np.array([1.5 * np.sign(np.sin(2 * np.pi * 0.45 * t)), 0.0, 0.0, 0.0])
     caught = fly(True, cycle)
     assert caught.events and "limit cycle on x" in caught.events[0]
@@ -206,7 +225,7 @@ def test_guarded_stack_expects_the_models_feed_forward_when_the_command_acts():
     t_act = 20.0 - 0.05 + inner.delay.horizon_shift_s
     ref = scenario.reference.sample(np.array([t_act]))
     want = inner.feedforward(ref.eta[:, 3], ref.eta_dot, ref.eta_ddot)[0]
-    stack.step(20.0, np.array(scenario.eta0, float), np.zeros(4), 0.05)   # the stack keeps that figure
+    stack.step(20.0, np.array(scenario.eta0, float), np.zeros(4), 0.05)  # the stack keeps that figure
     np.testing.assert_allclose(inner.reference_ff, want, atol=1e-9)
     assert inner.delay.horizon_shift_s > 0.2 and np.all(np.isfinite(want)) and abs(want[0]) > 0.1
 
@@ -231,13 +250,14 @@ def test_the_running_windows_equal_their_direct_sums():
     s = guard.s
     n_err, n_sat = int(round(s.error_window_s / DT)), int(round(s.saturation_window_s / DT))
     errors = rng.choice([0.0, 0.25, 0.35, 1.0], size=(1000, 4)) * rng.uniform(0.5, 1.5, (1000, 4))
-    errors[[150, 400, 401, 700], [0, 1, 1, 3]] = np.nan     # a NaN costs nothing while it is in the window
+    errors[[150, 400, 401, 700], [0, 1, 1, 3]] = np.nan  # a NaN costs nothing while it is in the window
     mus = rng.choice([-1.0, 0.0, 1.0], size=(1000, 4)) * MU_MAX
     for k in range(1000):
-        window = errors[max(0, k + 1 - n_err):k + 1]
-        rms = np.sqrt(np.mean(window ** 2, axis=0))
+        window = errors[max(0, k + 1 - n_err) : k + 1]
+        rms = np.sqrt(np.mean(window**2, axis=0))
         assert guard._costly(errors[k]) == [bool(r >= f) for r, f in zip(rms, s.error_floor)]
-        sat = mus[max(0, k + 1 - n_sat):k + 1]
-        both = (np.mean(sat >= MU_MAX, axis=0) >= s.saturation_fraction) & \
-               (np.mean(sat <= -MU_MAX, axis=0) >= s.saturation_fraction)
+        sat = mus[max(0, k + 1 - n_sat) : k + 1]
+        both = (np.mean(sat >= MU_MAX, axis=0) >= s.saturation_fraction) & (
+            np.mean(sat <= -MU_MAX, axis=0) >= s.saturation_fraction
+        )
         assert guard._bang_bang(mus[k]) == (both.tolist() if k + 1 >= n_sat else [False] * 4)

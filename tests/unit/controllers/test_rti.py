@@ -20,8 +20,17 @@ from offboard.controllers.solvers.rti import RtiSolver
 def paper_spec(**changes) -> OcpSpec:
     cfg = load_config()
     c, v = cfg.controller, cfg.vehicle
-    spec = OcpSpec(xi=v.xi, offset_ab=v.offset_m[:2], horizon_steps=c.horizon_steps, dt=c.dt,
-                   Q=c.Q, R=c.R, R_rate=c.R_rate, mu_max=c.mu_max, nu_max=c.nu_max)
+    spec = OcpSpec(
+        xi=v.xi,
+        offset_ab=v.offset_m[:2],
+        horizon_steps=c.horizon_steps,
+        dt=c.dt,
+        Q=c.Q,
+        R=c.R,
+        R_rate=c.R_rate,
+        mu_max=c.mu_max,
+        nu_max=c.nu_max,
+    )
     return dataclasses.replace(spec, **changes)
 
 
@@ -62,7 +71,7 @@ def test_one_rti_step_at_the_ipopt_solution_stays_there():
     ref = IpoptSolver(spec).solve(params, *cold_guess(spec, params))
     got = RtiSolver(spec).solve(params, ref.x, ref.mu)
     assert got.ok and got.iterations == 1
-    np.testing.assert_allclose(got.mu, ref.mu, atol=1e-4)   # a converged point is a fixed point of the step
+    np.testing.assert_allclose(got.mu, ref.mu, atol=1e-4)  # a converged point is a fixed point of the step
 
 
 def test_rate_penalty_uses_the_augmented_state_and_matches_ipopt():
@@ -83,14 +92,14 @@ def test_rti_respects_tight_bounds_on_mu_and_nu(seed):
     params.x0[4:] = np.clip(params.x0[4:], -0.9 * nu_max, 0.9 * nu_max)
     solver = RtiSolver(spec, max_sqp_iter=1)
     guess = cold_guess(spec, params)
-    for _ in range(5):   # a few periods, warm-started like the NMPC does
+    for _ in range(5):  # a few periods, warm-started like the NMPC does
         sol = solver.solve(params, *guess)
         assert sol.ok, sol.status
         assert np.all(np.abs(sol.mu) <= mu_max + 1e-12)
-        assert np.all(np.abs(sol.x[1:, 4:]) <= nu_max + 1e-6)   # a bound is held by a 1e8 penalty
+        assert np.all(np.abs(sol.x[1:, 4:]) <= nu_max + 1e-6)  # a bound is held by a 1e8 penalty
         guess = (sol.x, sol.mu)
-    assert solver.qp_stats["bounded"] > 0   # the bounded path really ran
-    assert solver.qp_stats["relaxed"] == 0   # and these QPs are feasible with every bound
+    assert solver.qp_stats["bounded"] > 0  # the bounded path really ran
+    assert solver.qp_stats["relaxed"] == 0  # and these QPs are feasible with every bound
 
 
 @pytest.mark.parametrize("name", ["ipopt", "rti"])
@@ -122,13 +131,13 @@ def test_infeasible_state_bounds_are_relaxed_not_held(name):
     assert out.ok and out.fallback is Fallback.NONE, out.status
     assert "state bounds relaxed" in out.status
     assert np.all(np.abs(out.mu) <= np.asarray(spec.mu_max) + 1e-9)
-    assert np.all(out.mu[:3] * nu[:3] < 0)   # braking on x, y, z
-    assert np.any(np.abs(out.mu) >= np.asarray(spec.mu_max) - 1e-6)   # at the bound on some axis
+    assert np.all(out.mu[:3] * nu[:3] < 0)  # braking on x, y, z
+    assert np.any(np.abs(out.mu) >= np.asarray(spec.mu_max) - 1e-6)  # at the bound on some axis
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="needs a C compiler")
 def test_jit_build_is_cached_and_gives_the_same_step(tmp_path):
-    spec = paper_spec(horizon_steps=4)   # a short horizon compiles in seconds
+    spec = paper_spec(horizon_steps=4)  # a short horizon compiles in seconds
     params = random_problem(spec, 6)
     first = RtiSolver(spec, jit=True, cache_dir=tmp_path)
     assert first.build_info["cached"] is False and first.build_info["compile_s"] > 0
@@ -137,9 +146,9 @@ def test_jit_build_is_cached_and_gives_the_same_step(tmp_path):
     assert second.build_info["library"] == first.build_info["library"]
     plain = RtiSolver(spec).solve(params, *cold_guess(spec, params))
     compiled = second.solve(params, *cold_guess(spec, params))
-    np.testing.assert_allclose(compiled.mu, plain.mu, atol=1e-12)   # the same arithmetic, compiled
+    np.testing.assert_allclose(compiled.mu, plain.mu, atol=1e-12)  # the same arithmetic, compiled
     other = RtiSolver(paper_spec(horizon_steps=4, Q=(2.0, 2.0, 2.0, 2.0)), jit=True, cache_dir=tmp_path)
-    assert other.build_info["key"] != first.build_info["key"]   # another problem, another library
+    assert other.build_info["key"] != first.build_info["key"]  # another problem, another library
 
 
 @pytest.mark.parametrize("R_rate", [None, (0.0,) * 4])

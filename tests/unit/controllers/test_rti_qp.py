@@ -37,9 +37,9 @@ def near_saturation(spec, seed: int):
     v_world = np.array([c * nu0[0] - s * nu0[1], s * nu0[0] + c * nu0[1], nu0[2], nu0[3]])
     t = np.arange(N + 1)[:, None] * dt
     if rng.uniform() < 0.5:
-        eta_ref = np.tile(eta0 - rng.uniform(0.3, 1.0) * v_world, (N + 1, 1))   # behind: brake
+        eta_ref = np.tile(eta0 - rng.uniform(0.3, 1.0) * v_world, (N + 1, 1))  # behind: brake
     else:
-        eta_ref = eta0 + rng.uniform(0.2, 1.0) * v_world + 1.3 * v_world * t    # ahead, faster than nu_max
+        eta_ref = eta0 + rng.uniform(0.2, 1.0) * v_world + 1.3 * v_world * t  # ahead, faster than nu_max
     d = np.tile(rng.uniform(-0.5, 0.5, 4), (N, 1))
     u = rng.uniform(-0.5, 0.5, 4) * mu_max
     x = [np.concatenate([eta0, nu0])]
@@ -54,36 +54,60 @@ def near_saturation(spec, seed: int):
 def test_bounded_qps_match_ipopt_on_the_same_qp():
     spec = paper_spec()
     solver = RtiSolver(spec, max_sqp_iter=1)
-    reference = ca.conic("ipopt_qp", "nlpsol", {"h": solver._Hq_sp, "a": solver._A_sp},
-                         {"nlpsol": "ipopt", "error_on_fail": False,
-                          "nlpsol_options": {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                                             "ipopt.tol": 1e-12, "ipopt.bound_relax_factor": 0.0,
-                                             "ipopt.max_iter": 500}})
+    reference = ca.conic(
+        "ipopt_qp",
+        "nlpsol",
+        {"h": solver._Hq_sp, "a": solver._A_sp},
+        {
+            "nlpsol": "ipopt",
+            "error_on_fail": False,
+            "nlpsol_options": {
+                "ipopt.print_level": 0,
+                "print_time": False,
+                "ipopt.sb": "yes",
+                "ipopt.tol": 1e-12,
+                "ipopt.bound_relax_factor": 0.0,
+                "ipopt.max_iter": 500,
+            },
+        },
+    )
     worst, active_counts, hpipm_ms, by_active_set = 0.0, [], [], 0
     for seed in range(N_QPS):
         params, guess_x, guess_mu = near_saturation(spec, seed)
         before = dict(solver.qp_stats)
         sol = solver.solve(params, guess_x, guess_mu)
         assert sol.ok, sol.status
-        assert solver.qp_stats["relaxed"] == before["relaxed"], sol.status   # feasible with every bound
+        assert solver.qp_stats["relaxed"] == before["relaxed"], sol.status  # feasible with every bound
         if solver.qp_stats["bounded"] == before["bounded"]:
-            continue   # the unbounded step met every bound: nothing bound
+            continue  # the unbounded step met every bound: nothing bound
         step = solver._dw.copy()
         hpipm_ms.append(solver.parts_ms["qp_solve"])
         by_active_set += solver.qp_stats["hpipm"] == before["hpipm"]
         h = ca.project(ca.DM(solver._H_sp, solver._H) + KKT_PRIMAL * ca.DM.eye(solver._n), solver._Hq_sp)
-        ref = reference(h=h, g=solver._g, a=ca.DM(solver._A_sp, solver._A),
-                        lba=-solver._c, uba=-solver._c, lbx=solver._lo, ubx=solver._hi)
+        ref = reference(
+            h=h,
+            g=solver._g,
+            a=ca.DM(solver._A_sp, solver._A),
+            lba=-solver._c,
+            uba=-solver._c,
+            lbx=solver._lo,
+            ubx=solver._hi,
+        )
         assert reference.stats()["success"], reference.stats()["return_status"]
         ref_step = np.asarray(ref["x"]).ravel()
         worst = max(worst, float(np.max(np.abs(step - ref_step))))
-        active_counts.append(int(np.sum(np.isclose(step, solver._lo, atol=1e-9, rtol=0)
-                                        | np.isclose(step, solver._hi, atol=1e-9, rtol=0))))
-    assert len(active_counts) >= 0.5 * N_QPS   # most of them really are bound-active (measured 62 of 100)
+        active_counts.append(
+            int(
+                np.sum(
+                    np.isclose(step, solver._lo, atol=1e-9, rtol=0) | np.isclose(step, solver._hi, atol=1e-9, rtol=0)
+                )
+            )
+        )
+    assert len(active_counts) >= 0.5 * N_QPS  # most of them really are bound-active (measured 62 of 100)
     assert min(active_counts) >= 1
-    assert worst < 1e-6, worst                 # measured 2.7e-7 worst
-    assert 15 <= by_active_set < len(active_counts), by_active_set   # measured 41 of 62: both paths ran
-    assert np.median(hpipm_ms) < 10.0          # QP solves of the period, measured ~1 ms (a loose ceiling)
+    assert worst < 1e-6, worst  # measured 2.7e-7 worst
+    assert 15 <= by_active_set < len(active_counts), by_active_set  # measured 41 of 62: both paths ran
+    assert np.median(hpipm_ms) < 10.0  # QP solves of the period, measured ~1 ms (a loose ceiling)
 
 
 @pytest.mark.parametrize("seed", [4, 11])

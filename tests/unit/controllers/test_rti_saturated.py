@@ -33,17 +33,19 @@ def test_bound_active_solve_commands_what_ipopt_commands():
         before = dict(one_step.qp_stats)
         first = one_step.solve(params, guess_x.copy(), guess_mu.copy())
         if one_step.qp_stats["bounded"] == before["bounded"] or one_step.qp_stats["hpipm"] > before["hpipm"]:
-            continue   # the first QP did not bind, or needed HPIPM (that period stays at one step)
+            continue  # the first QP did not bind, or needed HPIPM (that period stays at one step)
         want = ipopt.solve(params, guess_x.copy(), guess_mu.copy())
         got = rti.solve(params, guess_x.copy(), guess_mu.copy())
         assert want.ok and got.ok and first.ok, (want.status, got.status, first.status)
         one_err.append(float(np.max(np.abs(first.mu[0] - want.mu[0]))))
         err.append(float(np.max(np.abs(got.mu[0] - want.mu[0]))))
         steps.append(got.iterations)
-    print(f"{len(err)} problems; first command vs IPOPT: one step median {np.median(one_err):.3f}, "
-          f"max {max(one_err):.3f}; solve median {np.median(err):.4f}, max {max(err):.3f}; steps {steps}")
-    assert len(err) >= 10   # measured 15 of 40
-    assert np.median(one_err) > 0.3                  # one step is far off: measured median 0.72, max 1.51
+    print(
+        f"{len(err)} problems; first command vs IPOPT: one step median {np.median(one_err):.3f}, "
+        f"max {max(one_err):.3f}; solve median {np.median(err):.4f}, max {max(err):.3f}; steps {steps}"
+    )
+    assert len(err) >= 10  # measured 15 of 40
+    assert np.median(one_err) > 0.3  # one step is far off: measured median 0.72, max 1.51
     # up to four steps from these cold, rolled-out warm starts: measured median 0.29, max 1.50 (most
     # of them at the cap of 4). In flight, where each period starts from the last plan, the saturated
     # flight tracks within 0.4 % of IPOPT (offboard bench --saturated; the README's speed section)

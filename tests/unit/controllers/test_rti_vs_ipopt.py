@@ -12,11 +12,11 @@ from dataclasses import replace
 
 import pytest
 
+from flightspec import load_scenario
 from offboard.config import load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind
 from offboard.experiment.metrics import summarize
 from offboard.experiment.runner import RunSettings, run_closed_loop
-from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
 
 SECONDS = 5.0
@@ -26,8 +26,9 @@ MEASURED = {"nominal": 1.00017, "adaptive": 0.99994, "mod": 1.00005, "adaptive_m
 def _rmse(kind: str, solver: str) -> float:
     config = load_config(CONFIG / "m100.toml")
     config = replace(config, controller=replace(config.controller, solver=solver))
-    trace = run_closed_loop(ControllerKind(kind), config, load_scenario(CONFIG / "scenarios" / "paper.toml"),
-                            RunSettings(SECONDS))
+    trace = run_closed_loop(
+        ControllerKind(kind), config, load_scenario(CONFIG / "scenarios" / "paper.toml"), RunSettings(SECONDS)
+    )
     return summarize(trace, config.controller.mu_max)["pos_rmse_m"]
 
 

@@ -12,23 +12,24 @@ from __future__ import annotations
 
 import numpy as np
 
+from flightspec import load_scenario
 from offboard.config import load_config
 from offboard.controllers import ControllerKind, ControlStack
-from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
 
 
 def test_the_planned_inputs_of_the_prediction_carry_the_adaptive_correction():
     config = load_config(CONFIG / "vehicles" / "rigid-body-prior.toml")
     scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
-    stack = ControlStack(ControllerKind.ADAPTIVE_MOD, config.vehicle, config.controller, scenario.reference,
-                         compiled_step=False)
-    assert stack.delay.delay_steps[2] < stack.delay.max_steps       # z is rolled partly on the plan
+    stack = ControlStack(
+        ControllerKind.ADAPTIVE_MOD, config.vehicle, config.controller, scenario.reference, compiled_step=False
+    )
+    assert stack.delay.delay_steps[2] < stack.delay.max_steps  # z is rolled partly on the plan
     seen = []
     predict = stack.delay.predict
     stack.delay.predict = lambda x, t, d, planned: seen.append(planned) or predict(x, t, d, planned)
     t = 12.0
-    off = scenario.reference.sample(t).eta + np.array([0.3, -0.2, 0.4, 0.0])   # off the reference: sigma != 0
+    off = scenario.reference.sample(t).eta + np.array([0.3, -0.2, 0.4, 0.0])  # off the reference: sigma != 0
     first = stack.step(t, off, np.zeros(4))
     plan = stack.nmpc.planned_inputs()
     assert np.abs(first.mu_adaptive[2]) > 1e-3
@@ -39,8 +40,7 @@ def test_the_planned_inputs_of_the_prediction_carry_the_adaptive_correction():
 def test_without_the_adaptive_law_the_plan_is_rolled_as_it_is():
     config = load_config(CONFIG / "vehicles" / "rigid-body-prior.toml")
     scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
-    stack = ControlStack(ControllerKind.MOD, config.vehicle, config.controller, scenario.reference,
-                         compiled_step=False)
+    stack = ControlStack(ControllerKind.MOD, config.vehicle, config.controller, scenario.reference, compiled_step=False)
     seen = []
     predict = stack.delay.predict
     stack.delay.predict = lambda x, t, d, planned: seen.append(planned) or predict(x, t, d, planned)

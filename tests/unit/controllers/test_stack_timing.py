@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from flightspec import load_scenario
 from offboard.config import load_config
 from offboard.controllers import ControllerKind, ControlStack
-from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
 
 
@@ -39,13 +39,13 @@ def test_plan_starts_when_the_command_acts_and_the_error_is_judged_at_the_state_
     spy = SpyReference(scenario.reference)
     stack = ControlStack(ControllerKind.NOMINAL, config.vehicle, config.controller, spy)
     shift = stack.delay.horizon_shift_s
-    assert shift > 0.2                    # PX4's ~0.22 s x dead time, in whole periods
+    assert shift > 0.2  # PX4's ~0.22 s x dead time, in whole periods
     t = 12.0
     out = stack.step(t, scenario.reference.sample(t - age_s).eta, np.zeros(4), state_age_s=age_s)
     asked = np.concatenate(spy.asked)
     plan = t - age_s + shift + np.arange(stack.N + 1) * stack.dt
-    assert np.allclose(np.sort(asked[1:]), plan)                 # the horizon, from when the command acts
-    assert asked[0] == pytest.approx(t - age_s)                  # and the state's own instant
+    assert np.allclose(np.sort(asked[1:]), plan)  # the horizon, from when the command acts
+    assert asked[0] == pytest.approx(t - age_s)  # and the state's own instant
     np.testing.assert_allclose(out.eta_ref, scenario.reference.sample(t - age_s).eta, atol=1e-12)
     # a vehicle exactly on the reference at its measurement time has no tracking error
     e = out.eta_ref - scenario.reference.sample(t - age_s).eta
@@ -66,14 +66,16 @@ def test_without_dead_time_or_age_the_plan_starts_now():
 
 def test_a_measured_link_round_trip_joins_the_prediction_but_does_not_slow_the_observer():
     from dataclasses import replace
+
     config = load_config(CONFIG / "m100.toml")
     scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
     linked = replace(config.controller, link_round_trip_s=0.3)
     stack = ControlStack(ControllerKind.MOD, config.vehicle, linked, scenario.reference)
     assert stack.delay.max_steps == 9 and stack.delay.horizon_shift_s == pytest.approx(0.3)
-    np.testing.assert_allclose(stack.observer.K_o, config.controller.K_o)     # 6 rad/s, not 0.35 / 0.3
+    np.testing.assert_allclose(stack.observer.K_o, config.controller.K_o)  # 6 rad/s, not 0.35 / 0.3
     # the same 0.3 s as the autopilot's own (uncertain) dead time caps the observer's bandwidth
-    from quadsim.autopilot import ResponseSpec
+    from flightspec.autopilot import ResponseSpec
+
     told = replace(config.controller, prediction=ResponseSpec((0.3,) * 4, (0.0,) * 4))
     slowed = ControlStack(ControllerKind.MOD, config.vehicle, told, scenario.reference)
     assert slowed.delay.max_steps == 9

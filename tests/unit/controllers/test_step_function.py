@@ -16,10 +16,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from flightspec import load_scenario
 from offboard.config import load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
 from offboard.experiment.runner import ClosedLoop, RunSettings
-from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
 
 PARAMS = ("x0", "eta_ref", "mu_ff", "d", "mu_prev")
@@ -33,16 +33,18 @@ TOL_PARAMS, TOL_ESTIMATES, TOL_MU = 1e-9, 1e-9, 1e-8
 
 def _fly_twins(kind: str, vehicle_file: str, scenario_file: str, seconds: float, state_age_s: float = 0.0) -> dict:
     cfg = load_config(CONFIG / vehicle_file)
-    cfg = replace(cfg, controller=replace(cfg.controller, solver="rti"))   # interpreted: no compile
+    cfg = replace(cfg, controller=replace(cfg.controller, solver="rti"))  # interpreted: no compile
     scenario = load_scenario(CONFIG / "scenarios" / scenario_file)
     loop = ClosedLoop(ControllerKind(kind), cfg, scenario, RunSettings(seconds))
     twin = ControlStack(ControllerKind(kind), cfg.vehicle, cfg.controller, scenario.reference, compiled_step=True)
     assert loop.stack.step_function is None and twin.step_function is not None
     seen: dict[str, object] = {}
     for stack, name in ((loop.stack, "numpy"), (twin, "compiled")):
+
         def tap(params, solve=stack.nmpc.step, name=name):
             seen[name] = params
             return solve(params)
+
         stack.nmpc.step = tap
     worst = dict.fromkeys(PARAMS + OUTPUTS + ("mu",), 0.0)
     flying = loop.stack.step
@@ -55,7 +57,7 @@ def _fly_twins(kind: str, vehicle_file: str, scenario_file: str, seconds: float,
         for f in OUTPUTS + ("mu",):
             diff = np.abs(np.asarray(getattr(a, f)) - np.asarray(getattr(b, f)))
             worst[f] = max(worst[f], float(np.max(diff, initial=0.0)))
-        twin.notify_sent(a.mu)   # the twin believes the command that flew
+        twin.notify_sent(a.mu)  # the twin believes the command that flew
         return a
 
     loop.stack.step = both
@@ -93,8 +95,10 @@ def test_non_finite_measurement_falls_back_to_numpy_and_recovers():
     cfg = load_config(CONFIG / "m100.toml")
     cfg = replace(cfg, controller=replace(cfg.controller, solver="rti"))
     scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
-    stacks = [ControlStack(ControllerKind.ADAPTIVE_MOD, cfg.vehicle, cfg.controller, scenario.reference,
-                           compiled_step=flag) for flag in (False, True)]
+    stacks = [
+        ControlStack(ControllerKind.ADAPTIVE_MOD, cfg.vehicle, cfg.controller, scenario.reference, compiled_step=flag)
+        for flag in (False, True)
+    ]
     eta, nu = np.asarray(scenario.eta0, float), np.asarray(scenario.nu0, float)
     bad = eta.copy()
     bad[0] = np.nan
@@ -112,8 +116,9 @@ def test_compiled_period_reports_its_parts_for_the_bench():
     cfg = load_config(CONFIG / "m100.toml")
     cfg = replace(cfg, controller=replace(cfg.controller, solver="rti"))
     scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
-    stack = ControlStack(ControllerKind.ADAPTIVE_MOD, cfg.vehicle, cfg.controller, scenario.reference,
-                         compiled_step=True)
+    stack = ControlStack(
+        ControllerKind.ADAPTIVE_MOD, cfg.vehicle, cfg.controller, scenario.reference, compiled_step=True
+    )
     out = stack.step(0.0, np.asarray(scenario.eta0, float), np.asarray(scenario.nu0, float))
     parts = stack.parts_ms
     assert {"prepare", "nmpc", "limits", "qp_assembly", "qp_solve"} <= set(parts)

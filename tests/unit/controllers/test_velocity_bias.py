@@ -2,10 +2,10 @@
 
 import numpy as np
 
+from flightspec import load_scenario
 from offboard.config import load_config
 from offboard.controllers import ControllerKind, ControlStack
 from offboard.controllers.velocity_bias import BiasCorrectedStack, VelocityBias
-from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
 
 DT = 1 / 30
@@ -37,7 +37,7 @@ def test_a_drifting_bias_is_tracked_and_agreement_stays_near_zero():
     drift = lambda t: np.array([0.2 * np.sin(0.2 * t), 0.0, 0.0])
     late = [(w, b) for t, w, b in _fly(drift, 60.0) if t > 10]
     err = np.array([w[0] - b[0] for w, b in late])
-    assert np.sqrt(np.mean(err ** 2)) < 0.06           # ~0.2 x 0.2 rad/s x 1.4 s of lag
+    assert np.sqrt(np.mean(err**2)) < 0.06  # ~0.2 x 0.2 rad/s x 1.4 s of lag
     calm = [w for t, w, b in _fly(lambda t: np.zeros(3), 30.0, noise=0.02) if t > 5]
     assert np.max(np.abs(calm)) < 0.05
 
@@ -56,13 +56,14 @@ def test_the_stack_sees_the_velocity_rotated_into_the_body_frame():
     # ArduCopter's drift is ~0.01 m/s, yet it held mod's and adaptive_mod's offsets (docs/autopilots.md, 5)
     assert load_config(CONFIG / "vehicles" / "arducopter-sitl.toml").controller.velocity_bias_tau_s == 0.5
     scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
-    stack = BiasCorrectedStack(ControlStack(ControllerKind.NOMINAL, config.vehicle, config.controller,
-                                            scenario.reference), 1.0)
-    stack.bias.w = np.array([0.0, 0.2, 0.0])          # 0.2 m/s north
+    stack = BiasCorrectedStack(
+        ControlStack(ControllerKind.NOMINAL, config.vehicle, config.controller, scenario.reference), 1.0
+    )
+    stack.bias.w = np.array([0.0, 0.2, 0.0])  # 0.2 m/s north
     stack.bias._t = 0.0
     stack.bias._p = np.zeros(3)
     stack.bias._last = np.zeros(3)
-    psi = np.pi / 2                                     # heading north: north is the body's forward
+    psi = np.pi / 2  # heading north: north is the body's forward
     nu = stack.corrected(0.0, np.array([0.0, 0.0, 5.0, psi]), np.zeros(4))
     np.testing.assert_allclose(nu, [0.2, 0.0, 0.0, 0.0], atol=1e-12)
     out = stack.step(DT, np.array([0.0, 0.0, 5.0, psi]), np.zeros(4))
@@ -77,6 +78,6 @@ def test_gaps_of_a_loaded_host_neither_ring_nor_diverge():
     for _ in range(400):
         dt = rng.choice([1 / 30, 0.2, 0.5])
         t += dt
-        p = p + np.array([0.1, 0.0, 0.0]) * dt          # drifts 0.1 m/s east while reporting 0
+        p = p + np.array([0.1, 0.0, 0.0]) * dt  # drifts 0.1 m/s east while reporting 0
         w = est.update(t, p, np.zeros(3))
     np.testing.assert_allclose(w, [0.1, 0.0, 0.0], atol=0.01)

@@ -7,15 +7,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from flightspec import load_scenario
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import ControllerKind, ControlStack
-from quadsim.spec import load_scenario
 
 
 def test_a_position_error_alone_asks_for_no_yaw_rate():
     cfg = load_config()
-    hover = load_scenario(DEFAULT_CONFIG.parent / "scenarios" / "hover.toml")   # (0, 0, 5), yaw 0
+    hover = load_scenario(DEFAULT_CONFIG.parent / "scenarios" / "hover.toml")  # (0, 0, 5), yaw 0
     stack = ControlStack(ControllerKind.NOMINAL, cfg.vehicle, cfg.controller, hover.reference)
-    out = stack.step(0.0, np.array([-2.0, 0.0, 5.0, 0.0]), np.zeros(4))          # 2 m behind in x, on heading
-    assert out.mu[0] > 1.0                  # it moves towards the reference
-    assert abs(out.mu[3]) < 0.02, out.mu    # measured 0 (the printed column: 1.13 rad/s)
+    out = stack.step(0.0, np.array([-2.0, 0.0, 5.0, 0.0]), np.zeros(4))  # 2 m behind in x, on heading
+    assert out.mu[0] > 1.0  # it moves towards the reference
+    assert abs(out.mu[3]) < 0.02, out.mu  # measured 0 (the printed column: 1.13 rad/s)

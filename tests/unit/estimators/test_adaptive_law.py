@@ -2,9 +2,9 @@
 
 import numpy as np
 
+from flightspec.vehicle import M100_XI
 from offboard.estimators import AdaptiveGains, AdaptiveLaw
 from offboard.model import DisturbedPlant, coriolis_C, inertia_M
-from quadsim.spec.vehicle import M100_XI
 
 DT = 1 / 30
 
@@ -22,12 +22,12 @@ def test_lyapunov_condition_holds_for_table_1_over_the_yaw_rate_range():
         return np.linalg.eigvalsh(0.5 * (A + A.T)).min()
 
     printed = inertia_M(np.asarray(M100_XI))
-    printed[0, 3], printed[1, 3] = M100_XI[1], M100_XI[3]   # eq. (4) as printed: yaw pushes x and y
+    printed[0, 3], printed[1, 3] = M100_XI[1], M100_XI[3]  # eq. (4) as printed: yaw pushes x and y
     M_inv_printed = np.linalg.inv(printed)
     A = M_inv_printed @ coriolis_C(np.asarray(M100_XI), np.zeros(4)) + np.diag(gains.K_sigma)
-    assert np.linalg.eigvalsh(0.5 * (A + A.T)).min() < 0     # indefinite with P = I
-    for omega in np.linspace(-3.0, 3.0, 61):     # the configured yaw-rate bound
-        assert min_eig(np.eye(4), omega) > 0.5, omega       # measured 1.13 at least
+    assert np.linalg.eigvalsh(0.5 * (A + A.T)).min() < 0  # indefinite with P = I
+    for omega in np.linspace(-3.0, 3.0, 61):  # the configured yaw-rate bound
+        assert min_eig(np.eye(4), omega) > 0.5, omega  # measured 1.13 at least
         assert min_eig(P, omega) > 0.5, omega
 
 
@@ -43,16 +43,28 @@ def test_update_opposes_a_constant_push():
 
 
 def test_projection_keeps_parameters_in_bounds():
-    gains = AdaptiveGains(gamma_inertia=(50.0,) * 4, gamma_damping=(50.0,) * 4, gamma_bias=(50.0,) * 4,
-                          bound_inertia=0.3, bound_damping=0.4, bound_bias=0.5, engage_error=(100.0,) * 4)
+    gains = AdaptiveGains(
+        gamma_inertia=(50.0,) * 4,
+        gamma_damping=(50.0,) * 4,
+        gamma_bias=(50.0,) * 4,
+        bound_inertia=0.3,
+        bound_damping=0.4,
+        bound_bias=0.5,
+        engage_error=(100.0,) * 4,
+    )
     law = AdaptiveLaw(M100_XI, (0, 0), gains, DT)
     for _ in range(200):
-        out = law.step(np.array([5.0, -5, 5, 1]), np.array([3.0, -2, 1, 0.5]), np.zeros(4),
-                       np.array([1.0, 1, 1, 0.2]), np.array([0.5, 0.5, 0.5, 0.1]))
+        out = law.step(
+            np.array([5.0, -5, 5, 1]),
+            np.array([3.0, -2, 1, 0.5]),
+            np.zeros(4),
+            np.array([1.0, 1, 1, 0.2]),
+            np.array([0.5, 0.5, 0.5, 0.1]),
+        )
     assert np.all(np.abs(out.xi_hat[:4]) <= 0.3 + 1e-12)
     assert np.all(np.abs(out.xi_hat[4:8]) <= 0.4 + 1e-12)
     assert np.all(np.abs(out.xi_hat[8:]) <= 0.5 + 1e-12)
-    assert np.isclose(np.abs(out.xi_hat[8:]).max(), 0.5)   # it did hit the bound
+    assert np.isclose(np.abs(out.xi_hat[8:]).max(), 0.5)  # it did hit the bound
 
 
 def test_law_stands_aside_far_from_the_reference():
@@ -75,6 +87,6 @@ def test_adaptive_law_alone_is_bounded_and_rejects_a_constant_disturbance():
         mu = coriolis_C(np.asarray(M100_XI), nu_r) @ nu_r + out.mu_hat_u
         x = plant.step(x, mu, k * DT, DT, lambda t: d)
         history.append(np.abs(x[:4]).max())
-    assert max(history) < 2.0                       # bounded throughout
-    np.testing.assert_allclose(x[:4], 0.0, atol=0.02)   # converged back to the reference
+    assert max(history) < 2.0  # bounded throughout
+    np.testing.assert_allclose(x[:4], 0.0, atol=0.02)  # converged back to the reference
     np.testing.assert_allclose(-inertia_M(np.asarray(M100_XI)) @ out.xi_hat[8:], d, atol=0.02)

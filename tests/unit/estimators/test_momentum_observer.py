@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from flightspec.vehicle import M100_XI
 from offboard.estimators import MomentumObserver
 from offboard.model import DisturbedPlant
-from quadsim.spec.vehicle import M100_XI
 
 DT = 1 / 30
 
@@ -36,8 +36,13 @@ def test_step_response_is_first_order_with_time_constant_1_over_Ko(K_o):
     obs = MomentumObserver(M100_XI, (0, 0), [K_o] * 4, DT)
     step = np.array([1.0, -0.6, 0.8, 0.4])
     t_step = 1.0
-    ts, est = _fly(obs, plant, lambda t, x: np.array([0.3, 0.0, 0.1, 0.05]),
-                   lambda t: step * (np.asarray(t) >= t_step)[..., None] if np.ndim(t) else step * (t >= t_step), 4.0)
+    ts, est = _fly(
+        obs,
+        plant,
+        lambda t, x: np.array([0.3, 0.0, 0.1, 0.05]),
+        lambda t: step * (np.asarray(t) >= t_step)[..., None] if np.ndim(t) else step * (t >= t_step),
+        4.0,
+    )
     # Time to reach 63.2 % of the step, per axis, interpolated between samples.
     for axis in range(4):
         frac = est[:, axis] / step[axis]
@@ -54,8 +59,9 @@ def test_observer_is_exact_for_constant_disturbance_while_moving_and_yawing():
     plant = DisturbedPlant(M100_XI)
     obs = MomentumObserver(M100_XI, (0, 0), [6.0] * 4, DT)
     d = np.array([0.5, -1.0, 0.7, 0.3])
-    _, est = _fly(obs, plant, lambda t, x: np.array([1.0, 0.5 * np.sin(t), 0.2, 0.8 * np.cos(0.5 * t)]),
-                  lambda t: d, 6.0)
+    _, est = _fly(
+        obs, plant, lambda t, x: np.array([1.0, 0.5 * np.sin(t), 0.2, 0.8 * np.cos(0.5 * t)]), lambda t: d, 6.0
+    )
     # trapezoidal C nu over a period: small error while yawing (omega couples the axes)
     np.testing.assert_allclose(est[-1], d, atol=5e-3)
 
@@ -70,7 +76,7 @@ def test_non_finite_measurement_is_ignored():
 def test_restart_keeps_the_estimate_and_skips_the_gap():
     obs = MomentumObserver(M100_XI, (0.0, 0.0), (6.0,) * 4, 1 / 30)
     for _ in range(60):
-        d = obs.step(np.zeros(4), -np.array([1.0, 0.0, 0.0, 0.0]))   # at rest under command -1: d = +1
+        d = obs.step(np.zeros(4), -np.array([1.0, 0.0, 0.0, 0.0]))  # at rest under command -1: d = +1
     assert d[0] > 0.8
     obs.restart()
     # a large velocity jump across the gap must not be read as a disturbance

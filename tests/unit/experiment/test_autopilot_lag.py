@@ -7,15 +7,15 @@ from pathlib import Path
 
 import pytest
 
+from flightspec import load_scenario
+from flightspec.autopilot import ResponseSpec
 from offboard.config import load_config
 from offboard.controllers import ControllerKind
 from offboard.experiment.metrics import summarize
 from offboard.experiment.runner import RunSettings, run_closed_loop
-from quadsim.autopilot import ResponseSpec
-from quadsim.spec import load_scenario
 
 REPO = Path(__file__).resolve().parents[3]
-DURATION_S = 60.0   # the whole paper scenario (rti-jit: a few seconds per flight)
+DURATION_S = 60.0  # the whole paper scenario (rti-jit: a few seconds per flight)
 
 
 def _fly(name, config, scenario):
@@ -25,8 +25,10 @@ def _fly(name, config, scenario):
 
 @pytest.fixture(scope="module")
 def setup():
-    return (load_config(REPO / "config" / "vehicles" / "arducopter-like.toml"),
-            load_scenario(REPO / "config" / "scenarios" / "paper.toml"))
+    return (
+        load_config(REPO / "config" / "vehicles" / "arducopter-like.toml"),
+        load_scenario(REPO / "config" / "scenarios" / "paper.toml"),
+    )
 
 
 def _stable(result):
@@ -40,8 +42,9 @@ def test_observer_controllers_are_stable_and_beat_nominal(setup):
     results = {n: _fly(n, config, scenario) for n in ("nominal", "mod", "adaptive_mod")}
     for name in ("mod", "adaptive_mod"):
         assert _stable(results[name]), (name, results[name]["chatter"])
-    assert results["nominal"]["pos_rmse_after_10s_m"] >= 2 * results["adaptive_mod"]["pos_rmse_after_10s_m"], \
-        {k: v["pos_rmse_after_10s_m"] for k, v in results.items()}
+    assert results["nominal"]["pos_rmse_after_10s_m"] >= 2 * results["adaptive_mod"]["pos_rmse_after_10s_m"], {
+        k: v["pos_rmse_after_10s_m"] for k, v in results.items()
+    }
 
 
 # README: told half / double the dead time, adaptive_mod's RMSE after 10 s is 0.78 / 2.11 m; ~2x that
@@ -53,8 +56,9 @@ WRONG_DELAY_RMSE_MAX_M = {0.5: 1.6, 2.0: 4.2}
 def test_wrong_delay_belief_stays_stable(setup, factor):
     config, scenario = setup
     told = config.vehicle.response.scaled_delay(factor)
-    wrong = replace(config, controller=replace(config.controller,
-                                               prediction=ResponseSpec(told.dead_time_s, told.lag_s)))
+    wrong = replace(
+        config, controller=replace(config.controller, prediction=ResponseSpec(told.dead_time_s, told.lag_s))
+    )
     result = _fly("adaptive_mod", wrong, scenario)
     print(f"told {factor:g} x the dead time: rmse after 10 s {result['pos_rmse_after_10s_m']:.3f} m")
     assert _stable(result), result["chatter"]

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
+from flightspec import load_scenario
 from offboard.config import load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind
 from offboard.experiment.metrics import summarize
 from offboard.experiment.runner import RunSettings, run_closed_loop
-from quadsim.spec import load_scenario
 
 REPO = Path(__file__).resolve().parents[3]
 

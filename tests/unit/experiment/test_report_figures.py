@@ -9,8 +9,8 @@ from types import SimpleNamespace
 import matplotlib
 import numpy as np
 
-from offboard.experiment.report import _plot_disturbance, _plot_solve_time, format_table
 from offboard.experiment.metrics import summarize
+from offboard.experiment.report import _plot_disturbance, _plot_solve_time, format_table
 from offboard.experiment.trace import Trace
 
 matplotlib.use("Agg")
@@ -27,9 +27,18 @@ def _trace(name: str, seconds: float = 3.0) -> Trace:
         d = np.array([1.0, np.sin(t), 0.5, 0.2])
         obs = d * (1 - np.exp(-6 * t)) if "mod" in name else np.zeros(4)
         ada = 0.5 * d if name.startswith("adaptive") else np.zeros(4)
-        step = SimpleNamespace(eta_ref=np.array([t, 0, 1, 0]), mu=np.zeros(4), mu_nmpc=np.zeros(4),
-                               mu_adaptive=np.zeros(4), d_hat_observer=obs, d_hat_adaptive=ada,
-                               solve_ms=0.2 + rng.exponential(0.1), iterations=1, ok=True, fallback="none")
+        step = SimpleNamespace(
+            eta_ref=np.array([t, 0, 1, 0]),
+            mu=np.zeros(4),
+            mu_nmpc=np.zeros(4),
+            mu_adaptive=np.zeros(4),
+            d_hat_observer=obs,
+            d_hat_adaptive=ada,
+            solve_ms=0.2 + rng.exponential(0.1),
+            iterations=1,
+            ok=True,
+            fallback="none",
+        )
         tr.append(t, np.array([t - 0.1, 0, 1, 3.1 * np.sin(5 * t)]), np.zeros(4), step, d, 1.0)
     return tr
 
@@ -37,7 +46,7 @@ def _trace(name: str, seconds: float = 3.0) -> Trace:
 def test_disturbance_legends_name_each_controller_once_beside_the_truth():
     traces = {n: _trace(n) for n in NAMES}
     fig = _plot_disturbance(plt, traces, {n: f"C{i}" for i, n in enumerate(NAMES)}, dict.fromkeys(NAMES, "-"))
-    (obs_ax, ada_ax) = fig.axes[0], fig.axes[1]          # top row: one column per estimator
+    (obs_ax, ada_ax) = fig.axes[0], fig.axes[1]  # top row: one column per estimator
     obs = [ln.get_label() for ln in obs_ax.get_lines()]
     ada = [ln.get_label() for ln in ada_ax.get_lines()]
     assert obs == ["applied d (truth)", "mod", "adaptive_mod"]
@@ -61,4 +70,4 @@ def test_a_short_flight_shows_no_nan_in_the_table():
     traces = {n: _trace(n) for n in NAMES}
     table = format_table({n: summarize(tr, (4, 4, 5, 3)) for n, tr in traces.items()})
     assert "nan" not in table and all(f"{n} " in table for n in NAMES)
-    assert all(line.split()[2] == "-" for line in table.splitlines()[2:])     # 3 s: no RMSE after 10 s
+    assert all(line.split()[2] == "-" for line in table.splitlines()[2:])  # 3 s: no RMSE after 10 s

@@ -3,16 +3,14 @@
 12-21 s, where the adaptive law used to wind up: adaptive_mod 4.5 m RMSE over 10-25 s before,
 against mod's 1.66 m)."""
 
-
 import pytest
 
+from flightspec import load_scenario
 from offboard.config import load_config
 from offboard.controllers import ControllerKind
 from offboard.experiment.metrics import summarize
 from offboard.experiment.runner import ClosedLoop, RunSettings
-from quadsim.spec import load_scenario
 from tests.conftest import CONFIG
-
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +41,6 @@ def test_saturated_flight_plans_at_the_bound_without_fallbacks(saturated):
     for name, r in saturated.items():
         assert r["solver_fallbacks"] == {"shifted": 0, "hold": 0}, name
         assert r["solver_failures"] == 0, name
-        assert r["saturated_fraction"] > 0.3, name       # measured 0.6-0.8: the bounds really bind
-        assert r["qp"]["bounded"] > 200, name            # and HPIPM solved those QPs
+        assert r["saturated_fraction"] > 0.3, name  # measured 0.6-0.8: the bounds really bind
+        assert r["qp"]["bounded"] > 200, name  # and HPIPM solved those QPs
     assert saturated["adaptive_mod"]["at_projection_limit_fraction"] == 0.0

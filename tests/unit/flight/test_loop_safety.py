@@ -5,14 +5,14 @@ the careful start and the hand-back."""
 import numpy as np
 import pytest
 
+from flightspec.vehicle import Geofence
 from offboard.experiment.trace import Trace
 from offboard.flight.safety import SafetyLimits
 from offboard.loop import Phase, StopReason
-from quadsim.spec.vehicle import Geofence
 from tests.fakes import APM_GUIDED, PX4_LOITER, PX4_OFFBOARD, PX4_POSCTL
 from tests.unit.test_loop import FakeStack, RecordingSink, fly
 
-MOVES = (176, 400, 22)   # DO_SET_MODE, ARM_DISARM, NAV_TAKEOFF
+MOVES = (176, 400, 22)  # DO_SET_MODE, ARM_DISARM, NAV_TAKEOFF
 
 
 def moving_commands(v):
@@ -44,6 +44,7 @@ def test_armed_vehicle_refused_without_takeover():
 def test_vehicle_in_offboard_refused_without_takeover():
     def prep(vehicle):
         vehicle.custom_mode = PX4_OFFBOARD
+
     result, v, _, _ = fly("px4", prepare=prep)
     assert result.reason is StopReason.NOT_ENGAGED and "disarmed in OFFBOARD" in result.message
     assert not v.setpoints and not moving_commands(v)
@@ -52,7 +53,7 @@ def test_vehicle_in_offboard_refused_without_takeover():
 def test_takeover_flies_an_armed_vehicle_without_arming_it():
     result, v, log, _ = fly("px4", prepare=_armed_in_posctl, takeover=True, arm=False)
     assert result.reason is StopReason.COMPLETED, log
-    assert not any(m.command == 400 for _, m in v.commands)     # never asked to arm
+    assert not any(m.command == 400 for _, m in v.commands)  # never asked to arm
     assert any("--takeover" in line for line in log)
 
 
@@ -72,7 +73,7 @@ def test_start_outside_the_geofence_refused():
 
 def test_setpoint_leaving_the_geofence_ends_in_a_hold():
     fence = Geofence("cylinder", 10.0, center_m=(0.0, 0.0), radius_m=3.0)
-    stack = FakeStack(law=lambda t, eta, nu: np.array([1.0, 0.0, 0.0, 0.0]))    # forward, out of the fence
+    stack = FakeStack(law=lambda t, eta, nu: np.array([1.0, 0.0, 0.0, 0.0]))  # forward, out of the fence
     result, v, log, _ = fly("px4", stack=stack, duration=30.0, limits=SafetyLimits(geofence=fence))
     assert result.reason is StopReason.SAFETY_STOP and result.exit_code == 7, log
     assert "geofence" in result.message and "would take the vehicle" in result.message
@@ -83,7 +84,7 @@ def test_setpoint_leaving_the_geofence_ends_in_a_hold():
 
 
 def test_no_command_descends_below_the_floor():
-    dive = FakeStack(law=lambda t, eta, nu: np.array([0.0, 0.0, -5.0, 0.0]))    # full descent
+    dive = FakeStack(law=lambda t, eta, nu: np.array([0.0, 0.0, -5.0, 0.0]))  # full descent
     limits = SafetyLimits(min_altitude_m=1.2)
     result, v, log, _ = fly("px4", stack=dive, duration=6.0, limits=limits)
     assert result.reason is StopReason.COMPLETED, log
@@ -123,7 +124,7 @@ def test_exception_in_the_stack_holds_within_one_period(flavour, hold):
     assert any("Traceback" in line for line in log) and any("boom (test)" in line for line in log)
     assert v.custom_mode == hold and v.armed
     t_err = next(float(e.split()[0]) for e in result.events if "error: RuntimeError" in e)
-    t_hold = [t for t, m in v.commands if m.command == 176 and t >= t_err - 1e-3]   # events print ms
+    t_hold = [t for t, m in v.commands if m.command == 176 and t >= t_err - 1e-3]  # events print ms
     if flavour == "px4":
         assert t_hold and t_hold[0] - t_err < 1.0 / 30 + 1e-6, "hold requested in the same period"
     first_zero = next(t for t, m in v.setpoints if t >= t_err - 1e-3)
@@ -143,7 +144,7 @@ def test_exception_in_telemetry_and_trace_is_flown_through(tmp_path):
     assert result.reason is StopReason.COMPLETED, log
     assert any("telemetry publishing failed" in line for line in log)
     assert any("cannot write the trace" in line for line in log)
-    assert len(result.trace) == pytest.approx(2.0 * 30, abs=2)        # rows kept in memory
+    assert len(result.trace) == pytest.approx(2.0 * 30, abs=2)  # rows kept in memory
 
 
 def test_trace_spool_on_a_full_disk_keeps_every_row():
@@ -151,7 +152,7 @@ def test_trace_spool_on_a_full_disk_keeps_every_row():
     step = FakeStack().step(0.0, np.zeros(4), np.zeros(4))
     for k in range(100):
         trace.append(k / 30, np.zeros(4), np.zeros(4), step, None, 1.0)
-    trace.close()                                    # the spool's writer thread has met the full disk
+    trace.close()  # the spool's writer thread has met the full disk
     assert trace.spool_error is not None and len(trace) == 100
     assert trace.array("t")[-1] == pytest.approx(99 / 30)
 
@@ -162,12 +163,13 @@ def test_stale_limit_with_heartbeats_alive_holds():
     def on_step(t):
         if t >= 1.0 and "paused" not in marks:
             marks["paused"] = clock_ref[0].now()
-            vehicle_ref[0].telemetry_paused = True       # heartbeats go on
+            vehicle_ref[0].telemetry_paused = True  # heartbeats go on
 
     clock_ref, vehicle_ref = [], []
-    script = lambda c, v, l: (clock_ref.append(c), vehicle_ref.append(v))
-    result, v, log, _ = fly("px4", stack=FakeStack(on_step=on_step), script=script, duration=30.0,
-                            limits=SafetyLimits(stale_limit_s=1.5))
+    script = lambda c, v, _log: (clock_ref.append(c), vehicle_ref.append(v))
+    result, v, log, _ = fly(
+        "px4", stack=FakeStack(on_step=on_step), script=script, duration=30.0, limits=SafetyLimits(stale_limit_s=1.5)
+    )
     assert result.reason is StopReason.SAFETY_STOP and result.exit_code == 7, log
     assert "telemetry stale" in result.message and "heartbeats still arrive" in result.message
     t_stop = next(float(e.split()[0]) for e in result.events if "stopping: telemetry stale" in e)
@@ -182,26 +184,33 @@ def test_heartbeat_and_telemetry_both_silent_is_link_loss_not_stale_limit():
             vehicle_ref[0].silent = True
 
     vehicle_ref = []
-    result, v, log, _ = fly("px4", stack=FakeStack(on_step=on_step), duration=30.0,
-                            script=lambda c, v, l: vehicle_ref.append(v), limits=SafetyLimits(stale_limit_s=1.0))
+    result, v, log, _ = fly(
+        "px4",
+        stack=FakeStack(on_step=on_step),
+        duration=30.0,
+        script=lambda c, v, _log: vehicle_ref.append(v),
+        limits=SafetyLimits(stale_limit_s=1.0),
+    )
     assert result.reason is StopReason.LINK_LOST, log
 
 
 @pytest.mark.parametrize("flavour,result_code", [("px4", 1), ("ardupilot", 4)])
 def test_careful_start_retries_a_temporary_arm_refusal(flavour, result_code):
     def prep(vehicle):
-        vehicle.reject_next[400] = [result_code, 3]     # PX4 TEMPORARILY_REJECTED, ArduPilot FAILED
+        vehicle.reject_next[400] = [result_code, 3]  # PX4 TEMPORARILY_REJECTED, ArduPilot FAILED
+
     result, v, log, _ = fly(flavour, prepare=prep, duration=1.0)
     assert result.reason is StopReason.COMPLETED, log
     arms = [t for t, m in v.commands if m.command == 400]
     assert len(arms) == 4
-    assert np.diff(arms) == pytest.approx([1.0, 2.0, 4.0], abs=0.1)      # backoff 1, 2, 4 s
+    assert np.diff(arms) == pytest.approx([1.0, 2.0, 4.0], abs=0.1)  # backoff 1, 2, 4 s
     assert sum("refused to arm for now" in line for line in log) == 3
 
 
 def test_careful_start_gives_up_at_the_ready_timeout():
     def prep(vehicle):
         vehicle.reject_next[400] = [1, 1000]
+
     result, v, log, _ = fly("px4", prepare=prep, ready_timeout_s=8.0)
     assert result.reason is StopReason.REFUSED and "refused to arm" in result.message
     assert not v.armed

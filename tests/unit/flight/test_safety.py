@@ -5,20 +5,23 @@ import math
 import numpy as np
 import pytest
 
+from flightspec.vehicle import Geofence
 from offboard.flight.safety import SafetyLimits, SafetyMonitor
-from quadsim.spec.vehicle import Geofence
 
 BOX = Geofence("box", 10.0, x_m=(-5.0, 5.0), y_m=(-5.0, 5.0))
 
 
-@pytest.mark.parametrize("armed, mode, arm, takeover, refused", [
-    (False, "POSCTL", False, False, "--arm was not given"),
-    (False, "POSCTL", True, False, None),
-    (True, "POSCTL", True, False, "already armed in POSCTL"),
-    (False, "OFFBOARD", True, False, "already disarmed in OFFBOARD"),
-    (True, "POSCTL", False, True, None),             # takeover of an armed vehicle needs no --arm
-    (False, "OFFBOARD", False, True, "--arm was not given"),
-])
+@pytest.mark.parametrize(
+    "armed, mode, arm, takeover, refused",
+    [
+        (False, "POSCTL", False, False, "--arm was not given"),
+        (False, "POSCTL", True, False, None),
+        (True, "POSCTL", True, False, "already armed in POSCTL"),
+        (False, "OFFBOARD", True, False, "already disarmed in OFFBOARD"),
+        (True, "POSCTL", False, True, None),  # takeover of an armed vehicle needs no --arm
+        (False, "OFFBOARD", False, True, "--arm was not given"),
+    ],
+)
 def test_engage_refusal(armed, mode, arm, takeover, refused):
     verdict = SafetyMonitor.engage_refusal(armed, mode, "OFFBOARD", arm, takeover)
     assert (verdict is None) if refused is None else (refused in verdict)
@@ -59,19 +62,19 @@ def test_floor_limits_the_modelled_descent_only():
 
 def test_fence_breach_on_command_and_on_measured_velocity():
     mon = SafetyMonitor(SafetyLimits(geofence=BOX, fence_lookahead_s=1.0))
-    eta = np.array([4.0, 0.0, 3.0, math.pi / 2])       # facing +y (ENU yaw 90 deg)
-    assert mon.fence_breach([0.5, 0, 0, 0], eta) is None            # body forward = +y: 1 m -> y = 0.5
-    assert "command" in mon.fence_breach([0, -1.5, 0, 0], eta)      # body right (-y FLU) = +x: x = 5.5
+    eta = np.array([4.0, 0.0, 3.0, math.pi / 2])  # facing +y (ENU yaw 90 deg)
+    assert mon.fence_breach([0.5, 0, 0, 0], eta) is None  # body forward = +y: 1 m -> y = 0.5
+    assert "command" in mon.fence_breach([0, -1.5, 0, 0], eta)  # body right (-y FLU) = +x: x = 5.5
     assert mon.fence_breach([0, 0, 0, 0], eta, nu=[0, 0, 0, 0]) is None
     assert "velocity" in mon.fence_breach([0, 0, 0, 0], eta, nu=[0, -1.2, 0, 0])
     assert "ceiling" not in (mon.fence_breach([0, 0, 6.5, 0], eta) or "") and mon.fence_breach([0, 0, 7.5, 0], eta)
     assert "outside the geofence at" in mon.fence_breach([0, 0, 0, 0], [6.0, 0, 3, 0])
-    assert SafetyMonitor(SafetyLimits()).fence_breach([4, 4, 4, 0], eta) is None     # no fence
+    assert SafetyMonitor(SafetyLimits()).fence_breach([4, 4, 4, 0], eta) is None  # no fence
 
 
 def test_stale_verdict_needs_a_heartbeat_after_the_gap():
     mon = SafetyMonitor(SafetyLimits(stale_limit_s=2.0))
     assert mon.stale_verdict(None, 10.0, 9.9) is None
-    assert mon.stale_verdict(5.0, 6.9, 6.5) is None                 # within the limit
+    assert mon.stale_verdict(5.0, 6.9, 6.5) is None  # within the limit
     assert "heartbeats still arrive" in mon.stale_verdict(5.0, 7.1, 6.5)
-    assert mon.stale_verdict(5.0, 7.1, 4.9) is None                 # no heartbeat since: link loss, not this
+    assert mon.stale_verdict(5.0, 7.1, 4.9) is None  # no heartbeat since: link loss, not this

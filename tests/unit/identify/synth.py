@@ -11,9 +11,18 @@ from offboard.model import DisturbedPlant
 FREQS = ((0.3, 1.1, 2.4, 3.9), (0.5, 1.4, 2.7, 4.3), (0.7, 1.7, 3.0, 4.7), (0.9, 2.0, 3.5, 5.1))
 
 
-def synthetic_log(xi, *, delay_fine_steps: int = 0, lag_s: float = 0.0, duration_s: float = 40.0,
-                  dt: float = 1 / 30, fine: int = 10, amplitude=(0.4, 0.4, 0.4, 0.4), offset_ab=(0.0, 0.0),
-                  seed: int = 0):
+def synthetic_log(
+    xi,
+    *,
+    delay_fine_steps: int = 0,
+    lag_s: float = 0.0,
+    duration_s: float = 40.0,
+    dt: float = 1 / 30,
+    fine: int = 10,
+    amplitude=(0.4, 0.4, 0.4, 0.4),
+    offset_ab=(0.0, 0.0),
+    seed: int = 0,
+):
     """Command held over each period of dt; the plant sees it `delay_fine_steps` x dt/fine later,
     through a first-order lag lag_s (integrated at dt/fine)."""
     rng = np.random.default_rng(seed)

@@ -32,7 +32,7 @@ def test_held_input_matches_a_fine_quadrature_of_the_staircase():
     for delay in (0.0, 0.013, 0.05):
         y = f.held_input(mu, delay)
         k = 150
-        s = t[k] - lags * h                                  # u(t_k - s)
+        s = t[k] - lags * h  # u(t_k - s)
         idx = np.floor((s - delay) / DT + 1e-9).astype(int)  # held sample at that time
         ref = np.sum(kern * mu[np.clip(idx, 0, len(mu) - 1)])
         # midpoint-free quadrature of a staircase: error ~ jumps x h
@@ -44,13 +44,13 @@ def test_first_order_lag_reaches_the_analytic_sine_response():
     tau, w = 0.2, 2.0
     y = first_order_lag(np.sin(w * t), DT, tau)
     steady = (np.sin(w * t) - w * tau * np.cos(w * t)) / (1 + (w * tau) ** 2)
-    np.testing.assert_allclose(y[90:], steady[90:], atol=1e-3)   # FOH at dt: O((w dt)^2)
+    np.testing.assert_allclose(y[90:], steady[90:], atol=1e-3)  # FOH at dt: O((w dt)^2)
 
 
 def test_white_noise_estimate():
     t = np.arange(0, 60, DT)
     x = np.sin(t)[:, None] + 0.05 * np.random.default_rng(1).standard_normal((len(t), 1))
-    np.testing.assert_allclose(white_noise_std(x), [0.05], rtol=0.1)   # MAD of 1800 samples: ~3 %
+    np.testing.assert_allclose(white_noise_std(x), [0.05], rtol=0.1)  # MAD of 1800 samples: ~3 %
 
 
 def test_column_table_reproduces_regressor_Y():
@@ -58,8 +58,19 @@ def test_column_table_reproduces_regressor_Y():
     for _ in range(20):
         d, nu, xi = rng.normal(size=4), rng.normal(size=4), rng.normal(size=19)
         ab = tuple(rng.normal(size=2))
-        sig = {"d1": d[0], "d2": d[1], "d3": d[2], "d4": d[3], "v1": nu[0], "v2": nu[1], "v3": nu[2],
-               "v4": nu[3], "wv1": nu[3] * nu[0], "wv2": nu[3] * nu[1], "ww": nu[3] ** 2}
+        sig = {
+            "d1": d[0],
+            "d2": d[1],
+            "d3": d[2],
+            "d4": d[3],
+            "v1": nu[0],
+            "v2": nu[1],
+            "v3": nu[2],
+            "v4": nu[3],
+            "wv1": nu[3] * nu[0],
+            "wv2": nu[3] * nu[1],
+            "ww": nu[3] ** 2,
+        }
         ours = np.zeros(4)
         for c in COLUMNS:
             ours[c.row] += sig[c.signal] * factor_value(c.factor, ab) * xi[c.index]

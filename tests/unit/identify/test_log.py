@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from offboard.cli import main as cli_main
+from offboard.controllers.stack import Fallback
 from offboard.experiment.trace import Trace
 from offboard.identify import LogError, load_flight_log
-from offboard.controllers.stack import Fallback
 
 
 class _Step:
@@ -53,18 +53,21 @@ def _set(lines, row, name, value):
     return lines
 
 
-@pytest.mark.parametrize("edit, problem", [
-    (lambda ls: [ls[0].replace("mu_mu_z,", "mu_mu_zz,")] + ls[1:], "missing column mu_mu_z"),
-    (lambda ls: [ls[0].replace("nu_w,", "nu_w_deg_s,")] + ls[1:], "column 'nu_w_deg_s': carries the unit"),
-    (lambda ls: [ls[0].replace("eta_psi,", "eta_psi_deg,")] + ls[1:], "column 'eta_psi_deg'"),
-    (lambda ls: ["# units: t=s eta_psi=deg nu_w=rad/s"] + ls, "units header: eta_psi is in 'deg'"),
-    (lambda ls: ["# units: t=ms"] + ls, "units header: t is in 'ms'"),
-    (lambda ls: _set(ls, 40, "nu_un", "nan"), "row(s) with NaN/inf in nu_un (lines 41)"),
-    (lambda ls: _set(ls, 50, "t", "0.5"), "time is not strictly increasing"),
-    (lambda ls: _set(ls, 30, "mu_mu_yaw", "fast"), "line 31: column mu_mu_yaw: not a number"),
-    (lambda ls: ls[:30], "only 29 samples"),
-    (lambda ls: ls[:1], "only 0 samples"),
-])
+@pytest.mark.parametrize(
+    "edit, problem",
+    [
+        (lambda ls: [ls[0].replace("mu_mu_z,", "mu_mu_zz,")] + ls[1:], "missing column mu_mu_z"),
+        (lambda ls: [ls[0].replace("nu_w,", "nu_w_deg_s,")] + ls[1:], "column 'nu_w_deg_s': carries the unit"),
+        (lambda ls: [ls[0].replace("eta_psi,", "eta_psi_deg,")] + ls[1:], "column 'eta_psi_deg'"),
+        (lambda ls: ["# units: t=s eta_psi=deg nu_w=rad/s"] + ls, "units header: eta_psi is in 'deg'"),
+        (lambda ls: ["# units: t=ms"] + ls, "units header: t is in 'ms'"),
+        (lambda ls: _set(ls, 40, "nu_un", "nan"), "row(s) with NaN/inf in nu_un (lines 41)"),
+        (lambda ls: _set(ls, 50, "t", "0.5"), "time is not strictly increasing"),
+        (lambda ls: _set(ls, 30, "mu_mu_yaw", "fast"), "line 31: column mu_mu_yaw: not a number"),
+        (lambda ls: ls[:30], "only 29 samples"),
+        (lambda ls: ls[:1], "only 0 samples"),
+    ],
+)
 def test_bad_log_names_the_problem(good_csv, edit, problem):
     _edit(good_csv, edit)
     with pytest.raises(LogError) as err:

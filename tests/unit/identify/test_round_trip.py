@@ -11,27 +11,26 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from flightspec import load_scenario
+from flightspec.scenario import PlantOverride
 from offboard.config import load_config
 from offboard.controllers import ControllerKind
 from offboard.experiment.metrics import summarize
 from offboard.experiment.runner import RunSettings, run_closed_loop
 from offboard.identify import IdentifyOptions, flight_log, identify, validate
-from quadsim.spec import load_scenario
-from quadsim.spec.scenario import PlantOverride
 from tests.conftest import CONFIG
 
 SEED = 3
-ID_SECONDS = 40.0            # of the 60 s excitation: enough, and keeps the test short
+ID_SECONDS = 40.0  # of the 60 s excitation: enough, and keeps the test short
 TRACK_SECONDS = 25.0
-NOISE = (0.05, 0.05, 0.05, 0.02)   # m/s, m/s, m/s, rad/s: a typical EKF's velocity noise
+NOISE = (0.05, 0.05, 0.05, 0.02)  # m/s, m/s, m/s, rad/s: a typical EKF's velocity noise
 
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("roundtrip")
     scen = tmp / "identify_seeded.toml"
-    scen.write_text((CONFIG / "scenarios" / "identify.toml").read_text()
-                    + f"\n[plant]\nxi_scale_seed = {SEED}\n")
+    scen.write_text((CONFIG / "scenarios" / "identify.toml").read_text() + f"\n[plant]\nxi_scale_seed = {SEED}\n")
     config = load_config(CONFIG / "m100.toml")
     # the real-time-iteration backend: the same closed loop as IPOPT at a fraction of the cost
     config = replace(config, controller=replace(config.controller, solver="rti"))
@@ -57,8 +56,10 @@ def _table(name, truth, prior, result):
     rows = [f"{name}: param  true  identified  err%"]
     for j in range(19):
         err = 100 * (result.fit.xi[j] / truth[j] - 1)
-        rows.append(f"  xi{j + 1:<3} {truth[j]:8.4f} {result.fit.xi[j]:8.4f} "
-                    + (f"{err:+6.2f}" if ok[j] else f"(kept prior {prior[j]:.4f})"))
+        rows.append(
+            f"  xi{j + 1:<3} {truth[j]:8.4f} {result.fit.xi[j]:8.4f} "
+            + (f"{err:+6.2f}" if ok[j] else f"(kept prior {prior[j]:.4f})")
+        )
     print("\n".join(rows))
 
 
@@ -71,7 +72,7 @@ def test_round_trip_without_noise(setup):
     assert sorted(np.flatnonzero(~ok)) == [1, 3, 5, 6, 7, 11, 14, 16, 17]
     # README: within 0.25 % (measured 0.23 % worst, xi2); 2x that
     np.testing.assert_allclose(r.fit.xi[ok], truth[ok], rtol=0.005)
-    np.testing.assert_allclose(r.timing.delay_s, 0.0, atol=0.01)   # the in-process plant has none
+    np.testing.assert_allclose(r.timing.delay_s, 0.0, atol=0.01)  # the in-process plant has none
 
 
 def test_round_trip_with_measurement_noise(setup):
@@ -101,7 +102,8 @@ def test_identified_config_tracks_as_well_as_the_truth(setup):
     # validation on a different flight (the paper's path, slow and wide): the plant received
     # mu + d (eq. 40), so that is its input here
     tr = traces["identified"]
-    val = validate(flight_log("paper", tr.array("t"), tr.array("eta"), tr.array("nu"),
-                              tr.array("mu") + tr.array("d_true")), r)
+    val = validate(
+        flight_log("paper", tr.array("t"), tr.array("eta"), tr.array("nu"), tr.array("mu") + tr.array("d_true")), r
+    )
     print(f"validation on the paper flight: R2 {np.round(val.quality['r2'], 4)}")
     assert min(val.quality["r2"]) > 0.95

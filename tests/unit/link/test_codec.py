@@ -44,28 +44,37 @@ def test_command_long_pads_with_zero_and_refuses_nan():
         codec.build_command_long(1, 1, 400, (0.0,) * 8)
     with pytest.raises(ValueError, match="MAV_CMD_SET_MESSAGE_INTERVAL param3"):
         codec.build_command_long(1, 1, 511, (32.0, 20000.0, math.nan))
-    with pytest.raises(ValueError, match="param4"):     # ArduPilot computes with a takeoff yaw
+    with pytest.raises(ValueError, match="param4"):  # ArduPilot computes with a takeoff yaw
         codec.build_command_long(1, 1, 22, (0, 0, 0, math.nan, 0, 0, 2.0), autopilot="ardupilot")
     m = wire(codec.build_command_long(1, 1, 22, (0, 0, 0, math.nan, 0, 0, 2.0), autopilot="px4"), 1, 191)
-    assert math.isnan(m.param4) and m.param7 == 2.0     # PX4: NaN yaw = keep the heading
+    assert math.isnan(m.param4) and m.param7 == 2.0  # PX4: NaN yaw = keep the heading
 
 
 def test_crc_extra_matches_pymavlink_for_known_messages():
     """The CRC_EXTRA computation used for EVENT / CURRENT_MODE, checked on messages pymavlink knows
     (fields in wire order, base fields only)."""
     known = {
-        mavlink.MAVLink_heartbeat_message: [("uint32_t", "custom_mode", 0), ("uint8_t", "type", 0),
-                                            ("uint8_t", "autopilot", 0), ("uint8_t", "base_mode", 0),
-                                            ("uint8_t", "system_status", 0), ("uint8_t", "mavlink_version", 0)],
+        mavlink.MAVLink_heartbeat_message: [
+            ("uint32_t", "custom_mode", 0),
+            ("uint8_t", "type", 0),
+            ("uint8_t", "autopilot", 0),
+            ("uint8_t", "base_mode", 0),
+            ("uint8_t", "system_status", 0),
+            ("uint8_t", "mavlink_version", 0),
+        ],
         mavlink.MAVLink_statustext_message: [("uint8_t", "severity", 0), ("char", "text", 50)],
         mavlink.MAVLink_timesync_message: [("int64_t", "tc1", 0), ("int64_t", "ts1", 0)],
         mavlink.MAVLink_command_long_message: [("float", f"param{i}", 0) for i in range(1, 8)]
-        + [("uint16_t", "command", 0), ("uint8_t", "target_system", 0), ("uint8_t", "target_component", 0),
-           ("uint8_t", "confirmation", 0)],
+        + [
+            ("uint16_t", "command", 0),
+            ("uint8_t", "target_system", 0),
+            ("uint8_t", "target_component", 0),
+            ("uint8_t", "confirmation", 0),
+        ],
     }
     for cls, fields in known.items():
         assert codec.crc_extra(cls.msgname, fields) == cls.crc_extra, cls.msgname
-    assert codec.EXTRA_CRC == {410: 160, 436: 193}    # EVENT, CURRENT_MODE as published in common.xml
+    assert codec.EXTRA_CRC == {410: 160, 436: 193}  # EVENT, CURRENT_MODE as published in common.xml
 
 
 def test_decode_vehicle_heartbeat_armed_offboard():

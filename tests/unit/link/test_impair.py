@@ -10,7 +10,7 @@ import pytest
 
 from offboard.link.impair import Impairment, ImpairRelay, parse_host_port
 
-N = 2000   # datagrams per statistics test: binomial sd of a 20% rate is ~0.9%, tolerances are ~4 sd
+N = 2000  # datagrams per statistics test: binomial sd of a 20% rate is ~0.9%, tolerances are ~4 sd
 
 
 class Harness:
@@ -42,14 +42,14 @@ class Harness:
         while True:
             try:
                 out.append(sock.recvfrom(65535)[0])
-            except socket.timeout:
+            except TimeoutError:
                 return out
 
     def send_up(self, n: int, pace_every: int = 50):
         for i in range(n):
             self.ctrl.sendto(i.to_bytes(4, "big"), self.relay.listen_address)
             if i % pace_every == 0:
-                time.sleep(0.002)   # keep the socket buffers from overflowing
+                time.sleep(0.002)  # keep the socket buffers from overflowing
 
 
 @pytest.fixture
@@ -60,6 +60,7 @@ def harness():
         h = Harness(imp, seed)
         made.append(h)
         return h
+
     yield make
     for h in made:
         h.close()
@@ -69,7 +70,7 @@ def test_clean_relay_is_transparent_both_ways(harness):
     h = harness(Impairment())
     h.send_up(200)
     got = h.collect(h.plant)
-    assert [int.from_bytes(d, "big") for d in got] == list(range(200))   # nothing lost, order kept
+    assert [int.from_bytes(d, "big") for d in got] == list(range(200))  # nothing lost, order kept
     # the plant replies to the relay's upstream address; the relay sends it back to the controller
     assert h.relay.controller == h.ctrl.getsockname()
     for i in range(50):
@@ -83,7 +84,7 @@ def test_loss_rate(harness):
     h = harness(Impairment(loss=0.2), seed=7)
     h.send_up(N)
     got = h.collect(h.plant)
-    assert h.relay.up.received == N      # loopback with paced sends loses nothing by itself
+    assert h.relay.up.received == N  # loopback with paced sends loses nothing by itself
     assert h.relay.up.lost + len(got) == N
     assert len(got) / N == pytest.approx(0.8, abs=0.04)
 
@@ -127,7 +128,7 @@ def test_garbage_is_injected_besides_the_real_datagrams(harness):
 
 def test_bounded_queue_counts_overflow():
     relay = ImpairRelay(("127.0.0.1", 0), ("127.0.0.1", 9), Impairment(delay_ms=1000), max_queue=10)
-    for i in range(25):
+    for _ in range(25):
         relay.schedule(relay._up, b"x", now_s=0.0)
     assert len(relay._up.queue) == 10 and relay.up.overflow == 15
 
@@ -138,6 +139,7 @@ def test_same_seed_same_pattern():
         for _ in range(300):
             r.schedule(r._up, b"x", 0.0)
         return r.up.lost, r.up.duplicated
+
     assert pattern(11) == pattern(11)
     assert pattern(11) != pattern(12)
 
@@ -160,13 +162,30 @@ def test_cli_prints_summary_on_sigterm(tmp_path):
     import signal
     import subprocess
     import sys
+
     stats = tmp_path / "stats.json"
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "offboard.cli", "impair", "--listen", f"127.0.0.1:{port}",
-                             "--forward", "127.0.0.1:9", "--loss", "0.5", "--stats", str(stats)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "offboard.cli",
+            "impair",
+            "--listen",
+            f"127.0.0.1:{port}",
+            "--forward",
+            "127.0.0.1:9",
+            "--loss",
+            "0.5",
+            "--stats",
+            str(stats),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         line = proc.stdout.readline()
         assert "impair:" in line

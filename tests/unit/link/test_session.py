@@ -83,8 +83,8 @@ def test_mode_is_confirmed_by_heartbeat_not_ack():
     vehicle.ignore_modes = True
     req = session.set_mode("GUIDED")
     run_for(session, clock, 0.3)
-    assert req.command.state is RequestState.DONE     # ACK accepted...
-    assert req.pending                                  # ...but not confirmed
+    assert req.command.state is RequestState.DONE  # ACK accepted...
+    assert req.pending  # ...but not confirmed
     run_for(session, clock, 5.0)
     assert req.state is RequestState.FAILED and "not shown by the heartbeat" in req.detail
 

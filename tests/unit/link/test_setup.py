@@ -5,9 +5,9 @@ import sys
 
 import pytest
 
+from flightspec.autopilot import ResponseSpec
 from offboard.link.session import LinkConflict
 from offboard.link.setup import LinkLock, url_lock_key, vehicle_lock_key, with_link_delay
-from quadsim.autopilot import ResponseSpec
 
 
 def test_lock_keys_name_the_shared_resource():
@@ -20,10 +20,19 @@ def test_lock_keys_name_the_shared_resource():
 
 
 def test_second_process_is_refused_and_lock_freed_when_holder_dies(tmp_path):
-    holder = subprocess.Popen([sys.executable, "-c", (
-        "import sys, time; from pathlib import Path; from offboard.link.setup import LinkLock; "
-        f"l = LinkLock(Path({str(tmp_path)!r})); l.claim('udp-listen-1'); print('held', flush=True); time.sleep(30)")],
-        stdout=subprocess.PIPE, text=True)
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            (
+                "import sys, time; from pathlib import Path; from offboard.link.setup import LinkLock; "
+                f"lock = LinkLock(Path({str(tmp_path)!r})); lock.claim('udp-listen-1'); "
+                "print('held', flush=True); time.sleep(30)"
+            ),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline().strip() == "held"
         with pytest.raises(LinkConflict, match=rf"udp-listen-1.*pid {holder.pid}"):
@@ -32,7 +41,7 @@ def test_second_process_is_refused_and_lock_freed_when_holder_dies(tmp_path):
         holder.kill()
         holder.wait()
     lock = LinkLock(tmp_path)
-    lock.claim("udp-listen-1")          # the OS released it with the process
+    lock.claim("udp-listen-1")  # the OS released it with the process
     assert lock.keys == ["udp-listen-1"]
     lock.release()
 
@@ -41,8 +50,8 @@ def test_round_trip_joins_the_dead_time_only_when_it_matters():
     response = ResponseSpec(dead_time_s=(0.2, 0.2, 0.05, 0.06), accel_max=(2.5, 2.5, 2.5, 3.0))
     out = with_link_delay(response, 0.3, 1 / 30)
     assert out.dead_time_s == pytest.approx((0.5, 0.5, 0.35, 0.36)) and out.accel_max == response.accel_max
-    assert with_link_delay(response, 0.01, 1 / 30) is None     # under half a period: no step of prediction
-    assert with_link_delay(response, None, 1 / 30) is None     # no TIMESYNC answer
+    assert with_link_delay(response, 0.01, 1 / 30) is None  # under half a period: no step of prediction
+    assert with_link_delay(response, None, 1 / 30) is None  # no TIMESYNC answer
 
 
 class _Heartbeat:
@@ -72,6 +81,7 @@ class _FakeSession:
 def test_a_refusal_on_the_heartbeat_comes_before_any_stream_is_requested(tmp_path):
     from offboard.flight.safety import SafetyMonitor
     from offboard.link.setup import Refused, establish
+
     ses = _FakeSession()
     refuse = lambda s: SafetyMonitor.engage_refusal(s.armed, s.mode, s.autopilot.tracking_mode, False, False)  # noqa: E731
     with pytest.raises(Refused, match="--arm was not given"):

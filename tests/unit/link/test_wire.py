@@ -11,8 +11,16 @@ from pymavlink.generator.mavcrc import x25crc
 
 from offboard.clock import FakeClock
 from offboard.link import codec
-from offboard.link.session import (ARDUPILOT_COPTER_MODES, PX4_MODES, Autopilot, LinkConflict, RequestState,
-                                   StreamError, VehicleNotFound, VehicleSession)
+from offboard.link.session import (
+    ARDUPILOT_COPTER_MODES,
+    PX4_MODES,
+    Autopilot,
+    LinkConflict,
+    RequestState,
+    StreamError,
+    VehicleNotFound,
+    VehicleSession,
+)
 from tests.fakes import PX4_LOITER, PX4_OFFBOARD, FakeLink, FakeVehicle, mavlink
 
 LPN, ATT = codec.MSG_ID_LOCAL_POSITION_NED, codec.MSG_ID_ATTITUDE
@@ -94,14 +102,14 @@ def test_streams_verified_at_the_requested_rate():
     checks = session.start_streams({LPN: 50.0, ATT: 50.0})
     for c in checks.values():
         assert c.ok and c.how == "SET_MESSAGE_INTERVAL"
-        assert c.measured_hz == pytest.approx(50.0, abs=2.0)      # the fake streams at exactly 50 Hz
+        assert c.measured_hz == pytest.approx(50.0, abs=2.0)  # the fake streams at exactly 50 Hz
 
 
 def test_ardupilot_denied_interval_falls_back_to_request_data_stream():
     clock, vehicle, session = make("ardupilot", streams_need_request=True)
     vehicle.refuse.add(codec.MAV_CMD_SET_MESSAGE_INTERVAL)
     session.wait_for_vehicle(3.0)
-    assert session.vehicle_state() is None                       # Copter's stream rates start at 0
+    assert session.vehicle_state() is None  # Copter's stream rates start at 0
     checks = session.start_streams({LPN: 50.0, ATT: 50.0})
     assert vehicle.data_streams == {mavlink.MAV_DATA_STREAM_POSITION: 50, mavlink.MAV_DATA_STREAM_EXTRA1: 50}
     for c in checks.values():
@@ -118,11 +126,11 @@ def test_stream_that_never_arrives_is_an_error_naming_the_message():
         session.start_streams({LPN: 50.0, ATT: 50.0}, timeout_s=3.0)
     text = str(err.value)
     assert "LOCAL_POSITION_NED" in text and "ATTITUDE" in text and "DENIED" in text and "REQUEST_DATA_STREAM" in text
-    assert clock.now() == pytest.approx(3.0, abs=0.1)             # the stream timeout, not a silent wait
+    assert clock.now() == pytest.approx(3.0, abs=0.1)  # the stream timeout, not a silent wait
 
 
 def test_event_decoded_to_px4_text_and_unknown_event_kept_by_id():
-    args = struct.pack("<B", 6)                                     # arm_disarm_reason: landing
+    args = struct.pack("<B", 6)  # arm_disarm_reason: landing
     payload = struct.pack("<IIHBBB", 1 << 24 | 16017271, 1234, 7, 0, 0, 6) + args.ljust(40, b"\0")
     text = codec.decode(Raw(extra_frame(410, payload)), 1.0)
     assert text.text == "Disarmed by landing" and text.severity == 6 and text.sysid == 1
@@ -132,16 +140,16 @@ def test_event_decoded_to_px4_text_and_unknown_event_kept_by_id():
     assert codec.decode(Raw(extra_frame(410, other)), 1.0).text == "event 1/42 args 05"
     corrupt = bytearray(extra_frame(410, payload))
     corrupt[12] ^= 0xFF
-    assert codec.decode(Raw(bytes(corrupt)), 1.0) is None          # bad CRC: dropped, not shown
+    assert codec.decode(Raw(bytes(corrupt)), 1.0) is None  # bad CRC: dropped, not shown
 
 
 def test_mode_confirmed_from_current_mode_before_the_heartbeat():
     clock, vehicle, session = make("px4")
-    vehicle.ignore_modes = True                                     # PX4: ACCEPTED, mode not taken
+    vehicle.ignore_modes = True  # PX4: ACCEPTED, mode not taken
     session.wait_for_vehicle(3.0)
     req = session.set_mode("AUTO.LOITER")
     run_for(session, clock, 0.1)
-    assert req.command.state is RequestState.DONE and req.pending   # the ACK alone is not enough
+    assert req.command.state is RequestState.DONE and req.pending  # the ACK alone is not enough
     vehicle._injected.append(Raw(extra_frame(436, struct.pack("<IIB", PX4_LOITER, PX4_LOITER, 0))))
     run_for(session, clock, 0.05)
     assert req.state is RequestState.DONE and "CURRENT_MODE" in req.detail and session.mode == "AUTO.LOITER"
@@ -160,11 +168,11 @@ def test_two_acks_for_one_mode_request_settle_it_once():
     clock, vehicle, session = make("px4")
     session.wait_for_vehicle(3.0)
     run_for(session, clock, 0.2)
-    req = session.set_mode("OFFBOARD")   # refused: no setpoints streamed
+    req = session.set_mode("OFFBOARD")  # refused: no setpoints streamed
     vehicle._outbox.append(mavlink.MAVLink_command_ack_message(176, mavlink.MAV_RESULT_DENIED, 0, 0, 1, 191))
     run_for(session, clock, 0.1)
     assert req.state is RequestState.FAILED
-    assert [m.command for _, m in vehicle.commands].count(176) == 1     # not resent
+    assert [m.command for _, m in vehicle.commands].count(176) == 1  # not resent
 
 
 def test_ack_addressed_elsewhere_or_from_another_component_is_ignored():
@@ -172,10 +180,10 @@ def test_ack_addressed_elsewhere_or_from_another_component_is_ignored():
     vehicle.no_ack.add(400)
     session.wait_for_vehicle(3.0)
     req = session.arm()
-    vehicle._outbox.append(mavlink.MAVLink_command_ack_message(400, 0, 0, 0, 7, 191))     # to system 7
-    vehicle.inject(mavlink.MAVLink_command_ack_message(400, 0, 0, 0, 1, 191), 1, 154)     # from a gimbal
+    vehicle._outbox.append(mavlink.MAVLink_command_ack_message(400, 0, 0, 0, 7, 191))  # to system 7
+    vehicle.inject(mavlink.MAVLink_command_ack_message(400, 0, 0, 0, 1, 191), 1, 154)  # from a gimbal
     run_for(session, clock, 0.1)
-    assert req.pending and session.ignored_acks == 1     # the gimbal's is not the autopilot's at all
+    assert req.pending and session.ignored_acks == 1  # the gimbal's is not the autopilot's at all
     vehicle._outbox.append(mavlink.MAVLink_command_ack_message(400, 0, 0, 0, 1, 191))
     run_for(session, clock, 0.1)
     assert req.state is RequestState.DONE
@@ -183,7 +191,7 @@ def test_ack_addressed_elsewhere_or_from_another_component_is_ignored():
 
 def test_unsigned_heartbeat_does_not_count_on_a_signed_link():
     clock, vehicle, session = make("px4")
-    session.connection.signing_key = bytes(32)       # the fake's heartbeats arrive unsigned
+    session.connection.signing_key = bytes(32)  # the fake's heartbeats arrive unsigned
     with pytest.raises(VehicleNotFound, match="unsigned vehicle heartbeats ignored"):
         session.wait_for_vehicle(2.5)
     assert session.target_system is None and session.ignored_unsigned_heartbeats >= 2
@@ -192,8 +200,9 @@ def test_unsigned_heartbeat_does_not_count_on_a_signed_link():
 def test_another_companion_heartbeat_is_refused_before_commanding():
     clock, vehicle, session = make("px4")
     session.wait_for_vehicle(3.0)
-    other = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
-                                              0, 0, mavlink.MAV_STATE_ACTIVE, 3)
+    other = mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3
+    )
     vehicle.inject(other, 1, 196)
     with pytest.raises(LinkConflict, match="1/196"):
         session.listen_for_companions(1.2)
@@ -222,7 +231,7 @@ def test_timesync_round_trip_measured():
 
 def test_session_uses_the_heartbeats_sysid():
     clock = FakeClock()
-    vehicle = FakeVehicle(clock, "px4", sysid=4)           # PX4 instance 3
+    vehicle = FakeVehicle(clock, "px4", sysid=4)  # PX4 instance 3
     session = VehicleSession(FakeLink(vehicle), clock).open()
     session.wait_for_vehicle(3.0)
     assert session.target_system == 4 and session.autopilot is Autopilot.PX4
@@ -244,4 +253,6 @@ def test_stop_message_asks_for_interval_minus_one_on_our_link(flavour):
     assert sorted(m.param1 for m in stops) == sorted(float(i) for i in codec.UNREAD_STREAMS)
     assert all((m.param2, m.param3) == (-1.0, 0.0) for m in stops)
     # none of them is a message the companion reads
-    assert not {codec.MSG_ID_LOCAL_POSITION_NED, codec.MSG_ID_ATTITUDE, codec.MSG_ID_TIMESYNC} & set(codec.UNREAD_STREAMS)
+    assert not {codec.MSG_ID_LOCAL_POSITION_NED, codec.MSG_ID_ATTITUDE, codec.MSG_ID_TIMESYNC} & set(
+        codec.UNREAD_STREAMS
+    )

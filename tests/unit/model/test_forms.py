@@ -4,8 +4,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from flightspec.vehicle import M100_XI
 from offboard.model import DisturbedPlant, coriolis_C, inertia_M, kinematics_J, regressor_Y
-from quadsim.spec.vehicle import M100_XI
 
 RNG = np.random.default_rng(4)
 OFFSETS = [(0.0, 0.0), (0.12, -0.07)]
@@ -24,11 +24,13 @@ def test_numpy_and_casadi_forms_agree_on_random_states(offset):
         nu = RNG.normal(0, 2, 4)
         psi = RNG.uniform(-4, 4)
         # machine precision: both forms evaluate the same expressions in double
-        np.testing.assert_allclose(_casadi_value(lambda p: kinematics_J(p, offset), np.array([psi])),
-                                   kinematics_J(psi, offset), atol=1e-12)
+        np.testing.assert_allclose(
+            _casadi_value(lambda p: kinematics_J(p, offset), np.array([psi])), kinematics_J(psi, offset), atol=1e-12
+        )
         np.testing.assert_allclose(_casadi_value(lambda x: inertia_M(x, offset), xi), inertia_M(xi, offset), atol=1e-12)
-        np.testing.assert_allclose(_casadi_value(lambda x, v: coriolis_C(x, v, offset), xi, nu),
-                                   coriolis_C(xi, nu, offset), atol=1e-12)
+        np.testing.assert_allclose(
+            _casadi_value(lambda x, v: coriolis_C(x, v, offset), xi, nu), coriolis_C(xi, nu, offset), atol=1e-12
+        )
 
 
 @pytest.mark.parametrize("offset", OFFSETS)
@@ -43,8 +45,11 @@ def test_regressor_identity(offset):
 
 def test_regressor_casadi_form_matches_numpy():
     nu, nu_dot = RNG.normal(0, 1, 4), RNG.normal(0, 1, 4)
-    np.testing.assert_allclose(_casadi_value(lambda a, b: regressor_Y(a, b, (0.1, 0.2)), nu_dot, nu),
-                               regressor_Y(nu_dot, nu, (0.1, 0.2)), atol=1e-12)
+    np.testing.assert_allclose(
+        _casadi_value(lambda a, b: regressor_Y(a, b, (0.1, 0.2)), nu_dot, nu),
+        regressor_Y(nu_dot, nu, (0.1, 0.2)),
+        atol=1e-12,
+    )
 
 
 def test_kinematics_is_a_yaw_rotation_without_offsets():
@@ -60,7 +65,7 @@ def test_plant_steady_state_gain_is_C_inverse():
     mu = np.array([1.0, 0.0, 0.0, 0.0])
     for k in range(30 * 20):
         x = plant.step(x, mu, k / 30, 1 / 30, lambda t: np.zeros(4))
-    np.testing.assert_allclose(x[4], 1 / M100_XI[9], rtol=1e-3)   # 1/xi10 = 1.683
+    np.testing.assert_allclose(x[4], 1 / M100_XI[9], rtol=1e-3)  # 1/xi10 = 1.683
     assert abs(x[5]) < 1e-9 and abs(x[7]) < 1e-9
 
 
@@ -78,7 +83,7 @@ def test_yaw_acceleration_pushes_only_an_offset_point():
     """M's yaw column is bound to the offset as its yaw row is (docs/derivation.md, departure 1b):
     about its own centre (a = b = 0) a turn does not push the vehicle; with an offset it does."""
     xi = np.asarray(M100_XI)
-    turn = np.array([0.0, 0.0, 0.0, 1.0])                 # 1 rad/s^2 of yaw acceleration
+    turn = np.array([0.0, 0.0, 0.0, 1.0])  # 1 rad/s^2 of yaw acceleration
     centred = np.linalg.solve(inertia_M(xi), inertia_M(xi) @ turn)
     assert np.allclose(inertia_M(xi) @ turn, [0, 0, 0, xi[8]]) and np.allclose(centred, turn)
     a, b = 0.12, -0.07

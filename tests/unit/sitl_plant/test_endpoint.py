@@ -24,20 +24,20 @@ def test_udp_default_target_then_whoever_spoke():
     other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         link.send(_hb())
-        assert _recv_udp(first)[0].get_type() == "HEARTBEAT"          # default target
+        assert _recv_udp(first)[0].get_type() == "HEARTBEAT"  # default target
         other.sendto(b"\x00garbage", link.sock.getsockname())
         select.select([link.sock], [], [], 1.0)
         got = link.receive([link.sock])
         assert got and got[0].msg.get_type() == "BAD_DATA"
         link.send(_hb())
-        assert _recv_udp(first)[0].get_type() == "HEARTBEAT"          # garbage does not take the stream
+        assert _recv_udp(first)[0].get_type() == "HEARTBEAT"  # garbage does not take the stream
         mav = make_parser(9, 191)
         mav.send(_hb())
         other.sendto(mav.file.data, link.sock.getsockname())
         select.select([link.sock], [], [], 1.0)
         assert link.receive([link.sock])[0].msg.get_type() == "HEARTBEAT"
         link.send(_hb())
-        assert _recv_udp(other)[0].get_type() == "HEARTBEAT"          # now the peer that spoke
+        assert _recv_udp(other)[0].get_type() == "HEARTBEAT"  # now the peer that spoke
     finally:
         link.close()
         first.close()
@@ -56,12 +56,12 @@ def test_tcp_messages_stay_whole_and_a_stalled_client_is_dropped():
             ready, _, _ = select.select(link.fileno_list(), [], [], 0.1)
             link.receive(ready)
         assert len(link.clients) == 2
-        for conn in link.clients:                # small kernel buffers: the backlog builds up in the link
+        for conn in link.clients:  # small kernel buffers: the backlog builds up in the link
             conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
         parser = make_parser()
         received = []
         big = mavlink.MAVLink_statustext_message(6, b"x" * 50)
-        for i in range(20000):                 # ~1.3 MB: more than the staller's buffers + MAX_PENDING
+        for i in range(20000):  # ~1.3 MB: more than the staller's buffers + MAX_PENDING
             link.send(big)
             if i % 200 == 0:
                 reader.setblocking(False)
@@ -73,8 +73,8 @@ def test_tcp_messages_stay_whole_and_a_stalled_client_is_dropped():
                         received.extend(parser.parse_buffer(chunk) or [])
                 except BlockingIOError:
                     pass
-        assert len(link.clients) == 1                                  # the staller was let go
-        assert received and all(m.get_type() == "STATUSTEXT" for m in received)   # no torn frames
+        assert len(link.clients) == 1  # the staller was let go
+        assert received and all(m.get_type() == "STATUSTEXT" for m in received)  # no torn frames
     finally:
         link.close()
         reader.close()

@@ -1,7 +1,8 @@
 import math
 
 import numpy as np
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from offboard import frames as offboard_frames
 from sitl_plant import frames
@@ -19,8 +20,9 @@ def test_wrap_pi_range_and_equivalence(a):
 @given(angles)
 def test_wrap_agrees_with_offboard_copy(a):
     # the packages keep their own copies on purpose; this test holds them together
-    assert math.isclose(frames.wrap_pi(a), offboard_frames.wrap_pi(a), abs_tol=1e-12) or \
-        math.isclose(abs(frames.wrap_pi(a)), math.pi, abs_tol=1e-12)
+    assert math.isclose(frames.wrap_pi(a), offboard_frames.wrap_pi(a), abs_tol=1e-12) or math.isclose(
+        abs(frames.wrap_pi(a)), math.pi, abs_tol=1e-12
+    )
 
 
 @given(angles)
@@ -30,9 +32,9 @@ def test_yaw_round_trip(psi):
 
 
 def test_yaw_conventions():
-    assert math.isclose(frames.yaw_enu_to_ned(0.0), math.pi / 2)          # facing east
-    assert math.isclose(frames.yaw_enu_to_ned(math.pi / 2), 0.0)          # facing north
-    assert math.isclose(frames.yaw_enu_to_ned(-math.pi / 2), math.pi)     # facing south: +pi, not -pi
+    assert math.isclose(frames.yaw_enu_to_ned(0.0), math.pi / 2)  # facing east
+    assert math.isclose(frames.yaw_enu_to_ned(math.pi / 2), 0.0)  # facing north
+    assert math.isclose(frames.yaw_enu_to_ned(-math.pi / 2), math.pi)  # facing south: +pi, not -pi
 
 
 @given(st.floats(-10, 10), st.floats(-10, 10), st.floats(-10, 10))

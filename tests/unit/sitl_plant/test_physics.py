@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from quadsim.spec import load_vehicle
+from flightspec import load_vehicle
 from sitl_plant.physics import Params, Plant
 from tests.conftest import CONFIG
 
@@ -19,7 +19,7 @@ def test_steady_state_gain_is_c_inverse():
     p = Plant(Params(XI), (0, 0, 10, 0))
     _fly(p, (1.0, 0.0, 0.0, 0.0), 15.0)
     assert p.nu[0] == pytest.approx(1 / XI[9], rel=1e-4)
-    assert p.eta[0] > 15 and abs(p.eta[1]) < 1e-9      # heading east (psi 0): x grows
+    assert p.eta[0] > 15 and abs(p.eta[1]) < 1e-9  # heading east (psi 0): x grows
 
 
 def test_ground_disarmed_nothing_moves():

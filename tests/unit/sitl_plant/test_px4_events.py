@@ -5,19 +5,22 @@ import pytest
 from offboard.link.px4_events import event_text
 from sitl_plant import loop as plant_loop
 
-CASES = [("Arming denied: no offboard signal", "Arming denied: Resolve system health failures first"),
-         ("Armed", "Armed by external command"),
-         ("Disarmed by landing", "Disarmed by landing"),
-         ("Disarmed (forced)", "Disarmed by external command"),
-         ("Failsafe: offboard lost, returning", "Failsafe activated: switching to RTL"),
-         ("Failsafe: offboard lost, landing", "Failsafe activated: switching to Land"),
-         ("Failsafe: offboard lost, holding position", "Failsafe activated: switching to Hold"),
-         ("Landing detected", "Landing detected")]
+CASES = [
+    ("Arming denied: no offboard signal", "Arming denied: Resolve system health failures first"),
+    ("Armed", "Armed by external command"),
+    ("Disarmed by landing", "Disarmed by landing"),
+    ("Disarmed (forced)", "Disarmed by external command"),
+    ("Failsafe: offboard lost, returning", "Failsafe activated: switching to RTL"),
+    ("Failsafe: offboard lost, landing", "Failsafe activated: switching to Land"),
+    ("Failsafe: offboard lost, holding position", "Failsafe activated: switching to Hold"),
+    ("Landing detected", "Landing detected"),
+]
 
 
 @pytest.mark.parametrize("said,shown", CASES)
 def test_event_ids_decode_to_the_plants_meaning(said, shown):
     from tests.unit.sitl_plant.test_loop import _loop
+
     loop, link, _ = _loop()
     loop.event(6, said)
     ev = [m for m in link.out if m.get_type() == "EVENT"][-1]

@@ -47,4 +47,4 @@ def test_the_design_file_in_wind_flies_the_readme_figures():
         assert not isinstance(trace, str), trace
         flown[controller] = summarize(trace, config.controller.mu_max)["pos_rmse_after_10s_m"]
         assert flown[controller] == pytest.approx(row[controller], rel=0.05), (controller, flown, row)
-    assert flown["mod"] < 0.7 * flown["nominal"]           # the observer pays on this plant (0.102 vs 0.186)
+    assert flown["mod"] < 0.7 * flown["nominal"]  # the observer pays on this plant (0.102 vs 0.186)

@@ -15,7 +15,7 @@ def _count(s: RateScheduler, seconds: float, dt: float) -> dict[int, int]:
 
 def test_rates_exact_on_a_grid_even_with_jittery_wakes():
     s = RateScheduler({1: 30.0, 2: 50.0, 3: 0.5})
-    counts = _count(s, 10.0, 0.007)        # wakes every 7 ms, not a multiple of any period
+    counts = _count(s, 10.0, 0.007)  # wakes every 7 ms, not a multiple of any period
     assert counts[1] == pytest.approx(300, abs=1) and counts[2] == pytest.approx(500, abs=1)
     assert counts[3] == 5
 
@@ -25,7 +25,7 @@ def test_set_message_interval_semantics():
     assert s.set_interval_us(1, 100000, 0.0) and s.rate_hz(1) == pytest.approx(10.0)
     s.set_interval_us(1, -1, 0.0)
     assert s.rate_hz(1) == 0.0 and s.due(5.0) == []
-    s.set_interval_us(1, 0, 0.0)          # 0: back to the default
+    s.set_interval_us(1, 0, 0.0)  # 0: back to the default
     assert s.rate_hz(1) == pytest.approx(30.0)
     assert not s.set_interval_us(1, float("nan"), 0.0)
 
@@ -38,7 +38,7 @@ def test_late_loop_skips_ahead_instead_of_bursting():
 
 def test_streams_started_apart_share_their_instants_on_one_grid():
     s = RateScheduler({1: 10.0, 2: 5.0})
-    s.set_rate(3, 50.0, 3.2371)               # started later, at an odd time: due at once, then on the grid
+    s.set_rate(3, 50.0, 3.2371)  # started later, at an odd time: due at once, then on the grid
     s.set_rate(4, 50.0, 4.0123)
     instants: dict[int, set] = {}
     t = 0.0

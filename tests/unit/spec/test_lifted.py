@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from flightspec import load_scenario
+from flightspec.scenario import lifted
+from flightspec.signals import MinJerkPath, Raised, SineSum, raised
 from offboard.controllers.step_function import symbolic_reference
-from quadsim.signals import MinJerkPath, Raised, SineSum, raised
-from quadsim.spec import load_scenario
-from quadsim.spec.scenario import lifted
 from tests.conftest import REPO
 
 
@@ -22,7 +22,7 @@ def test_the_paper_lifted_is_the_paper_higher_by_the_lift():
     np.testing.assert_array_equal(b.eta_dot, a.eta_dot)
     np.testing.assert_array_equal(b.eta_ddot, a.eta_ddot)
     assert up.disturbance == paper.disturbance
-    assert isinstance(up.reference.z, SineSum)            # still compiled into the controller's step
+    assert isinstance(up.reference.z, SineSum)  # still compiled into the controller's step
     assert symbolic_reference(up.reference, 0.0) is not None
 
 

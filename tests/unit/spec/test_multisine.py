@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadsim.signals import Sine, SineSum, Tapered
-from quadsim.spec import SpecError, load_scenario
+from flightspec import SpecError, load_scenario
+from flightspec.signals import Sine, SineSum, Tapered
 
 REPO = Path(__file__).resolve().parents[3]
 IDENTIFY = REPO / "config" / "scenarios" / "identify.toml"
@@ -15,7 +15,7 @@ IDENTIFY = REPO / "config" / "scenarios" / "identify.toml"
 
 def test_identify_scenario_respects_its_limits_and_starts_and_ends_at_rest():
     spec = load_scenario(IDENTIFY)
-    t = np.linspace(0, spec.duration_s, 120001)   # 2 ms: finer than the 0.05 / w_max grid of the scaling
+    t = np.linspace(0, spec.duration_s, 120001)  # 2 ms: finer than the 0.05 / w_max grid of the scaling
     s = spec.reference.sample(t)
     center = np.array([0.0, 0.0, 5.0, 0.0])
     excursion = np.abs(s.eta - center).max(axis=0)
@@ -49,17 +49,26 @@ def _scenario(tmp_path, edit):
     return p
 
 
-@pytest.mark.parametrize("edit, key, problem", [
-    (("yaw = [0.942,", "yaw = [0.314,"), "reference.freqs_rad_s.yaw", "must be distinct"),
-    (("x = [0.314, 1.152,", "x = [0.314, 0.33,"), "reference.freqs_rad_s.x", "within the resolution"),
-    (("ramp_s = 4.0", "ramp_s = 31.0"), "reference.ramp_s", "must fit in duration_s"),
-    (("max_speed_m_s = [1.5, 1.5, 0.8]", "max_speed_m_s = [1.5, 0.0, 0.8]"), "reference.max_speed_m_s[1]",
-     "must be > 0"),
-    (("max_yaw_excursion_rad = 1.0", "max_yaw_excursion_rad = 4.0"), "reference.max_yaw_excursion_rad",
-     "must be <= 3.14"),
-    (("z = [0.733,", "zz = [0.733,"), "reference.freqs_rad_s.zz", "unknown key"),
-    (("max_yaw_rate_rad_s = 1.2\n", ""), "reference.max_yaw_rate_rad_s", "missing"),
-])
+@pytest.mark.parametrize(
+    "edit, key, problem",
+    [
+        (("yaw = [0.942,", "yaw = [0.314,"), "reference.freqs_rad_s.yaw", "must be distinct"),
+        (("x = [0.314, 1.152,", "x = [0.314, 0.33,"), "reference.freqs_rad_s.x", "within the resolution"),
+        (("ramp_s = 4.0", "ramp_s = 31.0"), "reference.ramp_s", "must fit in duration_s"),
+        (
+            ("max_speed_m_s = [1.5, 1.5, 0.8]", "max_speed_m_s = [1.5, 0.0, 0.8]"),
+            "reference.max_speed_m_s[1]",
+            "must be > 0",
+        ),
+        (
+            ("max_yaw_excursion_rad = 1.0", "max_yaw_excursion_rad = 4.0"),
+            "reference.max_yaw_excursion_rad",
+            "must be <= 3.14",
+        ),
+        (("z = [0.733,", "zz = [0.733,"), "reference.freqs_rad_s.zz", "unknown key"),
+        (("max_yaw_rate_rad_s = 1.2\n", ""), "reference.max_yaw_rate_rad_s", "missing"),
+    ],
+)
 def test_bad_multisine_names_file_key_and_problem(tmp_path, edit, key, problem):
     path = _scenario(tmp_path, edit)
     with pytest.raises(SpecError) as err:

@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
+from flightspec import SpecError, load_vehicle
+from flightspec.vehicle import Geofence, SafetySpec
 from offboard.config import load_config
-from quadsim.spec import SpecError, load_vehicle
-from quadsim.spec.vehicle import Geofence, SafetySpec
 
 REPO = Path(__file__).resolve().parents[3]
 M100 = (REPO / "config" / "m100.toml").read_text()
@@ -44,23 +44,45 @@ def test_the_plant_reads_the_same_file(tmp_path):
     assert load_vehicle(p).safety.geofence.kind == "box"
 
 
-@pytest.mark.parametrize("extra, key, problem", [
-    ('\n[safety]\nmin_altitude_m = -1\n', "safety.min_altitude_m", "must be >= 0"),
-    ('\n[safety]\nmin_altitude_m = 3\nsafe_altitude_m = 2\n', "safety.safe_altitude_m", "must be >= min_altitude_m"),
-    ('\n[safety]\nfloor = 1\n', "safety.floor", "unknown key"),
-    ('\n[safety.geofence]\nkind = "sphere"\nz_max_m = 5\n', "safety.geofence.kind", "must be one of box, cylinder"),
-    ('\n[safety.geofence]\nkind = "box"\nx_m = [5, -5]\ny_m = [0, 1]\nz_max_m = 5\n', "safety.geofence.x_m",
-     "min < max"),
-    ('\n[safety.geofence]\nkind = "box"\nx_m = [0, 1]\nz_max_m = 5\n', "safety.geofence.y_m", "missing"),
-    ('\n[safety.geofence]\nkind = "box"\nx_m = [0, 1]\ny_m = [0, 1]\nz_max_m = 0.2\n', "safety.geofence.z_max_m",
-     "must be above [safety] min_altitude_m"),
-    ('\n[safety.geofence]\nkind = "cylinder"\ncenter_m = [0, 0]\nradius_m = 0\nz_max_m = 5\n',
-     "safety.geofence.radius_m", "must be > 0"),
-    ('\n[safety.geofence]\nkind = "cylinder"\ncenter_m = [0, 0]\nradius_m = 2\nz_max_m = 5\nx_m = [0, 1]\n',
-     "safety.geofence.x_m", 'belongs to kind = "box"'),
-    ('\n[safety.geofence]\nkind = "cylinder"\ncenter_m = [0, nan]\nradius_m = 2\nz_max_m = 5\n',
-     "safety.geofence.center_m[1]", "must be finite"),
-])
+@pytest.mark.parametrize(
+    "extra, key, problem",
+    [
+        ("\n[safety]\nmin_altitude_m = -1\n", "safety.min_altitude_m", "must be >= 0"),
+        (
+            "\n[safety]\nmin_altitude_m = 3\nsafe_altitude_m = 2\n",
+            "safety.safe_altitude_m",
+            "must be >= min_altitude_m",
+        ),
+        ("\n[safety]\nfloor = 1\n", "safety.floor", "unknown key"),
+        ('\n[safety.geofence]\nkind = "sphere"\nz_max_m = 5\n', "safety.geofence.kind", "must be one of box, cylinder"),
+        (
+            '\n[safety.geofence]\nkind = "box"\nx_m = [5, -5]\ny_m = [0, 1]\nz_max_m = 5\n',
+            "safety.geofence.x_m",
+            "min < max",
+        ),
+        ('\n[safety.geofence]\nkind = "box"\nx_m = [0, 1]\nz_max_m = 5\n', "safety.geofence.y_m", "missing"),
+        (
+            '\n[safety.geofence]\nkind = "box"\nx_m = [0, 1]\ny_m = [0, 1]\nz_max_m = 0.2\n',
+            "safety.geofence.z_max_m",
+            "must be above [safety] min_altitude_m",
+        ),
+        (
+            '\n[safety.geofence]\nkind = "cylinder"\ncenter_m = [0, 0]\nradius_m = 0\nz_max_m = 5\n',
+            "safety.geofence.radius_m",
+            "must be > 0",
+        ),
+        (
+            '\n[safety.geofence]\nkind = "cylinder"\ncenter_m = [0, 0]\nradius_m = 2\nz_max_m = 5\nx_m = [0, 1]\n',
+            "safety.geofence.x_m",
+            'belongs to kind = "box"',
+        ),
+        (
+            '\n[safety.geofence]\nkind = "cylinder"\ncenter_m = [0, nan]\nradius_m = 2\nz_max_m = 5\n',
+            "safety.geofence.center_m[1]",
+            "must be finite",
+        ),
+    ],
+)
 def test_bad_safety_tables_name_file_and_key(tmp_path, extra, key, problem):
     with pytest.raises(SpecError) as err:
         _load(tmp_path, extra)

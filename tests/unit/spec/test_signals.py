@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadsim.spec import load_scenario
+from flightspec import load_scenario
 
 REPO = Path(__file__).resolve().parents[3]
 SCEN = REPO / "config" / "scenarios"

@@ -2,8 +2,8 @@
 
 import pytest
 
-from quadsim.signing import UNSIGNED_ALLOWED_IDS, allow_unsigned, load_signing_key, parse_signing_key
-from quadsim.spec import SpecError
+from flightspec import SpecError
+from flightspec.signing import UNSIGNED_ALLOWED_IDS, allow_unsigned, load_signing_key, parse_signing_key
 
 
 def test_hex_and_raw_forms(tmp_path):
@@ -28,4 +28,4 @@ def test_missing_file_names_it(tmp_path):
 def test_policy_is_heartbeat_and_radio_status_only():
     assert UNSIGNED_ALLOWED_IDS == {0, 109}
     assert allow_unsigned(None, 0) and allow_unsigned(None, 109)
-    assert not allow_unsigned(None, 76) and not allow_unsigned(None, 84)   # COMMAND_LONG, SET_POSITION_TARGET
+    assert not allow_unsigned(None, 76) and not allow_unsigned(None, 84)  # COMMAND_LONG, SET_POSITION_TARGET

@@ -14,7 +14,7 @@ def test_plot_rejects_missing_foreign_and_empty_inputs(tmp_path, capsys):
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not an mcap file at all")
     assert main(["plot", str(junk)]) == 2
-    assert main(["plot", str(tmp_path)]) == 2          # a directory without CSV traces
+    assert main(["plot", str(tmp_path)]) == 2  # a directory without CSV traces
     err = capsys.readouterr().err
     assert "no such file" in err and "not a readable MCAP" in err and "no CSV traces" in err
 
@@ -41,7 +41,7 @@ def test_watch_table_shows_every_vehicle_with_truth_and_drops():
     console = Console(width=250, record=True)
     console.print(build_table(views, time.time(), "test", WIDE))
     text = console.export_text()
-    assert "v1" in text and "v2" in text and "+0.50" in text     # truth column for v1 only
+    assert "v1" in text and "v2" in text and "+0.50" in text  # truth column for v1 only
     # |d_hat - d|, one per line: observer (.01,.02,.03,.04), adaptive (0,0,.1,0) vs d (.5,0,0,0)
     assert "0.493" in text and "0.510" in text
     assert views["v1"].steps == 3 and views["v1"].rate_hz(time.time()) > 0

@@ -13,8 +13,19 @@ from tests.unit.telemetry.test_schema import sample
 def controller_events(s, stamp, rx, order=None):
     payloads = schema.encode_step(s, stamp)
     topics = order or list(payloads)
-    return [Event("data", schema.key("offboard", s.vehicle_id, t), "offboard", s.vehicle_id, t, payloads[t], rx,
-                  raw=schema.dumps(payloads[t])) for t in topics]
+    return [
+        Event(
+            "data",
+            schema.key("offboard", s.vehicle_id, t),
+            "offboard",
+            s.vehicle_id,
+            t,
+            payloads[t],
+            rx,
+            raw=schema.dumps(payloads[t]),
+        )
+        for t in topics
+    ]
 
 
 def truth_events(vid, seq, stamp, d):
@@ -28,13 +39,15 @@ def test_assembler_joins_topics_in_any_order_and_attaches_truth():
     asm = StepAssembler()
     for ev in truth_events("v1", 0, 10.0, (0.5, 0, 0, 0)):
         assert asm.feed(ev) is None
-    evs = controller_events(sample(vehicle_id="v1", seq=3), 10.0, 10.001, order=list(reversed(schema.CONTROLLER_TOPICS)))
+    evs = controller_events(
+        sample(vehicle_id="v1", seq=3), 10.0, 10.001, order=list(reversed(schema.CONTROLLER_TOPICS))
+    )
     outs = [asm.feed(e) for e in evs]
     assert outs[:-1] == [None] * 6
     rec = outs[-1]
     assert rec["seq"] == 3 and rec["truth"]["disturbance"]["d"] == [0.5, 0, 0, 0]
     e_p, e_psi = tracking_errors(rec)
-    assert math.isclose(e_p, math.sqrt(3 * 0.1 ** 2), rel_tol=1e-9) and math.isclose(e_psi, 0.1, rel_tol=1e-9)
+    assert math.isclose(e_p, math.sqrt(3 * 0.1**2), rel_tol=1e-9) and math.isclose(e_psi, 0.1, rel_tol=1e-9)
 
 
 def test_assembler_keeps_vehicles_apart_and_evicts_incomplete_steps():
@@ -43,7 +56,7 @@ def test_assembler_keeps_vehicles_apart_and_evicts_incomplete_steps():
     b = controller_events(sample(vehicle_id="b", seq=1), 0.0, 0.0)
     done = [r for pair in zip(a, b) for r in map(asm.feed, pair) if r]
     assert sorted(r["vehicle_id"] for r in done) == ["a", "b"]
-    for seq in range(10, 20):        # only the state topic arrives: never complete
+    for seq in range(10, 20):  # only the state topic arrives: never complete
         asm.feed(controller_events(sample(vehicle_id="a", seq=seq), 0.0, 0.0)[0])
     assert asm.incomplete >= 5 and len(asm._pending) <= 5
 
@@ -60,7 +73,7 @@ def test_mcap_round_trip_and_trace_rebuild(tmp_path):
                 rec.write(ev)
     msgs = list(read_messages(path))
     assert len(msgs) == 1 + 30 * (2 + 7)
-    assert len(traces_from_recording(path)["v1 mod"]) == 30          # no "track" step: all kept
+    assert len(traces_from_recording(path)["v1 mod"]) == 30  # no "track" step: all kept
     traces = traces_from_recording(path, phases=None)
     tr = traces["v1 mod"]
     assert len(tr) == 30 and math.isclose(tr.dt, 1 / 30, rel_tol=1e-9)
@@ -86,7 +99,7 @@ def test_report_csv_reads_back(tmp_path):
         tr.append(k / 30, np.arange(4.0) + k, np.zeros(4), _Fake(), np.ones(4), 1.5)
     tr.write_csv(tmp_path / "mod.csv")
     back = trace_from_csv(tmp_path / "mod.csv")
-    np.testing.assert_allclose(back.array("eta"), tr.array("eta"), rtol=1e-5)   # CSV keeps 6 significant digits
+    np.testing.assert_allclose(back.array("eta"), tr.array("eta"), rtol=1e-5)  # CSV keeps 6 significant digits
     assert back.rows["fallback"] == tr.rows["fallback"] and len(back) == 5
 
 

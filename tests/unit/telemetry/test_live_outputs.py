@@ -6,9 +6,9 @@ import socket
 
 import pytest
 
+from flightspec import SpecError, load_scenario
 from offboard.telemetry.foxglove_sink import FoxgloveSink
 from offboard.telemetry.live import LiveOutputs, TeeSink, add_live_args
-from quadsim.spec import SpecError, load_scenario
 from tests.conftest import CONFIG
 from tests.unit.telemetry.test_schema import sample
 
@@ -47,7 +47,7 @@ def test_flags_parse_and_bad_values_are_spec_errors():
     with pytest.raises(SpecError, match="must be 0-65535"):
         LiveOutputs.open(args("--foxglove", "70000"), HOVER, 1.0, 30.0, log=lambda _t: None)
     bad = args("--ros2")
-    bad.vehicle_id = "v.3"            # a fine zenoh chunk, not a ROS name token
+    bad.vehicle_id = "v.3"  # a fine zenoh chunk, not a ROS name token
     with pytest.raises(SpecError, match="ROS 2 namespace"):
         LiveOutputs.open(bad, HOVER, 1.0, 30.0, log=lambda _t: None)
 

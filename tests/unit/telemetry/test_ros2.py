@@ -9,11 +9,11 @@ import time
 import numpy as np
 import pytest
 
+from flightspec.ros2 import messages as msgs
+from flightspec.ros2 import rmw_zenoh as rz
 from offboard.telemetry.recording import McapRecorder
 from offboard.telemetry.ros2_sink import Ros2Sink
 from offboard.telemetry.session import ZenohOptions, open_session
-from quadsim.ros2 import messages as msgs
-from quadsim.ros2 import rmw_zenoh as rz
 from tests import cdr_reader
 from tests.conftest import wait_for
 from tests.unit.telemetry.test_listener_recording import controller_events, truth_events
@@ -36,18 +36,36 @@ def test_type_hashes_are_the_published_ones(msgtype):
 
 
 def test_keys_and_tokens_reproduce_the_design_document_examples():
-    assert rz.topic_keyexpr(0, "/chatter", "std_msgs/msg/String", STRING_HASH) == \
-        f"0/chatter/std_msgs::msg::dds_::String_/{STRING_HASH}"
-    assert rz.topic_keyexpr(0, "/robot1/chatter", "std_msgs/msg/String", STRING_HASH) == \
-        f"0/robot1/chatter/std_msgs::msg::dds_::String_/{STRING_HASH}"
-    assert rz.node_token(2, "aac3178e146ba6f1fc6e6a4085e77f21", 0, "", "listener") == \
-        "@ros2_lv/2/aac3178e146ba6f1fc6e6a4085e77f21/0/0/NN/%/%/listener"
+    assert (
+        rz.topic_keyexpr(0, "/chatter", "std_msgs/msg/String", STRING_HASH)
+        == f"0/chatter/std_msgs::msg::dds_::String_/{STRING_HASH}"
+    )
+    assert (
+        rz.topic_keyexpr(0, "/robot1/chatter", "std_msgs/msg/String", STRING_HASH)
+        == f"0/robot1/chatter/std_msgs::msg::dds_::String_/{STRING_HASH}"
+    )
+    assert (
+        rz.node_token(2, "aac3178e146ba6f1fc6e6a4085e77f21", 0, "", "listener")
+        == "@ros2_lv/2/aac3178e146ba6f1fc6e6a4085e77f21/0/0/NN/%/%/listener"
+    )
     assert rz.qos_keyexpr(depth=7) == "::,7:,:,:,,"
-    assert rz.entity_token(2, "8b20917502ee955ac4476e0266340d5c", 0, 10, rz.PUBLISHER, "", "talker", "/chatter",
-                           "std_msgs/msg/String", STRING_HASH, rz.qos_keyexpr(depth=7)) == (
+    assert rz.entity_token(
+        2,
+        "8b20917502ee955ac4476e0266340d5c",
+        0,
+        10,
+        rz.PUBLISHER,
+        "",
+        "talker",
+        "/chatter",
+        "std_msgs/msg/String",
+        STRING_HASH,
+        rz.qos_keyexpr(depth=7),
+    ) == (
         "@ros2_lv/2/8b20917502ee955ac4476e0266340d5c/0/10/MP/%/%/talker/%chatter/std_msgs::msg::dds_::String_/"
-        f"{STRING_HASH}/::,7:,:,:,,")
-    assert rz.qos_keyexpr(rz.BEST_EFFORT, depth=42) == "2::,:,:,:,,"      # defaults leave a field empty
+        f"{STRING_HASH}/::,7:,:,:,,"
+    )
+    assert rz.qos_keyexpr(rz.BEST_EFFORT, depth=42) == "2::,:,:,:,,"  # defaults leave a field empty
 
 
 def test_attachment_layout_and_gid():
@@ -55,7 +73,7 @@ def test_attachment_layout_and_gid():
     gid = rz.gid_of(token)
     assert len(gid) == 16 and gid == rz.gid_of(token) and gid != rz.gid_of(token + "x")
     data = rz.encode_attachment(7, 1_700_000_000_123_456_789, gid)
-    assert len(data) == 33 and data[16] == 16                 # int64, int64, length byte, 16-byte gid
+    assert len(data) == 33 and data[16] == 16  # int64, int64, length byte, 16-byte gid
     assert struct.unpack_from("<qq", data) == (7, 1_700_000_000_123_456_789) and data[17:] == gid
     back = rz.decode_attachment(data)
     assert (back.sequence_number, back.source_timestamp_ns, back.gid) == (7, 1_700_000_000_123_456_789, gid)
@@ -67,7 +85,7 @@ def test_bad_names_are_refused_with_the_reason():
     with pytest.raises(rz.Ros2NameError, match="token '3d'"):
         rz.check_name("/3d/odom", "topic")
     with pytest.raises(ValueError, match="ROS 2 namespace"):
-        Ros2Sink("v-1")                              # '-' is fine for zenoh, not for ROS
+        Ros2Sink("v-1")  # '-' is fine for zenoh, not for ROS
 
 
 def test_cdr_from_rosbags_reads_back_with_the_independent_reader():
@@ -90,10 +108,12 @@ def test_sink_tokens_appear_and_vanish_on_a_real_session():
     seen: list[tuple[str, str]] = []
     data: list = []
     try:
-        lv = watcher.liveliness().declare_subscriber("@ros2_lv/0/**",
-                                                     lambda s: seen.append((str(s.kind), str(s.key_expr))))
-        sub = watcher.declare_subscriber("0/**", lambda s: data.append(
-            (str(s.key_expr), s.payload.to_bytes(), s.attachment.to_bytes())))
+        lv = watcher.liveliness().declare_subscriber(
+            "@ros2_lv/0/**", lambda s: seen.append((str(s.kind), str(s.key_expr)))
+        )
+        sub = watcher.declare_subscriber(
+            "0/**", lambda s: data.append((str(s.key_expr), s.payload.to_bytes(), s.attachment.to_bytes()))
+        )
         sink = Ros2Sink("v7", ZenohOptions(connect=(ep,))).open()
         assert sink.unavailable is None
         n_topics = len(sink.node.publishers)
@@ -102,9 +122,16 @@ def test_sink_tokens_appear_and_vanish_on_a_real_session():
         node = [k for k in puts if "/NN/" in k]
         assert node == [f"@ros2_lv/0/{sink.node.zid}/0/0/NN/%/%v7/offboard"]
         odom = [k.split("/") for k in puts if "%v7%odom/" in k]
-        assert len(odom) == 1 and len(odom[0]) == 13                    # @ros2_lv ... qos: 13 chunks
-        assert odom[0][5:12] == ["MP", "%", "%v7", "offboard", "%v7%odom", "nav_msgs::msg::dds_::Odometry_",
-                                 KNOWN_HASHES["nav_msgs/msg/Odometry"]]
+        assert len(odom) == 1 and len(odom[0]) == 13  # @ros2_lv ... qos: 13 chunks
+        assert odom[0][5:12] == [
+            "MP",
+            "%",
+            "%v7",
+            "offboard",
+            "%v7%odom",
+            "nav_msgs::msg::dds_::Odometry_",
+            KNOWN_HASHES["nav_msgs/msg/Odometry"],
+        ]
         # the samples arrive on the key the token names, with an attachment naming the same publisher
         sink.publish(sample(vehicle_id="v7", seq=0))
         assert wait_for(lambda: any("/odom/" in k for k, _, _ in data), 5.0)
@@ -126,7 +153,7 @@ def test_recording_has_ros2_well_known_channels(tmp_path):
 
     path = tmp_path / "r.mcap"
     with McapRecorder(path) as rec:
-        for k in range(45):       # 1.5 s at 30 Hz
+        for k in range(45):  # 1.5 s at 30 Hz
             stamp = 100.0 + k / 30
             for ev in truth_events("v1", k, stamp - 0.001, (0.5, 0, 0, 0)):
                 rec.write(ev)
@@ -142,18 +169,21 @@ def test_recording_has_ros2_well_known_channels(tmp_path):
                 odoms.append(cdr_reader.odometry(m.data))
             elif ch.topic == "/v1/path":
                 paths.append(cdr_reader.path(m.data))
-    for topic, name in [("/v1/odom", "nav_msgs/msg/Odometry"), ("/tf", "tf2_msgs/msg/TFMessage"),
-                        ("/v1/path", "nav_msgs/msg/Path"), ("/v1/reference/path", "nav_msgs/msg/Path"),
-                        ("/v1/reference/pose", "geometry_msgs/msg/PoseStamped"),
-                        ("/v1/cmd_vel", "geometry_msgs/msg/TwistStamped"),
-                        ("/v1/solver/timing", "geometry_msgs/msg/Vector3Stamped"),
-                        ("/v1/truth/odom", "nav_msgs/msg/Odometry")]:
+    for topic, name in [
+        ("/v1/odom", "nav_msgs/msg/Odometry"),
+        ("/tf", "tf2_msgs/msg/TFMessage"),
+        ("/v1/path", "nav_msgs/msg/Path"),
+        ("/v1/reference/path", "nav_msgs/msg/Path"),
+        ("/v1/reference/pose", "geometry_msgs/msg/PoseStamped"),
+        ("/v1/cmd_vel", "geometry_msgs/msg/TwistStamped"),
+        ("/v1/solver/timing", "geometry_msgs/msg/Vector3Stamped"),
+        ("/v1/truth/odom", "nav_msgs/msg/Odometry"),
+    ]:
         assert channels[topic] == (name, "ros2msg", "cdr"), topic
-    assert channels["offboard/v1/state"] == ("offboard.state", "jsonschema", "json")   # JSON kept beside
+    assert channels["offboard/v1/state"] == ("offboard.state", "jsonschema", "json")  # JSON kept beside
     assert [o["pose"]["position"][0] for o in odoms] == pytest.approx([0.1 * k for k in range(45)])
-    assert len(paths) == 2 and len(paths[-1]["poses"]) == 31          # at t = 0 s and 1 s: all states so far
+    assert len(paths) == 2 and len(paths[-1]["poses"]) == 31  # at t = 0 s and 1 s: all states so far
     assert math.isclose(odoms[-1]["header"]["stamp_ns"], (100.0 + 44 / 30) * 1e9, abs_tol=1e3)
-
 
 
 def test_heading_quaternion_round_trips_and_agrees_with_offboard_frames():
@@ -163,12 +193,18 @@ def test_heading_quaternion_round_trips_and_agrees_with_offboard_frames():
 
     for psi in np.linspace(-3 * math.pi, 3 * math.pi, 37):
         q = msgs.quaternion_from_yaw(psi)
-        assert msgs.yaw_from_quaternion(*q) == pytest.approx(wrap_pi(psi), abs=1e-12) or \
-            abs(abs(wrap_pi(psi)) - math.pi) < 1e-9
+        assert (
+            msgs.yaw_from_quaternion(*q) == pytest.approx(wrap_pi(psi), abs=1e-12)
+            or abs(abs(wrap_pi(psi)) - math.pi) < 1e-9
+        )
         x, y, z, w = q
-        rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        rot = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
         v_body = np.array([0.7, -0.2, 0.3])
         np.testing.assert_allclose(rot @ v_body, vel_body_flu_to_world_enu_m_s(v_body, psi), atol=1e-12)
 
@@ -186,10 +222,19 @@ def test_plant_truth_and_the_recorders_truth_mapping_agree_byte_for_byte():
 
     plant = Ros2Truth("v2")
     plant._pubs = {"truth/odom": Pub(), "truth/disturbance": Pub()}
-    item = (3, 1.5, 1_700_000_001.25, (1.0, -2.0, 4.0, 0.3), (0.2, 0.1, -0.1, 0.05), (0.5, -0.5, 0.0, 0.1), 1.4,
-            "OFFBOARD", True)
+    item = (
+        3,
+        1.5,
+        1_700_000_001.25,
+        (1.0, -2.0, 4.0, 0.3),
+        (0.2, 0.1, -0.1, 0.05),
+        (0.5, -0.5, 0.0, 0.1),
+        1.4,
+        "OFFBOARD",
+        True,
+    )
     plant._emit(item)
     payloads = truth_payloads("v2", *item[:2], item[2], *item[3:])
     for topic, payload in payloads.items():
-        (ros_topic, msgtype, msg), = truth_messages(topic, payload, int(item[2] * 1e9))
+        ((ros_topic, msgtype, msg),) = truth_messages(topic, payload, int(item[2] * 1e9))
         assert plant._pubs[ros_topic].cdr == msgs.serialize(msg, msgtype), ros_topic

@@ -23,7 +23,7 @@ def test_defaults_are_peer_loopback_without_multicast(monkeypatch):
     joiner = build_config(ZenohOptions(), rendezvous_owner=False)
     assert conf_json(joiner, "listen/endpoints") == ["tcp/127.0.0.1:0"]
     assert conf_json(joiner, "connect/endpoints") == [f"tcp/127.0.0.1:{port}"]
-    assert conf_json(joiner, "connect/retry")["period_max_ms"] <= 1000     # a late peer is found within 1 s
+    assert conf_json(joiner, "connect/retry")["period_max_ms"] <= 1000  # a late peer is found within 1 s
 
 
 def test_explicit_endpoints_and_client_mode():
@@ -35,15 +35,24 @@ def test_explicit_endpoints_and_client_mode():
 
 def test_config_file_is_used_and_flags_override(tmp_path):
     f = tmp_path / "z.json5"
-    f.write_text('{ mode: "peer", scouting: { multicast: { enabled: false } }, // a comment\n'
-                 '  listen: { endpoints: ["tcp/127.0.0.1:0"] } }')
+    f.write_text(
+        '{ mode: "peer", scouting: { multicast: { enabled: false } }, // a comment\n'
+        '  listen: { endpoints: ["tcp/127.0.0.1:0"] } }'
+    )
     c = build_config(ZenohOptions(config_file=f, connect=("tcp/127.0.0.1:1234",)))
     assert conf_json(c, "connect/endpoints") == ["tcp/127.0.0.1:1234"]
     assert conf_json(c, "listen/endpoints") == ["tcp/127.0.0.1:0"]
 
 
-@pytest.mark.parametrize("bad, match", [("127.0.0.1:7447", "PROTOCOL"), ("tcp/127.0.0.1", "PROTOCOL"),
-                                        ("tcp/127.0.0.1:http", "port"), ("tcp/[::1]:70000", "port")])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ("127.0.0.1:7447", "PROTOCOL"),
+        ("tcp/127.0.0.1", "PROTOCOL"),
+        ("tcp/127.0.0.1:http", "port"),
+        ("tcp/[::1]:70000", "port"),
+    ],
+)
 def test_bad_endpoints_are_named(bad, match):
     with pytest.raises(ZenohSetupError, match=match):
         check_endpoint(bad)

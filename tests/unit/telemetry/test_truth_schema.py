@@ -7,14 +7,15 @@ from sitl_plant import telemetry as plant_tel
 
 
 def test_plant_payloads_follow_the_offboard_truth_schema():
-    payloads = plant_tel.truth_payloads("v2", 3, 1.5, 1.7e9, (1, 2, 3, 0.1), (0.1, 0, 0, 0.2),
-                                        (0.5, float("nan"), 0, 0), 0.75, "OFFBOARD", True)
+    payloads = plant_tel.truth_payloads(
+        "v2", 3, 1.5, 1.7e9, (1, 2, 3, 0.1), (0.1, 0, 0, 0.2), (0.5, float("nan"), 0, 0), 0.75, "OFFBOARD", True
+    )
     assert set(payloads) == set(schema.TRUTH_TOPICS)
     for topic, payload in payloads.items():
         wire = json.loads(json.dumps(payload, allow_nan=False))
         schema.check_payload("truth", topic, wire)
-        assert set(wire) == set(schema.json_schema("truth", topic)["properties"])   # no extra or missing field
-    assert payloads["disturbance"]["d"][1] is None       # non-finite -> null, as on the controller side
+        assert set(wire) == set(schema.json_schema("truth", topic)["properties"])  # no extra or missing field
+    assert payloads["disturbance"]["d"][1] is None  # non-finite -> null, as on the controller side
 
 
 def test_defaults_and_prefix_agree():

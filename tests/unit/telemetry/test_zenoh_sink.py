@@ -21,7 +21,7 @@ class FakePublisher:
         self.owner.entered.set()
         if self.owner.closed:
             raise RuntimeError("session closed")
-        self.owner.gate.wait()            # a slow network: blocks until the test opens the gate
+        self.owner.gate.wait()  # a slow network: blocks until the test opens the gate
         self.owner.puts.append((self.key, data))
 
     def undeclare(self):
@@ -59,12 +59,12 @@ def test_publish_drops_oldest_when_the_publisher_is_stalled():
     fake = FakeSession()
     sink = ZenohSink("v1", session_factory=lambda: fake, queue_size=8).open()
     sink.publish(sample(seq=0))
-    assert fake.entered.wait(2.0)          # the thread holds sample 0 inside a stalled put
+    assert fake.entered.wait(2.0)  # the thread holds sample 0 inside a stalled put
     for seq in range(1, 100):
-        sink.publish(sample(seq=seq))      # must all return although the network is stuck
+        sink.publish(sample(seq=seq))  # must all return although the network is stuck
     assert sink.queued == 100
     assert sink.dropped_queue_full == 99 - 8
-    assert [s.seq for s in sink._queue.items()] == list(range(92, 100))   # newest kept
+    assert [s.seq for s in sink._queue.items()] == list(range(92, 100))  # newest kept
     assert sink.counters()["queue_depth"] == 8
     fake.gate.set()
     assert wait_for(lambda: sink.published == 9, 5.0)
@@ -164,14 +164,14 @@ def test_real_session_topics_encoding_liveliness_and_query():
     sink = ZenohSink("v5", ZenohOptions(listen=(endpoint(port),)), running_config={"k": 1}).open()
     client = open_session(ZenohOptions(connect=(endpoint(port),)))
     got, alive = {}, []
-    sub = client.declare_subscriber("offboard/v5/**", lambda s: got.setdefault(str(s.key_expr), (
-        str(s.encoding), json.loads(s.payload.to_bytes()))))
-    lsub = client.liveliness().declare_subscriber("offboard/*/alive", lambda s: alive.append(str(s.kind)),
-                                                  history=True)
+    sub = client.declare_subscriber(
+        "offboard/v5/**", lambda s: got.setdefault(str(s.key_expr), (str(s.encoding), json.loads(s.payload.to_bytes())))
+    )
+    lsub = client.liveliness().declare_subscriber("offboard/*/alive", lambda s: alive.append(str(s.kind)), history=True)
     try:
         assert wait_for(lambda: alive, 5.0)
         assert wait_for(lambda: client.info.peers_zid(), 5.0)
-        time.sleep(0.3)                   # let the subscription declaration reach the sink's session
+        time.sleep(0.3)  # let the subscription declaration reach the sink's session
         for seq in range(3):
             sink.publish(sample(vehicle_id="v5", seq=seq))
         assert wait_for(lambda: len(got) == 7, 5.0), got.keys()
@@ -185,7 +185,7 @@ def test_real_session_topics_encoding_liveliness_and_query():
         assert errs[0].err is not None and "nope" in errs[0].err.payload.to_string()
     finally:
         sink.close()
-        gone = wait_for(lambda: "SampleKind.DELETE" in alive, 5.0)   # token vanishes with the controller
+        gone = wait_for(lambda: "SampleKind.DELETE" in alive, 5.0)  # token vanishes with the controller
         sub.undeclare(), lsub.undeclare()
         client.close()
     assert gone

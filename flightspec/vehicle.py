@@ -8,18 +8,37 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from quadsim.autopilot import ResponseSpec
-from quadsim.spec.reader import Section, load_toml
+from flightspec.autopilot import ResponseSpec
+from flightspec.reader import Section, load_toml
 
 N_XI = 19
-M100_XI = (0.6756, 1.0000, 0.6344, 1.0000, 0.4080, 1.0000, 1.0000, 1.0000, 0.2953, 0.5941,
-           -0.8109, 1.0000, 0.3984, 0.7040, 1.0000, 0.9365, 1.0000, 1.0000, 0.9752)
+M100_XI = (
+    0.6756,
+    1.0000,
+    0.6344,
+    1.0000,
+    0.4080,
+    1.0000,
+    1.0000,
+    1.0000,
+    0.2953,
+    0.5941,
+    -0.8109,
+    1.0000,
+    0.3984,
+    0.7040,
+    1.0000,
+    0.9365,
+    1.0000,
+    1.0000,
+    0.9752,
+)
 FOREIGN_SECTIONS = ("controller",)
 
 
 @dataclass(frozen=True)
 class Home:
-    lat_deg: float = 47.397742   # PX4 SITL's default home (Zurich)
+    lat_deg: float = 47.397742  # PX4 SITL's default home (Zurich)
     lon_deg: float = 8.545594
     alt_m: float = 488.0
 
@@ -58,13 +77,12 @@ class Geofence:
             return False
         if self.kind == "box":
             return self.x_m[0] <= x <= self.x_m[1] and self.y_m[0] <= y <= self.y_m[1]
-        return (x - self.center_m[0]) ** 2 + (y - self.center_m[1]) ** 2 <= self.radius_m ** 2
+        return (x - self.center_m[0]) ** 2 + (y - self.center_m[1]) ** 2 <= self.radius_m**2
 
     def describe(self) -> str:
         if self.kind == "box":
             return f"box x {list(self.x_m)} m, y {list(self.y_m)} m, up to {self.z_max_m:g} m"
-        return (f"cylinder r {self.radius_m:g} m around {list(self.center_m)} m, "
-                f"up to {self.z_max_m:g} m")
+        return f"cylinder r {self.radius_m:g} m around {list(self.center_m)} m, up to {self.z_max_m:g} m"
 
 
 @dataclass(frozen=True)
@@ -80,22 +98,22 @@ class SafetySpec:
 @dataclass(frozen=True)
 class VehicleSpec:
     name: str = "dji-m100"
-    xi: tuple[float, ...] = M100_XI            # eq. (4)-(6), Table 1
-    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)   # (a, b, c) of eq. (1)
+    xi: tuple[float, ...] = M100_XI  # eq. (4)-(6), Table 1
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # (a, b, c) of eq. (1)
     home: Home = field(default_factory=Home)
     sensor_noise: SensorNoise = field(default_factory=SensorNoise)
-    response: ResponseSpec = field(default_factory=ResponseSpec)   # [autopilot_response]
-    safety: SafetySpec = field(default_factory=SafetySpec)          # [safety], [safety.geofence]
+    response: ResponseSpec = field(default_factory=ResponseSpec)  # [autopilot_response]
+    safety: SafetySpec = field(default_factory=SafetySpec)  # [safety], [safety.geofence]
     source: str = "<defaults>"
 
-    def with_xi(self, xi) -> "VehicleSpec":
+    def with_xi(self, xi) -> VehicleSpec:
         return replace(self, xi=tuple(float(v) for v in xi))
 
 
 def parse_vehicle(root: Section) -> VehicleSpec:
     veh = root.section("vehicle")
     xi = veh.vector("xi", N_XI)
-    for i in (0, 2, 4):   # xi1, xi3, xi5 are diagonal inertia terms of M: must be > 0
+    for i in (0, 2, 4):  # xi1, xi3, xi5 are diagonal inertia terms of M: must be > 0
         if xi[i] <= 0:
             raise veh.error("xi", f"xi{i + 1} = {xi[i]} must be > 0 (diagonal of M)")
     spec = VehicleSpec(
@@ -107,9 +125,14 @@ def parse_vehicle(root: Section) -> VehicleSpec:
     veh.finish()
     home = root.section("home", optional=True)
     if home is not None:
-        spec = replace(spec, home=Home(home.number("lat_deg", min=-90, max=90),
-                                       home.number("lon_deg", min=-180, max=180),
-                                       home.number("alt_m", 0.0)))
+        spec = replace(
+            spec,
+            home=Home(
+                home.number("lat_deg", min=-90, max=90),
+                home.number("lon_deg", min=-180, max=180),
+                home.number("alt_m", 0.0),
+            ),
+        )
         home.finish()
     noise = root.section("sensor_noise", optional=True)
     if noise is not None:
@@ -155,8 +178,12 @@ def parse_geofence(sec: Section, floor_m: float) -> Geofence:
             if sec.has(key):
                 raise sec.error(key, 'belongs to kind = "cylinder", not "box"')
     else:
-        fence = Geofence("cylinder", z_max, center_m=sec.vector("center_m", 2, min=-1e5, max=1e5),
-                         radius_m=sec.number("radius_m", positive=True, max=1e5))
+        fence = Geofence(
+            "cylinder",
+            z_max,
+            center_m=sec.vector("center_m", 2, min=-1e5, max=1e5),
+            radius_m=sec.number("radius_m", positive=True, max=1e5),
+        )
         for key in ("x_m", "y_m"):
             if sec.has(key):
                 raise sec.error(key, 'belongs to kind = "box", not "cylinder"')
@@ -166,8 +193,12 @@ def parse_geofence(sec: Section, floor_m: float) -> Geofence:
 
 def parse_noise(sec: Section) -> SensorNoise:
     """[sensor_noise]: standard deviations of what the vehicle reports."""
-    out = SensorNoise(sec.number("position_m", 0.0, min=0), sec.number("velocity_m_s", 0.0, min=0),
-                      sec.number("yaw_rad", 0.0, min=0), sec.number("yaw_rate_rad_s", 0.0, min=0))
+    out = SensorNoise(
+        sec.number("position_m", 0.0, min=0),
+        sec.number("velocity_m_s", 0.0, min=0),
+        sec.number("yaw_rad", 0.0, min=0),
+        sec.number("yaw_rate_rad_s", 0.0, min=0),
+    )
     sec.finish()
     return out
 

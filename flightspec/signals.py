@@ -45,7 +45,7 @@ class SineSum:
             w = term.freq_rad_s
             phase = w * t + term.phase_rad
             s, c = term.amplitude * np.sin(phase), term.amplitude * np.cos(phase)
-            cycle = (s, c, -s, -c)            # d^n/dt^n sin = sin(. + n pi/2)
+            cycle = (s, c, -s, -c)  # d^n/dt^n sin = sin(. + n pi/2)
             for k in range(count):
                 out[k] = out[k] + w**k * cycle[k % 4]
         return out
@@ -147,8 +147,7 @@ class Tapered:
     def derivative(self, t, order: int = 0):
         t = np.asarray(t, float)
         osc = SineSum(0.0, self.inner.terms)
-        out = sum(math.comb(order, k) * self._window(t, k) * osc.derivative(t, order - k)
-                  for k in range(order + 1))
+        out = sum(math.comb(order, k) * self._window(t, k) * osc.derivative(t, order - k) for k in range(order + 1))
         return out + (self.inner.offset if order == 0 else 0.0)
 
 

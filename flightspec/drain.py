@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import collections
 import threading
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 
 class DrainQueue:
@@ -26,7 +27,7 @@ class DrainQueue:
         self._cond = threading.Condition()
         self._stop = False
         self._thread: threading.Thread | None = None
-        self.dropped = 0                   # oldest items pushed out by a full queue
+        self.dropped = 0  # oldest items pushed out by a full queue
 
     def __len__(self) -> int:
         return len(self._items)

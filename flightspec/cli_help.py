@@ -12,14 +12,21 @@ from pathlib import Path
 
 PACKAGE = "offboard-nmpc"
 # actions whose default says nothing a user needs (flags, --help, --version, sub-commands)
-_NO_DEFAULT = (argparse._StoreTrueAction, argparse._StoreFalseAction, argparse._StoreConstAction,
-               argparse._CountAction, argparse._HelpAction, argparse._VersionAction, argparse._SubParsersAction)
+_NO_DEFAULT = (
+    argparse._StoreTrueAction,
+    argparse._StoreFalseAction,
+    argparse._StoreConstAction,
+    argparse._CountAction,
+    argparse._HelpAction,
+    argparse._VersionAction,
+    argparse._SubParsersAction,
+)
 
 
 def version() -> str:
     try:
         return metadata.version(PACKAGE)
-    except metadata.PackageNotFoundError:   # run from a source tree that was never installed
+    except metadata.PackageNotFoundError:  # run from a source tree that was never installed
         return "unknown (not installed)"
 
 
@@ -30,7 +37,7 @@ def _shown(value) -> str:
         except ValueError:
             return str(value)
     if isinstance(value, tuple) and len(value) == 2 and isinstance(value[0], str) and isinstance(value[1], int):
-        return f"{value[0]}:{value[1]}"    # HOST:PORT
+        return f"{value[0]}:{value[1]}"  # HOST:PORT
     if isinstance(value, (tuple, list)):
         return ",".join(str(v) for v in value)
     return str(value)
@@ -45,17 +52,26 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         if "%(default)" in text and "default:" not in text.replace("%(default)", ""):
             # "... (%(default)s)" reads as a bare value: say it is the default
             shown = _shown(action.default).replace("%", "%%") if isinstance(action.default, Path) else None
-            return re.sub(r"(?:default\s*)?%\(default\)([sdgfr])",
-                          lambda m: f"default: {shown if shown is not None else '%(default)' + m.group(1)}", text)
-        if ("default" in text.lower() or isinstance(action, _NO_DEFAULT) or not action.option_strings
-                or action.default is None or action.default is argparse.SUPPRESS):
+            return re.sub(
+                r"(?:default\s*)?%\(default\)([sdgfr])",
+                lambda m: f"default: {shown if shown is not None else '%(default)' + m.group(1)}",
+                text,
+            )
+        if (
+            "default" in text.lower()
+            or isinstance(action, _NO_DEFAULT)
+            or not action.option_strings
+            or action.default is None
+            or action.default is argparse.SUPPRESS
+        ):
             return text
         return f"{text} (default: {_shown(action.default).replace('%', '%%')})"
 
 
 def add_version(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}",
-                        help="print the program's version and exit")
+    parser.add_argument(
+        "--version", action="version", version=f"%(prog)s {version()}", help="print the program's version and exit"
+    )
 
 
 def mentions_default(parser: argparse.ArgumentParser, action: argparse.Action) -> bool:

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from quadsim.autopilot import ResponseSpec
-from quadsim.disturbance import AXES, Disturbance
-from quadsim.reference import Reference, TangentYaw
-from quadsim.signals import MinJerkPath, Piecewise, Sine, SineSum, SignOf, Tapered, raised
-from quadsim.spec.reader import Section, SpecError, load_toml
-from quadsim.spec.trajectory import load_csv_trajectory, with_trajectory
-from quadsim.spec.vehicle import N_XI, SensorNoise, parse_noise, parse_response
+from flightspec.autopilot import ResponseSpec
+from flightspec.disturbance import AXES, Disturbance
+from flightspec.reader import Section, SpecError, load_toml
+from flightspec.reference import Reference, TangentYaw
+from flightspec.signals import MinJerkPath, Piecewise, SignOf, Sine, SineSum, Tapered, raised
+from flightspec.trajectory import load_csv_trajectory, with_trajectory
+from flightspec.vehicle import N_XI, SensorNoise, parse_noise, parse_response
 
 REFERENCE_KINDS = ("sinusoid", "hover", "lemniscate", "waypoints", "multisine", "csv")
 DISTURBANCE_KINDS = ("constant", "sine", "piecewise", "sign")
@@ -27,8 +27,8 @@ class PlantOverride:
 
     xi: tuple[float, ...] | None = None
     xi_scale: tuple[float, ...] | None = None
-    response: ResponseSpec | None = None      # [plant.autopilot_response] replaces the vehicle's
-    sensor_noise: SensorNoise | None = None   # [plant.sensor_noise] replaces the vehicle's
+    response: ResponseSpec | None = None  # [plant.autopilot_response] replaces the vehicle's
+    sensor_noise: SensorNoise | None = None  # [plant.sensor_noise] replaces the vehicle's
 
     def apply(self, xi: tuple[float, ...]) -> tuple[float, ...]:
         if self.xi is not None:
@@ -52,8 +52,10 @@ class ScenarioSpec:
 
 
 def _sines(sec: Section, key: str) -> tuple[Sine, ...]:
-    return tuple(Sine(t.number("amplitude"), t.number("freq_rad_s"), t.number("phase_rad", 0.0))
-                 for t in _finished(sec.sections(key)))
+    return tuple(
+        Sine(t.number("amplitude"), t.number("freq_rad_s"), t.number("phase_rad", 0.0))
+        for t in _finished(sec.sections(key))
+    )
 
 
 def _finished(sections: list[Section]):
@@ -75,7 +77,7 @@ def _parse_reference(sec: Section, duration_s: float) -> tuple[Reference, tuple 
         # `file` is relative to the scenario file; errors name the CSV's line and column
         try:
             traj = load_csv_trajectory(Path(sec.source).parent / sec.string("file"))
-        except SpecError as exc:       # name the scenario and its key too, then the CSV's line
+        except SpecError as exc:  # name the scenario and its key too, then the CSV's line
             raise sec.error("file", str(exc)) from None
         sec.finish()
         return traj.reference, traj.start_eta
@@ -92,15 +94,22 @@ def _parse_reference(sec: Section, duration_s: float) -> tuple[Reference, tuple 
         cx, cy, cz = sec.vector("center_m", 3)
         half = sec.number("half_width_m", positive=True)
         w = 2 * math.pi / sec.number("period_s", positive=True)
-        ref = Reference(SineSum(cx, (Sine(half, w),)), SineSum(cy, (Sine(half / 2, 2 * w),)),
-                        SineSum(cz), _parse_yaw(sec.section("yaw", optional=True)))
+        ref = Reference(
+            SineSum(cx, (Sine(half, w),)),
+            SineSum(cy, (Sine(half / 2, 2 * w),)),
+            SineSum(cz),
+            _parse_yaw(sec.section("yaw", optional=True)),
+        )
     else:
         times = sec.vector("times_s")
         if len(times) < 2 or any(b <= a for a, b in zip(times, times[1:])):
             raise sec.error("times_s", "needs at least 2 strictly increasing times")
         points = sec.raw("points")
-        if (not isinstance(points, list) or len(points) != len(times)
-                or not all(isinstance(p, list) and len(p) == 4 for p in points)):
+        if (
+            not isinstance(points, list)
+            or len(points) != len(times)
+            or not all(isinstance(p, list) and len(p) == 4 for p in points)
+        ):
             raise sec.error("points", f"expected {len(times)} points of [x, y, z, yaw_rad]")
         try:
             arr = np.array(points, dtype=float)
@@ -114,8 +123,16 @@ def _parse_reference(sec: Section, duration_s: float) -> tuple[Reference, tuple 
     return ref, None
 
 
-def _multisine_axis(offset: float, freqs: tuple[float, ...], max_rate: float, max_excursion: float,
-                    ramp_s: float, end_s: float, max_accel: float = math.inf, max_jerk: float = math.inf) -> Tapered:
+def _multisine_axis(
+    offset: float,
+    freqs: tuple[float, ...],
+    max_rate: float,
+    max_excursion: float,
+    ramp_s: float,
+    end_s: float,
+    max_accel: float = math.inf,
+    max_jerk: float = math.inf,
+) -> Tapered:
     """Equal-velocity sines A_i = c / w_i with Schroeder phases (low crest factor), faded in and
     out, with c as large as the limits allow: the peak rate and excursion over the whole flight,
     found on a grid fine enough (w_max dt <= 0.05) that a peak is under-read by < 0.2 %, are
@@ -124,15 +141,17 @@ def _multisine_axis(offset: float, freqs: tuple[float, ...], max_rate: float, ma
     n = len(freqs)
     if n == 0:
         return Tapered(SineSum(offset), ramp_s, end_s)
-    unit = Tapered(SineSum(0.0, tuple(Sine(1.0 / w, w, -math.pi * k * (k - 1) / n)
-                                      for k, w in enumerate(freqs, start=1))), ramp_s, end_s)
+    unit = Tapered(
+        SineSum(0.0, tuple(Sine(1.0 / w, w, -math.pi * k * (k - 1) / n) for k, w in enumerate(freqs, start=1))),
+        ramp_s,
+        end_s,
+    )
     t = np.linspace(0.0, end_s, int(end_s * max(freqs) / 0.05) + 2)
     peak_rate = float(np.max(np.abs(unit.derivative(t, 1))))
     peak_excursion = float(np.max(np.abs(unit.derivative(t, 0))))
     peak_accel = float(np.max(np.abs(unit.derivative(t, 2))))
     peak_jerk = float(np.max(np.abs(unit.derivative(t, 3))))
-    c = 0.99 * min(max_rate / peak_rate, max_excursion / peak_excursion, max_accel / peak_accel,
-                   max_jerk / peak_jerk)
+    c = 0.99 * min(max_rate / peak_rate, max_excursion / peak_excursion, max_accel / peak_accel, max_jerk / peak_jerk)
     terms = tuple(Sine(s.amplitude * c, s.freq_rad_s, s.phase_rad) for s in unit.inner.terms)
     return Tapered(SineSum(offset, terms), ramp_s, end_s)
 
@@ -162,14 +181,19 @@ def _parse_multisine(sec: Section, duration_s: float) -> Reference:
         for w in freqs[a]:
             for w2, a2 in seen:
                 if abs(w - w2) < resolution:
-                    raise fsec.error(a, f"{w:g} rad/s is within the resolution 2 pi / duration_s = "
-                                        f"{resolution:.3g} rad/s of {w2:g} rad/s on {a2}: every frequency "
-                                        "must be distinct, or the fit cannot tell the axes (or terms) apart")
+                    raise fsec.error(
+                        a,
+                        f"{w:g} rad/s is within the resolution 2 pi / duration_s = "
+                        f"{resolution:.3g} rad/s of {w2:g} rad/s on {a2}: every frequency "
+                        "must be distinct, or the fit cannot tell the axes (or terms) apart",
+                    )
             seen.append((w, a))
-    limits = {"x": (speed[0], excursion[0], ramp, duration_s, accel[0], jerk[0]),
-              "y": (speed[1], excursion[1], ramp, duration_s, accel[1], jerk[1]),
-              "z": (speed[2], excursion[2], ramp, duration_s, accel[2], jerk[2]),
-              "yaw": (yaw_rate, yaw_excursion, ramp, duration_s)}
+    limits = {
+        "x": (speed[0], excursion[0], ramp, duration_s, accel[0], jerk[0]),
+        "y": (speed[1], excursion[1], ramp, duration_s, accel[1], jerk[1]),
+        "z": (speed[2], excursion[2], ramp, duration_s, accel[2], jerk[2]),
+        "yaw": (yaw_rate, yaw_excursion, ramp, duration_s),
+    }
     offsets = {"x": center[0], "y": center[1], "z": center[2], "yaw": yaw0}
     axes = [_multisine_axis(offsets[a], freqs[a], *limits[a]) for a in names]
     return Reference(*axes)
@@ -257,12 +281,13 @@ def load_scenario(path: str | Path, trajectory: str | Path | None = None) -> Sce
     duration_s = root.number("duration_s", positive=True)
     reference, start_eta = _parse_reference(root.section("reference"), duration_s)
     if start_eta is not None and initial is None:
-        eta0 = start_eta          # a CSV trajectory starts where its first row is
+        eta0 = start_eta  # a CSV trajectory starts where its first row is
     spec = ScenarioSpec(
         name=root.string("name", Path(path).stem),
         description=root.string("description", ""),
         duration_s=duration_s,
-        eta0=eta0, nu0=nu0,
+        eta0=eta0,
+        nu0=nu0,
         reference=reference,
         disturbance=_parse_disturbance(root.section("disturbance", optional=True)),
         plant=_parse_plant(root.section("plant", optional=True)),

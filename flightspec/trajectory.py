@@ -4,7 +4,7 @@
     0.0,0.0,0.0,2.0,0.0              inertial ENU: x east, y north, z up (m), yaw CCW from east (rad)
     4.0,3.0,0.0,2.5,0.0
 
-Each axis is a clamped C2 cubic spline through the rows (quadsim.reference.ClampedCubicSpline):
+Each axis is a clamped C2 cubic spline through the rows (flightspec.reference.ClampedCubicSpline):
 smooth position, velocity and acceleration for the NMPC's feed-forward, at rest at the first
 and last row, held before and after. Yaw is unwrapped first, so 3.1 -> -3.1 turns 0.08 rad,
 not a whole turn. Every error names the file, the line and the column.
@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from quadsim.reference import ClampedCubicSpline, Reference
-from quadsim.spec.reader import SpecError
+from flightspec.reader import SpecError
+from flightspec.reference import ClampedCubicSpline, Reference
 
 COLUMNS = ("t_s", "x_m", "y_m", "z_m", "yaw_rad")
 MIN_ROWS = 2
@@ -30,8 +30,8 @@ MAX_ROWS = 200_000
 @dataclass(frozen=True)
 class CsvTrajectory:
     reference: Reference
-    times_s: np.ndarray          # (n,)
-    points: np.ndarray           # (n, 4) [x, y, z, yaw unwrapped]
+    times_s: np.ndarray  # (n,)
+    points: np.ndarray  # (n, 4) [x, y, z, yaw unwrapped]
     source: str
 
     @property
@@ -51,20 +51,27 @@ def load_csv_trajectory(path: str | Path) -> CsvTrajectory:
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         raise SpecError(f"{path}: cannot read as UTF-8 text: {exc}") from None
-    lines = [(n, line) for n, line in enumerate(text.splitlines(), start=1)
-             if line.strip() and not line.lstrip().startswith("#")]
+    lines = [
+        (n, line)
+        for n, line in enumerate(text.splitlines(), start=1)
+        if line.strip() and not line.lstrip().startswith("#")
+    ]
     if not lines:
         raise SpecError(f"{path}: empty; expected a header {','.join(COLUMNS)} and at least {MIN_ROWS} rows")
     header_line, header_text = lines[0]
     header = [h.strip() for h in next(csv.reader([header_text]))]
     missing = [c for c in COLUMNS if c not in header]
     if missing:
-        raise SpecError(f"{path}: line {header_line}: missing column(s) {', '.join(missing)} "
-                        f"(header has {', '.join(header) or 'nothing'}; expected {','.join(COLUMNS)})")
+        raise SpecError(
+            f"{path}: line {header_line}: missing column(s) {', '.join(missing)} "
+            f"(header has {', '.join(header) or 'nothing'}; expected {','.join(COLUMNS)})"
+        )
     unknown = [h for h in header if h not in COLUMNS]
     if unknown or len(set(header)) != len(header):
-        raise SpecError(f"{path}: line {header_line}: unknown or repeated column(s) "
-                        f"{', '.join(unknown) or 'repeated'}; expected exactly {','.join(COLUMNS)}")
+        raise SpecError(
+            f"{path}: line {header_line}: unknown or repeated column(s) "
+            f"{', '.join(unknown) or 'repeated'}; expected exactly {','.join(COLUMNS)}"
+        )
     where = {c: header.index(c) for c in COLUMNS}
     rows = lines[1:]
     if len(rows) < MIN_ROWS:
@@ -86,8 +93,10 @@ def load_csv_trajectory(path: str | Path) -> CsvTrajectory:
                 raise SpecError(f"{path}: line {n}, column {col}: must be finite, got {cell!r}")
             data[i, j] = value
         if i and data[i, 0] <= data[i - 1, 0]:
-            raise SpecError(f"{path}: line {n}, column t_s: time {data[i, 0]:g} s does not increase "
-                            f"(previous row {data[i - 1, 0]:g} s); times must be strictly increasing")
+            raise SpecError(
+                f"{path}: line {n}, column t_s: time {data[i, 0]:g} s does not increase "
+                f"(previous row {data[i - 1, 0]:g} s); times must be strictly increasing"
+            )
     t = data[:, 0]
     points = data[:, 1:].copy()
     points[:, 3] = np.unwrap(points[:, 3])
@@ -99,5 +108,11 @@ def with_trajectory(scenario, path: str | Path):
     """The scenario flown along a CSV trajectory: its reference replaced, the start at the
     first row (at rest) and the duration the last row's time (disturbance and [plant] kept)."""
     traj = load_csv_trajectory(path)
-    return replace(scenario, reference=traj.reference, eta0=traj.start_eta, nu0=(0.0, 0.0, 0.0, 0.0),
-                   duration_s=max(traj.end_s, 1.0), name=f"{scenario.name}+{Path(path).stem}")
+    return replace(
+        scenario,
+        reference=traj.reference,
+        eta0=traj.start_eta,
+        nu0=(0.0, 0.0, 0.0, 0.0),
+        duration_s=max(traj.end_s, 1.0),
+        name=f"{scenario.name}+{Path(path).stem}",
+    )

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 
 class SpecError(ValueError):
@@ -27,7 +28,7 @@ def load_toml(path: str | Path) -> dict[str, Any]:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML: {exc}") from None
-    except UnicodeDecodeError as exc:      # found by fuzzing: tomllib decodes UTF-8 itself
+    except UnicodeDecodeError as exc:  # found by fuzzing: tomllib decodes UTF-8 itself
         raise SpecError(f"{path}: not valid TOML: not UTF-8 text (byte {exc.start})") from None
     except OSError as exc:
         raise SpecError(f"{path}: cannot read: {exc}") from None
@@ -67,8 +68,15 @@ class Section:
         return default
 
     # -- typed getters -------------------------------------------------------------
-    def number(self, key: str, default: Any = None, *, min: float | None = None,
-               max: float | None = None, positive: bool = False) -> float:
+    def number(
+        self,
+        key: str,
+        default: Any = None,
+        *,
+        min: float | None = None,
+        max: float | None = None,
+        positive: bool = False,
+    ) -> float:
         value = self._get(key, _REQUIRED if default is None else default)
         if not _is_number(value):
             raise self.error(key, f"expected a number, got {type(value).__name__} {value!r}")
@@ -76,8 +84,7 @@ class Section:
         self._check_scalar(key, value, min, max, positive)
         return value
 
-    def integer(self, key: str, default: Any = None, *, min: int | None = None,
-                max: int | None = None) -> int:
+    def integer(self, key: str, default: Any = None, *, min: int | None = None, max: int | None = None) -> int:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, int) or isinstance(value, bool):
             raise self.error(key, f"expected an integer, got {type(value).__name__} {value!r}")
@@ -100,9 +107,16 @@ class Section:
             raise self.error(key, f"expected true or false, got {value!r}")
         return value
 
-    def vector(self, key: str, length: int | None = None, default: Any = None, *,
-               min: float | None = None, max: float | None = None,
-               positive: bool = False) -> tuple[float, ...]:
+    def vector(
+        self,
+        key: str,
+        length: int | None = None,
+        default: Any = None,
+        *,
+        min: float | None = None,
+        max: float | None = None,
+        positive: bool = False,
+    ) -> tuple[float, ...]:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, (list, tuple)):
             raise self.error(key, f"expected a list of numbers, got {type(value).__name__} {value!r}")
@@ -117,7 +131,7 @@ class Section:
             out.append(item)
         return tuple(out)
 
-    def section(self, key: str, *, optional: bool = False) -> "Section | None":
+    def section(self, key: str, *, optional: bool = False) -> Section | None:
         if optional and key not in self.data:
             self._used.add(key)
             return None
@@ -126,7 +140,7 @@ class Section:
             raise self.error(key, f"expected a table, got {type(value).__name__}")
         return Section(self.source, value, self.key_path(key))
 
-    def sections(self, key: str) -> list["Section"]:
+    def sections(self, key: str) -> list[Section]:
         """An array of tables (`[[key]]`), possibly empty."""
         value = self._get(key, [])
         if isinstance(value, dict):
@@ -145,11 +159,11 @@ class Section:
     def finish(self) -> None:
         unknown = sorted(set(self.data) - self._used)
         if unknown:
-            raise self.error(unknown[0], "unknown key" + (
-                f" (also unknown: {', '.join(unknown[1:])})" if len(unknown) > 1 else ""))
+            raise self.error(
+                unknown[0], "unknown key" + (f" (also unknown: {', '.join(unknown[1:])})" if len(unknown) > 1 else "")
+            )
 
-    def _check_scalar(self, key: str, value: float, lo: float | None, hi: float | None,
-                      positive: bool) -> None:
+    def _check_scalar(self, key: str, value: float, lo: float | None, hi: float | None, positive: bool) -> None:
         if not math.isfinite(value):
             raise self.error(key, f"must be finite, got {value!r}")
         if positive and value <= 0:

@@ -15,7 +15,7 @@ ROS 2 Jazzy, the distribution rmw_zenoh ships with.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import numpy as np
 
@@ -49,13 +49,13 @@ def typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-@lru_cache(maxsize=None)
+@cache
 def type_hash(msgtype: str) -> str:
     """RIHS01_<sha256 hex> of the type description (what rmw_zenoh puts in keys and tokens)."""
     return typestore().hash_rihs01(msgtype)
 
 
-@lru_cache(maxsize=None)
+@cache
 def msgdef(msgtype: str) -> str:
     """The concatenated .msg definition (MCAP schema encoding `ros2msg`)."""
     return typestore().generate_msgdef(msgtype, ros_version=2)[0]
@@ -90,8 +90,7 @@ def _finite(v) -> float:
 
 def header(stamp_ns: int, frame_id: str):
     sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    return _t("std_msgs/msg/Header")(stamp=_t("builtin_interfaces/msg/Time")(sec=sec, nanosec=nsec),
-                                     frame_id=frame_id)
+    return _t("std_msgs/msg/Header")(stamp=_t("builtin_interfaces/msg/Time")(sec=sec, nanosec=nsec), frame_id=frame_id)
 
 
 def _vector3(x, y, z):
@@ -100,9 +99,10 @@ def _vector3(x, y, z):
 
 def _pose(eta):
     qx, qy, qz, qw = quaternion_from_yaw(eta[3])
-    return _t("geometry_msgs/msg/Pose")(position=_t("geometry_msgs/msg/Point")(x=_finite(eta[0]), y=_finite(eta[1]),
-                                                                               z=_finite(eta[2])),
-                                        orientation=_t("geometry_msgs/msg/Quaternion")(x=qx, y=qy, z=qz, w=qw))
+    return _t("geometry_msgs/msg/Pose")(
+        position=_t("geometry_msgs/msg/Point")(x=_finite(eta[0]), y=_finite(eta[1]), z=_finite(eta[2])),
+        orientation=_t("geometry_msgs/msg/Quaternion")(x=qx, y=qy, z=qz, w=qw),
+    )
 
 
 def _twist(v4):
@@ -113,9 +113,12 @@ def odometry(stamp_ns: int, eta, nu, frame_id: str = ODOM_FRAME, child_frame_id:
     """eta [x, y, z ENU m, psi rad] -> pose in frame_id; nu [u_l, u_m, u_n m/s, omega rad/s] FLU ->
     twist in child_frame_id. Covariances are zero: not estimated here."""
     zeros = np.zeros(36)
-    return _t(ODOMETRY)(header=header(stamp_ns, frame_id), child_frame_id=child_frame_id,
-                        pose=_t("geometry_msgs/msg/PoseWithCovariance")(pose=_pose(eta), covariance=zeros),
-                        twist=_t("geometry_msgs/msg/TwistWithCovariance")(twist=_twist(nu), covariance=zeros.copy()))
+    return _t(ODOMETRY)(
+        header=header(stamp_ns, frame_id),
+        child_frame_id=child_frame_id,
+        pose=_t("geometry_msgs/msg/PoseWithCovariance")(pose=_pose(eta), covariance=zeros),
+        twist=_t("geometry_msgs/msg/TwistWithCovariance")(twist=_twist(nu), covariance=zeros.copy()),
+    )
 
 
 def pose_stamped(stamp_ns: int, eta, frame_id: str = ODOM_FRAME):
@@ -125,8 +128,9 @@ def pose_stamped(stamp_ns: int, eta, frame_id: str = ODOM_FRAME):
 def path(stamp_ns: int, etas, frame_id: str = ODOM_FRAME, stamps_ns=None):
     """A nav_msgs/Path through rows of eta; stamps_ns (optional) stamps each pose."""
     stamps = stamps_ns if stamps_ns is not None else [stamp_ns] * len(etas)
-    return _t(PATH)(header=header(stamp_ns, frame_id),
-                    poses=[pose_stamped(int(s), e, frame_id) for s, e in zip(stamps, etas)])
+    return _t(PATH)(
+        header=header(stamp_ns, frame_id), poses=[pose_stamped(int(s), e, frame_id) for s, e in zip(stamps, etas)]
+    )
 
 
 def twist_stamped(stamp_ns: int, v4, frame_id: str = BASE_FRAME):
@@ -141,15 +145,23 @@ def vector3_stamped(stamp_ns: int, xyz, frame_id: str = ""):
 def tf_message(stamp_ns: int, eta, parent: str = ODOM_FRAME, child: str = BASE_FRAME):
     qx, qy, qz, qw = quaternion_from_yaw(eta[3])
     tf = _t("geometry_msgs/msg/TransformStamped")(
-        header=header(stamp_ns, parent), child_frame_id=child,
-        transform=_t("geometry_msgs/msg/Transform")(translation=_vector3(eta[0], eta[1], eta[2]),
-                                                    rotation=_t("geometry_msgs/msg/Quaternion")(x=qx, y=qy, z=qz, w=qw)))
+        header=header(stamp_ns, parent),
+        child_frame_id=child,
+        transform=_t("geometry_msgs/msg/Transform")(
+            translation=_vector3(eta[0], eta[1], eta[2]),
+            rotation=_t("geometry_msgs/msg/Quaternion")(x=qx, y=qy, z=qz, w=qw),
+        ),
+    )
     return _t(TF_MESSAGE)(transforms=[tf])
 
 
 def diagnostic_array(stamp_ns: int, name: str, level: int, message: str, values: dict, hardware_id: str = ""):
     kv = _t("diagnostic_msgs/msg/KeyValue")
     status = _t("diagnostic_msgs/msg/DiagnosticStatus")(
-        level=int(level), name=name, message=message, hardware_id=hardware_id,
-        values=[kv(key=str(k), value=str(v)) for k, v in values.items()])
+        level=int(level),
+        name=name,
+        message=message,
+        hardware_id=hardware_id,
+        values=[kv(key=str(k), value=str(v)) for k, v in values.items()],
+    )
     return _t(DIAGNOSTIC_ARRAY)(header=header(stamp_ns, ""), status=[status])

@@ -62,8 +62,9 @@ def check_name(name: str, what: str) -> str:
         raise Ros2NameError(f"{what} {name!r}: must start with '/', with no empty or trailing token")
     for token in filter(None, name.split("/")):
         if not (token.replace("_", "a").isalnum() and token.isascii()) or token[0].isdigit():
-            raise Ros2NameError(f"{what} {name!r}: token {token!r} must be letters, digits and '_', "
-                                "not starting with a digit")
+            raise Ros2NameError(
+                f"{what} {name!r}: token {token!r} must be letters, digits and '_', not starting with a digit"
+            )
     return name
 
 
@@ -77,22 +78,40 @@ def topic_keyexpr(domain_id: int, fq_topic: str, msgtype: str, type_hash: str) -
     return f"{int(domain_id)}/{fq_topic.strip('/')}/{dds_type_name(msgtype)}/{type_hash}"
 
 
-def qos_keyexpr(reliability: int = RELIABLE, durability: int = VOLATILE, history: int = KEEP_LAST,
-                depth: int = 10) -> str:
+def qos_keyexpr(
+    reliability: int = RELIABLE, durability: int = VOLATILE, history: int = KEEP_LAST, depth: int = 10
+) -> str:
     def field(value, key):
         return "" if value == _DEFAULT_QOS[key] else str(value)
-    return (f"{field(reliability, 'reliability')}:{field(durability, 'durability')}:"
-            f"{field(history, 'history')},{field(depth, 'depth')}:,:,:,,")
+
+    return (
+        f"{field(reliability, 'reliability')}:{field(durability, 'durability')}:"
+        f"{field(history, 'history')},{field(depth, 'depth')}:,:,:,,"
+    )
 
 
 def node_token(domain_id: int, zid: str, nid: int, namespace: str, node: str, enclave: str = "") -> str:
     return f"{ADMIN_SPACE}/{int(domain_id)}/{zid}/{nid}/{nid}/{NODE}/{mangle(enclave)}/{mangle(namespace)}/{node}"
 
 
-def entity_token(domain_id: int, zid: str, nid: int, eid: int, kind: str, namespace: str, node: str,
-                 fq_topic: str, msgtype: str, type_hash: str, qos: str, enclave: str = "") -> str:
-    return (f"{ADMIN_SPACE}/{int(domain_id)}/{zid}/{nid}/{eid}/{kind}/{mangle(enclave)}/{mangle(namespace)}/"
-            f"{node}/{mangle(fq_topic)}/{dds_type_name(msgtype)}/{type_hash}/{qos}")
+def entity_token(
+    domain_id: int,
+    zid: str,
+    nid: int,
+    eid: int,
+    kind: str,
+    namespace: str,
+    node: str,
+    fq_topic: str,
+    msgtype: str,
+    type_hash: str,
+    qos: str,
+    enclave: str = "",
+) -> str:
+    return (
+        f"{ADMIN_SPACE}/{int(domain_id)}/{zid}/{nid}/{eid}/{kind}/{mangle(enclave)}/{mangle(namespace)}/"
+        f"{node}/{mangle(fq_topic)}/{dds_type_name(msgtype)}/{type_hash}/{qos}"
+    )
 
 
 def gid_of(token: str) -> bytes:
@@ -156,8 +175,7 @@ class Ros2Node:
     Constructing does no I/O; open() declares the node's NN token, publisher() one MP token
     and zenoh publisher per topic. Publishers drop under congestion (telemetry never blocks)."""
 
-    def __init__(self, session, name: str, namespace: str = "/", domain_id: int = 0,
-                 qos: str | None = None):
+    def __init__(self, session, name: str, namespace: str = "/", domain_id: int = 0, qos: str | None = None):
         check_name("/" + name, "node name")
         if "/" in name:
             raise Ros2NameError(f"node name {name!r}: one token, no '/'")
@@ -166,13 +184,13 @@ class Ros2Node:
         self.domain_id = check_domain_id(domain_id)
         self.qos = qos or qos_keyexpr()
         self._session = session
-        self._ids = itertools.count(10)   # entity ids within the node (rmw_zenoh starts after the node's)
+        self._ids = itertools.count(10)  # entity ids within the node (rmw_zenoh starts after the node's)
         self._node_token = None
         self.publishers: list[Ros2Publisher] = []
         self.zid = ""
         self.nid = 0
 
-    def open(self) -> "Ros2Node":
+    def open(self) -> Ros2Node:
         self.zid = str(self._session.zid())
         self._node_token = self._session.liveliness().declare_token(self.node_token)
         return self
@@ -196,8 +214,19 @@ class Ros2Node:
 
         fq = self.resolve(topic)
         key = topic_keyexpr(self.domain_id, fq, msgtype, type_hash)
-        token_key = entity_token(self.domain_id, self.zid, self.nid, next(self._ids), PUBLISHER,
-                                 self._ns_for_token, self.name, fq, msgtype, type_hash, self.qos)
+        token_key = entity_token(
+            self.domain_id,
+            self.zid,
+            self.nid,
+            next(self._ids),
+            PUBLISHER,
+            self._ns_for_token,
+            self.name,
+            fq,
+            msgtype,
+            type_hash,
+            self.qos,
+        )
         zpub = self._session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
         token = self._session.liveliness().declare_token(token_key)
         pub = Ros2Publisher(zpub, token, key, token_key, msgtype, fq)

@@ -17,20 +17,24 @@ import numpy as np
 @dataclass(frozen=True)
 class ResponseSpec:
     dead_time_s: tuple[float, ...] = (0.0,) * 4
-    lag_s: tuple[float, ...] = (0.0,) * 4                 # first-order time constant on the command
-    accel_max: tuple[float, ...] = (np.inf,) * 4          # m/s^2, rad/s^2
-    jerk_max: tuple[float, ...] = (np.inf,) * 4           # m/s^3, rad/s^3
+    lag_s: tuple[float, ...] = (0.0,) * 4  # first-order time constant on the command
+    accel_max: tuple[float, ...] = (np.inf,) * 4  # m/s^2, rad/s^2
+    jerk_max: tuple[float, ...] = (np.inf,) * 4  # m/s^3, rad/s^3
 
     @property
     def active(self) -> bool:
-        return (any(self.dead_time_s) or any(self.lag_s)
-                or np.isfinite(self.accel_max).any() or np.isfinite(self.jerk_max).any())
+        return (
+            any(self.dead_time_s)
+            or any(self.lag_s)
+            or np.isfinite(self.accel_max).any()
+            or np.isfinite(self.jerk_max).any()
+        )
 
     @property
     def shapes_acceleration(self) -> bool:
         return bool(np.isfinite(self.accel_max).any() or np.isfinite(self.jerk_max).any())
 
-    def scaled_delay(self, factor: float) -> "ResponseSpec":
+    def scaled_delay(self, factor: float) -> ResponseSpec:
         return ResponseSpec(tuple(d * factor for d in self.dead_time_s), self.lag_s, self.accel_max, self.jerk_max)
 
 
@@ -47,7 +51,7 @@ class VelocityLoop:
         self.reset()
 
     def reset(self, mu0=None, accel0=None) -> None:
-        self._history: collections.deque = collections.deque()   # (t_sent, mu)
+        self._history: collections.deque = collections.deque()  # (t_sent, mu)
         self._initial = np.zeros(4) if mu0 is None else np.asarray(mu0, float).copy()
         self.mu_lagged = self._initial.copy()
         self.accel = np.zeros(4) if accel0 is None else np.asarray(accel0, float).copy()

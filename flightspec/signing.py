@@ -14,10 +14,10 @@ from __future__ import annotations
 import string
 from pathlib import Path
 
-from quadsim.spec import SpecError
+from flightspec import SpecError
 
 KEY_BYTES = 32
-UNSIGNED_ALLOWED_IDS = frozenset({0, 109})   # HEARTBEAT, RADIO_STATUS
+UNSIGNED_ALLOWED_IDS = frozenset({0, 109})  # HEARTBEAT, RADIO_STATUS
 
 
 def parse_signing_key(data: bytes, source: str = "<key>") -> bytes:

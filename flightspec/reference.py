@@ -47,11 +47,11 @@ class Reference:
     def sample(self, t) -> RefSample:
         t_arr = np.atleast_1d(np.asarray(t, float))
         tangent = isinstance(self.yaw, TangentYaw)
-        pos = [_derivatives(axis, t_arr, 4 if tangent and i < 2 else 3)
-               for i, axis in enumerate((self.x, self.y, self.z))]
+        pos = [
+            _derivatives(axis, t_arr, 4 if tangent and i < 2 else 3) for i, axis in enumerate((self.x, self.y, self.z))
+        ]
         yaw = self._tangent_yaw(pos[0], pos[1]) if tangent else _derivatives(self.yaw, t_arr, 3)
-        eta, eta_dot, eta_ddot = (np.stack([pos[0][k], pos[1][k], pos[2][k], yaw[k]], axis=-1)
-                                  for k in range(3))
+        eta, eta_dot, eta_ddot = (np.stack([pos[0][k], pos[1][k], pos[2][k], yaw[k]], axis=-1) for k in range(3))
         eta[:, 3] = np.arctan2(np.sin(eta[:, 3]), np.cos(eta[:, 3]))
         if np.ndim(t) == 0:
             return RefSample(eta[0], eta_dot[0], eta_ddot[0])
@@ -64,7 +64,7 @@ class Reference:
         moving = speed2 > _MIN_SPEED_M_S**2
         safe2 = np.where(moving, speed2, 1.0)
         psi = np.arctan2(dy, dx) + self.yaw.offset_rad
-        cross = dx * ddy - dy * ddx                       # psi' = cross / |v|^2
+        cross = dx * ddy - dy * ddx  # psi' = cross / |v|^2
         psi_dot = np.where(moving, cross / safe2, 0.0)
         cross_dot = dx * dddy - dy * dddx
         speed2_dot = 2.0 * (dx * ddx + dy * ddy)
@@ -83,10 +83,10 @@ class ClampedCubicSpline:
     v(t) = a + b s + c s^2 + d s^3 with s = t - t_i."""
 
     knots_s: tuple[float, ...]
-    coeffs: tuple[tuple[float, float, float, float], ...]   # (a, b, c, d) per segment
+    coeffs: tuple[tuple[float, float, float, float], ...]  # (a, b, c, d) per segment
 
     @classmethod
-    def through(cls, knots_s, values) -> "ClampedCubicSpline":
+    def through(cls, knots_s, values) -> ClampedCubicSpline:
         t = np.asarray(knots_s, float)
         v = np.asarray(values, float)
         if t.ndim != 1 or t.shape != v.shape or len(t) < 2:
@@ -99,12 +99,12 @@ class ClampedCubicSpline:
         slope = np.diff(v) / h
         diag = np.empty(n)
         rhs = np.empty(n)
-        diag[0], rhs[0] = 2 * h[0], 6 * slope[0]                     # v'(t_0) = 0
-        diag[-1], rhs[-1] = 2 * h[-1], -6 * slope[-1]                # v'(t_n) = 0
+        diag[0], rhs[0] = 2 * h[0], 6 * slope[0]  # v'(t_0) = 0
+        diag[-1], rhs[-1] = 2 * h[-1], -6 * slope[-1]  # v'(t_n) = 0
         diag[1:-1] = 2 * (h[:-1] + h[1:])
         rhs[1:-1] = 6 * (slope[1:] - slope[:-1])
-        upper = np.concatenate([h, [0.0]])     # upper[i] couples row i to i+1
-        lower = np.concatenate([[0.0], h])     # lower[i] couples row i to i-1
+        upper = np.concatenate([h, [0.0]])  # upper[i] couples row i to i+1
+        lower = np.concatenate([[0.0], h])  # lower[i] couples row i to i-1
         for i in range(1, n):
             w = lower[i] / diag[i - 1]
             diag[i] -= w * upper[i - 1]
