@@ -15,6 +15,8 @@ from offboard.controllers.ocp import OcpParams, OcpSpec
 from offboard.controllers.solvers import make_solver
 from offboard.controllers.solvers.ipopt import IpoptSolver
 from offboard.controllers.solvers.rti import RtiSolver
+from offboard.controllers.solvers.rti_functions import linearisation, linearisation_whole
+from offboard.controllers.solvers.rti_layout import RtiLayout
 
 
 def paper_spec(**changes) -> OcpSpec:
@@ -156,8 +158,8 @@ def test_staged_linearisation_equals_the_whole_horizon_expression(R_rate):
     """The looped stage Function (what runs) against one symbolic expression over the horizon,
     with and without the rate penalty's augmented state: same patterns, same values."""
     spec = paper_spec() if R_rate is None else paper_spec(R_rate=R_rate)
-    solver = RtiSolver(spec)
-    staged, whole = solver._linearisation(spec), solver._linearisation_whole(spec)
+    layout = RtiLayout(spec)
+    staged, whole = linearisation(spec, layout), linearisation_whole(spec, layout)
     rng = np.random.default_rng(5)
     for _ in range(3):
         w, p = rng.normal(size=staged.nnz_in(0)), rng.normal(size=staged.nnz_in(1))

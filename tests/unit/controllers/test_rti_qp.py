@@ -1,13 +1,12 @@
-"""The RTI solver's bounded QP against IPOPT on the very same QP (issue 12).
+"""The RTI solver's bounded QP against IPOPT on the very same QP.
 
 The QPs are the solver's own: its linearisation of the paper's OCP at states near the
 velocity bound (0.95-0.98 of nu_max on one to three axes), with the reference either
 behind (brake) or running away faster than nu_max (the bounds stop the chase), from a
 rolled-out warm start. IPOPT solves each QP to 1e-12 with its bounds unrelaxed.
 
-Both of the solver's bounded paths are held: the active-set iteration (which takes about
-half of these QPs, those with the input bounds binding) and HPIPM (the rest, where the
-velocity bounds make the iteration give up).
+Both of the solver's bounded paths are held: the active-set iteration (the QPs with the
+input bounds binding) and HPIPM (those where the velocity bounds make the iteration give up).
 """
 
 from __future__ import annotations
@@ -57,7 +56,7 @@ def test_bounded_qps_match_ipopt_on_the_same_qp():
     reference = ca.conic(
         "ipopt_qp",
         "nlpsol",
-        {"h": solver._Hq_sp, "a": solver._A_sp},
+        {"h": solver.qp.hpipm.Hq_sp, "a": solver.qp.A_sp},
         {
             "nlpsol": "ipopt",
             "error_on_fail": False,
@@ -71,6 +70,7 @@ def test_bounded_qps_match_ipopt_on_the_same_qp():
             },
         },
     )
+    qp = solver.qp
     worst, active_counts, hpipm_ms, by_active_set = 0.0, [], [], 0
     for seed in range(N_QPS):
         params, guess_x, guess_mu = near_saturation(spec, seed)
@@ -80,34 +80,30 @@ def test_bounded_qps_match_ipopt_on_the_same_qp():
         assert solver.qp_stats["relaxed"] == before["relaxed"], sol.status  # feasible with every bound
         if solver.qp_stats["bounded"] == before["bounded"]:
             continue  # the unbounded step met every bound: nothing bound
-        step = solver._dw.copy()
+        step = qp.dw.copy()
         hpipm_ms.append(solver.parts_ms["qp_solve"])
         by_active_set += solver.qp_stats["hpipm"] == before["hpipm"]
-        h = ca.project(ca.DM(solver._H_sp, solver._H) + KKT_PRIMAL * ca.DM.eye(solver._n), solver._Hq_sp)
+        h = ca.project(ca.DM(qp.H_sp, qp.H) + KKT_PRIMAL * ca.DM.eye(solver.layout.n), qp.hpipm.Hq_sp)
         ref = reference(
             h=h,
-            g=solver._g,
-            a=ca.DM(solver._A_sp, solver._A),
-            lba=-solver._c,
-            uba=-solver._c,
-            lbx=solver._lo,
-            ubx=solver._hi,
+            g=qp.g,
+            a=ca.DM(qp.A_sp, qp.A),
+            lba=-qp.c,
+            uba=-qp.c,
+            lbx=qp.lo,
+            ubx=qp.hi,
         )
         assert reference.stats()["success"], reference.stats()["return_status"]
         ref_step = np.asarray(ref["x"]).ravel()
         worst = max(worst, float(np.max(np.abs(step - ref_step))))
         active_counts.append(
-            int(
-                np.sum(
-                    np.isclose(step, solver._lo, atol=1e-9, rtol=0) | np.isclose(step, solver._hi, atol=1e-9, rtol=0)
-                )
-            )
+            int(np.sum(np.isclose(step, qp.lo, atol=1e-9, rtol=0) | np.isclose(step, qp.hi, atol=1e-9, rtol=0)))
         )
-    assert len(active_counts) >= 0.5 * N_QPS  # most of them really are bound-active (measured 62 of 100)
+    assert len(active_counts) >= 0.5 * N_QPS  # most of them really are bound-active
     assert min(active_counts) >= 1
-    assert worst < 1e-6, worst  # measured 2.7e-7 worst
-    assert 15 <= by_active_set < len(active_counts), by_active_set  # measured 41 of 62: both paths ran
-    assert np.median(hpipm_ms) < 10.0  # QP solves of the period, measured ~1 ms (a loose ceiling)
+    assert worst < 1e-6, worst  # the QP's solution, not an approximation of it
+    assert 15 <= by_active_set < len(active_counts), by_active_set  # both paths ran
+    assert np.median(hpipm_ms) < 10.0  # the period's QP solves: a loose ceiling
 
 
 @pytest.mark.parametrize("seed", [4, 11])
@@ -117,8 +113,8 @@ def test_bounded_step_meets_the_linearised_dynamics_exactly(seed):
     params, guess_x, guess_mu = near_saturation(spec, seed)
     assert solver.solve(params, guess_x, guess_mu).ok
     assert solver.qp_stats["bounded"] == 1
-    gap = np.asarray(ca.mtimes(ca.DM(solver._A_sp, solver._A), solver._dw)).ravel() + solver._c
-    # no dynamics broken at the bounds: measured 2e-15 (seed 4, HPIPM) and 1.5e-9 (seed 11, the
-    # active set after its one proximal step on the multipliers)
+    gap = np.asarray(ca.mtimes(ca.DM(solver.qp.A_sp, solver.qp.A), solver.qp.dw)).ravel() + solver.qp.c
+    # no dynamics broken at the bounds: seed 4 goes to HPIPM, seed 11 to the active set (after its
+    # proximal step on the multipliers)
     assert np.max(np.abs(gap)) < 5e-9
-    assert np.all(solver._dw <= solver._hi) and np.all(solver._dw >= solver._lo)
+    assert np.all(solver.qp.dw <= solver.qp.hi) and np.all(solver.qp.dw >= solver.qp.lo)

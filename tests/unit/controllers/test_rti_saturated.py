@@ -1,11 +1,9 @@
-"""The RTI at its bounds ends near IPOPT's converged plan (issue 16).
+"""The RTI at its bounds ends near IPOPT's converged plan.
 
-On saturation-paper-x1.5 one SQP step per bound-active period left the RTI 4.7 % behind
-IPOPT (adaptive_mod). Measured over that flight against a converged RTI from the same warm
-start, the first command of one step was off by up to 3.6, in stretches of 10-40 periods
-where the bounds bind and Gauss-Newton needs several steps (the active set mostly unchanged:
-the plan at the bound is curved by the yaw). The solver now keeps stepping there while the
-active-set iteration solves the QPs; only a QP that needs HPIPM (~1 ms) ends the period.
+Where the bounds bind, one SQP step per period is far from IPOPT's plan: Gauss-Newton needs
+several steps there (the active set mostly unchanged: the plan at the bound is curved by the
+yaw). The solver keeps stepping while the active-set iteration solves the QPs; only a QP that
+needs HPIPM ends the period.
 
 The problems are the QP tests' (tests/unit/controllers/test_rti_qp.py): a state at the
 velocity bound, a reference that pushes on it, a rolled-out warm start; here the ones whose
@@ -44,10 +42,10 @@ def test_bound_active_solve_commands_what_ipopt_commands():
         f"{len(err)} problems; first command vs IPOPT: one step median {np.median(one_err):.3f}, "
         f"max {max(one_err):.3f}; solve median {np.median(err):.4f}, max {max(err):.3f}; steps {steps}"
     )
-    assert len(err) >= 10  # measured 15 of 40
-    assert np.median(one_err) > 0.3  # one step is far off: measured median 0.72, max 1.51
-    # up to four steps from these cold, rolled-out warm starts: measured median 0.29, max 1.50 (most
-    # of them at the cap of 4). In flight, where each period starts from the last plan, the saturated
-    # flight tracks within 0.4 % of IPOPT (offboard bench --saturated; the README's speed section)
+    assert len(err) >= 10  # enough of the problems bind and settle
+    assert np.median(one_err) > 0.3  # one step is far off
+    # up to four steps from these cold, rolled-out warm starts (many at the cap) close much of the
+    # gap; in flight each period starts from the last plan and comes closer still (offboard bench
+    # --saturated; the README's speed section)
     assert np.median(err) < 0.6 * np.median(one_err)
     assert min(steps) > 1

@@ -1,10 +1,9 @@
 """RTI tracks as IPOPT does: the position-RMSE ratio rti / ipopt per flight controller, pinned.
 
 The first 5 s of the paper scenario (the start, 5 m below and 3 m behind the reference, is
-where one Gauss-Newton step per period lags a converged solve most). Measured here (CasADi
-3.8.2, up to 4 SQP steps to step_tol 0.03): nominal 1.00017, adaptive 0.99994, mod 1.00005,
-adaptive_mod 1.00014 (with up to 3 steps to 0.1: 1.00137, 1.00228, 0.99999, 0.99999). Each
-bound is ~2x the measured departure from 1, with a floor of 5e-4."""
+where one Gauss-Newton step per period lags a converged solve most), with the default SQP
+settings. MEASURED holds the ratios this pins; each bound is twice the departure from 1, with
+a floor of 5e-4."""
 
 from __future__ import annotations
 
