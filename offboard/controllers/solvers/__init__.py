@@ -2,8 +2,8 @@
 
 ipopt    the paper's configuration: IPOPT on the multiple-shooting NLP, to convergence
 rti      real-time iteration: Gauss-Newton SQP (1-4 steps per period), sparse LDL'
-rti-jit  the same, its linearisation and KKT solve compiled to C once and cached per
-         problem hash (the default: fastest; the first start compiles for a few seconds)
+rti-jit  the same, its linearisation and KKT solves compiled to C once and cached per
+         problem hash (the default: the fastest; a start without a cached library compiles it)
 """
 
 from __future__ import annotations
