@@ -24,7 +24,8 @@ class RtiLayout:
     N: stages; rate: whether the state carries u_{k-1}; nz: the size of z_k; stage: the size of
     one stage's [u_k, z_{k+1}]; n: the size of w; n_p: the size of p; u_idx / z_idx: (N, NU) and
     (N, nz) indices of u_k and z_{k+1} in w; lb / ub: the bounds on w; state_bounded: which
-    entries of w are bounded states (the velocity bounds, the ones that may be relaxed)."""
+    entries of w are bounded states (the velocity bounds, the ones that may be relaxed); mu_max:
+    the input bound the returned plan is clipped to."""
 
     def __init__(self, spec: OcpSpec):
         N = self.N = spec.horizon_steps
