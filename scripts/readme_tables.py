@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import difflib
 import json
+import os
 import re
 import sys
 from pathlib import Path
@@ -245,15 +246,28 @@ def _text(args: str) -> str:
     return "```\n" + "\n".join(_load(args.strip())["lines"]) + "\n```\n"
 
 
+def _shown_in(path: Path, here: Path) -> str:
+    """Links, relative to `here`, to every doc whose table or figure markers name `path`."""
+    rel = path.relative_to(REPO).as_posix()
+    pages = []
+    for doc in doc_files():
+        text = doc.read_text()
+        named = [m["args"] for m in MARKER.finditer(text)] + [m["path"] for m in FIGURE.finditer(text)]
+        if any(rel in args for args in named):
+            link = Path(os.path.relpath(doc, here)).as_posix()
+            pages.append(f"[{doc.relative_to(REPO).as_posix()}]({link})")
+    return ", ".join(pages) or "-"
+
+
 def _results(args: str) -> str:
-    """args: a folder; every results file under it and the command that made it."""
-    folder = args.strip()
-    lines = ["| file | made by |", "|---|---|"]
-    for path in sorted((REPO / folder).rglob("*.json")):
-        rel = path.relative_to(REPO / folder).as_posix()
+    """args: a folder; every results file under it, the command that made it and where it is shown."""
+    folder = REPO / args.strip()
+    lines = ["| file | made by | shown in |", "|---|---|---|"]
+    for path in sorted(folder.rglob("*.json")):
+        rel = path.relative_to(folder).as_posix()
         command = json.loads(path.read_text())["_meta"]["command_line"]
         command = command.replace("|", "\\|")  # a pipe would end the table cell
-        lines.append(f"| [{rel}]({rel}) | `{command}` |")
+        lines.append(f"| [{rel}]({rel}) | `{command}` | {_shown_in(path, folder)} |")
     return "\n".join(lines) + "\n"
 
 

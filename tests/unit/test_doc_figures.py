@@ -104,3 +104,12 @@ def test_the_docs_index_lists_every_page():
 def test_no_tracker_references(path):
     """There is no issue tracker for a reader: no "issue N" anywhere in the docs."""
     assert not re.search(r"\bissues? #?\d+", path.read_text(), re.I)
+
+
+def test_every_results_file_is_shown_in_a_doc():
+    orphans = [
+        p.relative_to(REPO).as_posix()
+        for p in sorted((REPO / "docs" / "results").rglob("*.json"))
+        if readme_tables._shown_in(p, REPO) == "-"
+    ]
+    assert not orphans, orphans
