@@ -1,13 +1,14 @@
-"""The README's 6-DoF table is what benchmarks/rigid_body_table.py flies: one row re-flown here.
+"""The 6-DoF table (docs/results/rigid-body.json, shown in docs/physics-rigid-body.md) is what
+benchmarks/rigid_body_table.py flies: one row re-flown here.
 
 Lockstep (controller and RotorPy plant in one process, no clock) is deterministic, so the figures
-are held tightly; the row is the design-based file in wind, where mod beats nominal (the README's
-measured claim after the observer's delay margin was lowered to 0.1)."""
+are held tightly; the row is the design-based file in wind, where mod beats nominal (the measured
+claim after the observer's delay margin was lowered to 0.1)."""
 
 from __future__ import annotations
 
 import importlib.util
-import re
+import json
 import sys
 
 import pytest
@@ -26,10 +27,10 @@ def _table_module():
 
 
 def _readme_row(vehicle: str, air: str) -> dict[str, float]:
-    text = (REPO / "README.md").read_text()
-    m = re.search(rf"^\| {re.escape(vehicle)} \| {air} \| ([^\n]+)\|$", text, re.M)
-    assert m, f"README has no 6-DoF row for {vehicle} / {air}"
-    cells = [float(c.strip().strip("*").split()[0]) for c in m.group(1).split("|")]
+    table = json.loads((REPO / "docs" / "results" / "rigid-body.json").read_text())
+    rows = [r for r in table["rows"] if r[0].split()[0] == vehicle and r[1] == air]
+    assert rows, f"docs/results/rigid-body.json has no 6-DoF row for {vehicle} / {air}"
+    cells = [float(c.strip("*").split()[0]) for c in rows[0][2:]]
     return dict(zip(("nominal", "adaptive", "mod", "adaptive_mod"), cells))
 
 
