@@ -6,6 +6,9 @@
       .clamp_floor(mu_flu, eta)        the vertical command never takes the predicted height below the floor
       .fence_breach(mu_flu, eta, nu)   -> str | None: the vehicle, or where it is heading, leaves the fence
       .stale_verdict(stale_since_s, now_s, heartbeat_s) -> str | None: telemetry stopped, heartbeats alive
+      .takeover_verdict(mode, tracking_mode, armed, armed_seen) -> str | None: someone else has the vehicle
+
+flight/watch.py acts on these every period; flight/output.py applies the floor and the fence.
 
 Positions are local ENU metres from home (eta of eq. (1)); commands mu are body FLU, which the
 autopilot takes as a velocity setpoint (m/s, rad/s), so "where the command takes the vehicle" is
@@ -94,8 +97,8 @@ class SafetyMonitor:
         an upward push with a downward command is not descending, and must not be clamped into
         a climb. That credit needs the push to be real: while the vehicle is measured descending
         faster than the floor allows (`vz_measured_m_s`), an estimated upward push buys nothing
-        (an observer chasing an autopilot its model does not hold, m100.toml on ArduCopter,
-        estimated one while the vehicle fell from 2.5 m to 0.33 m). And when the measured descent
+        (an observer chasing an autopilot its model does not hold can estimate one while the
+        vehicle falls). And when the measured descent
         would cross the floor within half the look-ahead (twice the rate allowed), the command
         pulls up as fast as the vehicle falls: a vehicle whose response lags the model (dead time,
         acceleration limits) keeps falling after its command stopped descending."""
@@ -116,7 +119,7 @@ class SafetyMonitor:
 
     def fence_breach(self, mu_flu, eta, nu=None) -> str | None:
         """Outside already, or heading out within the look-ahead at the commanded velocity or at
-        the measured one (a vehicle may move faster than its command: the M100 flies 1.7x it)."""
+        the measured one (a vehicle may move faster than its command)."""
         fence = self.limits.geofence
         if fence is None:
             return None
@@ -148,4 +151,15 @@ class SafetyMonitor:
                 f"telemetry stale for {now_s - stale_since_s:.1f} s (--stale-limit "
                 f"{self.limits.stale_limit_s:g} s) while heartbeats still arrive"
             )
+        return None
+
+    # -- after engaging --
+    @staticmethod
+    def takeover_verdict(mode: str, tracking_mode: str, armed: bool, armed_seen: bool) -> str | None:
+        """The vehicle left the tracking mode, or disarmed after it was seen armed: a pilot or a
+        failsafe has it, and the companion must stop commanding at once."""
+        if mode != tracking_mode:
+            return f"vehicle left {tracking_mode} (now {mode})"
+        if armed_seen and not armed:
+            return "vehicle disarmed"
         return None
