@@ -80,11 +80,11 @@ class FlightLoop:
         self.log = EventLog(clock, log)
         stats = stats or FlightStats(settings.rate_hz, float(getattr(clock, "speedup", 1.0)))
         self.controller = stack.kind.value
-        self.recorder = Recorder(settings, self.controller, sink, stats, self.log.log)
+        self.recorder = Recorder(settings, self.controller, sink, stats, self.log)
         damping_z = float(approach.xi[15])  # xi16: vertical damping of eq. (4)
-        self.output = Output(session, clock, mu_max, damping_z, self.safety, self.log.log, perf)
+        self.output = Output(session, clock, mu_max, damping_z, self.safety, self.log, perf)
         handback = HandBack(
-            session, clock, settings.land, settings.hold_settle_s, settings.land_timeout_s, log=self.log.log
+            session, clock, settings.land, settings.hold_settle_s, settings.land_timeout_s, log=self.log
         )
         seq = self.sequence = Sequence(clock, session, handback, self.log, self.output)
         self.preflight = Preflight(seq, session, clock, settings, self.safety, self.log)
@@ -161,7 +161,7 @@ class FlightLoop:
         self.session.update()
         now = self.clock.now()
         for text in self.session.pop_status_texts():
-            self.log.log(f"vehicle says: {text.text}")
+            self.log(f"vehicle says: {text.text}")
         state = self.session.vehicle_state()
         age = state.age_s(now) if state is not None else math.inf
         fresh = state is not None and age <= self.s.stale_after_s and state.finite

@@ -65,7 +65,7 @@ class Climb(PhaseStep):
         airborne = eta[2] > 0.3
         mu = self.approach.step(eta, nu, target, self.output.last_mu, estimate=airborne)
         while self.approach.events:
-            self.log.log(self.approach.events.pop(0))
+            self.log(self.approach.events.pop(0))
         if not airborne:
             mu[[0, 1, 3]] = 0.0  # straight up off the ground
         ms = seq.command(mu, state, float(self.approach.observer.d_hat[2]) if airborne else 0.0)
@@ -91,7 +91,7 @@ class Climb(PhaseStep):
         if seq.phase is Phase.CLIMB and now_s - seq.phase_t0 > s.start_timeout_s:
             dist = float(np.linalg.norm(start[:3] - eta[:3]))
             if dist <= 1.0:
-                self.log.log(
+                self.log(
                     f"warning: start not settled within {s.start_timeout_s:g} s ({dist:.2f} m off); "
                     "starting the scenario anyway"
                 )

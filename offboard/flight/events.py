@@ -1,5 +1,11 @@
 """The flight's event log: every line timestamped on the loop clock, kept for the result and
-passed to the caller's log function (whose failure, a closed stdout, never ends a flight)."""
+passed to the caller's log function (whose failure, a closed stdout, never ends a flight).
+
+    log = EventLog(clock, print)
+    log(text)                  shown and kept (an EventLog is the log function the parts are handed)
+    log.event(text)            kept only (phase changes)
+    log.progress(now, text)    shown at most every 2 s
+"""
 
 from __future__ import annotations
 
@@ -18,6 +24,8 @@ class EventLog:
             self._log_fn(text)
         except Exception:  # noqa: BLE001 - a closed stdout must not end the flight; the event is kept
             pass
+
+    __call__ = log
 
     def event(self, text: str) -> None:
         """An event kept for the result only."""

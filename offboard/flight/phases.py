@@ -44,7 +44,7 @@ class Preflight(PhaseStep):
         autopilot = ses.autopilot
         if autopilot is None:
             raise RuntimeError("session has no vehicle: wait_for_vehicle() first")
-        self.log.log(
+        self.log(
             f"vehicle {ses.target_system}/{ses.target_component}: {autopilot.value}, "
             f"mode {ses.mode}, {'armed' if ses.armed else 'disarmed'}"
         )
@@ -53,7 +53,7 @@ class Preflight(PhaseStep):
             self.seq.stop(StopReason.NOT_ENGAGED, "refused to start: " + refusal, hold=False)
             return False
         if ses.armed or ses.mode == autopilot.tracking_mode:
-            self.log.log(f"--takeover: engaging a vehicle {'armed' if ses.armed else 'disarmed'} in {ses.mode}")
+            self.log(f"--takeover: engaging a vehicle {'armed' if ses.armed else 'disarmed'} in {ses.mode}")
         for msg_id in (codec.MSG_ID_LOCAL_POSITION_NED, codec.MSG_ID_ATTITUDE):
             ses.request_message_interval(msg_id, s.stream_rate_hz)
         for msg_id in s.quiet_streams:
@@ -93,12 +93,12 @@ class Preflight(PhaseStep):
             # ArduCopter can keep the SYS_STATUS pre-arm bit unhealthy in a mode it is not armed in
             # (STABILIZE) while GUIDED arms at once. The autopilot runs its own checks on the arm
             # command, and ENGAGE/ARM retry its refusals until ready_timeout_s.
-            self.log.log(
+            self.log(
                 f"pre-arm checks still reported failing after {waited:.0f} s: asking the autopilot "
                 "(it refuses an arm that is not safe; refusals are retried)"
             )
         if waited > 1.0:
-            self.log.log(f"vehicle ready after {waited:.1f} s")
+            self.log(f"vehicle ready after {waited:.1f} s")
         seq.enter(Phase.STREAM if self.session.autopilot is Autopilot.PX4 else Phase.ENGAGE)
         return 0.0, None
 
@@ -123,7 +123,7 @@ def retry_or_stop(seq, settings, log, now_s: float, what: str, result, detail: s
     with a growing pause until the ready timeout; anything else ends the flight."""
     left = seq.t_ready0 + settings.ready_timeout_s - now_s
     if result in RETRYABLE_RESULTS and left > seq.backoff_s:
-        log.log(
+        log(
             f"vehicle refused {what} for now ({detail}); retrying in {seq.backoff_s:.0f} s "
             f"({now_s - seq.t_ready0:.0f} s of {settings.ready_timeout_s:g} s)"
         )
@@ -166,7 +166,7 @@ class Engage(PhaseStep):
     def _engaged(self) -> None:
         seq = self.seq
         seq.engaged = True
-        self.log.log(f"vehicle in {self.session.mode}")
+        self.log(f"vehicle in {self.session.mode}")
         if self.session.armed:
             seq.armed_seen = True
             seq.enter(Phase.CLIMB)
@@ -196,11 +196,11 @@ class Arm(PhaseStep):
             seq.request = self.session.arm()
         if self.session.armed:
             seq.armed_seen = True
-            self.log.log("armed")
+            self.log("armed")
             if ap is Autopilot.ARDUPILOT:
                 seq.enter(Phase.TAKEOFF)
                 seq.request = self.session.takeoff(s.takeoff_alt_m)
-                self.log.log(f"takeoff to {s.takeoff_alt_m:g} m")
+                self.log(f"takeoff to {s.takeoff_alt_m:g} m")
             else:
                 seq.enter(Phase.CLIMB)
         elif seq.request.state is RequestState.FAILED:

@@ -41,11 +41,11 @@ class FaultRecovery:
             seq.message = (
                 f"internal error in the {where} phase: {type(exc).__name__}: {exc}; the vehicle was told to hold"
             )
-        self.log.log(f"error: {type(exc).__name__} in the {where} phase: {exc}")
+        self.log(f"error: {type(exc).__name__} in the {where} phase: {exc}")
         for line in traceback.format_exc().rstrip().splitlines():
-            self.log.log("  " + line)
+            self.log("  " + line)
         if self.faults > self.max_faults or seq.phase is Phase.DONE:
-            self.log.log("error: giving up after repeated faults; the vehicle is left to its own failsafe")
+            self.log("error: giving up after repeated faults; the vehicle is left to its own failsafe")
             seq.enter(Phase.DONE)
             return
         if self.degraded:
@@ -53,7 +53,7 @@ class FaultRecovery:
         self.degraded = True
         try:
             if not (self.output.touched and self.session.armed):
-                self.log.log("the vehicle was not engaged: nothing to hold")
+                self.log("the vehicle was not engaged: nothing to hold")
                 seq.enter(Phase.DONE)
                 return
             self.output.send(np.zeros(4), self.session.vehicle_state())
@@ -62,7 +62,7 @@ class FaultRecovery:
             self.faults += 1
             seq.phase = Phase.HOLD  # held without entering: the hand-back retries on its own
             seq.handback.retry_at(seq.clock.now() + 0.5)
-            self.log.log(
+            self.log(
                 f"error: could not request the hold ({type(again).__name__}: {again}); "
                 "streaming zero velocity while retrying"
             )
@@ -73,7 +73,7 @@ class FaultRecovery:
         now = self.seq.clock.now()
         state = self.session.vehicle_state()
         if self.session.heartbeat_age_s(now) > self.s.heartbeat_timeout_s:
-            self.log.log("error: vehicle heartbeat lost while holding after the error")
+            self.log("error: vehicle heartbeat lost while holding after the error")
             self.seq.enter(Phase.DONE)
             return math.inf, 0.0, None, True
         ms = self.output.send(np.zeros(4), state) if not self.s.land else 0.0

@@ -107,7 +107,7 @@ class Sequence:
             self.reason = reason
             self.message = message
         level = "" if reason is StopReason.COMPLETED else "stopping: "
-        self.log.log(level + message)
+        self.log(level + message)
         if hold and self.output.touched and self.session.armed:
             self.enter(Phase.HOLD)
             self.request_hold()
@@ -118,7 +118,7 @@ class Sequence:
         """The flight is over whatever was said before (the link is gone, a pilot has the vehicle)."""
         self.reason = reason
         self.message = message
-        self.log.log(level + message)
+        self.log(level + message)
         self.enter(Phase.DONE)
 
     def request_hold(self) -> None:

@@ -53,7 +53,7 @@ class Track(PhaseStep):
         self._announce_scenario_time(0.0)
         self.stack.reset()
         self.stack.notify_sent(self.output.last_mu)
-        self.log.log(f"at the start; flying the scenario for {self.s.duration_s:g} s with {self.controller}")
+        self.log(f"at the start; flying the scenario for {self.s.duration_s:g} s with {self.controller}")
         self.seq.enter(Phase.TRACK)
 
     def _announce_scenario_time(self, t_s: float) -> None:
@@ -72,7 +72,7 @@ class Track(PhaseStep):
         if t >= self._next_scenario_time_s:
             self._announce_scenario_time(t)
         if t >= self.s.duration_s:
-            self.log.log(f"scenario done after {t:.1f} s")
+            self.log(f"scenario done after {t:.1f} s")
             seq.stop(StopReason.COMPLETED, f"flew {self.s.duration_s:g} s of the scenario", hold=True)
             return output.send(np.zeros(4), state), None
         if not fresh:

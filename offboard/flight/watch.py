@@ -51,7 +51,7 @@ class SafetyWatch:
         if self._taken_over():
             return True
         if self.stop_requested and seq.phase not in (Phase.HOLD, Phase.DONE):
-            self.log.log("stop requested: zero velocity, then hold")
+            self.log("stop requested: zero velocity, then hold")
             seq.stop(StopReason.INTERRUPTED, "interrupted by signal", hold=True)
             if seq.phase is Phase.DONE:
                 return True
@@ -62,11 +62,9 @@ class SafetyWatch:
         if not fresh and self.stale_since is None and phase in COMMANDING:
             self.stale_since = now_s
             shown = "none yet" if not math.isfinite(age_s) else f"{age_s:.2f} s old"
-            self.log.log(
-                f"warning: telemetry stale ({shown}, limit {self.s.stale_after_s:g} s): commanding zero velocity"
-            )
+            self.log(f"warning: telemetry stale ({shown}, limit {self.s.stale_after_s:g} s): commanding zero velocity")
         elif fresh and self.stale_since is not None:
-            self.log.log(f"telemetry fresh again after {now_s - self.stale_since:.2f} s: resuming")
+            self.log(f"telemetry fresh again after {now_s - self.stale_since:.2f} s: resuming")
             self.stale_since = None
             self._on_fresh_again()
         if phase in ENGAGED:
