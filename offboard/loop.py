@@ -78,15 +78,15 @@ class FlightLoop:
         self.perf = perf
         self.safety = safety or SafetyMonitor(SafetyLimits())
         self.log = EventLog(clock, log)
-        stats = stats or FlightStats(settings.rate_hz, float(getattr(clock, "speedup", 1.0)))
+        self.stats = stats or FlightStats(settings.rate_hz, float(getattr(clock, "speedup", 1.0)))
         self.controller = stack.kind.value
-        self.recorder = Recorder(settings, self.controller, sink, stats, self.log)
+        self.recorder = Recorder(settings, self.controller, sink, self.stats, self.log)
         damping_z = float(approach.xi[15])  # xi16: vertical damping of eq. (4)
         self.output = Output(session, clock, mu_max, damping_z, self.safety, self.log, perf)
-        handback = HandBack(
+        self.handback = HandBack(
             session, clock, settings.land, settings.hold_settle_s, settings.land_timeout_s, log=self.log
         )
-        seq = self.sequence = Sequence(clock, session, handback, self.log, self.output)
+        seq = self.sequence = Sequence(clock, session, self.handback, self.log, self.output)
         self.preflight = Preflight(seq, session, clock, settings, self.safety, self.log)
         self.track = Track(seq, session, stack, self.output, self.recorder, settings, self.log)
         seq.install(

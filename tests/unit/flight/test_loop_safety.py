@@ -78,7 +78,7 @@ def test_setpoint_leaving_the_geofence_ends_in_a_hold():
     assert result.reason is StopReason.SAFETY_STOP and result.exit_code == 7, log
     assert "geofence" in result.message and "would take the vehicle" in result.message
     assert v.custom_mode == PX4_LOITER and v.armed
-    # the command that would cross was never sent: the look-ahead (1 s at <= 1 m/s) keeps it inside
+    # the command that would cross was never sent: the 1.5 s look-ahead at <= 1 m/s keeps it inside
     assert np.hypot(*v.pos_ned[:2]) < 3.0
     assert not any(m.vx > 0 for t, m in v.setpoints if t > v.setpoints[-1][0] - 0.3)
 
