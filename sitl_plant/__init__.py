@@ -7,14 +7,18 @@ contract is the wire (docs/mavlink.md).
       |
     loop.py      SimLoop: clock -> physics steps -> vehicle timers -> messages -> streams
       |   \\
+      |    handlers.py   MavlinkHandlers: what each received message does
+      |    messages.py   MessageBuilder: each message the vehicle sends, from its state
+      |    outbox.py     Outbox: per-link streams, announcements (HEARTBEAT, STATUSTEXT, EVENT)
       |    endpoint.py   UdpLink / TcpServerLink: sockets, pymavlink codec, peer tracking
       |    streams.py    RateScheduler: per-link message rates in simulation time
+      |    disturbance_cache.py, truth_log.py   d(t) evaluated ahead; the --truth-log CSV
     modes.py     Vehicle: arming, PX4 / ArduPilot modes, setpoints, failsafes -> mu
     physics.py   Plant: eq. (40) as four scalar equations, RK4 at a fixed step, ground
     frames.py    ENU/FLU <-> NED/FRD, yaw wrap (duplicated from offboard on purpose)
 
-physics, frames, modes and streams do no I/O and are unit-tested alone; loop and
-endpoint do the I/O. The truth (applied disturbance, true state) goes to tools on the
+physics, frames, modes, messages and streams do no I/O and are unit-tested alone; loop,
+outbox and endpoint do the I/O. The truth (applied disturbance, true state) goes to tools on the
 GCS link (DEBUG_VECT "DIST_XYZ", "TRUE_POS", "TRUE_VEL"; NAMED_VALUE_FLOAT "dist_yaw",
 "true_yaw", "true_omega") and optionally to a CSV (--truth-log), never to the
 companion's link.

@@ -211,7 +211,7 @@ def test_request_message_and_set_interval():
     assert acks == [(512, 0), (512, 0), (512, 2), (511, 0), (511, 2)]
     types = [m.get_type() for m in link.out]
     assert "AUTOPILOT_VERSION" in types and "HOME_POSITION" in types
-    assert loop.schedulers[id(link)].rate_hz(32) == pytest.approx(5.0)
+    assert loop.outbox.schedulers[id(link)].rate_hz(32) == pytest.approx(5.0)
 
 
 def test_wall_clock_speedup_scales_time():
@@ -248,7 +248,7 @@ def test_sensor_noise_seeded_and_global_position_from_home():
         veh = Vehicle(Options(), Params(XI).steady_gain, xi=XI)
         cfg = LoopConfig(noise=noise, seed=seed, home=(47.0, 8.0, 500.0))
         loop = SimLoop(plant, veh, lambda t: (0.0,) * 4, [], [], FakeClock(), cfg)
-        return [loop.build(32, t / 10) for t in range(5)], loop.build(33, 1.0)
+        return [loop.messages.build(32, t / 10) for t in range(5)], loop.messages.build(33, 1.0)
 
     clean, gpi = sample(1, (0.0, 0.0, 0.0, 0.0))
     assert all((m.x, m.y, m.z) == (4.0, 3.0, 0.0) for m in clean)  # NED north = y, east = x
@@ -263,7 +263,7 @@ def test_sensor_noise_seeded_and_global_position_from_home():
 
 def test_position_target_reports_the_followed_setpoint_in_local_ned():
     loop, link, _ = _loop()
-    assert loop.build(85, 0.0) is None  # nothing followed yet
+    assert loop.messages.build(85, 0.0) is None  # nothing followed yet
     _climb(loop, link, 1.0)
-    pt = loop.build(85, loop.clock.now())
+    pt = loop.messages.build(85, loop.clock.now())
     assert pt.coordinate_frame == 1 and pt.type_mask == 1479 and pt.vz == pytest.approx(-1.0)

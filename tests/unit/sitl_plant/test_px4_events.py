@@ -3,7 +3,7 @@
 import pytest
 
 from offboard.link.px4_events import event_text
-from sitl_plant import loop as plant_loop
+from sitl_plant import messages as plant_messages
 
 CASES = [
     ("Arming denied: no offboard signal", "Arming denied: Resolve system health failures first"),
@@ -22,7 +22,7 @@ def test_event_ids_decode_to_the_plants_meaning(said, shown):
     from tests.unit.sitl_plant.test_loop import _loop
 
     loop, link, _ = _loop()
-    loop.event(6, said)
+    loop.outbox.event(6, said)
     ev = [m for m in link.out if m.get_type() == "EVENT"][-1]
-    assert ev.get_msgId() == 410 and ev.id >> 24 == plant_loop.PX4_NAMESPACE
+    assert ev.get_msgId() == 410 and ev.id >> 24 == plant_messages.PX4_NAMESPACE
     assert event_text(ev.id, bytes(ev.arguments)) == shown

@@ -328,9 +328,9 @@ def test_loop_streams_the_real_tilt(hovering):
     loop = SimLoop(
         p, Vehicle(Options(), eq.steady_gain, xi=eq.xi), lambda t: (0.0,) * 4, [], [], clock=None, config=LoopConfig()
     )
-    att = loop.build(30, 1.0)  # ATTITUDE
+    att = loop.messages.build(30, 1.0)  # ATTITUDE
     roll, pitch, *_ = p.attitude_frd()
     assert att.roll == pytest.approx(roll) and att.pitch == pytest.approx(pitch)
     assert att.roll < -0.1  # FRD: left wing down is negative roll
-    q = loop.build(31, 1.0)  # ATTITUDE_QUATERNION
+    q = loop.messages.build(31, 1.0)  # ATTITUDE_QUATERNION
     np.testing.assert_allclose(_rot_wxyz((q.q1, q.q2, q.q3, q.q4))[2, 2], math.cos(roll) * math.cos(pitch), atol=1e-6)
