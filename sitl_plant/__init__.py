@@ -14,10 +14,14 @@ contract is the wire (docs/mavlink.md).
       |    streams.py    RateScheduler: per-link message rates in simulation time
       |    disturbance_cache.py, truth_log.py   d(t) evaluated ahead; the --truth-log CSV
     modes.py     Vehicle: arming, PX4 / ArduPilot modes, setpoints, failsafes -> mu
+      |    personas.py    PX4 / ArduPilot numbers, and how a state shows on the wire
+      |    setpoints.py   SetpointStream: the companion's setpoints, offboard loss, GUID_TIMEOUT
+      |    behaviours.py  ModeBehaviours: what each mode does (state -> mu)
+      |    autopilot.py   the persona's own position loop and take-off handling
     physics.py   Plant: eq. (40) as four scalar equations, RK4 at a fixed step, ground
     frames.py    ENU/FLU <-> NED/FRD, yaw wrap (duplicated from offboard on purpose)
 
-physics, frames, modes, messages and streams do no I/O and are unit-tested alone; loop,
+physics, frames, modes (and its parts), messages and streams do no I/O and are unit-tested alone; loop,
 outbox and endpoint do the I/O. The truth (applied disturbance, true state) goes to tools on the
 GCS link (DEBUG_VECT "DIST_XYZ", "TRUE_POS", "TRUE_VEL"; NAMED_VALUE_FLOAT "dist_yaw",
 "true_yaw", "true_omega") and optionally to a CSV (--truth-log), never to the

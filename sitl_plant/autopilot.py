@@ -45,6 +45,19 @@ def diagonal_inertia(xi: tuple[float, ...] | None) -> Vec4:
     return xi[0], xi[2], xi[4], xi[8]
 
 
+def stopping_point(eta: Vec4, nu: Vec4, xi: tuple[float, ...] | None) -> Vec4:
+    """Where the vehicle comes to rest if its command went to zero now: p + v M_ii/C_ii per axis.
+
+    Holding there (rather than where the mode changed) brakes without swinging back; without xi
+    the vehicle holds where it is."""
+    x, y, z, psi = eta
+    if xi is None:
+        return x, y, z, psi
+    u_l, u_m, u_n, w = nu
+    de, dn = frames.body_flu_to_enu(u_l * xi[0] / xi[9], u_m * xi[2] / xi[13], psi)
+    return x + de, y + dn, z + u_n * xi[4] / xi[15], psi + w * xi[8] / xi[18]
+
+
 @dataclass
 class PositionLoop:
     """Position P -> limited velocity demand -> velocity PI -> mu (module docstring)."""

@@ -15,7 +15,9 @@ from collections.abc import Callable
 
 from sitl_plant.endpoint import Link, Received, mavlink
 from sitl_plant.messages import MessageBuilder
-from sitl_plant.modes import (
+from sitl_plant.modes import Vehicle
+from sitl_plant.outbox import ONBOARD_RATES_HZ, PX4_ONLY, Outbox
+from sitl_plant.personas import (
     ACCEPTED,
     CMD_ARM_DISARM,
     CMD_DO_SET_MODE,
@@ -27,9 +29,7 @@ from sitl_plant.modes import (
     FLAG_CUSTOM,
     SEV_WARNING,
     UNSUPPORTED,
-    Vehicle,
 )
-from sitl_plant.outbox import ONBOARD_RATES_HZ, PX4_ONLY, Outbox
 
 M = mavlink
 COMPID = 1
