@@ -4,8 +4,7 @@
         position (P) -> velocity demand (limited) -> velocity PI (integrator) -> mu
     take-off from the ground (any mode, as PX4's takeoff handling): motors spool up for
         SPOOLUP_S after arming, then the upward demand ramps from 0 to the climb speed over
-        RAMP_S (PX4 MPC_SPOOLUP_TIME 1 s, MPC_TKO_RAMP_T 3 s, MPC_TKO_SPEED 1.5 m/s; on a
-        real PX4 SIH a 1.5 m/s climb reaches 4 m after 5.4 s).
+        RAMP_S (PX4 MPC_SPOOLUP_TIME 1 s, MPC_TKO_RAMP_T 3 s, MPC_TKO_SPEED 1.5 m/s).
 
 The velocity PI is what makes the persona hold against the scenario's disturbance, as a
 real autopilot's velocity integrator does against wind: per body axis, with M_ii and C_ii the

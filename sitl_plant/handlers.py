@@ -175,7 +175,7 @@ class MavlinkHandlers:
             result = UNSUPPORTED
         self._ack(rec, msg, cmd, result)
         if self.px4 and cmd == CMD_DO_SET_MODE:
-            self._ack(rec, msg, cmd, result)  # real PX4 answers DO_SET_MODE twice (< 5 ms apart)
+            self._ack(rec, msg, cmd, result)  # real PX4 answers DO_SET_MODE twice
         if follow_up is not None:
             rec.link.send(follow_up, rec.addr)
         self.outbox.announce()

@@ -33,9 +33,9 @@ CAPABILITIES = (
     | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
 )
 # PX4 events (EVENT.id = namespace 1 << 24 | PX4's hash of the event name, arguments packed little-endian):
-# the persona's text prefix -> (sub-id, argument bytes). The ids are PX4's own (its events metadata; the
-# arming refusal 133277 was also captured from a real PX4); tests/unit/sitl_plant/test_px4_events.py holds
-# them against the companion's table, which decodes them (offboard/link/px4_events.py, duplicated on purpose).
+# the persona's text prefix -> (sub-id, argument bytes). The ids are PX4's own (its events metadata);
+# tests/unit/sitl_plant/test_px4_events.py holds them against the companion's table, which decodes them
+# (offboard/link/px4_events.py, duplicated on purpose).
 PX4_NAMESPACE = 1
 PX4_EVENTS = (
     ("Arming denied", 133277, b""),  # commander_arm_denied_resolve_failures

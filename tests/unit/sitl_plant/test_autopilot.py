@@ -43,7 +43,7 @@ def test_velocity_loop_places_the_poles_it_claims():
         assert math.sqrt(ki / m) == pytest.approx(4.0) and (c + kv) / (2 * math.sqrt(ki * m)) == pytest.approx(0.8)
 
 
-def test_offboard_climb_spools_then_ramps_as_measured_on_px4():
+def test_offboard_climb_spools_then_ramps_as_on_px4():
     """PX4 SIH, arm in OFFBOARD with 1.5 m/s up: 4 m after 5.4 s (1 s spool-up, 3 s ramp)."""
     v = Vehicle(Options(), GAIN, xi=XI)
     plant = Plant(Params(XI))

@@ -109,7 +109,7 @@ def test_px4_acks_to_sender_twice_for_set_mode_heartbeat_only_at_1_hz_events_not
     acks = [m for m in link.out[n:] if m.get_type() == "COMMAND_ACK"]
     assert [(a.command, a.result) for a in acks] == [(400, 0)]
     assert (acks[0].target_system, acks[0].target_component) == (9, 191)
-    assert "HEARTBEAT" not in _types(link, n)  # the change waits for the 1 Hz heartbeat (measured)
+    assert "HEARTBEAT" not in _types(link, n)  # the change waits for the 1 Hz heartbeat, as PX4
     _cmd(link, 176, 1, 6, 0)  # armed, no setpoint: OFFBOARD refused
     n = len(link.out)
     loop.step_once()
@@ -238,7 +238,7 @@ def test_disturbance_evaluated_once_per_quarter_second_not_per_wake():
     calls = []
     loop.disturbance_batch = lambda ts: (calls.append(len(ts)), DIST.value(ts))[1]
     _climb(loop, link, 4.0)  # ~3 s airborne, one wake every ~20 ms of sim time
-    # measured 13 calls of 225 times (75 steps of 1/300 s); one per wake would be ~150
+    # one call per PREFETCH_S of flight at most (and at least that much per call); one per wake would be ~150
     assert 0 < len(calls) <= 26 and min(calls) >= 3 * int(PREFETCH_S * 300)
 
 

@@ -31,7 +31,7 @@ def test_px4_custom_mode_packing():
 
 
 def test_px4_offboard_accepted_disarmed_refused_at_arming_until_one_fresh_setpoint():
-    """Measured on PX4: OFFBOARD is ACCEPTED while disarmed without a stream; arming is then
+    """As on PX4: OFFBOARD is ACCEPTED while disarmed without a stream; arming is then
     TEMPORARILY_REJECTED until a setpoint is fresh; armed, OFFBOARD needs a fresh setpoint."""
     v = _vehicle()
     assert v.command(modes.CMD_DO_SET_MODE, _p(1, 6, 0), 0.0) == modes.ACCEPTED

@@ -1,6 +1,6 @@
 """The 6-DoF physics option: RotorPy airframe + PX4-like cascade + Dryden wind (no network).
 
-Figures were measured on this model; tolerances are ~2x of what the model does, per quantity."""
+Tolerances are about twice what the model does, per quantity."""
 
 from __future__ import annotations
 
@@ -67,7 +67,7 @@ def test_forward_step_response(hovering):
     u = np.array([r[0] for r in rec])
     t = np.arange(1, len(u) + 1) / HZ
     pitch_frd = np.array([r[5] for r in rec])
-    # measured: 90 % at 0.85 s, peak 2.12 (6 %), 1.89 at 8 s (the PI integrator removes the drag slowly)
+    # rise, overshoot (the PI integrator removes the drag slowly)
     assert t[np.argmax(u >= 1.8)] < 1.7
     assert u.max() < 2.0 * 1.12
     assert 1.8 < u[-1] < 2.1
@@ -85,7 +85,7 @@ def test_yaw_rate_tracking(hovering):
     rec: list = []
     _fly(p, (0.0, 0.0, 0.0, 0.8), 3.0, rec)
     omega = np.array([r[3] for r in rec])
-    np.testing.assert_allclose(omega[HZ:], 0.8, atol=0.02)  # measured within 0.005 after 1 s
+    np.testing.assert_allclose(omega[HZ:], 0.8, atol=0.02)  # after 1 s
     # the heading advanced by the integral of the rate, and the NED yaw rate is the ENU one negated
     np.testing.assert_allclose(frames.wrap_pi(p.eta[3] - yaw0), frames.wrap_pi(np.sum(omega) / HZ), atol=0.01)
     np.testing.assert_allclose(p.attitude_frd()[5], -omega[-1], atol=0.05)
@@ -106,7 +106,7 @@ def test_mean_wind_is_leaned_into_and_rejected():
     force_body, _ = p._mr.compute_body_wrench(np.zeros(3), p.rotor_speeds_rad_s, body_air)
     thrust_n = p._k_eta * float(np.sum(p.rotor_speeds_rad_s**2))
     drag_enu = rot @ (force_body - np.array([0.0, 0.0, thrust_n]))
-    assert 0.8 < drag_enu[0] < 1.6  # drag pushes east: measured 1.1 N
+    assert 0.8 < drag_enu[0] < 1.6  # drag pushes east
     np.testing.assert_allclose((rot @ force_body)[:2], 0.0, atol=0.05)  # thrust balances it (net ~ 0)
     tilt_toward_west = -rot[0, 2]
     assert tilt_toward_west > 0.03  # leaning into the wind
@@ -125,7 +125,7 @@ def test_midpoint_integration_matches_rotorpy_step(hovering):
     mr.integrator_kwargs = {"method": "RK45", "rtol": 1e-9, "atol": 1e-9}
     state = mr._unpack_state(s.copy())
     theirs = mr.step(state, {"cmd_motor_speeds": rotors}, 0.5)
-    # 0.5 s of a tumbling start: positions within 2 mm, velocities within 1 cm/s (measured 0.1 mm, 0.5 mm/s)
+    # 0.5 s of a tumbling start: positions within 2 mm, velocities within 1 cm/s
     np.testing.assert_allclose(ours[0:3], theirs["x"], atol=2e-3)
     np.testing.assert_allclose(ours[3:6], theirs["v"], atol=1e-2)
     np.testing.assert_allclose(ours[16:20], theirs["rotor_speeds"], rtol=1e-3)

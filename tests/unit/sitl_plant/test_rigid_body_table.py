@@ -2,7 +2,7 @@
 
 Lockstep (controller and RotorPy plant in one process, no clock) is deterministic, so the figures
 are held tightly; the row is the design-based file in wind, where mod beats nominal (the README's
-measured claim after the observer's delay margin was lowered to 0.1)."""
+claim)."""
 
 from __future__ import annotations
 
