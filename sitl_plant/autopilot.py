@@ -4,8 +4,7 @@
         position (P) -> velocity demand (limited) -> velocity PI (integrator) -> mu
     take-off from the ground (any mode, as PX4's takeoff handling): motors spool up for
         SPOOLUP_S after arming, then the upward demand ramps from 0 to the climb speed over
-        RAMP_S (PX4 MPC_SPOOLUP_TIME 1 s, MPC_TKO_RAMP_T 3 s, MPC_TKO_SPEED 1.5 m/s; on a
-        real PX4 SIH a 1.5 m/s climb reaches 4 m after 5.4 s).
+        RAMP_S (PX4 MPC_SPOOLUP_TIME 1 s, MPC_TKO_RAMP_T 3 s, MPC_TKO_SPEED 1.5 m/s).
 
 The velocity PI is what makes the persona hold against the scenario's disturbance, as a
 real autopilot's velocity integrator does against wind: per body axis, with M_ii and C_ii the
@@ -43,6 +42,19 @@ def diagonal_inertia(xi: tuple[float, ...] | None) -> Vec4:
     if xi is None:
         return 1.0, 1.0, 1.0, 1.0
     return xi[0], xi[2], xi[4], xi[8]
+
+
+def stopping_point(eta: Vec4, nu: Vec4, xi: tuple[float, ...] | None) -> Vec4:
+    """Where the vehicle comes to rest if its command went to zero now: p + v M_ii/C_ii per axis.
+
+    Holding there (rather than where the mode changed) brakes without swinging back; without xi
+    the vehicle holds where it is."""
+    x, y, z, psi = eta
+    if xi is None:
+        return x, y, z, psi
+    u_l, u_m, u_n, w = nu
+    de, dn = frames.body_flu_to_enu(u_l * xi[0] / xi[9], u_m * xi[2] / xi[13], psi)
+    return x + de, y + dn, z + u_n * xi[4] / xi[15], psi + w * xi[8] / xi[18]
 
 
 @dataclass

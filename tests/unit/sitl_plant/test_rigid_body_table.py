@@ -2,8 +2,8 @@
 benchmarks/rigid_body_table.py flies: one row re-flown here.
 
 Lockstep (controller and RotorPy plant in one process, no clock) is deterministic, so the figures
-are held tightly; the row is the design-based file in wind, where mod beats nominal (the measured
-claim after the observer's delay margin was lowered to 0.1)."""
+are held tightly; the row is the design-based file in wind, where mod beats nominal (the claim
+docs/physics-rigid-body.md makes)."""
 
 from __future__ import annotations
 
