@@ -12,10 +12,11 @@ The session is a facade over these parts (each its own module under offboard/lin
     commands.py   CommandTracker: COMMAND_LONG retries, mode requests settled by the shown mode
     streams.py    StreamSetup, StreamCheck, Arrivals: stream requests, fallbacks, measured rates
     timesync.py   RoundTrip: TIMESYNC requests and the round trips they show
+    outbox.py     Outbox: what goes out, addressed to the locked vehicle
     errors.py     LinkSetupError and its kinds
 
-The session keeps the connection, the clock and what goes out (commands, setpoints); its
-public attributes are those of the parts, read and written through.
+The session keeps the connection and the clock and routes each message to its part; its public
+attributes are those of the parts, read and written through.
 
 Blocking calls, used once before the loop starts (they keep our heartbeat going):
 `wait_for_vehicle`, `listen_for_companions`, `start_streams`, `measure_round_trip`.
@@ -39,6 +40,7 @@ from offboard.link.codec import (
 )
 from offboard.link.commands import CommandRequest, CommandTracker, ModeRequest, RequestState
 from offboard.link.errors import LinkConflict, LinkSetupError, StreamError, VehicleNotFound
+from offboard.link.outbox import Outbox
 from offboard.link.peers import Heard, Peers, source
 from offboard.link.streams import Arrivals, StreamCheck, StreamSetup
 from offboard.link.timesync import RoundTrip
@@ -125,21 +127,21 @@ class VehicleSession:
             connection, expected_autopilot=autopilot, target_system=target_system, log=lambda text: self.log(text)
         )
         self.vehicle = VehicleView()
+        self.outbox = Outbox(connection, clock, self.peers, self.vehicle)
         self.commands = CommandTracker(
             self.vehicle,
-            self._send_command,
+            self.outbox.command_long,
             timeout_s=command_timeout_s,
             tries=command_tries,
             mode_confirm_s=mode_confirm_s,
         )
         self.round_trip = RoundTrip(connection, timesync_period_s)
         self.arrivals = Arrivals()  # the vehicle's messages, for the stream rates
-        self._t_open = None
 
     # -- lifetime --
     def open(self) -> VehicleSession:
         self.connection.open()
-        self._t_open = self.clock.now()
+        self.outbox.opened(self.clock.now())
         return self
 
     def close(self) -> None:
@@ -256,7 +258,7 @@ class VehicleSession:
             self.vehicle,
             step=self._update_and_echo,
             request_interval=self.request_message_interval,
-            request_data_stream=self._request_data_stream,
+            request_data_stream=self.outbox.request_data_stream,
             log=self.log,
             url=self.url,
         )
@@ -292,20 +294,6 @@ class VehicleSession:
         return self.vehicle.pop_status_texts()
 
     # -- sending --
-    def _target(self) -> tuple[int, int]:
-        if self.target_system is None:
-            raise RuntimeError("no vehicle yet: call wait_for_vehicle() first")
-        return self.target_system, self.target_component
-
-    def _send_command(self, req: CommandRequest, confirmation: int = 0) -> None:
-        sysid, compid = self._target()
-        ap = self.autopilot.value if self.autopilot else None
-        self.connection.send(codec.build_command_long(sysid, compid, req.command, req.params, confirmation, ap))
-
-    def _request_data_stream(self, group: int, rate_hz: float) -> None:
-        sysid, compid = self._target()
-        self.connection.send(codec.build_request_data_stream(sysid, compid, group, rate_hz))
-
     def command(self, command: int, params, label: str | None = None) -> CommandRequest:
         """Send a COMMAND_LONG now; update() retries it and records the ACK."""
         return self.commands.command(command, params, label, self.clock.now())
@@ -338,10 +326,7 @@ class VehicleSession:
     def send_scenario_time(self, t_s: float) -> None:
         """NAMED_VALUE_FLOAT "scn_t" = the scenario time now: a simulated vehicle starts its disturbance
         clock from it (sitl-plant --disturbance-clock scenario); a real autopilot ignores it."""
-        boot_ms = int((self.clock.now() - (self._t_open or 0.0)) * 1000)
-        self.connection.send(codec.build_scenario_time(t_s, boot_ms))
+        self.outbox.scenario_time(t_s)
 
     def send_setpoint(self, sp) -> None:
-        sysid, compid = self._target()
-        boot_ms = int((self.clock.now() - (self._t_open or 0.0)) * 1000)
-        self.connection.send(codec.build_setpoint(sp, sysid, compid, boot_ms))
+        self.outbox.setpoint(sp)
