@@ -1,4 +1,4 @@
-"""Wire correctness on both autopilots (issue 18) and link trust (issue 13), on the fake vehicle:
+"""Wire correctness on both autopilots and link trust, on the fake vehicle:
 every command finite where the autopilot computes with it, streams requested and verified with the
 REQUEST_DATA_STREAM fallback, modes from CURRENT_MODE, PX4 events as text, TIMESYNC round trips,
 ACKs and heartbeats that must not count, another companion heard."""
