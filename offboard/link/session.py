@@ -83,6 +83,8 @@ class _Part:
 
 
 class VehicleSession:
+    """One vehicle on one connection, as the loop uses it; the parts it composes are mapped above."""
+
     # who is on the link (peers.py)
     expected_autopilot = _Part("peers")
     target_system = _Part("peers")
