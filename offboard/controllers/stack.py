@@ -23,14 +23,16 @@ import numpy as np
 
 from flightspec import VehicleSpec
 from flightspec.reference import Reference, RefSample
-from offboard.config import ControllerConfig
+from offboard.controllers.compiled_period import CompiledPeriod, Prepared
 from offboard.controllers.delay import DelayCompensator, belief_of, command_rate_limit, observer_gain
+from offboard.controllers.feedforward import Feedforward
 from offboard.controllers.nmpc import Fallback, Nmpc
-from offboard.controllers.ocp import NX, OcpParams, OcpSpec
+from offboard.controllers.ocp import OcpParams, OcpSpec
+from offboard.controllers.settings import ControllerConfig
 from offboard.controllers.solvers import make_solver
+from offboard.controllers.step_function import StepFunction
 from offboard.estimators import AdaptiveLaw, MomentumObserver
 from offboard.frames import wrap_pi
-from offboard.model.forms import coriolis_C, inertia_M, kinematics_J, kinematics_J_dpsi
 
 
 class ControllerKind(enum.Enum):
@@ -73,6 +75,9 @@ class ControlStep:
 
 
 class ControlStack:
+    """One controller of the five; the flight loop's side of it is `ControlStackLike`
+    (controllers/contract.py)."""
+
     def __init__(
         self,
         kind: ControllerKind,
@@ -92,12 +97,8 @@ class ControlStack:
         self.dt = config.dt
         self.N = config.horizon_steps
         offset_ab = vehicle.offset_m[:2]
-        self._xi = np.asarray(vehicle.xi, float)
-        self._offset_ab = offset_ab
-        self._M = inertia_M(self._xi, offset_ab)
-        # C(nu) = C0 + omega C1 (eq. 4 is affine in omega): lets feedforward() run vectorised
-        self._C0 = coriolis_C(self._xi, np.zeros(4), offset_ab)
-        self._C1 = coriolis_C(self._xi, np.array([0.0, 0.0, 0.0, 1.0]), offset_ab) - self._C0
+        xi = np.asarray(vehicle.xi, float)
+        self.feedforward_model = Feedforward(xi, offset_ab)
         spec = OcpSpec(
             xi=vehicle.xi,
             offset_ab=offset_ab,
@@ -119,29 +120,26 @@ class ControlStack:
             raise ValueError("the oracle controller needs the true disturbance")
         self._oracle = oracle_disturbance
         self._mu_max = np.asarray(config.mu_max, float)
-        self._mu_rate = command_rate_limit(vehicle.xi, vehicle.response, config.mu_rate_max)
-        self._mu_step_max = self._mu_rate * self.dt
+        mu_rate = command_rate_limit(vehicle.xi, vehicle.response, config.mu_rate_max)
+        self._mu_step_max = mu_rate * self.dt  # what the autopilot can follow per period
         self._offsets = np.arange(self.N + 1) * self.dt
         if compiled_step is None:
             compiled_step = bool(getattr(self.nmpc.solver, "build_info", {}).get("jit"))
-        self.step_function = (
-            self._step_function(config) if compiled_step and kind is not ControllerKind.ORACLE else None
-        )
+        self.step_function = None  # the compiled period's Function, if the stack runs one
+        self._compiled = None
+        if compiled_step and kind is not ControllerKind.ORACLE:
+            self.step_function = StepFunction(
+                spec,
+                xi,
+                offset_ab,
+                self.observer.alpha if self.observer else np.zeros(4),
+                self.adaptive,
+                reference,
+                self.delay.max_steps if self.delay.active else 0,
+                config.cost == "feedforward",
+            )
+            self._compiled = CompiledPeriod(self.step_function, reference, self.delay)
         self.reset()
-
-    def _step_function(self, config: ControllerConfig):
-        from offboard.controllers.step_function import StepFunction
-
-        return StepFunction(
-            self.nmpc.spec,
-            self._xi,
-            self._offset_ab,
-            self.observer.alpha if self.observer else np.zeros(4),
-            self.adaptive,
-            self.reference,
-            self.delay.max_steps if self.delay.active else 0,
-            config.cost == "feedforward",
-        )
 
     def reset(self) -> None:
         self.nmpc.reset()
@@ -171,6 +169,10 @@ class ControlStack:
         self._flush_sent()
         self._pending = (float(t), self._mu_last)
 
+    def report(self) -> dict:
+        """What the stack has to say after a flight: nothing of its own (a wrapper adds its part)."""
+        return {}
+
     def _flush_sent(self) -> None:
         if self._pending is not None:
             self.delay.record_sent(*self._pending)
@@ -192,76 +194,39 @@ class ControlStack:
         # plan from where the vehicle will be when this command starts to act
         t_meas = t - state_age_s
         t0 = t_meas + self.delay.horizon_shift_s
-        if self.step_function is not None and np.isfinite(eta).all() and np.isfinite(nu).all():
-            x0, d_obs, mu_adapt, d_adapt, xi_hat, params, eta_now = self._prepare_compiled(
-                t0, t_meas, eta, nu, mu_acted
+        if self._compiled is not None and np.isfinite(eta).all() and np.isfinite(nu).all():
+            pre = self._compiled.prepare(
+                t0,
+                t_meas,
+                eta,
+                nu,
+                mu_acted,
+                self._mu_last,
+                self.observer,
+                self.adaptive,
+                self._planned_commands,
+                self._unapplied,
+                self._nmpc_saturated,
             )
+            if pre.at_limit is not None:
+                self.at_limit = pre.at_limit
             if self.config.cost == "feedforward":  # mu_ff = ff - d_pred: the reference's part back out
-                self.reference_ff = params.mu_ff[0] + params.d[0]
+                self.reference_ff = pre.params.mu_ff[0] + pre.params.d[0]
             else:
                 r0 = self.reference.sample(np.array([t0]))
                 self.reference_ff = self.feedforward(r0.eta[:, 3], r0.eta_dot, r0.eta_ddot)[0]
             t_ff = clock()
             parts = {"prepare": (t_ff - start) * 1e3}
         else:
-            d_obs = self.observer.step(nu, mu_acted) if self.observer else np.zeros(4)
-            x0 = np.concatenate([eta, nu])
-            if self.delay.active:
-                oracle = self._oracle if self.kind is ControllerKind.ORACLE else None
-                x0 = self.delay.predict(x0, t_meas, oracle or d_obs, self._planned_commands())
-            t_est = clock()
-            both = self.reference.sample(np.concatenate(([t_meas], t0 + self._offsets)))
-            eta_now = both.eta[0]
-            ref = RefSample(both.eta[1:], both.eta_dot[1:], both.eta_ddot[1:])
-            t_ref = clock()
-            if self.adaptive:
-                # on the predicted state: its sigma feedback then acts when it is due, not tau late
-                ad = self.adaptive.step(
-                    x0[:4],
-                    x0[4:],
-                    ref.eta[0],
-                    ref.eta_dot[0],
-                    ref.eta_ddot[0],
-                    unapplied=self._unapplied,
-                    saturated=self._nmpc_saturated,
-                )
-                mu_adapt, d_adapt, xi_hat = ad.mu_hat_u, ad.d_hat, ad.xi_hat
-                self.at_limit = ad.at_limit
-            else:
-                mu_adapt, d_adapt, xi_hat = np.zeros(4), np.zeros(4), np.zeros(0)
-            t_adapt = clock()
-            if self._oracle is not None and self.kind is ControllerKind.ORACLE:
-                d_pred = np.atleast_2d(self._oracle(t0 + self._offsets[:-1]))
-            else:
-                d_pred = np.tile(d_obs, (self.N, 1))
-            eta_ref = ref.eta.copy()
-            eta_ref[:, 3] = x0[3] + np.unwrap(wrap_pi(ref.eta[:, 3] - x0[3]))
-            ff = self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1])
-            self.reference_ff = ff[0]  # what the reference alone asks of this command (guard.py judges the rest)
-            mu_ff = ff - d_pred if self.config.cost == "feedforward" else np.zeros((self.N, 4))
-            params = OcpParams(x0, eta_ref, mu_ff, d_pred, self._mu_last)
+            pre, parts = self._prepare_numpy(t0, t_meas, eta, nu, mu_acted, start)
             t_ff = clock()
-            parts = {
-                "estimators": (t_est - start + t_adapt - t_ref) * 1e3,
-                "reference": (t_ref - t_est + t_ff - t_adapt) * 1e3,
-            }
-        out = self.nmpc.step(params)
+        out = self.nmpc.step(pre.params)
         t_nmpc = clock()
+        mu_adapt = pre.mu_adapt
         added = mu_adapt if out.fallback is Fallback.NONE else np.zeros(4)
-        wanted = out.mu + added
-        if not np.isfinite(wanted).all():
-            wanted = np.nan_to_num(wanted, nan=0.0, posinf=0.0, neginf=0.0)
-        step_max = self._mu_step_max  # what the autopilot can follow
-        mu = np.clip(wanted, self._mu_last - step_max, self._mu_last + step_max)
-        mu = np.clip(mu, -self._mu_max, self._mu_max)
-        # what of the adaptive correction the limits took away (for the law's anti-windup)
-        self._unapplied = np.clip(wanted - mu, np.minimum(added, 0.0), np.maximum(added, 0.0))
-        self._nmpc_saturated = np.abs(out.mu) >= self._mu_max * (1 - 1e-6)
-        self._added = added
-        self._mu_last = mu.copy()
+        mu = self._limit(out.mu, added)
         self._pending = (float(t), self._mu_last)
         end = clock()
-        compute_ms = (end - start) * 1e3
         self.parts_ms = {
             **parts,
             "nmpc": (t_nmpc - t_ff) * 1e3,
@@ -272,17 +237,78 @@ class ControlStack:
             mu,
             out.mu,
             mu_adapt,
-            d_obs,
-            d_adapt,
-            xi_hat,
-            eta_now,
+            pre.d_obs,
+            pre.d_adapt,
+            pre.xi_hat,
+            pre.eta_now,
             out.ok,
             out.fallback,
             out.status,
             out.iterations,
             out.solve_ms,
-            compute_ms,
+            (end - start) * 1e3,
         )
+
+    def _prepare_numpy(self, t0: float, t_meas: float, eta, nu, mu_acted, start: float):
+        """The period before the solve in numpy (the reference the compiled period is held to)."""
+        clock = time.perf_counter
+        d_obs = self.observer.step(nu, mu_acted) if self.observer else np.zeros(4)
+        x0 = np.concatenate([eta, nu])
+        if self.delay.active:
+            oracle = self._oracle if self.kind is ControllerKind.ORACLE else None
+            x0 = self.delay.predict(x0, t_meas, oracle or d_obs, self._planned_commands())
+        t_est = clock()
+        both = self.reference.sample(np.concatenate(([t_meas], t0 + self._offsets)))
+        eta_now = both.eta[0]
+        ref = RefSample(both.eta[1:], both.eta_dot[1:], both.eta_ddot[1:])
+        t_ref = clock()
+        if self.adaptive:
+            # on the predicted state: its sigma feedback then acts when it is due, not tau late
+            ad = self.adaptive.step(
+                x0[:4],
+                x0[4:],
+                ref.eta[0],
+                ref.eta_dot[0],
+                ref.eta_ddot[0],
+                unapplied=self._unapplied,
+                saturated=self._nmpc_saturated,
+            )
+            mu_adapt, d_adapt, xi_hat = ad.mu_hat_u, ad.d_hat, ad.xi_hat
+            self.at_limit = ad.at_limit
+        else:
+            mu_adapt, d_adapt, xi_hat = np.zeros(4), np.zeros(4), np.zeros(0)
+        t_adapt = clock()
+        if self._oracle is not None and self.kind is ControllerKind.ORACLE:
+            d_pred = np.atleast_2d(self._oracle(t0 + self._offsets[:-1]))
+        else:
+            d_pred = np.tile(d_obs, (self.N, 1))
+        eta_ref = ref.eta.copy()
+        eta_ref[:, 3] = x0[3] + np.unwrap(wrap_pi(ref.eta[:, 3] - x0[3]))
+        ff = self.feedforward(ref.eta[:-1, 3], ref.eta_dot[:-1], ref.eta_ddot[:-1])
+        self.reference_ff = ff[0]  # what the reference alone asks of this command (guard.py judges the rest)
+        mu_ff = ff - d_pred if self.config.cost == "feedforward" else np.zeros((self.N, 4))
+        params = OcpParams(x0, eta_ref, mu_ff, d_pred, self._mu_last)
+        t_ff = clock()
+        parts = {
+            "estimators": (t_est - start + t_adapt - t_ref) * 1e3,
+            "reference": (t_ref - t_est + t_ff - t_adapt) * 1e3,
+        }
+        return Prepared(params, d_obs, mu_adapt, d_adapt, xi_hat, eta_now, None), parts
+
+    def _limit(self, mu_nmpc: np.ndarray, added: np.ndarray) -> np.ndarray:
+        """The command sent: the NMPC's plus the adaptive correction, inside the rate limit (what the
+        autopilot can follow) and the bounds; keeps what the law's anti-windup needs of it."""
+        wanted = mu_nmpc + added
+        if not np.isfinite(wanted).all():
+            wanted = np.nan_to_num(wanted, nan=0.0, posinf=0.0, neginf=0.0)
+        mu = np.clip(wanted, self._mu_last - self._mu_step_max, self._mu_last + self._mu_step_max)
+        mu = np.clip(mu, -self._mu_max, self._mu_max)
+        # what of the adaptive correction the limits took away (for the law's anti-windup)
+        self._unapplied = np.clip(wanted - mu, np.minimum(added, 0.0), np.maximum(added, 0.0))
+        self._nmpc_saturated = np.abs(mu_nmpc) >= self._mu_max * (1 - 1e-6)
+        self._added = added
+        self._mu_last = mu.copy()
+        return mu
 
     def _planned_commands(self) -> np.ndarray | None:
         """What will be sent over the prediction's roll: the last plan plus the adaptive correction
@@ -291,97 +317,10 @@ class ControlStack:
         planned = self.nmpc.planned_inputs()
         return None if planned is None else planned + self._added
 
-    def _prepare_compiled(self, t0: float, t_now: float, eta, nu, mu_acted):
-        """The numpy branch of `step` before the solve, by one call of the StepFunction: the
-        estimators' state goes in from their objects and comes back into them."""
-        fn = self.step_function
-        q, r = fn.views_in, fn.views_out
-        q["t0"][0], q["t_now"][0] = t0, t_now
-        q["x_meas"][:4], q["x_meas"][4:] = eta, nu
-        q["mu_acted"][:] = mu_acted
-        q["mu_last"][:] = self._mu_last
-        obs = self.observer
-        if obs is not None:
-            has_prev = obs._p_prev is not None and bool(np.isfinite(obs._p_prev).all())
-            if has_prev:
-                q["obs_p_prev"][:], q["obs_cnu_prev"][:] = obs._p_prev, obs._cnu_prev
-            q["obs_has_prev"][0], q["obs_d_hat"][:], q["obs_on"][0] = has_prev, obs.d_hat, 1.0
-        else:
-            q["obs_on"][0] = 0.0
-        if fn.shape.delay_steps:
-            planned = self._planned_commands()
-            acting = q["acting"].reshape(fn.shape.delay_steps, 4)
-            for j in range(fn.shape.delay_steps):
-                acting[j] = self.delay.acting_input(j, planned)
-        law = self.adaptive
-        if law is not None:
-            q["xi_hat"][:], q["weight"][:] = law.xi_hat, law._feedback_weight
-            q["unapplied"][:], q["saturated"][:] = self._unapplied, self._nmpc_saturated
-        q["ad_on"][0] = law is not None
-        if not fn.shape.symbolic_ref:
-            ref = self.reference.sample(np.concatenate([[t_now], t0 + self._offsets]))
-            q["ref"].reshape(self.N + 2, 12)[:] = np.hstack([ref.eta, ref.eta_dot, ref.eta_ddot])
-        fn.evaluate()
-        if obs is not None:
-            obs.d_hat, obs._p_prev, obs._cnu_prev = r["d_obs"].copy(), r["obs_p"].copy(), r["obs_cnu"].copy()
-        if law is not None:
-            law.xi_hat, law._feedback_weight = r["xi_hat"].copy(), r["weight"].copy()
-            self.at_limit = bool(r["at_limit"][0])
-            xi_hat = law.xi_hat.copy()
-        else:
-            xi_hat = np.zeros(0)
-        p, N = r["p"], self.N
-        o = NX + 4 * (N + 1)
-        params = OcpParams(
-            p[:NX].copy(),
-            p[NX:o].reshape(N + 1, 4).copy(),
-            p[o : o + 4 * N].reshape(N, 4).copy(),
-            p[o + 4 * N : o + 8 * N].reshape(N, 4).copy(),
-            self._mu_last,
-        )
-        return (
-            params.x0,
-            r["d_obs"].copy(),
-            r["mu_adapt"].copy(),
-            r["d_adapt"].copy(),
-            xi_hat,
-            params,
-            r["eta_ref_now"].copy(),
-        )
-
     def feedforward(self, psi_d: np.ndarray, eta_d_dot: np.ndarray, eta_d_ddot: np.ndarray) -> np.ndarray:
-        """mu_ff = M nu_d_dot + C(nu_d) nu_d: the command that makes the model follow eta_d.
-
-        Vectorised over the horizon: J(psi)^-1 in closed form (rotation block transposed,
-        offset column moved across), exact for any offset (a, b); C is affine in omega.
-        """
-        psi_d = np.asarray(psi_d, float)
-        v = np.asarray(eta_d_dot, float)
-        acc = np.asarray(eta_d_ddot, float)
-        a, b = self._offset_ab
-        c, s = np.cos(psi_d), np.sin(psi_d)
-        rho1, rho2 = a * s + b * c, a * c - b * s  # eq. (3)
-        w, w_dot = v[:, 3], acc[:, 3]  # J's last row: omega = psi_dot
-        # J = [[R(psi), o], [0, I]], o = [-rho1, rho2, 0]: nu_xy = R' (eta_dot_xy - o_xy omega)
-        nu = np.empty_like(v)
-        px, py = v[:, 0] + rho1 * w, v[:, 1] - rho2 * w
-        nu[:, 0], nu[:, 1], nu[:, 2], nu[:, 3] = c * px + s * py, c * py - s * px, v[:, 2], w
-        # nu_dot = J^-1 (eta_ddot - dJ/dpsi nu psi_dot)
-        qx = acc[:, 0] + (s * nu[:, 0] + c * nu[:, 1] + rho2 * w) * w
-        qy = acc[:, 1] - (c * nu[:, 0] - s * nu[:, 1] - rho1 * w) * w
-        nu_dot = np.empty_like(v)
-        px, py = qx + rho1 * w_dot, qy - rho2 * w_dot
-        nu_dot[:, 0], nu_dot[:, 1], nu_dot[:, 2], nu_dot[:, 3] = c * px + s * py, c * py - s * px, acc[:, 2], w_dot
-        return nu_dot @ self._M.T + nu @ self._C0.T + w[:, None] * (nu @ self._C1.T)
+        """mu_ff = M nu_d_dot + C(nu_d) nu_d along the reference, per node (controllers/feedforward.py)."""
+        return self.feedforward_model(psi_d, eta_d_dot, eta_d_ddot)
 
     def feedforward_reference(self, psi_d, eta_d_dot, eta_d_ddot) -> np.ndarray:
         """`feedforward` one node at a time with numpy solves: the independent check for tests."""
-        out = np.empty((len(psi_d), 4))
-        for k, psi in enumerate(psi_d):
-            J = kinematics_J(psi, self._offset_ab)
-            nu_d = np.linalg.solve(J, eta_d_dot[k])
-            nu_d_dot = np.linalg.solve(
-                J, eta_d_ddot[k] - kinematics_J_dpsi(psi, self._offset_ab) @ nu_d * eta_d_dot[k, 3]
-            )
-            out[k] = self._M @ nu_d_dot + coriolis_C(self._xi, nu_d, self._offset_ab) @ nu_d
-        return out
+        return self.feedforward_model.per_node(psi_d, eta_d_dot, eta_d_ddot)

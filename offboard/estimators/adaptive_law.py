@@ -106,6 +106,16 @@ class AdaptiveLaw:
         self.xi_hat = np.zeros(N_ADAPTIVE)
         self._feedback_weight = np.ones(4)  # of the sigma feedback, per axis (saturation fade)
 
+    @property
+    def feedback_weight(self) -> np.ndarray:
+        """The sigma feedback's weight per axis (1: full; fades toward 0 at the command bounds)."""
+        return self._feedback_weight
+
+    def load_state(self, xi_hat: np.ndarray, feedback_weight: np.ndarray) -> None:
+        """Take the state a step computed elsewhere left (the compiled period,
+        controllers/step_function.py)."""
+        self.xi_hat, self._feedback_weight = xi_hat, feedback_weight
+
     def regressor(self, nu_r_dot: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
         return np.hstack([np.diag(nu_r_dot), np.diag(nu_r), np.eye(4)])
 

@@ -47,6 +47,16 @@ class MomentumObserver:
         self.K_o = np.asarray(K_o, float)
         self.alpha = 1.0 - np.exp(-self.K_o * self.dt)
 
+    @property
+    def last_sample(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(p, C(nu) nu) of the velocity folded in last; None after reset() or restart()."""
+        return None if self._p_prev is None else (self._p_prev, self._cnu_prev)
+
+    def load_state(self, d_hat: np.ndarray, p: np.ndarray, cnu: np.ndarray) -> None:
+        """Take the state a step computed elsewhere left (the compiled period,
+        controllers/step_function.py): the estimate and the sample (p, C(nu) nu) it ended on."""
+        self.d_hat, self._p_prev, self._cnu_prev = d_hat, p, cnu
+
     def step(self, nu: np.ndarray, mu_applied: np.ndarray) -> np.ndarray:
         """Fold in the velocity measured now and the command that acted since the last call."""
         nu = np.asarray(nu, float)
