@@ -15,6 +15,12 @@ from __future__ import annotations
 import os
 from dataclasses import replace
 
+import numpy as np
+
+from offboard.controllers.contract import ControlStackLike, StackWrapper
+from offboard.controllers.ocp import OcpParams, OcpSolution, OcpSolver
+from offboard.controllers.stack import ControlStack, ControlStep
+
 SOLVER_FAIL_ENV = "OFFBOARD_TEST_SOLVER_FAIL"
 RAISE_ENV = "OFFBOARD_TEST_RAISE"
 
@@ -23,29 +29,29 @@ class InjectedFault(RuntimeError):
     """The exception OFFBOARD_TEST_RAISE throws from inside the stack."""
 
 
-class RaisingStack:
-    """Wraps a ControlStack; its step number `at` raises InjectedFault (and every later one)."""
+class RaisingStack(StackWrapper):
+    """Wraps a control stack; its step number `at` raises InjectedFault (and every later one)."""
 
-    def __init__(self, inner, at: int):
-        self.inner = inner
+    def __init__(self, inner: ControlStackLike, at: int):
+        super().__init__(inner)
         self.at = at
         self.calls = 0
 
-    def step(self, t, eta, nu, state_age_s=0.0):
+    def step(self, t, eta, nu, state_age_s=0.0) -> ControlStep:
         k = self.calls
         self.calls += 1
         if k >= self.at:
             raise InjectedFault(f"injected fault (test) at tracking step {k} ({RAISE_ENV})")
         return self.inner.step(t, eta, nu, state_age_s)
 
-    def __getattr__(self, name):  # kind, reset, notify_sent, reference, observer ...
-        return getattr(self.inner, name)
-
 
 class FailingSolver:
-    """Wraps an OcpSolver; calls in [start, start + count) report failure (ok False, NaN plan)."""
+    """Wraps an OcpSolver; calls in [start, start + count) report failure (ok False, NaN plan).
 
-    def __init__(self, inner, start: int, count: int):
+    Keeps `OcpSolver` and forwards the optional members callers read with getattr (build_info,
+    parts_ms, qp_stats): each raises AttributeError as the inner solver does if it has none."""
+
+    def __init__(self, inner: OcpSolver, start: int, count: int):
         if start < 0 or count < 0:
             raise ValueError(f"{SOLVER_FAIL_ENV}: START and COUNT must be >= 0")
         self.inner = inner
@@ -53,7 +59,7 @@ class FailingSolver:
         self.start, self.count = start, count
         self.calls = self.failed = 0
 
-    def solve(self, params, guess_x, guess_mu):
+    def solve(self, params: OcpParams, guess_x: np.ndarray, guess_mu: np.ndarray) -> OcpSolution:
         sol = self.inner.solve(params, guess_x, guess_mu)
         k = self.calls
         self.calls += 1
@@ -62,8 +68,17 @@ class FailingSolver:
             return replace(sol, ok=False, status="injected failure (test)", mu=sol.mu * float("nan"))
         return sol
 
-    def __getattr__(self, name):  # anything else (stats, names) from the real solver
-        return getattr(self.inner, name)
+    @property
+    def build_info(self) -> dict:
+        return self.inner.build_info
+
+    @property
+    def parts_ms(self) -> dict[str, float]:
+        return self.inner.parts_ms
+
+    @property
+    def qp_stats(self) -> dict:
+        return self.inner.qp_stats
 
 
 def parse_solver_fail(text: str) -> tuple[int, int]:
@@ -73,7 +88,7 @@ def parse_solver_fail(text: str) -> tuple[int, int]:
     return int(start), int(count)
 
 
-def install_from_env(stack, log, environ=os.environ) -> FailingSolver | None:
+def install_from_env(stack: ControlStack, log, environ=os.environ) -> FailingSolver | None:
     """Wrap `stack.nmpc.solver` when OFFBOARD_TEST_SOLVER_FAIL is set; returns the wrapper."""
     text = environ.get(SOLVER_FAIL_ENV)
     if not text:
@@ -85,7 +100,7 @@ def install_from_env(stack, log, environ=os.environ) -> FailingSolver | None:
     return wrapper
 
 
-def wrap_stack_from_env(stack, log, environ=os.environ):
+def wrap_stack_from_env(stack: ControlStackLike, log, environ=os.environ) -> ControlStackLike:
     """`stack`, or a RaisingStack around it when OFFBOARD_TEST_RAISE=K is set."""
     text = environ.get(RAISE_ENV)
     if not text:

@@ -49,6 +49,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from offboard.controllers.contract import StackWrapper
+from offboard.controllers.stack import ControlStack, ControlStep
+from offboard.estimators import AdaptiveLaw
 from offboard.frames import wrap_pi
 
 AXES = ("x", "y", "z", "yaw")
@@ -317,11 +320,12 @@ FLIGHT_SETTINGS = GuardSettings(start_after_s=12.0)
 BANG_BANG_ONLY = GuardSettings(start_after_s=float("inf"))
 
 
-class GuardedStack:
-    """A ControlStack with a LimitCycleGuard on its output (same interface for the loop)."""
+class GuardedStack(StackWrapper):
+    """A ControlStack with a LimitCycleGuard on its output (the same contract for the loop)."""
 
-    def __init__(self, stack, guard: LimitCycleGuard | None = None, log=None):
-        self.inner = stack
+    def __init__(self, stack: ControlStack, guard: LimitCycleGuard | None = None, log=None):
+        super().__init__(stack)
+        self.inner: ControlStack = stack
         uses_estimates = stack.observer is not None or stack.adaptive is not None
         self.guard = guard or LimitCycleGuard(
             stack.dt, stack.config.mu_max, FLIGHT_SETTINGS, can_drop_estimates=uses_estimates
@@ -329,8 +333,9 @@ class GuardedStack:
         self._log = log or (lambda text: None)
         self._mu_max = np.asarray(stack.config.mu_max, float)
 
-    def __getattr__(self, name):
-        return getattr(self.inner, name)
+    @property
+    def adaptive(self) -> AdaptiveLaw | None:
+        return self.inner.adaptive
 
     def reset(self) -> None:
         self.inner.reset()
@@ -341,7 +346,7 @@ class GuardedStack:
         self.inner.observer = None
         self.inner.adaptive = None
 
-    def step(self, t: float, eta, nu, state_age_s: float = 0.0):
+    def step(self, t: float, eta, nu, state_age_s: float = 0.0) -> ControlStep:
         out = self.inner.step(t, eta, nu, state_age_s)
         # judged: what the controller asks beyond the reference (NMPC plus adaptive part, before the rate
         # limit: that limit only shapes it, and lags a fast excitation's command behind its feed-forward);

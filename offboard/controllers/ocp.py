@@ -13,7 +13,7 @@ With cost "paper", mu_ff = 0 and R_rate = 0: exactly eq. (9)-(10).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import casadi as ca
 import numpy as np
@@ -89,8 +89,12 @@ class OcpSolution:
     solve_s: float
 
 
+@runtime_checkable
 class OcpSolver(Protocol):
-    """A backend: built once from an OcpSpec, then solve() per control period."""
+    """A backend: built once from an OcpSpec, then solve() per control period.
+
+    Optional, read with getattr where present: build_info (how the backend was built, e.g.
+    whether it is compiled), parts_ms (the last solve's time per part), qp_stats (counters)."""
 
     name: str
 

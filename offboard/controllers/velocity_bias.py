@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from offboard.controllers.contract import ControlStackLike, StackWrapper
+from offboard.controllers.stack import ControlStep
 from offboard.frames import vel_body_flu_to_world_enu_m_s, vel_world_enu_to_body_flu_m_s
 
 ZETA = 1.0 / np.sqrt(2.0)
@@ -75,15 +77,12 @@ class VelocityBias:
         return self.w.copy()
 
 
-class BiasCorrectedStack:
+class BiasCorrectedStack(StackWrapper):
     """A (guarded) ControlStack fed nu + R(psi)^T w_hat instead of the reported nu."""
 
-    def __init__(self, stack, tau_s: float):
-        self.inner = stack
+    def __init__(self, stack: ControlStackLike, tau_s: float):
+        super().__init__(stack)
         self.bias = VelocityBias(tau_s)
-
-    def __getattr__(self, name):
-        return getattr(self.inner, name)
 
     def reset(self) -> None:
         self.inner.reset()
@@ -97,8 +96,5 @@ class BiasCorrectedStack:
         out[:3] += vel_world_enu_to_body_flu_m_s(w, eta[3])
         return out
 
-    def step(self, t: float, eta, nu, state_age_s: float = 0.0):
+    def step(self, t: float, eta, nu, state_age_s: float = 0.0) -> ControlStep:
         return self.inner.step(t, eta, self.corrected(t - state_age_s, eta, nu), state_age_s)
-
-    def report(self) -> dict:
-        return self.inner.report()
