@@ -4,16 +4,14 @@ The desired body velocity is a P law on the pose error, bounded in speed and yaw
 the command that gives that velocity on the model is its steady state C(nu_d) nu_d, minus
 the momentum observer's estimate d_hat (section VI), so a constant push (the SITL plant
 applies the scenario's disturbance from lift-off) leaves no offset. A plain P law
-would hover metres from the start under the paper's disturbance (|d| up to ~2 m/s).
+would hover away from the start by the disturbance over its gain.
 
-The vehicle file may not declare the autopilot's dead time, or not be its model at all: with
-m100.toml on ArduCopter (0.12 s dead time, a faster response) the observer at the NMPC's
-6 rad/s drove this law from bound to bound at 0.25 Hz for 45 s, and on that vehicle's identified
-model it flies into the ground. So the commands are watched for that bang-bang (the limit-cycle
-guard's bound-to-bound tests, controllers/guard.py) and on it the observer is slowed to
-`slow_gain_1_s`: getting to the start is not time-critical, and at 1 rad/s the law is stable
-there, while the default gain is kept where it works (the paper's disturbance from lift-off
-leaves 0.1 m at 6 rad/s, 0.5-1 m at 1 rad/s).
+The vehicle file may not declare the autopilot's dead time, or not be its model at all; then
+the observer at the NMPC's gain can drive this law from bound to bound. So the commands are
+watched for that bang-bang (the limit-cycle guard's bound-to-bound tests, controllers/guard.py)
+and on it the observer is slowed to `slow_gain_1_s`: getting to the start is not time-critical,
+and a slower observer keeps the loop through the unmodelled dead time stable, while the default
+gain is kept where it works (it rejects the disturbance faster, leaving a smaller offset).
 """
 
 from __future__ import annotations

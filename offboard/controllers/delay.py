@@ -1,4 +1,4 @@
-"""Dead-time awareness for a real autopilot (issue 9): what the vehicle will do before
+"""Dead-time awareness for a real autopilot: what the vehicle will do before
 our next command can act.
 
 A command sent now acts on axis i only after the autopilot's dead time tau_i (plus its

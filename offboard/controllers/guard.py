@@ -1,25 +1,22 @@
 """Limit-cycle guard: the controller must never keep oscillating against an autopilot.
 
 A real autopilot's velocity loop (dead time, lag, acceleration limits) is dynamics the model
-may not hold; estimators that chase it can close a loop that cycles at 0.3-0.6 Hz with the
-command slamming between its bounds (measured on PX4 SIH with the M100 model). The guard
-watches the commands sent, per axis, and steps in:
+may not hold; estimators that chase it can close a loop that cycles well below 1 Hz with the
+command slamming between its bounds. The guard watches the commands sent, per axis, and steps in:
 
 Detect (LimitCycleGuard.update, pure: commands in, verdict out)
 - oscillation: the fast part f = m - s of what the command does beyond the reference's own
-  feed-forward (m = mu - mu_ff: an excitation flight's multisine swings mu at 0.05-0.6 Hz by
-  design and is no cycle; s: the moving average of m over `slow_tau_s`, into which the mission's
-  own 0.02-0.04 Hz passes) swings across +-h
-  (h = `swing_fraction` x mu_max) `min_swings` times in a row, each half-period within
-  [min_half_period_s, max_half_period_s] (0.08-1.7 Hz: limit cycles were measured at 0.3-0.6 Hz,
-  an observer winding up against an autopilot's speed limit at 0.1 Hz), as a cycle does: at a steady
-  pace (the last half-periods within `regularity` of each other; the run is over once the next crossing
-  is later than that, so a flag ends with the cycle) and not dying out (the last swing's
-  peak at least `sustain_fraction` of the largest; the ringing after a disturbance step decays, and
-  behind a 0.3 s loop delay it rang at 0.8 Hz for two periods after the paper's steps), while the tracking error
-  on that axis stays above `error_floor` (RMS over `error_window_s`): a command that swings to
-  reject the paper's disturbance steps (every 5 s, 0.1 Hz) keeps the error at centimetres and is
-  the controller working, not cycling;
+  feed-forward (m = mu - mu_ff: an excitation flight's multisine swings mu by design and is no
+  cycle; s: the moving average of m over `slow_tau_s`, into which the mission's own slow motion
+  passes) swings across +-h (h = `swing_fraction` x mu_max) `min_swings` times in a row, each
+  half-period within [min_half_period_s, max_half_period_s] (the band where limit cycles against
+  an autopilot lie, down to an observer winding up slowly against a speed limit), as a cycle does:
+  at a steady pace (the last half-periods within `regularity` of each other; the run is over once
+  the next crossing is later than that, so a flag ends with the cycle) and not dying out (the last
+  swing's peak at least `sustain_fraction` of the largest; the ringing after a disturbance step
+  decays), while the tracking error on that axis stays above `error_floor` (RMS over
+  `error_window_s`): a command that swings to reject the paper's disturbance steps keeps the error
+  small and is the controller working, not cycling;
 - bang-bang saturation: at least `saturation_fraction` of the last `saturation_window_s` at
   +mu_max AND as much at -mu_max (one-sided saturation is the controller closing a large gap,
   e.g. the paper's start 5 m below the reference, and is left alone);
@@ -32,13 +29,11 @@ Respond in stages (each reported once, never undone within the flight):
   2. REDUCE_GAIN: if still cycling `escalate_after_s` later, what the command of each cycling axis
      adds beyond the reference's feed-forward is scaled by k (a pure loop-gain reduction, no added
      lag), k halved each further `escalate_after_s` down to `min_gain`. The feed-forward passes
-     whole: scaling it too (as this stage first did) made the vehicle lag the moving reference by
-     2-4 s and doubled the error of a flight that had settled once its estimates were out (m100 on
-     PX4). (A blend toward the command's moving average was tried and made things worse: its lag
-     turned a saturated start into a slow 0.04 Hz swing.)
+     whole: scaling it too would make the vehicle lag the moving reference. (A blend toward the
+     command's moving average would add lag, turning a saturated start into a slow swing.)
 
-GuardedStack wraps a ControlStack so the flight loop needs no change: same step/reset/
-notify_sent, the guard applied to every command.
+GuardedStack wraps a ControlStack and keeps the stack's contract (controllers/contract.py), so
+the flight loop needs no change: the guard is applied to every command.
 """
 
 from __future__ import annotations
@@ -69,7 +64,7 @@ class GuardSettings:
     swing_fraction: float = 0.15  # hysteresis h as a fraction of mu_max
     min_swings: int = 4  # alternate crossings of +-h in a row (two full cycles)
     min_half_period_s: float = 0.3
-    max_half_period_s: float = 6.0  # 0.08 Hz: the mission itself is slower (0.02-0.04 Hz)
+    max_half_period_s: float = 6.0  # the mission's own motion is slower still
     regularity: float = 2.0  # longest / shortest of the last min_swings - 1 half-periods
     sustain_fraction: float = 0.6  # the last half-swing's peak |f| against the largest of them
     saturation_window_s: float = 4.0
@@ -80,10 +75,9 @@ class GuardSettings:
     start_after_s: float = 0.0  # scenario time before which no oscillation is flagged (the catch-up
     # of a start away from the reference swings the command by design)
     saturation_start_after_s: float = 0.0  # ... and no bang-bang: the catch-up saturates one side only, so
-    # from bound to bound is a cycle from the first second (m100 on PX4:
-    # both x bounds 32 % each of the first 4 s)
-    wide_swing_fraction: float = 0.7  # swings across +-this x mu_max (bound to nearly the other bound:
-    # 4 to -3.4 m/s on PX4) count from saturation_start_after_s too
+    # from bound to bound is a cycle from the first second
+    wide_swing_fraction: float = 0.7  # swings across +-this x mu_max (bound to nearly the other bound)
+    # count from saturation_start_after_s too
     error_window_s: float = 4.0  # a swing counts as a limit cycle only if it costs tracking:
     error_floor: tuple = (0.3, 0.3, 0.3, 0.2)  # RMS error over the window at least this (m, m, m, rad)
 
@@ -128,9 +122,9 @@ class LimitCycleGuard:
         self._slow = None
         self._axes = [_Axis() for _ in AXES]
         self._wide_axes = [_Axis() for _ in AXES]  # the same swings counted across the wide band
-        # Per period this runs on plain floats, four axes: numpy's per-call cost on 4-vectors made the
-        # guard ~40 us of every flight period, as much as the compiled NMPC's setup. The windows are
-        # ring buffers with running sums: at a bound (+ and - side, per axis), and the squared error.
+        # Per period this runs on plain floats, four axes: numpy's per-call cost on 4-vectors would
+        # dominate it. The windows are ring buffers with running sums: at a bound (+ and - side, per
+        # axis), and the squared error.
         self._mu_max = [float(m) for m in self.mu_max]
         self._sat_ring = [None] * max(1, int(round(self.s.saturation_window_s / self.dt)))
         self._sat_count = [0] * (2 * len(AXES))  # +side per axis, then -side per axis
@@ -182,8 +176,8 @@ class LimitCycleGuard:
         """How long after its last crossing a run of swings is over. A cycle keeps its pace: once the
         next crossing is later than `regularity` x the longest recent half-period, the regularity test
         would fail on it anyway, so the cycle has ended now, not when that crossing (or
-        max_half_period_s) comes. Waiting for max_half_period_s flagged every cycle for 6 s after it
-        had stopped (m100 on PX4: the command settled 0.2 s after the estimates were dropped)."""
+        max_half_period_s) comes: waiting for max_half_period_s would keep a cycle flagged long after
+        the command has settled."""
         if not ax.half_periods:
             return self.s.max_half_period_s
         return min(self.s.max_half_period_s, self.s.regularity * max(ax.half_periods))
@@ -313,8 +307,8 @@ class LimitCycleGuard:
 
 
 # In flight: the first 12 s of a scenario are left to the controller's swings (the paper's start is 5 m
-# below and 3 m behind the reference; closing that gap under the disturbance steps swings the command for
-# ~10 s), not its bang-bang: that is watched from the start (saturation_start_after_s = 0).
+# below and 3 m behind the reference; closing that gap under the disturbance steps swings the command),
+# not its bang-bang: that is watched from the start (saturation_start_after_s = 0).
 FLIGHT_SETTINGS = GuardSettings(start_after_s=12.0)
 # The approach to the start (controllers/approach.py): only from bound to bound, from its first second.
 BANG_BANG_ONLY = GuardSettings(start_after_s=float("inf"))
@@ -350,8 +344,8 @@ class GuardedStack(StackWrapper):
         out = self.inner.step(t, eta, nu, state_age_s)
         # judged: what the controller asks beyond the reference (NMPC plus adaptive part, before the rate
         # limit: that limit only shapes it, and lags a fast excitation's command behind its feed-forward);
-        # the reference's own feed-forward for this command, kept by the step just taken (sampling the
-        # reference again would cost ~3 ms for a multisine)
+        # the reference's own feed-forward for this command, kept by the step just taken (no second
+        # sampling of the reference, which is costly for a multisine)
         shaping = (float(m) - float(n) - float(a) for m, n, a in zip(out.mu, out.mu_nmpc, out.mu_adaptive))
         own_base = [float(ff) + (d if math.isfinite(d) else 0.0) for ff, d in zip(self.inner.reference_ff, shaping)]
         verdict = self.guard.update(t, out.mu, tracking_error(out.eta_ref, eta), own_base)

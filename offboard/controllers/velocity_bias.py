@@ -1,13 +1,12 @@
 """The reported velocity made consistent with the reported position.
 
 The paper's kinematics eta_dot = J(psi) nu take nu to be the velocity the position moves with.
-An autopilot's estimator need not deliver that: on PX4 SIH the LOCAL_POSITION_NED velocity
-drifts 0.1-0.2 m/s away from the derivative of the position it reports next to it (measured in
-paper flights: the world velocity explains d(position)/dt with a gain of 0.67-0.90 and 0.15-0.28
-m/s RMS left over; on ArduCopter SITL 1.00-1.02 and 0.04-0.10 m/s). PX4's velocity loop holds
-its own velocity estimate at the setpoint, so the vehicle then drifts by that bias, and nothing
-in the model sees it: the momentum observer is fed the very velocity the loop already holds,
-and only the NMPC's position feedback is left to fight a drift that moves with the flight.
+An autopilot's estimator need not deliver that: its LOCAL_POSITION_NED velocity can drift
+away from the derivative of the position it reports next to it (docs/autopilots.md, section 5).
+The autopilot's velocity loop holds its own velocity estimate at the setpoint, so the vehicle
+then drifts by that bias, and nothing in the model sees it: the momentum observer is fed the
+very velocity the loop already holds, and only the NMPC's position feedback is left to fight
+a drift that moves with the flight.
 
 VelocityBias estimates the bias w per world axis (east, north, up) from the positions, with a
 second-order complementary filter (natural frequency 1 / tau, damping 1/sqrt(2)):
@@ -17,10 +16,10 @@ second-order complementary filter (natural frequency 1 / tau, damping 1/sqrt(2))
 which needs no differentiation of the position. BiasCorrectedStack hands the controller
 nu + R(psi)^T w_hat: the state then moves as its position does, and what the autopilot's loop
 makes of the bias appears to the model as a slow disturbance on the velocity dynamics, which
-the observer and the adaptive law estimate (nominal has only its position feedback, as before).
-Where the two agree (sitl-plant) w_hat stays near zero. ArduCopter SITL's pair is off by ~0.01 m/s
-on average (0.02 m/s in 5 m/s wind): ten times less than PX4's, yet it is what mod's last few cm of
-error and the adaptive law's offset (the bias over Lambda) were made of (docs/autopilots.md, section 5).
+the observer and the adaptive law estimate (nominal has only its position feedback).
+Where the two agree (sitl-plant) w_hat stays near zero. Even a small bias matters: it is what
+is left of mod's error and of the adaptive law's offset (the bias over Lambda) once the rest is
+compensated.
 """
 
 from __future__ import annotations
@@ -63,8 +62,8 @@ class VelocityBias:
         if dt > 0.5:  # a gap in the stream: start again from here, keeping w_hat
             self._t, self._p, self._last = float(t), p.copy(), p.copy()
             return self.w.copy()
-        # semi-implicit Euler in sub-steps of omega * h <= 0.1 (a loaded host delivers gaps of 0.1-0.5 s;
-        # one step of omega * dt near 1 would ring or diverge)
+        # semi-implicit Euler in sub-steps of omega * h <= 0.1 (a loaded host can deliver gaps of
+        # several periods; one step of omega * dt near 1 would ring or diverge)
         # (the position between two measurements taken on the line joining them)
         n = int(np.ceil(dt * self.omega / 0.1))
         h = dt / n

@@ -41,9 +41,9 @@ def test_paper_disturbance_from_lift_off_leaves_no_offset():
 
 
 def test_bang_bang_against_a_vehicle_it_does_not_model_restarts_a_slow_observer():
-    # m100.toml's law on ArduCopter's identified response (0.06-0.12 s dead time, 2.5 m/s^2, a faster
-    # vertical response): at 6 rad/s the observer drives z from bound to bound and, without the
-    # watch, the vehicle into the ground (z -0.7 m); with it the law settles above the floor
+    # m100.toml's law on ArduCopter's identified response (a dead time the file does not declare, a
+    # faster vertical response): at 6 rad/s the observer drives z from bound to bound and, without the
+    # watch, the vehicle into the ground; with it the law settles above the floor
     ap = load_config(CONFIG / "vehicles" / "arducopter-sitl.toml").vehicle
     calm = lambda t: np.zeros(4)  # noqa: E731
     law = ApproachLaw(M100_XI, (0.0, 0.0), (6.0,) * 4, DT, MU_MAX)
@@ -58,7 +58,7 @@ def test_bang_bang_against_a_vehicle_it_does_not_model_restarts_a_slow_observer(
     assert len(law.events) == 1 and "bound to bound on z" in law.events[0] and "1 rad/s" in law.events[0]
     assert np.all(law.observer.K_o == 1.0)
     np.testing.assert_allclose(x[:3], [0.0, 0.0, 1.0], atol=0.05)
-    assert fly.min_z > 0.3  # measured 0.43 (the floor is 0.5 m)
+    assert fly.min_z > 0.3  # the floor is 0.5 m: below it only by what the vertical lag lets through
     # on the vehicle it models, under the paper's disturbance from lift-off, it never fires
     law = ApproachLaw(M100_XI, (0.0, 0.0), (6.0,) * 4, DT, MU_MAX)
     d = load_scenario(CONFIG / "scenarios" / "paper.toml").disturbance.value

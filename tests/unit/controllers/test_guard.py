@@ -42,7 +42,7 @@ def test_the_mission_itself_never_triggers_it():
 
 
 def test_a_bang_bang_cycle_drops_the_estimates_within_5_s_then_reduces_the_gain():
-    # measured on PX4 SIH with the M100 model: x between its bounds at 0.36-0.62 Hz
+    # the limit cycle of an observer chasing an autopilot's unmodelled response: x between its bounds
     guard = LimitCycleGuard(DT, MU_MAX)
     cycle = lambda t: np.array([4.0 * np.sign(np.sin(2 * np.pi * 0.45 * t)), 0.0, 0.0, 0.0])  # noqa: E731
     verdicts = _feed(guard, cycle, 30)
@@ -56,7 +56,7 @@ def test_a_bang_bang_cycle_drops_the_estimates_within_5_s_then_reduces_the_gain(
     # only the cycling axis is scaled, by a pure gain
     np.testing.assert_array_equal(guard.shape(np.array([4.0, 1.0, 1.0, 1.0])), [2.0, 1.0, 1.0, 1.0])
     # ... on what it adds beyond the feed-forward: the reference's own command passes whole (scaled
-    # with the rest, it lagged the vehicle 2-4 s behind the reference on PX4)
+    # with the rest, the vehicle would lag the reference)
     ff = np.array([1.5, 0.5, 0.0, 0.0])
     np.testing.assert_array_equal(guard.shape(np.array([3.5, 1.0, 1.0, 1.0]), ff), [2.5, 1.0, 1.0, 1.0])
 
@@ -114,8 +114,8 @@ def test_guarded_stack_drops_observer_and_adaptive_law_and_still_steps():
 
 
 def test_a_slow_growing_wind_up_cycle_is_caught():
-    # measured on ArduCopter SITL (mod, z bound 5 m/s above its 1.5 m/s descent limit): the observer wound
-    # up against the clipped command, z commands swinging at ~0.1 Hz and growing from 1 to 5 m/s
+    # an observer winding up against an autopilot's descent limit (below the z bound): z commands
+    # swinging slowly and growing to the bound
     guard = LimitCycleGuard(DT, MU_MAX)
     verdicts = _feed(guard, lambda t: np.array([0, 0, min(5.0, 1.0 + 0.1 * t) * np.sin(2 * np.pi * 0.1 * t), 0]), 40)
     t_drop = _first(verdicts, GuardLevel.DROP_ESTIMATES)
@@ -175,13 +175,13 @@ def test_swings_before_start_after_are_not_counted_later():
 
 
 def test_bang_bang_from_the_start_is_caught_within_5_s_in_flight():
-    # m100 on PX4 (0.22 s dead time the file does not declare): x from bound to bound at 0.35 Hz from
-    # the scenario's first second; waiting for start_after_s (12 s) let it cycle for 12 s
+    # a dead time the vehicle file does not declare: x from bound to bound from the scenario's first
+    # second; waiting for start_after_s (12 s) would let it cycle for 12 s
     guard = LimitCycleGuard(DT, MU_MAX, FLIGHT_SETTINGS)
     bang = lambda t: np.array([4.0 * np.sign(np.sin(2 * np.pi * 0.35 * t)), 0.0, 0.0, 0.0])  # noqa: E731
     t_drop = _first(_feed(guard, bang, 8), GuardLevel.DROP_ESTIMATES)
     assert t_drop is not None and t_drop <= 5.0
-    # ... and so is one from +4 to -3.4 m/s (adaptive_mod there: caught at 4.7 s, not 11.6 s)
+    # ... and so is one from +4 to -3.4 m/s (bound to nearly the other bound: the wide band)
     near = LimitCycleGuard(DT, MU_MAX, FLIGHT_SETTINGS)
     swing = lambda t: np.array([0.3 + 3.7 * np.sign(np.sin(2 * np.pi * 0.35 * t)), 0.0, 0.0, 0.0])  # noqa: E731
     t_near = _first(_feed(near, swing, 8), GuardLevel.DROP_ESTIMATES)
@@ -196,9 +196,9 @@ def test_bang_bang_from_the_start_is_caught_within_5_s_in_flight():
 
 def test_an_oscillation_the_reference_asks_for_is_no_limit_cycle():
     """An excitation flight (identify.toml's multisine, 0.05-0.6 Hz) swings the command fast by
-    design: measured on PX4 SIH, the guard halved a nominal identification flight's x/y commands
-    at 12 s. Judged on what the command adds to the reference's feed-forward, it is left alone; a
-    cycle on top of that feed-forward is still caught."""
+    design; judged on the command itself, the guard would halve a nominal identification flight's
+    x/y commands. Judged on what the command adds to the reference's feed-forward, it is left alone;
+    a cycle on top of that feed-forward is still caught."""
 
     def excitation(t):
         return np.array([1.5 * np.sin(1.152 * t) + 1.0 * np.sin(2.409 * t), 1.5 * np.sin(1.361 * t), 0.0, 0.0])
@@ -231,9 +231,9 @@ def test_guarded_stack_expects_the_models_feed_forward_when_the_command_acts():
 
 
 def test_a_cycle_is_over_when_its_next_swing_is_overdue():
-    # a 0.45 Hz bang-bang cycle for 10 s, then the command settles (m100 on PX4: it settled 0.2 s after
-    # the estimates were dropped). Flagged until the next crossing is regularity (2) x the half-period
-    # (1.1 s) late: ~2.2 s, not max_half_period_s (6 s, which the old rule waited for in every flight)
+    # a 0.45 Hz bang-bang cycle for 10 s, then the command settles (as it does once the estimates are
+    # dropped). Flagged until the next crossing is regularity (2) x the half-period (1.1 s) late:
+    # ~2.2 s, not max_half_period_s (6 s)
     guard = LimitCycleGuard(DT, MU_MAX)
     cycle = lambda t: np.array([4.0 * np.sign(np.sin(2 * np.pi * 0.45 * t)) if t < 10 else 0.0, 0, 0, 0])  # noqa: E731
     verdicts = _feed(guard, cycle, 20)

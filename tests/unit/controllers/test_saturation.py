@@ -1,4 +1,4 @@
-"""Behaviour at the command bounds (issue 12): the NMPC plans with the bound instead of holding,
+"""Behaviour at the command bounds: the NMPC plans with the bound instead of holding,
 the adaptive law does not wind up, the observer estimates from what was applied; and the
 three smaller fixes: yaw-wrap warm start, the predictor's history while telemetry is stale,
 the adaptive law's gate in body axes."""
@@ -68,7 +68,7 @@ def test_yaw_wrap_warm_start_keeps_one_sqp_step_and_a_smooth_command():
         x = np.asarray(F(x, out.mu, np.zeros(4))).ravel()
     assert crossed is not None and 20 < crossed < 130
     after = slice(10, None)  # past the cold start
-    assert max(iters[after]) == 1, iters  # measured: 3 steps at the wrap without it
+    assert max(iters[after]) == 1, iters  # a warm start 2 pi off would take more steps at the wrap
     jumps = np.abs(np.diff(np.array(mus)[:, 3]))[10:]
     assert jumps.max() < 2e-3 * spec.mu_max[3], jumps.max()  # no transient at the wrap
 

@@ -2,9 +2,9 @@
 
 An axis whose dead time is shorter than the roll (z and yaw behind the 6-DoF plant's 0.3 s horizontal
 dead time) is predicted partly with the NMPC's plan. What is sent is that plan plus the adaptive
-correction; rolling the plan alone put the predicted state off by the correction, the law read that as
-tracking error and integrated against itself (measured on the 6-DoF plant: the z bias drifting without
-bound, a steady 0.1-0.23 m z error; docs/physics-rigid-body.md). The numpy path is spied on here; the
+correction; rolling the plan alone puts the predicted state off by the correction, the law reads that as
+tracking error and integrates against itself (the z bias drifting, a steady z error;
+docs/physics-rigid-body.md). The numpy path is spied on here; the
 compiled path takes the same planned commands (ControlStack._planned_commands) and is held equal to
 the numpy one by test_step_function."""
 

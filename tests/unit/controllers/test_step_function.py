@@ -24,10 +24,10 @@ from tests.conftest import CONFIG
 
 PARAMS = ("x0", "eta_ref", "mu_ff", "d", "mu_prev")
 OUTPUTS = ("mu_adaptive", "d_hat_observer", "d_hat_adaptive", "xi_hat", "eta_ref")
-# Both paths are exact; they differ by rounding: measured <= 1e-12 for the parameters (the
-# dead-time rollout; 1e-15 without it) and <= 8e-12 for the adaptive law's outputs (its
-# integrator carries the rounding over the flight). The commands differ by what the solver
-# makes of that (<= 3e-10).
+# Both paths are exact; they differ by rounding: the dead-time rollout's order of operations in
+# the parameters, and for the adaptive law's outputs the rounding its integrator carries over the
+# flight. The commands differ by what the solver makes of that; each tolerance is orders of
+# magnitude above the rounding and below any changed term.
 TOL_PARAMS, TOL_ESTIMATES, TOL_MU = 1e-9, 1e-9, 1e-8
 
 

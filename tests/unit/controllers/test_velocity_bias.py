@@ -53,7 +53,7 @@ def test_the_same_measurement_twice_and_a_non_finite_one_change_nothing():
 def test_the_stack_sees_the_velocity_rotated_into_the_body_frame():
     config = load_config(CONFIG / "vehicles" / "px4-sih.toml")
     assert config.controller.velocity_bias_tau_s == 0.5
-    # ArduCopter's drift is ~0.01 m/s, yet it held mod's and adaptive_mod's offsets (docs/autopilots.md, 5)
+    # ArduCopter's drift is small, yet it holds mod's and adaptive_mod's offsets (docs/autopilots.md, 5)
     assert load_config(CONFIG / "vehicles" / "arducopter-sitl.toml").controller.velocity_bias_tau_s == 0.5
     scenario = load_scenario(CONFIG / "scenarios" / "paper.toml")
     stack = BiasCorrectedStack(
@@ -71,7 +71,8 @@ def test_the_stack_sees_the_velocity_rotated_into_the_body_frame():
 
 
 def test_gaps_of_a_loaded_host_neither_ring_nor_diverge():
-    # measured: 0.1-0.5 s between two control steps under load; one Euler step of omega * dt ~ 1 diverged
+    # a loaded host can leave several periods between two control steps; one Euler step of omega * dt ~ 1
+    # would ring or diverge
     rng = np.random.default_rng(1)
     est = VelocityBias(0.25)
     t, p = 0.0, np.zeros(3)

@@ -27,7 +27,7 @@ def test_lyapunov_condition_holds_for_table_1_over_the_yaw_rate_range():
     A = M_inv_printed @ coriolis_C(np.asarray(M100_XI), np.zeros(4)) + np.diag(gains.K_sigma)
     assert np.linalg.eigvalsh(0.5 * (A + A.T)).min() < 0  # indefinite with P = I
     for omega in np.linspace(-3.0, 3.0, 61):  # the configured yaw-rate bound
-        assert min_eig(np.eye(4), omega) > 0.5, omega  # measured 1.13 at least
+        assert min_eig(np.eye(4), omega) > 0.5, omega  # a margin, not the bare sign
         assert min_eig(P, omega) > 0.5, omega
 
 

@@ -24,9 +24,9 @@ def _fly(observer, plant, mu_fn, d_fn, seconds):
     return np.array(ts), np.array(est)
 
 
-# relative tolerance on tau per gain: ~2x the error measured with the exact discretisation
-# (0.18 %, 0.34 %, 1.6 %: linear interpolation of t63 between samples), well below what a
-# forward-Euler observer would show (-5 %, -10 %, -21 %: its pole 1 - K_o dt instead of exp(-K_o dt))
+# relative tolerance on tau per gain: about twice the error of the exact discretisation (linear
+# interpolation of t63 between samples, growing with K_o dt), well below what a forward-Euler
+# observer would show (its pole 1 - K_o dt instead of exp(-K_o dt) makes tau short by about K_o dt / 2)
 TAU_RTOL = {3.0: 0.004, 6.0: 0.007, 12.0: 0.032}
 
 
