@@ -320,7 +320,3 @@ class ControlStack:
     def feedforward(self, psi_d: np.ndarray, eta_d_dot: np.ndarray, eta_d_ddot: np.ndarray) -> np.ndarray:
         """mu_ff = M nu_d_dot + C(nu_d) nu_d along the reference, per node (controllers/feedforward.py)."""
         return self.feedforward_model(psi_d, eta_d_dot, eta_d_ddot)
-
-    def feedforward_reference(self, psi_d, eta_d_dot, eta_d_ddot) -> np.ndarray:
-        """`feedforward` one node at a time with numpy solves: the independent check for tests."""
-        return self.feedforward_model.per_node(psi_d, eta_d_dot, eta_d_ddot)

@@ -24,5 +24,5 @@ def test_vectorised_feedforward_matches_per_node_solves(offset):
     eta_dot, eta_ddot = rng.normal(size=(31, 4)), rng.normal(size=(31, 4))
     # both are exact: they differ by rounding only
     np.testing.assert_allclose(
-        stack.feedforward(psi, eta_dot, eta_ddot), stack.feedforward_reference(psi, eta_dot, eta_ddot), atol=1e-12
+        stack.feedforward(psi, eta_dot, eta_ddot), stack.feedforward_model.per_node(psi, eta_dot, eta_ddot), atol=1e-12
     )
