@@ -10,6 +10,11 @@ the adaptive correction is added:
 
 In eq. (38) the observer's estimate is subtracted explicitly; here it enters the
 prediction (as in MOD-NMPC), so the NMPC subtracts it while respecting the bounds.
+
+Parts: the estimators (offboard/estimators), the dead-time predictor (delay.py), the
+feed-forward (feedforward.py), the NMPC over its solver (nmpc.py) and, with a compiled solver,
+the period before the solve as one CasADi call (compiled_period.py, step_function.py). What the
+flight loop relies on of a stack is `ControlStackLike` (contract.py).
 """
 
 from __future__ import annotations
