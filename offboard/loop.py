@@ -33,7 +33,7 @@ import math
 import time
 
 from offboard.controllers.approach import ApproachLaw
-from offboard.controllers.stack import ControlStack
+from offboard.controllers.contract import ControlStackLike
 from offboard.flight.climb import Climb
 from offboard.flight.events import EventLog
 from offboard.flight.handback import HandBack
@@ -60,7 +60,7 @@ class FlightLoop:
         self,
         clock,
         session: VehicleSession,
-        stack: ControlStack,
+        stack: ControlStackLike,
         sink,
         settings: LoopSettings,
         mu_max,
@@ -174,9 +174,8 @@ class FlightLoop:
     def _restart_observers(self) -> None:
         # the observers difference momentum between periods: a gap is not one period
         self.approach.observer.restart()
-        observer = getattr(self.stack, "observer", None)
-        if observer is not None:
-            observer.restart()
+        if self.stack.observer is not None:
+            self.stack.observer.restart()
 
     def _sample_fields(self, now, state, age, w0) -> dict:
         seq = self.sequence

@@ -9,6 +9,7 @@ from flightspec import load_scenario
 from offboard.clock import FakeClock
 from offboard.config import load_config
 from offboard.controllers.approach import ApproachLaw
+from offboard.controllers.contract import ControlStackLike
 from offboard.controllers.nmpc import Fallback
 from offboard.controllers.stack import ControllerKind, ControlStep
 from offboard.flight.safety import SafetyLimits, SafetyMonitor
@@ -40,9 +41,10 @@ class ScriptedClock(FakeClock):
 
 
 class FakeStack:
-    """ControlStack's interface; the command comes from `law(t, eta, nu)`."""
+    """The control stack's contract (ControlStackLike); the command comes from `law(t, eta, nu)`."""
 
     kind = ControllerKind.NOMINAL
+    observer = None
 
     def __init__(self, law=None, on_step=None):
         self.reference = HOVER.reference
@@ -54,6 +56,9 @@ class FakeStack:
 
     def reset(self):
         self.resets += 1
+
+    def report(self):
+        return {}
 
     def notify_sent(self, mu, t=None):
         self.notified.append(np.asarray(mu).copy())
@@ -126,6 +131,11 @@ def fly(flavour="px4", stack=None, duration=3.0, script=None, sink=None, prepare
 
 def sent_setpoints(vehicle):
     return [(t, m) for t, m in vehicle.setpoints]
+
+
+def test_the_fake_stack_keeps_the_loops_contract():
+    # the loop's tests fly this fake: it must be what the loop is told it gets
+    assert isinstance(FakeStack(), ControlStackLike)
 
 
 def test_px4_sequence_stream_offboard_arm_climb_track_loiter():
