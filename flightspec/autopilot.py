@@ -1,6 +1,6 @@
 """How a real autopilot's velocity loop answers a velocity command (truth side).
 
-The paper's model has no place for it; measured on ArduPilot (issue 9): per-axis dead
+The paper's model has no place for it; a real autopilot (ArduPilot) shows per-axis dead
 time, a first-order lag, and acceleration/jerk limits. Both simulated plants (the
 in-process one of `offboard experiment` and `sitl_plant`) use this one model, so a
 flight in either sees the same vehicle. Axes: [forward, lateral, vertical, yaw].

@@ -35,14 +35,15 @@ else:
 
 def _worker_group(path: str) -> str:
     """With `-n 3 --dist loadgroup` (the README's test command) the suite runs as three queues:
-    the CPU-bound unit tests, the real-time flights against our own plant, and the flights
-    against real autopilot SITLs (mostly waiting on their boot and EKF). Within a queue tests
-    run one at a time, so the flights never compete with each other for the 2 cores of CI."""
-    if "/integration/" not in path:
-        return "unit"
-    if "test_real_" in path or "test_personas" in path:
+    the CPU-bound unit tests, the real-time flights against our own plant (tests/integration/),
+    and the flights against real autopilot SITLs (tests/autopilots/, plus the persona probes,
+    which fly both), mostly waiting on their boot and EKF. Within a queue tests run one at a
+    time, so the flights never compete with each other for the 2 cores of CI."""
+    if "/tests/autopilots/" in path or ("/tests/integration/" in path and "test_personas" in path):
         return "autopilots"
-    return "integration"
+    if "/tests/integration/" in path:
+        return "integration"
+    return "unit"
 
 
 def pytest_collection_modifyitems(config, items):

@@ -1,22 +1,19 @@
-"""Issue 9 over the wire: `sitl-plant` with an ArduPilot-like velocity loop (dead time,
-acceleration and jerk limits), flown by `offboard run` as two processes: the observer-based
-controllers stay stable (few steps at a bound, the in-flight limit-cycle guard never steps in)
-and beat nominal.
+"""Over the wire: `sitl-plant` with an ArduPilot-like velocity loop (dead time, acceleration
+and jerk limits), flown by `offboard run` as two processes: the observer-based controllers stay
+stable (few steps at a bound, the in-flight limit-cycle guard never steps in) and beat nominal.
 
-What is not asserted, and why (measured):
+What is not asserted, and why:
 - The chatter metric's spectral flag (`limit_cycle_hz`). The paper's x disturbance (steps every
   5 s) is inside this 30 s window since the disturbance runs on the scenario clock; the command
-  that only cancels it, -d_x, has its largest peak above the metric's 0.2 Hz floor at 0.27 Hz
-  with an amplitude of 0.39 m/s, the flag's threshold being 0.40 (0.1 mu_max). adaptive_mod's
-  command peaks at 0.23 Hz with 0.38 in-process and 0.38-0.40 over UDP: the metric flags the
+  that only cancels it, -d_x, peaks just above the metric's 0.2 Hz floor with an amplitude close
+  to the flag's threshold (0.1 mu_max), and so does adaptive_mod's: the metric flags the
   disturbance rejection itself, on either side of its threshold. The guard (controllers/guard.py)
   also asks for the swing to cost tracking error and to repeat; it is the detector held here.
-- The failsafes: a 2-core machine shared with the suite stalls a process for 0.2-1 s now and then
-  (telemetry age p99 0.3-2 s measured at a 1-min load of 5-8). With the defaults each stall
-  became a zero-velocity command under the paper's 3 m/s disturbance, whose recovery swing the
-  guard then took for a limit cycle (every guard event in 6 flights came 0.1-3 s after a stale
-  episode), or the plant's offboard-loss RTL ended the flight. Here they are widened as in the
-  rigid-body tests: staleness 1 s, heartbeat 6 s, offboard loss 3 s."""
+- The failsafes: a 2-core machine shared with the suite stalls a process for up to a second now
+  and then. With the defaults each stall becomes a zero-velocity command under the paper's 3 m/s
+  disturbance, whose recovery swing the guard then takes for a limit cycle, or the plant's
+  offboard-loss RTL ends the flight. Here they are widened as in the rigid-body tests:
+  staleness 1 s, heartbeat 6 s, offboard loss 3 s."""
 
 from __future__ import annotations
 
@@ -25,7 +22,7 @@ import pytest
 from tests.conftest import CONFIG
 from tests.integration.test_run import PAPER, results, start_plant, start_run
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 VEHICLE = CONFIG / "vehicles" / "arducopter-like.toml"
 DURATION_S = 30.0

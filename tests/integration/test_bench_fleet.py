@@ -10,6 +10,7 @@ import pytest
 from offboard.cli import main
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_fleet_of_one_reports_timing_and_memory(tmp_path, capsys):
     out = tmp_path / "fleet.json"

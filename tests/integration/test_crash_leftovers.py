@@ -21,7 +21,7 @@ from offboard.experiment.runner import RunSettings, run_closed_loop
 from offboard.experiment.trace import read_rows
 from tests.conftest import CONFIG, REPO, Proc, wait_for
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 SECONDS = 10.0  # 300 steps: enough for identify's 60-sample minimum, with all axes excited
 

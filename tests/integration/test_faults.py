@@ -29,7 +29,7 @@ from tests.integration.faultkit import (
 )
 from tests.integration.mavclient import Client, free_port
 
-pytestmark = [pytest.mark.integration, pytest.mark.faults]
+pytestmark = [pytest.mark.integration, pytest.mark.faults, pytest.mark.slow]
 
 CURRENT_MODE_ID, SET_MESSAGE_INTERVAL = 436, 511
 

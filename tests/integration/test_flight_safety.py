@@ -1,4 +1,4 @@
-"""Issue 13's flight side over real UDP: `offboard run` against `sitl-plant` (two processes, --speedup 2).
+"""The flight safety rules over real UDP: `offboard run` against `sitl-plant` (two processes, --speedup 2).
 
 No --arm -> nothing touched; an armed vehicle without --takeover -> refused, untouched; a start 50 m
 away -> refused; a command leaving the geofence -> hold; an exception inside the stack -> hold
@@ -22,7 +22,7 @@ from tests.integration.faultkit import read_truth
 from tests.integration.mavclient import Client, free_port
 from tests.integration.test_run import PAPER, SPEEDUP
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 MSG_ATTITUDE, MSG_LOCAL_POSITION_NED = 30, 32
 

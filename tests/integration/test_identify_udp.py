@@ -18,7 +18,7 @@ from offboard.config import load_config
 from tests.conftest import CONFIG
 from tests.integration.test_run import free_port
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 SPEEDUP = "2"
 SEED = 3

@@ -1,4 +1,4 @@
-"""Link trust over real UDP between real processes (issue 13): on a signed link a spoofer's unsigned
+"""Link trust over real UDP between real processes: on a signed link a spoofer's unsigned
 HEARTBEATs (a vehicle "in AUTO.LOITER", sent to the companion's port from its own socket) neither
 lock the target before the vehicle is heard nor stop the flight; a second `offboard run` on the
 same port, or on the same vehicle through another URL form, is refused before it commands
@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 from tests.conftest import CONFIG, wait_for  # noqa: E402
 from tests.integration.mavclient import free_port, start_plant  # noqa: E402
 
-pytestmark = [pytest.mark.integration, pytest.mark.faults]
+pytestmark = [pytest.mark.integration, pytest.mark.faults, pytest.mark.slow]
 
 SPEEDUP = 2.0
 PX4_AUTO_LOITER = (4 << 16) | (3 << 24)

@@ -22,8 +22,8 @@ import pytest
 
 from offboard.ports import free_port, instance_ports, port_free
 from sitl_plant import px4_messages
+from tests.autopilots.autopilots import _ardupilot_usable, _px4_usable, sitl_script
 from tests.conftest import REPO
-from tests.integration.autopilots import _ardupilot_usable, _px4_usable, sitl_script
 from tests.integration.mavclient import FRAME_BODY_NED, MASK_VEL_YAWRATE, Client, px4_mode
 
 pytestmark = pytest.mark.integration
@@ -101,7 +101,7 @@ def _real_px4_instance() -> int:
     pytest.skip("no free PX4 instance")
 
 
-@pytest.fixture(scope="module", params=["plant", "real"])
+@pytest.fixture(scope="module", params=["plant", pytest.param("real", marks=pytest.mark.slow)])
 def px4(request, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("px4")
     if request.param == "plant":
@@ -220,6 +220,7 @@ def test_px4_stream_set_and_rates(px4):
     assert 42 < hz < 53, hz  # measured on PX4: 49 Hz
 
 
+@pytest.mark.slow
 def test_px4_takeoff_spools_and_ramps_base_mode_145_rtl_on_offboard_loss(px4):
     """Arm in OFFBOARD with 1.5 m/s up: 4 m after 5.4 s (real PX4 SIH). Then the stream stops:
     RTL (no RC) switches ~1.05 s after the last setpoint, the 1 Hz heartbeat shows it 1.05-2.1 s after."""
@@ -260,7 +261,7 @@ def test_px4_takeoff_spools_and_ramps_base_mode_145_rtl_on_offboard_loss(px4):
 # ---------------------------------------------------------------------------------------------- ArduPilot
 
 
-@pytest.fixture(scope="module", params=["plant", "real"])
+@pytest.fixture(scope="module", params=["plant", pytest.param("real", marks=pytest.mark.slow)])
 def ardupilot(request, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("ardupilot")
     if request.param == "plant":

@@ -17,7 +17,7 @@ import pytest
 from offboard.ports import instance_ports, port_free
 from tests.integration.mavclient import FRAME_BODY_NED, MASK_VEL_YAWRATE, Client, px4_mode, start_plant
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 CMD_ARM, CMD_SET_MODE = 400, 176
 OFFBOARD = px4_mode(6)

@@ -20,7 +20,7 @@ pytest.importorskip("rotorpy", reason="the 'sixdof' extra (rotorpy) is not insta
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 # measured: rmse after 10 s 0.40 m over this 15 s window (nominal, calm, 1x) at a 1-min load of 3,
 # 1.20 m at a load of 9 (the link and both loops run late); 0.17 m at a load of 3.6 since the error is

@@ -24,7 +24,7 @@ from tests.conftest import CONFIG, wait_for
 from tests.integration.foxglove_client import FoxgloveClient
 from tests.zenoh_ports import endpoint, free_tcp_port
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 SPEEDUP = 2.0
 HOVER = CONFIG / "scenarios" / "hover.toml"  # its disturbance: x 1.0, y -0.5 (command units)

@@ -1,9 +1,8 @@
 """`offboard run` against `sitl-plant`: two real processes over loopback UDP/TCP.
 
-Shortened flights at --speedup 2 (both processes), bounded in time. The figures asserted
-are those of issue 4: adaptive_mod within 1.5x of the in-process experiment, the loop's p99
-inside its period (16.7 ms at 2x; measured 5-9 ms, 13 ms once with CI's three workers on two
-cores) and deadline misses under 1% (with --realtime, as a companion would run)."""
+Shortened flights at --speedup 2 (both processes), bounded in time. Asserted: adaptive_mod
+within 1.5x of the in-process experiment, the loop's p99 inside its period (16.7 ms at 2x)
+and deadline misses under 1% (with --realtime, as a companion would run)."""
 
 from __future__ import annotations
 
@@ -88,6 +87,7 @@ def in_process_rmse_after_10s(duration_s: float) -> float:
     return summarize(trace, config.controller.mu_max)["pos_rmse_after_10s_m"]
 
 
+@pytest.mark.slow
 def test_two_terminal_flow_paper_adaptive_mod(spawn, free_instance, tmp_path):
     inst = free_instance()
     duration = 20.0
@@ -127,6 +127,7 @@ def test_two_terminal_flow_paper_adaptive_mod(spawn, free_instance, tmp_path):
     plant.stop()
 
 
+@pytest.mark.slow
 def test_ardupilot_persona_over_tcp(spawn, free_instance, tmp_path):
     inst = free_instance()
     tcp = free_port("tcp")
@@ -178,6 +179,7 @@ def _wait_line(proc, pattern, timeout):
     return time.monotonic() if found else None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("persona", ["px4-udp", "ardupilot-tcp"])
 def test_plant_killed_mid_flight(spawn, free_instance, tmp_path, persona):
     inst = free_instance()
@@ -222,6 +224,7 @@ def test_plant_killed_mid_flight(spawn, free_instance, tmp_path, persona):
     assert r["stop_reason"] == "link_lost" and r["steps"] > 0
 
 
+@pytest.mark.slow
 def test_pilot_takeover_is_honoured(spawn, free_instance):
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
@@ -253,6 +256,7 @@ def test_pilot_takeover_is_honoured(spawn, free_instance):
         gcs.close()
 
 
+@pytest.mark.slow
 def test_sigterm_holds_and_writes_the_report(spawn, free_instance, tmp_path):
     inst = free_instance()
     start_plant(spawn, inst)
@@ -279,6 +283,7 @@ def test_no_vehicle_clear_message(spawn, free_instance):
     assert f"no vehicle HEARTBEAT on udpin:0.0.0.0:{14540 + inst} within" in out and "heard: nothing" in out
 
 
+@pytest.mark.slow
 def test_restarted_plant_is_not_flown_blindly(spawn, free_instance):
     """The plant dies and a new one comes up on the same ports before the heartbeat timeout: it is a
     vehicle on the ground in another mode, so the controller stops (never re-arms or re-engages)."""

@@ -17,7 +17,7 @@ from offboard.ports import free_port
 from tests.conftest import CONFIG
 from tests.integration.mavclient import Client
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 SPEEDUP = 4.0
 DURATION_S = 27.0  # past the last x step (25 s)

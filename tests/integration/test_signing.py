@@ -13,7 +13,7 @@ import pytest
 from tests.conftest import CONFIG, wait_for
 from tests.integration.mavclient import FRAME_LOCAL_NED, MASK_VEL_YAWRATE, Client, free_port, px4_mode, start_plant
 
-pytestmark = [pytest.mark.integration, pytest.mark.faults]
+pytestmark = [pytest.mark.integration, pytest.mark.faults, pytest.mark.slow]
 
 SPEEDUP = 2.0
 ARM, SET_MODE = 400, 176

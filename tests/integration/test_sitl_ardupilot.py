@@ -8,7 +8,7 @@ import pytest
 
 from tests.integration.mavclient import FRAME_LOCAL_NED, MASK_VEL_ONLY, Client, free_port, start_plant
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 CMD_ARM, CMD_TAKEOFF, CMD_SET_INTERVAL = 400, 22, 511
 GUIDED, STABILIZE = 4, 0

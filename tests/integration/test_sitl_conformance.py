@@ -66,6 +66,7 @@ def test_command_ack_addressed_to_the_sender(px4):
         other.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "px4,timeout_s,action",
     [
@@ -98,6 +99,7 @@ def test_offboard_loss_failsafe_within_200_ms(px4, timeout_s, action):
         assert abs(client.latest("LOCAL_POSITION_NED").vz) < 0.2
 
 
+@pytest.mark.slow
 def test_body_ned_rotated_by_yaw_only(px4, tmp_path):
     proc, client, _ = px4
     _climb(client, 3.0)  # 1 s spool-up, then the take-off ramp
@@ -134,6 +136,7 @@ def test_timesync_and_ping_replies(px4):
     assert (ping.target_system, ping.target_component, ping.time_usec) == (1, 191, 42)  # our sysid 1, compid 191
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("px4", [("--config", "config/vehicles/arducopter-like.toml")], indirect=True)
 def test_autopilot_response_dead_time_over_the_wire(px4):
     """[autopilot_response] of the vehicle file: 0.5 s dead time, 2.5 m/s^2 accel limit, gain 1/xi10."""

@@ -13,7 +13,7 @@ import pytest
 from tests.conftest import wait_for
 from tests.integration.mavclient import Client, free_port, px4_mode, start_plant
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
 def _mavproxy() -> str:

@@ -9,7 +9,7 @@ import pytest
 
 from tests.integration.mavclient import free_port, start_plant
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk import System  # noqa: E402
 from mavsdk.offboard import VelocityBodyYawspeed  # noqa: E402
@@ -115,5 +115,5 @@ def test_mavsdk_arm_offboard_land_lands_and_disarms_under_the_paper_disturbance(
         f"from where LAND began, at {-end.down_m:.3f} m"
     )
     assert -top.down_m > 1.5 and abs(end.down_m) < 0.05
-    assert drift < 0.5  # the hold criterion of issue 14 (measured 0.06-0.30 m)
+    assert drift < 0.5  # the same hold criterion as after a hand-back
     plant.stop()

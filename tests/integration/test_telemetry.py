@@ -14,7 +14,7 @@ from offboard.telemetry.session import ZenohOptions, open_session
 from tests.conftest import CONFIG, wait_for
 from tests.zenoh_ports import endpoint, free_tcp_port
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 HOVER = str(CONFIG / "scenarios" / "hover.toml")
 STEP_FIELDS = ("vehicle_id", "seq", "t_s", "stamp_s", "rx_s", *schema.CONTROLLER_TOPICS, "truth")

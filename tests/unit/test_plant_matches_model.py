@@ -37,7 +37,7 @@ def test_same_trajectory_over_10_s(offset_ab, scale_seed):
         for i in range(SUBSTEPS):
             x_ours = rk4_step(ours, x_ours, tuple(mu), t0 + i * h, h, d_tuple)
         worst = max(worst, float(np.max(np.abs(np.array(x_ours) - x_ref))))
-    # Same equations, same steps: only floating-point round-off may differ (1e-6 is the bound).
+    # Same equations, same steps: only floating-point round-off may differ (bound 1e-6).
     print(f"max |sitl - offboard| over 10 s: {worst:.2e}")
     assert worst < 1e-6, worst
     assert np.max(np.abs(x_ref[4:])) > 0.5  # the trajectory actually moved

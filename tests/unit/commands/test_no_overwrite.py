@@ -80,7 +80,7 @@ def test_plot_writes_under_results_plot_by_default_and_never_over_earlier_figure
             ):
                 rec.write(ev)
     assert main(["plot", "x.mcap"]) == 0
-    assert not (tmp_path / "x").exists()  # the issue: plot x.mcap created x/ here
+    assert not (tmp_path / "x").exists()  # plot x.mcap must not create x/ here
     assert drawn == [(Path("results/plot/x"), ["v1 adaptive_mod"])]
     assert (tmp_path / "results" / "plot" / "x" / "errors.png").is_file()
     assert main(["plot", "x.mcap"]) == 2

@@ -29,6 +29,7 @@ def fly(solver: str, start: int, count: int, duration: float = 12.0):
     return loop.trace, wrapper
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("count", [1, 10])
 def test_rti_recovers_after_short_failure(count):
     trace, wrapper = fly("rti", 150, count)
@@ -42,6 +43,7 @@ def test_rti_recovers_after_short_failure(count):
     assert err[-30:].max() < 0.5  # back on the reference by the end
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("count", [30, 90])
 def test_rti_recovers_after_long_failure(count):
     """1 s and 3 s of failures (zero-velocity hold meanwhile), then the solver succeeds again: an

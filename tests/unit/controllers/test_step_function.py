@@ -74,16 +74,19 @@ def _check(worst: dict) -> None:
     assert worst["mu"] < TOL_MU, worst["mu"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", FLIGHT_CONTROLLERS)
 def test_compiled_period_equals_numpy_on_the_paper_flight(kind):
     _check(_fly_twins(kind, "m100.toml", "paper.toml", 8.0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario_file", ["saturation-paper-x1.5.toml", "waypoints.toml"])
 def test_compiled_period_equals_numpy_saturated_and_with_a_numpy_reference(scenario_file):
     _check(_fly_twins("adaptive_mod", "m100.toml", scenario_file, 10.0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("state_age_s", [0.0, 0.045])
 def test_compiled_period_equals_numpy_with_dead_time(state_age_s):
     """The rollout over the dead time, and (with an age) the plan's reference sampled apart

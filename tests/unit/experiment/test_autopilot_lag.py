@@ -1,4 +1,4 @@
-"""Issue 9: on a plant with an ArduPilot-like velocity loop (dead time, acceleration and jerk
+"""On a plant with an ArduPilot-like velocity loop (dead time, acceleration and jerk
 limits) the observer-based controllers stay stable and beat nominal; a wrong delay belief
 degrades gracefully."""
 

@@ -1,7 +1,6 @@
-"""Experiment level at the bounds (issue 12): the paper scenario with its disturbance x1.5
-(config/scenarios/saturation-paper-x1.5.toml), shortened to 25 s (the first saturated stretch,
-12-21 s, where the adaptive law used to wind up: adaptive_mod 4.5 m RMSE over 10-25 s before,
-against mod's 1.66 m)."""
+"""Experiment level at the bounds: the paper scenario with its disturbance x1.5
+(config/scenarios/saturation-paper-x1.5.toml), shortened to 25 s (it holds the first saturated
+stretch, 12-21 s, where an adaptive law without anti-windup winds up)."""
 
 import pytest
 
@@ -30,7 +29,6 @@ def saturated():
 @pytest.mark.slow
 def test_adaptive_mod_at_the_bounds_is_no_worse_than_mod_or_the_oracle(saturated):
     after = {k: v["pos_rmse_after_10s_m"] for k, v in saturated.items()}
-    # measured over 10-25 s: mod 1.66, adaptive_mod 1.58, oracle 1.72
     assert after["adaptive_mod"] <= 1.1 * after["mod"], after
     assert after["adaptive_mod"] <= 1.2 * after["oracle"], after
     assert after["adaptive_mod"] < 2.0, after
@@ -41,6 +39,6 @@ def test_saturated_flight_plans_at_the_bound_without_fallbacks(saturated):
     for name, r in saturated.items():
         assert r["solver_fallbacks"] == {"shifted": 0, "hold": 0}, name
         assert r["solver_failures"] == 0, name
-        assert r["saturated_fraction"] > 0.3, name  # measured 0.6-0.8: the bounds really bind
+        assert r["saturated_fraction"] > 0.3, name  # the bounds really bind
         assert r["qp"]["bounded"] > 200, name  # and HPIPM solved those QPs
     assert saturated["adaptive_mod"]["at_projection_limit_fraction"] == 0.0

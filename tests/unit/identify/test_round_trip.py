@@ -3,8 +3,8 @@ in [0.7, 1.3] flies the excitation scenario (in-process, nominal NMPC believing 
 xi); `identify` recovers xi; the identified config then tracks the paper scenario on that
 plant as well as the true xi does.
 
-Tolerances from the issue: every identifiable parameter within 5 % without noise, within
-15 % with measurement noise on the logged velocities; tracking within 10 %."""
+Tolerances: every identifiable parameter within 0.5 % without noise, within 6 % with
+measurement noise on the logged velocities (each twice the README's figure); tracking within 10 %."""
 
 from dataclasses import replace
 
@@ -19,6 +19,8 @@ from offboard.experiment.metrics import summarize
 from offboard.experiment.runner import RunSettings, run_closed_loop
 from offboard.identify import IdentifyOptions, flight_log, identify, validate
 from tests.conftest import CONFIG
+
+pytestmark = pytest.mark.slow  # a 40 s identification flight and two 25 s paper flights
 
 SEED = 3
 ID_SECONDS = 40.0  # of the 60 s excitation: enough, and keeps the test short
@@ -70,7 +72,7 @@ def test_round_trip_without_noise(setup):
     _table("noise off", truth, prior, r)
     ok = r.fit.identifiable
     assert sorted(np.flatnonzero(~ok)) == [1, 3, 5, 6, 7, 11, 14, 16, 17]
-    # README: within 0.25 % (measured 0.23 % worst, xi2); 2x that
+    # twice the README's 0.25 %
     np.testing.assert_allclose(r.fit.xi[ok], truth[ok], rtol=0.005)
     np.testing.assert_allclose(r.timing.delay_s, 0.0, atol=0.01)  # the in-process plant has none
 
@@ -82,7 +84,7 @@ def test_round_trip_with_measurement_noise(setup):
     _table("noise on", truth, prior, r)
     ok = r.fit.identifiable
     assert sorted(np.flatnonzero(~ok)) == [1, 3, 5, 6, 7, 11, 14, 16, 17]
-    # README: within 3 % (measured 2.8 % worst, xi13); 2x that
+    # twice the README's 3 %
     np.testing.assert_allclose(r.fit.xi[ok], truth[ok], rtol=0.06)
     np.testing.assert_allclose(r.noise_std, NOISE, rtol=0.15)
 

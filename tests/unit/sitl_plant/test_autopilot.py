@@ -89,6 +89,7 @@ def _handed_back(persona, hold_mode_numbers, t_handback):
     return v, plant, t
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "persona,hold,t_handback",
     [(Persona.PX4, (4, 3), 8.0), (Persona.ARDUPILOT, (17, 0), 22.0), (Persona.ARDUPILOT, None, 12.0)],

@@ -10,7 +10,7 @@ and skip with the reason when they are unset (a user without them still gets a g
 number (ports checked, a lock file held so two test sessions never share one), runs in a temporary
 folder and is always stopped. Use from a test module:
 
-    from tests.integration.autopilots import px4_sih, arducopter   # noqa: F401  (module fixtures)
+    from tests.autopilots.autopilots import px4_sih, arducopter   # noqa: F401  (module fixtures)
 
     def test_x(px4_sih):  px4_sih.companion_url, px4_sih.sysid, px4_sih.param_set("COM_OF_LOSS_T", 1)
     def test_y(arducopter): arducopter.start() after the companion listens on arducopter.port

@@ -1,4 +1,4 @@
-"""Issue 13 on real autopilots: the opt-in and an error's hold, as the autopilot saw them.
+"""The flight safety rules on real autopilots: the opt-in and an error's hold, as the autopilot saw them.
 
 PX4 (SITL, SIH quadrotor; OFFBOARD_PX4_SITL, one boot for the module): PX4's own console log is the
 judge of what the vehicle was told: without --arm it never reports an arming or a take-off; after an
@@ -15,8 +15,8 @@ import time
 
 import pytest
 
+from tests.autopilots.autopilots import claim_ardupilot, px4_sih  # noqa: F401  (module fixture)
 from tests.conftest import CONFIG
-from tests.integration.autopilots import claim_ardupilot, px4_sih  # noqa: F401  (module fixture)
 from tests.integration.mavclient import Client
 from tests.integration.test_flight_safety import stamps
 

@@ -19,8 +19,8 @@ import time
 import pytest
 
 from offboard.config import load_config
+from tests.autopilots.autopilots import arducopter, check_flight  # noqa: F401  (fixture)
 from tests.conftest import CONFIG
-from tests.integration.autopilots import arducopter, check_flight  # noqa: F401  (fixture)
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 

@@ -16,8 +16,8 @@ from __future__ import annotations
 import pytest
 
 from offboard.config import load_config
+from tests.autopilots.autopilots import check_flight, px4_sih  # noqa: F401  (module fixture)
 from tests.conftest import CONFIG
-from tests.integration.autopilots import check_flight, px4_sih  # noqa: F401  (module fixture)
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
