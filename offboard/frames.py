@@ -27,7 +27,7 @@ def wrap_pi(angle):
     """Wrap an angle (rad) to (-pi, pi]; works on scalars and arrays.
 
     A Python or numpy float takes a path without arrays (it runs several times per control
-    period; a 0-d array costs ~10 us, the arithmetic ~0.2): Python's float % is numpy's mod
+    period, and a 0-d array costs far more than the arithmetic): Python's float % is numpy's mod
     (fmod, then the divisor's sign), so both paths give the same bits."""
     if isinstance(angle, float):
         w = (angle + math.pi) % (2 * math.pi) - math.pi

@@ -92,7 +92,7 @@ class Progress:
 QUIET = Progress(enabled=False)
 
 
-JIT_COMPILE_ESTIMATE_S = 5.0  # gcc -O2 of the generated C: 2.2 s here under load 8 (the linearisation is a loop)
+JIT_COMPILE_ESTIMATE_S = 5.0  # gcc -O2 of the generated C, with room for a loaded host (the linearisation is a loop)
 
 
 @contextlib.contextmanager

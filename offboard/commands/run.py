@@ -304,8 +304,8 @@ def main(args: argparse.Namespace) -> int:
     start_z = scenario.eta0[2]
     lift_m = 0.0 if args.no_lift else max(0.0, limits.safe_altitude_m - start_z)
     if lift_m:
-        # every height here is the autopilot's estimate: PX4 SIH's was 1.1 m above the truth once, and
-        # the paper's 1 m start put the vehicle on the ground (docs/autopilots.md, section 4)
+        # every height here is the autopilot's estimate, which can sit a metre off the truth: a start
+        # as low as the paper's 1 m may be on the ground (docs/autopilots.md, section 4)
         scenario = lifted(scenario, lift_m)
         log(
             f"the scenario starts at {start_z:g} m, below the safe altitude {limits.safe_altitude_m:g} m: lifted by "
@@ -595,7 +595,7 @@ def _make_sink(args, config, scenario, url, duration, log):
 
 def _realtime(priority: int, log) -> None:
     """SCHED_FIFO for this process: the loop sleeps most of each period, so it cannot starve the
-    machine, but it is no longer preempted by batch work (what made the p99 on a loaded host)."""
+    machine, but batch work no longer preempts it (on a loaded host that sets the loop's p99)."""
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         log(f"real-time scheduling: SCHED_FIFO priority {priority}")

@@ -56,7 +56,7 @@ def chatter(mu: np.ndarray, mu_max, dt: float) -> dict:
         spec = np.abs(np.fft.rfft(sig * window))
         f = np.fft.rfftfreq(sig.size, dt)
         # below 0.2 Hz is the mission itself: the Table 2 reference (0.02-0.04 Hz) and the
-        # disturbance pattern (eq. 41 steps every 5 s); measured limit cycles sit at 0.3-0.45 Hz
+        # disturbance pattern (eq. 41 steps every 5 s); the limit cycles to be flagged sit above it
         band = f > LIMIT_CYCLE_MIN_HZ
         if not band.any():
             freqs.append(None)

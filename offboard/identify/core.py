@@ -23,7 +23,7 @@ from offboard.identify.regression import (
 class IdentifyOptions:
     cutoff_hz: float = 1.5  # F's half-power frequency: above the excitation, below the noise
     delay_s: float | None = None  # None: estimate the input dead time per axis; a number: use it
-    max_delay_s: float = 0.6  # dead-time search range [0, max_delay_s] (ArduCopter: up to ~0.3 s)
+    max_delay_s: float = 0.6  # dead-time search range [0, max_delay_s]: above an autopilot's dead time
     max_lag_s: float = 0.3  # first-order lag search range
     lag_gain_r2: float = 0.005  # a lag enters the fit of an axis only if it raises that axis' R^2 this much
     limit_margin: float = 1.25  # an acceleration limit is read from the log only where the model asks

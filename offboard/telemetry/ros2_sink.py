@@ -161,7 +161,7 @@ class Ros2Sink(ZenohSink):
         msgs.typestore()  # fail here, with the install hint, rather than on the thread
         self.domain_id = check_domain_id(domain_id_from_env() if domain_id is None else domain_id)
         self.namespace = check_name(f"/{vehicle_id}", "--vehicle-id (the ROS 2 namespace)")
-        # the reference path is built once (5 ms for 250 poses); each send only restamps its header
+        # the reference path is built once; each send only restamps its header
         self._path = (
             msgs.path(0, reference_path(reference, duration_s)) if reference is not None and duration_s > 0 else None
         )

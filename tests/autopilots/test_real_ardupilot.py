@@ -7,9 +7,8 @@ product deals with all three). The GUIDED flow: arm, NAV_TAKEOFF, velocity setpo
 in GUIDED. Paper reference, 20 s, the default controller (adaptive_mod), the identified vehicle file.
 Real time: about 70-90 s (~30 s of them the EKF settling).
 
-Tolerances: measured 0.014 m after 10 s on a 20 s test flight with the file's velocity bias estimate
-and adaptive Lambda 0.5 (60 s flights: 0.012 m; docs/autopilots.md section 4); before them 0.055 m,
-and with the error judged against the reference ahead of the state, 0.23-0.25 m. The bound is ~2.5x.
+Tolerance: 0.035 m after 10 s (with the file's velocity bias estimate and adaptive Lambda 0.5;
+docs/autopilots.md section 4), about 2.5x what these flights track to.
 """
 
 from __future__ import annotations

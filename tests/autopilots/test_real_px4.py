@@ -5,10 +5,9 @@ the module (~5 s); the flight is the paper reference, shortened to 25 s, with th
 gets by default (adaptive_mod) and the vehicle file identified on this autopilot. Real time only
 (SIH has no lockstep): about 50 s in all.
 
-Tolerances: measured 0.295, 0.334 and 0.385 m (adaptive_mod) after 10 s on 25 s test flights, with the velocity bias
-of px4-sih.toml taken out (docs/autopilots.md section 5; 60 s flights: 0.23-0.37 m); before that
-0.65-0.95 m on four 25 s test flights. The bound is ~2.1-2.7x the measured figures: the 10 s window of a
-25 s flight is the steepest part of the reference.
+Tolerance: 0.8 m after 10 s (adaptive_mod, the velocity bias of px4-sih.toml taken out,
+docs/autopilots.md section 5), about 2-3x what these flights track to: the 10 s window of a 25 s
+flight is the steepest part of the reference.
 """
 
 from __future__ import annotations

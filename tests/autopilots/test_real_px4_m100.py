@@ -6,11 +6,9 @@ command at ~0.5 Hz within the first seconds; the guard (controllers/guard.py) mu
 estimates and let go of the flag once the command has settled. Needs OFFBOARD_PX4_SITL (skipped with
 the reason otherwise); one PX4 boot, a 25 s flight, real time: about 50 s.
 
-Measured (60 s flights, docs/autopilots.md section 4): the guard dropped the estimates at 2.8-3.4 s,
-the command settled within 0.2 s, and the flag held 6.0 s in every flight while the guard's swing
-counter waited for max_half_period_s; with the flag ending once the next swing is overdue, 0.8-1.3 s.
-This 25 s test flight: 0.827 m after 10 s, flagged 1.2 s (the old rule: 0.868 m, 6.03 s, and the test
-fails). Bounds ~2x those: 1.7 m, 2.5 s.
+The flag ends once the next swing is overdue (docs/autopilots.md section 4), so a flagged stretch
+lasts about a second; a flag held until the swing counter's max_half_period_s runs out fails
+LONGEST_FLAG_S. Bounds: 1.7 m after 10 s, a 2.5 s flag, about 2x what these flights show.
 """
 
 from __future__ import annotations

@@ -62,7 +62,7 @@ def test_arducopter_like_plant_over_udp(spawn, free_instance, tmp_path):
     assert am["stop_reason"] == "completed", am.get("stop_message")
     assert max(am["chatter"]["at_bound_fraction"]) <= 0.05, am["chatter"]
     assert am["guard"]["events"] == [], am["guard"]
-    # measured over 10 runs 1.15-2.24 m (adaptive_mod) vs 7.6-8.1 m (nominal); in-process 1.15 vs 6.92
+    # nominal trails by far more than this factor, in-process as over UDP
     assert flown["nominal"]["pos_rmse_after_10s_m"] >= 2 * am["pos_rmse_after_10s_m"], {
         k: v["pos_rmse_after_10s_m"] for k, v in flown.items()
     }

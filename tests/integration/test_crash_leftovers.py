@@ -65,7 +65,7 @@ def test_plot_and_identify_recover_a_recording_without_footer(leftovers, tmp_pat
     cap = capsys.readouterr()
     assert "recovered" in cap.err and "without its footer" in cap.err, cap.err
     kept = int(cap.out.split("v0 nominal: ")[1].split()[0])
-    # lost: only the 64 KiB chunk being filled (7 topics, ~1.2 kB per step: 54 steps measured)
+    # lost: only the 64 KiB chunk being filled (7 topics, ~1.2 kB per step: about 55 steps)
     assert steps - 60 <= kept < steps, (kept, steps)
     assert (tmp_path / "fig" / "errors.png").stat().st_size > 1000
     assert main(["identify", str(mcap), "--out", str(tmp_path / "id.toml"), "--no-figure"]) == 0

@@ -54,8 +54,8 @@ def in_process_rmse_after_10s(duration_s: float) -> float:
 # Both cases are impaired from the first datagram (take-off and approach included), and nothing is
 # declared in the config; the companion measures the round trip with TIMESYNC while the link is set up and
 # rolls its prediction over it (and judges each state at the instant it was true: half a round trip before
-# it arrived). Before that, behind 2 x 150 ms the approach did not settle and the flight tracked 3.9-20x
-# the clean figure (the look-ahead reference judged as the error, the observer slowed by the link).
+# it arrived). Without that, behind 2 x 150 ms the approach does not settle (the look-ahead reference
+# judged as the error, the observer slowed by the link).
 @pytest.mark.parametrize(
     "loss,delay_ms", [pytest.param(0.05, 50.0, id="5pct-50ms"), pytest.param(0.0, 150.0, id="150ms-measured")]
 )

@@ -145,6 +145,6 @@ def test_signed_link_ignores_spoofed_heartbeats_and_a_second_companion_is_refuse
     link = json.loads((tmp_path / "r" / "results.json").read_text())["mod"]["link"]
     print(f"spoofed heartbeats sent {spoofer.sent}, ignored {link['ignored_unsigned_heartbeats']}; link {link}")
     # most spoofed frames are refused by the signing layer before they are parsed as a HEARTBEAT (counted
-    # there as bad signatures); the session's own count holds the ones it saw and refused (4-191 measured)
+    # there as bad signatures); the session's own count holds the ones it saw and refused (a few or many)
     assert link["signed"] and link["ignored_unsigned_heartbeats"] >= 1
     plant.stop()

@@ -158,7 +158,7 @@ def test_px4_offboard_accepted_disarmed_two_acks_arming_refused_with_an_event(px
     acks = _acks(c, CMD_SET_MODE, t0)
     assert [a.result for a in acks] == [ACCEPTED, ACCEPTED], acks  # two ACKs, no stream needed
     hb = c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == OFFBOARD, 2.5, since=t0)
-    assert hb is not None and hb.base_mode == 1 and hb.system_status == 0  # measured: 1, UNINIT
+    assert hb is not None and hb.base_mode == 1 and hb.system_status == 0  # as PX4: 1, UNINIT
     t1 = time.monotonic()
     ack = c.command(CMD_ARM, 1)
     assert ack is not None and ack.result == TEMPORARILY_REJECTED
@@ -204,20 +204,20 @@ def test_px4_stream_set_and_rates(px4):
     }
     rates = {k: _rate(c, k, t0, t1) for k in expected}
     print(f"{px4.kind} PX4 rates (Hz): { ({k: round(v, 1) for k, v in rates.items()}) }")
-    # real PX4 SIH runs late itself when the host is loaded: ATTITUDE 79 Hz of 100 once, with the
-    # suite's three workers beside real autopilots; the persona keeps its schedule
+    # real PX4 SIH runs late itself when the host is loaded (ATTITUDE well short of 100 Hz with the
+    # suite's three workers beside real autopilots); the persona keeps its schedule
     tol = 0.25 if px4.kind == "real" else 0.15
     for kind, hz in expected.items():
         assert abs(rates[kind] - hz) <= tol * hz + 0.5, (kind, rates[kind])
     ack = c.command(CMD_SET_INTERVAL, MSG_HEARTBEAT, 500000)
-    assert ack is not None and ack.result == FAILED  # measured: not negotiable
+    assert ack is not None and ack.result == FAILED  # as PX4: not negotiable
     assert c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 20000).result == ACCEPTED
     time.sleep(0.3)
     t2 = time.monotonic()
     time.sleep(1.5)
     hz = _rate(c, "LOCAL_POSITION_NED", t2, time.monotonic())
     c.command(CMD_SET_INTERVAL, MSG_LOCAL_POSITION_NED, 0)  # back to the default
-    assert 42 < hz < 53, hz  # measured on PX4: 49 Hz
+    assert 42 < hz < 53, hz  # the 50 Hz asked for, give or take PX4's scheduling
 
 
 @pytest.mark.slow
@@ -247,13 +247,13 @@ def test_px4_takeoff_spools_and_ramps_base_mode_145_rtl_on_offboard_loss(px4):
         f"RTL heartbeat {t_rtl:.2f} s after the last setpoint"
     )
     assert hb is not None and hb.base_mode == 145
-    # the switch ~1.05 s after the last setpoint, seen in the next 1 Hz heartbeat: 1.05-2.1 s, 2.38 s once
-    # with the suite's three workers beside real autopilots (PX4 itself runs late at that load)
+    # the switch ~1.05 s after the last setpoint, seen in the next 1 Hz heartbeat: 1.05-2.1 s, with room
+    # for the suite's three workers beside real autopilots (PX4 itself runs late at that load)
     assert 1.0 <= t_rtl <= 2.6  # RTL then flies home, lands, disarms: tests/unit/sitl_plant/test_modes.py
     if px4.kind == "real" and abs(t_4m - 5.4) > 0.6:
         pytest.xfail(
-            f"real PX4 SIH reached 4 m after {t_4m:.2f} s: the profile says 5.4 s, runs here at load "
-            "3-10 measured 6.2-7.0 s from the ARM ACK; the persona keeps the profile's 5.4"
+            f"real PX4 SIH reached 4 m after {t_4m:.2f} s: the profile says 5.4 s; on a loaded "
+            "host real PX4 climbs later, and the persona keeps the profile's 5.4"
         )
     assert t_4m == pytest.approx(5.4, abs=0.6)
 
@@ -325,7 +325,7 @@ def test_ardupilot_streams_on_request(ardupilot):
     time.sleep(2.5)
     t1 = time.monotonic()
     # ATTITUDE's rate on the autopilot's own clock (time_boot_ms): a loaded host delivers in bursts
-    # (29 frames in a 2.5 s window once: "11.6 Hz" counted on arrival)
+    # (counted on arrival, a burst reads as a rate the autopilot never sent)
     stamps = [m.time_boot_ms for t, m in c.since(t0, "ATTITUDE") if t <= t1]
     att = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e3) if len(stamps) > 2 else 0.0
     sys_status = _rate(c, "SYS_STATUS", t0, t1)

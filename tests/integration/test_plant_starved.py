@@ -3,8 +3,8 @@
 sitl-plant is stopped (SIGSTOP) for 2 s while the companion keeps streaming at 20 Hz into its socket,
 then continued. Each datagram carries the kernel's arrival time, and the plant runs its physics and
 timers up to each one before handling it, so the stream has no gap and PX4's offboard-loss failsafe
-(1 s) does not fire. Handled all at once after catching up (the plant before), the same stream looked
-2 s silent and the vehicle went to RTL.
+(1 s) does not fire. Handled all at once after catching up, the same stream would look 2 s silent
+and the vehicle would go to RTL.
 """
 
 from __future__ import annotations

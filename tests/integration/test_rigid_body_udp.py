@@ -3,8 +3,8 @@
 15 s of the paper's reference in calm air (--no-disturbance) at 1x, take-off and approach
 included, with config/vehicles/rigid-body-prior.toml (the design-based file, which tracks this
 plant better than the identified one: README, "sitl-plant physics"). Holds the tracking figure
-(rmse after 10 s, i.e. over 10-15 s, still in the approach to the moving reference) within ~2x
-of what was measured, and that the plant's ATTITUDE on the GCS link carries the real tilt."""
+(rmse after 10 s, i.e. over 10-15 s, still in the approach to the moving reference) within a
+bound that a loaded host still meets, and that the plant's ATTITUDE on the GCS link carries the real tilt."""
 
 from __future__ import annotations
 
@@ -22,9 +22,8 @@ from pymavlink import mavutil  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-# measured: rmse after 10 s 0.40 m over this 15 s window (nominal, calm, 1x) at a 1-min load of 3,
-# 1.20 m at a load of 9 (the link and both loops run late); 0.17 m at a load of 3.6 since the error is
-# taken at the state's own instant (not the dead-time look-ahead): the bound is ~2x the loaded figure
+# nominal, calm, 1x: on a heavily loaded host the link and both loops run late and the error grows
+# several times over; the bound leaves ~2x room above that
 RMSE_AFTER_10S_MAX_M = 2.5
 
 
@@ -96,6 +95,6 @@ def test_rigid_body_flight_over_udp(spawn, free_instance, tmp_path):
     print(f"rmse after 10 s {result['pos_rmse_after_10s_m']:.3f} m, max tilt {max(tilts):.3f} rad")
     assert result["stop_reason"] == "completed"
     assert result["pos_rmse_after_10s_m"] < RMSE_AFTER_10S_MAX_M
-    # the approach accelerates hard: the vehicle tilts (measured 0.45-0.58 rad), never beyond 45 deg (+ overshoot)
+    # the approach accelerates hard: the vehicle tilts, never beyond 45 deg (+ overshoot)
     assert 0.1 < max(tilts) < 0.85
     assert 'state_finite": true' in plant.log_path.read_text()  # the counters printed on exit

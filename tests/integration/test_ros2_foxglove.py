@@ -128,9 +128,9 @@ def test_csv_trajectory_flown_two_process_seen_over_ros2_foxglove_and_mcap(spawn
     print(f"CSV survey under hover's push: {len(rows)} steps, position RMSE {rmse:.3f} m, max {worst:.3f} m")
     t = np.array([float(r["t"]) for r in rows])
     assert t[-1] - t[0] == pytest.approx(25.0, abs=0.2)  # the CSV's 25 s, flown to the end
-    assert len(rows) > 0.6 * 25 * 30  # 750 periods; a loaded 2-core host skips late ones (seen: 559)
+    assert len(rows) > 0.6 * 25 * 30  # 750 periods; a loaded 2-core host skips late ones
     assert np.ptp(ref[:, 0]) > 4.0 and np.ptp(ref[:, 1]) > 3.9  # the reference is the survey, not a hover
-    # measured: RMSE 0.007-0.011 m, max 0.03-0.08 m on an idle host; 0.05-0.07 m, max 0.43 m at load 9
+    # centimetres on an idle host; the bounds leave room for a heavily loaded one
     assert rmse < 0.12 and worst < 0.6, (rmse, worst)
 
     # --- ROS 2 over zenoh: keys, CDR values and frames against the flight's own telemetry -----------

@@ -115,7 +115,7 @@ def test_report_disturbance_on_the_scenario_clock_and_hold_after_hand_back(spawn
     steps_ref, steps_fly = _step_times(t_ref, d_ref[:, 0]), _step_times(t_fly[known], d_fly[known, 0])
     print(f"x steps: in-process {np.round(steps_ref, 3).tolist()}, flight report {np.round(steps_fly, 3).tolist()}")
     np.testing.assert_allclose(steps_ref, STEPS_S, atol=0.04)  # one 30 Hz period
-    # + the one-way latency of scn_t (x4 at --speedup 4) and the plant's 30 Hz truth: worst 0.09 s measured
+    # + the one-way latency of scn_t (x4 at --speedup 4) and the plant's 30 Hz truth
     np.testing.assert_allclose(steps_fly, STEPS_S, atol=0.15)
     # away from the steps the two agree (y, z, yaw are smooth or slow: the truth's 33 ms age is small)
     jumps = np.concatenate([STEPS_S, t_ref[1:][np.any(np.abs(np.diff(d_ref, axis=0)) > 0.05, axis=1)]])
@@ -128,9 +128,9 @@ def test_report_disturbance_on_the_scenario_clock_and_hold_after_hand_back(spawn
         f"median {np.round(typical, 4).tolist()}"
     )
     # x and yaw piecewise constant away from their jumps: exact; y and z change by up to
-    # 0.3 /s and a row takes the newest sample at or before its t: measured max 0.05, median 0.002.
-    # Under the suite's load (three workers beside real autopilots) a few rows took a truth sample
-    # more than 0.15 s old, across a step (1.5-2.0 off, in 2 of 3 runs): late, not wrong, so the
+    # 0.3 /s and a row takes the newest sample at or before its t.
+    # Under the suite's load (three workers beside real autopilots) a few rows may take a truth
+    # sample more than 0.15 s old, across a step: late, not wrong, so the
     # exact match is asked of 97 % of the rows and the typical error of all
     late = np.mean(np.any(diff > 0.1, axis=1))
     exact = np.mean((diff[:, 0] < 1e-6) & (diff[:, 3] < 1e-6))

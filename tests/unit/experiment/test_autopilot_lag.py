@@ -47,7 +47,7 @@ def test_observer_controllers_are_stable_and_beat_nominal(setup):
     }
 
 
-# README: told half / double the dead time, adaptive_mod's RMSE after 10 s is 0.78 / 2.11 m; ~2x that
+# told half / double the dead time, adaptive_mod's RMSE after 10 s: ~2x the README's figures
 WRONG_DELAY_RMSE_MAX_M = {0.5: 1.6, 2.0: 4.2}
 
 

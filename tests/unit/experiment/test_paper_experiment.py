@@ -1,6 +1,6 @@
-"""Experiment level: on the paper scenario (60 s) nominal is the worst and adaptive_mod the best after 10 s
-(25 s were enough with eq. (4)'s printed yaw column; with the corrected one, docs/derivation.md departure
-1b, mod leads over the first 25 s: 0.172 m against adaptive_mod's 0.197 after 10 s; 0.114 / 0.109 over 60 s)."""
+"""Experiment level: on the paper scenario nominal is the worst after 10 s, at least 5x adaptive_mod, and
+adaptive_mod the best within 5 %. The whole 60 s: with eq. (4)'s yaw column corrected (docs/derivation.md
+departure 1b) mod leads over the first 25 s, and adaptive_mod overtakes it later."""
 
 from pathlib import Path
 

@@ -43,8 +43,8 @@ def _csv(tmp_path, log):
 
 
 def test_dead_time_is_written_into_a_file_without_the_table(tmp_path, capsys):
-    # 150 ms of dead time (45 fine steps of 1/300 s), more than the old 0.25 s search needed but
-    # an autopilot-like value; m100.toml has no [autopilot_response] at all
+    # 150 ms of dead time (45 fine steps of 1/300 s), an autopilot-like value; m100.toml has no
+    # [autopilot_response] at all
     csv = _csv(tmp_path, synthetic_log(TRUTH, delay_fine_steps=45, duration_s=12.0))
     out = tmp_path / "mine.toml"
     assert (

@@ -39,8 +39,8 @@ def test_noise_free_recovery_and_structural_zeros(clean):
 def test_dead_time_and_lag_are_recovered():
     log = synthetic_log(TRUTH, delay_fine_steps=24, lag_s=0.12, duration_s=30.0)  # 80 ms + 120 ms
     r = identify(log, M100_XI)
-    # a lag looks much like a dead time: their sum is sharp (measured within 6 ms), the split less so
-    # (within 15 ms: the search's local refinement stops on the ridge between the two)
+    # a lag looks much like a dead time: their sum is sharp (within 10 ms), the split less so
+    # (within 20 ms: the search's local refinement stops on the ridge between the two)
     total = np.add(r.timing.delay_s, r.timing.lag_s)
     np.testing.assert_allclose(total, [0.20] * 4, atol=0.01)
     np.testing.assert_allclose(r.timing.delay_s, [0.08] * 4, atol=0.02)
