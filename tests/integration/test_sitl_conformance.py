@@ -1,7 +1,7 @@
 """sitl-plant against the PX4 rules, over real UDP between two processes (pymavlink client).
 
-What real PX4 was measured to do (sysid, ACKs, heartbeats, events, streams, take-off) is probed
-against both the plant and the real SITL in test_personas.py."""
+What real PX4 does (sysid, ACKs, heartbeats, events, streams, take-off) is probed against both
+the plant and the real SITL in test_personas.py."""
 
 from __future__ import annotations
 

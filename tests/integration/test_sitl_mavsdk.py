@@ -104,7 +104,7 @@ async def _arm_offboard_land(inst: int, grpc_port: int) -> dict:
 
 def test_mavsdk_arm_offboard_land_lands_and_disarms_under_the_paper_disturbance(spawn, free_instance):
     """The disturbance acts from lift-off (MAVSDK sends no scenario clock): the persona's own loops land
-    against it, where the old fixed-speed LAND ended 56 m up with the disarm denied."""
+    against it (a LAND at a fixed descent speed, blind to the push, would never reach the ground)."""
     inst = free_instance()
     plant = start_plant(spawn, inst, "--speedup", "3", "--disturbance-clock", "airborne")
     result = asyncio.run(asyncio.wait_for(_arm_offboard_land(inst, free_port("tcp")), 90))
