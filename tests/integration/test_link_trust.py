@@ -1,4 +1,4 @@
-"""Link trust over real UDP between real processes (issue 13): on a signed link a spoofer's unsigned
+"""Link trust over real UDP between real processes: on a signed link a spoofer's unsigned
 HEARTBEATs (a vehicle "in AUTO.LOITER", sent to the companion's port from its own socket) neither
 lock the target before the vehicle is heard nor stop the flight; a second `offboard run` on the
 same port, or on the same vehicle through another URL form, is refused before it commands
@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 from tests.conftest import CONFIG, wait_for  # noqa: E402
 from tests.integration.mavclient import free_port, start_plant  # noqa: E402
 
-pytestmark = [pytest.mark.integration, pytest.mark.faults]
+pytestmark = [pytest.mark.integration, pytest.mark.faults, pytest.mark.slow]
 
 SPEEDUP = 2.0
 PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
@@ -145,6 +145,6 @@ def test_signed_link_ignores_spoofed_heartbeats_and_a_second_companion_is_refuse
     link = json.loads((tmp_path / "r" / "results.json").read_text())["mod"]["link"]
     print(f"spoofed heartbeats sent {spoofer.sent}, ignored {link['ignored_unsigned_heartbeats']}; link {link}")
     # most spoofed frames are refused by the signing layer before they are parsed as a HEARTBEAT (counted
-    # there as bad signatures); the session's own count holds the ones it saw and refused (4-191 measured)
+    # there as bad signatures); the session's own count holds the ones it saw and refused (a few or many)
     assert link["signed"] and link["ignored_unsigned_heartbeats"] >= 1
     plant.stop()

@@ -9,7 +9,7 @@ import pytest
 
 from tests.integration.mavclient import free_port, start_plant
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk import System  # noqa: E402
 from mavsdk.offboard import VelocityBodyYawspeed  # noqa: E402
@@ -104,7 +104,7 @@ async def _arm_offboard_land(inst: int, grpc_port: int) -> dict:
 
 def test_mavsdk_arm_offboard_land_lands_and_disarms_under_the_paper_disturbance(spawn, free_instance):
     """The disturbance acts from lift-off (MAVSDK sends no scenario clock): the persona's own loops land
-    against it, where the old fixed-speed LAND ended 56 m up with the disarm denied."""
+    against it (a LAND at a fixed descent speed, blind to the push, would never reach the ground)."""
     inst = free_instance()
     plant = start_plant(spawn, inst, "--speedup", "3", "--disturbance-clock", "airborne")
     result = asyncio.run(asyncio.wait_for(_arm_offboard_land(inst, free_port("tcp")), 90))
@@ -115,5 +115,5 @@ def test_mavsdk_arm_offboard_land_lands_and_disarms_under_the_paper_disturbance(
         f"from where LAND began, at {-end.down_m:.3f} m"
     )
     assert -top.down_m > 1.5 and abs(end.down_m) < 0.05
-    assert drift < 0.5  # the hold criterion of issue 14 (measured 0.06-0.30 m)
+    assert drift < 0.5  # the same hold criterion as after a hand-back
     plant.stop()
