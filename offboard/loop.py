@@ -23,8 +23,11 @@ The loop is handed its parts and wires the rest from them (offboard/flight/):
 
 Times are on the injected clock (simulated seconds under --speedup); loop_ms and the other
 *_ms work times are wall-clock milliseconds. telemetry_age_ms is, for each setpoint sent, the
-time from the arrival of the older of the position/attitude messages it was computed from
-to the moment it left (loop clock): silence on the link plus the period's own work.
+time from the older of the position/attitude messages it was computed from to the moment it
+left (loop clock): from when the autopilot stamped it (time_boot_ms mapped by TIMESYNC), or from
+its arrival where no TIMESYNC answer exists. gap.py: a period we did not run (process stalled)
+is logged and reported, and after a long one nothing is sent until a fresh heartbeat shows the
+vehicle still in our mode.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from offboard.controllers.approach import ApproachLaw
 from offboard.controllers.contract import ControlStackLike
 from offboard.flight.climb import Climb
 from offboard.flight.events import EventLog
+from offboard.flight.gap import GapWatch
 from offboard.flight.handback import HandBack
 from offboard.flight.output import Output
 from offboard.flight.phases import Arm, Done, Engage, Hold, Preflight, Stream, Takeoff
@@ -105,6 +109,7 @@ class FlightLoop:
         self.watch = SafetyWatch(
             self.safety, session, settings, seq, self.output, self.log, on_fresh_again=self._restart_observers
         )
+        self.gap = GapWatch(session, settings, seq, self.output, self.log, on_resume=self._restart_observers)
         self.recovery = FaultRecovery(session, settings, seq, self.output, self.log, self.MAX_FAULTS)
 
     # -- public --
@@ -158,13 +163,19 @@ class FlightLoop:
     # -- one period --
     def _cycle(self, w0: float):
         """-> (telemetry age s, send ms, compute ms or None, stale?)"""
+        self.gap.begin(self.clock.now())  # before the read: a gap in our own running is seen first
         self.session.update()
         now = self.clock.now()
+        self.gap.drained(now)
         for text in self.session.pop_status_texts():
             self.log(f"vehicle says: {text.text}")
         state = self.session.vehicle_state()
         age = state.age_s(now) if state is not None else math.inf
-        fresh = state is not None and age <= self.s.stale_after_s and state.finite
+        # a stamped state's age includes its trip over the link: stale is lateness beyond that
+        late = age - (self.s.telemetry_latency_s if state is not None and state.stamped else 0.0)
+        fresh = state is not None and late <= self.s.stale_after_s and state.finite
+        if self.gap.check(now):
+            return age, 0.0, None, True
         if self.watch.check(now, age, fresh):
             return age, 0.0, None, not fresh
         send_ms, compute_ms = self.sequence.step(now, state, fresh)
@@ -196,4 +207,6 @@ class FlightLoop:
     def _result(self) -> FlightResult:
         trace = self.recorder.close()
         seq = self.sequence
-        return FlightResult(seq.reason or StopReason.COMPLETED, seq.message, trace, self.timing(), self.log.events)
+        timing = self.timing()
+        timing["gaps"] = self.gap.report()  # -> results.json
+        return FlightResult(seq.reason or StopReason.COMPLETED, seq.message, trace, timing, self.log.events)

@@ -13,6 +13,10 @@ class LoopSettings:
     takeoff_alt_m: float = 2.5  # straight up to this height first, then across
     stale_after_s: float = 0.3
     heartbeat_timeout_s: float = 3.0
+    # a gap in our loop this long: nothing is sent until a fresh heartbeat shows the mode. Half of the
+    # shortest default offboard-loss timeout (PX4 COM_OF_LOSS_T 1 s; ArduPilot GUID_TIMEOUT 3 s): the
+    # autopilot's timer runs from the last setpoint it received, older than our last period by the link
+    gap_unsure_s: float = 0.5
     stream_before_engage_s: float = 1.2  # PX4 wants > 1 s of setpoints before OFFBOARD
     arm_confirm_s: float = 3.0  # heartbeat must show armed this long after the ACK
     start_tolerance_m: float = 0.25

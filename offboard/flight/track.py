@@ -62,8 +62,10 @@ class Track(PhaseStep):
         self._next_scenario_time_s = math.floor(t_s) + 1.0
 
     def state_age_s(self, now_s: float, state) -> float:
-        """How long before now the state was true: since it arrived, plus its trip over the link."""
-        return max(0.0, state.age_s(now_s)) + self.s.telemetry_latency_s
+        """How long before now the state was true: from the autopilot's stamp, or since it arrived
+        plus its trip over the link."""
+        trip = 0.0 if state.stamped else self.s.telemetry_latency_s
+        return max(0.0, state.age_s(now_s)) + trip
 
     def step(self, now_s, state, fresh):
         seq = self.seq

@@ -285,10 +285,11 @@ class VehicleState:
     nu: np.ndarray
     position_t_s: float
     attitude_t_s: float
+    stamped: bool = False  # the times are the autopilot's (time_boot_ms via TIMESYNC), not arrival times
 
     @property
     def t_s(self) -> float:
-        """When the older of its two sources arrived: the state is no fresher than that."""
+        """When the older of its two sources was true (stamped) or arrived: the state is no fresher."""
         return min(self.position_t_s, self.attitude_t_s)
 
     def age_s(self, now_s: float) -> float:
@@ -299,11 +300,16 @@ class VehicleState:
         return bool(np.isfinite(self.eta).all() and np.isfinite(self.nu).all())
 
 
-def vehicle_state(position: LocalPositionNed, attitude: Attitude) -> VehicleState:
+def vehicle_state(
+    position: LocalPositionNed, attitude: Attitude, times: tuple[float, float] | None = None
+) -> VehicleState:
+    """`times`: (position, attitude) times on our clock from the autopilot's time_boot_ms; None: arrival."""
     eta, nu = model_state_from_ned(
         position.pos_ned_m, position.vel_ned_m_s, attitude.yaw_ned_rad, attitude.yaw_rate_ned_rad_s
     )
-    return VehicleState(eta, nu, position.t_s, attitude.t_s)
+    if times is None:
+        return VehicleState(eta, nu, position.t_s, attitude.t_s)
+    return VehicleState(eta, nu, times[0], times[1], stamped=True)
 
 
 # --- messages the companion sends ------------------------------------------------------------

@@ -138,6 +138,7 @@ class VehicleSession:
             mode_confirm_s=mode_confirm_s,
         )
         self.round_trip = RoundTrip(connection, timesync_period_s)
+        self.vehicle.to_local = self.round_trip.to_local_s  # states timed by the autopilot's stamps
         self.arrivals = Arrivals()  # the vehicle's messages, for the stream rates
 
     # -- lifetime --
@@ -318,6 +319,10 @@ class VehicleSession:
             (float(msg_id), 1e6 / rate_hz, 0.0),
             f"stream {codec.message_name(msg_id)} at {rate_hz:g} Hz",
         )
+
+    def request_message(self, msg_id: int) -> CommandRequest:
+        """MAV_CMD_REQUEST_MESSAGE: the vehicle sends msg_id once, now (0 where unused: ArduPilot)."""
+        return self.command(codec.MAV_CMD_REQUEST_MESSAGE, (float(msg_id),), f"request {codec.message_name(msg_id)}")
 
     def stop_message(self, msg_id: int) -> CommandRequest:
         """SET_MESSAGE_INTERVAL -1: the vehicle stops sending msg_id on the requester's link."""

@@ -4,6 +4,14 @@ A request carries a unique ts1 (our clock, ns); the vehicle's answer echoes it w
 so the round trip is the answer's receive time minus the request's send time. The session sends
 one every `period_s` during flight (`tick`); `measure` asks for several before the loop starts.
 Requests never answered are forgotten, oldest first.
+
+The answer's tc1 is the vehicle's own clock (PX4, ArduPilot and sitl-plant: time since boot, the
+base of their time_boot_ms), true about half the round trip before it arrived. So each answer also
+gives the offset from our clock to the vehicle's boot clock; `boot_offset_s` is the one of the
+answer with the shortest round trip among the newest few (a late answer, such as one buffered
+while we were stalled, is the least exact). It maps the autopilot's time_boot_ms stamps onto our
+clock (`to_local_s`): a state buffered while we did not run is then as old as it is, not as fresh
+as its arrival. None while no answer has come (some links never answer TIMESYNC).
 """
 
 from __future__ import annotations
@@ -15,6 +23,7 @@ from offboard.link import codec
 from offboard.link.codec import TimeSync
 
 _UNANSWERED_KEPT = 32  # requests remembered while unanswered
+_OFFSETS_KEPT = 8  # newest answers the boot-clock offset is chosen from
 
 
 class RoundTrip:
@@ -26,6 +35,17 @@ class RoundTrip:
         self.samples_s: list[float] = []
         self._sent: dict[int, float] = {}  # ts1 (ns) -> clock time sent
         self._next_s: float | None = None
+        self._offsets: list[tuple[float, float]] = []  # (round trip s, vehicle boot clock - our clock s)
+
+    @property
+    def boot_offset_s(self) -> float | None:
+        """The vehicle's boot clock minus ours (seconds), None before the first answer."""
+        return min(self._offsets)[1] if self._offsets else None
+
+    def to_local_s(self, time_boot_ms: int) -> float | None:
+        """A time_boot_ms stamp of the vehicle on our clock; None without an answer yet."""
+        off = self.boot_offset_s
+        return None if off is None else time_boot_ms / 1e3 - off
 
     def tick(self, now: float) -> None:
         """Send a request when one is due (never with period_s <= 0)."""
@@ -46,7 +66,10 @@ class RoundTrip:
             return  # the vehicle's own request, not an answer to ours
         sent = self._sent.pop(ts.ts1_ns, None)
         if sent is not None:
-            self.samples_s.append(ts.t_s - sent)
+            rtt = ts.t_s - sent
+            self.samples_s.append(rtt)
+            self._offsets.append((rtt, ts.tc1_ns / 1e9 - (sent + rtt / 2)))
+            del self._offsets[:-_OFFSETS_KEPT]
 
     def measure(
         self, clock, step: Callable[[], None], samples: int, timeout_s: float, spacing_s: float, poll_s: float
