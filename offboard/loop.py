@@ -164,9 +164,9 @@ class FlightLoop:
     def _cycle(self, w0: float):
         """-> (telemetry age s, send ms, compute ms or None, stale?)"""
         self.gap.begin(self.clock.now())  # before the read: a gap in our own running is seen first
-        self.session.update()
+        read = self.session.update()
         now = self.clock.now()
-        self.gap.drained(now)
+        self.gap.drained(now, read)
         for text in self.session.pop_status_texts():
             self.log(f"vehicle says: {text.text}")
         state = self.session.vehicle_state()

@@ -31,6 +31,7 @@ from offboard.link.autopilot import Autopilot
 
 GAP_S = 0.15  # no period for longer than this is a gap (4-5 periods at 30 Hz)
 MSG_ID_HEARTBEAT = 0
+_MAX_DRAIN_READS = 20  # full reads in a row after a gap before the drain is taken as done
 
 
 class GapWatch:
@@ -69,11 +70,16 @@ class GapWatch:
         self.log(f"warning: no control period for {away:.2f} s (process stalled?){then}")
         self._open, self._drained_at, self._end_s = gap, None, now_s
 
-    def drained(self, now_s: float) -> None:
+    def drained(self, now_s: float, read: int = 0) -> None:
         gap = self._open
         if gap is None or self._drained_at is not None:
             return
-        self._drained_at = now_s
+        limit = getattr(self.session.connection, "max_drain", None)
+        for _ in range(_MAX_DRAIN_READS):  # a read that came back full left more behind: read on
+            if limit is None or (read or 0) < limit:
+                break
+            read = self.session.update()
+        self._drained_at = now_s = max(now_s, self.session.clock.now())
         state = self.session.vehicle_state()
         if state is not None:
             gap["first_state_age_s"] = round(state.age_s(now_s), 3)

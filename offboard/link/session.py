@@ -165,14 +165,17 @@ class VehicleSession:
         return self.peers.signed_link
 
     # -- the periodic step --
-    def update(self) -> None:
+    def update(self) -> int:
+        """-> how many messages were read."""
         now = self.clock.now()
         self.connection.tick(now)
-        for msg in self.connection.poll():
+        msgs = self.connection.poll()
+        for msg in msgs:
             self._route(msg, self.clock.now())
         self.commands.service(now)
         if self.target_system is not None:
             self.round_trip.tick(now)
+        return len(msgs)
 
     def _update_and_echo(self) -> None:
         """update() for the blocking set-up calls: what the vehicle says meanwhile is logged at once."""
