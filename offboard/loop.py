@@ -110,6 +110,7 @@ class FlightLoop:
             self.safety, session, settings, seq, self.output, self.log, on_fresh_again=self._restart_observers
         )
         self.gap = GapWatch(session, settings, seq, self.output, self.log, on_resume=self._restart_observers)
+        self.output.held_back = lambda: self.gap.stalled_in_period(self.clock.now())
         self.recovery = FaultRecovery(session, settings, seq, self.output, self.log, self.MAX_FAULTS)
 
     # -- public --
@@ -139,6 +140,7 @@ class FlightLoop:
         deadline = self.clock.now()
         while self.sequence.phase is not Phase.DONE:
             w0 = self.perf()
+            self.gap.begin(self.clock.now())  # before the read: a gap in our own running is seen first
             self.output.new_period()
             in_track = self.sequence.phase is Phase.TRACK
             try:
@@ -163,7 +165,6 @@ class FlightLoop:
     # -- one period --
     def _cycle(self, w0: float):
         """-> (telemetry age s, send ms, compute ms or None, stale?)"""
-        self.gap.begin(self.clock.now())  # before the read: a gap in our own running is seen first
         read = self.session.update()
         now = self.clock.now()
         self.gap.drained(now, read)

@@ -2,6 +2,7 @@
 garbage-collection pause, an overloaded host), seen on the loop's monotonic clock.
 
     GapWatch(session, settings, seq, output, log, on_resume)
+      .stalled_in_period(now)  the running period stalled: its setpoint is not sent (Output.held_back)
       .begin(now)         at a period's start, before the socket is read: a gap is logged and counted
       .drained(now)       after the period's read: everything read so far may predate the gap's end
       .check(now) -> True when the period ends here (nothing is commanded)
@@ -52,6 +53,11 @@ class GapWatch:
     def unsure(self) -> bool:
         """After a long gap, until a fresh mode is known: nothing may be sent."""
         return self._open is not None and self._open["held"]
+
+    def stalled_in_period(self, now_s: float) -> bool:
+        """The running period itself stalled (its start is `gap_unsure_s` or more ago): what it computed
+        must not leave; the next period's begin() sees the gap."""
+        return self._last_start is not None and now_s - self._last_start >= self.s.gap_unsure_s
 
     def begin(self, now_s: float) -> None:
         last, self._last_start = self._last_start, now_s

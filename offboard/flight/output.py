@@ -7,6 +7,7 @@ made finite, converted to the autopilot's frame at the boundary and sent.
       .touched      a setpoint or a command that changes the vehicle went out
       .last_mu      what was sent last (body FLU: m/s, rad/s)
       .sent_age_s   this period: the age of the state the setpoint was computed from, when it left
+      .held_back    set by the loop: -> True while nothing may leave (the period itself stalled, gap.py)
 
 PX4 takes the command in the body frame (MAV_FRAME_BODY_NED); ArduPilot in the local frame, for
 which the vehicle's yaw is needed: without a finite state only zero velocity goes out.
@@ -36,6 +37,7 @@ class Output:
         self.last_mu = np.zeros(4)
         self.sent_age_s = math.inf
         self._nonfinite_warned = False
+        self.held_back = lambda: False
 
     def new_period(self) -> None:
         self.sent_age_s = math.inf
@@ -61,6 +63,8 @@ class Output:
     def send(self, mu, state) -> float:
         """Clamp, refuse non-finite, convert at the boundary and send; -> send time in ms."""
         t0 = self.perf()
+        if self.held_back():
+            return 0.0  # computed before a stall: the vehicle may have failed over since
         mu = np.asarray(mu, float)
         if not np.all(np.isfinite(mu)):
             if not self._nonfinite_warned:

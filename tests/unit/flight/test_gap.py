@@ -59,6 +59,29 @@ def test_stall_while_the_vehicle_fails_over_to_rtl_sends_nothing_after_it():
     assert "autopilot" in gaps["state_timed_by"]
 
 
+def test_stall_inside_a_period_does_not_send_what_it_computed_before():
+    marks = {}
+
+    def script(clock, vehicle, loop):
+        def on_step(t):  # the process stops inside the control step, between the read and the send
+            if t >= 1.0 and "stall" not in marks:
+                marks["stall"] = clock.now()
+                clock.advance(1.3)
+                buffered = vehicle.advance()
+                vehicle.set_mode_externally(PX4_RTL)
+                clock.advance(1.7)
+                vehicle.advance()
+                vehicle._injected = buffered
+                marks["resumed"] = clock.now()
+
+        loop.track.stack.on_step = on_step
+
+    result, v, log, _ = fly("px4", stack=FakeStack(), script=script, duration=30.0)
+    assert not [t for t, _ in v.setpoints if t >= marks["resumed"]]
+    assert result.reason is StopReason.PILOT_TAKEOVER and "AUTO.RTL" in result.message, log
+    assert result.timing["gaps"]["longest_s"] == pytest.approx(3.0, abs=0.05)
+
+
 def test_short_gap_with_the_vehicle_still_in_offboard_flies_on():
     marks = {}
     script = _stall(marks, 0.2, None, drop_after_switch=False)
