@@ -126,3 +126,28 @@ def test_timesync_maps_the_autopilots_boot_clock_onto_ours():
     rt.send(20.0)
     rt.on_timesync(TimeSync(23.0, 1, int(120.1e9), link.ts1))
     assert rt.boot_offset_s == pytest.approx(100.0)
+
+
+def test_a_socket_read_in_chunks_is_drained_before_any_heartbeat_counts(monkeypatch):
+    """The connection hands at most `max_drain` messages a read: the old OFFBOARD heartbeat deep in
+    the buffer must still be read as part of the drain, not taken for a fresh one afterwards."""
+    import tests.unit.test_loop as test_loop
+    from tests.fakes import FakeLink
+
+    class ChunkedLink(FakeLink):
+        max_drain = 10
+
+        def __init__(self, vehicle, url="fake:vehicle"):
+            super().__init__(vehicle, url)
+            self.pending = []
+
+        def poll(self):
+            self.pending += self.vehicle.advance()
+            out, self.pending = self.pending[: self.max_drain], self.pending[self.max_drain :]
+            return out
+
+    monkeypatch.setattr(test_loop, "FakeLink", ChunkedLink)
+    marks = {}
+    result, v, log, _ = fly("px4", stack=FakeStack(), script=_stall(marks, 3.0, PX4_RTL), duration=30.0)
+    assert not [t for t, _ in v.setpoints if t >= marks["resumed"]]
+    assert result.reason is StopReason.PILOT_TAKEOVER and "AUTO.RTL" in result.message, log
