@@ -138,6 +138,7 @@ class VehicleSession:
             mode_confirm_s=mode_confirm_s,
         )
         self.round_trip = RoundTrip(connection, timesync_period_s)
+        self.vehicle.to_local = self.round_trip.to_local_s  # states timed by the autopilot's stamps
         self.arrivals = Arrivals()  # the vehicle's messages, for the stream rates
 
     # -- lifetime --
@@ -164,14 +165,17 @@ class VehicleSession:
         return self.peers.signed_link
 
     # -- the periodic step --
-    def update(self) -> None:
+    def update(self) -> int:
+        """-> how many messages were read."""
         now = self.clock.now()
         self.connection.tick(now)
-        for msg in self.connection.poll():
+        msgs = self.connection.poll()
+        for msg in msgs:
             self._route(msg, self.clock.now())
         self.commands.service(now)
         if self.target_system is not None:
             self.round_trip.tick(now)
+        return len(msgs)
 
     def _update_and_echo(self) -> None:
         """update() for the blocking set-up calls: what the vehicle says meanwhile is logged at once."""
@@ -318,6 +322,10 @@ class VehicleSession:
             (float(msg_id), 1e6 / rate_hz, 0.0),
             f"stream {codec.message_name(msg_id)} at {rate_hz:g} Hz",
         )
+
+    def request_message(self, msg_id: int) -> CommandRequest:
+        """MAV_CMD_REQUEST_MESSAGE: the vehicle sends msg_id once, now (0 where unused: ArduPilot)."""
+        return self.command(codec.MAV_CMD_REQUEST_MESSAGE, (float(msg_id),), f"request {codec.message_name(msg_id)}")
 
     def stop_message(self, msg_id: int) -> CommandRequest:
         """SET_MESSAGE_INTERVAL -1: the vehicle stops sending msg_id on the requester's link."""
