@@ -93,6 +93,7 @@ class SafetySpec:
     min_altitude_m: float = 0.5
     safe_altitude_m: float = 2.5
     geofence: Geofence | None = None
+    max_position_error_m: float = 2.0  # the autopilot's horizontal accuracy past which the companion stops
 
 
 @dataclass(frozen=True)
@@ -147,16 +148,17 @@ def parse_vehicle(root: Section) -> VehicleSpec:
 
 
 def parse_safety(sec: Section) -> SafetySpec:
-    """[safety]: min_altitude_m, safe_altitude_m, optional [safety.geofence]."""
+    """[safety]: min_altitude_m, safe_altitude_m, max_position_error_m, optional [safety.geofence]."""
     d = SafetySpec()
     floor = sec.number("min_altitude_m", d.min_altitude_m, min=0.0, max=100.0)
     safe = sec.number("safe_altitude_m", max(d.safe_altitude_m, floor), min=0.0, max=100.0)
     if safe < floor:
         raise sec.error("safe_altitude_m", f"must be >= min_altitude_m ({floor:g}), got {safe:g}")
+    max_error = sec.number("max_position_error_m", d.max_position_error_m, min=0.1, max=100.0)
     fence_sec = sec.section("geofence", optional=True)
     fence = parse_geofence(fence_sec, floor) if fence_sec is not None else None
     sec.finish()
-    return SafetySpec(floor, safe, fence)
+    return SafetySpec(floor, safe, fence, max_error)
 
 
 def _interval(sec: Section, key: str) -> tuple[float, float]:

@@ -20,6 +20,7 @@ from sitl_plant import telemetry as truth_telemetry
 from sitl_plant.endpoint import TcpServerLink, UdpLink
 from sitl_plant.loop import LoopConfig, SimLoop, WallClock
 from sitl_plant.modes import Options, Persona, Vehicle
+from sitl_plant.navigation import valid_loss
 from sitl_plant.physics import Params, PhysicsModel, Plant
 
 REPO = Path(__file__).resolve().parent.parent
@@ -130,6 +131,21 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="stop after this much simulation time (s; default: run until stopped)",
     )
+    ap.add_argument(
+        "--gps-loss-at",
+        type=float,
+        default=None,
+        metavar="S",
+        help="fault: the GPS loses its fix S s of simulation time after lift-off: GPS_RAW_INT fix 0, the "
+        "estimator dead-reckons (position drifts, accuracy grows, flags cleared after 5 s) (default: never)",
+    )
+    ap.add_argument(
+        "--gps-loss-for",
+        type=float,
+        default=None,
+        metavar="S",
+        help="with --gps-loss-at: the fix comes back after S s (default: lost for good)",
+    )
     rigid_body_args.add_args(ap)
     truth_telemetry.add_args(ap)
     truth_ros2.add_args(ap)
@@ -152,6 +168,10 @@ def main(argv: list[str] | None = None) -> int:
         args.physics_hz = rigid_body_args.default_physics_hz(args)
     if args.physics_hz < 200:
         print("sitl-plant: --physics-hz must be >= 200", file=sys.stderr)
+        return 2
+    bad_loss = valid_loss(args.gps_loss_at, args.gps_loss_for)
+    if bad_loss is not None:
+        print(f"sitl-plant: {bad_loss}", file=sys.stderr)
         return 2
     try:
         vehicle_spec = load_vehicle(args.config)
@@ -215,6 +235,8 @@ def main(argv: list[str] | None = None) -> int:
         seed=args.seed,
         params=params_table,
         sysid=sysid,
+        gps_loss_at_s=args.gps_loss_at,
+        gps_loss_for_s=args.gps_loss_for,
     )
     if signing_key is not None:
         for link_id, link in enumerate(onboard + gcs):

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from sitl_plant.endpoint import Link, Received, mavlink
 from sitl_plant.messages import MessageBuilder
 from sitl_plant.modes import Vehicle
-from sitl_plant.outbox import ONBOARD_RATES_HZ, PX4_ONLY, Outbox
+from sitl_plant.outbox import ARDUPILOT_ONLY, ON_REQUEST, ONBOARD_RATES_HZ, PX4_ONLY, Outbox
 from sitl_plant.personas import (
     ACCEPTED,
     CMD_ARM_DISARM,
@@ -55,11 +55,16 @@ DATA_STREAMS = {
         M.MAVLINK_MSG_ID_SYS_STATUS,
         M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
         M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+        M.MAVLINK_MSG_ID_GPS_RAW_INT,
     ),
     M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
     M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
     M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
-    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_SYSTEM_TIME),
+    M.MAV_DATA_STREAM_EXTRA3: (
+        M.MAVLINK_MSG_ID_BATTERY_STATUS,
+        M.MAVLINK_MSG_ID_SYSTEM_TIME,
+        M.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+    ),
 }
 # ArduPilot does arithmetic on these COMMAND_LONG params (0-based): a NaN there aborts SITL (floating-point
 # trap); the persona refuses it with DENIED and says why. Commands with a location carry it in p5/p6/p7.
@@ -186,7 +191,8 @@ class MavlinkHandlers:
             return DENIED
         msg_id = int(p[0])
         sched = self.outbox.schedulers[id(link)]
-        if msg_id not in ONBOARD_RATES_HZ or (not self.px4 and msg_id in PX4_ONLY):
+        known = msg_id in ONBOARD_RATES_HZ or msg_id in ON_REQUEST
+        if not known or (not self.px4 and msg_id in PX4_ONLY) or (self.px4 and msg_id in ARDUPILOT_ONLY):
             return DENIED
         if self.px4 and msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             return FAILED  # PX4: the heartbeat rate is not negotiable
@@ -194,7 +200,7 @@ class MavlinkHandlers:
         if 0 < interval < 1000:  # faster than 1 kHz: refuse rather than flood
             return DENIED
         if msg_id not in sched.default_hz:
-            sched.default_hz[msg_id] = ONBOARD_RATES_HZ[msg_id]
+            sched.default_hz[msg_id] = ONBOARD_RATES_HZ.get(msg_id, 1.0)  # ON_REQUEST: 1 Hz by default
         sched.set_interval_us(msg_id, interval, now)
         return ACCEPTED
 
@@ -214,7 +220,7 @@ class MavlinkHandlers:
         hz = float(msg.req_message_rate) if msg.start_stop else 0.0
         for group in groups:
             for msg_id in group:
-                sched.default_hz.setdefault(msg_id, ONBOARD_RATES_HZ[msg_id])
+                sched.default_hz.setdefault(msg_id, ONBOARD_RATES_HZ.get(msg_id, 1.0))
                 sched.set_rate(msg_id, hz, now)
 
     def _on_SET_MODE(self, rec, msg, now) -> None:

@@ -40,6 +40,7 @@ from sitl_plant.endpoint import Link, Received
 from sitl_plant.handlers import SCENARIO_TIME_NAME, MavlinkHandlers
 from sitl_plant.messages import PX4_NAMESPACE, MessageBuilder
 from sitl_plant.modes import Vehicle
+from sitl_plant.navigation import Navigation
 from sitl_plant.outbox import Outbox
 from sitl_plant.physics import ZERO4, PhysicsModel, Vec4
 from sitl_plant.truth_log import TruthLog
@@ -93,6 +94,8 @@ class LoopConfig:
     truth_rate_hz: float = 30.0
     params: dict[str, float] = field(default_factory=dict)
     sysid: int = 1  # PX4: instance + 1 (as PX4's start script sets MAV_SYS_ID)
+    gps_loss_at_s: float | None = None  # --gps-loss-at: s after lift-off (sitl_plant/navigation.py)
+    gps_loss_for_s: float | None = None  # --gps-loss-for: None = for good
 
 
 class SimLoop:
@@ -133,6 +136,7 @@ class SimLoop:
         self._dcache = DisturbanceCache(disturbance)
         cfg = self.cfg
         self.messages = MessageBuilder(plant, vehicle, cfg.home, cfg.noise, cfg.seed, self.sysid)
+        self.messages.nav = Navigation(self.px4, cfg.gps_loss_at_s, cfg.gps_loss_for_s)
         self.outbox = Outbox(onboard_links, gcs_links, self.messages, vehicle, clock)
         self.handlers = MavlinkHandlers(
             vehicle, self.messages, self.outbox, self.sysid, dict(cfg.params), self._start_scenario_clock
@@ -248,6 +252,7 @@ class SimLoop:
             except Exception as exc:  # a message must never take the plant down
                 self.handlers.fault("handler_error", f"{rec.msg.get_type()} {type(exc).__name__}")
         self.advance(now)
+        self._watch_navigation(now)
         self.outbox.announce()
         self.outbox.send_due(now)
         if self._truth_log is not None and now >= self._truth_next:
@@ -264,6 +269,13 @@ class SimLoop:
                 self.vehicle.armed,
             )
             self._sink_next = now + 1.0 / self.cfg.truth_rate_hz
+
+    def _watch_navigation(self, now: float) -> None:
+        nav = self.messages.nav
+        nav.airborne_t0 = self.airborne_t0
+        line = nav.console(now)
+        if line is not None:
+            print(line, flush=True)
 
     def _arrival(self, now: float):
         """rec -> the simulation time it arrived at: the kernel's stamp, within [physics time, now];

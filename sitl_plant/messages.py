@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 from sitl_plant import frames, px4_messages
 from sitl_plant.endpoint import mavlink
+from sitl_plant.navigation import Navigation
 from sitl_plant.physics import PhysicsModel
 
 M = mavlink
@@ -89,6 +90,7 @@ class MessageBuilder:
         self.px4 = vehicle.px4
         self.event_seq = 0  # sequence of the newest PX4 event
         self._meas: Measured | None = None
+        self.nav = Navigation(self.px4)  # GPS and estimator reports; the loop installs the fault's
 
     def measured(self, now: float) -> Measured:
         if self._meas is not None and self._meas.t == now:
@@ -100,6 +102,8 @@ class MessageBuilder:
         n, e, d = frames.enu_to_ned(x, y, z)
         if np_:
             n, e, d = n + g(0, np_), e + g(0, np_), d + g(0, np_)
+        drift_n, drift_e = self.nav.drift_ne(now)  # a dead-reckoning estimate without GPS
+        n, e = n + drift_n, e + drift_e
         vx, vy, vz, yaw_rate = frames.flu_to_frd(u_l, u_m, u_n, w)
         if nv:
             vx, vy, vz = vx + g(0, nv), vy + g(0, nv), vz + g(0, nv)
@@ -169,8 +173,16 @@ class MessageBuilder:
             return M.MAVLink_battery_status_message(
                 0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, [16200] + [65535] * 9, -1, -1, -1, 100
             )
+        if self.px4 and msg_id == M.MAVLINK_MSG_ID_ESTIMATOR_STATUS:
+            return self.nav.estimator_status(now)
+        if not self.px4 and msg_id == M.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
+            return self.nav.ekf_status_report(now)
         m = self.measured(now)
         n, e, d = m.ned
+        if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:  # the receiver: the truth, not the drifting estimate
+            tn, te, td = frames.enu_to_ned(*self.plant.eta[:3])
+            lat, lon = frames.local_to_global(tn, te, self.home[0], self.home[1])
+            return self.nav.gps_raw_int(now, int(lat * 1e7), int(lon * 1e7), int(round((self.home[2] - td) * 1000)))
         if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             return M.MAVLink_local_position_ned_message(ms, n, e, d, *m.vel_ned)
         if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:

@@ -7,7 +7,8 @@ Exit status: 0 flown and handed back, 2 bad input file or argument (URL included
 stream, another companion on the link, or vehicle heartbeat lost, 4 pilot/failsafe took over, 5 the vehicle
 refused a step, 6 refused to start (no --arm,
 no --takeover, start checks; the vehicle untouched), 7 safety stop (geofence, --stale-limit) ended in a
-hold, 8 internal error ended in a hold, 130 interrupted.
+hold, 8 internal error ended in a hold, 9 navigation lost (the autopilot's position invalid, its GPS fix
+lost or its accuracy past --max-position-error) ended in a hold, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -147,6 +148,14 @@ def register(sub) -> None:
         "where it is, instead of lifting it, reference and all, to that altitude",
     )
     p.add_argument(
+        "--max-position-error",
+        type=float,
+        default=None,
+        metavar="M",
+        help="stop and hold when the autopilot reports its horizontal position invalid, its GPS fix lost, "
+        "or its accuracy worse than this (default: the vehicle file's [safety] max_position_error_m, 2 m)",
+    )
+    p.add_argument(
         "--stale-limit",
         type=float,
         default=2.0,
@@ -261,6 +270,7 @@ def _check(args) -> None:
     positive("stream-timeout", args.stream_timeout)
     positive("max-start-distance", args.max_start_distance)
     positive("stale-limit", args.stale_limit)
+    positive("max-position-error", args.max_position_error)
     positive("ready-timeout", args.ready_timeout)
     if args.min_altitude is not None and not (math.isfinite(args.min_altitude) and 0 <= args.min_altitude <= 100):
         raise SpecError(f"--min-altitude: must be within 0-100 m, got {args.min_altitude}")
@@ -330,6 +340,11 @@ def main(args: argparse.Namespace) -> int:
         ready_timeout_s=args.ready_timeout,
         vehicle_id=str(args.vehicle_id),
         quiet_streams=codec.UNREAD_STREAMS if args.quiet_streams else (),
+        max_position_error_m=(
+            args.max_position_error
+            if args.max_position_error is not None
+            else config.vehicle.safety.max_position_error_m
+        ),
         # with a report, the rows go to disk as they come: O(1) memory however long the flight
         trace_spool=(str(Path(args.report) / f"{kind.value}.csv.part") if args.report is not None else None),
     )
@@ -433,6 +448,7 @@ def main(args: argparse.Namespace) -> int:
         result.timing["injected_solver_failures"] = injected.failed
     result.timing["guard"] = stack.report()
     result.timing["link"] = link_summary(link, session)  # -> results.json with --report
+    result.timing["navigation"] = loop.watch.nav.summary()
     _summary(result, connection, log)
     if args.report is not None:
         heard = applied is not None and len(applied) > 0

@@ -18,6 +18,7 @@ class StopReason(enum.Enum):
     NOT_ENGAGED = 6  # the companion refused to start (arming/takeover not allowed, start checks): untouched
     SAFETY_STOP = 7  # geofence or stale-telemetry limit: stopped and handed back in a hold
     INTERNAL_ERROR = 8  # an exception in the loop: logged, the vehicle told to hold
+    NAVIGATION_LOST = 9  # the autopilot's position is no longer valid or accurate enough: hold asked, stopped
     INTERRUPTED = 130
 
     @property

@@ -32,6 +32,7 @@ class LoopSettings:
     vehicle_id: str = "1"
     trace_spool: str | None = None  # stream the flight's rows to this CSV (long flights)
     telemetry_latency_s: float = 0.0  # one way, vehicle -> us (half the measured round trip)
+    max_position_error_m: float = 2.0  # the autopilot's horizontal accuracy past which we stop (link/health.py)
 
     @property
     def period_s(self) -> float:

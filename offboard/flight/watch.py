@@ -8,6 +8,8 @@
   (best effort), then stop with StopReason.LINK_LOST;
 - the vehicle leaves OFFBOARD/GUIDED or disarms after we engaged it (pilot took over, or a
   failsafe): stop commanding at once, StopReason.PILOT_TAKEOVER;
+- the autopilot's position no longer valid or accurate (flight/navigation.py): hold,
+  StopReason.NAVIGATION_LOST;
 - request_stop() (SIGINT/SIGTERM): zero velocity, hold, StopReason.INTERRUPTED.
 
     SafetyWatch(monitor, session, settings, seq, output, log, on_fresh_again)
@@ -20,6 +22,7 @@ import math
 
 import numpy as np
 
+from offboard.flight.navigation import NavigationWatch
 from offboard.flight.result import StopReason
 from offboard.flight.sequence import Phase
 
@@ -38,6 +41,7 @@ class SafetyWatch:
         self._on_fresh_again = on_fresh_again or (lambda: None)
         self.stale_since: float | None = None  # clock time telemetry went stale
         self.stop_requested = False
+        self.nav = NavigationWatch(session, settings.max_position_error_m, log)
 
     def request_stop(self) -> None:
         self.stop_requested = True
@@ -50,6 +54,11 @@ class SafetyWatch:
             return True
         if self._taken_over():
             return True
+        if seq.phase in ENGAGED and not self.stop_requested:
+            why = self.nav.check(now_s)
+            if why is not None:
+                seq.stop(StopReason.NAVIGATION_LOST, why, hold=True)
+                return seq.phase is Phase.DONE
         if self.stop_requested and seq.phase not in (Phase.HOLD, Phase.DONE):
             self.log("stop requested: zero velocity, then hold")
             seq.stop(StopReason.INTERRUPTED, "interrupted by signal", hold=True)

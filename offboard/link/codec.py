@@ -43,6 +43,11 @@ MAV_CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE  # 512
 MSG_ID_LOCAL_POSITION_NED = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED  # 32
 MSG_ID_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE  # 30
 MSG_ID_TIMESYNC = mavlink.MAVLINK_MSG_ID_TIMESYNC  # 111
+# navigation health (offboard/link/health.py reads them): PX4 sends ESTIMATOR_STATUS, ArduPilot
+# EKF_STATUS_REPORT, both GPS_RAW_INT
+MSG_ID_GPS_RAW_INT = mavlink.MAVLINK_MSG_ID_GPS_RAW_INT  # 24
+MSG_ID_EKF_STATUS_REPORT = mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT  # 193
+MSG_ID_ESTIMATOR_STATUS = mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS  # 230
 # Streams a PX4 sends on the onboard link that the companion does not read (decode() returns
 # None for them): `offboard run --quiet-streams` stops them on its link, ~170 of ~300 messages/s
 # fewer to parse here and to build at a simulated vehicle.
@@ -59,8 +64,10 @@ UNREAD_STREAMS = (
 # the group that carries each message the controller needs (ArduPilot's GCS_MAVLink stream tables)
 DATA_STREAM_OF_MESSAGE = {
     MSG_ID_LOCAL_POSITION_NED: mavlink.MAV_DATA_STREAM_POSITION,  # 6
-    MSG_ID_ATTITUDE: mavlink.MAV_DATA_STREAM_EXTRA1,
-}  # 10
+    MSG_ID_ATTITUDE: mavlink.MAV_DATA_STREAM_EXTRA1,  # 10
+    MSG_ID_GPS_RAW_INT: mavlink.MAV_DATA_STREAM_EXTENDED_STATUS,  # 2
+    MSG_ID_EKF_STATUS_REPORT: mavlink.MAV_DATA_STREAM_EXTRA3,  # 12
+}
 
 # vehicle types that are not vehicles (their heartbeats are ignored when looking for one)
 NON_VEHICLE_TYPES = frozenset(
@@ -169,7 +176,55 @@ class TimeSync:
     ts1_ns: int
 
 
-Decoded = Heartbeat | LocalPositionNed | Attitude | CommandAck | StatusText | CurrentMode | TimeSync
+@dataclass(frozen=True)
+class EstimatorStatus:
+    """PX4's ESTIMATOR_STATUS (230): which outputs its EKF holds valid (ESTIMATOR_STATUS_FLAGS) and
+    its 1-sigma position accuracies (metres)."""
+
+    t_s: float
+    sysid: int
+    flags: int
+    pos_horiz_accuracy_m: float
+    pos_vert_accuracy_m: float
+
+
+@dataclass(frozen=True)
+class EkfStatusReport:
+    """ArduPilot's EKF_STATUS_REPORT (193): EKF_STATUS_FLAGS and the innovation test ratios ArduPilot
+    puts in the *_variance fields (1.0: the EKF rejects the measurement)."""
+
+    t_s: float
+    sysid: int
+    flags: int
+    velocity_variance: float
+    pos_horiz_variance: float
+    pos_vert_variance: float
+
+
+@dataclass(frozen=True)
+class GpsRawInt:
+    """GPS_RAW_INT (24): the receiver's fix (GPS_FIX_TYPE: 0/1 none, 2 2D, 3 3D, 4+ DGPS/RTK)."""
+
+    t_s: float
+    sysid: int
+    fix_type: int
+    satellites_visible: int  # 255: unknown
+    eph: int  # HDOP x 100, 65535 unknown
+    h_acc_mm: int | None  # MAVLink 2 extension; None when not sent
+
+
+Decoded = (
+    Heartbeat
+    | LocalPositionNed
+    | Attitude
+    | CommandAck
+    | StatusText
+    | CurrentMode
+    | TimeSync
+    | EstimatorStatus
+    | EkfStatusReport
+    | GpsRawInt
+)
 
 
 # --- messages newer than pymavlink's dialect ---------------------------------------------------
@@ -270,6 +325,15 @@ def decode(msg, t_s: float) -> Decoded | None:
         return StatusText(t_s, src, msg.severity, text.rstrip("\x00"))
     if kind == "TIMESYNC":
         return TimeSync(t_s, src, msg.tc1, msg.ts1)
+    if kind == "ESTIMATOR_STATUS":
+        return EstimatorStatus(t_s, src, msg.flags, msg.pos_horiz_accuracy, msg.pos_vert_accuracy)
+    if kind == "EKF_STATUS_REPORT":
+        return EkfStatusReport(
+            t_s, src, msg.flags, msg.velocity_variance, msg.pos_horiz_variance, msg.pos_vert_variance
+        )
+    if kind == "GPS_RAW_INT":
+        h_acc = getattr(msg, "h_acc", 0)  # 0 when the sender left the extension out
+        return GpsRawInt(t_s, src, msg.fix_type, msg.satellites_visible, msg.eph, h_acc or None)
     if kind.startswith("UNKNOWN_"):
         return _decode_extra(msg, t_s)
     return None

@@ -32,6 +32,9 @@ from offboard.link.codec import (
     Attitude,
     CommandAck,
     CurrentMode,
+    EkfStatusReport,
+    EstimatorStatus,
+    GpsRawInt,
     Heartbeat,
     LocalPositionNed,
     StatusText,
@@ -102,6 +105,7 @@ class VehicleSession:
     attitude = _Part("vehicle")
     status_texts = _Part("vehicle")
     prearm_ok = _Part("vehicle")
+    nav = _Part("vehicle")
     # commands in flight (commands.py) and the round trip (timesync.py)
     command_timeout_s = _Part("commands", "timeout_s")
     command_tries = _Part("commands", "tries")
@@ -208,6 +212,8 @@ class VehicleSession:
             self.commands.settle_modes(t)
         elif isinstance(value, TimeSync):
             self.round_trip.on_timesync(value)
+        elif isinstance(value, (EstimatorStatus, EkfStatusReport, GpsRawInt)):
+            self.vehicle.nav.on(value)
 
     def _on_heartbeat(self, hb: Heartbeat, msg) -> None:
         if not self.peers.heartbeat_counts(hb, signed=bool(getattr(msg, "_signed", False))):

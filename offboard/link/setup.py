@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from flightspec.autopilot import ResponseSpec
-from offboard.link import codec
+from offboard.link import codec, health
 from offboard.link.connection import parse_url
 from offboard.link.session import LinkConflict, VehicleSession
 
@@ -142,6 +142,7 @@ def establish(
     stream_rate_hz: float,
     listen_s: float = 1.2,
     stream_timeout_s: float = 60.0,
+    health_rate_hz: float = health.HEALTH_RATE_HZ,
     log=lambda text: None,
     refuse=None,
 ) -> LinkReport:
@@ -182,6 +183,8 @@ def establish(
         }
         note = "" if c.ok else " - slower than half the rate asked for"
         log(f"stream {c.name}: {c.measured_hz:.1f} Hz ({c.how}){note}")
+    for msg_id in health.HEALTH_STREAMS.get(session.autopilot, ()):  # optional: flown without them (warned)
+        session.request_message_interval(msg_id, health_rate_hz)
     rtt = session.measure_round_trip()
     report.rtt_ms = None if rtt is None else round(rtt * 1e3, 2)
     log("link round trip (TIMESYNC): " + ("no answer" if rtt is None else f"{rtt * 1e3:.1f} ms"))

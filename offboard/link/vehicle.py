@@ -1,5 +1,5 @@
 """What the companion knows of the vehicle: its autopilot, newest heartbeat and mode, position,
-attitude, pre-arm checks and the status texts not yet read.
+attitude, pre-arm checks, navigation reports and the status texts not yet read.
 
 `VehicleView` only keeps what the session hands it (the session decides which messages count);
 its properties answer from the newest of each. No I/O.
@@ -18,6 +18,7 @@ from offboard.link.codec import (
     VehicleState,
     vehicle_state,
 )
+from offboard.link.health import NavReports
 
 
 class VehicleView:
@@ -29,6 +30,7 @@ class VehicleView:
         self.attitude: Attitude | None = None
         self.status_texts: list[StatusText] = []
         self.prearm_ok: bool | None = None  # SYS_STATUS pre-arm checks; None until reported
+        self.nav = NavReports()  # estimator and GPS reports (link/health.py)
         self._state_cache: tuple | None = None  # (position, attitude, state)
 
     def on_sys_status(self, msg) -> None:
