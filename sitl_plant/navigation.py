@@ -18,7 +18,8 @@ import math
 from sitl_plant.endpoint import mavlink
 
 M = mavlink
-PX4_FLAGS_OK = 1023  # as PX4 SIH reports with a GPS fix
+PX4_FLAGS_GROUND = 1023  # as PX4 SIH reports with a GPS fix, on the ground
+PX4_FLAGS_OK = 895  # ... and in the air (CONST_POS_MODE clear)
 PX4_FLAGS_NO_POSITION = PX4_FLAGS_OK & ~(2 | 8 | 16)  # VEL_HORIZ, POS_HORIZ_REL, POS_HORIZ_ABS cleared
 AP_FLAGS_OK = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512  # as ArduCopter reports a healthy EKF
 AP_FLAGS_NO_POSITION = (AP_FLAGS_OK & ~(2 | 8 | 16 | 256 | 512)) | 128  # constant position mode
@@ -60,7 +61,8 @@ class Navigation:
 
     def estimator_status(self, now: float):
         dt = self.lost_for(now)
-        flags = PX4_FLAGS_OK if dt is None or dt < DEAD_RECKONING_S else PX4_FLAGS_NO_POSITION
+        ok = PX4_FLAGS_GROUND if self.airborne_t0 is None else PX4_FLAGS_OK
+        flags = ok if dt is None or dt < DEAD_RECKONING_S else PX4_FLAGS_NO_POSITION
         acc = ACCURACY_M + (0.0 if dt is None else ACCURACY_GROWTH_M_S * dt)
         return M.MAVLink_estimator_status_message(int(now * 1e6), flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, acc, 0.1)
 

@@ -201,6 +201,8 @@ def test_px4_stream_set_and_rates(px4):
         "TIMESYNC": 10,
         "VFR_HUD": 10,
         "HOME_POSITION": 0.5,
+        "GPS_RAW_INT": 7.5,  # real PX4 SIH: 7.5
+        "ESTIMATOR_STATUS": 1,
     }
     rates = {k: _rate(c, k, t0, t1) for k in expected}
     print(f"{px4.kind} PX4 rates (Hz): { ({k: round(v, 1) for k, v in rates.items()}) }")
