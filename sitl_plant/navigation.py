@@ -5,8 +5,9 @@ ESTIMATOR_STATUS (PX4) and EKF_STATUS_REPORT (ArduPilot), and the offset a dead-
 has drifted by. Healthy: a 3D fix, every position flag set, PX4's accuracy 0.3 m. With a GPS loss
 `at_s` seconds of simulation time after lift-off (for `for_s`, or for good) it does what the real
 autopilots do: GPS_RAW_INT says fix 0 at once, the estimator keeps its position flags while it
-dead-reckons for DEAD_RECKONING_S (PX4's EKF2_NOAID_TOUT) with its accuracy growing, then clears
-them (PX4: POS_HORIZ_REL/ABS and VEL_HORIZ; ArduPilot: the same and CONST_POS_MODE set); the
+dead-reckons (PX4: DEAD_RECKONING_S, its EKF2_NOAID_TOUT, its accuracy growing; ArduPilot:
+AP_DEAD_RECKONING_S) and then clears them (PX4: POS_HORIZ_REL/ABS and VEL_HORIZ; ArduPilot: every
+horizontal flag, its test ratios unchanged); the
 reported position drifts by half a constant acceleration error times t squared. The GPS back, the
 estimate snaps back to the truth.
 """
@@ -22,8 +23,9 @@ PX4_FLAGS_GROUND = 1023  # as PX4 SIH reports with a GPS fix, on the ground
 PX4_FLAGS_OK = 895  # ... and in the air (CONST_POS_MODE clear)
 PX4_FLAGS_NO_POSITION = PX4_FLAGS_OK & ~(2 | 8 | 16)  # VEL_HORIZ, POS_HORIZ_REL, POS_HORIZ_ABS cleared
 AP_FLAGS_OK = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512  # as ArduCopter reports a healthy EKF
-AP_FLAGS_NO_POSITION = (AP_FLAGS_OK & ~(2 | 8 | 16 | 256 | 512)) | 128  # constant position mode
-DEAD_RECKONING_S = 5.0
+AP_FLAGS_NO_POSITION = 1 | 4 | 32  # as ArduCopter 4.7 SITL reports 7 s after its GPS went: horizontal all gone
+DEAD_RECKONING_S = 5.0  # PX4 (EKF2_NOAID_TOUT)
+AP_DEAD_RECKONING_S = 7.0  # ArduCopter SITL, measured
 ACCURACY_M = 0.3  # PX4's pos_horiz_accuracy with a fix
 ACCURACY_GROWTH_M_S = 0.3  # ... and how it grows while dead reckoning
 DRIFT_ACCEL_M_S2 = (0.25, 0.15)  # the dead-reckoning error's acceleration (north, east)
@@ -68,9 +70,9 @@ class Navigation:
 
     def ekf_status_report(self, now: float):
         dt = self.lost_for(now)
-        flags = AP_FLAGS_OK if dt is None or dt < DEAD_RECKONING_S else AP_FLAGS_NO_POSITION
-        ratio = 0.05 if dt is None else min(0.05 + 0.2 * dt, 2.0)  # test ratio: no GPS to test against
-        return M.MAVLink_ekf_status_report_message(flags, 0.05, ratio, 0.05, 0.02, 0.0)
+        flags = AP_FLAGS_OK if dt is None or dt < AP_DEAD_RECKONING_S else AP_FLAGS_NO_POSITION
+        # the test ratios stay where they were: without GPS there is nothing to test (as measured)
+        return M.MAVLink_ekf_status_report_message(flags, 0.0, 0.0, 0.0, 0.02, 0.0)
 
     def console(self, now: float) -> str | None:
         """A line for the plant's console when the GPS is lost (once), with the simulation time."""

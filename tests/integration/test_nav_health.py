@@ -11,6 +11,7 @@ import re
 import pytest
 
 from tests.integration.faultkit import SPEEDUP, read_truth, start_plant, start_run
+from tests.integration.mavclient import free_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.faults, pytest.mark.slow]
 
@@ -59,3 +60,26 @@ def test_healthy_flight_is_unaffected_by_the_navigation_check(spawn, free_instan
     assert "navigation" not in out and "health unknown" not in out
     res = json.loads((report / "results.json").read_text())["adaptive_mod"]
     assert res["navigation"]["lost"] is None and "valid" in res["navigation"]["last"]
+
+
+def test_gps_loss_on_the_ardupilot_persona_stops_in_guided(spawn, free_instance, tmp_path):
+    """The ArduPilot persona sends EKF_STATUS_REPORT and GPS_RAW_INT only when asked (as Copter):
+    the companion asks, sees the fix go, and stops; its hold is GUIDED at zero velocity, where it is."""
+    inst = free_instance()
+    tcp = free_port("tcp")
+    plant, truth = start_plant(
+        spawn, inst, tmp_path, "--autopilot", "ardupilot", "--tcp-port", str(tcp), "--gps-loss-at", "14"
+    )
+    report = tmp_path / "r"
+    run = start_run(spawn, f"tcp:127.0.0.1:{tcp}", report, "--telemetry", "off", duration=20.0)
+    rc = run.wait(timeout=150)
+    plant.stop()
+    out, plant_out = run.output(), plant.log_path.read_text(errors="replace")
+    assert rc == 9, out + plant_out[-2000:]
+    line = re.search(r"stopping: navigation: ArduPilot reports GPS fix 0 .*\(([\d.]+) s after the report\)", out)
+    assert line, out[-3000:]
+    assert "holding in GUIDED at zero velocity" in out[line.end() :]
+    assert float(line.group(1)) <= 0.5
+    rows = read_truth(truth)
+    assert rows[-1]["mode"] == "GUIDED" and rows[-1]["armed"] == "1"
+    print(f"ArduPilot persona: stopped {float(line.group(1)):.3f} s after the fix-0 report arrived")

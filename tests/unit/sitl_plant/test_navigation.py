@@ -2,6 +2,7 @@
 once, flags kept while dead reckoning, then cleared; the reported position drifts; the fix back)."""
 
 from sitl_plant.navigation import (
+    AP_DEAD_RECKONING_S,
     AP_FLAGS_NO_POSITION,
     AP_FLAGS_OK,
     DEAD_RECKONING_S,
@@ -39,8 +40,9 @@ def test_px4_loss_fix_zero_at_once_flags_cleared_after_dead_reckoning():
 
 def test_ardupilot_loss_and_the_fix_back():
     nav = _nav(px4=False, for_s=8.0)
+    assert nav.ekf_status_report(12.0 + AP_DEAD_RECKONING_S - 0.5).flags == AP_FLAGS_OK
     assert nav.ekf_status_report(11.0).flags == AP_FLAGS_OK
-    assert nav.ekf_status_report(12.0 + DEAD_RECKONING_S + 0.5).flags == AP_FLAGS_NO_POSITION
+    assert nav.ekf_status_report(12.0 + AP_DEAD_RECKONING_S + 0.5).flags == AP_FLAGS_NO_POSITION
     assert nav.gps_raw_int(20.5, 0, 0, 0).fix_type == 3 and nav.drift_ne(20.5) == (0.0, 0.0)
 
 
