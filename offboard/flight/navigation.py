@@ -10,7 +10,8 @@ after `grace_s` in flight, and the flight goes on: the reports are not sent by e
 
 from __future__ import annotations
 
-from offboard.link.health import navigation_verdict
+from offboard.link import codec
+from offboard.link.health import HEALTH_STREAMS, navigation_verdict
 
 
 class NavigationWatch:
@@ -23,10 +24,12 @@ class NavigationWatch:
         self._warned_unknown = False
         self.lost: dict | None = None  # when and why trust was lost
         self.last_why = ""
+        self._last_now: float | None = None
 
     def check(self, now_s: float) -> str | None:
         if self._since is None:
             self._since = now_s
+        self._last_now = now_s
         verdict = navigation_verdict(self.session.autopilot, self.session.vehicle.nav, now_s, self.max_error_m)
         self.last_why = verdict.why
         if verdict.unknown:
@@ -45,4 +48,10 @@ class NavigationWatch:
         return f"navigation: {verdict.why}{after}; stopping"
 
     def summary(self) -> dict:
-        return {"max_position_error_m": self.max_error_m, "last": self.last_why, "lost": self.lost}
+        """-> the limit, the last verdict, the loss (or None) and each report's rate over its last 2 s."""
+        rates = {}
+        ses, now = self.session, self._last_now
+        if now is not None and ses.autopilot is not None and hasattr(ses, "arrival_rate_hz"):
+            for msg_id in HEALTH_STREAMS.get(ses.autopilot, ()):
+                rates[codec.message_name(msg_id)] = round(ses.arrival_rate_hz(msg_id, now, 2.0), 1)
+        return {"max_position_error_m": self.max_error_m, "last": self.last_why, "lost": self.lost, "reports_hz": rates}

@@ -96,7 +96,9 @@ def navigation_verdict(autopilot: Autopilot | None, nav: NavReports, now_s: floa
             "its position is dead reckoning",
             gps.t_s,
         )
-    if nav.gps_fix_seen and gps is not None and not _fresh(gps, now_s):
+    estimator = nav.ekf if autopilot is Autopilot.ARDUPILOT else nav.estimator
+    if nav.gps_fix_seen and gps is not None and not _fresh(gps, now_s) and _fresh(estimator, now_s):
+        # the GPS alone went quiet (a link gone quiet as a whole is the link watch's business)
         return NavVerdict(
             False, f"{name}'s GPS_RAW_INT stopped {now_s - gps.t_s:.1f} s ago after a 3D fix: GPS lost", gps.t_s
         )

@@ -84,3 +84,8 @@ def test_gps_raw_int_falling_silent_after_a_fix_is_a_loss():
     nav = _reports(_gps(3, t=10.0), _estimator(PX4_OK, 0.3, t=13.0))
     v = navigation_verdict(Autopilot.PX4, nav, 13.0, 2.0)
     assert v.trusted is False and "stopped" in v.why
+    # everything silent (the link, not the GPS): unknown here; the link watch acts on it
+    everything = navigation_verdict(
+        Autopilot.PX4, _reports(_gps(3, t=10.0), _estimator(PX4_OK, 0.3, t=10.0)), 13.0, 2.0
+    )
+    assert everything.trusted is None
