@@ -169,3 +169,27 @@ def mutated(draw, base: dict, n_max: int = 3):
 def load_base(path: Path) -> dict:
     with path.open("rb") as fh:
         return tomllib.load(fh)
+
+
+# -- link garbage: what a noisy or hostile UDP port carries --
+@st.composite
+def bogus_frames(draw):
+    """A start byte (MAVLink 2 or 1) with a random header and length, and fewer or more bytes than it says."""
+    start = draw(st.sampled_from([0xFD, 0xFE]))
+    header = draw(st.binary(min_size=2, max_size=9))
+    return bytes([start]) + header + draw(st.binary(max_size=300))
+
+
+@st.composite
+def truncated_frames(draw):
+    """A real frame of the dialect cut short (or with a flipped byte)."""
+    buf = draw(st.builds(packed, messages()).filter(lambda b: b is not None and len(b) > 12))
+    if draw(st.booleans()):
+        return buf[: draw(st.integers(1, len(buf) - 1))]
+    at = draw(st.integers(0, len(buf) - 1))
+    return buf[:at] + bytes([buf[at] ^ draw(st.integers(1, 255))]) + buf[at + 1 :]
+
+
+GARBAGE = st.lists(st.one_of(st.binary(max_size=200), bogus_frames(), truncated_frames()), min_size=1, max_size=4).map(
+    b"".join
+)

@@ -335,7 +335,7 @@ def main(args: argparse.Namespace) -> int:
     )
     expected = None if args.autopilot == "auto" else Autopilot(args.autopilot)
     signing_key = load_signing_key(args.signing_key) if args.signing_key is not None else None
-    connection = MavlinkConnection(url, source_system=args.sysid, signing_key=signing_key)
+    connection = MavlinkConnection(url, source_system=args.sysid, signing_key=signing_key, log=log)
     session = VehicleSession(connection, clock, autopilot=expected, log=log)
     sink = _make_sink(args, config, scenario, url, duration, log)
     live = LiveOutputs.open(args, scenario, duration, config.controller.rate_hz, log, zenoh_sink=sink)
@@ -433,6 +433,8 @@ def main(args: argparse.Namespace) -> int:
         result.timing["injected_solver_failures"] = injected.failed
     result.timing["guard"] = stack.report()
     result.timing["link"] = link_summary(link, session)  # -> results.json with --report
+    for line in session.peers.spoofed_summary():
+        log(f"warning: {line} (ignored)")
     _summary(result, connection, log)
     if args.report is not None:
         heard = applied is not None and len(applied) > 0
@@ -630,7 +632,7 @@ def _summary(result, connection, log) -> None:
         f"loop median {t['loop_ms']['median']:.2f} ms p99 {t['loop_ms']['p99']:.2f} ms, "
         f"deadline misses {t['deadline_misses']}, telemetry age p99 {t['telemetry_age_ms']['p99']:.1f} ms, "
         f"stale steps {t['stale_steps']}; link: {stats.received} received, {stats.garbage} garbage, "
-        f"{stats.sent} sent"
+        f"{stats.sent} sent, {stats.kernel_drops} dropped by the kernel"
     )
     if len(result.trace):
         from offboard.experiment.metrics import summarize

@@ -1,11 +1,13 @@
 """A MAVLink byte link through pymavlink's mavutil: open, drain without blocking, send.
 
-URL forms (pymavlink's):
-    udpin:HOST:PORT    listen on HOST:PORT and reply to every peer heard (PX4 SITL's
-                       offboard link: `udpin:0.0.0.0:14540`); nothing can be sent before
-                       the vehicle has sent a datagram.
+URL forms:
+    udpin:HOST:PORT    listen on HOST:PORT (PX4 SITL's offboard link: `udpin:0.0.0.0:14540`);
+                       nothing is sent until the session locks onto the vehicle's address
+                       (`lock_peer`, from its first counted HEARTBEAT), then only to it.
     udpout:HOST:PORT   send to HOST:PORT from an ephemeral port (the peer replies there).
-    tcp:HOST:PORT      connect to a TCP server (ArduPilot SITL: `tcp:127.0.0.1:5760`).
+    Both UDP forms are our own socket (offboard/link/udp.py): one datagram parsed at a time,
+    each message stamped with the address it came from (`msg._peer_address`).
+    tcp:HOST:PORT      (pymavlink's mavutil, as serial) connect to a TCP server (ArduPilot SITL: `tcp:127.0.0.1:5760`).
     serial:DEVICE[:BAUD] or a bare device path (`/dev/ttyACM0`), default 57600 baud.
 
 The companion identifies itself as source_system (default 1) / component 191
@@ -16,12 +18,14 @@ once per heartbeat period from `tick()`. The constructor does no I/O.
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from flightspec.signing import allow_unsigned  # noqa: E402
+from offboard.link import udp  # noqa: E402
 from offboard.link.codec import MAV_COMP_ID_ONBOARD_COMPUTER, build_heartbeat  # noqa: E402
 
 DEFAULT_BAUD = 57600
@@ -38,6 +42,8 @@ class LinkStats:
     garbage: int  # BAD_DATA frames (noise, bad CRC, bad signature)
     sent: int
     send_errors: int
+    kernel_drops: int = 0  # UDP: datagrams the kernel dropped, its receive buffer full (Linux)
+    rcvbuf_bytes: int = 0  # UDP: the receive buffer the kernel granted
 
 
 def parse_url(url: str) -> tuple[str, int | None]:
@@ -70,6 +76,8 @@ class MavlinkConnection:
         heartbeat_period_s: float = 1.0,
         max_drain: int = 5000,
         signing_key: bytes | None = None,
+        rcvbuf_bytes: int = udp.RCVBUF_BYTES,
+        log=None,
     ):
         self.url = url
         self.device, self.baud = parse_url(url)
@@ -78,10 +86,14 @@ class MavlinkConnection:
         self.heartbeat_period_s = heartbeat_period_s
         self.max_drain = max_drain
         self.signing_key = signing_key  # MAVLink 2: sign what we send, refuse unsigned (HEARTBEAT excepted)
+        self.rcvbuf_bytes = rcvbuf_bytes  # UDP: the receive buffer asked for
+        self.log = log or (lambda text: None)
+        self._drops_logged = 0
         self._conn = None
         self.peer_closed = False  # a stream link (TCP) was closed by the vehicle
         self._next_heartbeat_s = None
         self._received = self._garbage = self._sent = self._send_errors = 0
+        self._datagrams = 0  # UDP: datagrams read; each message carries the number of its own
 
     # -- lifetime --
     def open(self) -> MavlinkConnection:
@@ -93,16 +105,32 @@ class MavlinkConnection:
         if self.baud is not None:
             kwargs["baud"] = self.baud
         try:
-            self._conn = mavutil.mavlink_connection(self.device, **kwargs)
+            if self.is_udp:
+                self._conn = udp.open_udp(self.url, self.source_system, self.source_component, self.rcvbuf_bytes)
+                self.log(
+                    f"link: UDP receive buffer {self._conn.link.granted_rcvbuf} bytes granted "
+                    f"({self.rcvbuf_bytes} asked)"
+                )
+            else:
+                self._conn = mavutil.mavlink_connection(self.device, **kwargs)
         except (OSError, ValueError) as exc:
             raise LinkError(f"cannot open {self.url}: {exc}") from exc
         if self.signing_key is not None:
-            self._conn.setup_signing(self.signing_key, sign_outgoing=True, allow_unsigned_callback=allow_unsigned)
+            _setup_signing(self._conn.mav, self.signing_key)
         if hasattr(self._conn, "handle_eof"):
             # mavtcp prints on every read after the peer closed; record it once instead
             self._conn.handle_eof = self._on_peer_closed
             self._conn.handle_disconnect = self._on_peer_closed
         return self
+
+    @property
+    def is_udp(self) -> bool:
+        return self.url.startswith(("udpin:", "udpout:"))
+
+    def lock_peer(self, address) -> None:
+        """UDP: the vehicle is at `address`; a listening link sends only there from now on."""
+        if self.is_udp and self._conn is not None:
+            self._conn.link.lock(address)
 
     def _on_peer_closed(self) -> None:
         self.peer_closed = True
@@ -125,6 +153,8 @@ class MavlinkConnection:
         """Every message waiting now (never blocks); BAD_DATA is counted, not returned.
         A dead peer shows as silence (and `peer_closed` on TCP), never as an exception."""
         conn = self._require()
+        if self.is_udp:
+            return self._poll_udp(conn)
         out = []
         for _ in range(self.max_drain):
             try:
@@ -135,15 +165,44 @@ class MavlinkConnection:
                 break
             if msg is None:
                 break
-            if msg.get_type() == "BAD_DATA":
-                self._garbage += 1
-                continue
-            if msg.get_type().startswith("UNKNOWN_") and not self._trust_unknown(msg):
-                self._garbage += 1
-                continue
-            self._received += 1
-            msg._peer_address = self._latest_peer()
-            out.append(msg)
+            if self._counts(msg):
+                out.append(msg)
+        return out
+
+    def _counts(self, msg) -> bool:
+        """BAD_DATA and untrusted unknown ids are garbage; the rest is received."""
+        if msg.get_type() == "BAD_DATA" or (msg.get_type().startswith("UNKNOWN_") and not self._trust_unknown(msg)):
+            self._garbage += 1
+            return False
+        self._received += 1
+        return True
+
+    def _poll_udp(self, conn) -> list:
+        """Each datagram parsed on its own; every message carries its datagram's source and number."""
+        out = []
+        for _ in range(self.max_drain):
+            try:
+                got = conn.link.receive()
+            except OSError:
+                break  # an ICMP error from an earlier send: nothing to read now
+            if got is None:
+                break
+            data, address = got
+            self._datagrams += 1
+            msgs, garbage = udp.datagram_parser(conn).parse(data)
+            self._garbage += garbage
+            for msg in msgs:
+                if self._counts(msg):
+                    msg._peer_address = address
+                    msg._datagram = self._datagrams
+                    out.append(msg)
+        drops = conn.link.kernel_drops
+        if drops > self._drops_logged:
+            self.log(
+                f"warning: link fault: the kernel dropped {drops - self._drops_logged} datagrams (receive "
+                f"buffer full: the process did not read in time; {drops} in all)"
+            )
+            self._drops_logged = drops
         return out
 
     def _trust_unknown(self, msg) -> bool:
@@ -175,21 +234,23 @@ class MavlinkConnection:
             self.send(build_heartbeat())
             self._next_heartbeat_s = now_s + self.heartbeat_period_s
 
-    def _latest_peer(self) -> tuple[str, int] | None:
-        """UDP: the address of the newest datagram (where the message just parsed came from)."""
-        conn = self._conn
-        if getattr(conn, "udp_server", False):  # udpin: pymavlink keeps each peer's last-heard time
-            alive = getattr(conn, "clients_last_alive", None) or {}
-            addr = max(alive, key=alive.get) if alive else None
-        else:
-            addr = getattr(conn, "destination_addr", None) if self.device.startswith("udpout:") else None
-        return (addr[0], int(addr[1])) if addr else None
-
     @property
     def stats(self) -> LinkStats:
-        return LinkStats(self._received, self._garbage, self._sent, self._send_errors)
+        link = getattr(self._conn, "link", None)
+        drops, rcvbuf = (link.kernel_drops, link.granted_rcvbuf) if link is not None else (0, 0)
+        return LinkStats(self._received, self._garbage, self._sent, self._send_errors, drops, rcvbuf)
 
     def _require(self):
         if self._conn is None:
             raise LinkError(f"{self.url}: link not open")
         return self._conn
+
+
+def _setup_signing(mav, key: bytes) -> None:
+    """As pymavlink's mavfile.setup_signing: sign what we send, accept unsigned only as allow_unsigned says."""
+    mav.signing.secret_key = key
+    mav.signing.sign_outgoing = True
+    mav.signing.allow_unsigned_callback = allow_unsigned
+    mav.signing.link_id = 0
+    epoch_offset = 1420070400  # the signing timestamp counts 10 us units since 1 January 2015
+    mav.signing.timestamp = int((max(time.time(), epoch_offset) - epoch_offset) * 100 * 1000)

@@ -7,6 +7,12 @@ heartbeats through for radios; a spoofer could otherwise keep a dead link alive 
 and a COMMAND_ACK only when it comes from the vehicle's sysid/compid and is addressed to us (or
 to everyone). Another onboard controller heard on the link is recorded in `other_companions`.
 
+The address: on UDP every message carries the address its datagram came from. The vehicle's
+first counted heartbeat locks its address too (the connection then sends only there); from then
+on a message claiming the vehicle's system from any other address is a spoof: ignored, counted
+per datagram and source (`spoofed`), logged once per source. On a signed link a validly signed
+frame counts from any address (the key, not the address, proves it).
+
 `Peers` decides and counts; it keeps no vehicle state and sends nothing.
 """
 
@@ -67,6 +73,8 @@ class Peers:
         self.other_companions: dict[tuple[int, int], str] = {}  # (sysid, compid) -> what gave it away
         self.ignored_unsigned_heartbeats = 0
         self.ignored_acks = 0
+        self.spoofed: Counter = Counter()  # source address -> datagrams claiming the vehicle's system
+        self._last_spoofed: dict = {}  # source address -> number of its last datagram counted
 
     @property
     def signed_link(self) -> bool:
@@ -96,6 +104,8 @@ class Peers:
         autopilot, and signed on a signed link."""
         if not hb.is_vehicle:
             return False
+        if self.target_component is None and hb.compid != codec.MAV_COMP_ID_AUTOPILOT1:
+            return False  # the vehicle is its autopilot, component 1
         if self.target_system is not None and hb.sysid != self.target_system:
             return False
         if self.target_component is not None and hb.compid != self.target_component:
@@ -115,6 +125,35 @@ class Peers:
         """The vehicle's first counted heartbeat: from now on only its sysid/compid count."""
         self.target_system, self.target_component = hb.sysid, hb.compid
         self.vehicle_address = address
+        lock_peer = getattr(self.connection, "lock_peer", None)
+        if address is not None and lock_peer is not None:
+            lock_peer(address)
+
+    def address_ok(self, msg, src: int) -> bool:
+        """False for a message claiming the vehicle's system from another address than the vehicle's
+        (unless validly signed on a signed link); such datagrams are counted in `spoofed`."""
+        address = getattr(msg, "_peer_address", None)
+        if self.vehicle_address is None or address is None or address == self.vehicle_address:
+            return True
+        if src != self.target_system or (self.signed_link and getattr(msg, "_signed", False)):
+            return True
+        datagram = getattr(msg, "_datagram", None)
+        if datagram is None or self._last_spoofed.get(address) != datagram:
+            self._last_spoofed[address] = datagram
+            self.spoofed[address] += 1
+            if self.spoofed[address] == 1:
+                self.log(
+                    f"warning: ignoring datagrams from {address[0]}:{address[1]} claiming system {src} "
+                    f"(the vehicle is at {self.vehicle_address[0]}:{self.vehicle_address[1]})"
+                )
+        return False
+
+    def spoofed_summary(self) -> list[str]:
+        """One line per source: spoofed: N datagrams from HOST:PORT claiming system S."""
+        return [
+            f"spoofed: {n} datagrams from {a[0]}:{a[1]} claiming system {self.target_system}"
+            for a, n in self.spoofed.most_common()
+        ]
 
     def from_vehicle(self, sysid: int, comp: int) -> bool:
         """A message from the vehicle's autopilot (not another of its components, such as a camera or gimbal)."""

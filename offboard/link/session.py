@@ -182,6 +182,8 @@ class VehicleSession:
     def _route(self, msg, t: float) -> None:
         kind = msg.get_type()
         src, comp = source(msg)
+        if not self.peers.address_ok(msg, src):
+            return  # another address claiming to be the vehicle
         self.peers.note(msg, kind, src, comp)
         if kind == "SYS_STATUS" and src == self.target_system:
             self.vehicle.on_sys_status(msg)

@@ -213,4 +213,8 @@ def link_summary(report: LinkReport, session: VehicleSession) -> dict:
     out["ignored_unsigned_heartbeats"] = session.ignored_unsigned_heartbeats
     out["ignored_acks"] = session.ignored_acks
     out["other_companions"] = [f"{s}/{c}: {why}" for (s, c), why in session.other_companions.items()]
+    out["spoofed_datagrams"] = {f"{a[0]}:{a[1]}": n for a, n in session.peers.spoofed.items()}
+    stats = getattr(session.connection, "stats", None)
+    if stats is not None:
+        out["garbage"], out["kernel_drops"], out["rcvbuf_bytes"] = stats.garbage, stats.kernel_drops, stats.rcvbuf_bytes
     return out

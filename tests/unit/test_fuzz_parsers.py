@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from flightspec import SpecError, load_scenario, load_vehicle
 from tests.conftest import CONFIG
-from tests.fuzz_strategies import FOCUS, load_base, mavlink, messages, mutated, packed, to_toml
+from tests.fuzz_strategies import FOCUS, GARBAGE, load_base, mavlink, messages, mutated, packed, to_toml
 
 FUZZ = settings(max_examples=150, deadline=2000, database=None, suppress_health_check=list(HealthCheck))
 
@@ -144,6 +144,45 @@ def test_companion_decodes_anything(items):
         assert np.all(np.isfinite(state.eta)) and np.all(np.isfinite(state.nu))
     assert isinstance(session.mode, str)  # any custom_mode has a printable name
     session.heartbeat_age_s(clock.now())
+
+
+# ---------------------------------------------------------------- the companion's UDP transport
+def _hb(custom_mode: int) -> bytes:
+    return packed(mavlink.MAVLink_heartbeat_message(2, 12, 129, custom_mode, 4, 3))
+
+
+@FUZZ
+@given(GARBAGE)
+def test_transport_garbage_between_two_good_frames_costs_only_itself(garbage):
+    """Whatever lies between two good frames of one datagram (noise, false starts with any length,
+    cut or corrupted real frames), both good frames come out, first and last."""
+    from offboard.link.udp import DatagramParser
+
+    msgs, _garbage = DatagramParser(mavlink.MAVLink(None)).parse(_hb(111) + garbage + _hb(222))
+    beats = [m.custom_mode for m in msgs if m.get_type() == "HEARTBEAT"]
+    assert beats[0] == 111 and beats[-1] == 222
+
+
+@settings(max_examples=40, deadline=3000, database=None, suppress_health_check=list(HealthCheck))
+@given(st.lists(GARBAGE, min_size=1, max_size=3))
+def test_transport_garbage_datagrams_before_a_good_one(datagrams):
+    """Over a real socket: garbage datagrams never swallow the good datagram that follows them."""
+    import socket
+    import time
+
+    from offboard.link.connection import MavlinkConnection
+    from offboard.ports import free_port
+
+    port = free_port()
+    with MavlinkConnection(f"udpin:127.0.0.1:{port}") as conn, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        for data in datagrams:
+            tx.sendto(data, ("127.0.0.1", port))
+        tx.sendto(_hb(333), ("127.0.0.1", port))
+        got, end = [], time.monotonic() + 1.0
+        while 333 not in got and time.monotonic() < end:
+            got += [m.custom_mode for m in conn.poll() if m.get_type() == "HEARTBEAT"]
+            time.sleep(0.002)
+        assert 333 in got
 
 
 # ---------------------------------------------------------------- spec loaders (flightspec)

@@ -50,7 +50,9 @@ def test_loopback_drain_and_garbage():
         msgs = conn.poll()
         assert [m.custom_mode for m in msgs] == list(range(20))
         assert conn.stats.garbage >= 1 and conn.stats.received == 20
-        conn.tick(0.0)  # heartbeat goes back to the peer heard
+        conn.tick(0.0)  # nothing is sent before the vehicle is locked
+        conn.lock_peer(msgs[0]._peer_address)
+        conn.tick(5.0)  # heartbeat goes to the vehicle locked
         tx.settimeout(1.0)
         data, _ = tx.recvfrom(512)
         dec = mavlink.MAVLink(None)
