@@ -89,6 +89,7 @@ class MavlinkConnection:
         self.rcvbuf_bytes = rcvbuf_bytes  # UDP: the receive buffer asked for
         self.log = log or (lambda text: None)
         self._drops_logged = 0
+        self._closed_stats: LinkStats | None = None
         self._conn = None
         self.peer_closed = False  # a stream link (TCP) was closed by the vehicle
         self._next_heartbeat_s = None
@@ -137,6 +138,7 @@ class MavlinkConnection:
 
     def close(self) -> None:
         if self._conn is not None:
+            self._closed_stats = self.stats  # the report is written after the link is closed
             try:
                 self._conn.close()
             finally:
@@ -236,6 +238,8 @@ class MavlinkConnection:
 
     @property
     def stats(self) -> LinkStats:
+        if self._conn is None and self._closed_stats is not None:
+            return self._closed_stats
         link = getattr(self._conn, "link", None)
         drops, rcvbuf = (link.kernel_drops, link.granted_rcvbuf) if link is not None else (0, 0)
         return LinkStats(self._received, self._garbage, self._sent, self._send_errors, drops, rcvbuf)

@@ -120,10 +120,9 @@ def frame_length(data: bytes, i: int) -> int | None:
 
 
 def _next_start(data: bytes, i: int) -> int:
-    for j in range(i, len(data)):
-        if data[j] in START_BYTES:
-            return j
-    return len(data)
+    """The index of the first start byte at or after i, or len(data)."""
+    found = [j for j in (data.find(b"\xfd", i), data.find(b"\xfe", i)) if j >= 0]
+    return min(found) if found else len(data)
 
 
 class DatagramParser:

@@ -139,7 +139,7 @@ def test_one_spoofed_heartbeat_mid_flight_changes_nothing(spawn, free_instance, 
     link = r["link"]
     print(
         f"spoofed heartbeat: exit {rc}, rmse after 10 s {r['pos_rmse_after_10s_m']:.3f} m vs clean {clean:.3f} m; "
-        f"spoofed datagrams counted {link['spoofed_datagrams']}; the spoofer received {received}"
+        f"spoofed datagrams counted {link.get('spoofed_datagrams')}; the spoofer received {received}"
     )
     assert rc == 0 and "scenario done" in out and "left OFFBOARD" not in out, out[-3000:]
     assert link["spoofed_datagrams"] == {injector.address: 1}
@@ -161,12 +161,13 @@ def test_garbage_at_200_per_second_stops_no_flight(spawn, free_instance, tmp_pat
         rc, out, r, injector = fly(spawn, free_instance, tmp_path, f"garbage-{flight}", pollute)
         received = injector.finish()
         rmse = r["pos_rmse_after_10s_m"]
-        figures.append((rc, rmse, injector.sent, r["link"]["garbage"], received))
+        garbage = r["link"].get("garbage")
+        figures.append((rc, rmse, injector.sent, garbage, received))
         print(
             f"garbage flight {flight}: exit {rc}, rmse after 10 s {rmse:.3f} m vs clean {clean:.3f} m, "
-            f"{injector.sent} datagrams injected, {r['link']['garbage']} garbage counted, injector received {received}"
+            f"{injector.sent} datagrams injected, {garbage} garbage counted, injector received {received}"
         )
         assert rc == 0 and "heartbeat lost" not in out and "scenario done" in out, out[-3000:]
         assert received == 0, "the companion answered a source that is not the vehicle"
-        assert injector.sent > 1500 and r["link"]["garbage"] > 1000
+        assert injector.sent > 1500 and garbage > 1000
         assert rmse <= 1.1 * clean, figures

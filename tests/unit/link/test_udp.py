@@ -188,6 +188,7 @@ def test_kernel_drops_are_counted_when_the_buffer_overflows():
         vehicle.close()
         assert conn.stats.kernel_drops > 100
         assert any("kernel dropped" in text for text in logs)
+    assert conn.stats.kernel_drops > 100 and conn.stats.rcvbuf_bytes > 0  # still there for the report
 
 
 def test_a_large_buffer_is_asked_for():
