@@ -1,14 +1,16 @@
-"""A MAVLink byte link through pymavlink's mavutil: open, drain without blocking, send.
+"""A MAVLink byte link: open, drain without blocking, send.
 
 URL forms:
     udpin:HOST:PORT    listen on HOST:PORT (PX4 SITL's offboard link: `udpin:0.0.0.0:14540`);
                        nothing is sent until the session locks onto the vehicle's address
                        (`lock_peer`, from its first counted HEARTBEAT), then only to it.
     udpout:HOST:PORT   send to HOST:PORT from an ephemeral port (the peer replies there).
-    Both UDP forms are our own socket (offboard/link/udp.py): one datagram parsed at a time,
-    each message stamped with the address it came from (`msg._peer_address`).
-    tcp:HOST:PORT      (pymavlink's mavutil, as serial) connect to a TCP server (ArduPilot SITL: `tcp:127.0.0.1:5760`).
+    tcp:HOST:PORT      connect to a TCP server (ArduPilot SITL: `tcp:127.0.0.1:5760`).
     serial:DEVICE[:BAUD] or a bare device path (`/dev/ttyACM0`), default 57600 baud.
+
+Both UDP forms are a socket of our own (offboard/link/udp.py): one datagram parsed at a time,
+each message stamped with the address it came from (`msg._peer_address`) and the number of its
+datagram (`msg._datagram`). TCP and serial go through pymavlink's mavutil.
 
 The companion identifies itself as source_system (default 1) / component 191
 (MAV_COMP_ID_ONBOARD_COMPUTER) and sends its own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER)
