@@ -194,3 +194,18 @@ def test_kernel_drops_are_counted_when_the_buffer_overflows():
 def test_a_large_buffer_is_asked_for():
     with MavlinkConnection(f"udpin:127.0.0.1:{free_port()}") as conn:
         assert conn.stats.rcvbuf_bytes >= 200_000  # at least the usual default: the request took
+
+
+def test_garbage_never_reads_as_silence(link):
+    """Every heartbeat behind a false start still refreshes the vehicle's heartbeat age."""
+    conn, vehicle, _ = link
+    clock = FakeClock()
+    session = VehicleSession(conn, clock)
+    for beat in range(10):
+        vehicle.send(bogus_frame())
+        vehicle.send(heartbeat())
+        time.sleep(0.01)
+        clock.advance(1.0)
+        session.update()
+        assert session.heartbeat_age_s(clock.now()) == 0.0, beat
+    assert conn.stats.garbage == 10
