@@ -13,7 +13,15 @@ _KINDS = {"udp": socket.SOCK_DGRAM, "tcp": socket.SOCK_STREAM}
 
 
 def port_free(port: int, kind: str = "udp") -> bool:
+    """Whether a new socket of `kind` could take 127.0.0.1:`port` now.
+
+    TCP: the test bind sets SO_REUSEADDR, as every TCP listener does (Zenoh's included), so a port
+    whose only sockets are connections in TIME-WAIT (their owner exited a moment ago) counts as
+    free: a listener can bind it, and one that is LISTENING still makes the bind fail. UDP: a plain
+    bind (SO_REUSEADDR would let it share a port another socket holds)."""
     with socket.socket(socket.AF_INET, _KINDS[kind]) as s:
+        if kind == "tcp":
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
         except OSError:

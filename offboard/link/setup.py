@@ -45,16 +45,43 @@ def _host(host: str) -> str:
         return host
 
 
+def netns_tag() -> str:
+    """The network namespace this process is in (`net<inode of /proc/self/ns/net>-`), '' where unknown.
+    Ports and loopback addresses are per namespace: two flights in separate `unshare -n` namespaces
+    use different sockets even with the same URL, so their locks must differ too."""
+    try:
+        return f"net{os.stat('/proc/self/ns/net').st_ino}-"
+    except OSError:
+        return ""
+
+
+def _any_host(host: str) -> bool:
+    return host in ("", "0.0.0.0", "::", "*")
+
+
 def url_lock_key(url: str) -> str:
-    """The resource a link URL holds: a local UDP port, a remote vehicle address, a device."""
+    """The resource a link URL holds, in this network namespace: a local UDP address, a remote
+    vehicle address, a device. A listener on every address (`udpin:0.0.0.0:P`) is keyed `any`."""
     kind, _, rest = url.partition(":")
     if kind == "udpin":
-        return f"udp-listen-{rest.rpartition(':')[2]}"  # any local address: the port is what is shared
+        host, _, port = rest.rpartition(":")
+        return f"{netns_tag()}udp-listen-{'any' if _any_host(host) else _host(host)}-{port}"
     if kind in ("udpout", "tcp"):
         host, _, port = rest.rpartition(":")
-        return f"{'udp' if kind == 'udpout' else 'tcp'}-vehicle-{_host(host)}-{port}"
+        return f"{netns_tag()}{'udp' if kind == 'udpout' else 'tcp'}-vehicle-{_host(host)}-{port}"
     device, _baud = parse_url(url)
     return "serial-" + re.sub(r"[^A-Za-z0-9._-]", "_", os.path.realpath(device))
+
+
+def url_shared_keys(url: str) -> list[str]:
+    """Keys a link shares with links that do not overlap it: a listener on one address shares the
+    port's `any` key with listeners on other addresses, and a listener on every address takes that
+    key alone (it would hear their datagrams)."""
+    kind, _, rest = url.partition(":")
+    if kind != "udpin":
+        return []
+    host, _, port = rest.rpartition(":")
+    return [] if _any_host(host) else [f"{netns_tag()}udp-listen-any-{port}"]
 
 
 def vehicle_lock_key(address) -> str | None:
@@ -62,18 +89,20 @@ def vehicle_lock_key(address) -> str | None:
     if not address:
         return None
     host, port = address[0], address[1]
-    return f"udp-vehicle-{_host(host)}-{port}"
+    return f"{netns_tag()}udp-vehicle-{_host(host)}-{port}"
 
 
 class LinkLock:
     """Advisory locks (flock) on per-link files: held for the process's life, released by the OS if it
-    dies. A second `offboard run` on the same port or vehicle finds them taken and is refused."""
+    dies. A second `offboard run` on the same link endpoint or vehicle, in the same network
+    namespace, finds them taken and is refused."""
 
     def __init__(self, directory: Path | None = None):
         self.directory = directory
         self._held: dict[str, int] = {}
+        self._shared: set[str] = set()
 
-    def claim(self, key: str) -> None:
+    def claim(self, key: str, *, shared: bool = False) -> None:
         if key in self._held:
             return
         folder = self.directory or lock_dir()
@@ -81,27 +110,34 @@ class LinkLock:
         path = folder / f"{key}.lock"
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, (fcntl.LOCK_SH if shared else fcntl.LOCK_EX) | fcntl.LOCK_NB)
         except OSError:
             holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
             os.close(fd)
             raise LinkConflict(
                 f"another companion holds this link ({key}): {holder}; refusing to start (lock {path})"
             ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"offboard run, pid {os.getpid()}\n".encode(), 0)
+        if shared:
+            self._shared.add(key)
+        else:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"offboard run, pid {os.getpid()}\n".encode(), 0)
         self._held[key] = fd
 
     def claim_url(self, url: str) -> None:
         self.claim(url_lock_key(url))
+        for key in url_shared_keys(url):
+            self.claim(key, shared=True)
 
     def release(self) -> None:
-        for fd in self._held.values():
+        for key, fd in self._held.items():
             try:
-                os.ftruncate(fd, 0)
+                if key not in self._shared:
+                    os.ftruncate(fd, 0)
             finally:
                 os.close(fd)
         self._held.clear()
+        self._shared.clear()
 
     @property
     def keys(self) -> list[str]:

@@ -9,6 +9,11 @@ so a slow network drops in zenoh instead of blocking the thread. If the session 
 be opened (bad endpoint, port in use) the sink warns once and counts every step it could
 not publish; the controller flies on.
 
+Whether anyone listened is counted too: `delivered` is the number of steps published while
+the state publisher had a matching subscriber (zenoh's matching status, which a router's
+subscribers count for); a flight whose every step went out with no match says so in its summary
+("no subscriber was ever reached") instead of "N/N steps published".
+
 Also declared: a liveliness token `<prefix>/<id>/alive` and a queryable `<prefix>/<id>/config`
 answering the running configuration and publisher status (parameter `what=all|config|status`).
 """
@@ -77,6 +82,8 @@ class ZenohSink(ThreadedSink):
         self._publishers: dict[str, object] = {}
         self._token = None
         self._queryable = None
+        self.delivered = 0  # steps published while a subscriber matched
+        self.peers_seen = 0  # most zenoh peers + routers connected at once
 
     # -- transport -------------------------------------------------------------------
     def _start(self) -> None:
@@ -122,6 +129,18 @@ class ZenohSink(ThreadedSink):
         payloads = schema.encode_step(sample, self._clock(), self.counters())
         for topic, payload in payloads.items():
             self._publishers[topic].put(schema.dumps(payload))
+        if self._matched():
+            self.delivered += 1
+
+    def _matched(self) -> bool:
+        try:
+            matched = bool(self._publishers[schema.CONTROLLER_TOPICS[0]].matching_status.matching)
+            if not matched or not self.peers_seen:
+                info = self._session.info
+                self.peers_seen = max(self.peers_seen, len(info.peers_zid()) + len(info.routers_zid()))
+            return matched
+        except Exception:  # a closing session: count the step as not delivered
+            return False
 
     @property
     def session(self):
@@ -143,8 +162,19 @@ class ZenohSink(ThreadedSink):
             )
         return out
 
+    def counters(self) -> dict:
+        out = super().counters()
+        out.update(delivered=self.delivered, peers_seen=self.peers_seen)
+        return out
+
     def summary(self) -> str:
-        return super().summary().replace("(telemetry unavailable", "(zenoh unavailable")
+        text = super().summary().replace("(telemetry unavailable", "(zenoh unavailable")
+        if self.published and not self.delivered:
+            who = f"{self.peers_seen} zenoh peer(s)/router(s) reached" if self.peers_seen else "no zenoh peer or router"
+            return f"no subscriber was ever reached (published {self.published} steps into nothing; {who}); " + text
+        if self.published:
+            text += f"; {self.delivered} reached a subscriber"
+        return text
 
     def _on_query(self, query) -> None:
         try:

@@ -7,14 +7,16 @@ import pytest
 
 from flightspec.autopilot import ResponseSpec
 from offboard.link.session import LinkConflict
-from offboard.link.setup import LinkLock, url_lock_key, vehicle_lock_key, with_link_delay
+from offboard.link.setup import LinkLock, netns_tag, url_lock_key, vehicle_lock_key, with_link_delay
 
 
 def test_lock_keys_name_the_shared_resource():
-    assert url_lock_key("udpin:0.0.0.0:14543") == url_lock_key("udpin:127.0.0.1:14543") == "udp-listen-14543"
+    ns = netns_tag()
+    assert url_lock_key("udpin:0.0.0.0:14543") == f"{ns}udp-listen-any-14543"
+    assert url_lock_key("udpin:127.0.0.1:14543") == f"{ns}udp-listen-127.0.0.1-14543"
     # udpout to the vehicle and the vehicle heard on a udpin link are the same vehicle
     assert url_lock_key("udpout:localhost:14583") == vehicle_lock_key(("127.0.0.1", 14583))
-    assert url_lock_key("tcp:127.0.0.1:5760") == "tcp-vehicle-127.0.0.1-5760"
+    assert url_lock_key("tcp:127.0.0.1:5760") == f"{ns}tcp-vehicle-127.0.0.1-5760"
     assert url_lock_key("serial:/dev/ttyACM0:921600").startswith("serial-_dev_ttyACM0")
     assert vehicle_lock_key(None) is None
 
