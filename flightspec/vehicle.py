@@ -85,6 +85,9 @@ class Geofence:
         return f"cylinder r {self.radius_m:g} m around {list(self.center_m)} m, up to {self.z_max_m:g} m"
 
 
+GUIDED_TIMEOUT_RANGE_S = (0.1, 5.0)
+
+
 @dataclass(frozen=True)
 class SafetySpec:
     """[safety]: the floor no command descends below (a commanded landing excepted), the height a
@@ -93,6 +96,9 @@ class SafetySpec:
     min_altitude_m: float = 0.5
     safe_altitude_m: float = 2.5
     geofence: Geofence | None = None
+    # ArduPilot's GUID_TIMEOUT while we fly (how long the vehicle keeps flying our last velocity
+    # setpoint once we go silent); None: left as the vehicle has it
+    guided_timeout_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -147,16 +153,19 @@ def parse_vehicle(root: Section) -> VehicleSpec:
 
 
 def parse_safety(sec: Section) -> SafetySpec:
-    """[safety]: min_altitude_m, safe_altitude_m, optional [safety.geofence]."""
+    """[safety]: min_altitude_m, safe_altitude_m, guided_timeout_s, optional [safety.geofence]."""
     d = SafetySpec()
     floor = sec.number("min_altitude_m", d.min_altitude_m, min=0.0, max=100.0)
     safe = sec.number("safe_altitude_m", max(d.safe_altitude_m, floor), min=0.0, max=100.0)
     if safe < floor:
         raise sec.error("safe_altitude_m", f"must be >= min_altitude_m ({floor:g}), got {safe:g}")
+    guided = None
+    if sec.has("guided_timeout_s"):  # ArduPilot accepts 0.1 to 5 s
+        guided = sec.number("guided_timeout_s", min=GUIDED_TIMEOUT_RANGE_S[0], max=GUIDED_TIMEOUT_RANGE_S[1])
     fence_sec = sec.section("geofence", optional=True)
     fence = parse_geofence(fence_sec, floor) if fence_sec is not None else None
     sec.finish()
-    return SafetySpec(floor, safe, fence)
+    return SafetySpec(floor, safe, fence, guided)
 
 
 def _interval(sec: Section, key: str) -> tuple[float, float]:

@@ -13,7 +13,7 @@ import sys
 from flightspec import SpecError
 from flightspec.cli_help import HelpFormatter, add_version
 
-SUBCOMMANDS = ("experiment", "run", "bench", "identify", "watch", "record", "plot", "router", "impair")
+SUBCOMMANDS = ("experiment", "run", "bench", "identify", "watch", "record", "plot", "report", "router", "impair")
 
 
 class _Parser(argparse.ArgumentParser):

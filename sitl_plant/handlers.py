@@ -295,6 +295,8 @@ class MavlinkHandlers:
             return
         if _finite(msg.param_value):
             self.params[msg.param_id] = float(msg.param_value)
+            if msg.param_id == "GUID_TIMEOUT" and msg.param_value > 0:  # honoured from the next check on
+                self.vehicle.stream.guided_timeout_s = float(msg.param_value)
         names = sorted(self.params)
         rec.link.send(self._param_value(msg.param_id, names.index(msg.param_id), len(names)), rec.addr)
 

@@ -69,6 +69,7 @@ class SetpointStream:
     def __init__(self, vehicle):
         self.vehicle = vehicle
         self.setpoint: Setpoint | None = None
+        self.guided_timeout_s: float | None = None  # GUID_TIMEOUT as set by PARAM_SET (else the option)
 
     def fresh(self, now: float, timeout: float) -> bool:
         return self.setpoint is not None and now - self.setpoint.received_s <= timeout
@@ -153,7 +154,7 @@ class SetpointStream:
             and v.guided_sub == "setpoint"
             and sp is not None
             and sp.kind == "velocity"
-            and now - sp.received_s > opt.guided_timeout_s
+            and now - sp.received_s > (self.guided_timeout_s or opt.guided_timeout_s)
         ):
             v.say(SEV_WARNING, "GUIDED: setpoint timeout, stopping")
             self.setpoint = None

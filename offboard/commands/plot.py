@@ -4,9 +4,11 @@ A recording is turned back into one Trace per (vehicle, controller); a report di
 (from `offboard experiment` or `offboard run --report`) is read from its CSVs. What a crash
 leaves is read too, and said so: a recording without its footer (a killed `offboard record`)
 up to its last complete chunk, a `<controller>.csv.part` (a killed `offboard run --report`)
-up to its last complete row. The PNGs are the ones `write_report` draws (path_3d, errors,
-commands, disturbance_estimates, solve_time). They go to --out, by default
-results/plot/<name of FILE>/, and never replace earlier figures without --force."""
+up to its last complete row, and a folder holding only such a `.csv.part` and no results.json
+gets its results.json first (as `offboard report DIR` writes it, marked recovered). The PNGs
+are the ones `write_report` draws (path_3d, errors, commands, disturbance_estimates, solve_time).
+They go to --out, by default results/plot/<name of FILE>/, and never replace earlier figures
+without --force."""
 
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import sys
 from pathlib import Path
 
 from offboard.commands.output_dir import FIGURE_FILES, add_force_argument, check_writable
+from offboard.commands.report import leftovers, recover
 from offboard.experiment.report import plot_traces
 from offboard.telemetry import schema
 from offboard.telemetry.recording import trace_from_csv, traces_from_recording
@@ -75,7 +78,14 @@ def main(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else default_out(src)
     check_writable(out, "--out", args.force, FIGURE_FILES)  # before reading anything
     if src.is_dir():
+        recovered: list[str] = []
+        if leftovers(src):  # only a killed flight's .csv.part: its results.json first (offboard report)
+            try:
+                recovered = recover(src, figures=False)[1]
+            except OSError as exc:
+                print(f"offboard plot: {src}: cannot write results.json for the leftovers: {exc}", file=sys.stderr)
         traces, notes = report_traces(src)
+        notes = recovered + notes
         if not traces:
             print(f"offboard plot: {src}: no CSV traces (*.csv, *.csv.part) in this directory", file=sys.stderr)
             return 2

@@ -29,6 +29,7 @@ from flightspec.scenario import lifted
 from flightspec.signing import load_signing_key
 from offboard.clock import MonotonicClock
 from offboard.commands.output_dir import add_force_argument, check_writable
+from offboard.commands.report import write_flight_stub
 from offboard.commands.solver_option import add_solver_argument, apply_solver
 from offboard.config import DEFAULT_CONFIG, load_config
 from offboard.controllers import FLIGHT_CONTROLLERS, ControllerKind, ControlStack
@@ -39,8 +40,18 @@ from offboard.faults import install_from_env, wrap_stack_from_env
 from offboard.flight.safety import SafetyLimits, SafetyMonitor
 from offboard.link import codec
 from offboard.link.connection import LinkError, MavlinkConnection, parse_url
+from offboard.link.params import GuidedTimeout
 from offboard.link.session import Autopilot, LinkSetupError, VehicleSession
-from offboard.link.setup import LinkLock, Refused, establish, link_summary, with_link_delay
+from offboard.link.setup import (
+    LinkLock,
+    Refused,
+    establish,
+    link_summary,
+    lock_dir,
+    url_lock_key,
+    vehicle_lock_key,
+    with_link_delay,
+)
 from offboard.loop import FlightLoop, LoopSettings, StopReason
 from offboard.progress import Progress, build_note, solver_step
 from offboard.telemetry import schema as telemetry_schema
@@ -352,7 +363,7 @@ def main(args: argparse.Namespace) -> int:
         live.close(), sink.close()
         lock.release()
         return EXIT_NO_VEHICLE
-    applied = None
+    applied = guided = None
     try:
         try:
             with progress.step(
@@ -408,6 +419,9 @@ def main(args: argparse.Namespace) -> int:
             log=log,
             safety=SafetyMonitor(limits),
         )
+        guided = _lower_guided_timeout(args, config, session, url, log)
+        if args.report is not None:  # for `offboard report` if this process never gets to write its own
+            write_flight_stub(args.report, _report_meta(args, config, url, session) | {"mu_max": ctrl.mu_max})
         applied = _follow_applied_disturbance(args, sink, log)
         if args.realtime is not None:
             _realtime(args.realtime, log)
@@ -420,6 +434,8 @@ def main(args: argparse.Namespace) -> int:
             lines.stop_thread()
             _restore_signals(previous)
     finally:
+        if guided is not None:
+            guided.restore()  # normal end, Ctrl-C, error stop: the vehicle's own value back
         session.close()
         live.close()
         lock.release()
@@ -433,6 +449,8 @@ def main(args: argparse.Namespace) -> int:
         result.timing["injected_solver_failures"] = injected.failed
     result.timing["guard"] = stack.report()
     result.timing["link"] = link_summary(link, session)  # -> results.json with --report
+    if guided is not None:
+        result.timing["link"]["guided_timeout"] = guided.report
     _summary(result, connection, log)
     if args.report is not None:
         heard = applied is not None and len(applied) > 0
@@ -603,6 +621,18 @@ def _realtime(priority: int, log) -> None:
         log(f"warning: --realtime ignored ({exc}); running with normal scheduling")
 
 
+def _lower_guided_timeout(args, config, session, url, log):
+    """ArduPilot: GUID_TIMEOUT set to the vehicle file's [safety] guided_timeout_s for the flight."""
+    wanted = config.vehicle.safety.guided_timeout_s
+    if wanted is None or session.autopilot is not Autopilot.ARDUPILOT:
+        return None
+    key = vehicle_lock_key(session.vehicle_address) or url_lock_key(url)
+    guided = GuidedTimeout(session, wanted, lock_dir() / f"{key}-sys{session.target_system}.guid_timeout.json", log=log)
+    guided.timeout_s *= args.speedup  # the session's clock runs at the speedup
+    guided.lower()
+    return guided
+
+
 def _install_signals(loop: FlightLoop, log):
     count = {"n": 0}
 
@@ -658,14 +688,8 @@ def _follow_applied_disturbance(args, sink, log):
     return applied
 
 
-def _write_report(args, result, config, scenario, url, session, wall_s, log, heard_d: bool = False) -> None:
-    from offboard.experiment.report import write_report
-
-    name = result.trace.controller
-    extra = dict(result.timing)
-    extra["stop_reason"] = result.reason.name.lower()
-    extra["stop_message"] = result.message
-    meta = {
+def _report_meta(args, config, url, session) -> dict:
+    return {
         "command": "offboard run",
         "scenario": str(args.scenario),
         "config": str(args.config),
@@ -674,6 +698,17 @@ def _write_report(args, result, config, scenario, url, session, wall_s, log, hea
         "link": url,
         "autopilot": session.autopilot.value if session.autopilot else None,
         "speedup": args.speedup,
+    }
+
+
+def _write_report(args, result, config, scenario, url, session, wall_s, log, heard_d: bool = False) -> None:
+    from offboard.experiment.report import write_report
+
+    name = result.trace.controller
+    extra = dict(result.timing)
+    extra["stop_reason"] = result.reason.name.lower()
+    extra["stop_message"] = result.message
+    meta = _report_meta(args, config, url, session) | {
         "wall_s": round(wall_s, 2),
         "d_true": (
             "applied by the plant (sitl/<id>/disturbance), on the scenario clock"

@@ -139,6 +139,7 @@ class VehicleSession:
         )
         self.round_trip = RoundTrip(connection, timesync_period_s)
         self.arrivals = Arrivals()  # the vehicle's messages, for the stream rates
+        self.param_values: list = []  # the vehicle's PARAM_VALUE messages, for offboard.link.params
 
     # -- lifetime --
     def open(self) -> VehicleSession:
@@ -185,6 +186,9 @@ class VehicleSession:
         self.peers.note(msg, kind, src, comp)
         if kind == "SYS_STATUS" and src == self.target_system:
             self.vehicle.on_sys_status(msg)
+        if kind == "PARAM_VALUE" and src == self.target_system:
+            self.param_values.append(msg)
+            return
         value = codec.decode(msg, t)
         if value is None:
             return

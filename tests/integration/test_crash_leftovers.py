@@ -7,7 +7,9 @@ same writers `offboard record` and `offboard run --report` use; the child is SIG
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import signal
 import sys
 
@@ -85,3 +87,25 @@ def test_plot_and_identify_recover_a_csv_part(leftovers, tmp_path, capsys):
     assert steps - 31 <= kept <= steps, (kept, steps)
     assert main(["identify", str(part), "--out", str(tmp_path / "id.toml"), "--no-figure"]) == 0
     assert "recovered" in capsys.readouterr().out
+
+
+def test_plot_and_report_write_results_json_for_a_csv_part_alone(leftovers, tmp_path, capsys):
+    """A folder a killed `offboard run --report` left (a .csv.part, no results.json) gets its results.json."""
+    out, steps = leftovers
+    flight = tmp_path / "flight"
+    flight.mkdir()
+    shutil.copy(out / "nominal.csv.part", flight / "nominal.csv.part")
+    assert main(["report", str(flight), "--no-figures"]) == 0
+    assert "recovered from an interrupted flight" in capsys.readouterr().err
+    r = json.loads((flight / "results.json").read_text())
+    assert r["nominal"]["stop_reason"] == "interrupted" and steps - 31 <= r["nominal"]["steps"] <= steps
+    assert r["nominal"]["recovered"]["from"] == "nominal.csv.part" and "recovered" in r["_meta"]
+    assert main(["report", str(flight)]) == 0  # finished now: left alone
+    assert "nothing to recover" in capsys.readouterr().out
+    again = tmp_path / "again"
+    again.mkdir()
+    shutil.copy(out / "nominal.csv.part", again / "nominal.csv.part")
+    assert main(["plot", str(again), "--out", str(tmp_path / "fig")]) == 0
+    assert "recovered from an interrupted flight" in capsys.readouterr().err
+    assert json.loads((again / "results.json").read_text())["nominal"]["stop_reason"] == "interrupted"
+    assert (tmp_path / "fig" / "errors.png").is_file()

@@ -88,3 +88,14 @@ def test_bad_safety_tables_name_file_and_key(tmp_path, extra, key, problem):
         _load(tmp_path, extra)
     text = str(err.value)
     assert str(tmp_path / "v.toml") in text and key in text and problem in text, text
+
+
+def test_guided_timeout_is_optional_and_strict(tmp_path):
+    assert load_vehicle(REPO / "config" / "m100.toml").safety.guided_timeout_s is None  # left as the vehicle has it
+    assert load_vehicle(REPO / "config" / "vehicles" / "arducopter-sitl.toml").safety.guided_timeout_s == 1.0
+    safety, _ = _load(tmp_path, "\n[safety]\nguided_timeout_s = 0.5\n")
+    assert safety.guided_timeout_s == 0.5 and safety.min_altitude_m == 0.5
+    for bad, why in (("0.0", ">= 0.1"), ("9", "<= 5.0"), ('"1"', "expected a number"), ("nan", "finite")):
+        with pytest.raises(SpecError) as err:
+            _load(tmp_path, f"\n[safety]\nguided_timeout_s = {bad}\n")
+        assert "v.toml: safety.guided_timeout_s: " in str(err.value) and why in str(err.value), str(err.value)
