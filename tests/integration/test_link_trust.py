@@ -131,7 +131,7 @@ def test_signed_link_ignores_spoofed_heartbeats_and_a_second_companion_is_refuse
         assert second.wait(timeout=30) == 3 and third.wait(timeout=30) == 3
         assert run.popen.poll() is None, "the first companion flies on while the others are refused"
         for proc, resource in (
-            (second, f"udp-listen-{companion_port}"),
+            (second, f"udp-listen-any-{companion_port}"),  # every address: overlaps the first's
             (third, f"udp-vehicle-127.0.0.1-{14580 + inst}"),
         ):
             out = proc.output()
