@@ -140,3 +140,23 @@ def test_killed_companion_ardupilot_stops_after_the_lowered_guid_timeout(spawn, 
         plant.stop()
     finally:
         gcs.close()
+
+
+def test_ctrl_c_restores_the_original_guid_timeout(spawn, free_instance, tmp_path):
+    inst, tcp, gcs_port = free_instance(), free_port("tcp"), free_port()
+    env = {"OFFBOARD_LOCK_DIR": str(tmp_path / "locks")}
+    gcs = Client(f"udpin:127.0.0.1:{gcs_port}")
+    try:
+        plant = start_plant(spawn, inst, "--autopilot", "ardupilot", "--tcp-port", str(tcp), gcs_port=gcs_port)
+        assert wait_for(lambda: "listening" in plant.output(), 20), plant.output()
+        run = _run(spawn, tcp, _vehicle_file(tmp_path), tmp_path, "30", env)
+        assert wait_for(lambda: "at the start" in run.output(), 60), run.output()[-3000:]
+        assert _param(gcs, "GUID_TIMEOUT") == pytest.approx(LOWERED_S)
+        run.popen.send_signal(signal.SIGINT)
+        assert run.wait(timeout=30) == 130, run.output()[-3000:]
+        assert "GUID_TIMEOUT restored to 3 s" in run.output()
+        assert _param(gcs, "GUID_TIMEOUT") == pytest.approx(3.0)
+        assert not list((tmp_path / "locks").glob("*.guid_timeout.json"))
+        plant.stop()
+    finally:
+        gcs.close()

@@ -234,3 +234,17 @@ def test_rtl_returns_to_the_spawn_point_and_lands(persona):
     _sim(v, plant, 40.0)
     assert plant.on_ground and not v.armed
     assert math.hypot(plant.eta[0] - 2.0, plant.eta[1] + 3.0) < 0.3
+
+
+def test_ardupilot_guid_timeout_set_by_param_set_is_honoured():
+    v = _vehicle(Persona.ARDUPILOT)
+    v.command(modes.CMD_DO_SET_MODE, _p(1, 4), 0.0)
+    v.command(modes.CMD_ARM_DISARM, _p(1), 0.0)
+    v.command(modes.CMD_NAV_TAKEOFF, _p(0, 0, 0, 0, 0, 0, 3.0), 0.0)
+    v.update(1.0, (0.0, 0.0, 3.0, 0.0), False)
+    v.stream.guided_timeout_s = 1.0  # what MavlinkHandlers does on PARAM_SET GUID_TIMEOUT
+    _sp(v, 2.0, mask=3527)
+    v.update(2.9, (0.0, 0.0, 3.0, 0.0), False)
+    assert v.guided_sub == "setpoint"
+    v.update(3.01, (0.0, 0.0, 3.0, 0.0), False)  # > 1 s, well short of the 3 s option
+    assert v.guided_sub == "hold" and v.setpoint is None
