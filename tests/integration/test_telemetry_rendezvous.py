@@ -81,6 +81,7 @@ def test_new_run_reaches_a_later_watcher_while_the_old_rendezvous_is_in_time_wai
     assert ctl.wait(timeout=90) == 0, ctl.output()[-3000:]
     summary = next(line for line in ctl.output().splitlines() if "steps published" in line)
     assert "reached a subscriber" in summary and "no subscriber" not in summary, summary
+    print(f"TIME-WAIT on the rendezvous: watcher got {len(recs)} steps; run: {summary.split('telemetry: ')[1]}")
     pl.stop()
 
 
@@ -92,4 +93,5 @@ def test_run_says_when_no_subscriber_was_ever_reached(spawn, free_instance):
     out = ctl.output()
     line = next(ln for ln in out.splitlines() if "telemetry:" in ln and "steps published" in ln)
     assert "no subscriber was ever reached (published" in line and "into nothing" in line, line
+    print(line)
     pl.stop()
