@@ -77,4 +77,10 @@ def test_adaptive_mod_flies_the_paper_reference_on_real_ardupilot(arducopter, sp
         )
     ]
     assert order == sorted(order), out
-    check_flight(report, "adaptive_mod", DURATION_S, 0.035, "real ArduPilot", load_config(VEHICLE).controller.mu_max)
+    r = check_flight(
+        report, "adaptive_mod", DURATION_S, 0.035, "real ArduPilot", load_config(VEHICLE).controller.mu_max
+    )
+    # GUID_TIMEOUT lowered to the vehicle file's 1 s for the flight, Copter's 3 s back after it (the
+    # vehicle's PARAM_VALUE echoes; tests/autopilots/test_real_guided_timeout.py reads it independently)
+    assert "GUID_TIMEOUT 3 s -> 1 s" in out and "GUID_TIMEOUT restored to 3 s" in out, out
+    assert r["link"]["guided_timeout"]["set_s"] == 1.0 and r["link"]["guided_timeout"]["restored_s"] == 3.0
