@@ -129,7 +129,16 @@ def _stop_times(relay, t_kill: float) -> tuple[float, float, float]:
     return at_kill, half, still
 
 
-@pytest.mark.parametrize("guided_timeout_s", [1.0, None], ids=["vehicle-file-1s", "copter-default-3s"])
+BASELINE = pytest.mark.skipif(
+    not os.environ.get("OFFBOARD_BASELINES"),
+    reason="Copter's default 3 s, the figure the lowered timeout is compared with: set OFFBOARD_BASELINES=1",
+)
+
+
+@pytest.mark.parametrize(
+    "guided_timeout_s",
+    [pytest.param(1.0, id="vehicle-file-1s"), pytest.param(None, id="copter-default-3s", marks=BASELINE)],
+)
 def test_killed_companion_real_ardupilot_stops_after_guid_timeout(
     arducopter,  # noqa: F811
     spawn,

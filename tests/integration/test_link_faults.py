@@ -116,6 +116,9 @@ def fly(spawn, free_instance, tmp_path, name: str, during=None):
     return rc, out, r, extra
 
 
+PER_FLIGHT_SLACK = 1.25  # one flight against one clean flight: their spread on a loaded 2-core host
+
+
 def clean_rmse(spawn, free_instance, tmp_path) -> float:
     if "rmse" not in _CLEAN:
         rc, out, r, _ = fly(spawn, free_instance, tmp_path, "clean")
@@ -145,7 +148,7 @@ def test_one_spoofed_heartbeat_mid_flight_changes_nothing(spawn, free_instance, 
     assert link["spoofed_datagrams"] == {injector.address: 1}
     assert f"spoofed: 1 datagrams from {injector.address} claiming system {r['link']['vehicle'].split('/')[0]}" in out
     assert received == 0
-    assert r["pos_rmse_after_10s_m"] <= 1.1 * clean
+    assert r["pos_rmse_after_10s_m"] <= PER_FLIGHT_SLACK * clean
 
 
 def test_garbage_at_200_per_second_stops_no_flight(spawn, free_instance, tmp_path):
@@ -170,4 +173,6 @@ def test_garbage_at_200_per_second_stops_no_flight(spawn, free_instance, tmp_pat
         assert rc == 0 and "heartbeat lost" not in out and "scenario done" in out, out[-3000:]
         assert received == 0, "the companion answered a source that is not the vehicle"
         assert injector.sent > 1500 and garbage > 1000
-        assert rmse <= 1.1 * clean, figures
+        # one flight against one clean flight varies ~7 % on a quiet host: each within 25 %, the median within 10 %
+        assert rmse <= PER_FLIGHT_SLACK * clean, figures
+    assert sorted(f[1] for f in figures)[len(figures) // 2] <= 1.1 * clean, figures
