@@ -73,7 +73,9 @@ class FlightLoop:
         perf=time.perf_counter,
         safety: SafetyMonitor | None = None,
         stats: FlightStats | None = None,
+        live=None,
     ):
+        """live: a flight/live.py LiveControl (`run --live`); the stack then tracks its reference."""
         self.clock = clock
         self.session = session
         self.stack = stack
@@ -92,7 +94,8 @@ class FlightLoop:
         )
         seq = self.sequence = Sequence(clock, session, self.handback, self.log, self.output)
         self.preflight = Preflight(seq, session, clock, settings, self.safety, self.log)
-        self.track = Track(seq, session, stack, self.output, self.recorder, settings, self.log)
+        self.live = live
+        self.track = Track(seq, session, stack, self.output, self.recorder, settings, self.log, live)
         seq.install(
             {
                 Phase.PREFLIGHT: self.preflight,
@@ -180,6 +183,8 @@ class FlightLoop:
         if self.watch.check(now, age, fresh):
             return age, 0.0, None, not fresh
         send_ms, compute_ms = self.sequence.step(now, state, fresh)
+        if self.live is not None and self.sequence.phase is not Phase.TRACK:
+            self.live.refuse_pending(f"the vehicle is not live ({self.sequence.phase.value})")
         self.recorder.publish(lambda: self._sample_fields(now, state, age, w0))
         return age, send_ms, compute_ms, not fresh
 
@@ -210,4 +215,7 @@ class FlightLoop:
         seq = self.sequence
         timing = self.timing()
         timing["gaps"] = self.gap.report()  # -> results.json
+        if self.live is not None:
+            self.live.refuse_pending("the flight is over")
+            timing["live"] = self.live.summary()
         return FlightResult(seq.reason or StopReason.COMPLETED, seq.message, trace, timing, self.log.events)

@@ -29,6 +29,7 @@ from flightspec.drain import DrainQueue
 from flightspec.scenario import lifted
 from flightspec.signing import load_signing_key
 from offboard.clock import MonotonicClock
+from offboard.commands import run_live
 from offboard.commands.output_dir import add_force_argument, check_writable
 from offboard.commands.report import write_flight_stub
 from offboard.commands.solver_option import add_solver_argument, apply_solver
@@ -265,6 +266,7 @@ def register(sub) -> None:
     add_solver_argument(p)
     add_zenoh_args(p)
     add_live_args(p)
+    run_live.add_args(p)
     p.set_defaults(func=main)
 
 
@@ -305,6 +307,7 @@ def _check(args) -> None:
         raise SpecError(f"--telemetry-queue: must be >= 1, got {args.telemetry_queue}")
     if args.report is not None:
         check_writable(args.report, "--report", args.force)
+    run_live.check(args)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -336,6 +339,9 @@ def main(args: argparse.Namespace) -> int:
     # a start lower than the safe altitude is reached from above: up, across, then down to it
     takeoff_alt = args.takeoff_alt if args.takeoff_alt is not None else max(scenario.eta0[2], limits.safe_altitude_m)
 
+    wiring = None
+    if args.live:  # the stack tracks the live reference, built once on it (never reset between inputs)
+        wiring, scenario = run_live.LiveWiring.build(args, config, scenario, limits, log)
     progress = Progress()
     stack, injected = _build_stack(kind, config, scenario, log, progress)
     settings = LoopSettings(
@@ -365,6 +371,8 @@ def main(args: argparse.Namespace) -> int:
     session = VehicleSession(connection, clock, autopilot=expected, log=log)
     sink = _make_sink(args, config, scenario, url, duration, log)
     live = LiveOutputs.open(args, scenario, duration, config.controller.rate_hz, log, zenoh_sink=sink)
+    if wiring is not None:
+        wiring.open(getattr(sink, "session", None))
     log(
         f"offboard run: {kind.value} on {scenario.name} for {duration:g} s, link {url}"
         + (f", speedup {args.speedup:g}" if args.speedup != 1 else "")
@@ -376,6 +384,8 @@ def main(args: argparse.Namespace) -> int:
     except (LinkError, LinkSetupError) as exc:
         print(f"offboard: error: {exc}", file=sys.stderr, flush=True)
         live.close(), sink.close()
+        if wiring is not None:
+            wiring.close()
         lock.release()
         return EXIT_NO_VEHICLE
     applied = guided = None
@@ -433,6 +443,7 @@ def main(args: argparse.Namespace) -> int:
             approach,
             log=log,
             safety=SafetyMonitor(limits),
+            live=wiring.control if wiring is not None else None,
         )
         guided = _lower_guided_timeout(args, config, session, url, log)
         if args.report is not None:  # for `offboard report` if this process never gets to write its own
@@ -452,6 +463,8 @@ def main(args: argparse.Namespace) -> int:
         if guided is not None:
             guided.restore()  # normal end, Ctrl-C, error stop: the vehicle's own value back
         session.close()
+        if wiring is not None:
+            wiring.close()
         live.close()
         lock.release()
         sink.close()

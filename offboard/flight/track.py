@@ -5,6 +5,10 @@ trip over the link) and its command goes out through the safety limits; while te
 stale, zero velocity goes out, the stack is told so (its dead-time predictor counts it) and the
 row records what was sent. A simulated vehicle is told the scenario clock at t = 0 and then
 about once a second. After `duration_s` the flight stops in a hold.
+
+With `live` (flight/live.py, `offboard run --live`) the stack's reference is the live one: each
+period first hands the inbox's commands to it, and a land request ends the flight in the
+landing hand-back. The stack is reset once, at the start, never between inputs.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ class SentStep:
 
 
 class Track(PhaseStep):
-    def __init__(self, seq, session, stack, output, recorder, settings, log):
+    def __init__(self, seq, session, stack, output, recorder, settings, log, live=None):
         self.seq = seq
         self.session = session
         self.stack = stack
@@ -44,6 +48,7 @@ class Track(PhaseStep):
         self.s = settings
         self.log = log
         self.controller = stack.kind.value
+        self.live = live  # LiveControl, or None: the scenario's reference
         self.last_step = None  # the stack's last ControlStep (telemetry shows it)
         self._next_scenario_time_s = math.inf
 
@@ -53,8 +58,11 @@ class Track(PhaseStep):
         self._announce_scenario_time(0.0)
         self.stack.reset()
         self.stack.notify_sent(self.output.last_mu)
-        self.log(f"at the start; flying the scenario for {self.s.duration_s:g} s with {self.controller}")
+        what = "live input" if self.live is not None else "the scenario"
+        self.log(f"at the start; flying {what} for {self.s.duration_s:g} s with {self.controller}")
         self.seq.enter(Phase.TRACK)
+        if self.live is not None:
+            self.live.begin(0.0)
 
     def _announce_scenario_time(self, t_s: float) -> None:
         """Tell a simulated vehicle the scenario clock (t = 0 now, then ~1 Hz against loss)."""
@@ -76,6 +84,10 @@ class Track(PhaseStep):
         if t >= self.s.duration_s:
             self.log(f"scenario done after {t:.1f} s")
             seq.stop(StopReason.COMPLETED, f"flew {self.s.duration_s:g} s of the scenario", hold=True)
+            return output.send(np.zeros(4), state), None
+        if self.live is not None and state is not None and state.finite and self.live.period(t, state.eta):
+            seq.handback.land = True  # the hand-back of --land: LAND mode, then wait for the disarm
+            seq.stop(StopReason.COMPLETED, f"landing on request after {t:.1f} s live", hold=True)
             return output.send(np.zeros(4), state), None
         if not fresh:
             ms = output.send(np.zeros(4), state)
