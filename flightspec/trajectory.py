@@ -51,6 +51,13 @@ def load_csv_trajectory(path: str | Path) -> CsvTrajectory:
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         raise SpecError(f"{path}: cannot read as UTF-8 text: {exc}") from None
+    return parse_csv_trajectory(text, str(path))
+
+
+def parse_csv_trajectory(text: str, source: str) -> CsvTrajectory:
+    """The CSV body as `load_csv_trajectory` reads it (live input sends it as text);
+    every error names `source`."""
+    path = source
     lines = [
         (n, line)
         for n, line in enumerate(text.splitlines(), start=1)
@@ -101,7 +108,7 @@ def load_csv_trajectory(path: str | Path) -> CsvTrajectory:
     points = data[:, 1:].copy()
     points[:, 3] = np.unwrap(points[:, 3])
     axes = [ClampedCubicSpline.through(t, points[:, k]) for k in range(4)]
-    return CsvTrajectory(Reference(*axes), t, points, str(path))
+    return CsvTrajectory(Reference(*axes), t, points, source)
 
 
 def with_trajectory(scenario, path: str | Path):
