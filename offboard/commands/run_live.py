@@ -66,33 +66,53 @@ class LiveWiring:
     @classmethod
     def build(cls, args, config, scenario, limits, log):
         try:
-            from offboard.live.inbox import LiveInbox
             from offboard.live.reference import LiveLimits, LiveReference
         except ImportError as exc:
             raise SpecError(f"--live: the live input is not installed here ({exc})") from None
+        from offboard.live.commands import validate
+
         mu_max = config.controller.mu_max
         live_limits = LiveLimits.from_vehicle(config.vehicle, mu_max)
         reference = LiveReference(list(scenario.eta0), 0.0, live_limits)
-        inbox = LiveInbox(str(args.vehicle_id), _zenoh_options(args), prefix=args.telemetry_prefix)
         settings = LiveSettings(
             vehicle_id=str(args.vehicle_id), timeout_s=args.live_timeout, tolerance_m=args.live_tolerance
         )
         check_limits = CheckLimits(min_altitude_m=limits.min_altitude_m, geofence=limits.geofence)
-        control = LiveControl(reference, inbox, check_limits, settings, log, live_limits.speed_m_s)
-        return cls(args, reference, control, inbox, log), replace(scenario, reference=reference.reference)
+
+        def check(cmd):
+            return validate(cmd, limits, limits.geofence, max_speed_m_s=live_limits.speed_m_s)
+
+        wiring = cls(args, reference, None, None, log)
+        wiring.limits = (live_limits, check_limits, settings, check)
+        return wiring, replace(scenario, reference=reference.reference)
 
     def open(self, zenoh_session=None) -> None:
-        """Never fails the flight: an inbox that cannot open warns, and the vehicle holds."""
+        """The inbox on the telemetry's session (its own without one). Never fails the flight: an
+        inbox that cannot open warns, and the vehicle holds."""
+        from offboard.live.inbox import LiveInbox
+
+        live_limits, check_limits, settings, check = self.limits
+        args = self.args
+        self.inbox = LiveInbox(
+            str(args.vehicle_id), _zenoh_options(args), prefix=args.telemetry_prefix, session=zenoh_session
+        )
+        self.control = LiveControl(
+            self.reference, self.inbox, check_limits, settings, self._log, live_limits.speed_m_s, validate=check
+        )
         try:
-            self.inbox.open(session=zenoh_session) if zenoh_session is not None else self.inbox.open()
+            self.inbox.open()
+            self._log(f"live: commands on {args.telemetry_prefix}/{args.vehicle_id}/cmd/*")
         except Exception as exc:  # noqa: BLE001
             self._log(f"live: the inbox did not open ({exc}); holding")
-        if getattr(self.args, "ros2", False):
+        if getattr(args, "ros2", False):
             try:
                 from offboard.live.ros2 import Ros2LiveInput
 
-                self.ros2 = Ros2LiveInput(str(self.args.vehicle_id), self.inbox.push)
-                self.ros2.open(zenoh_session if zenoh_session is not None else getattr(self.inbox, "session", None))
+                domain = {} if args.ros_domain_id is None else {"domain_id": args.ros_domain_id}
+                self.ros2 = Ros2LiveInput(str(args.vehicle_id), self.inbox.push, **domain)
+                self.ros2.open(zenoh_session if zenoh_session is not None else self.inbox._session)
+                self.control.state_outputs.append(self.ros2)
+                self._log(f"live: ROS 2 input on /{args.vehicle_id}/goal_pose and /{args.vehicle_id}/plan")
             except Exception as exc:  # noqa: BLE001
                 self._log(f"live: no ROS 2 input ({exc})")
                 self.ros2 = None
@@ -105,9 +125,8 @@ class LiveWiring:
                 part.close()
             except Exception as exc:  # noqa: BLE001
                 self._log(f"live: closing {type(part).__name__}: {exc}")
-        summary = getattr(self.inbox, "summary", None)
-        if summary is not None:
-            self._log(f"live: inbox {summary()}")
+        if self.inbox is not None:
+            self._log(f"live: inbox {self.inbox.summary()}")
 
 
 def _zenoh_options(args):

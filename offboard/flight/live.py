@@ -1,6 +1,6 @@
 """The live side of TRACK (`offboard run --live`): commands in, the one reference moved, state out.
 
-    LiveControl(reference, inbox, limits, settings, log)
+    LiveControl(reference, inbox, limits, settings, log, speed_m_s, validate=None)
       .begin(t_s)                  live from now: holding where the reference is, the sender's clock started
       .period(t_s, eta_enu) -> bool  one period: drain, check, apply, ack, time out, publish; True: land
       .refuse_pending(why)         before the vehicle is live, or after: every command refused (not_flying)
@@ -10,8 +10,9 @@ The control stack is built once on `reference.reference` and never reset between
 reference moves, and it moves C2-continuously (offboard/live/reference.py), so the estimators carry
 from one goal to the next. Commands are in the autopilot's local NED; the reference works in ENU
 and the conversion happens here, once. Every command is checked before it touches the reference
-(vehicle id, finite, inside the geofence, above the floor, within the limits), whatever checks
-its way in made already: nothing the safety monitor would refuse becomes a reference. Times are
+(offboard.live.commands.validate, then vehicle id, finite, inside the geofence, above the floor,
+within the limits here again): nothing the safety monitor would refuse becomes a reference. The
+state goes to the inbox and to every other output in `state_outputs` (the ROS 2 topic). Times are
 scenario seconds (t = 0 when the vehicle went live).
 """
 
@@ -62,9 +63,14 @@ def _finite(*values) -> bool:
 
 
 class LiveControl:
-    def __init__(self, reference, inbox, limits: CheckLimits, settings: LiveSettings, log, speed_m_s: float):
+    def __init__(
+        self, reference, inbox, limits: CheckLimits, settings: LiveSettings, log, speed_m_s: float, validate=None
+    ):
+        """validate(cmd) -> Refusal | None: the way in's own check, run before this one's."""
         self.ref = reference
         self.inbox = inbox
+        self.validate = validate
+        self.state_outputs = [inbox]
         self.limits = limits
         self.s = settings
         self.log = log
@@ -119,7 +125,9 @@ class LiveControl:
         return False
 
     def summary(self) -> dict:
+        inbox = getattr(self.inbox, "summary", None)
         return {
+            "inbox": inbox() if inbox is not None else None,
             "accepted": dict(self.accepted),
             "refused": dict(self.refused),
             "refused_by_command": dict(self.refused_by_command),
@@ -133,7 +141,8 @@ class LiveControl:
         if isinstance(item, Refusal):  # refused on the way in (malformed, ...): acked there, counted here
             self.refused[item.kind] += 1
             return False
-        refusal = self._check(t_s, item)
+        refusal = self.validate(item) if self.validate is not None else None
+        refusal = refusal or self._check(t_s, item)
         if refusal is not None:
             self._refuse(item, refusal)
             return False
@@ -268,7 +277,8 @@ class LiveControl:
         self._next_publish_s = t_s + 1.0 / self.s.state_rate_hz
         target = np.asarray(self.ref.target_eta_enu(), float)
         detail.setdefault("seq", self._goal["seq"] if self._goal else None)
-        try:
-            self.inbox.publish_state(state, t_s=round(t_s, 3), target_enu_m=np.round(target[:3], 3).tolist(), **detail)
-        except Exception as exc:  # noqa: BLE001 - a state that cannot go out never stops the flight
-            self.log(f"live: state not published ({exc})")
+        for out in self.state_outputs:
+            try:
+                out.publish_state(state, t_s=round(t_s, 3), target_enu_m=np.round(target[:3], 3).tolist(), **detail)
+            except Exception as exc:  # noqa: BLE001 - a state that cannot go out never stops the flight
+                self.log(f"live: state not published on {type(out).__name__} ({exc})")
