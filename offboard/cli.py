@@ -13,7 +13,22 @@ import sys
 from flightspec import SpecError
 from flightspec.cli_help import HelpFormatter, add_version
 
-SUBCOMMANDS = ("experiment", "run", "bench", "identify", "watch", "record", "plot", "report", "router", "impair")
+SUBCOMMANDS = (
+    "experiment",
+    "run",
+    "bench",
+    "identify",
+    "watch",
+    "record",
+    "plot",
+    "report",
+    "router",
+    "impair",
+    "goto",
+    "hold",
+    "land",
+    "send_trajectory",
+)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -4,7 +4,9 @@ One row per vehicle. The default view fits 80 terminal columns: vehicle (red whe
 liveliness is gone), step rate, scenario time, position error, solver time and status.
 `--wide` adds the controller, yaw error, disturbance estimates against the plant's truth
 (when a sitl-plant publishes it), link state and publisher drops; `--columns` picks any
-set. `--json` prints one JSON line per control step instead (all
+set. A vehicle flying `offboard run --live` gets a line under the table with its live state
+(holding / moving / arrived / landing, seq, distance to the goal, refusals); `--columns ...,live`
+shows it as a column instead. `--json` prints one JSON line per control step instead (all
 seven topics of the step plus the latest truth); `--count N` exits after N steps.
 """
 
@@ -20,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 
 from flightspec import SpecError
+from offboard.live.inbox import STATE as LIVE_STATE
 from offboard.telemetry import schema
 from offboard.telemetry.listener import StepAssembler, TelemetryListener, tracking_errors
 from offboard.telemetry.session import ZenohOptions, ZenohSetupError, add_zenoh_args, describe, open_session
@@ -57,6 +60,7 @@ class VehicleView:
     rx_times: collections.deque = field(default_factory=lambda: collections.deque(maxlen=90))
     solve_ms: collections.deque = field(default_factory=lambda: collections.deque(maxlen=90))
     steps: int = 0
+    live: dict | None = None  # the last live/state (offboard run --live)
 
     def add(self, record: dict) -> None:
         self.last = record
@@ -148,6 +152,22 @@ def _drops(v, r, now) -> str:
     return str(pub.get("dropped_queue_full", 0) + pub.get("publish_failed", 0))
 
 
+def live_text(live: dict | None) -> str:
+    """'moving seq 12 2.31 m' from a live/state payload; '-' without one."""
+    if not live:
+        return "-"
+    parts = [str(live.get("state", "?"))]
+    if live.get("seq") is not None:
+        parts.append(f"seq {live['seq']}")
+    dist = live.get("distance_m")
+    if isinstance(dist, (int, float)):
+        parts.append(f"{dist:.2f} m")
+    refused = sum(sum(v.values()) for v in (live.get("refused") or {}).values() if isinstance(v, dict))
+    if refused:
+        parts.append(f"{refused} refused")
+    return " ".join(parts)
+
+
 COLUMNS = {
     "vehicle": Column("vehicle", _vehicle, justify="left"),
     "alive": Column("alive", _alive, justify="left"),
@@ -165,6 +185,7 @@ COLUMNS = {
     "pos_truth": Column("pos err vs\ntruth m", _pos_vs_truth),
     "link": Column("link", lambda v, r, now: r["status"].get("link", "") or "-", wrap=True, justify="left"),
     "drops": Column("drops", _drops),
+    "live": Column("live", lambda v, r, now: live_text(v.live), wrap=True, justify="left"),
 }
 COMPACT = ("vehicle", "rate", "t", "e_pos", "solve", "status")  # fits 80 columns
 WIDE = (
@@ -212,11 +233,14 @@ def build_table(views: dict[str, VehicleView], now: float, link_text: str, colum
         v = views[vid]
         r = v.last
         if r is None:
-            t.add_row(*[COLUMNS[c].cell(v, r, now) if c in ("vehicle", "alive") else "-" for c in columns])
+            t.add_row(*[COLUMNS[c].cell(v, r, now) if c in ("vehicle", "alive", "live") else "-" for c in columns])
             continue
         t.add_row(*[COLUMNS[c].cell(v, r, now) for c in columns])
     if not views:
         t.caption = "waiting for a vehicle's telemetry ..."
+    elif "live" not in columns and any(v.live for v in views.values()):
+        t.caption = "\n".join(f"live {vid}: {live_text(v.live)}" for vid, v in sorted(views.items()) if v.live)
+        t.caption_justify = "left"
     return t
 
 
@@ -258,8 +282,11 @@ def main(args: argparse.Namespace) -> int:
                         view.alive = ev.alive
                     else:
                         view.truth_alive = ev.alive
+                if ev.kind == "data" and ev.prefix == args.prefix and ev.topic == LIVE_STATE:
+                    view.live = ev.payload
                 record = assembler.feed(ev)
                 if record is not None:
+                    record["live"] = view.live
                     view.add(record)
                     seen += 1
                     if args.json:
