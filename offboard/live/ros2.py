@@ -4,7 +4,7 @@ A ROS 2 machine with `RMW_IMPLEMENTATION=rmw_zenoh_cpp` sees a node `/<id>/offbo
 
     /<id>/goal_pose    geometry_msgs/msg/PoseStamped  subscribed; frame odom (ENU) -> a Goal
     /<id>/plan         nav_msgs/msg/Path              subscribed; frame odom, pose stamps as timing -> a Trajectory
-    /<id>/live_state   std_msgs/msg/String            published; JSON {"vehicle_id", "state", "stamp_ns", ...}
+    /<id>/live_state   std_msgs/msg/String            published; JSON {"vehicle_id", "state", "stamp_s", ...}
 
 Every sample becomes a Goal, a Trajectory or a Refusal handed to one sink callable (the
 Zenoh inbox's push): decoding errors and frames we cannot trust are refused with the reason,
@@ -15,6 +15,7 @@ Wire conventions (keys, tokens, attachments, type hashes): flightspec/ros2/rmw_z
 from __future__ import annotations
 
 import json
+import logging
 import math
 import threading
 import time
@@ -34,6 +35,8 @@ ACCEPTED_FRAME = msgs.ODOM_FRAME
 QUATERNION_ZERO = 1e-9  # a quaternion this short means "no heading asked"
 NODE_ID = 1  # the telemetry node (Ros2Sink) is 0 when both share a session
 FIRST_ENTITY_ID = 100  # above the telemetry node's entity ids, for the same reason
+
+log = logging.getLogger(__name__)
 
 
 # --- pure conversions ---------------------------------------------------------------------
@@ -132,8 +135,25 @@ def trajectory_from_cdr(cdr: bytes, vehicle_id: str, seq: int) -> Trajectory | R
     return Trajectory(vehicle_id=vehicle_id, seq=seq, points=tuple(points))
 
 
-def state_json(vehicle_id: str, state: LiveState, stamp_ns: int, **detail) -> str:
-    return json.dumps({"vehicle_id": vehicle_id, "state": state.value, "stamp_ns": int(stamp_ns), **detail})
+def _jsonable(value):
+    """numpy arrays and tuples to lists, non-finite floats to null (JSON has no NaN), enums to values."""
+    if hasattr(value, "tolist"):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, LiveState):
+        return value.value
+    return value
+
+
+def state_json(vehicle_id: str, state: LiveState, stamp_s: float, **detail) -> str:
+    """The body the Zenoh side's live/state carries too: vehicle_id, state, stamp_s, the details."""
+    body = {"vehicle_id": vehicle_id, "state": state.value, "stamp_s": float(stamp_s), **_jsonable(detail)}
+    return json.dumps(body, default=str)
 
 
 def string_cdr(text: str) -> bytes:
@@ -174,6 +194,7 @@ class Ros2LiveInput:
         self.received: Counter = Counter()  # per topic, every sample (its count is the seq)
         self.refused: Counter = Counter()  # per refusal kind
         self.last_refusal: Refusal | None = None
+        self.dropped = 0  # items the sink said it could not take (returned False)
         msgs.typestore()  # fail here, with the install hint
         # rosbags builds its (de)serialisers on first use: here, not on zenoh's thread
         string_cdr("")
@@ -285,14 +306,19 @@ class Ros2LiveInput:
         if isinstance(out, Refusal):
             self._refuse(Refusal(out.kind, f"{self.topic(name)}: {out.reason}"))
             return
-        self._sink(out)
+        self._deliver(out)
+
+    def _deliver(self, item) -> None:
+        if self._sink(item) is False:  # the inbox's push: its queue was full
+            with self._lock:
+                self.dropped += 1
 
     def _refuse(self, refusal: Refusal, deliver: bool = True) -> None:
         with self._lock:
             self.refused[refusal.kind] += 1
             self.last_refusal = refusal
         if deliver:
-            self._sink(refusal)
+            self._deliver(refusal)
 
     def publish_state(self, state: LiveState, **detail) -> None:
         """The live state on /<id>/live_state as JSON in a std_msgs/String: no standard ROS type
@@ -300,5 +326,8 @@ class Ros2LiveInput:
         as in any script."""
         if self._state_pub is None:
             return
-        stamp_ns = int(self._clock() * 1e9)
-        self._state_pub.put(string_cdr(state_json(self.vehicle_id, state, stamp_ns, **detail)), stamp_ns)
+        stamp_s = float(self._clock())
+        try:
+            self._state_pub.put(string_cdr(state_json(self.vehicle_id, state, stamp_s, **detail)), int(stamp_s * 1e9))
+        except Exception as exc:  # a closed session must not stop the flight
+            log.warning("ROS 2 live_state: publish failed: %s", exc)

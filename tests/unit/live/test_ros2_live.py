@@ -192,6 +192,13 @@ def test_samples_reach_the_sink_numbered_per_topic_and_bad_ones_are_counted():
     assert live.received == {"goal_pose": 4, "plan": 1} and live.refused == {"malformed": 2}
 
 
+def test_a_full_sink_is_counted_as_dropped():
+    session = FakeSession()
+    live = lr.Ros2LiveInput("v0", lambda cmd: False).open(session)
+    session.subs["0/v0/goal_pose/**"].callback(FakeSample(pub.goal_pose_key("v0"), pub.goal_pose_cdr(1, 2, -3, 0)))
+    assert live.dropped == 1 and live.refused == {}
+
+
 def test_a_failing_sink_is_counted_not_raised_into_zenoh():
     session = FakeSession()
 
@@ -208,15 +215,16 @@ def test_state_is_json_in_a_std_msgs_string_with_an_rmw_zenoh_attachment():
     live = lr.Ros2LiveInput("v0", lambda c: None, clock=lambda: 12.5)
     live.publish_state(LiveState.MOVING)  # before open: nothing, no error
     live.open(session)
-    live.publish_state(LiveState.ARRIVED, goal_seq=4, distance_m=0.12)
+    live.publish_state(LiveState.ARRIVED, goal_seq=4, distance_m=0.12, target_ned_m=np.array([1.0, math.nan, -2.0]))
     ((payload, attachment),) = session.pubs[f"0/v0/live_state/std_msgs::msg::dds_::String_/{STRING_HASH}"].puts
     body = json.loads(msgs.deserialize(payload, lr.STRING).data)
     assert body == {
         "vehicle_id": "v0",
         "state": "arrived",
-        "stamp_ns": 12_500_000_000,
+        "stamp_s": 12.5,
         "goal_seq": 4,
         "distance_m": 0.12,
+        "target_ned_m": [1.0, None, -2.0],
     }
     a = rz.decode_attachment(attachment)
     token = [k for _, what, k in session.log if what == "token" and "/MP/" in k][0]
