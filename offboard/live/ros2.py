@@ -26,6 +26,7 @@ from flightspec.ros2 import messages as msgs
 from flightspec.ros2 import rmw_zenoh as rz
 from offboard.frames import yaw_enu_to_ned_rad
 from offboard.live.commands import Goal, LiveState, Refusal, Trajectory, TrajectoryPoint
+from offboard.telemetry.ros2_sink import domain_id_from_env
 
 NODE_NAME = "offboard_live"
 GOAL_TOPIC, PLAN_TOPIC, STATE_TOPIC = "goal_pose", "plan", "live_state"
@@ -167,21 +168,22 @@ class Ros2LiveInput:
     """The ROS 2 side of live input: subscriptions with MS tokens, the state publisher with its MP token.
 
     Constructing does no I/O; open(session) declares on a session the caller owns (close()
-    leaves it open). Samples are decoded on zenoh's thread and handed to `sink` there."""
+    leaves it open). Samples are decoded on zenoh's thread and handed to `sink` there.
+    `domain_id` None: $ROS_DOMAIN_ID, else 0, as the telemetry's ROS 2 topics."""
 
     def __init__(
         self,
         vehicle_id: str,
         sink: Callable[[object], None],
         *,
-        domain_id: int = 0,
+        domain_id: int | None = None,
         qos: str | None = None,
         node_id: int = NODE_ID,
         clock=time.time,
     ):
         self.namespace = rz.check_name(f"/{vehicle_id}", "--vehicle-id (the ROS 2 namespace)")
         self.vehicle_id = vehicle_id
-        self.domain_id = rz.check_domain_id(domain_id)
+        self.domain_id = rz.check_domain_id(domain_id_from_env() if domain_id is None else domain_id)
         self.qos = qos or rz.qos_keyexpr()
         self.node_id = int(node_id)
         self._sink = sink

@@ -39,7 +39,7 @@ def link():
     )
     receiver = open_session(ZenohOptions(connect=(ep,)))
     inbox: queue.Queue = queue.Queue()
-    live = Ros2LiveInput("v0", inbox.put).open(receiver)
+    live = Ros2LiveInput("v0", inbox.put, domain_id=0).open(receiver)
     try:
         assert pub.wait_for_subscriber(sender, "v0", "goal_pose") and pub.wait_for_subscriber(sender, "v0", "plan")
         yield sender, live, inbox, events

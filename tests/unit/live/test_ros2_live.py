@@ -175,7 +175,7 @@ def test_keys_and_tokens_are_rmw_zenoh_s_for_a_subscriber_and_a_publisher():
 
 def test_samples_reach_the_sink_numbered_per_topic_and_bad_ones_are_counted():
     session, got = FakeSession(), []
-    live = lr.Ros2LiveInput("v0", got.append).open(session)
+    live = lr.Ros2LiveInput("v0", got.append, domain_id=0).open(session)
     on_goal, on_plan = session.subs["0/v0/goal_pose/**"].callback, session.subs["0/v0/plan/**"].callback
     on_goal(FakeSample(pub.goal_pose_key("v0"), pub.goal_pose_cdr(1, 2, -3, 0.5)))
     on_goal(FakeSample(pub.goal_pose_key("v0"), b"\x00\x01\x00\x00bad"))
@@ -194,7 +194,7 @@ def test_samples_reach_the_sink_numbered_per_topic_and_bad_ones_are_counted():
 
 def test_a_full_sink_is_counted_as_dropped():
     session = FakeSession()
-    live = lr.Ros2LiveInput("v0", lambda cmd: False).open(session)
+    live = lr.Ros2LiveInput("v0", lambda cmd: False, domain_id=0).open(session)
     session.subs["0/v0/goal_pose/**"].callback(FakeSample(pub.goal_pose_key("v0"), pub.goal_pose_cdr(1, 2, -3, 0)))
     assert live.dropped == 1 and live.refused == {}
 
@@ -205,14 +205,14 @@ def test_a_failing_sink_is_counted_not_raised_into_zenoh():
     def sink(cmd):
         raise RuntimeError("inbox full")
 
-    live = lr.Ros2LiveInput("v0", sink).open(session)
+    live = lr.Ros2LiveInput("v0", sink, domain_id=0).open(session)
     session.subs["0/v0/goal_pose/**"].callback(FakeSample(pub.goal_pose_key("v0"), pub.goal_pose_cdr(1, 2, -3, 0)))
     assert live.refused == {"malformed": 1} and "inbox full" in live.last_refusal.reason
 
 
 def test_state_is_json_in_a_std_msgs_string_with_an_rmw_zenoh_attachment():
     session = FakeSession()
-    live = lr.Ros2LiveInput("v0", lambda c: None, clock=lambda: 12.5)
+    live = lr.Ros2LiveInput("v0", lambda c: None, domain_id=0, clock=lambda: 12.5)
     live.publish_state(LiveState.MOVING)  # before open: nothing, no error
     live.open(session)
     live.publish_state(LiveState.ARRIVED, goal_seq=4, distance_m=0.12, target_ned_m=np.array([1.0, math.nan, -2.0]))
@@ -229,3 +229,12 @@ def test_state_is_json_in_a_std_msgs_string_with_an_rmw_zenoh_attachment():
     a = rz.decode_attachment(attachment)
     token = [k for _, what, k in session.log if what == "token" and "/MP/" in k][0]
     assert (a.sequence_number, a.source_timestamp_ns, a.gid) == (1, 12_500_000_000, rz.gid_of(token))
+
+
+def test_the_domain_comes_from_ros_domain_id_as_the_telemetry_s(monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", "7")
+    assert lr.Ros2LiveInput("v0", print).keyexpr("plan", msgs.PATH) == pub.plan_key("v0", 7)
+    monkeypatch.delenv("ROS_DOMAIN_ID")
+    assert lr.Ros2LiveInput("v0", print).domain_id == 0
+    with pytest.raises(rz.Ros2NameError):
+        lr.Ros2LiveInput("v-0", print)  # not a ROS name token
