@@ -80,6 +80,8 @@ class LiveControl:
         self.refused_by_command: Counter = Counter()
         self.arrivals: list[dict] = []
         self.timeouts: list[dict] = []
+        self.switches: list[dict] = []  # each input's start: the reference's jump in eta, eta', eta''
+        self._was_moving = False
         self.state = LiveState.HOLDING
         self._goal: dict | None = None  # the input being flown, until it is arrived or replaced
         self._settling: dict | None = None  # the last arrival, its hold error being measured
@@ -87,6 +89,8 @@ class LiveControl:
         self._timed_out = False
         self._next_publish_s = 0.0
         self._t0_s: float | None = None
+        self._seq: int | None = None  # the last accepted command's, repeated in every state
+        self._distance_m: float | None = None  # the vehicle from the reference's target, last period
 
     # -- the flight's side --
     def begin(self, t_s: float) -> None:
@@ -116,6 +120,7 @@ class LiveControl:
             return True
         if self.s.timeout_s is not None and not self._timed_out and t_s - self._last_command_s >= self.s.timeout_s:
             self._timed_out = True
+            self._settled()
             stop_s = self.ref.hold(t_s)
             self._goal = None
             self.timeouts.append({"t_s": round(t_s, 3), "silent_s": round(t_s - self._last_command_s, 3)})
@@ -133,6 +138,7 @@ class LiveControl:
             "refused_by_command": dict(self.refused_by_command),
             "arrivals": self.arrivals,
             "timeouts": self.timeouts,
+            "switches": self.switches,
             "state": self.state.value,
         }
 
@@ -147,14 +153,20 @@ class LiveControl:
             self._refuse(item, refusal)
             return False
         kind = KINDS[type(item)]
+        if not isinstance(item, Land):
+            try:
+                self._apply(t_s, item)
+            except ValueError as exc:  # the reference's own refusal (TooFast is one): it changed nothing
+                self._refuse(item, Refusal("too_fast", str(exc)))
+                return False
         self._last_command_s = t_s
         self._timed_out = False
+        self._seq = item.seq
         self.accepted[kind] += 1
         self.inbox.ack(Ack(item.vehicle_id, item.seq, True, kind))
         if isinstance(item, Land):
             self.log(f"live: land requested (seq {item.seq})")
             return True
-        self._apply(t_s, item)
         return False
 
     def _refuse(self, cmd, refusal: Refusal) -> None:
@@ -179,7 +191,7 @@ class LiveControl:
             why = self.ref.check(t_s, target, cmd.speed_m_s)
             return None if why is None else Refusal("too_fast", why)
         if isinstance(cmd, Trajectory):
-            return self._check_trajectory(cmd)
+            return self._check_trajectory(t_s, cmd)
         return None
 
     def _check_point(self, eta_enu) -> Refusal | None:
@@ -190,7 +202,7 @@ class LiveControl:
             return Refusal("geofence", f"ENU {np.round(eta_enu[:3], 2).tolist()} is outside {lim.geofence.describe()}")
         return None
 
-    def _check_trajectory(self, cmd: Trajectory) -> Refusal | None:
+    def _check_trajectory(self, t_s: float, cmd: Trajectory) -> Refusal | None:
         pts = cmd.points
         if len(pts) < 2:
             return Refusal("malformed", "a trajectory needs at least two points")
@@ -207,21 +219,42 @@ class LiveControl:
         speeds = np.linalg.norm(np.diff(etas[:, :2], axis=0), axis=1) / np.diff(times)
         if speeds.max() > self.speed_m_s:
             return Refusal("too_fast", f"{speeds.max():.2f} m/s between points; the limit is {self.speed_m_s:g} m/s")
-        return None
+        check = getattr(self.ref, "check_follow", None)
+        why = check(t_s, times, etas) if check is not None else None
+        return None if why is None else Refusal("too_fast", why)
 
     def _apply(self, t_s: float, cmd) -> None:
+        self._settled()
+        before = self._sample(t_s)
+        self._change(t_s, cmd)
+        after = self._sample(t_s)
+        if before is not None and after is not None:  # C2: the new input starts from the reference's state
+            jumps = [float(np.abs(np.asarray(b)[:3] - np.asarray(a)[:3]).max()) for b, a in zip(before, after)]
+            self.switches.append(
+                {"t_s": round(t_s, 3), "seq": cmd.seq, "kind": KINDS[type(cmd)], "moving": self._was_moving}
+                | dict(zip(("jump_m", "jump_m_s", "jump_m_s2"), (float(f"{j:.3g}") for j in jumps)))
+            )
+
+    def _sample(self, t_s: float):
+        reference = getattr(self.ref, "reference", None)
+        if reference is None:
+            return None
+        r = reference.sample(t_s)
+        self._was_moving = bool(self.ref.moving(t_s))
+        return r.eta, r.eta_dot, r.eta_ddot
+
+    def _change(self, t_s: float, cmd) -> None:
         if isinstance(cmd, Goal):
             target = goal_eta_enu(cmd)
             end_s = self.ref.goto(t_s, target, cmd.speed_m_s)
             self._start(t_s, cmd.seq, "goal", target, end_s)
         elif isinstance(cmd, Trajectory):
             etas = np.array([point_eta_enu(p) for p in cmd.points])
-            end_s = self.ref.follow(t_s, t_s + np.array([p.t_s for p in cmd.points], float), etas)
+            end_s = self.ref.follow(t_s, np.array([p.t_s for p in cmd.points], float), etas)
             self._start(t_s, cmd.seq, "trajectory", etas[-1], end_s)
         else:  # Hold
             stop_s = self.ref.hold(t_s)
             self._goal = None
-            self._settling = None
             self.log(f"live: hold (seq {cmd.seq}), at rest by t = {stop_s:.2f} s")
             self._publish(t_s, LiveState.HOLDING, why="hold", seq=cmd.seq)
 
@@ -229,7 +262,6 @@ class LiveControl:
         if self._goal is not None:
             self.log(f"live: {self._goal['kind']} seq {self._goal['seq']} replaced")
         self._goal = {"seq": seq, "kind": kind, "t_command_s": t_s, "end_s": float(end_s), "target": target_enu}
-        self._settling = None
         self.log(
             f"live: {kind} seq {seq} to {np.round(target_enu[:3], 2).tolist()} (ENU), "
             f"the reference there at t = {end_s:.2f} s"
@@ -239,6 +271,8 @@ class LiveControl:
     # -- state --
     def _track(self, t_s: float, eta: np.ndarray) -> None:
         g = self._goal
+        target = np.asarray(self.ref.target_eta_enu(), float)
+        self._distance_m = round(float(np.linalg.norm(eta[:3] - target[:3])), 4)
         if g is not None:
             err = float(np.linalg.norm(eta[:3] - g["target"][:3]))
             if not self.ref.moving(t_s) and err <= self.s.tolerance_m:
@@ -264,19 +298,28 @@ class LiveControl:
         if st is not None:
             st["errors"].append(float(np.linalg.norm(eta[:3] - st["target"][:3])))
             if t_s >= st["until_s"]:
-                e = np.asarray(st["errors"])
-                st["arrival"].update(
-                    hold_max_m=round(float(e.max()), 4), hold_rms_m=round(float(np.sqrt((e**2).mean())), 4)
-                )
-                self._settling = None
+                self._settled()
         if t_s >= self._next_publish_s:
             self._publish(t_s, self.state)
+
+    def _settled(self) -> None:
+        """The hold error after the last arrival, over settle_s or until the next input came."""
+        st, self._settling = self._settling, None
+        if st is not None and st["errors"]:
+            e = np.asarray(st["errors"])
+            st["arrival"].update(
+                hold_max_m=round(float(e.max()), 4),
+                hold_rms_m=round(float(np.sqrt((e**2).mean())), 4),
+                hold_periods=len(e),
+            )
 
     def _publish(self, t_s: float, state: LiveState, **detail) -> None:
         self.state = state
         self._next_publish_s = t_s + 1.0 / self.s.state_rate_hz
         target = np.asarray(self.ref.target_eta_enu(), float)
-        detail.setdefault("seq", self._goal["seq"] if self._goal else None)
+        detail.setdefault("seq", self._seq)
+        if self._distance_m is not None:
+            detail.setdefault("distance_m", self._distance_m)
         for out in self.state_outputs:
             try:
                 out.publish_state(state, t_s=round(t_s, 3), target_enu_m=np.round(target[:3], 3).tolist(), **detail)

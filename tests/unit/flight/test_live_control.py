@@ -31,7 +31,7 @@ class FakeReference:
     def follow(self, t_s, knots, etas):
         self.calls.append(("follow", t_s, np.asarray(knots).copy()))
         self.target = np.asarray(etas[-1], float)
-        self.until_s = float(knots[-1])
+        self.until_s = t_s + float(knots[-1])
         return self.until_s
 
     def hold(self, t_s):
@@ -167,13 +167,13 @@ def test_refusals_from_the_way_in_are_counted_and_a_good_goal_after_them_flies()
     assert [c[0] for c in ref.calls] == ["goto"]
 
 
-def test_trajectory_knots_are_on_the_flight_clock():
+def test_trajectory_knots_are_the_trajectorys_own_times():
     ctl, ref, inbox, _ = make()
     pts = (TrajectoryPoint(0.0, 0.0, 0.0, -3.0), TrajectoryPoint(2.0, 1.0, 1.0, -3.0))
     inbox.queue.append(Trajectory("1", 3, pts))
     ctl.period(5.0, [0.0, 0.0, 3.0, 0.0])
     kind, t_s, knots = ref.calls[-1]
-    assert kind == "follow" and list(knots) == [5.0, 7.0]
+    assert kind == "follow" and t_s == 5.0 and list(knots) == [0.0, 2.0]
     assert inbox.acks[-1].kind == "trajectory" and inbox.acks[-1].accepted
 
 
@@ -225,3 +225,27 @@ def test_state_is_published_a_few_times_a_second_when_nothing_changes():
     n0 = len(inbox.states)
     fly(ctl, 0.0, 2.0, [0.0, 0.0, 3.0, 0.0])
     assert 7 <= len(inbox.states) - n0 <= 9  # 4 Hz over 2 s
+
+
+def test_a_replaced_goal_keeps_the_real_reference_c2_and_is_recorded():
+    from offboard.config import load_config
+    from offboard.live.reference import LiveLimits, LiveReference
+
+    cfg = load_config()
+    ref = LiveReference([0.0, 0.0, 3.0, 0.0], 0.0, LiveLimits.from_vehicle(cfg.vehicle, cfg.controller.mu_max))
+    inbox = FakeInbox()
+    ctl = LiveControl(ref, inbox, CheckLimits(1.0, FENCE), LiveSettings(), lambda _l: None, speed_m_s=2.0)
+    ctl.begin(0.0)
+    inbox.queue.append(Goal("1", 1, 0.0, 4.0, -3.0))
+    ctl.period(0.5, [0.0, 0.0, 3.0, 0.0])
+    inbox.queue.append(Goal("1", 2, 3.0, 0.0, -4.0))
+    ctl.period(2.0, [1.0, 0.0, 3.0, 0.0])  # mid-way: moving, accelerating
+    inbox.queue.append(Trajectory("1", 3, (TrajectoryPoint(0.0, 3.0, 0.0, -4.0), TrajectoryPoint(4.0, 4.0, 1.0, -4.0))))
+    ctl.period(2.5, [1.0, 0.0, 3.0, 0.0])
+    first, replaced, follow = ctl.summary()["switches"]
+    assert replaced["moving"] and replaced["seq"] == 2 and follow["kind"] == "trajectory"
+    v_before = ref.sample(2.0 - 1e-6).eta_dot
+    assert np.linalg.norm(v_before[:3]) > 0.3  # the first goal was under way
+    for sw in (first, replaced, follow):
+        assert sw["jump_m"] < 1e-9 and sw["jump_m_s"] < 1e-9 and sw["jump_m_s2"] < 1e-9, sw
+    assert [a.accepted for a in inbox.acks] == [True, True, True]
