@@ -120,9 +120,10 @@ class LiveControl:
             return True
         if self.s.timeout_s is not None and not self._timed_out and t_s - self._last_command_s >= self.s.timeout_s:
             self._timed_out = True
-            self._settled()
+            if self.ref.moving(t_s):  # at rest already (on its goal), a hold changes nothing: the arrival stands
+                self._settled()
+                self._goal = None
             stop_s = self.ref.hold(t_s)
-            self._goal = None
             self.timeouts.append({"t_s": round(t_s, 3), "silent_s": round(t_s - self._last_command_s, 3)})
             self.log(f"live: no command for {self.s.timeout_s:g} s; holding (at rest by t = {stop_s:.2f} s)")
             self._publish(t_s, LiveState.HOLDING, why="timeout")

@@ -2,7 +2,9 @@
 the stack reset once (at the start) and the report's `live` block written."""
 
 import numpy as np
+import pytest
 
+from offboard.cli import main
 from offboard.controllers.approach import ApproachLaw
 from offboard.flight.live import CheckLimits, LiveControl, LiveSettings
 from offboard.flight.safety import SafetyLimits, SafetyMonitor
@@ -82,3 +84,17 @@ def test_goal_flown_until_the_duration_and_the_stack_never_reset_between_goals()
     assert stack.resets == 1
     assert result.timing["live"]["accepted"] == {"goal": 2}
     assert any("live: goal seq 1 replaced" in line for line in log)
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--live-timeout", "5"], "--live-timeout: needs --live"),
+        (["--live", "--live-timeout", "0"], "--live-timeout: must be a positive number"),
+        (["--live", "--live-tolerance", "nan"], "--live-tolerance: must be a positive number"),
+        (["--live", "--trajectory", "config/trajectories/x.csv"], "offboard send-trajectory"),
+    ],
+)
+def test_live_flags_are_checked_before_anything_opens(argv, needle, capsys):
+    assert main(["run", *argv]) == 2
+    assert needle in capsys.readouterr().err
