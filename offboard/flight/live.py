@@ -81,7 +81,6 @@ class LiveControl:
         self.arrivals: list[dict] = []
         self.timeouts: list[dict] = []
         self.switches: list[dict] = []  # each input's start: the reference's jump in eta, eta', eta''
-        self._was_moving = False
         self.state = LiveState.HOLDING
         self._goal: dict | None = None  # the input being flown, until it is arrived or replaced
         self._settling: dict | None = None  # the last arrival, its hold error being measured
@@ -226,13 +225,14 @@ class LiveControl:
 
     def _apply(self, t_s: float, cmd) -> None:
         self._settled()
+        moving = bool(self.ref.moving(t_s))  # under way when this input replaced the last
         before = self._sample(t_s)
         self._change(t_s, cmd)
         after = self._sample(t_s)
         if before is not None and after is not None:  # C2: the new input starts from the reference's state
             jumps = [float(np.abs(np.asarray(b)[:3] - np.asarray(a)[:3]).max()) for b, a in zip(before, after)]
             self.switches.append(
-                {"t_s": round(t_s, 3), "seq": cmd.seq, "kind": KINDS[type(cmd)], "moving": self._was_moving}
+                {"t_s": round(t_s, 3), "seq": cmd.seq, "kind": KINDS[type(cmd)], "moving": moving}
                 | dict(zip(("jump_m", "jump_m_s", "jump_m_s2"), (float(f"{j:.3g}") for j in jumps)))
             )
 
@@ -241,7 +241,6 @@ class LiveControl:
         if reference is None:
             return None
         r = reference.sample(t_s)
-        self._was_moving = bool(self.ref.moving(t_s))
         return r.eta, r.eta_dot, r.eta_ddot
 
     def _change(self, t_s: float, cmd) -> None:

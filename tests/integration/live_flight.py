@@ -111,17 +111,25 @@ class LiveFlight:
 
         return wait_for(find, timeout_s)
 
-    def finish(self, timeout_s=90):
-        rc = self.run.wait(timeout=timeout_s)
+    def close(self) -> None:
+        """The test's own Zenoh session (a session left open keeps the test process alive)."""
+        if self.session is None:
+            return
         for sub in self._subs:
             sub.undeclare()
         self.session.close()
+        self.session = None
+
+    def finish(self, timeout_s=90):
+        rc = self.run.wait(timeout=timeout_s)
+        self.close()
         out = self.run.output()
         data = json.loads((self.report / "results.json").read_text())
         name = next(k for k in data if not k.startswith("_"))
         with open(self.report / f"{name}.csv") as fh:
             rows = list(csv.DictReader(fh))
-        cols = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+        numeric = [k for k in rows[0] if k not in ("fallback",)]
+        cols = {k: np.array([float(r[k]) for r in rows]) for k in numeric}
         return rc, out, data[name], cols
 
 
