@@ -58,7 +58,6 @@ def test_live_goals_on_real_px4(px4_sih, spawn, tmp_path):  # noqa: F811
     _check(f, "real PX4", "AUTO.LAND")
 
 
-@pytest.mark.skip(reason="written, not yet flown on ArduCopter SITL")
 def test_live_goals_on_real_ardupilot(arducopter, spawn, tmp_path):  # noqa: F811
     f = LiveFlight(
         spawn,
