@@ -102,6 +102,23 @@ class SafetySpec:
     guided_timeout_s: float | None = None
 
 
+LIVE_KEYS = ("speed_m_s", "climb_m_s", "descent_m_s", "accel_m_s2", "yaw_rate_rad_s", "yaw_accel_rad_s2")
+
+
+@dataclass(frozen=True)
+class LiveSpec:
+    """[live]: overrides of the limits live input's reference keeps (offboard.live.reference.LiveLimits);
+    None: derived from the controller's command bounds times `margin` and [autopilot_response]."""
+
+    margin: float = 0.6
+    speed_m_s: float | None = None
+    climb_m_s: float | None = None
+    descent_m_s: float | None = None
+    accel_m_s2: float | None = None
+    yaw_rate_rad_s: float | None = None
+    yaw_accel_rad_s2: float | None = None
+
+
 @dataclass(frozen=True)
 class VehicleSpec:
     name: str = "dji-m100"
@@ -111,6 +128,7 @@ class VehicleSpec:
     sensor_noise: SensorNoise = field(default_factory=SensorNoise)
     response: ResponseSpec = field(default_factory=ResponseSpec)  # [autopilot_response]
     safety: SafetySpec = field(default_factory=SafetySpec)  # [safety], [safety.geofence]
+    live: LiveSpec = field(default_factory=LiveSpec)  # [live]
     source: str = "<defaults>"
 
     def with_xi(self, xi) -> VehicleSpec:
@@ -150,7 +168,20 @@ def parse_vehicle(root: Section) -> VehicleSpec:
     safety = root.section("safety", optional=True)
     if safety is not None:
         spec = replace(spec, safety=parse_safety(safety))
+    live = root.section("live", optional=True)
+    if live is not None:
+        spec = replace(spec, live=parse_live(live))
     return spec
+
+
+def parse_live(sec: Section) -> LiveSpec:
+    """[live]: margin (0 < margin <= 1) and any of LIVE_KEYS (each > 0)."""
+    out = LiveSpec(
+        margin=sec.number("margin", LiveSpec.margin, positive=True, max=1.0),
+        **{k: sec.number(k, positive=True) for k in LIVE_KEYS if sec.has(k)},
+    )
+    sec.finish()
+    return out
 
 
 def parse_safety(sec: Section) -> SafetySpec:

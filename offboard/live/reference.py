@@ -31,7 +31,6 @@ _MAX_POINTS = 2000  # a trajectory's points (the spline solve is dense)
 DEFAULT_ACCEL_M_S2 = 1.5  # when the autopilot response gives no finite acceleration limit
 DEFAULT_YAW_ACCEL_RAD_S2 = 1.0
 JERK_PER_ACCEL_1_S = 4.0  # goals and holds keep |jerk| <= this x the acceleration limit, per axis
-DEFAULT_MARGIN = 0.6  # of the controller's command bounds: the NMPC keeps room to correct
 
 
 class TooFast(ValueError):
@@ -56,23 +55,25 @@ class LiveLimits:
                 raise ValueError(f"LiveLimits.{name} must be finite and > 0, got {value!r}")
 
     @classmethod
-    def from_vehicle(cls, vehicle, mu_max, margin: float = DEFAULT_MARGIN) -> LiveLimits:
+    def from_vehicle(cls, vehicle, mu_max, margin: float | None = None) -> LiveLimits:
         """From the controller's command bounds mu_max (forward, lateral, vertical m/s, yaw rad/s)
-        times `margin`, and the vehicle's [autopilot_response] accel_max where finite (times
-        `margin`), else the defaults above."""
+        times the margin (the vehicle file's [live] margin unless given), and [autopilot_response]
+        accel_max where finite (times the margin), else the defaults above; any limit the vehicle
+        file's [live] table names replaces the derived one."""
+        live = vehicle.live
+        margin = live.margin if margin is None else margin
         mu = np.asarray(mu_max, float)
         acc = np.asarray(vehicle.response.accel_max, float)
         lin = acc[:3][np.isfinite(acc[:3])]
-        accel = margin * float(lin.min()) if lin.size else DEFAULT_ACCEL_M_S2
-        yaw_acc = margin * float(acc[3]) if np.isfinite(acc[3]) else DEFAULT_YAW_ACCEL_RAD_S2
-        return cls(
-            speed_m_s=margin * float(min(mu[0], mu[1])),
-            climb_m_s=margin * float(mu[2]),
-            descent_m_s=margin * float(mu[2]),
-            accel_m_s2=accel,
-            yaw_rate_rad_s=margin * float(mu[3]),
-            yaw_accel_rad_s2=yaw_acc,
-        )
+        derived = {
+            "speed_m_s": margin * float(min(mu[0], mu[1])),
+            "climb_m_s": margin * float(mu[2]),
+            "descent_m_s": margin * float(mu[2]),
+            "accel_m_s2": margin * float(lin.min()) if lin.size else DEFAULT_ACCEL_M_S2,
+            "yaw_rate_rad_s": margin * float(mu[3]),
+            "yaw_accel_rad_s2": margin * float(acc[3]) if np.isfinite(acc[3]) else DEFAULT_YAW_ACCEL_RAD_S2,
+        }
+        return cls(**{k: v if getattr(live, k) is None else float(getattr(live, k)) for k, v in derived.items()})
 
     def capped(self, speed_m_s: float | None) -> LiveLimits:
         """These limits with the speeds (horizontal, climb, descent) capped at a goal's speed."""
@@ -307,16 +308,18 @@ class LiveReference:
         return None
 
     def follow(self, t_s, knots_t_s, etas_enu) -> float:
-        """A timed trajectory (knots relative to its start, the first 0): if the reference is not
-        at rest on the first point it flies there first (as a goal), then the spline with the
-        trajectory's own times; returns the end time, then holds at the last point. Raises
-        TooFast (a ValueError) or ValueError and changes nothing."""
+        """A timed trajectory (knots relative to t_s, the first 0; absolute times that start at t_s
+        are taken as the same). If the reference is not at rest on the first point it flies there
+        first (as a goal), then the spline with the trajectory's own times; returns the end time,
+        then holds at the last point. Raises TooFast (a ValueError) or ValueError, changing nothing."""
         t_s = float(t_s)
         self._replace(t_s, self._plan_follow(t_s, knots_t_s, etas_enu))
         return self._arrival_s
 
     def _plan_follow(self, t_s, knots_t_s, etas_enu) -> list:
         knots = np.asarray(knots_t_s, float)
+        if knots.ndim == 1 and len(knots) and t_s != 0 and knots[0] == t_s:
+            knots = knots - t_s  # absolute times starting at t_s: the same trajectory
         etas = np.array(etas_enu, float)
         if knots.ndim != 1 or len(knots) < 1 or etas.shape != (len(knots), 4):
             raise ValueError("need one time and one [x, y, z, psi] per point")

@@ -5,7 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flightspec.vehicle import VehicleSpec
+from flightspec.reader import SpecError
+from flightspec.vehicle import M100_XI, VehicleSpec, load_vehicle
 from offboard.controllers.settings import ControllerConfig
 from offboard.live.reference import JERK_PER_ACCEL_1_S, LiveLimits, LiveReference, TooFast
 
@@ -135,6 +136,8 @@ def test_follow_from_rest_at_the_first_point_keeps_its_times():
     assert t_end == pytest.approx(11.0)
     np.testing.assert_allclose(ref.state(6.0)[0][:3], [4, 0, 5], atol=1e-9)
     _assert_within(ref, 0, 12)
+    again = LiveReference([0, 0, 5, 0.0], 0.0, LIMITS)  # absolute knot times from t_s: the same
+    assert again.follow(1.0, [1, 6, 11], [[0, 0, 5, 0], [4, 0, 5, 0], [4, 4, 5, 0]]) == pytest.approx(t_end)
     _assert_c2(ref, 1.0)
     _assert_c2(ref, t_end)
 
@@ -183,6 +186,25 @@ def test_limits_from_vehicle():
     assert lim.accel_m_s2 > 0 and lim.yaw_accel_rad_s2 > 0
     with pytest.raises(ValueError, match="speed_m_s"):
         LiveLimits(0.0, 1, 1, 1, 1, 1)
+
+
+def test_limits_from_the_vehicle_files_live_table(tmp_path):
+    path = tmp_path / "v.toml"
+    path.write_text(
+        f'[vehicle]\nname = "v"\nxi = [{", ".join(map(str, M100_XI))}]\n'
+        "[autopilot_response]\naccel_max = [3.0, 3.0, 2.0, 4.0]\n"
+        "[live]\nmargin = 0.5\nspeed_m_s = 1.2\n"
+    )
+    vehicle = load_vehicle(path)
+    lim = LiveLimits.from_vehicle(vehicle, (4.0, 4.0, 5.0, 3.0))
+    assert lim.speed_m_s == 1.2 and lim.climb_m_s == 2.5 and lim.yaw_rate_rad_s == 1.5
+    assert lim.accel_m_s2 == 1.0 and lim.yaw_accel_rad_s2 == 2.0  # 0.5 x the autopilot's
+    path.write_text(path.read_text() + "speed = 2.0\n")
+    with pytest.raises(SpecError, match="speed"):
+        load_vehicle(path)
+    path.write_text(path.read_text().replace("speed = 2.0", "climb_m_s = -1"))
+    with pytest.raises(SpecError, match="climb_m_s"):
+        load_vehicle(path)
 
 
 _goal = st.tuples(
