@@ -257,7 +257,7 @@ class LiveReference:
     def state(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(eta, eta', eta'') at t_s, yaw unwrapped (continuous)."""
         p, v, a = self._eval(np.atleast_1d(np.asarray(t_s, float)), 3)
-        return p[0], v[0], a[0]
+        return p[0].copy(), v[0].copy(), a[0].copy()
 
     def moving(self, t_s) -> bool:
         return float(t_s) < self._arrival_s
