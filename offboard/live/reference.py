@@ -27,7 +27,7 @@ _NC = 6  # coefficients per axis per piece (quintic, power basis in s = t - star
 _SAMPLES = 129  # per piece when checking the limits
 _SEARCH_MARGIN = 0.995  # the duration search keeps this fraction of each limit (sampling error)
 _HISTORY_S = 1.0  # pieces that ended longer ago than this before a new input are dropped
-_MAX_POINTS = 2000  # a trajectory's points (the spline solve is dense)
+_MAX_POINTS = 2000  # a trajectory's points: the work one input may cost the control loop
 DEFAULT_ACCEL_M_S2 = 1.5  # when the autopilot response gives no finite acceleration limit
 DEFAULT_YAW_ACCEL_RAD_S2 = 1.0
 JERK_PER_ACCEL_1_S = 4.0  # goals and holds keep |jerk| <= this x the acceleration limit, per axis
@@ -171,10 +171,11 @@ def _shortest(limits: LiveLimits, build) -> tuple[float, np.ndarray] | None:
     return T, build(T)
 
 
-def clamped_spline(knots_s, values, v0, a0) -> np.ndarray:
+def clamped_spline(knots_s, values, v0, a0) -> tuple[np.ndarray, np.ndarray]:
     """C2 cubic spline through (knots_s, values (m, 4)) with v = v0, a = a0 at the first knot and
     v = a = 0 at the last: (pieces, 4, _NC) coefficients on the knots plus two free knots placed
-    mid-way in the first and last intervals (thirds when there is one interval)."""
+    mid-way in the first and last intervals (thirds when there is one interval), and the
+    knots they make."""
     t = np.asarray(knots_s, float)
     y = np.asarray(values, float)
     if len(t) == 2:
@@ -193,20 +194,17 @@ def clamped_spline(knots_s, values, v0, a0) -> np.ndarray:
     y_fix[n - 1] = y[n]
     dy = np.zeros(n + 1)  # d y_i / d M_i for the two free knots
     dy[1], dy[n - 1] = h[0] ** 2 / 6, h[-1] ** 2 / 6
-    A = np.zeros((n - 1, n + 1))  # columns M_0..M_n; rows the C1 conditions at knots 1..n-1
-    rhs = np.zeros((n - 1, 4))
-    for r, i in enumerate(range(1, n)):
-        A[r, i - 1] += h[i - 1]
-        A[r, i] += 2 * (h[i - 1] + h[i])
-        A[r, i + 1] += h[i]
-        # 6 [(y_{i+1} - y_i) / h_i - (y_i - y_{i-1}) / h_{i-1}], y = y_fix + dy M
-        for j, w in ((i + 1, 6 / h[i]), (i, -6 / h[i] - 6 / h[i - 1]), (i - 1, 6 / h[i - 1])):
-            rhs[r] += w * y_fix[j]
-            A[r, j] -= w * dy[j]
+    # the C1 conditions at knots 1..n-1, y = y_fix + dy M substituted: tridiagonal in M_1..M_{n-1}
+    i = np.arange(1, n)
+    w_lo, w_hi = 6 / h[i - 1], 6 / h[i]
+    lower = h[i - 1] - w_lo * dy[i - 1]
+    diag = 2 * (h[i - 1] + h[i]) + (w_hi + w_lo) * dy[i]
+    upper = h[i] - w_hi * dy[i + 1]
+    rhs = w_hi[:, None] * y_fix[i + 1] - (w_hi + w_lo)[:, None] * y_fix[i] + w_lo[:, None] * y_fix[i - 1]
+    rhs[0] -= lower[0] * a0  # M_0 = a0 is known (M_n = 0 adds nothing)
     m_full = np.zeros((n + 1, 4))
     m_full[0] = a0
-    rhs -= np.outer(A[:, 0], a0)
-    m_full[1:n] = np.linalg.solve(A[:, 1:n], rhs)
+    m_full[1:n] = _tridiagonal(lower, diag, upper, rhs)
     yy = y_fix + dy[:, None] * m_full
     co = np.zeros((n, 4, _NC))
     co[:, :, 0] = yy[:-1]
@@ -214,6 +212,22 @@ def clamped_spline(knots_s, values, v0, a0) -> np.ndarray:
     co[:, :, 2] = m_full[:-1] / 2
     co[:, :, 3] = (m_full[1:] - m_full[:-1]) / (6 * h[:, None])
     return co, t
+
+
+def _tridiagonal(lower, diag, upper, rhs):
+    """Thomas algorithm: row r is lower[r] x[r-1] + diag[r] x[r] + upper[r] x[r+1] = rhs[r]."""
+    n = len(diag)
+    c, d = np.empty(n), np.empty_like(rhs)
+    c[0], d[0] = upper[0] / diag[0], rhs[0] / diag[0]
+    for r in range(1, n):
+        den = diag[r] - lower[r] * c[r - 1]
+        c[r] = upper[r] / den
+        d[r] = (rhs[r] - lower[r] * d[r - 1]) / den
+    x = np.empty_like(rhs)
+    x[-1] = d[-1]
+    for r in range(n - 2, -1, -1):
+        x[r] = d[r] - c[r] * x[r + 1]
+    return x
 
 
 class _Axis:
@@ -347,10 +361,9 @@ class LiveReference:
         co, tt = clamped_spline(knots, etas, np.zeros(4), np.zeros(4))
         durations = np.diff(tt)
         s = (np.linspace(0.0, 1.0, 33)[None, :] * durations[:, None]).ravel()
-        cos = np.repeat(co, 33, axis=0)
-        ratio, name = excess(
-            self.limits, _horner(_derivative_coeffs(cos, 1), s), _horner(_derivative_coeffs(cos, 2), s)
-        )
+        which = np.repeat(np.arange(len(co)), 33)
+        vel, acc = (_horner(_derivative_coeffs(co, k)[which], s) for k in (1, 2))
+        ratio, name = excess(self.limits, vel, acc)
         if ratio > 1.0:
             raise TooFast(f"the trajectory's {name} reaches {ratio:.2f} x the vehicle's limit")
         return pieces + list(zip(co, durations))
