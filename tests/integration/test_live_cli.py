@@ -4,6 +4,7 @@ acknowledgements and live states back. Each CLI run is bounded in time."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import threading
@@ -157,3 +158,35 @@ def test_bad_trajectory_file_exit_2_nothing_sent(responder, tmp_path):
     p = cli("send-trajectory", str(bad), "--zenoh-connect", ep)
     assert p.returncode == 2 and "does not increase" in p.stderr
     assert r.got == []
+
+
+def test_watch_json_carries_the_live_state(responder):
+    """`offboard watch --json` as a process: steps from a real ZenohSink, the live state from the
+    responder's inbox; the records carry it as `live`."""
+    from offboard.telemetry.sink import StepSample
+    from offboard.telemetry.zenoh_sink import ZenohSink
+
+    r, ep = responder()
+    watch = subprocess.Popen(
+        [sys.executable, "-m", "offboard.cli", "watch", "--json", "--count", "5", "--vehicle", VID,
+         "--timeout", "20", "--zenoh-connect", ep],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    sink = ZenohSink(VID, ZenohOptions(connect=(ep,))).open()
+    try:
+        zero4 = (0.0, 0.0, 0.0, 0.0)
+        seq = 0
+        while watch.poll() is None and seq < 600:
+            r.inbox.publish_state(LiveState.MOVING, seq=42, distance_m=1.5)
+            sink.publish(
+                StepSample(VID, seq, seq / 30, zero4, zero4, zero4, zero4, zero4, zero4, (), 1, 1, 1, 1, "mod", "ok")
+            )
+            seq += 1
+            time.sleep(1 / 30)
+        out, err = watch.communicate(timeout=20)
+    finally:
+        sink.close()
+    assert watch.returncode == 0, err
+    records = [json.loads(line) for line in out.splitlines()]
+    assert len(records) == 5
+    assert records[-1]["live"]["state"] == "moving" and records[-1]["live"]["seq"] == 42
