@@ -84,3 +84,46 @@ def wait_for_subscriber(session, vehicle_id: str, topic: str, timeout_s: float =
                 return True
         time.sleep(0.1)
     return False
+
+
+def _points(text: str) -> list[tuple[float, ...]]:
+    """'t,n,e,d,yaw;t,n,e,d,yaw;...' -> rows."""
+    return [tuple(float(v) for v in row.split(",")) for row in text.split(";") if row.strip()]
+
+
+def main(argv=None) -> int:
+    """A sender process: `python -m tests.integration.ros2_publisher --connect EP goal N E D YAW`
+    or `... plan 't,n,e,d,yaw;...'`; waits for the subscription's token, publishes once, exits
+    0 (2: no subscriber within --wait-s)."""
+    import argparse
+
+    from offboard.telemetry.session import ZenohOptions, open_session
+
+    ap = argparse.ArgumentParser(prog="ros2_publisher")
+    ap.add_argument("--connect", action="append", default=[])
+    ap.add_argument("--vehicle-id", default="v0")
+    ap.add_argument("--domain-id", type=int, default=0)
+    ap.add_argument("--wait-s", type=float, default=10.0)
+    ap.add_argument("what", choices=("goal", "plan"))
+    ap.add_argument("values", nargs="+")
+    args = ap.parse_args(argv)
+    session = open_session(ZenohOptions(connect=tuple(args.connect)))
+    try:
+        topic = "goal_pose" if args.what == "goal" else "plan"
+        if not wait_for_subscriber(session, args.vehicle_id, topic, args.wait_s, args.domain_id):
+            print(f"no subscription on /{args.vehicle_id}/{topic} within {args.wait_s} s", flush=True)
+            return 2
+        if args.what == "goal":
+            n, e, d, yaw = (float(v) for v in args.values)
+            publish_goal_pose(session, args.vehicle_id, n, e, d, yaw, domain_id=args.domain_id)
+        else:
+            publish_plan(session, args.vehicle_id, _points(" ".join(args.values)), domain_id=args.domain_id)
+        time.sleep(0.3)  # let the sample leave before the session closes
+        print(f"published {topic}", flush=True)
+        return 0
+    finally:
+        session.close()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

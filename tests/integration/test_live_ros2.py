@@ -114,3 +114,28 @@ def test_tokens_list_us_as_a_ros2_graph_would_and_state_is_published(link):
     n_tokens = len([k for k in puts if f"/{zid}/" in k])
     live.close()
     assert wait_for(lambda: sum("DELETE" in kind for kind, _ in events) >= n_tokens, ARRIVAL_S), events
+
+
+def test_a_sender_process_reaches_the_live_input(spawn):
+    """The sender in its own process (as a ROS 2 node would be), over loopback TCP."""
+    ep = endpoint(free_tcp_port())
+    session = open_session(ZenohOptions(listen=(ep,)))
+    inbox: queue.Queue = queue.Queue()
+    live = Ros2LiveInput("v4", inbox.put, domain_id=0).open(session)
+    try:
+        goal = spawn(
+            "tests.integration.ros2_publisher", "--connect", ep, "--vehicle-id", "v4", "goal", "5", "6", "-7", "1"
+        )
+        assert goal.wait(30) == 0, goal.output()
+        got = inbox.get(timeout=ARRIVAL_S)
+        assert isinstance(got, Goal) and (got.north_m, got.east_m, got.down_m) == pytest.approx((5, 6, -7))
+        assert got.yaw_ned_rad == pytest.approx(1.0)
+        points = "0,0,0,-2,0;1.5,1,0,-2,0;3,1,1,-2,0"
+        plan = spawn("tests.integration.ros2_publisher", "--connect", ep, "--vehicle-id", "v4", "plan", points)
+        assert plan.wait(30) == 0, plan.output()
+        traj = inbox.get(timeout=ARRIVAL_S)
+        assert isinstance(traj, Trajectory) and [p.t_s for p in traj.points] == pytest.approx([0, 1.5, 3])
+        assert [(p.north_m, p.east_m) for p in traj.points] == [(0, 0), (1, 0), (1, 1)]
+    finally:
+        live.close()
+        session.close()
