@@ -174,7 +174,7 @@ class Ros2LiveInput:
     def __init__(
         self,
         vehicle_id: str,
-        sink: Callable[[object], None],
+        sink: Callable[[object], object],
         *,
         domain_id: int | None = None,
         qos: str | None = None,
@@ -197,6 +197,7 @@ class Ros2LiveInput:
         self.refused: Counter = Counter()  # per refusal kind
         self.last_refusal: Refusal | None = None
         self.dropped = 0  # items the sink said it could not take (returned False)
+        self.sink_errors = 0  # items the sink raised on
         msgs.typestore()  # fail here, with the install hint
         # rosbags builds its (de)serialisers on first use: here, not on zenoh's thread
         string_cdr("")
@@ -279,7 +280,9 @@ class Ros2LiveInput:
             try:
                 self.handle(name, str(sample.key_expr), sample.payload.to_bytes())
             except Exception as exc:  # the sink's own failure: count it, never kill zenoh's thread
-                self._refuse(Refusal("malformed", f"{self.topic(name)}: could not be handled: {exc!r}"), deliver=False)
+                with self._lock:
+                    self.sink_errors += 1
+                log.warning("ROS 2 %s: the sink failed: %r", self.topic(name), exc)
 
         return on_sample
 
@@ -315,12 +318,12 @@ class Ros2LiveInput:
             with self._lock:
                 self.dropped += 1
 
-    def _refuse(self, refusal: Refusal, deliver: bool = True) -> None:
+    def _refuse(self, refusal: Refusal) -> None:
         with self._lock:
             self.refused[refusal.kind] += 1
             self.last_refusal = refusal
-        if deliver:
-            self._deliver(refusal)
+        log.warning("ROS 2 input refused (%s): %s", refusal.kind, refusal.reason)
+        self._deliver(refusal)
 
     def publish_state(self, state: LiveState, **detail) -> None:
         """The live state on /<id>/live_state as JSON in a std_msgs/String: no standard ROS type

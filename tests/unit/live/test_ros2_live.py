@@ -207,7 +207,7 @@ def test_a_failing_sink_is_counted_not_raised_into_zenoh():
 
     live = lr.Ros2LiveInput("v0", sink, domain_id=0).open(session)
     session.subs["0/v0/goal_pose/**"].callback(FakeSample(pub.goal_pose_key("v0"), pub.goal_pose_cdr(1, 2, -3, 0)))
-    assert live.refused == {"malformed": 1} and "inbox full" in live.last_refusal.reason
+    assert live.sink_errors == 1 and live.refused == {}
 
 
 def test_state_is_json_in_a_std_msgs_string_with_an_rmw_zenoh_attachment():
