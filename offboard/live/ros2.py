@@ -34,6 +34,8 @@ STRING = "std_msgs/msg/String"
 SUBSCRIBED = {GOAL_TOPIC: msgs.POSE_STAMPED, PLAN_TOPIC: msgs.PATH}
 ACCEPTED_FRAME = msgs.ODOM_FRAME
 QUATERNION_ZERO = 1e-9  # a quaternion this short means "no heading asked"
+MAX_PLAN_POSES = 20_000  # as many points as the Zenoh side accepts in one trajectory
+MAX_CDR_BYTES = 4 << 20  # such a plan fits; more is refused unread
 NODE_ID = 1  # the telemetry node (Ros2Sink) is 0 when both share a session
 FIRST_ENTITY_ID = 100  # above the telemetry node's entity ids, for the same reason
 
@@ -83,6 +85,8 @@ def _stamp_ns(header) -> int:
 
 
 def _decode(cdr: bytes, msgtype: str):
+    if len(cdr) > MAX_CDR_BYTES:
+        return Refusal("malformed", f"{len(cdr)} bytes: at most {MAX_CDR_BYTES} are read")
     try:
         return msgs.deserialize(cdr, msgtype)
     except Exception as exc:  # rosbags raises SerdeError, struct errors, UnicodeDecodeError...
@@ -113,8 +117,8 @@ def trajectory_from_cdr(cdr: bytes, vehicle_id: str, seq: int) -> Trajectory | R
     bad = _check_frame(msg.header.frame_id, "plan")
     if bad:
         return bad
-    if len(msg.poses) < 2:
-        return Refusal("malformed", f"plan has {len(msg.poses)} poses: a trajectory needs at least 2")
+    if not 2 <= len(msg.poses) <= MAX_PLAN_POSES:
+        return Refusal("malformed", f"plan has {len(msg.poses)} poses: a trajectory takes 2 to {MAX_PLAN_POSES}")
     t0_ns = _stamp_ns(msg.poses[0].header)
     points, last_ns = [], None
     for i, stamped in enumerate(msg.poses):

@@ -97,7 +97,8 @@ def test_plan_refusals_name_the_fault():
     assert same.kind == "malformed" and "pose 1" in same.reason and "must increase" in same.reason
     back = lr.trajectory_from_cdr(pub.plan_cdr([(0, 0, 0, -1, 0), (2, 1, 0, -1, 0), (1, 2, 0, -1, 0)]), "v0", 1)
     assert "pose 2" in back.reason
-    assert "at least 2" in lr.trajectory_from_cdr(pub.plan_cdr(ok[:1]), "v0", 1).reason
+    assert "1 poses: a trajectory takes 2 to 20000" in lr.trajectory_from_cdr(pub.plan_cdr(ok[:1]), "v0", 1).reason
+    assert "at most" in lr.goal_from_cdr(bytes(lr.MAX_CDR_BYTES + 1), "v0", 1).reason
     nan = lr.trajectory_from_cdr(pub.plan_cdr([ok[0], (1, math.nan, 0, -1, 0)]), "v0", 1)
     assert nan.kind == "non_finite" and "pose 1" in nan.reason
     assert lr.goal_from_cdr(pub.goal_pose_cdr(math.inf, 0, -1, 0), "v0", 1).kind == "non_finite"
