@@ -34,6 +34,8 @@ STRING = "std_msgs/msg/String"
 SUBSCRIBED = {GOAL_TOPIC: msgs.POSE_STAMPED, PLAN_TOPIC: msgs.PATH}
 ACCEPTED_FRAME = msgs.ODOM_FRAME
 QUATERNION_ZERO = 1e-9  # a quaternion this short means "no heading asked"
+MAX_PLAN_POSES = 20_000  # as many points as the Zenoh side accepts in one trajectory
+MAX_CDR_BYTES = 4 << 20  # such a plan fits; more is refused unread
 NODE_ID = 1  # the telemetry node (Ros2Sink) is 0 when both share a session
 FIRST_ENTITY_ID = 100  # above the telemetry node's entity ids, for the same reason
 
@@ -83,6 +85,8 @@ def _stamp_ns(header) -> int:
 
 
 def _decode(cdr: bytes, msgtype: str):
+    if len(cdr) > MAX_CDR_BYTES:
+        return Refusal("malformed", f"{len(cdr)} bytes: at most {MAX_CDR_BYTES} are read")
     try:
         return msgs.deserialize(cdr, msgtype)
     except Exception as exc:  # rosbags raises SerdeError, struct errors, UnicodeDecodeError...
@@ -113,8 +117,8 @@ def trajectory_from_cdr(cdr: bytes, vehicle_id: str, seq: int) -> Trajectory | R
     bad = _check_frame(msg.header.frame_id, "plan")
     if bad:
         return bad
-    if len(msg.poses) < 2:
-        return Refusal("malformed", f"plan has {len(msg.poses)} poses: a trajectory needs at least 2")
+    if not 2 <= len(msg.poses) <= MAX_PLAN_POSES:
+        return Refusal("malformed", f"plan has {len(msg.poses)} poses: a trajectory takes 2 to {MAX_PLAN_POSES}")
     t0_ns = _stamp_ns(msg.poses[0].header)
     points, last_ns = [], None
     for i, stamped in enumerate(msg.poses):
@@ -174,7 +178,7 @@ class Ros2LiveInput:
     def __init__(
         self,
         vehicle_id: str,
-        sink: Callable[[object], None],
+        sink: Callable[[object], object],
         *,
         domain_id: int | None = None,
         qos: str | None = None,
@@ -197,6 +201,7 @@ class Ros2LiveInput:
         self.refused: Counter = Counter()  # per refusal kind
         self.last_refusal: Refusal | None = None
         self.dropped = 0  # items the sink said it could not take (returned False)
+        self.sink_errors = 0  # items the sink raised on
         msgs.typestore()  # fail here, with the install hint
         # rosbags builds its (de)serialisers on first use: here, not on zenoh's thread
         string_cdr("")
@@ -279,7 +284,9 @@ class Ros2LiveInput:
             try:
                 self.handle(name, str(sample.key_expr), sample.payload.to_bytes())
             except Exception as exc:  # the sink's own failure: count it, never kill zenoh's thread
-                self._refuse(Refusal("malformed", f"{self.topic(name)}: could not be handled: {exc!r}"), deliver=False)
+                with self._lock:
+                    self.sink_errors += 1
+                log.warning("ROS 2 %s: the sink failed: %r", self.topic(name), exc)
 
         return on_sample
 
@@ -315,12 +322,12 @@ class Ros2LiveInput:
             with self._lock:
                 self.dropped += 1
 
-    def _refuse(self, refusal: Refusal, deliver: bool = True) -> None:
+    def _refuse(self, refusal: Refusal) -> None:
         with self._lock:
             self.refused[refusal.kind] += 1
             self.last_refusal = refusal
-        if deliver:
-            self._deliver(refusal)
+        log.warning("ROS 2 input refused (%s): %s", refusal.kind, refusal.reason)
+        self._deliver(refusal)
 
     def publish_state(self, state: LiveState, **detail) -> None:
         """The live state on /<id>/live_state as JSON in a std_msgs/String: no standard ROS type

@@ -97,7 +97,8 @@ def test_plan_refusals_name_the_fault():
     assert same.kind == "malformed" and "pose 1" in same.reason and "must increase" in same.reason
     back = lr.trajectory_from_cdr(pub.plan_cdr([(0, 0, 0, -1, 0), (2, 1, 0, -1, 0), (1, 2, 0, -1, 0)]), "v0", 1)
     assert "pose 2" in back.reason
-    assert "at least 2" in lr.trajectory_from_cdr(pub.plan_cdr(ok[:1]), "v0", 1).reason
+    assert "1 poses: a trajectory takes 2 to 20000" in lr.trajectory_from_cdr(pub.plan_cdr(ok[:1]), "v0", 1).reason
+    assert "at most" in lr.goal_from_cdr(bytes(lr.MAX_CDR_BYTES + 1), "v0", 1).reason
     nan = lr.trajectory_from_cdr(pub.plan_cdr([ok[0], (1, math.nan, 0, -1, 0)]), "v0", 1)
     assert nan.kind == "non_finite" and "pose 1" in nan.reason
     assert lr.goal_from_cdr(pub.goal_pose_cdr(math.inf, 0, -1, 0), "v0", 1).kind == "non_finite"
@@ -207,7 +208,7 @@ def test_a_failing_sink_is_counted_not_raised_into_zenoh():
 
     live = lr.Ros2LiveInput("v0", sink, domain_id=0).open(session)
     session.subs["0/v0/goal_pose/**"].callback(FakeSample(pub.goal_pose_key("v0"), pub.goal_pose_cdr(1, 2, -3, 0)))
-    assert live.refused == {"malformed": 1} and "inbox full" in live.last_refusal.reason
+    assert live.sink_errors == 1 and live.refused == {}
 
 
 def test_state_is_json_in_a_std_msgs_string_with_an_rmw_zenoh_attachment():
