@@ -170,6 +170,11 @@ class FlightLoop:
         """-> (telemetry age s, send ms, compute ms or None, stale?)"""
         read = self.session.update()
         now = self.clock.now()
+        if self.gap.stalled_in_period(now):
+            # stopped after this period began (its read may predate the stop): a gap like any other,
+            # and what waited in the socket meanwhile is read before any verdict on the link
+            self.gap.begin(now)
+            read = self.session.update()
         self.gap.drained(now, read)
         for text in self.session.pop_status_texts():
             self.log(f"vehicle says: {text.text}")

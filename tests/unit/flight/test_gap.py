@@ -82,6 +82,34 @@ def test_stall_inside_a_period_does_not_send_what_it_computed_before():
     assert result.timing["gaps"]["longest_s"] == pytest.approx(3.0, abs=0.05)
 
 
+def test_stall_right_after_the_read_is_a_gap_not_a_lost_link():
+    marks = {}
+
+    def script(clock, vehicle, loop):
+        update = loop.session.update
+
+        def stalling_update():
+            read = update()
+            tracking = loop.sequence.phase.value == "track"
+            if tracking and "stall" not in marks:  # the process stops between the read and the checks
+                marks["stall"] = clock.now()
+                clock.advance(1.3)
+                buffered = vehicle.advance()
+                vehicle.set_mode_externally(PX4_RTL)
+                clock.advance(2.0)  # past the heartbeat timeout, counted from the last heartbeat read
+                vehicle.advance()
+                vehicle._injected = buffered
+                marks["resumed"] = clock.now()
+            return read
+
+        loop.session.update = stalling_update
+
+    result, v, log, _ = fly("px4", stack=FakeStack(), script=script, duration=30.0)
+    assert result.reason is StopReason.PILOT_TAKEOVER and "AUTO.RTL" in result.message, log
+    assert not [t for t, _ in v.setpoints if t >= marks["resumed"]]
+    assert result.timing["gaps"]["longest_s"] == pytest.approx(3.3, abs=0.05)
+
+
 def test_short_gap_with_the_vehicle_still_in_offboard_flies_on():
     marks = {}
     script = _stall(marks, 0.2, None, drop_after_switch=False)
