@@ -33,16 +33,29 @@ else:
     os.environ.setdefault("OFFBOARD_ZENOH_RENDEZVOUS_PORT", str(free_port("tcp")))
 
 
+# the real-time flights against our own plant that inject faults or fly live input: a queue of their own
+FAULT_AND_LIVE_FLIGHTS = (
+    "test_faults",
+    "test_link_faults",
+    "test_stall",
+    "test_nav_health",
+    "test_guided_timeout",
+    "test_telemetry_rendezvous",
+    "test_live.py",
+)
+
+
 def _worker_group(path: str) -> str:
-    """With `-n 3 --dist loadgroup` (the README's test command) the suite runs as three queues:
+    """With `-n 4 --dist loadgroup` (the README's test command) the suite runs as four queues:
     the CPU-bound unit tests, the real-time flights against our own plant (tests/integration/),
-    and the flights against real autopilot SITLs (tests/autopilots/, plus the persona probes,
-    which fly both), mostly waiting on their boot and EKF. Within a queue tests run one at a
-    time, so the flights never compete with each other for the 2 cores of CI."""
+    those of them that inject faults or fly live input, and the flights against real autopilot
+    SITLs (tests/autopilots/, plus the persona probes, which fly both), mostly waiting on their
+    boot and EKF. Within a queue tests run one at a time; the flights mostly sleep between
+    periods, so three at once leave the 2 cores of CI room."""
     if "/tests/autopilots/" in path or ("/tests/integration/" in path and "test_personas" in path):
         return "autopilots"
     if "/tests/integration/" in path:
-        return "integration"
+        return "faults" if any(name in path for name in FAULT_AND_LIVE_FLIGHTS) else "integration"
     return "unit"
 
 

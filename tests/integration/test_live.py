@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 
 import numpy as np
@@ -157,6 +158,10 @@ def test_live_adaptive_mod_goals_refusals_switch_ros2_timeout_land(spawn, free_i
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(
+    not os.environ.get("OFFBOARD_BASELINES"),
+    reason="nominal's offset on live goals, the comparison figure: set OFFBOARD_BASELINES=1",
+)
 def test_live_nominal_four_goals_for_comparison(spawn, free_instance, tmp_path, flights):
     """nominal has no estimator: against the plant's disturbance it settles off each goal, so the
     goals are sent for a fixed time each (no --wait) and its offset is reported."""
