@@ -368,3 +368,24 @@ def validate(
         if reason:
             return Refusal("too_fast", reason)
     return None
+
+
+def jsonable(value):
+    """numpy arrays and tuples to lists, non-finite floats to null (JSON has no NaN), enums to values."""
+    if hasattr(value, "tolist"):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, LiveState):
+        return value.value
+    return value
+
+
+def state_body(vehicle_id: str, state: LiveState, stamp_s: float, **detail) -> dict:
+    """The live state as both ways out carry it (Zenoh live/state, ROS 2 live_state): vehicle_id,
+    state, stamp_s, then the details."""
+    return {"vehicle_id": vehicle_id, "state": state.value, "stamp_s": float(stamp_s), **jsonable(detail)}

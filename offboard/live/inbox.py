@@ -15,13 +15,22 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
 
-from offboard.live.commands import KINDS, Ack, Command, LiveState, Refusal, ack_to_json, parse_json, seq_of
+from offboard.live.commands import (
+    KINDS,
+    Ack,
+    Command,
+    LiveState,
+    Refusal,
+    ack_to_json,
+    parse_json,
+    seq_of,
+    state_body,
+)
 from offboard.telemetry import schema
 from offboard.telemetry.session import ZenohOptions, open_session
 
@@ -34,21 +43,6 @@ STATE = "live/state"
 
 def cmd_key(prefix: str, vehicle_id: str, kind: str) -> str:
     return schema.key(prefix, vehicle_id, f"{CMD}/{kind}")
-
-
-def _jsonable(value):
-    """numpy arrays and tuples to lists, non-finite floats to null (JSON has no NaN)."""
-    if hasattr(value, "tolist"):
-        value = value.tolist()
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, LiveState):
-        return value.value
-    return value
 
 
 class LiveInbox:
@@ -180,10 +174,7 @@ class LiveInbox:
         """The live state on live/state: state, the details given (e.g. seq, target_ned_m,
         distance_m) and the accepted / refused counts."""
         body = {
-            "vehicle_id": self.vehicle_id,
-            "state": state.value,
-            "stamp_s": self._clock(),
-            **_jsonable(detail),
+            **state_body(self.vehicle_id, state, self._clock(), **detail),
             "accepted": dict(self.accepted),
             "refused": {k: dict(v) for k, v in self.refused.items() if v},
         }

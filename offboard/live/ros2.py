@@ -25,7 +25,7 @@ from collections.abc import Callable
 from flightspec.ros2 import messages as msgs
 from flightspec.ros2 import rmw_zenoh as rz
 from offboard.frames import yaw_enu_to_ned_rad
-from offboard.live.commands import Goal, LiveState, Refusal, Trajectory, TrajectoryPoint
+from offboard.live.commands import Goal, LiveState, Refusal, Trajectory, TrajectoryPoint, state_body
 from offboard.telemetry.ros2_sink import domain_id_from_env
 
 NODE_NAME = "offboard_live"
@@ -140,25 +140,9 @@ def trajectory_from_cdr(cdr: bytes, vehicle_id: str, seq: int) -> Trajectory | R
     return Trajectory(vehicle_id=vehicle_id, seq=seq, points=tuple(points))
 
 
-def _jsonable(value):
-    """numpy arrays and tuples to lists, non-finite floats to null (JSON has no NaN), enums to values."""
-    if hasattr(value, "tolist"):
-        value = value.tolist()
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, LiveState):
-        return value.value
-    return value
-
-
 def state_json(vehicle_id: str, state: LiveState, stamp_s: float, **detail) -> str:
     """The body the Zenoh side's live/state carries too: vehicle_id, state, stamp_s, the details."""
-    body = {"vehicle_id": vehicle_id, "state": state.value, "stamp_s": float(stamp_s), **_jsonable(detail)}
-    return json.dumps(body, default=str)
+    return json.dumps(state_body(vehicle_id, state, stamp_s, **detail), default=str)
 
 
 def string_cdr(text: str) -> bytes:
